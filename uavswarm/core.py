@@ -1,0 +1,571 @@
+"""The batched simulation core: the only place where the world moves.
+
+``Core`` holds the state of B independent episodes (any mix of tasks, e.g. K tasks × E episodes)
+as arrays with a leading batch axis and advances all of them with one vectorised ``step``: no
+Python loop over the batch or over UAVs.  The PettingZoo env, the wrappers and the trainers are
+views of it.
+
+UAV axis ``U = collectors + intruders``: indices ``0..C-1`` are collectors, ``C..U-1``
+intruders.  Shapes below use B (batch), C (collectors), N (intruders), G (GNs, padded to the
+largest task of the batch).
+
+One slot of the world (SPEC §2–3), in this order:
+
+1. every live collector turns by its action's angle (``cfg.turn_angles``) and flies
+   ``collector_step`` metres; every intruder flies ``intruder_step`` metres along its action's
+   heading ``2πk/intruder_headings`` and is reflected at the border (it never leaves the area;
+   the swept check uses the straight segment from its old to its new point);
+2. *lost*: a collector whose new point is outside [0, L]² is lost (P_lost);
+3. *collision*: a collector whose move comes closer than 2·r_u to another UAV present in the
+   slot (closest approach of the two straight-line moves, or the end points only with
+   ``collision_check="endpoint"``) collides (P_col).  Intruder–intruder encounters are not
+   checked: they do not end anything;
+4. collectors that neither collided nor got lost collect ``c = min(Rate(d at the new point),
+   remaining data of the connected GN)`` (several collectors on one GN share what is left in
+   proportion to their rates); a collector whose GN is empty connects to the nearest GN that still
+   has data, effective from the next slot;
+5. *goal*: a collector inside the final area ends with R_goal = ε·Σc (its episode's data);
+   *deadline*: a collector that has used T slots outside the final area ends with P_time;
+6. reward (eq. 5) ``r = ε·c + P_col + P_lost + P_time + R_goal − step_cost``.
+
+When every collector of a row has ended, the row is *done*: its intruders are truncated and the
+row is frozen (later steps leave it unchanged) until it is reset.
+
+Observations are built for every agent at every step.  Collector layout (``D_c`` =
+``6 + id_bits + 5·max_sensed (+2)``), with the defaults ``D_c = 19``:
+
+=====================  =====================================================================
+index                  meaning
+=====================  =====================================================================
+0, 1                   x/L, y/L: own position
+2                      t/T: slots used
+3                      d_U/(collector_step·T): distance to the final area's centre
+4                      Φ/π: own heading, wrapped to [−1, 1)
+5                      data_g: remaining data of the connected GN ÷ its initial data (0: none)
+6 … 6+M−1              ID_g: the connected GN's index as M bits, most significant first
+then, per sensed UAV   5 values, nearest first: present (1/0), x/L, y/L, v_x, v_y (velocity of
+(max_sensed slots)     the last slot ÷ collector_step); an empty slot is all zeros, present = 0
+last 2 (knows_center)  c_x/L, c_y/L: the task's cluster centre
+=====================  =====================================================================
+
+Intruder layout (``D_i = 4 + 5·max_sensed``): x/L, y/L, Φ/π, t/T, then the sensed UAVs as above
+(the collector included).  Sensing: the ``max_sensed`` nearest other UAVs present in the slot
+within ``sensing_range`` (``≤``), every UAV alike.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+
+from ._malloc import keep_freed_memory
+from .config import ConfigError, WorldConfig
+from .tasks import Task
+
+CAUSES = ("none", "goal", "collision", "lost", "deadline")
+"""Cause-of-ending codes: ``CAUSES[core.cause[b, c]]``."""
+NONE, GOAL, COLLISION, LOST, DEADLINE = range(5)
+SENSED_WIDTH = 5
+_BIG = np.float32(1e30)  # "infinitely far": arithmetic masking, measured far faster than where
+
+
+def collector_obs_dim(cfg: WorldConfig) -> int:
+    """Length of a collector's observation vector."""
+    return 6 + cfg.id_bits + SENSED_WIDTH * cfg.max_sensed + (2 if cfg.knows_center else 0)
+
+
+def intruder_obs_dim(cfg: WorldConfig) -> int:
+    """Length of an intruder's observation vector."""
+    return 4 + SENSED_WIDTH * cfg.max_sensed
+
+
+def random_walk_actions(rng: np.random.Generator, shape, cfg: WorldConfig) -> np.ndarray:
+    """The paper's random walk: a fresh uniform heading every slot, as intruder actions."""
+    return rng.integers(0, cfg.intruder_headings, size=shape)
+
+
+class StepResult(NamedTuple):
+    """What ``Core.reset`` and ``Core.step`` return.
+
+    Observation arrays are ``[B, ·, D]`` views of batch-last buffers (not C-contiguous; use
+    ``np.ascontiguousarray`` where that matters).  Every array is fresh for each call.
+    """
+
+    collector_obs: np.ndarray  # [B, C, D_c] float32
+    intruder_obs: np.ndarray  # [B, N, D_i] float32
+    collector_reward: np.ndarray  # [B, C]
+    intruder_reward: np.ndarray  # [B, N]
+    collected: np.ndarray  # [B, C] data collected in this slot
+    terminated: np.ndarray  # [B, C] bool: the collector ended in this slot
+    active: np.ndarray  # [B, C] bool: the collector was flying during this slot
+    done: np.ndarray  # [B] bool: every collector of the row has ended (before any autoreset)
+
+
+class Core:
+    """B episodes of the world, stepped together.
+
+    State lives in *batch-last* arrays (``[U, B]``, ``[C, B]``, ``[G, B]``): every reduction over
+    the few UAVs or GNs is then a handful of contiguous vector operations, which measured about
+    20× faster in numpy than reducing a short trailing axis.  Read the state through the
+    ``[B, ...]`` properties (``pos``, ``heading``, ``ended``, ...), which return copies.
+
+    Args:
+        cfg: the world.
+        batch_size: B.
+        dtype: float dtype of the state (float32: measured faster; observations are float32).
+    """
+
+    def __init__(self, cfg: WorldConfig | None = None, batch_size: int = 1,
+                 dtype=np.float32) -> None:
+        self.cfg = cfg = cfg or WorldConfig()
+        if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) \
+                or batch_size < 1:
+            raise ConfigError(f"batch_size must be a positive integer, got {batch_size!r}")
+        self.B = B = int(batch_size)
+        if B >= 256:
+            keep_freed_memory()  # see uavswarm/_malloc.py: measured 1.4× faster steps at 8192
+        self.C, self.N, self.U = cfg.collectors, cfg.intruders, cfg.n_uavs
+        self.dtype = f = np.dtype(dtype).type
+        self.rng = np.random.default_rng()
+        self._turn = np.asarray(cfg.turn_angles, dtype=f)
+        hk = 2 * np.pi * np.arange(cfg.intruder_headings) / cfg.intruder_headings
+        self._idx = (np.cos(hk) * cfg.intruder_step).astype(f)
+        self._idy = (np.sin(hk) * cfg.intruder_step).astype(f)
+        self._int_hd = _wrap(hk).astype(f)
+        self._start_hd = f(_wrap(cfg.start_heading))
+        self._id_shift = np.arange(cfg.id_bits - 1, -1, -1)[:, None, None]  # MSB first
+        iu, ju = np.triu_indices(self.U, 1)
+        self._pairs = (iu, ju)
+        pair_of = np.full((self.U, self.U), len(iu))  # the diagonal reads the "far" row
+        pair_of[iu, ju] = pair_of[ju, iu] = np.arange(len(iu))
+        self._pair_of = pair_of
+        self._arB = np.arange(B)
+        self._not_self = ~np.eye(self.U, dtype=bool)[:, :, None]  # [U, U, 1]
+        self._arU = np.arange(self.U, dtype=f)[None, :, None]
+        self._self_big = (np.eye(self.U, dtype=np.float32) * _BIG)[:, :, None]
+        self.tasks: list[Task] = []
+        self.G = 0
+        U, C = self.U, self.C
+        self._x = np.zeros((U, B), f)
+        self._y = np.zeros((U, B), f)
+        self._hd = np.zeros((U, B), f)
+        self._vx = np.zeros((U, B), f)
+        self._vy = np.zeros((U, B), f)
+        self._present = np.zeros((U, B), bool)
+        self._t = np.zeros(B, np.int64)
+        self._ended = np.ones((C, B), bool)
+        self._success = np.zeros((C, B), bool)
+        self._cause = np.zeros((C, B), np.int8)
+        self._data = np.zeros((C, B), f)
+        self._ret = np.zeros((C, B), np.float64)
+        self._conn = np.full((C, B), -1, np.int64)
+        self._reset_called = False
+
+    # ------------------------------------------------------------------ [B, ...] views
+    pos = property(lambda s: np.stack([s._x.T, s._y.T], -1),
+                   doc="[B, U, 2] UAV positions, metres (collectors first).")
+    heading = property(lambda s: s._hd.T.copy(), doc="[B, U] headings, radians in [−π, π).")
+    vel = property(lambda s: np.stack([s._vx.T, s._vy.T], -1),
+                   doc="[B, U, 2] last slot's displacement ÷ collector_step.")
+    present = property(lambda s: s._present.T.copy(), doc="[B, U] UAVs still in the world.")
+    t = property(lambda s: s._t.copy(), doc="[B] slots used.")
+    ended = property(lambda s: s._ended.T.copy(), doc="[B, C] collectors whose episode ended.")
+    success = property(lambda s: s._success.T.copy(), doc="[B, C] reached the final area.")
+    cause = property(lambda s: s._cause.T.copy(), doc="[B, C] codes into ``CAUSES``.")
+    data_collected = property(lambda s: s._data.T.astype(np.float64),
+                              doc="[B, C] data collected this episode, Σ_t c_t.")
+    episode_return = property(lambda s: s._ret.T.copy(), doc="[B, C] Σ_t r_t this episode.")
+    connected = property(lambda s: s._conn.T.copy(), doc="[B, C] connected GN (−1: none).")
+    gn_remaining = property(lambda s: s._grem.T.astype(np.float64),
+                            doc="[B, G] data left at each GN (padding GNs hold 0).")
+    gn_pos = property(lambda s: np.stack([s._gx.T, s._gy.T], -1), doc="[B, G, 2] metres.")
+
+    @property
+    def done(self) -> np.ndarray:
+        """[B] bool: every collector of the row has ended."""
+        return self._ended.all(axis=0)
+
+    # ------------------------------------------------------------------ tasks and reset
+    def set_tasks(self, tasks: Task | Sequence[Task]) -> None:
+        """Give each row its task (one task is broadcast to every row)."""
+        if isinstance(tasks, Task):
+            tasks = [tasks] * self.B
+        tasks = list(tasks)
+        if len(tasks) != self.B:
+            raise ConfigError(f"need {self.B} tasks (one per row), got {len(tasks)}")
+        for task in tasks:
+            if not isinstance(task, Task):
+                raise ConfigError(f"expected a Task, got {type(task).__name__}")
+            task.check_fits(self.cfg)
+        f = self.dtype
+        G = max(t.n_gns for t in tasks)
+        gx, gy, gi = np.zeros((G, self.B), f), np.zeros((G, self.B), f), np.zeros((G, self.B), f)
+        uniq: dict[int, int] = {}
+        for b, task in enumerate(tasks):  # once per set_tasks, not per step
+            n = task.n_gns
+            gx[:n, b], gy[:n, b] = task.gn_positions[:, 0], task.gn_positions[:, 1]
+            gi[:n, b] = task.gn_data
+            uniq.setdefault(id(task), b)
+        self.tasks, self.G = tasks, G
+        self._gx, self._gy, self._ginit = gx, gy, gi
+        self._grem = gi.copy()
+        self._center = np.array([t.cluster_center for t in tasks], f).T  # [2, B]
+        P = np.array([t.tx_power for t in tasks])
+        s2 = np.array([t.noise_power for t in tasks])
+        gam = np.array([t.path_loss_exponent for t in tasks])
+        H = np.array([t.altitude for t in tasks])
+        # Rate = log2(1 + k·(d² + H²)^e), eqs. (3)–(4), one (k, H², e) per row.
+        self._k = (P / s2 * H).astype(f)
+        self._h2 = (H * H).astype(f)
+        self._e = (-(1.0 + gam) / 2).astype(f)
+
+    def reset(self, tasks: Task | Sequence[Task] | None = None, seed: int | None = None, *,
+              seeds: Sequence[int] | None = None, rows=None, intruder_positions=None,
+              intruder_actions=None, collector_positions=None,
+              collector_headings=None) -> StepResult:
+        """Start new episodes.
+
+        Args:
+            tasks: one per row (or one for all); ``None`` keeps the current tasks.
+            seed: reseeds the core's generator, from which intruder starts are drawn.
+            seeds: one seed per row instead: row b's start is drawn from
+                ``default_rng(seeds[b])`` exactly as a B = 1 core reset with ``seed=seeds[b]``
+                draws it (so a batch row equals a ParallelEnv episode with that seed).
+            rows: [B] bool: reset only these rows; the others are left untouched.
+            intruder_positions: [B, N, 2] metres instead of random starts (hand-built cases).
+            intruder_actions: [B, N] initial intruder headings as actions (default random).
+            collector_positions: [B, C, 2] metres instead of the start point (0, 0).
+            collector_headings: [B, C] radians instead of ``cfg.start_heading``.
+
+        Returns the first observations as a ``StepResult`` with zero rewards.
+        """
+        cfg, C, N, B, f = self.cfg, self.C, self.N, self.B, self.dtype
+        if tasks is not None:
+            if rows is not None:
+                raise ConfigError("reset: give either new tasks or rows, not both")
+            self.set_tasks(tasks)
+        elif not self.tasks:
+            raise ConfigError("reset: no tasks yet; pass tasks on the first reset")
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        m = np.ones(B, bool) if rows is None else np.asarray(rows, bool)
+        if m.shape != (B,):
+            raise ConfigError(f"rows must have shape [{B}], got {m.shape}")
+        if seeds is not None:
+            seeds = list(seeds)
+            if len(seeds) != B:
+                raise ConfigError(f"need {B} seeds (one per row), got {len(seeds)}")
+            ip, ih = np.zeros((B, N, 2)), np.zeros((B, N), np.int64)
+            for b in np.flatnonzero(m):  # reset only; a step never loops over rows
+                ip[b], ih[b] = self._draw_start(np.random.default_rng(seeds[b]), 1)
+        else:
+            ip, ih = self._draw_start(self.rng, B)
+        if intruder_positions is not None:
+            ip = _as_shape(intruder_positions, (B, N, 2), "intruder_positions", float)
+            if np.any(ip < 0) or np.any(ip > cfg.area_size):
+                raise ConfigError(f"intruder_positions must lie in [0, {cfg.area_size}]²")
+        if intruder_actions is not None:
+            ih = _as_shape(intruder_actions, (B, N), "intruder_actions", int)
+        cp = np.zeros((B, C, 2))
+        if collector_positions is not None:
+            cp = _as_shape(collector_positions, (B, C, 2), "collector_positions", float)
+        ch = np.full((B, C), cfg.start_heading)
+        if collector_headings is not None:
+            ch = _as_shape(collector_headings, (B, C), "collector_headings", float)
+        self._x[:C, m], self._y[:C, m] = cp[m, :, 0].T, cp[m, :, 1].T
+        self._x[C:, m], self._y[C:, m] = ip[m, :, 0].T, ip[m, :, 1].T
+        self._hd[:C, m] = _wrap(ch[m].T)
+        self._hd[C:, m] = _wrap(2 * np.pi * ih[m].T / cfg.intruder_headings)
+        for a in (self._vx, self._vy, self._data, self._ret):
+            a[:, m] = 0
+        self._present[:, m] = True
+        self._t[m] = 0
+        self._ended[:, m] = False
+        self._success[:, m] = False
+        self._cause[:, m] = NONE
+        self._grem[:, m] = self._ginit[:, m]
+        self._conn[:, m] = -1
+        self._reconnect(np.broadcast_to(m, (C, B)))
+        self._reset_called = True
+        co, io = self.observe()
+        zc, zn = np.zeros((B, C)), np.zeros((B, N))
+        return StepResult(co, io, zc, zn, zc.copy(), np.zeros((B, C), bool),
+                          np.zeros((B, C), bool), self.done)
+
+    def _draw_start(self, rng: np.random.Generator, n: int):
+        """Intruder starts: uniform points in the area, uniform headings."""
+        ip = rng.uniform(0.0, self.cfg.area_size, size=(n, self.N, 2))
+        ih = rng.integers(0, self.cfg.intruder_headings, size=(n, self.N))
+        return ip, ih
+
+    # ------------------------------------------------------------------ step
+    def check_actions(self, collector_actions, intruder_actions):
+        """Validate actions ([B, C] and [B, N] ints); an error names the offending value."""
+        cfg = self.cfg
+        a = _check_discrete(collector_actions, (self.B, self.C), cfg.n_actions, "collector")
+        if intruder_actions is None:
+            ia = random_walk_actions(self.rng, (self.B, self.N), cfg)
+        else:
+            ia = _check_discrete(intruder_actions, (self.B, self.N), cfg.intruder_headings,
+                                 "intruder")
+        return a, ia
+
+    def step(self, collector_actions, intruder_actions=None, autoreset: bool = False
+             ) -> StepResult:
+        """Advance every row by one slot (see the module docstring for the order of events).
+
+        Args:
+            collector_actions: [B, C] ints in ``[0, n_actions)`` (ignored for ended collectors).
+            intruder_actions: [B, N] ints in ``[0, intruder_headings)``; ``None`` plays the
+                paper's random walk from the core's generator.
+            autoreset: rows that are done after this slot start a new episode of the same task
+                at once (intruder starts from the core's generator); the returned observations
+                of those rows are then the new episode's first ones, while rewards, ``terminated``
+                and ``done`` describe the slot that ended the old one.
+        """
+        if not self._reset_called:
+            raise RuntimeError("step() called before reset()")
+        cfg, C, N, f = self.cfg, self.C, self.N, self.dtype
+        a, ia = self.check_actions(collector_actions, intruder_actions)
+        L = f(cfg.area_size)
+        x, y = self._x, self._y
+        live = ~self._ended  # [C, B]
+        row_live = live.any(0)  # [B]
+
+        # 1. moves
+        hc = self._hd[:C] + self._turn[a.T]
+        hc = hc - f(2 * np.pi) * (hc >= np.pi) + f(2 * np.pi) * (hc < -np.pi)  # |turn| ≤ π
+        nx, ny = x.copy(), y.copy()
+        nx[:C] += f(cfg.collector_step) * np.cos(hc) * live
+        ny[:C] += f(cfg.collector_step) * np.sin(hc) * live
+        if N:
+            dxi, dyi = self._idx[ia.T], self._idy[ia.T]
+            rx, ry = x[C:] + dxi, y[C:] + dyi
+            fx, fy = (rx < 0) | (rx > L), (ry < 0) | (ry > L)
+            nx[C:] = np.where(row_live, L - np.abs(L - np.abs(rx)), x[C:])
+            ny[C:] = np.where(row_live, L - np.abs(L - np.abs(ry)), y[C:])
+            hi = np.arctan2(np.where(fy, -dyi, dyi), np.where(fx, -dxi, dxi)).astype(f)
+            self._hd[C:] = np.where(row_live, hi, self._hd[C:])
+        dx, dy = nx - x, ny - y
+
+        # 2. lost
+        pcx, pcy = nx[:C], ny[:C]
+        lost = live & ((pcx < 0) | (pcx > L) | (pcy < 0) | (pcy > L))
+
+        # 3. collisions: each collector against every other UAV present in the slot
+        if cfg.collision_check == "swept":
+            px, py = x[:C, None] - x[None], y[:C, None] - y[None]  # [C, U, B]
+            vx, vy = dx[:C, None] - dx[None], dy[:C, None] - dy[None]
+            vv = vx * vx + vy * vy
+            s = np.clip(-(px * vx + py * vy) / (vv + (vv == 0)), 0, 1)
+            qx, qy = px + s * vx, py + s * vy
+        else:
+            qx, qy = nx[:C, None] - nx[None], ny[:C, None] - ny[None]
+        pair = ((qx * qx + qy * qy) < f((2 * cfg.uav_radius) ** 2)) & self._present[None] \
+            & self._not_self[:C] & live[:, None]
+        collided = pair.any(1)  # [C, B]
+        ok = live & ~(collided | lost)
+
+        # 4. data collection from the connected GN, at the new point
+        conn = self._conn
+        ci = np.maximum(conn, 0)
+        has = ok & (conn >= 0)
+        gxc, gyc = self._gx[ci, self._arB], self._gy[ci, self._arB]
+        d2g = (pcx - gxc) ** 2 + (pcy - gyc) ** 2
+        rate = np.log2(f(1) + self._k * (d2g + self._h2) ** self._e)
+        rem = self._grem
+        rem_c = rem[ci, self._arB]
+        want = np.minimum(rate, rem_c) * has
+        if C == 1:
+            got = want
+            rem[ci[0], self._arB] = rem_c[0] - got[0]
+        else:  # collectors on one GN share what is left in proportion to what they want
+            onehot = (ci[:, None] == np.arange(self.G)[None, :, None]) & has[:, None]
+            demand = (onehot * want[:, None]).sum(0)  # [G, B]
+            share = np.where(demand > rem, rem / np.maximum(demand, f(1e-30)), 1)
+            got = want * share[ci, self._arB]
+            rem -= (onehot * got[:, None]).sum(0)
+            rem[rem < 1e-6] = 0
+        self._x, self._y = nx, ny
+        self._vx, self._vy = dx / f(cfg.collector_step), dy / f(cfg.collector_step)
+        self._hd[:C] = np.where(live, hc, self._hd[:C])
+        self._reconnect(ok)
+
+        # 5. goal and deadline
+        self._t += row_live
+        fa = L - f(cfg.final_area_size)
+        goal = ok & (pcx >= fa) & (pcy >= fa)
+        deadline = ok & ~goal & (self._t >= cfg.horizon)
+
+        # 6. reward, eq. (5)
+        self._data += got
+        r = (cfg.data_reward * got - cfg.step_cost + cfg.collision_penalty * collided
+             + cfg.lost_penalty * lost + cfg.time_penalty * deadline
+             + cfg.data_reward * self._data * goal) * live
+        self._ret += r
+        term = live & (collided | lost | goal | deadline)
+        # one cause per ended collector, in this priority (the events below are all ⊂ live)
+        self._cause += (COLLISION * collided + LOST * (lost & ~collided) + GOAL * goal
+                        + DEADLINE * deadline).astype(np.int8)
+        self._success |= goal
+        self._ended |= term
+        ir = np.zeros((N, self.B))
+        if N and cfg.intruder_reward != "none":
+            sign = 1.0 if cfg.intruder_reward == "avoid" else -1.0
+            ir = sign * cfg.collision_penalty * pair[:, C:].any(0)
+        done = self._ended.all(0)
+        self._present = np.concatenate([~self._ended, np.broadcast_to(~done, (N, self.B))], 0)
+        if autoreset and done.any():
+            self._reset_rows_inplace(done)
+        co, io = self.observe()
+        return StepResult(co, io, r.T.astype(np.float64), ir.T, got.T.astype(np.float64),
+                          term.T.copy(), live.T.copy(), done)
+
+    def _reset_rows_inplace(self, m: np.ndarray) -> None:
+        """Vectorised reset of rows ``m`` [B] for autoreset (same tasks, fresh intruders)."""
+        cfg, C = self.cfg, self.C
+        ip, ih = self._draw_start(self.rng, int(m.sum()))
+        self._x[:C, m] = 0
+        self._y[:C, m] = 0
+        self._hd[:C, m] = self._start_hd
+        self._x[C:, m], self._y[C:, m] = ip[..., 0].T, ip[..., 1].T
+        self._hd[C:, m] = self._int_hd[ih.T]
+        keep = ~m
+        for arr in (self._vx, self._vy, self._data, self._ret, self._t, self._cause):
+            arr *= keep
+        self._present |= m
+        self._ended &= keep
+        self._success &= keep
+        self._grem[:, m] = self._ginit[:, m]
+        self._conn[:, m] = -1
+        self._reconnect(np.broadcast_to(m, (C, self.B)))
+
+    def _reconnect(self, mask: np.ndarray) -> None:
+        """Collectors in ``mask`` [C, B] whose GN is empty (or who have none) connect to the
+        nearest GN that still has data (−1 when every GN is empty)."""
+        conn, rem = self._conn, self._grem
+        cur = rem[np.maximum(conn, 0), self._arB]
+        need = mask & ((conn < 0) | (cur <= 0))
+        if not need.any():
+            return
+        C, G, f = self.C, self.G, self.dtype
+        d2 = (self._x[:C, None] - self._gx[None]) ** 2 + (self._y[:C, None] - self._gy[None]) ** 2
+        d2 = d2 + (rem <= 0)[None] * _BIG  # [C, G, B]
+        m = d2.min(1)
+        j = ((d2 > m[:, None]) * f(G) + np.arange(G, dtype=f)[None, :, None]).min(1)
+        j = np.where(m < _BIG / 2, j.astype(np.int64), -1)
+        self._conn = np.where(need, j, conn)
+
+    # ------------------------------------------------------------------ observations
+    def observe(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every agent's sensing-limited observation: ``([B, C, D_c], [B, N, D_i])`` float32."""
+        cfg, C, N, B = self.cfg, self.C, self.N, self.B
+        L = np.float32(cfg.area_size)
+        x, y = self._x.astype(np.float32, copy=False), self._y.astype(np.float32, copy=False)
+        M, k5 = cfg.id_bits, SENSED_WIDTH * cfg.max_sensed
+        co = np.empty((collector_obs_dim(cfg), C, B), np.float32)
+        co[0], co[1] = x[:C] / L, y[:C] / L
+        co[2] = self._t / cfg.horizon
+        fx, fy = cfg.final_area_center
+        co[3] = np.sqrt((x[:C] - fx) ** 2 + (y[:C] - fy) ** 2) / (cfg.collector_step * cfg.horizon)
+        co[4] = self._hd[:C] / np.pi
+        conn = self._conn
+        ci = np.maximum(conn, 0)
+        init = self._ginit[ci, self._arB]
+        co[5] = (conn >= 0) * self._grem[ci, self._arB] / np.maximum(init, 1e-30)
+        co[6:6 + M] = (ci[None] >> self._id_shift) & 1 & (conn >= 0)
+        if cfg.knows_center:
+            co[-2:] = (self._center / L)[:, None, :]
+        io = np.empty((intruder_obs_dim(cfg), N, B), np.float32)
+        if N:
+            io[0], io[1] = x[C:] / L, y[C:] / L
+            io[2] = self._hd[C:] / np.pi
+            io[3] = self._t / cfg.horizon
+        self._sense(x, y, co[6 + M:6 + M + k5], io[4:])
+        return co.transpose(2, 1, 0), io.transpose(2, 1, 0)
+
+    def _sense(self, x: np.ndarray, y: np.ndarray, out_c: np.ndarray, out_i: np.ndarray) -> None:
+        """Write, per UAV, the nearest other UAVs present within sensing range, nearest first,
+        each as (present, x/L, y/L, v_x, v_y) (empty slots all zero), into ``out_c``
+        [5·max_sensed, C, B] (collectors) and ``out_i`` [5·max_sensed, N, B] (intruders)."""
+        cfg, U, B, C = self.cfg, self.U, self.B, self.C
+        k = cfg.max_sensed
+        out_c[:] = 0
+        out_i[:] = 0
+        if k == 0 or U < 2:
+            return
+        # squared distances of the U(U−1)/2 unordered pairs, then spread to [U, U, B]
+        iu, ju = self._pairs
+        ddx, ddy = x[iu] - x[ju], y[iu] - y[ju]
+        d2p = ddx * ddx + ddy * ddy
+        d2p += (d2p > np.float32(cfg.sensing_range ** 2)) * _BIG  # out of range: "infinitely" far
+        d2 = np.concatenate([d2p, np.full((1, B), _BIG, np.float32)])[self._pair_of]
+        d2 += (~self._present * _BIG)[None]  # absent UAVs are not sensed
+        inv_l = np.float32(1 / cfg.area_size)
+        flat = [x.ravel() * inv_l, y.ravel() * inv_l,
+                self._vx.astype(np.float32, copy=False).ravel(),
+                self._vy.astype(np.float32, copy=False).ravel()]
+        arU = self._arU
+        n_slots = min(k, U - 1)
+        for slot in range(n_slots):  # a loop over sensing slots, not over UAVs
+            m = d2.min(1)  # [U, B]
+            j = ((d2 > m[:, None]) * np.float32(U) + arU).min(1).astype(np.int64)
+            hit = m < _BIG / 2
+            idx = j * B + self._arB
+            r = SENSED_WIDTH * slot
+            out_c[r], out_i[r] = hit[:C], hit[C:]
+            for i, arr in enumerate(flat):
+                v = arr.take(idx) * hit
+                out_c[r + 1 + i], out_i[r + 1 + i] = v[:C], v[C:]
+            if slot + 1 < n_slots:
+                d2 += (arU == j[:, None]) * _BIG
+
+    # ------------------------------------------------------------------ views
+    def row_info(self, b: int) -> dict:
+        """Plain-Python summary of row ``b`` (the env's infos and tests read this)."""
+        n = self.tasks[b].n_gns
+        return {
+            "t": int(self._t[b]),
+            "positions": np.stack([self._x[:, b], self._y[:, b]], -1).astype(float).tolist(),
+            "headings": self._hd[:, b].astype(float).tolist(),
+            "connected": self._conn[:, b].tolist(),
+            "data_collected": self._data[:, b].astype(float).tolist(),
+            "episode_return": self._ret[:, b].tolist(),
+            "ended": self._ended[:, b].tolist(),
+            "success": self._success[:, b].tolist(),
+            "cause": [CAUSES[c] for c in self._cause[:, b]],
+            "gn_remaining": self._grem[:n, b].astype(float).tolist(),
+        }
+
+
+def _wrap(angle):
+    """Wrap radians to [−π, π)."""
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def _as_shape(value, shape, name, kind):
+    arr = np.asarray(value, dtype=np.float64 if kind is float else np.int64)
+    if arr.shape != shape:
+        raise ConfigError(f"{name} must have shape {list(shape)}, got {list(arr.shape)}")
+    if kind is float and not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{name} must be finite")
+    return arr
+
+
+def _check_discrete(actions, shape, n, who):
+    a = np.asarray(actions)
+    if a.shape != shape:
+        raise ValueError(f"{who} actions must have shape {list(shape)}, got {list(a.shape)}")
+    if a.dtype.kind not in "iu":
+        if a.dtype.kind == "f" and np.all(np.isfinite(a)) and np.all(a == np.round(a)):
+            a = a.astype(np.int64)
+        else:
+            bad = a.flat[0] if a.size else a
+            raise ValueError(f"{who} actions must be integers in [0, {n}), got {bad!r} "
+                             f"(dtype {a.dtype})")
+    if a.size and (a.min() < 0 or a.max() >= n):
+        bad = a[(a < 0) | (a >= n)].flat[0]
+        raise ValueError(f"{who} action {bad} is outside Discrete({n})")
+    return a

@@ -1,0 +1,169 @@
+"""Tasks and the task distribution p(T) (paper §II.B, §V.A; SPEC §1).
+
+A *task* is data: where the ground nodes (GNs) are, how much data each holds, the cluster centre
+they were drawn around, and the channel constants (P, σ², Γ, H_v).  The intruders' starting
+points are *not* part of a task: they are drawn at every episode's reset, so two episodes of one
+task see different intruder trajectories (the paper: "different trajectories of other UAVs").
+
+Tasks are reproducible from a seed (``TaskSampler(cfg).sample(n, seed)``) and serialisable to
+JSON (``save_tasks`` / ``load_tasks``), so a task set can be saved and shared.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import ConfigError, WorldConfig
+
+TASK_FORMAT = "uavswarm-tasks/1"
+
+
+@dataclass(frozen=True, eq=False)
+class Task:
+    """One data-collection task.
+
+    Attributes:
+        gn_positions: [G, 2] GN positions, metres.
+        gn_data: [G] data each GN holds at the start (rate × slot units).
+        cluster_center: [2] centre the GNs were drawn around, metres.
+        tx_power, noise_power, path_loss_exponent, altitude: the channel (P W, σ² W, Γ, H_v m).
+    """
+
+    gn_positions: np.ndarray
+    gn_data: np.ndarray
+    cluster_center: np.ndarray
+    tx_power: float = 0.1
+    noise_power: float = 1e-6
+    path_loss_exponent: float = 4.0
+    altitude: float = 10.0
+
+    def __post_init__(self) -> None:
+        pos = np.array(self.gn_positions, dtype=np.float64, copy=True)
+        data = np.array(self.gn_data, dtype=np.float64, copy=True)
+        centre = np.array(self.cluster_center, dtype=np.float64, copy=True)
+        if pos.ndim != 2 or pos.shape[1] != 2 or pos.shape[0] < 1:
+            raise ConfigError(f"gn_positions must have shape [G>=1, 2], got {pos.shape}")
+        if data.shape != (pos.shape[0],):
+            raise ConfigError(f"gn_data must have shape [{pos.shape[0]}], got {data.shape}")
+        if centre.shape != (2,):
+            raise ConfigError(f"cluster_center must have shape [2], got {centre.shape}")
+        for name, arr in (("gn_positions", pos), ("gn_data", data), ("cluster_center", centre)):
+            if not np.all(np.isfinite(arr)):
+                raise ConfigError(f"{name} must be finite, got {arr.tolist()}")
+        if np.any(data < 0):
+            raise ConfigError(f"gn_data must be >= 0, got {data.tolist()}")
+        for name in ("tx_power", "noise_power", "path_loss_exponent", "altitude"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ConfigError(f"{name} must be a positive number, got {v!r}")
+            object.__setattr__(self, name, float(v))
+        for arr in (pos, data, centre):
+            arr.setflags(write=False)
+        object.__setattr__(self, "gn_positions", pos)
+        object.__setattr__(self, "gn_data", data)
+        object.__setattr__(self, "cluster_center", centre)
+
+    @property
+    def n_gns(self) -> int:
+        return int(self.gn_positions.shape[0])
+
+    def check_fits(self, cfg: WorldConfig) -> None:
+        """Raise if this task cannot be played in ``cfg``'s world (too many GNs for the IDs)."""
+        if self.n_gns > 2 ** cfg.id_bits:
+            raise ConfigError(f"task has {self.n_gns} GNs, more than 2^id_bits = "
+                              f"{2 ** cfg.id_bits} IDs (id_bits={cfg.id_bits})")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"gn_positions": self.gn_positions.tolist(), "gn_data": self.gn_data.tolist(),
+                "cluster_center": self.cluster_center.tolist(), "tx_power": self.tx_power,
+                "noise_power": self.noise_power, "path_loss_exponent": self.path_loss_exponent,
+                "altitude": self.altitude}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Task:
+        known = {"gn_positions", "gn_data", "cluster_center", "tx_power", "noise_power",
+                 "path_loss_exponent", "altitude"}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ConfigError(f"unknown task key(s) {unknown}; known: {sorted(known)}")
+        return cls(**d)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Task):
+            return NotImplemented
+        return self.to_dict() == other.to_dict()
+
+    def __repr__(self) -> str:
+        c = self.cluster_center
+        return (f"Task(G={self.n_gns}, centre=({c[0]:.1f}, {c[1]:.1f}), P={self.tx_power:g}, "
+                f"σ²={self.noise_power:g}, Γ={self.path_loss_exponent:g}, H={self.altitude:g})")
+
+
+class TaskSampler:
+    """Draws tasks from p(T): G ~ U{gn_min..gn_max}, centre ~ U([0,L]²), GN ~ N(centre, σ_c²I)
+    clipped to the area, every GN holding ``gn_data``; channel constants from the config or,
+    where a ``*_range`` is set, uniformly from it (σ² log-uniformly)."""
+
+    def __init__(self, cfg: WorldConfig | None = None) -> None:
+        self.cfg = cfg or WorldConfig()
+
+    def sample_one(self, rng: np.random.Generator) -> Task:
+        cfg = self.cfg
+        g = int(rng.integers(cfg.gn_min, cfg.gn_max + 1))
+        centre = rng.uniform(0.0, cfg.area_size, size=2)
+        pos = np.clip(centre + cfg.cluster_std * rng.standard_normal((g, 2)), 0.0, cfg.area_size)
+
+        def draw(name: str, log: bool = False) -> float:
+            r = getattr(cfg, name + "_range")
+            if r is None:
+                return float(getattr(cfg, name))
+            if log:
+                return float(np.exp(rng.uniform(np.log(r[0]), np.log(r[1]))))
+            return float(rng.uniform(r[0], r[1]))
+
+        return Task(gn_positions=pos, gn_data=np.full(g, cfg.gn_data), cluster_center=centre,
+                    tx_power=draw("tx_power"), noise_power=draw("noise_power", log=True),
+                    path_loss_exponent=draw("path_loss_exponent"), altitude=draw("altitude"))
+
+    def sample(self, n: int, seed: int | np.random.Generator | None = None) -> list[Task]:
+        """``n`` tasks, reproducible from ``seed``."""
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+            raise ConfigError(f"number of tasks must be a non-negative integer, got {n!r}")
+        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        return [self.sample_one(rng) for _ in range(int(n))]
+
+
+def save_tasks(tasks: Sequence[Task], path: str | Path, meta: dict | None = None) -> None:
+    """Write a task set as JSON, atomically (a temp file renamed into place)."""
+    doc = {"format": TASK_FORMAT, "meta": meta or {}, "tasks": [t.to_dict() for t in tasks]}
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(doc, fh)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def load_tasks(path: str | Path) -> list[Task]:
+    """Read a task set written by :func:`save_tasks`; a malformed file is a clear error."""
+    try:
+        with open(path) as fh:
+            doc = json.load(fh)
+    except json.JSONDecodeError as e:
+        raise ConfigError(f"{path} is not a valid task file: {e}") from None
+    if not isinstance(doc, dict) or doc.get("format") != TASK_FORMAT:
+        raise ConfigError(f"{path} is not a uavswarm task file (format {TASK_FORMAT!r} expected)")
+    return [Task.from_dict(t) for t in doc["tasks"]]
