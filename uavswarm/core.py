@@ -241,7 +241,7 @@ class Core:
 
         Returns the first observations as a ``StepResult`` with zero rewards.
         """
-        cfg, C, N, B, f = self.cfg, self.C, self.N, self.B, self.dtype
+        cfg, C, N, B = self.cfg, self.C, self.N, self.B
         if tasks is not None:
             if rows is not None:
                 raise ConfigError("reset: give either new tasks or rows, not both")
@@ -425,7 +425,7 @@ class Core:
 
     def _reset_rows_inplace(self, m: np.ndarray) -> None:
         """Vectorised reset of rows ``m`` [B] for autoreset (same tasks, fresh intruders)."""
-        cfg, C = self.cfg, self.C
+        C = self.C
         ip, ih = self._draw_start(self.rng, int(m.sum()))
         self._x[:C, m] = 0
         self._y[:C, m] = 0
