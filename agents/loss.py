@@ -1,0 +1,81 @@
+"""The REINFORCE loss of eq. (6), per task, for stacked policy copies.
+
+    L(θ) = −(1/H) Σ_{t=1..H} (Σ_{i=t..H} γ^i r_i) · log π_θ(a_t | s_t)            (6)
+
+averaged over the E episodes of each task (H is each episode's own length).  Decisions
+(SPEC §5): the discount runs γ^i *from the episode start* (i = 1 for the first slot, as the paper
+writes it) by default; ``reward_to_go=True`` gives the usual Σ_{i≥t} γ^(i−t) r_i.  An optional
+baseline (off by default) subtracts, per task and slot, the mean return of the task's episodes
+still flying in that slot.
+
+Returns one loss per task, ``[K]``: summing them and calling ``backward`` gives each stacked
+copy θ_k exactly its own task's gradient.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from .policy import Params, logits
+from .rollout import Rollout
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    """Options of the eq. (6) loss."""
+
+    gamma: float = 0.9
+    """Discount γ. Table I."""
+    reward_to_go: bool = False
+    """Discount γ^(i−t) from the current slot instead of the paper's γ^i from the start."""
+    baseline: bool = False
+    """Subtract the per-slot mean return over the task's episodes (variance reduction)."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ValueError(f"gamma must be in [0, 1], got {self.gamma!r}")
+
+
+def returns(rewards: torch.Tensor, mask: torch.Tensor, gamma: float,
+            reward_to_go: bool = False) -> torch.Tensor:
+    """``[..., T]`` rewards → the weight of each log-probability in eq. (6), ``[..., T]``."""
+    r = rewards * mask
+    T = r.shape[-1]
+    if reward_to_go:
+        g = torch.zeros_like(r)
+        acc = torch.zeros_like(r[..., 0])
+        for t in range(T - 1, -1, -1):
+            acc = r[..., t] + gamma * acc
+            g[..., t] = acc
+        return g * mask
+    disc = gamma ** torch.arange(1, T + 1, dtype=r.dtype)  # γ^i, i = 1..H
+    return torch.flip(torch.cumsum(torch.flip(r * disc, [-1]), -1), [-1]) * mask
+
+
+def reinforce_loss(params: Params, batch: Rollout, cfg: LossConfig = LossConfig()
+                   ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Eq. (6) for every task: ``(loss [K], {"entropy": [K]})``.
+
+    ``params`` holds K copies (copy k is scored on task k's experience) or one copy shared by
+    every task.
+    """
+    K, M, T, D = batch.obs.shape
+    mask = batch.mask.to(batch.rewards.dtype)
+    g = returns(batch.rewards, mask, cfg.gamma, cfg.reward_to_go).detach()
+    if cfg.baseline:
+        n = mask.sum(1, keepdim=True).clamp(min=1)
+        g = (g - (g * mask).sum(1, keepdim=True) / n) * mask
+    p = params
+    if p["w1"].shape[0] == 1 and K > 1:
+        p = {k: v.expand(K, *v.shape[1:]) for k, v in p.items()}
+    lg = logits(p, batch.obs.reshape(K, M * T, D)).view(K, M, T, -1)
+    logp_all = torch.log_softmax(lg, -1)
+    logp = logp_all.gather(-1, batch.actions.unsqueeze(-1)).squeeze(-1)
+    h = mask.sum(-1).clamp(min=1)  # H of each episode
+    per_episode = -(g * logp * mask).sum(-1) / h
+    loss = per_episode.mean(-1)
+    ent = -(logp_all.exp() * logp_all).sum(-1)
+    entropy = ((ent * mask).sum((-1, -2)) / mask.sum((-1, -2)).clamp(min=1)).detach()
+    return loss, {"entropy": entropy}

@@ -1,0 +1,158 @@
+"""The paper's policy network with its parameters stacked on a leading task axis.
+
+The network (§V.A): ``obs_dim → 50 → 20 → n_actions``, ReLU, softmax over the actions.  Its
+parameters are a plain ``dict`` of tensors, each with a leading axis K: ``w1 [K, D, 50]``,
+``b1 [K, 1, 50]``, ``w2 [K, 50, 20]``, ``b2 [K, 1, 20]``, ``w3 [K, 20, A]``, ``b3 [K, 1, A]``.
+``logits(params, obs [K, M, D])`` runs the K copies θ_1..θ_K in one batched matmul
+(``torch.baddbmm``), so K task-specific policies are trained by one forward and one backward.
+Adam is elementwise, so one optimiser over the stacked tensors with a loss *summed* over tasks is
+exactly K independent Adams (tested).
+
+Parameters are functional (a dict in, logits out), which is what MAML's differentiable inner
+updates and Reptile's parameter arithmetic need; ``TorchPolicy`` adapts one copy to the
+``Policy`` protocol of ``agents.protocol``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+from uavswarm.config import WorldConfig
+from uavswarm.core import SENSED_WIDTH, collector_obs_dim, intruder_obs_dim
+
+PARAM_NAMES = ("w1", "b1", "w2", "b2", "w3", "b3")
+Params = dict[str, torch.Tensor]
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """What is needed to rebuild a policy: sizes and the observation layout it reads.
+
+    ``layout`` names the observation layout (role, its dimensions and options), so a checkpoint
+    made for another layout is refused with a clear error instead of silently misreading inputs.
+    """
+
+    obs_dim: int
+    n_actions: int
+    hidden: tuple[int, ...] = (50, 20)
+    layout: str = ""
+
+    @classmethod
+    def for_collector(cls, cfg: WorldConfig, hidden=(50, 20)) -> PolicySpec:
+        return cls(collector_obs_dim(cfg), cfg.n_actions, tuple(hidden), collector_layout(cfg))
+
+    @classmethod
+    def for_intruder(cls, cfg: WorldConfig, hidden=(50, 20)) -> PolicySpec:
+        return cls(intruder_obs_dim(cfg), cfg.intruder_headings, tuple(hidden),
+                   intruder_layout(cfg))
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> PolicySpec:
+        return cls(int(d["obs_dim"]), int(d["n_actions"]), tuple(int(h) for h in d["hidden"]),
+                   str(d.get("layout", "")))
+
+
+def collector_layout(cfg: WorldConfig) -> str:
+    return (f"collector/v1:id_bits={cfg.id_bits},sensed={cfg.max_sensed}x{SENSED_WIDTH},"
+            f"center={int(cfg.knows_center)}")
+
+
+def intruder_layout(cfg: WorldConfig) -> str:
+    return f"intruder/v1:sensed={cfg.max_sensed}x{SENSED_WIDTH}"
+
+
+def init_params(spec: PolicySpec, k: int = 1, seed: int | None = None,
+                generator: torch.Generator | None = None) -> Params:
+    """K independent initialisations, as ``torch.nn.Linear`` draws them
+    (U(−1/√fan_in, 1/√fan_in) for weights and biases)."""
+    g = generator if generator is not None else torch.Generator().manual_seed(
+        0 if seed is None else int(seed))
+    sizes = (spec.obs_dim, *spec.hidden, spec.n_actions)
+    if len(sizes) != 4:
+        raise ValueError(f"the paper's net has two hidden layers, got hidden={spec.hidden}")
+    p: Params = {}
+    for i, (fi, fo) in enumerate(zip(sizes[:-1], sizes[1:]), start=1):
+        bound = 1.0 / math.sqrt(fi)
+        p[f"w{i}"] = (torch.rand(k, fi, fo, generator=g) * 2 - 1) * bound
+        p[f"b{i}"] = (torch.rand(k, 1, fo, generator=g) * 2 - 1) * bound
+    return p
+
+
+def logits(params: Params, obs: torch.Tensor) -> torch.Tensor:
+    """``obs [K, M, D]`` → action logits ``[K, M, A]``; copy k reads ``obs[k]``."""
+    h = torch.relu(torch.baddbmm(params["b1"], obs, params["w1"]))
+    h = torch.relu(torch.baddbmm(params["b2"], h, params["w2"]))
+    return torch.baddbmm(params["b3"], h, params["w3"])
+
+
+def n_copies(params: Params) -> int:
+    return int(params["w1"].shape[0])
+
+
+def repeat_params(params: Params, k: int) -> Params:
+    """K copies of a single (K = 1) initialisation φ, as fresh leaf tensors."""
+    if n_copies(params) != 1:
+        raise ValueError(f"repeat_params expects one copy, got {n_copies(params)}")
+    return {n: v.detach().expand(k, *v.shape[1:]).clone() for n, v in params.items()}
+
+
+def select(params: Params, i: int) -> Params:
+    """Copy ``i`` as a K = 1 parameter set."""
+    return {n: v[i:i + 1].detach().clone() for n, v in params.items()}
+
+
+def leaf(params: Params) -> Params:
+    """Detached copies that require grad (the parameters an optimiser updates)."""
+    return {n: v.detach().clone().requires_grad_(True) for n, v in params.items()}
+
+
+def check_params(params: Params, spec: PolicySpec) -> None:
+    """Raise a clear error if ``params`` do not fit ``spec``."""
+    sizes = (spec.obs_dim, *spec.hidden, spec.n_actions)
+    for i, (fi, fo) in enumerate(zip(sizes[:-1], sizes[1:]), start=1):
+        for name, shape in ((f"w{i}", (fi, fo)), (f"b{i}", (1, fo))):
+            if name not in params:
+                raise ValueError(f"parameter {name!r} missing")
+            if tuple(params[name].shape[1:]) != shape:
+                raise ValueError(f"parameter {name} has shape {tuple(params[name].shape[1:])}, "
+                                 f"expected {shape} for {spec}")
+
+
+class TorchPolicy:
+    """One copy of the network as a ``Policy``: ``act(obs [B, D], rng) -> [B]``.
+
+    Args:
+        params: K = 1 parameters.
+        spec: the policy's spec (checked against ``params``).
+        greedy: take the most probable action (the paper's evaluation, §III.E); else sample.
+    """
+
+    def __init__(self, params: Params, spec: PolicySpec, greedy: bool = True) -> None:
+        check_params(params, spec)
+        if n_copies(params) != 1:
+            raise ValueError("TorchPolicy plays one copy; use agents.policy.select(params, i)")
+        self.params = {n: v.detach() for n, v in params.items()}
+        self.spec = spec
+        self.greedy = greedy
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        x = torch.as_tensor(np.ascontiguousarray(obs), dtype=torch.float32)
+        if x.ndim != 2 or x.shape[1] != self.spec.obs_dim:
+            raise ValueError(f"expected observations [B, {self.spec.obs_dim}], "
+                             f"got {tuple(x.shape)}")
+        lg = logits(self.params, x[None])[0]
+        if self.greedy:
+            return lg.argmax(-1).numpy().astype(np.int64)
+        p = torch.softmax(lg, -1).numpy().astype(np.float64)
+        u = rng.random((p.shape[0], 1))
+        return np.minimum((p.cumsum(-1) < u).sum(-1), p.shape[1] - 1).astype(np.int64)
