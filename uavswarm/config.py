@@ -129,8 +129,9 @@ class WorldConfig:
                 if isinstance(v, list):
                     v = tuple(v)
                     object.__setattr__(self, f.name, v)
-                if (len(v) != 2 or not all(isinstance(x, (int, float)) for x in v)
-                        or not all(math.isfinite(x) for x in v) or v[0] > v[1]):
+                if (not isinstance(v, tuple) or len(v) != 2
+                        or not all(_is_number(x) and math.isfinite(x) for x in v)
+                        or v[0] > v[1]):
                     raise ConfigError(f"{f.name} must be a (low, high) pair with low <= high, "
                                       f"got {v!r}")
         ints = ("horizon", "collectors", "n_actions", "intruders", "intruder_headings",
@@ -142,8 +143,10 @@ class WorldConfig:
         floats = [f.name for f in fields(self) if f.type in ("float", float)]
         for name in floats:
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            if not _is_number(v) or not math.isfinite(v):
                 raise ConfigError(f"{name} must be a finite number, got {v!r}")
+        if not isinstance(self.knows_center, bool):
+            raise ConfigError(f"knows_center must be true or false, got {self.knows_center!r}")
         positive = ("area_size", "final_area_size", "collector_step", "intruder_step",
                     "uav_radius", "sensing_range", "gn_data", "tx_power", "noise_power",
                     "altitude", "path_loss_exponent")
@@ -220,10 +223,19 @@ class WorldConfig:
     def from_toml(cls, path: str | Path, table: str | None = "world") -> WorldConfig:
         """Load from a TOML file; ``table`` names the table (``None``: the top level)."""
         with open(path, "rb") as fh:
-            data = tomllib.load(fh)
+            try:
+                data = tomllib.load(fh)
+            except tomllib.TOMLDecodeError as e:
+                raise ConfigError(f"{path} is not valid TOML: {e}") from None
         if table is not None:
             data = data.get(table, {})
+            if not isinstance(data, dict):
+                raise ConfigError(f"[{table}] in {path} must be a table, got {data!r}")
         return cls.from_dict(data)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
 def known_keys() -> tuple[str, ...]:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import numbers
 import os
 import tempfile
 from collections.abc import Sequence
@@ -63,7 +64,8 @@ class Task:
             raise ConfigError(f"gn_data must be >= 0, got {data.tolist()}")
         for name in ("tx_power", "noise_power", "path_loss_exponent", "altitude"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            if (isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v)
+                    or v <= 0):
                 raise ConfigError(f"{name} must be a positive number, got {v!r}")
             object.__setattr__(self, name, float(v))
         for arr in (pos, data, centre):
@@ -90,11 +92,16 @@ class Task:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Task:
+        if not isinstance(d, dict):
+            raise ConfigError(f"a task must be a mapping, got {d!r}")
         known = {"gn_positions", "gn_data", "cluster_center", "tx_power", "noise_power",
                  "path_loss_exponent", "altitude"}
         unknown = sorted(set(d) - known)
         if unknown:
             raise ConfigError(f"unknown task key(s) {unknown}; known: {sorted(known)}")
+        missing = sorted({"gn_positions", "gn_data", "cluster_center"} - set(d))
+        if missing:
+            raise ConfigError(f"task lacks key(s) {missing}")
         return cls(**d)
 
     def __eq__(self, other: object) -> bool:
@@ -160,10 +167,18 @@ def save_tasks(tasks: Sequence[Task], path: str | Path, meta: dict | None = None
 def load_tasks(path: str | Path) -> list[Task]:
     """Read a task set written by :func:`save_tasks`; a malformed file is a clear error."""
     try:
-        with open(path) as fh:
+        with open(path, encoding="utf-8") as fh:
             doc = json.load(fh)
-    except json.JSONDecodeError as e:
+    except ValueError as e:  # JSONDecodeError and UnicodeDecodeError
         raise ConfigError(f"{path} is not a valid task file: {e}") from None
     if not isinstance(doc, dict) or doc.get("format") != TASK_FORMAT:
         raise ConfigError(f"{path} is not a uavswarm task file (format {TASK_FORMAT!r} expected)")
-    return [Task.from_dict(t) for t in doc["tasks"]]
+    if not isinstance(doc.get("tasks"), list):
+        raise ConfigError(f"{path}: 'tasks' must be a list of tasks")
+    tasks = []
+    for i, t in enumerate(doc["tasks"]):
+        try:
+            tasks.append(Task.from_dict(t))
+        except (ConfigError, TypeError, ValueError) as e:
+            raise ConfigError(f"{path}: task {i}: {e}") from None
+    return tasks
