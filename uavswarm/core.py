@@ -133,8 +133,12 @@ class Core:
         hk = 2 * np.pi * np.arange(cfg.intruder_headings) / cfg.intruder_headings
         self._idx = (np.cos(hk) * cfg.intruder_step).astype(f)
         self._idy = (np.sin(hk) * cfg.intruder_step).astype(f)
-        self._int_hd = _wrap(hk).astype(f)
-        self._start_hd = f(_wrap(cfg.start_heading))
+        self._int_hd = _wrap_as(hk, f)
+        # heading after the reflection at the border, by (action, flipped x, flipped y)
+        ref = np.arctan2(np.array([1, -1])[None, None, :] * np.sin(hk)[:, None, None],
+                         np.array([1, -1])[None, :, None] * np.cos(hk)[:, None, None])
+        self._int_hd_ref = _wrap_as(ref, f).ravel()  # index 4·k + 2·fx + fy
+        self._start_hd = _wrap_as(cfg.start_heading, f)
         self._id_shift = np.arange(cfg.id_bits - 1, -1, -1)[:, None, None]  # MSB first
         iu, ju = np.triu_indices(self.U, 1)
         self._pairs = (iu, ju)
@@ -242,14 +246,11 @@ class Core:
         Returns the first observations as a ``StepResult`` with zero rewards.
         """
         cfg, C, N, B = self.cfg, self.C, self.N, self.B
-        if tasks is not None:
-            if rows is not None:
-                raise ConfigError("reset: give either new tasks or rows, not both")
-            self.set_tasks(tasks)
-        elif not self.tasks:
+        # validate everything first: a bad argument leaves the core as it was
+        if tasks is not None and rows is not None:
+            raise ConfigError("reset: give either new tasks or rows, not both")
+        if tasks is None and not self.tasks:
             raise ConfigError("reset: no tasks yet; pass tasks on the first reset")
-        if seed is not None:
-            self.rng = np.random.default_rng(seed)
         m = np.ones(B, bool) if rows is None else np.asarray(rows, bool)
         if m.shape != (B,):
             raise ConfigError(f"rows must have shape [{B}], got {m.shape}")
@@ -257,27 +258,41 @@ class Core:
             seeds = list(seeds)
             if len(seeds) != B:
                 raise ConfigError(f"need {B} seeds (one per row), got {len(seeds)}")
+        L = cfg.area_size
+        if intruder_positions is not None:
+            intruder_positions = _as_shape(intruder_positions, (B, N, 2), "intruder_positions",
+                                           float)
+            if np.any(intruder_positions < 0) or np.any(intruder_positions > L):
+                raise ConfigError(f"intruder_positions must lie in [0, {L}]²")
+        if intruder_actions is not None:
+            intruder_actions = _check_discrete(intruder_actions, (B, N), cfg.intruder_headings,
+                                               "reset: intruder", ConfigError)
+        cp = np.zeros((B, C, 2))
+        if collector_positions is not None:
+            cp = _as_shape(collector_positions, (B, C, 2), "collector_positions", float)
+            if np.any(cp < 0) or np.any(cp > L):
+                raise ConfigError(f"collector_positions must lie in [0, {L}]²")
+        ch = np.full((B, C), cfg.start_heading)
+        if collector_headings is not None:
+            ch = _as_shape(collector_headings, (B, C), "collector_headings", float)
+        if tasks is not None:
+            self.set_tasks(tasks)  # validates before it changes anything
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        if seeds is not None:
             ip, ih = np.zeros((B, N, 2)), np.zeros((B, N), np.int64)
             for b in np.flatnonzero(m):  # reset only; a step never loops over rows
                 ip[b], ih[b] = self._draw_start(np.random.default_rng(seeds[b]), 1)
         else:
             ip, ih = self._draw_start(self.rng, B)
         if intruder_positions is not None:
-            ip = _as_shape(intruder_positions, (B, N, 2), "intruder_positions", float)
-            if np.any(ip < 0) or np.any(ip > cfg.area_size):
-                raise ConfigError(f"intruder_positions must lie in [0, {cfg.area_size}]²")
+            ip = intruder_positions
         if intruder_actions is not None:
-            ih = _as_shape(intruder_actions, (B, N), "intruder_actions", int)
-        cp = np.zeros((B, C, 2))
-        if collector_positions is not None:
-            cp = _as_shape(collector_positions, (B, C, 2), "collector_positions", float)
-        ch = np.full((B, C), cfg.start_heading)
-        if collector_headings is not None:
-            ch = _as_shape(collector_headings, (B, C), "collector_headings", float)
+            ih = intruder_actions
         self._x[:C, m], self._y[:C, m] = cp[m, :, 0].T, cp[m, :, 1].T
         self._x[C:, m], self._y[C:, m] = ip[m, :, 0].T, ip[m, :, 1].T
-        self._hd[:C, m] = _wrap(ch[m].T)
-        self._hd[C:, m] = _wrap(2 * np.pi * ih[m].T / cfg.intruder_headings)
+        self._hd[:C, m] = _wrap_as(ch[m].T, self.dtype)
+        self._hd[C:, m] = self._int_hd[ih[m].T]
         for a in (self._vx, self._vy, self._data, self._ret):
             a[:, m] = 0
         self._present[:, m] = True
@@ -346,7 +361,7 @@ class Core:
             fx, fy = (rx < 0) | (rx > L), (ry < 0) | (ry > L)
             nx[C:] = np.where(row_live, L - np.abs(L - np.abs(rx)), x[C:])
             ny[C:] = np.where(row_live, L - np.abs(L - np.abs(ry)), y[C:])
-            hi = np.arctan2(np.where(fy, -dyi, dyi), np.where(fx, -dxi, dxi)).astype(f)
+            hi = self._int_hd_ref[4 * ia.T + 2 * fx + fy]
             self._hd[C:] = np.where(row_live, hi, self._hd[C:])
         dx, dy = nx - x, ny - y
 
@@ -377,19 +392,22 @@ class Core:
         rate = np.log2(f(1) + self._k * (d2g + self._h2) ** self._e)
         rem = self._grem
         rem_c = rem[ci, self._arB]
-        want = np.minimum(rate, rem_c) * has
         if C == 1:
-            got = want
+            got = np.minimum(rate, rem_c) * has
             rem[ci[0], self._arB] = rem_c[0] - got[0]
-        else:  # collectors on one GN share what is left in proportion to what they want
+        else:  # collectors on one GN share what is left in proportion to their rates
+            want = rate * has
             onehot = (ci[:, None] == np.arange(self.G)[None, :, None]) & has[:, None]
             demand = (onehot * want[:, None]).sum(0)  # [G, B]
-            share = np.where(demand > rem, rem / np.maximum(demand, f(1e-30)), 1)
+            short = demand > rem
+            share = np.where(short, rem / np.maximum(demand, f(1e-30)), 1)
             got = want * share[ci, self._arB]
-            rem -= (onehot * got[:, None]).sum(0)
-            rem[rem < 1e-6] = 0
+            rem[:] = np.where(short, 0, rem - demand)
         self._x, self._y = nx, ny
-        self._vx, self._vy = dx / f(cfg.collector_step), dy / f(cfg.collector_step)
+        # a done row keeps its last velocities (it is frozen); elsewhere dx, dy are the moves
+        frozen = ~row_live
+        self._vx = dx / f(cfg.collector_step) + self._vx * frozen
+        self._vy = dy / f(cfg.collector_step) + self._vy * frozen
         self._hd[:C] = np.where(live, hc, self._hd[:C])
         self._reconnect(ok)
 
@@ -545,6 +563,15 @@ def _wrap(angle):
     return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
+def _wrap_as(angle, dtype):
+    """Wrap radians to [−π, π) in ``dtype``: a value that rounds up to ``dtype(π)`` becomes
+    ``−dtype(π)``, the same convention as the step's own wrapping (Φ/π stays in [−1, 1))."""
+    dtype = np.dtype(dtype).type
+    a = np.asarray(_wrap(np.asarray(angle, np.float64))).astype(dtype)
+    a = a - dtype(2 * np.pi) * (a >= dtype(np.pi))
+    return a if a.ndim else dtype(a)
+
+
 def _as_shape(value, shape, name, kind):
     arr = np.asarray(value, dtype=np.float64 if kind is float else np.int64)
     if arr.shape != shape:
@@ -554,18 +581,23 @@ def _as_shape(value, shape, name, kind):
     return arr
 
 
-def _check_discrete(actions, shape, n, who):
+def _check_discrete(actions, shape, n, who, error=ValueError):
+    """``actions`` as an integer array of ``shape`` in [0, n); else ``error`` naming the first
+    offending value (integral floats are accepted)."""
     a = np.asarray(actions)
     if a.shape != shape:
-        raise ValueError(f"{who} actions must have shape {list(shape)}, got {list(a.shape)}")
+        raise error(f"{who} actions must have shape {list(shape)}, got {list(a.shape)}")
     if a.dtype.kind not in "iu":
-        if a.dtype.kind == "f" and np.all(np.isfinite(a)) and np.all(a == np.round(a)):
-            a = a.astype(np.int64)
+        if a.dtype.kind == "f":
+            bad = ~np.isfinite(a) | (a != np.round(a))
+            if not bad.any():
+                return _check_discrete(a.astype(np.int64), shape, n, who, error)
+            first = a[bad].flat[0]
         else:
-            bad = a.flat[0] if a.size else a
-            raise ValueError(f"{who} actions must be integers in [0, {n}), got {bad!r} "
-                             f"(dtype {a.dtype})")
+            first = a.flat[0] if a.size else a
+        raise error(f"{who} actions must be integers in [0, {n}), got {first!r} "
+                    f"(dtype {a.dtype})")
     if a.size and (a.min() < 0 or a.max() >= n):
         bad = a[(a < 0) | (a >= n)].flat[0]
-        raise ValueError(f"{who} action {bad} is outside Discrete({n})")
+        raise error(f"{who} action {bad} is outside Discrete({n})")
     return a
