@@ -6,7 +6,9 @@ averaged over the E episodes of each task (H is each episode's own length).  Dec
 (SPEC §5): the discount runs γ^i *from the episode start* (i = 1 for the first slot, as the paper
 writes it) by default; ``reward_to_go=True`` gives the usual Σ_{i≥t} γ^(i−t) r_i.  An optional
 baseline (off by default) subtracts, per task and slot, the mean return of the task's episodes
-still flying in that slot.
+still flying in that slot.  An optional entropy bonus (``entropy_coef``, off by default)
+subtracts ``entropy_coef ×`` the mean policy entropy over the flying slots: a counter to
+REINFORCE's early collapse into a deterministic policy (see ``agents.learners``).
 
 Returns one loss per task, ``[K]``: summing them and calling ``backward`` gives each stacked
 copy θ_k exactly its own task's gradient.
@@ -32,10 +34,14 @@ class LossConfig:
     """Discount γ^(i−t) from the current slot instead of the paper's γ^i from the start."""
     baseline: bool = False
     """Subtract the per-slot mean return over the task's episodes (variance reduction)."""
+    entropy_coef: float = 0.0
+    """Weight of the entropy bonus (0: the paper's loss)."""
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.gamma <= 1.0:
             raise ValueError(f"gamma must be in [0, 1], got {self.gamma!r}")
+        if not self.entropy_coef >= 0.0:
+            raise ValueError(f"entropy_coef must be >= 0, got {self.entropy_coef!r}")
 
 
 def returns(rewards: torch.Tensor, mask: torch.Tensor, gamma: float,
@@ -77,5 +83,7 @@ def reinforce_loss(params: Params, batch: Rollout, cfg: LossConfig = LossConfig(
     per_episode = -(g * logp * mask).sum(-1) / h
     loss = per_episode.mean(-1)
     ent = -(logp_all.exp() * logp_all).sum(-1)
-    entropy = ((ent * mask).sum((-1, -2)) / mask.sum((-1, -2)).clamp(min=1)).detach()
-    return loss, {"entropy": entropy}
+    entropy = (ent * mask).sum((-1, -2)) / mask.sum((-1, -2)).clamp(min=1)
+    if cfg.entropy_coef:
+        loss = loss - cfg.entropy_coef * entropy
+    return loss, {"entropy": entropy.detach()}

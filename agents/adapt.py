@@ -1,0 +1,210 @@
+"""Adaptation to unseen tasks and the Table II evaluation protocol (SPEC §5).
+
+``adapt`` starts K task-specific copies θ_k = φ and gives each a few Adam updates on its own
+task's fresh episodes, all tasks at once (stacked copies, one batched rollout per update, one
+Adam over the stacked tensors with the per-task losses summed: exactly K independent Adams).
+
+``evaluate`` is the Table II protocol: per unseen task, adapt ``updates`` updates ×
+``episodes`` episodes from φ (``updates=0``: "no update", φ itself), then measure over
+``eval_episodes`` fresh episodes — greedy by default (the most probable action, §III.E),
+sampling as an option — the data collected, success rate and reward, per task and as a mean
+over tasks with a 95 % confidence interval: ``t_{0.975, n−1} · sd / √n`` (Student's t with
+n − 1 degrees of freedom, sd with ddof = 1, n the number of tasks).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from uavswarm.config import ConfigError, WorldConfig
+from uavswarm.core import CAUSES
+from uavswarm.tasks import Task
+
+from .loss import LossConfig, reinforce_loss
+from .policy import Params, leaf, n_copies, repeat_params
+from .rollout import IntruderPolicies, Rollout, rollout
+
+METRICS = ("data_collected", "success_rate", "reward")
+
+
+@dataclass
+class AdaptResult:
+    """What ``adapt`` returns.
+
+    Attributes:
+        params: the adapted parameters, K copies (copy k for task k), after ``updates`` updates.
+        curve: [updates + 1, K] mean episode reward of each update's rollout (row j: the
+            episodes of update j, played with the parameters after j updates; the last row is
+            an extra rollout with the final parameters).
+        success_curve, data_curve, entropy_curve: the same for success rate, data collected
+            and policy entropy.
+    """
+
+    params: Params
+    curve: np.ndarray
+    success_curve: np.ndarray
+    data_curve: np.ndarray
+    entropy_curve: np.ndarray
+
+
+def _check_count(name: str, v, lo: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+        raise ConfigError(f"{name} must be an integer >= {lo}, got {v!r}")
+    return int(v)
+
+
+def adapt(cfg: WorldConfig, tasks: Sequence[Task], phi: Params, updates: int = 20,
+          episodes: int = 20, lr: float = 0.02, seed: int | np.random.Generator = 0,
+          loss_cfg: LossConfig | None = None, intruders: IntruderPolicies = None, *,
+          final_rollout: bool = True) -> AdaptResult:
+    """Adapt φ (one copy, or K copies: one per task) to every task at once with Adam(lr).
+
+    ``final_rollout=False`` skips the extra rollout after the last update (then the curves
+    have ``updates`` rows)."""
+    tasks = list(tasks)
+    K = len(tasks)
+    if K == 0:
+        raise ConfigError("adapt needs at least one task")
+    updates = _check_count("updates", updates, 0)
+    episodes = _check_count("episodes", episodes, 1)
+    if not (isinstance(lr, (int, float)) and math.isfinite(lr) and lr >= 0):
+        raise ConfigError(f"lr must be a finite number >= 0, got {lr!r}")
+    loss_cfg = loss_cfg or LossConfig()
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    kp = n_copies(phi)
+    if kp not in (1, K):
+        raise ConfigError(f"phi holds {kp} copies for {K} tasks")
+    theta = leaf(repeat_params(phi, K) if kp == 1 else phi)
+    opt = torch.optim.Adam(list(theta.values()), lr=lr) if updates else None
+    rows: list[tuple] = []
+
+    def record(batch: Rollout, entropy: torch.Tensor) -> None:
+        rows.append((batch.episode_return.mean(1), batch.success.mean(1),
+                     batch.data_collected.mean(1), entropy.detach().numpy()))
+
+    for _ in range(updates):
+        batch = rollout(cfg, tasks, theta, episodes, rng, intruders=intruders)
+        loss, info = reinforce_loss(theta, batch, loss_cfg)
+        opt.zero_grad(set_to_none=True)
+        loss.sum().backward()
+        opt.step()
+        record(batch, info["entropy"])
+    if final_rollout:
+        batch = rollout(cfg, tasks, theta, episodes, rng, intruders=intruders)
+        with torch.no_grad():
+            _, info = reinforce_loss(theta, batch, loss_cfg)
+        record(batch, info["entropy"])
+    curves = [np.array([r[i] for r in rows]).reshape(len(rows), K) for i in range(4)]
+    return AdaptResult({n: v.detach() for n, v in theta.items()}, *curves)
+
+
+def t_quantile(p: float, dof: int) -> float:
+    """Student's t quantile (numerical: Simpson integration of the density, then bisection)."""
+    if dof < 1:
+        return math.nan
+    c = math.exp(math.lgamma((dof + 1) / 2) - math.lgamma(dof / 2)) / math.sqrt(dof * math.pi)
+
+    def cdf(x: float) -> float:
+        s = np.linspace(0.0, x, 4001)
+        f = c * (1 + s * s / dof) ** (-(dof + 1) / 2)
+        h = x / 4000
+        return 0.5 + h / 3 * (f[0] + f[-1] + 4 * f[1:-1:2].sum() + 2 * f[2:-1:2].sum())
+
+    lo, hi = 0.0, 1.0
+    while cdf(hi) < p:
+        hi *= 2
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if cdf(mid) < p else (lo, mid)
+    return (lo + hi) / 2
+
+
+def ci95(values: np.ndarray) -> float:
+    """Half-width of the 95 % confidence interval of the mean (Student's t); NaN for n < 2."""
+    v = np.asarray(values, dtype=np.float64)
+    n = v.size
+    if n < 2:
+        return math.nan
+    return t_quantile(0.975, n - 1) * float(v.std(ddof=1)) / math.sqrt(n)
+
+
+@dataclass
+class EvalResult:
+    """The Table II numbers of one initialisation on a set of tasks.
+
+    Attributes:
+        per_task: ``{metric: [K] array}``: ``data_collected``, ``success_rate`` (a fraction),
+            ``reward`` (means over the task's evaluation episodes) and ``cause_goal``,
+            ``cause_collision``, ``cause_lost``, ``cause_deadline`` (episode counts).
+        settings: the protocol's settings (updates, episodes, lr, eval_episodes, greedy, seed).
+        adaptation: the adaptation curves (``None`` for ``updates=0``).
+    """
+
+    per_task: dict[str, np.ndarray]
+    settings: dict = field(default_factory=dict)
+    adaptation: AdaptResult | None = None
+
+    @property
+    def n_tasks(self) -> int:
+        return int(len(self.per_task["reward"]))
+
+    def summary(self) -> dict[str, float]:
+        """Means over tasks with 95 % CI half-widths (``*_ci``, Student's t), and the total
+        count of episodes ending in each way (``cause_*``)."""
+        out: dict[str, float] = {"n_tasks": self.n_tasks}
+        for m in METRICS:
+            v = self.per_task[m]
+            out[m] = float(np.mean(v))
+            out[m + "_ci"] = ci95(v)
+        for c in CAUSES[1:]:
+            out[f"cause_{c}"] = int(self.per_task[f"cause_{c}"].sum())
+        out["ci"] = "student-t 95%"
+        return out
+
+    def to_json(self) -> str:
+        def clean(x):
+            if isinstance(x, float) and not math.isfinite(x):
+                return None
+            return x
+
+        doc = {"summary": {k: clean(v) for k, v in self.summary().items()},
+               "settings": self.settings,
+               "per_task": {k: [clean(float(x)) for x in v] for k, v in self.per_task.items()}}
+        return json.dumps(doc, indent=2)
+
+    def to_csv_rows(self) -> list[dict]:
+        """One dict per task (``task`` index first), for ``csv.DictWriter``."""
+        keys = list(self.per_task)
+        return [{"task": i, **{k: self.per_task[k][i].item() for k in keys}}
+                for i in range(self.n_tasks)]
+
+
+def evaluate(cfg: WorldConfig, tasks: Sequence[Task], phi: Params, updates: int = 20,
+             episodes: int = 20, lr: float = 0.02, eval_episodes: int = 20, seed: int = 0,
+             greedy: bool = True, intruders: IntruderPolicies = None,
+             loss_cfg: LossConfig | None = None) -> EvalResult:
+    """The Table II protocol (see the module docstring) on ``tasks`` from initialisation φ."""
+    eval_episodes = _check_count("eval_episodes", eval_episodes, 1)
+    rng = np.random.default_rng(seed)
+    adapted = None
+    params = phi
+    if _check_count("updates", updates, 0):
+        adapted = adapt(cfg, tasks, phi, updates, episodes, lr, rng, loss_cfg, intruders,
+                        final_rollout=False)
+        params = adapted.params
+    ev = rollout(cfg, tasks, params, eval_episodes, rng, greedy=greedy, intruders=intruders)
+    per_task = {"data_collected": ev.data_collected.mean(1),
+                "success_rate": ev.success.mean(1),
+                "reward": ev.episode_return.mean(1)}
+    for i, c in enumerate(CAUSES):
+        if i:
+            per_task[f"cause_{c}"] = (ev.cause == i).sum(1)
+    settings = {"updates": updates, "episodes": episodes, "lr": lr,
+                "eval_episodes": eval_episodes, "greedy": greedy, "seed": seed}
+    return EvalResult(per_task, settings, adapted)

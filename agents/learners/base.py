@@ -1,0 +1,291 @@
+"""What every learner shares: the training configuration, the per-iteration randomness, task
+sampling, experience collection, per-task gradients and the meta-update.
+
+Randomness: iteration n of a learner draws everything (tasks, intruder starts and walks, action
+samples) from ``numpy.random.default_rng([seed, n])``, so a learner restored from
+``state_dict()`` after n iterations continues exactly as the uninterrupted run would (bit-exact
+on the same machine and torch thread count: CPU matmul results can depend on the number of
+threads).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+import torch
+
+from uavswarm.config import ConfigError, WorldConfig, check_keys
+from uavswarm.tasks import Task
+
+from ..loss import LossConfig, reinforce_loss
+from ..policy import Params, PolicySpec, check_params, init_params
+from ..rollout import IntruderPolicies, Rollout, rollout
+
+ALGOS = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile")
+STATE_FORMAT = "uavswarm-learner/1"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Learning settings (paper Table I, SPEC §5); ``TrainConfig()`` is the paper's FOMAML."""
+
+    algo: str = "fomaml"
+    """One of ``ALGOS``: 'fomaml' (Algorithm 1), 'joint' (Algorithm 2), 'joint-center' (joint
+    learning in a world whose observation holds the cluster centre), 'vanilla' (REINFORCE on
+    Task I), 'maml' (exact second-order MAML, SGD inner steps), 'reptile'."""
+    meta_batch: int = 20
+    """K, tasks per meta-iteration (drawn without replacement from the training set, with
+    replacement when the set is smaller than K). Table I."""
+    inner_updates: int = 20
+    """I: the first I−1 inner updates give θ_i, the I-th gradient is the task's meta-gradient
+    (Reptile: I updates give θ′_i). Table I."""
+    episodes: int = 20
+    """Episodes averaged per gradient (every inner, joint, vanilla and adaptation update). §V.A."""
+    inner_lr: float = 0.02
+    """α, the inner (adaptation) learning rate: Adam for FOMAML and Reptile, SGD for MAML."""
+    meta_lr: float = 0.03
+    """β, the meta learning rate (FOMAML, MAML). Table I."""
+    meta_optimizer: str = "sgd"
+    """'sgd': the paper's φ ← φ − β·mean g; 'adam': Adam(β) on the mean meta-gradient."""
+    joint_lr: float = 1e-5
+    """α2, joint learning's learning rate. Table I."""
+    joint_optimizer: str = "adam"
+    """Joint learning's optimiser: 'adam' (default, chosen by measurement: with plain SGD at
+    α2 = 1e-5 φ barely moves, see ``agents.learners.joint``) or 'sgd' (Algorithm 2 literally)."""
+    joint_mode: str = "batched"
+    """'batched': one rollout of all K tasks with the current φ, then the K per-task updates in
+    turn; 'sequential': Algorithm 2 literally, a fresh rollout of each task with the φ of the
+    moment (see ``agents.learners.joint`` for the measurement behind the default)."""
+    vanilla_lr: float = 0.02
+    """Vanilla DRL's Adam learning rate. **Assumed** (the paper's α)."""
+    reptile_lr: float = 0.1
+    """ε, Reptile's step φ ← φ + ε·mean(θ′_i − φ). **Assumed**."""
+    gamma: float = 0.9
+    """Discount γ of eq. (6). Table I."""
+    reward_to_go: bool = False
+    """Discount γ^(i−t) from the current slot instead of eq. (6)'s γ^i (SPEC §5)."""
+    baseline: bool = False
+    """Subtract the per-slot mean return of the task's episodes (variance reduction)."""
+    entropy_coef: float = 0.0
+    """Entropy bonus weight (0: the paper's loss); counters REINFORCE's early collapse."""
+    hidden: tuple = (50, 20)
+    """Hidden layer sizes of the policy. §V.A."""
+    seed: int = 0
+    """Seeds φ_0 and every iteration's randomness."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.hidden, list):
+            object.__setattr__(self, "hidden", tuple(self.hidden))
+        choices = {"algo": ALGOS, "meta_optimizer": ("sgd", "adam"),
+                   "joint_optimizer": ("sgd", "adam"), "joint_mode": ("batched", "sequential")}
+        for name, options in choices.items():
+            if getattr(self, name) not in options:
+                raise ConfigError(f"{name} must be one of {options}, got {getattr(self, name)!r}")
+        for name in ("meta_batch", "inner_updates", "episodes", "seed"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise ConfigError(f"{name} must be an integer, got {v!r}")
+            if v < (0 if name == "seed" else 1):
+                raise ConfigError(f"{name} must be >= {0 if name == 'seed' else 1}, got {v!r}")
+        for name in ("inner_lr", "meta_lr", "joint_lr", "vanilla_lr", "reptile_lr", "gamma",
+                     "entropy_coef"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                    or v < 0:
+                raise ConfigError(f"{name} must be a finite number >= 0, got {v!r}")
+        if self.gamma > 1:
+            raise ConfigError(f"gamma must be in [0, 1], got {self.gamma!r}")
+        for name in ("reward_to_go", "baseline"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        if (len(self.hidden) != 2 or not all(isinstance(h, int) and not isinstance(h, bool)
+                                             and h >= 1 for h in self.hidden)):
+            raise ConfigError(f"hidden must be two positive integers (the paper's net), "
+                              f"got {self.hidden!r}")
+
+    @property
+    def loss(self) -> LossConfig:
+        return LossConfig(gamma=self.gamma, reward_to_go=self.reward_to_go,
+                          baseline=self.baseline, entropy_coef=self.entropy_coef)
+
+    def replace(self, **changes: Any) -> TrainConfig:
+        check_keys(changes, known_train_keys(), "TrainConfig")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+    @classmethod
+    def from_dict(cls, table: Mapping[str, Any]) -> TrainConfig:
+        """Build from a mapping (a TOML table); an unknown key lists the known ones."""
+        check_keys(table, known_train_keys(), "train")
+        return cls(**dict(table))
+
+
+def known_train_keys() -> tuple[str, ...]:
+    return tuple(f.name for f in fields(TrainConfig))
+
+
+def task_gradients(theta: Params, batch: Rollout, loss_cfg: LossConfig
+                   ) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+    """∇_θk L_Tk(θ_k) for every stacked copy k, ``{name: [K, ...]}``, and the entropy [K].
+
+    The per-task losses are summed, so copy k's gradient is its own task's alone."""
+    leaves = {n: v.detach().requires_grad_(True) for n, v in theta.items()}
+    loss, info = reinforce_loss(leaves, batch, loss_cfg)
+    grads = torch.autograd.grad(loss.sum(), list(leaves.values()))
+    return dict(zip(leaves, grads)), info["entropy"]
+
+
+def descend(opt: torch.optim.Optimizer, theta: Params, batch: Rollout, loss_cfg: LossConfig
+            ) -> torch.Tensor:
+    """One optimiser step on the summed per-task losses (stacked copies stay independent:
+    Adam and SGD are elementwise).  Returns the entropy [K]."""
+    loss, info = reinforce_loss(theta, batch, loss_cfg)
+    opt.zero_grad(set_to_none=True)
+    loss.sum().backward()
+    opt.step()
+    return info["entropy"]
+
+
+def batch_metrics(batch: Rollout, entropy: torch.Tensor, prefix: str = "") -> dict[str, float]:
+    """Means over the batch's episodes (``Rollout.summary``) and the mean policy entropy."""
+    out = batch.summary()
+    out["entropy"] = float(entropy.mean())
+    return {prefix + k: v for k, v in out.items()}
+
+
+class Learner:
+    """Base of every learner: one ``step()`` is one meta-iteration (or one iteration).
+
+    Attributes:
+        cfg: the world it plays (``knows_center`` set for joint-center).
+        spec: the policy's ``PolicySpec``.
+        phi: K = 1 parameters: the initialisation (FOMAML, MAML, Reptile), the global model
+            (joint learning) or the task model (vanilla DRL).
+        iteration: completed steps.
+        tasks: the training tasks.
+        record: keep the last step's intermediate results in ``self.last`` (tests, debugging).
+    """
+
+    algo = ""
+
+    def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc: TrainConfig,
+                 intruders: IntruderPolicies = None) -> None:
+        self.cfg, self.tc, self.intruders = cfg, tc, intruders
+        self.tasks = list(train_tasks)
+        if not self.tasks:
+            raise ConfigError("a learner needs at least one training task")
+        for t in self.tasks:
+            t.check_fits(cfg)
+        self.spec = PolicySpec.for_collector(cfg, tc.hidden)
+        self.loss_cfg = tc.loss
+        self.phi: Params = init_params(self.spec, 1, seed=tc.seed)
+        self.iteration = 0
+        self.record = False
+        self.last: dict[str, Any] = {}
+        self._setup()
+
+    # ---------------------------------------------------------------- for subclasses
+    def _setup(self) -> None:
+        """Create persistent optimisers (called once, after ``phi`` exists)."""
+
+    def _step(self, rng: np.random.Generator) -> dict[str, float]:
+        raise NotImplementedError
+
+    def _optim_state(self) -> dict | None:
+        return None
+
+    def _load_optim_state(self, state: dict | None) -> None:
+        pass
+
+    # ---------------------------------------------------------------- shared pieces
+    def step(self) -> dict[str, float]:
+        """One (meta-)iteration; returns its metrics (reward, data_collected, success_rate,
+        entropy, cause fractions, seconds, ...)."""
+        t0 = time.perf_counter()
+        rng = np.random.default_rng([self.tc.seed, self.iteration])
+        metrics = self._step(rng)
+        self.iteration += 1
+        metrics["iteration"] = float(self.iteration)
+        metrics["seconds"] = time.perf_counter() - t0
+        return metrics
+
+    def sample_tasks(self, rng: np.random.Generator) -> list[Task]:
+        n, k = len(self.tasks), self.tc.meta_batch
+        return [self.tasks[i] for i in rng.choice(n, size=k, replace=k > n)]
+
+    def collect(self, tasks: Sequence[Task], params: Params, rng: np.random.Generator
+                ) -> Rollout:
+        """E fresh episodes of each task, policy copy k on task k, actions sampled."""
+        return rollout(self.cfg, tasks, params, self.tc.episodes, rng, intruders=self.intruders)
+
+    def _remember(self, **items: Any) -> None:
+        if self.record:
+            self.last = items
+
+    # ---------------------------------------------------------------- state
+    def state_dict(self) -> dict:
+        """Everything needed to resume bit-exactly (plain containers and tensors)."""
+        return {"format": STATE_FORMAT, "algo": self.tc.algo, "iteration": self.iteration,
+                "layout": self.spec.layout, "train_config": self.tc.to_dict(),
+                "phi": {n: v.detach().clone() for n, v in self.phi.items()},
+                "optimizer": self._optim_state()}
+
+    def load_state_dict(self, d: Mapping[str, Any]) -> None:
+        if not isinstance(d, Mapping) or d.get("format") != STATE_FORMAT:
+            raise ConfigError(f"not a learner state (format {STATE_FORMAT!r} expected)")
+        if d["algo"] != self.tc.algo:
+            raise ConfigError(f"learner state is for algo {d['algo']!r}, this learner is "
+                              f"{self.tc.algo!r}")
+        if d["layout"] != self.spec.layout:
+            raise ConfigError(f"learner state was trained for observation layout "
+                              f"{d['layout']!r}, this world has {self.spec.layout!r}")
+        check_params(d["phi"], self.spec)
+        with torch.no_grad():  # in place: persistent optimisers keep their references
+            for n, v in self.phi.items():
+                v.copy_(d["phi"][n])
+        self.iteration = int(d["iteration"])
+        self._load_optim_state(d.get("optimizer"))
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}(algo={self.tc.algo!r}, iteration={self.iteration}, "
+                f"tasks={len(self.tasks)})")
+
+
+class MetaStep:
+    """The outer update of FOMAML, MAML and Reptile: φ ← φ − lr·g ('sgd', the paper's) or
+    Adam(lr) on g ('adam'), where g is the mean meta-gradient (Reptile: −mean(θ′ − φ))."""
+
+    def __init__(self, phi: Params, kind: str, lr: float) -> None:
+        self.phi, self.kind, self.lr = phi, kind, lr
+        self.adam = torch.optim.Adam(list(phi.values()), lr=lr) if kind == "adam" else None
+
+    @torch.no_grad()
+    def __call__(self, grad: Params) -> None:
+        if self.adam is None:
+            for n, v in self.phi.items():
+                v.sub_(self.lr * grad[n])
+            return
+        for n, v in self.phi.items():
+            v.grad = grad[n].detach().clone()
+        self.adam.step()
+        for v in self.phi.values():
+            v.grad = None
+
+    def state_dict(self) -> dict | None:
+        return None if self.adam is None else self.adam.state_dict()
+
+    def load_state_dict(self, state: dict | None) -> None:
+        if self.adam is not None:
+            if state is None:
+                raise ConfigError("learner state lacks the meta optimiser's (Adam) state")
+            self.adam.load_state_dict(state)

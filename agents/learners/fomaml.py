@@ -1,0 +1,57 @@
+"""Meta-DRL with first-order MAML: the paper's Algorithm 1, with SPEC §5's sign fix.
+
+    1: φ = φ_0
+    2: every meta-iteration:
+    3:   draw K tasks T_i from the training set
+    4:   θ_i = φ for every i, and a fresh Adam(α) over the stacked θ
+    5-6: I − 1 times: E fresh episodes of every task with θ_i (one batched rollout of K×E),
+         one Adam step on Σ_i L_Ti(θ_i)  (stacked, so each θ_i takes its own task's step)
+    7-8: D′: E fresh episodes of every task with θ_i; g_i = ∇_θi L_Ti(θ_i) on D′
+    10:  φ ← φ − β·(1/K)·Σ_i g_i
+
+Sign fix: Algorithm 1 line 10 writes the step as φ − (β/K)Σ(θ′_i − θ_i); taken literally that
+moves φ *up* the loss (θ′ − θ is minus a descent step).  FOMAML, as eq. (13) derives it, is
+φ ← φ − β·mean_i ∇L_Ti(θ_i): that is what is implemented.  ``meta_optimizer="adam"`` applies
+Adam(β) to the same mean gradient instead.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..policy import leaf, repeat_params
+from .base import Learner, MetaStep, batch_metrics, descend, task_gradients
+
+
+class FOMAML(Learner):
+    algo = "fomaml"
+
+    def _setup(self) -> None:
+        self.meta = MetaStep(self.phi, self.tc.meta_optimizer, self.tc.meta_lr)
+
+    def _step(self, rng: np.random.Generator) -> dict[str, float]:
+        tc = self.tc
+        tasks = self.sample_tasks(rng)  # line 3
+        theta = leaf(repeat_params(self.phi, len(tasks)))  # line 4
+        inner = torch.optim.Adam(list(theta.values()), lr=tc.inner_lr)
+        before = None
+        for _ in range(tc.inner_updates - 1):  # lines 5-6
+            batch = self.collect(tasks, theta, rng)
+            entropy = descend(inner, theta, batch, self.loss_cfg)
+            before = before or batch_metrics(batch, entropy, "before_")
+        batch = self.collect(tasks, theta, rng)  # line 7: D′ with θ_i
+        grads, entropy = task_gradients(theta, batch, self.loss_cfg)  # line 8: g_i
+        meta_grad = {n: g.mean(0, keepdim=True) for n, g in grads.items()}
+        self.meta(meta_grad)  # line 10, sign fixed
+        self._remember(tasks=tasks, theta=theta, batch=batch, grads=grads)
+        out = batch_metrics(batch, entropy)
+        out.update(before or {})
+        out["meta_grad_norm"] = float(torch.sqrt(sum((g ** 2).sum() for g in meta_grad.values())))
+        return out
+
+    def _optim_state(self):
+        return self.meta.state_dict()
+
+    def _load_optim_state(self, state) -> None:
+        self.meta.load_state_dict(state)

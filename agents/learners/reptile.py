@@ -1,0 +1,46 @@
+"""Reptile (Nichol et al., 2018; beyond the paper): move φ towards the adapted parameters.
+
+    every meta-iteration: draw K tasks; θ_i = φ; I Adam(α) updates of each θ_i on E fresh
+    episodes each (stacked, one batched rollout per update); φ ← φ + ε·(1/K)·Σ_i (θ′_i − φ)
+
+``meta_optimizer="adam"`` feeds −mean(θ′_i − φ) to Adam(ε) as the gradient instead.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..policy import leaf, repeat_params
+from .base import Learner, MetaStep, batch_metrics, descend
+
+
+class Reptile(Learner):
+    algo = "reptile"
+
+    def _setup(self) -> None:
+        self.meta = MetaStep(self.phi, self.tc.meta_optimizer, self.tc.reptile_lr)
+
+    def _step(self, rng: np.random.Generator) -> dict[str, float]:
+        tc = self.tc
+        tasks = self.sample_tasks(rng)
+        theta = leaf(repeat_params(self.phi, len(tasks)))
+        inner = torch.optim.Adam(list(theta.values()), lr=tc.inner_lr)
+        before = None
+        for _ in range(tc.inner_updates):
+            batch = self.collect(tasks, theta, rng)
+            entropy = descend(inner, theta, batch, self.loss_cfg)
+            before = before or batch_metrics(batch, entropy, "before_")
+        with torch.no_grad():
+            step = {n: (self.phi[n] - theta[n]).mean(0, keepdim=True) for n in self.phi}
+        self.meta(step)
+        self._remember(tasks=tasks, theta=theta)
+        out = batch_metrics(batch, entropy)  # the last update's data, with θ after I − 1 steps
+        out.update(before)
+        return out
+
+    def _optim_state(self):
+        return self.meta.state_dict()
+
+    def _load_optim_state(self, state) -> None:
+        self.meta.load_state_dict(state)

@@ -1,0 +1,213 @@
+"""Decentralised multi-agent learning: several learners side by side, one per group of agents.
+
+Every agent of the world can have a learner of its own, an intruder as much as a collector.  A
+learner (an ``AgentGroup``) owns one policy (K = 1 parameters, shared by the agents of its group)
+and one Adam; it sees only its agents' own observations and rewards.  One ``step()``:
+
+    draw K tasks; one batched rollout of K×E episodes where every group plays its policy
+    (intruders in no group walk randomly, or play the ``intruders`` policies given);
+    for every learning group: one REINFORCE (eq. 6) Adam step on its own agents' experience
+
+E.g. a collector learning to collect and reach the final area while intruders with the
+``intruder_reward="pursue"`` preset (+50 for a hit) learn to hit it::
+
+    cfg = WorldConfig(intruder_reward="pursue")
+    ma = DecentralisedLearners(cfg, tasks, pursuit_groups(cfg), TrainConfig(meta_batch=4))
+    for _ in range(100):
+        metrics = ma.step()   # reward, ..., intruders_reward, intruders_entropy
+
+Intruder experience comes from ``rollout(..., record_intruders=True)``: ``[K, E·N, T, D_i]``,
+an intruder active while its row is not done.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from uavswarm.config import ConfigError, WorldConfig
+from uavswarm.tasks import Task
+
+from .learners.base import STATE_FORMAT, TrainConfig, batch_metrics, descend
+from .policy import Params, PolicySpec, check_params, init_params
+from .rollout import IntruderPolicies, Rollout, rollout
+
+ROLES = ("collector", "intruder")
+
+
+@dataclass(frozen=True)
+class AgentGroup:
+    """The agents one learner plays.
+
+    Attributes:
+        name: the learner's name (metrics are prefixed ``name_``, except the collector's).
+        role: 'collector' (every collector) or 'intruder' (the intruders in ``indices``).
+        indices: intruder indices of the group (``()`` with role 'intruder': every intruder).
+        lr: its Adam learning rate.
+        learn: False to play a fixed policy (e.g. loaded from a checkpoint) without learning.
+    """
+
+    name: str
+    role: str = "collector"
+    indices: tuple[int, ...] = ()
+    lr: float = 0.02
+    learn: bool = True
+
+    def __post_init__(self) -> None:
+        if self.role not in ROLES:
+            raise ConfigError(f"role must be one of {ROLES}, got {self.role!r}")
+        if self.role == "collector" and self.indices:
+            raise ConfigError("a collector group plays every collector; give no indices")
+        if not self.lr > 0:
+            raise ConfigError(f"lr must be > 0, got {self.lr!r}")
+
+
+def pursuit_groups(cfg: WorldConfig, each: bool = False, lr: float = 0.02) -> list[AgentGroup]:
+    """A learning collector and learning intruders: one shared intruder policy, or one learner
+    per intruder (``each=True``, named ``intruder0``, ``intruder1``, ...)."""
+    groups = [AgentGroup("collector", "collector", lr=lr)]
+    if each:
+        groups += [AgentGroup(f"intruder{i}", "intruder", (i,), lr) for i in range(cfg.intruders)]
+    elif cfg.intruders:
+        groups.append(AgentGroup("intruders", "intruder", (), lr))
+    return groups
+
+
+class DecentralisedLearners:
+    """Independent REINFORCE learners, one per ``AgentGroup``, trained side by side.
+
+    Args:
+        cfg: the world (its ``intruder_reward`` preset is the intruders' reward).
+        train_tasks: the tasks; K = ``tc.meta_batch`` are drawn every step.
+        groups: the learners; names unique, no intruder in two groups, at most one collector
+            group (without one, collectors need ``initial["collector"]``-like fixed params:
+            give a collector group with ``learn=False``).
+        tc: episodes, loss options, seed and K (``meta_batch``) are read from it.
+        intruders: policies for the intruders in no group (default: the random walk).
+        initial: ``{group name: K = 1 params}`` to start from instead of a fresh init.
+
+    Attributes: ``cfg``, ``specs``/``params`` (by group name), ``spec``/``phi`` (the collector's),
+    ``iteration``.
+    """
+
+    def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task],
+                 groups: Sequence[AgentGroup], tc: TrainConfig | None = None,
+                 intruders: IntruderPolicies = None,
+                 initial: Mapping[str, Params] | None = None) -> None:
+        tc = tc or TrainConfig()
+        self.cfg, self.tc, self.intruders = cfg, tc, intruders
+        self.tasks = list(train_tasks)
+        self.groups = list(groups)
+        names = [g.name for g in self.groups]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"group names must be unique, got {names}")
+        collectors = [g for g in self.groups if g.role == "collector"]
+        if len(collectors) != 1:
+            raise ConfigError("give exactly one collector group (learn=False for a fixed one)")
+        self._intruder_idx: dict[str, list[int]] = {}
+        seen: set[int] = set()
+        for g in self.groups:
+            if g.role == "intruder":
+                idx = list(g.indices) or list(range(cfg.intruders))
+                bad = [i for i in idx if not 0 <= i < cfg.intruders or i in seen]
+                if bad:
+                    raise ConfigError(f"group {g.name!r}: intruder indices {bad} out of range "
+                                      f"[0, {cfg.intruders}) or already in another group")
+                seen.update(idx)
+                self._intruder_idx[g.name] = idx
+        self.collector_name = collectors[0].name
+        initial = dict(initial or {})
+        unknown = sorted(set(initial) - set(names))
+        if unknown:
+            raise ConfigError(f"initial params for unknown group(s) {unknown}; groups: {names}")
+        self.specs: dict[str, PolicySpec] = {}
+        self.params: dict[str, Params] = {}
+        self.opts: dict[str, torch.optim.Optimizer] = {}
+        for j, g in enumerate(self.groups):
+            spec = (PolicySpec.for_collector(cfg, tc.hidden) if g.role == "collector"
+                    else PolicySpec.for_intruder(cfg, tc.hidden))
+            p = initial.get(g.name)
+            if p is None:
+                p = init_params(spec, 1, seed=tc.seed * 1000 + j)
+            check_params(p, spec)
+            p = {n: v.detach().clone().requires_grad_(g.learn) for n, v in p.items()}
+            self.specs[g.name], self.params[g.name] = spec, p
+            if g.learn:
+                self.opts[g.name] = torch.optim.Adam(list(p.values()), lr=g.lr)
+        self.loss_cfg = tc.loss
+        self.iteration = 0
+
+    @property
+    def spec(self) -> PolicySpec:
+        return self.specs[self.collector_name]
+
+    @property
+    def phi(self) -> Params:
+        return self.params[self.collector_name]
+
+    def experience(self, batch: Rollout, name: str) -> Rollout:
+        """The experience of group ``name``'s agents in ``batch``."""
+        if name == self.collector_name:
+            return batch
+        N, idx = self.cfg.intruders, self._intruder_idx[name]
+        E = batch.intruders.obs.shape[1] // N
+        rows = [e * N + i for e in range(E) for i in idx]
+        return batch.intruders.subset(rows=rows)
+
+    def step(self) -> dict[str, float]:
+        t0 = time.perf_counter()
+        rng = np.random.default_rng([self.tc.seed, self.iteration])
+        n, k = len(self.tasks), self.tc.meta_batch
+        tasks = [self.tasks[i] for i in rng.choice(n, size=k, replace=k > n)]
+        learned = {i: self.params[name] for name, idx in self._intruder_idx.items()
+                   for i in idx}
+        batch = rollout(self.cfg, tasks, self.phi, self.tc.episodes, rng,
+                        intruders=self.intruders, intruder_params=learned or None,
+                        record_intruders=bool(self._intruder_idx))
+        out: dict[str, float] = {}
+        for g in self.groups:
+            data = self.experience(batch, g.name)
+            if g.learn:
+                entropy = descend(self.opts[g.name], self.params[g.name], data, self.loss_cfg)
+            else:
+                entropy = torch.full((1,), float("nan"))
+            prefix = "" if g.name == self.collector_name else g.name + "_"
+            m = batch_metrics(data, entropy)
+            if prefix:  # an intruder's data/success/cause are not defined
+                m = {"reward": m["reward"], "entropy": m["entropy"],
+                     "hit_rate": float((data.rewards != 0).any(-1).double().mean())}
+            out.update({prefix + key: v for key, v in m.items()})
+        self.iteration += 1
+        out["iteration"] = float(self.iteration)
+        out["seconds"] = time.perf_counter() - t0
+        return out
+
+    def state_dict(self) -> dict:
+        return {"format": STATE_FORMAT, "algo": "decentralised", "iteration": self.iteration,
+                "groups": [g.name for g in self.groups],
+                "layouts": {n: s.layout for n, s in self.specs.items()},
+                "params": {n: {k: v.detach().clone() for k, v in p.items()}
+                           for n, p in self.params.items()},
+                "optimizers": {n: o.state_dict() for n, o in self.opts.items()}}
+
+    def load_state_dict(self, d: Mapping) -> None:
+        if not isinstance(d, Mapping) or d.get("algo") != "decentralised":
+            raise ConfigError("not a decentralised learners' state")
+        if list(d["groups"]) != [g.name for g in self.groups]:
+            raise ConfigError(f"state has groups {d['groups']}, these learners "
+                              f"{[g.name for g in self.groups]}")
+        for name, spec in self.specs.items():
+            if d["layouts"][name] != spec.layout:
+                raise ConfigError(f"group {name!r} was trained for observation layout "
+                                  f"{d['layouts'][name]!r}, this world has {spec.layout!r}")
+            check_params(d["params"][name], spec)
+            with torch.no_grad():
+                for k, v in self.params[name].items():
+                    v.copy_(d["params"][name][k])
+        for name, opt in self.opts.items():
+            opt.load_state_dict(d["optimizers"][name])
+        self.iteration = int(d["iteration"])
