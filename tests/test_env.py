@@ -1,0 +1,558 @@
+"""The PettingZoo env as a B = 1 view of the core: PettingZoo's own checkers, spaces that hold
+every observation, whole-episode determinism, equality with a batched Core, episode ends,
+infos, bad input (clear error, state unchanged), rendering and the registry."""
+
+import copy
+import warnings
+
+import numpy as np
+import pettingzoo
+import pytest
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test, seed_test
+
+import uavswarm
+from uavswarm import ConfigError, Core, Task, TaskSampler, UAVSwarmEnv, WorldConfig
+from uavswarm.env import UnknownAgentError, observation_bounds
+from uavswarm.render import Renderer, Snapshot, render_frame
+
+STRAIGHT = 2  # collector action of the zero turn with the default 5 actions
+
+CONFIGS = {
+    "paper": {},
+    "two_collectors_no_intruders": {"collectors": 2, "intruders": 0},
+    "knows_center": {"knows_center": True},
+    "endpoint_pursue": {"collision_check": "endpoint", "intruder_reward": "pursue"},
+    # small and crowded: many lost / collision ends, fast intruders (sensed |v| up to 2)
+    "cramped": {"area_size": 30.0, "final_area_size": 5.0, "intruders": 6,
+                "intruder_step": 20.0, "sensing_range": 25.0, "max_sensed": 3, "horizon": 12},
+    "no_sensing": {"max_sensed": 0, "id_bits": 4, "gn_max": 10, "n_actions": 3},
+}
+
+# every collector starts at (0, 0), so two collectors collide at once unless placed apart
+OPTIONS = {"two_collectors_no_intruders": {"collector_positions": [[0.0, 0.0], [30.0, 0.0]]}}
+
+
+@pytest.fixture(autouse=True)
+def _quiet_known_warnings():
+    """PettingZoo's checkers pass an unknown reset option and compare spaces across agent
+    kinds; those warnings are expected here."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="reset: ignoring unknown option")
+        warnings.filterwarnings("ignore", module="pettingzoo.test")
+        yield
+
+
+def wander(cfg, collector_obs, rng, p_random=0.3):
+    """Collector actions [...] that mostly turn towards the area's centre (long episodes that
+    reach the deadline), else a uniform random turn (the lost and collision ends)."""
+    x, y, phi = collector_obs[..., 0], collector_obs[..., 1], collector_obs[..., 4] * np.pi
+    turn = (np.arctan2(0.5 - y, 0.5 - x) - phi + np.pi) % (2 * np.pi) - np.pi
+    best = np.abs(np.asarray(cfg.turn_angles) - turn[..., None]).argmin(-1)
+    rand = rng.integers(0, cfg.n_actions, best.shape)
+    return np.where(rng.random(best.shape) < p_random, rand, best)
+
+
+def random_actions(env, rng, obs=None, p_random=1.0):
+    acts = {a: int(rng.integers(env.action_space(a).n)) for a in env.agents}
+    if obs is not None and p_random < 1:
+        for a in env.agents:
+            if a.startswith("collector"):
+                acts[a] = int(wander(env.unwrapped.cfg, obs[a], rng, p_random))
+    return acts
+
+
+def play(env, rng, seed=None, options=None, p_random=1.0):
+    """One whole episode with random (or wandering) actions; returns every step's outputs."""
+    obs, infos = env.reset(seed=seed, options=options)
+    out = [(obs, infos)]
+    while env.agents:
+        out.append(env.step(random_actions(env, rng, out[-1][0], p_random)))
+    return out
+
+
+def snapshot(env):
+    """Everything that defines the env's state (for 'unchanged after an error')."""
+    core = env.unwrapped.core
+    return (copy.deepcopy(core.row_info(0)), list(env.agents), env.unwrapped.task,
+            env.unwrapped.episode_seed, core.observe()[0].copy(), core.observe()[1].copy(),
+            env.unwrapped._action_rng.bit_generator.state)
+
+
+# --------------------------------------------------------------------- PettingZoo's checkers
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_pettingzoo_api_tests(name):
+    parallel_api_test(uavswarm.parallel_env(**CONFIGS[name]), num_cycles=60)
+    api_test(uavswarm.env(**CONFIGS[name]), num_cycles=60)
+
+
+def test_pettingzoo_seed_tests():
+    parallel_seed_test(lambda: uavswarm.parallel_env(intruders=2))
+    seed_test(lambda: uavswarm.env(intruders=2))
+
+
+def test_render_test_and_frames():
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="render_mode='human'")
+        render_test(lambda render_mode=None: uavswarm.env(render_mode=render_mode))
+    env = uavswarm.parallel_env(render_mode="rgb_array")
+    env.reset(seed=3)
+    first = env.render()
+    assert first.dtype == np.uint8 and first.ndim == 3 and first.shape[2] == 3
+    assert len(np.unique(first.reshape(-1, 3), axis=0)) > 10  # something is drawn
+    env.step({a: STRAIGHT if a.startswith("collector") else 0 for a in env.agents})
+    second = env.render()
+    assert second.shape == first.shape and not np.array_equal(first, second)
+    # the frame is a pure function of (cfg, task, snapshot, trajectory)
+    core = env.unwrapped.core
+    again = render_frame(env.unwrapped.cfg, env.unwrapped.task, Snapshot.from_core(core),
+                         np.asarray(env.unwrapped._trajectory))
+    assert np.array_equal(again, second)
+    env.close()
+    env.close()  # closing twice is fine
+
+
+def test_render_without_mode_warns_and_returns_none():
+    env = uavswarm.parallel_env()
+    env.reset(seed=0)
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert env.render() is None
+
+
+def test_renderer_redraws_new_task_and_is_reusable():
+    cfg = WorldConfig()
+    t1, t2 = TaskSampler(cfg).sample(2, seed=0)
+    core = Core(cfg)
+    core.reset(t1, seeds=[0])
+    r = Renderer(size=(200, 160))
+    a = r.draw(cfg, t1, Snapshot.from_core(core), None)
+    core.reset(t2, seeds=[0])
+    b = r.draw(cfg, t2, Snapshot.from_core(core), None)
+    assert a.shape == b.shape == (160, 200, 3) and not np.array_equal(a, b)
+    r.close()
+
+
+def test_registry_and_module_entry_points():
+    par = pettingzoo.make("parallel", "uavswarm/uavswarm_v0", intruders=1)
+    assert isinstance(par, UAVSwarmEnv) and par.possible_agents == ["collector_0", "intruder_0"]
+    aec = pettingzoo.make("aec", "uavswarm/uavswarm_v0", knows_center=True)
+    assert isinstance(aec, pettingzoo.AECEnv) and aec.unwrapped.cfg.knows_center
+    assert uavswarm.uavswarm_v0.parallel_env().metadata["name"] == "uavswarm_v0"
+    assert isinstance(uavswarm.uavswarm_v0.raw_env(), pettingzoo.AECEnv)
+    uavswarm.uavswarm_v0.register()  # idempotent, no "overriding" warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        uavswarm.uavswarm_v0.register()
+
+
+# --------------------------------------------------------------------- spaces
+def test_agents_spaces_and_metadata():
+    env = uavswarm.parallel_env(collectors=2, intruders=3, knows_center=True)
+    assert env.possible_agents == ["collector_0", "collector_1", "intruder_0", "intruder_1",
+                                   "intruder_2"]
+    assert env.metadata["name"] == "uavswarm_v0" and env.metadata["is_parallelizable"]
+    assert env.metadata["render_modes"] == ["rgb_array", "human"]
+    cfg = env.unwrapped.cfg
+    for a in env.possible_agents:
+        assert env.observation_space(a) is env.observation_space(a)
+        assert env.action_space(a) is env.action_space(a)
+    assert env.observation_space("collector_0").shape == (uavswarm.collector_obs_dim(cfg),)
+    assert env.observation_space("intruder_0").shape == (uavswarm.intruder_obs_dim(cfg),)
+    assert env.action_space("collector_1").n == cfg.n_actions
+    assert env.action_space("intruder_2").n == cfg.intruder_headings
+    obs, _ = env.reset(seed=1)
+    for a, o in obs.items():
+        assert o.dtype == np.float32 and o.shape == env.observation_space(a).shape
+    with pytest.raises(UnknownAgentError, match="collector_7"):
+        env.observation_space("collector_7")
+    with pytest.raises(KeyError, match="nobody"):
+        env.action_space("nobody")
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_every_observation_lies_in_its_space(name):
+    env = uavswarm.parallel_env(**CONFIGS[name])
+    rng = np.random.default_rng(0)
+    lo = {k: np.full(env.observation_space(k).shape, np.inf) for k in env.possible_agents}
+    hi = {k: np.full(env.observation_space(k).shape, -np.inf) for k in env.possible_agents}
+    causes = set()
+    for episode in range(24):
+        for step in play(env, rng, seed=episode, options=OPTIONS.get(name),
+                         p_random=1.0 if episode % 2 else 0.3):
+            for agent, o in step[0].items():
+                space = env.observation_space(agent)
+                assert space.contains(o), (name, agent, o, space.low, space.high)
+                lo[agent] = np.minimum(lo[agent], o)
+                hi[agent] = np.maximum(hi[agent], o)
+            causes |= {i["cause"] for i in step[-1].values() if "cause" in i}
+    assert "lost" in causes, causes
+    if name != "cramped":  # there, intruders end most episodes early
+        assert "deadline" in causes, causes
+        assert hi["collector_0"][2] == 1.0  # t/T reaches 1 on the deadline slot
+    if name == "cramped":  # the lost slot really leaves [0, 1]; fast intruders' |v| > 1
+        assert lo["collector_0"][:2].min() < 0 or hi["collector_0"][:2].max() > 1
+        assert hi["intruder_0"][7] > 1 or lo["intruder_0"][7] < -1
+
+
+def test_bounds_match_the_documented_layout():
+    cfg = WorldConfig(knows_center=True)
+    low, high = observation_bounds(cfg, "collector")
+    assert low.shape == high.shape == (uavswarm.collector_obs_dim(cfg),)
+    assert np.all(low < high)
+    assert (low[2], high[2], low[4], high[4]) == (0, 1, -1, 1)
+    ilow, ihigh = observation_bounds(cfg, "intruder")
+    assert (ilow[:4] == [0, 0, -1, 0]).all() and (ihigh[:4] == 1).all()
+    with pytest.raises(ValueError, match="kind"):
+        observation_bounds(cfg, "ground_node")
+
+
+# --------------------------------------------------------------------- determinism
+def assert_same_episodes(a, b):
+    assert len(a) == len(b)
+    for sa, sb in zip(a, b):
+        assert len(sa) == len(sb)
+        for da, db in zip(sa, sb):
+            assert da.keys() == db.keys()
+            for k in da:
+                if isinstance(da[k], np.ndarray):
+                    assert np.array_equal(da[k], db[k]) and da[k].dtype == db[k].dtype
+                else:
+                    assert da[k] == db[k], (k, da[k], db[k])
+
+
+@pytest.mark.parametrize("name", ["paper", "two_collectors_no_intruders", "cramped"])
+def test_same_seed_and_actions_give_identical_episodes(name):
+    def run():
+        env = uavswarm.parallel_env(**CONFIGS[name])
+        rng = np.random.default_rng(42)
+        # a seeded reset, then unseeded resets that continue the seeded stream
+        return [play(env, rng, seed=7 if i == 0 else None, p_random=0.3) for i in range(4)]
+
+    first, second = run(), run()
+    for a, b in zip(first, second):
+        assert_same_episodes(a, b)
+    # successive episodes differ, and so does another seed
+    assert not np.array_equal(first[1][0][0]["collector_0"], first[2][0][0]["collector_0"]) \
+        or first[1][0][1] != first[2][0][1]
+    env = uavswarm.parallel_env(**CONFIGS[name])
+    env.reset(seed=7)
+    t7 = env.unwrapped.task
+    env.reset(seed=8)
+    assert env.unwrapped.task != t7
+
+
+def test_unseeded_envs_differ_and_copies_continue_the_same_stream():
+    a, b = uavswarm.parallel_env(), uavswarm.parallel_env()
+    a.reset()
+    b.reset()
+    assert a.unwrapped.episode_seed != b.unwrapped.episode_seed
+    c = copy.deepcopy(a)
+    a.reset()
+    c.reset()
+    assert a.unwrapped.episode_seed == c.unwrapped.episode_seed
+
+
+# --------------------------------------------------------------------- the env is the core
+@pytest.mark.parametrize("cfg_kw,starts", [
+    ({}, None),
+    ({"collectors": 2, "intruders": 2, "knows_center": True}, [[0.0, 0.0], [20.0, 0.0]]),
+    ({"collision_check": "endpoint", "intruder_reward": "avoid", "intruders": 5}, None),
+])
+def test_env_equals_batched_core(cfg_kw, starts):
+    """k separate envs and one Core with k rows (tasks and seeds as the env takes them) give
+    identical observations, rewards, ends and infos, step by step."""
+    seeds = [3, 11, 12, 2024]
+    options = None if starts is None else {"collector_positions": starts}
+    envs = [uavswarm.parallel_env(**cfg_kw) for _ in seeds]
+    first = [e.reset(seed=s, options=options) for e, s in zip(envs, seeds)]
+    cfg = envs[0].unwrapped.cfg
+    C, N = cfg.collectors, cfg.intruders
+    tasks = [e.unwrapped.task_for_seed(s) for e, s in zip(envs, seeds)]
+    assert tasks == [e.unwrapped.task for e in envs]
+    core = Core(cfg, batch_size=len(seeds))
+    cp = None if starts is None else np.array([starts] * len(seeds))
+    res = core.reset(tasks, seeds=seeds, collector_positions=cp)
+    for b, (obs, _) in enumerate(first):
+        for c in range(C):
+            assert np.array_equal(obs[f"collector_{c}"], res.collector_obs[b, c])
+        for n in range(N):
+            assert np.array_equal(obs[f"intruder_{n}"], res.intruder_obs[b, n])
+    rng = np.random.default_rng(5)
+    steps = 0
+    while any(e.agents for e in envs):
+        a = wander(cfg, res.collector_obs, rng)
+        ia = rng.integers(0, cfg.intruder_headings, (len(seeds), N))
+        res = core.step(a, ia)
+        steps += 1
+        for b, e in enumerate(envs):
+            if not e.agents:
+                assert res.done[b]
+                continue
+            acts = {f"collector_{c}": int(a[b, c]) for c in range(C)}
+            acts |= {f"intruder_{n}": int(ia[b, n]) for n in range(N)}
+            obs, rew, term, trunc, infos = e.step({k: v for k, v in acts.items()
+                                                   if k in e.agents})
+            row = core.row_info(b)
+            for c in range(C):
+                name = f"collector_{c}"
+                if name not in obs:
+                    continue
+                assert np.array_equal(obs[name], res.collector_obs[b, c])
+                assert rew[name] == res.collector_reward[b, c]
+                assert term[name] == res.terminated[b, c] and not trunc[name]
+                assert infos[name]["position"] == tuple(row["positions"][c])
+                assert infos[name]["collected"] == res.collected[b, c]
+                assert infos[name]["data_collected"] == row["data_collected"][c]
+                assert infos[name]["gn"] == row["connected"][c]
+                if term[name]:
+                    assert infos[name]["cause"] == row["cause"][c]
+                    assert infos[name]["success"] == row["success"][c]
+            for n in range(N):
+                name = f"intruder_{n}"
+                assert np.array_equal(obs[name], res.intruder_obs[b, n])
+                assert rew[name] == res.intruder_reward[b, n]
+                assert trunc[name] == res.done[b] and not term[name]
+                assert infos[name]["position"] == tuple(row["positions"][C + n])
+            assert (not e.agents) == res.done[b]
+    assert steps > 10
+
+
+# --------------------------------------------------------------------- episode ends and infos
+def straight(env):
+    return {a: STRAIGHT if a.startswith("collector") else 0 for a in env.agents}
+
+
+def test_goal_ends_everyone_collector_terminated_intruders_truncated():
+    env = uavswarm.parallel_env(intruders=0)  # heading π/4 from (0, 0) reaches the final area
+    obs, infos = env.reset(seed=0)
+    assert infos["collector_0"].keys() == {"position", "heading", "t", "collected",
+                                           "data_collected", "gn"}
+    n = 0
+    while env.agents:
+        obs, rew, term, trunc, infos = env.step(straight(env))
+        n += 1
+    info = infos["collector_0"]
+    assert term == {"collector_0": True} and trunc == {"collector_0": False}
+    assert info["cause"] == "goal" and info["success"] is True and n == 10
+    assert info["episode_return"] == pytest.approx(env.unwrapped.core.episode_return[0, 0])
+    assert rew["collector_0"] > 0  # R_goal = ε Σc
+    with pytest.warns(UserWarning, match="no live agents"):
+        assert env.step({}) == ({}, {}, {}, {}, {})
+
+
+def test_deadline_is_a_termination_and_aec_counts_like_max_cycles():
+    cfg = {"horizon": 4, "intruders": 2}
+    env = uavswarm.parallel_env(**cfg)
+    env.reset(seed=1)
+    for _ in range(4):
+        obs, rew, term, trunc, infos = env.step(straight(env))
+    assert not env.agents
+    assert term == {"collector_0": True, "intruder_0": False, "intruder_1": False}
+    assert trunc == {"collector_0": False, "intruder_0": True, "intruder_1": True}
+    assert infos["collector_0"]["cause"] == "deadline" and not infos["collector_0"]["success"]
+    assert rew["collector_0"] == pytest.approx(-51 + 50 * infos["collector_0"]["collected"])
+    assert infos["intruder_0"]["data_collected"] == 0.0
+    aec = uavswarm.env(**cfg)
+    aec.reset(seed=1)
+    counts = dict.fromkeys(aec.possible_agents, 0)
+    for agent in aec.agent_iter():
+        counts[agent] += 1
+        _, _, term, trunc, _ = aec.last()
+        aec.step(None if term or trunc else (STRAIGHT if agent == "collector_0" else 0))
+    assert set(counts.values()) == {4 + 1}  # 4 slots, then the final step(None)
+
+
+def test_lost_and_collision_causes_and_a_collector_leaving_early():
+    env = uavswarm.parallel_env(intruders=0)
+    env.reset(seed=0)
+    _, rew, term, _, infos = env.step({"collector_0": 0})  # −60°: heading −15°, y < 0
+    assert term["collector_0"] and infos["collector_0"]["cause"] == "lost"
+    assert rew["collector_0"] == -51.0
+    # two collectors 0.5 m apart collide at once (and every collector starts at (0, 0))
+    env = uavswarm.parallel_env(collectors=2, intruders=1)
+    env.reset(seed=0, options={"collector_positions": [[0.0, 0.0], [0.5, 0.0]]})
+    _, _, term, trunc, infos = env.step(straight(env))
+    assert infos["collector_1"]["cause"] == "collision" and trunc["intruder_0"]
+    # one collector lost, the other keeps flying with the intruder
+    env.reset(seed=0, options={"collector_positions": [[40.0, 0.0], [10.0, 10.0]]})
+    _, _, term, _, infos = env.step({"collector_0": 0, "collector_1": STRAIGHT, "intruder_0": 0})
+    assert term == {"collector_0": True, "collector_1": False, "intruder_0": False}
+    assert env.agents == ["collector_1", "intruder_0"]
+    # an action for the ended collector is ignored
+    obs, _, _, _, _ = env.step({"collector_0": 4, "collector_1": STRAIGHT, "intruder_0": 0})
+    assert set(obs) == {"collector_1", "intruder_0"}
+
+
+def test_missing_actions_warn_then_fly_straight_and_random_walk():
+    env = uavswarm.parallel_env(intruders=2)
+    env.reset(seed=4)
+    x0, y0 = env.unwrapped.core.pos[0, 0]
+    with pytest.warns(UserWarning, match="no action for"):
+        _, _, _, _, infos = env.step({"intruder_0": 3})
+    x1, y1 = infos["collector_0"]["position"]
+    assert np.hypot(x1 - x0, y1 - y0) == pytest.approx(10.0, abs=1e-4)
+    assert infos["collector_0"]["heading"] == pytest.approx(np.pi / 4)
+    twin = uavswarm.parallel_env(intruders=2)  # the default actions are seeded too
+    twin.reset(seed=4)
+    with pytest.warns(UserWarning):
+        _, _, _, _, infos2 = twin.step({"intruder_0": 3})
+    assert infos2 == infos
+
+
+# --------------------------------------------------------------------- bad input
+def test_unknown_agent_key_raises_and_leaves_the_env_unchanged():
+    env, twin = uavswarm.parallel_env(), uavswarm.parallel_env()
+    env.reset(seed=9)
+    twin.reset(seed=9)
+    before = snapshot(env)
+    acts = straight(env)
+    with pytest.raises(UnknownAgentError, match="collector_3"):
+        env.step(acts | {"collector_3": 0})
+    assert repr(snapshot(env)) == repr(before)
+    assert_same_episodes([env.step(acts)], [twin.step(acts)])
+
+
+@pytest.mark.parametrize("bad", [5, -1, 2.0, 2.5, "1", None, True, np.array([1, 2]),
+                                 np.float32(1)])
+def test_action_outside_its_space_raises_naming_it(bad):
+    env, twin = uavswarm.parallel_env(intruders=2), uavswarm.parallel_env(intruders=2)
+    env.reset(seed=2)
+    twin.reset(seed=2)
+    before = snapshot(env)
+    with pytest.raises(ValueError, match="collector_0") as err:
+        env.step({"collector_0": bad, "intruder_0": 1, "intruder_1": 1})
+    assert repr(bad) in str(err.value) or str(bad) in str(err.value)
+    with pytest.raises(ValueError, match="intruder_1"):
+        env.step({"collector_0": 0, "intruder_0": 1, "intruder_1": 8})
+    assert repr(snapshot(env)) == repr(before)
+    acts = {"collector_0": 1, "intruder_0": 1, "intruder_1": 7}
+    assert_same_episodes([env.step(acts)], [twin.step(acts)])
+
+
+def test_numpy_and_array_actions_are_accepted():
+    env = uavswarm.parallel_env(intruders=1)
+    env.reset(seed=0)
+    env.step({"collector_0": np.int32(2), "intruder_0": np.array(3)})
+    env.step({"collector_0": np.array([2], dtype=np.uint8), "intruder_0": np.int64(7)})
+
+
+@pytest.mark.parametrize("kw,match", [
+    ({"area_size": -1}, "area_size"),
+    ({"horizon": 0}, "horizon"),
+    ({"collision_check": "sometimes"}, "collision_check"),
+    ({"no_such_key": 1}, "no_such_key"),
+    ({"render_mode": "ansi"}, "render_mode"),
+    ({"tasks": []}, "tasks"),
+    ({"task_sampler": object()}, "sample_one"),
+])
+def test_bad_config_is_a_clear_error(kw, match):
+    with pytest.raises(ConfigError, match=match):
+        uavswarm.parallel_env(**kw)
+
+
+def test_unknown_config_key_lists_the_known_ones():
+    with pytest.raises(ConfigError, match="area_size.*render_mode|render_mode.*area_size"):
+        uavswarm.parallel_env(aera_size=80)
+
+
+def big_task(n):
+    rng = np.random.default_rng(0)
+    return Task(gn_positions=rng.uniform(0, 80, (n, 2)), gn_data=np.ones(n),
+                cluster_center=(40.0, 40.0))
+
+
+@pytest.mark.parametrize("options,match", [
+    ({"task": big_task(9)}, "2\\^id_bits"),
+    ({"task": Task(gn_positions=[[1.0, 1.0]], gn_data=[1.0], cluster_center=(90.0, 5.0))},
+     "outside"),
+    ({"task": "Task I"}, "Task"),
+    ({"collector_positions": [[0.0, 0.0], [1.0, 1.0]]}, "shape"),
+    ({"collector_positions": [[-3.0, 0.0]]}, "lie in"),
+])
+def test_bad_reset_options_raise_and_leave_the_env_unchanged(options, match):
+    env = uavswarm.parallel_env()
+    env.reset(seed=5)
+    env.step(straight(env))
+    before = snapshot(env)
+    with pytest.raises(ConfigError, match=match):
+        env.reset(seed=6, options=options)
+    assert repr(snapshot(env)) == repr(before)
+
+
+def test_bad_seed_and_order_errors():
+    env = uavswarm.parallel_env()
+    with pytest.raises(RuntimeError, match="before reset"):
+        env.step({"collector_0": 0})
+    with pytest.raises(RuntimeError, match="before reset"):
+        uavswarm.parallel_env(render_mode="rgb_array").render()
+    for seed in (-1, 1.5, "7"):
+        with pytest.raises(ValueError, match="seed"):
+            env.reset(seed=seed)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="dict"):
+        env.step([0, 1, 2, 3])
+
+
+def test_fixed_task_options_and_task_sets():
+    cfg = WorldConfig()
+    t1, t2 = TaskSampler(cfg).sample(2, seed=1)
+    env = uavswarm.parallel_env()
+    env.reset(seed=0, options={"task": t1})
+    assert env.unwrapped.task is t1
+    env.reset(seed=0, options={"task": t2.to_dict()})
+    assert env.unwrapped.task == t2
+    env = uavswarm.parallel_env(tasks=[t1, t2])
+    seen = set()
+    for s in range(12):
+        env.reset(seed=s)
+        assert env.unwrapped.task in (t1, t2)
+        seen.add(id(env.unwrapped.task))
+    assert len(seen) == 2
+    with pytest.raises(ConfigError, match="2\\^id_bits"):
+        uavswarm.parallel_env(tasks=[big_task(9)])
+    with pytest.raises(ConfigError, match="either"):
+        uavswarm.parallel_env(tasks=[t1], task_sampler=TaskSampler(cfg))
+
+
+def test_aec_bad_action_raises_at_its_turn_and_state_is_kept():
+    aec = uavswarm.env(intruders=2)
+    aec.reset(seed=0)
+    aec.step(STRAIGHT)  # collector_0
+    assert aec.agent_selection == "intruder_0"
+    with pytest.raises(ValueError, match="intruder_0"):
+        aec.step(8)
+    assert aec.agent_selection == "intruder_0"
+    aec.step(1)
+    aec.step(1)
+    assert aec.agent_selection == "collector_0"
+    assert aec.unwrapped.core.t[0] == 1
+
+
+def test_core_is_exposed_and_is_the_state():
+    env = uavswarm.parallel_env()
+    env.reset(seed=0)
+    assert isinstance(env.unwrapped.core, Core) and env.unwrapped.core.B == 1
+    env.step(straight(env))
+    assert env.unwrapped.core.t[0] == 1
+
+
+def test_custom_task_sampler_and_a_bad_sampled_task():
+    class Fixed:
+        def __init__(self, task):
+            self.task = task
+
+        def sample_one(self, rng):
+            return self.task
+
+    good = TaskSampler(WorldConfig()).sample(1, seed=0)[0]
+    env = uavswarm.parallel_env(task_sampler=Fixed(good))
+    env.reset(seed=1)
+    assert env.unwrapped.task is good
+    env.reset()
+    bad = uavswarm.parallel_env(task_sampler=Fixed(big_task(9)))
+    with pytest.raises(ConfigError, match="2\\^id_bits"):
+        bad.reset(seed=1)
+    env.unwrapped._sampler = Fixed(big_task(9))
+    state = env.unwrapped._seeder.bit_generator.state
+    with pytest.raises(ConfigError):
+        env.reset()  # unseeded: the seed stream is rewound, so a retry draws the same seed
+    assert env.unwrapped._seeder.bit_generator.state == state

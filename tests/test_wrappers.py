@@ -1,0 +1,198 @@
+"""Scripted agents and the single-collector Gymnasium view: what they expose, that they are
+still the same world (seeded as documented), their checkers, and their errors."""
+
+import warnings
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from pettingzoo.test import parallel_api_test
+
+import uavswarm
+from agents.protocol import RandomWalkPolicy
+from uavswarm import CollectorGymEnv, ConfigError, ScriptedAgents, with_random_intruders
+from uavswarm.env import SCRIPT_STREAM, UnknownAgentError, stream
+from uavswarm.wrappers import RandomWalk
+
+STRAIGHT = 2
+
+
+class Straight:
+    """A collector policy that never turns; counts its calls and batch sizes."""
+
+    def __init__(self):
+        self.batches = []
+
+    def act(self, obs, rng):
+        self.batches.append(obs.shape)
+        return np.full(obs.shape[0], STRAIGHT, dtype=np.int64)
+
+
+@pytest.fixture(autouse=True)
+def _quiet_known_warnings():
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="reset: ignoring unknown option")
+        warnings.filterwarnings("ignore", module="pettingzoo.test")
+        yield
+
+
+def test_scripted_intruders_expose_only_the_collectors():
+    env = with_random_intruders(uavswarm.parallel_env(collectors=1, intruders=3))
+    assert env.possible_agents == ["collector_0"]
+    assert env.scripted == ["intruder_0", "intruder_1", "intruder_2"]
+    obs, infos = env.reset(seed=0)
+    assert set(obs) == set(infos) == {"collector_0"} and env.agents == ["collector_0"]
+    steps = 0
+    while env.agents:
+        out = env.step({"collector_0": STRAIGHT})
+        assert all(set(d) == {"collector_0"} for d in out)
+        steps += 1
+    assert out[2]["collector_0"] and steps >= 1
+    parallel_api_test(with_random_intruders(uavswarm.parallel_env(intruders=2)), num_cycles=60)
+
+
+def test_scripting_the_collector_exposes_the_intruders():
+    pol = Straight()
+    env = ScriptedAgents(uavswarm.parallel_env(intruders=2), {"collector_0": pol}, seed=1)
+    assert env.possible_agents == ["intruder_0", "intruder_1"]
+    parallel_api_test(env, num_cycles=60)
+    env.reset(seed=3)
+    n = 0
+    while env.agents:
+        _, _, term, trunc, _ = env.step({a: 0 for a in env.agents})
+        n += 1
+    assert all(trunc.values()) and not any(term.values())  # the collector ended the episode
+    assert pol.batches[-1] == (1, env.unwrapped.observation_space("collector_0").shape[0])
+
+
+def test_agents_sharing_a_policy_are_batched_and_agents_policy_protocol_works():
+    cfg = uavswarm.WorldConfig(intruders=3)
+    walk = RandomWalkPolicy(cfg)  # the agents package's policy: the protocol, not a subclass
+    calls = []
+
+    class Spy:
+        def act(self, obs, rng):
+            calls.append(obs.shape)
+            return walk.act(obs, rng)
+
+    spy = Spy()
+    env = ScriptedAgents(uavswarm.parallel_env(cfg=cfg), {f"intruder_{n}": spy for n in range(3)})
+    env.reset(seed=0)
+    env.step({"collector_0": STRAIGHT})
+    assert calls == [(3, uavswarm.intruder_obs_dim(cfg))]
+
+
+def test_scripted_episode_equals_the_raw_env_with_the_documented_stream():
+    """ScriptedAgents adds nothing but actions: with reset(seed=s) its policies draw from
+    stream(s, SCRIPT_STREAM); replaying those actions on a bare env gives the same episode."""
+    seed = 17
+    wrapped = with_random_intruders(uavswarm.parallel_env(intruders=3))
+    raw = uavswarm.parallel_env(intruders=3)
+    obs_w, _ = wrapped.reset(seed=seed)
+    obs_r, _ = raw.reset(seed=seed)
+    walk, rng = RandomWalk(raw.cfg), stream(seed, SCRIPT_STREAM)
+    collector = np.random.default_rng(0)
+    while wrapped.agents:
+        a = int(collector.integers(5)) if collector.random() < 0.3 else STRAIGHT
+        ia = walk.act(np.zeros((3, 1)), rng)
+        ow, rw, tw, _, iw = wrapped.step({"collector_0": a})
+        orr, rr, tr, _, ir = raw.step({"collector_0": a} | {f"intruder_{n}": int(ia[n])
+                                                             for n in range(3)})
+        assert np.array_equal(ow["collector_0"], orr["collector_0"])
+        assert rw["collector_0"] == rr["collector_0"] and tw["collector_0"] == tr["collector_0"]
+        assert iw["collector_0"] == ir["collector_0"]
+    assert not raw.agents
+
+
+def test_scripted_determinism_over_episodes():
+    def run():
+        env = with_random_intruders(uavswarm.parallel_env(intruders=3))
+        rng = np.random.default_rng(3)
+        out = []
+        for i in range(3):
+            obs, _ = env.reset(seed=5 if i == 0 else None)
+            out.append(obs["collector_0"])
+            while env.agents:
+                obs, rew, *_ = env.step({"collector_0": int(rng.integers(1, 4))})
+                out.append((obs["collector_0"], rew["collector_0"]))
+        return out
+
+    a, b = run(), run()
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        assert repr(x) == repr(y)
+
+
+def test_scripted_errors():
+    base = uavswarm.parallel_env(intruders=2)
+    with pytest.raises(UnknownAgentError, match="intruder_5"):
+        ScriptedAgents(base, {"intruder_5": RandomWalk(base.cfg)})
+    with pytest.raises(ConfigError, match="act"):
+        ScriptedAgents(base, {"intruder_0": object()})
+    with pytest.raises(ConfigError, match="every agent"):
+        ScriptedAgents(base, dict.fromkeys(base.possible_agents, Straight()))
+    env = with_random_intruders(base)
+    env.reset(seed=0)
+    rng_state = env._rng.bit_generator.state
+    with pytest.raises(ValueError, match="played by ScriptedAgents"):
+        env.step({"collector_0": 1, "intruder_0": 1})
+    with pytest.raises(UnknownAgentError, match="collector_1"):
+        env.step({"collector_1": 1})
+    with pytest.raises(ValueError, match="collector_0"):
+        env.step({"collector_0": 9})
+    assert env._rng.bit_generator.state == rng_state  # nothing was drawn
+    assert env.unwrapped.core.t[0] == 0
+
+
+# --------------------------------------------------------------------- the Gymnasium view
+@pytest.mark.parametrize("render_mode", [None, "rgb_array"])
+def test_collector_gym_env_passes_check_env(render_mode):
+    env = CollectorGymEnv(render_mode=render_mode, intruders=2)
+    check_env(env, skip_render_check=render_mode is None)
+
+
+def test_registered_gym_env_passes_check_env_with_every_render_mode():
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="render_mode='human'")
+        env = gymnasium.make("uavswarm/Collector-v0", knows_center=True)
+        check_env(env.unwrapped)
+    assert env.observation_space.shape == (uavswarm.collector_obs_dim(env.unwrapped.world.cfg),)
+
+
+def test_collector_gym_env_runs_episodes_and_ends_them():
+    env = CollectorGymEnv(intruders=3)
+    assert env.action_space == gymnasium.spaces.Discrete(5)
+    causes = set()
+    rng = np.random.default_rng(0)
+    for ep in range(10):
+        obs, info = env.reset(seed=ep)
+        assert obs in env.observation_space and info["t"] == 0
+        terminated = False
+        while not terminated:
+            obs, reward, terminated, truncated, info = env.step(
+                int(rng.integers(5)) if rng.random() < 0.2 else STRAIGHT)
+            assert obs in env.observation_space and not truncated
+            assert isinstance(reward, float)
+        causes.add(info["cause"])
+    assert "goal" in causes
+    with pytest.raises(RuntimeError, match="ended"):
+        env.step(STRAIGHT)
+    assert env.world.task is not None and env.world.core.B == 1
+
+
+def test_collector_gym_env_other_collectors_need_policies():
+    with pytest.raises(ConfigError, match="collector_1"):
+        CollectorGymEnv(collectors=2)
+    env = CollectorGymEnv(collectors=2, intruders=1, policies={"collector_1": Straight()},
+                          agent="collector_0")
+    env.reset(seed=0)
+    _, _, terminated, _, info = env.step(STRAIGHT)  # both start at (0, 0): a collision
+    assert terminated and info["cause"] == "collision"
+    par = uavswarm.parallel_env(intruders=1)
+    with pytest.raises(ConfigError, match="either"):
+        CollectorGymEnv(par, intruders=2)
+    with pytest.raises(UnknownAgentError):
+        CollectorGymEnv(par, agent="intruder_0")
+    view = CollectorGymEnv(par)
+    assert view.world is par

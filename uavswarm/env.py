@@ -1,0 +1,527 @@
+"""The PettingZoo face of the world: :class:`UAVSwarmEnv`, a B = 1 view of the batched ``Core``.
+
+Nothing here moves a UAV: every ``step`` is one ``Core.step`` on a batch of one, so the env, the
+batched trainers and the tests all run the same dynamics.  This module adds what a multi-agent
+API needs on top: agent names, spaces, dict-shaped inputs and outputs, input validation, seeding
+and rendering.
+
+Entry points (PettingZoo style)::
+
+    import uavswarm
+    par = uavswarm.parallel_env(intruders=2)          # ParallelEnv (UAVSwarmEnv)
+    aec = uavswarm.env(intruders=2)                   # AEC view, order-enforced
+    par = pettingzoo.make("parallel", "uavswarm/uavswarm_v0", intruders=2)   # the registry
+    from uavswarm import uavswarm_v0                  # this module, under its versioned name
+
+Importing ``uavswarm`` registers ``"uavswarm/uavswarm_v0"`` in PettingZoo's ``parallel`` and
+``aec`` registries.  Note that the *attribute* ``uavswarm.env`` is the AEC factory (as in
+PettingZoo's env modules); import this module's contents with ``from uavswarm.env import ...``.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec
+from pettingzoo.utils.wrappers import BaseWrapper, OrderEnforcingWrapper
+
+from .config import ConfigError, WorldConfig, check_keys, known_keys
+from .core import Core, collector_obs_dim, intruder_obs_dim
+from .tasks import Task, TaskSampler
+
+ENV_NAME = "uavswarm_v0"
+REGISTRY_ID = "uavswarm/uavswarm_v0"
+ENV_KEYS = ("cfg", "render_mode", "tasks", "task_sampler")
+"""Constructor keys besides the ``WorldConfig`` fields."""
+RESET_OPTIONS = ("task", "collector_positions")
+
+# Independent random streams of one episode seed e (see UAVSwarmEnv.reset): the core draws the
+# intruder starts from default_rng(e) itself; the others are SeedSequence children of e.
+TASK_STREAM = 0
+"""Child stream of the episode seed that draws the task (when the reset gives none)."""
+ACTION_STREAM = 1
+"""Child stream that plays agents whose action is missing from ``step`` (random walk)."""
+SEED_STREAM = 2
+"""Child stream of a ``reset(seed=s)`` that draws the episode seeds of later unseeded resets."""
+SCRIPT_STREAM = 3
+"""Child stream that ``wrappers.ScriptedAgents`` gives its policies after ``reset(seed=s)``."""
+
+_PAD = 1e-4  # slack on bounds computed in float32 (positions, distance, velocity)
+
+
+class UnknownAgentError(KeyError):
+    """An agent name that is not one of the env's ``possible_agents``."""
+
+    def __str__(self) -> str:  # KeyError would quote the whole message
+        return str(self.args[0])
+
+
+def stream(seed: int, key: int) -> np.random.Generator:
+    """Generator of child stream ``key`` of seed ``seed`` (``SeedSequence(seed, spawn_key=(key,))``,
+    independent of ``default_rng(seed)`` and of the other children)."""
+    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(key,)))
+
+
+def _check_seed(seed) -> int | None:
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be None or a non-negative integer, got {seed!r}")
+    return int(seed)
+
+
+def check_discrete_action(agent: str, action: Any, space: spaces.Discrete) -> int:
+    """``action`` as a Python int if it lies in ``space``; else a ValueError naming agent and value.
+
+    Integers (Python or numpy, or a one-element integer array) are accepted; floats and bools
+    are not, even when integral, since they are not members of a Discrete space."""
+    a = action
+    if isinstance(a, np.ndarray):
+        if a.size != 1 or a.dtype.kind not in "iu":
+            raise ValueError(f"action for {agent} must be an integer, got {a!r}")
+        a = a.reshape(()).item()
+    if isinstance(a, (bool, np.bool_)) or not isinstance(a, (int, np.integer)):
+        raise ValueError(f"action for {agent} must be an integer, got {action!r} "
+                         f"({type(action).__name__})")
+    a = int(a)
+    if not space.start <= a < space.start + space.n:
+        raise ValueError(f"action {a} for {agent} is outside its action space {space}")
+    return a
+
+
+def observation_bounds(cfg: WorldConfig, kind: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` float32 bounds of a ``"collector"`` or ``"intruder"`` observation.
+
+    Every bound is one the core's values really respect (tested over random episodes):
+    positions leave [0, 1] only on a collector's *lost* slot, by at most one step; sensed UAVs
+    are always inside the area (lost collectors are no longer sensed); a sensed velocity is at
+    most ``max(collector_step, intruder_step) / collector_step`` per axis.
+    """
+    L, s, T = cfg.area_size, cfg.collector_step, cfg.horizon
+    vmax = max(1.0, cfg.intruder_step / s) + _PAD
+    sensed_lo = [0.0, 0.0, 0.0, -vmax, -vmax] * cfg.max_sensed
+    sensed_hi = [1.0, 1.0, 1.0, vmax, vmax] * cfg.max_sensed
+    if kind == "collector":
+        out = s / L + _PAD
+        fx, fy = cfg.final_area_center
+        d_max = max(math.hypot(px - fx, py - fy) for px in (-s, L + s) for py in (-s, L + s))
+        M = cfg.id_bits
+        low = [-out, -out, 0.0, 0.0, -1.0, 0.0] + [0.0] * M + sensed_lo
+        high = [1 + out, 1 + out, 1.0, d_max / (s * T) + _PAD, 1.0, 1.0] + [1.0] * M + sensed_hi
+        if cfg.knows_center:
+            low += [0.0, 0.0]
+            high += [1.0, 1.0]
+        assert len(low) == collector_obs_dim(cfg)
+    elif kind == "intruder":
+        low = [0.0, 0.0, -1.0, 0.0] + sensed_lo
+        high = [1.0, 1.0, 1.0, 1.0] + sensed_hi
+        assert len(low) == intruder_obs_dim(cfg)
+    else:
+        raise ValueError(f"kind must be 'collector' or 'intruder', got {kind!r}")
+    return np.asarray(low, np.float32), np.asarray(high, np.float32)
+
+
+class UAVSwarmEnv(ParallelEnv):
+    """UAV data collection among intruders (PettingZoo ``ParallelEnv``, ``uavswarm_v0``).
+
+    ## Description
+
+    The world of "Trajectory Design for Unmanned Aerial Vehicles via Meta-Reinforcement
+    Learning" (SPEC §1–4): collector UAVs start at (0, 0) and must reach the final area (the
+    top-right square) within ``horizon`` slots, collecting data on the way from ground nodes
+    (GNs) whose positions they do not observe, while avoiding intruder UAVs they sense only
+    within ``sensing_range``.  The env is a B = 1 view of :class:`uavswarm.core.Core`; read
+    that module's docstring for the exact order of events in a slot.
+
+    ## Agents
+
+    ``collector_0 … collector_{C−1}`` then ``intruder_0 … intruder_{N−1}``
+    (``C = collectors``, ``N = intruders``).  A collector leaves ``agents`` when it ends; the
+    intruders leave when every collector has ended.
+
+    ## Action Space
+
+    | agent | space | action a |
+    |---|---|---|
+    | collector | ``Discrete(n_actions)`` | turn by ``cfg.turn_angles[a]``, fly ``collector_step`` |
+    | intruder | ``Discrete(intruder_headings)`` | fly ``intruder_step`` along heading 2πa/H |
+
+    With the defaults the turns are −60°, −30°, 0, 30°, 60°; an intruder is reflected at the
+    border.
+
+    A *missing* action of a live agent is not an error (PettingZoo envs differ here): a
+    ``UserWarning`` is issued and the collector flies straight on (the action of the smallest
+    turn) while an intruder random-walks (the paper's intruder) from the episode's
+    ``ACTION_STREAM``.  An unknown agent name raises :class:`UnknownAgentError`; an action
+    outside its space raises ``ValueError`` naming the agent and value; actions given for agents
+    that already ended are ignored.  The env is unchanged after any such error.
+
+    ## Observation Space
+
+    ``Box`` float32; the bounds are :func:`observation_bounds`.  Collector, ``D_c = 6 + M +
+    5K (+2)`` (M = ``id_bits``, K = ``max_sensed``; the defaults give 19):
+
+    | index | meaning | range |
+    |---|---|---|
+    | 0, 1 | x/L, y/L: own position | [0, 1]; ±step/L on the slot it gets lost |
+    | 2 | t/T: slots used | [0, 1] |
+    | 3 | d_U/(collector_step·T): distance to the final area's centre | [0, 0.25) by default |
+    | 4 | Φ/π: own heading | [−1, 1) |
+    | 5 | data_g: remaining data of the connected GN ÷ its initial data (0: none) | [0, 1] |
+    | 6 … 6+M−1 | ID_g: connected GN index as M bits, most significant first (0s: none) | {0, 1} |
+    | 6+M+5k | sensed UAV k (nearest first; k < K): present (1/0) | {0, 1} |
+    | 6+M+5k+1, +2 | its x/L, y/L | [0, 1] |
+    | 6+M+5k+3, +4 | its v_x, v_y: last slot's displacement ÷ collector_step | ±max(1, s_i/s_c) |
+    | last 2 (``knows_center``) | c_x/L, c_y/L: the task's cluster centre | [0, 1] |
+
+    An empty sensing slot is all zeros (present = 0), so it cannot read as a UAV at (0, 0).
+    Intruder, ``D_i = 4 + 5K``: x/L, y/L, Φ/π, t/T, then K sensed UAVs as above.
+
+    ## Rewards
+
+    Collector: eq. (5), ``ε·c + P_col + P_lost + P_time + R_goal − step_cost`` (SPEC §3), from
+    the core.  Intruder: ``cfg.intruder_reward`` preset (``"none"``: 0; ``"avoid"``: −50 when it
+    hits a collector; ``"pursue"``: +50).
+
+    ## Starting State
+
+    Collectors at (0, 0) (or ``options["collector_positions"]``) with heading
+    ``start_heading``; intruders at uniform points with uniform headings; each collector
+    connected to its nearest GN.  Every random draw of an episode follows from its episode seed
+    ``e`` (``env.unwrapped.episode_seed``): the core draws the intruder starts with
+    ``core.reset(task, seeds=[e])``, the task (unless ``options["task"]``) comes from
+    :meth:`task_for_seed` (child stream ``TASK_STREAM`` of ``e``).  ``reset(seed=s)`` plays
+    ``e = s``; a later ``reset()`` plays the next seed of a stream seeded by ``s``
+    (``SEED_STREAM``), so a seeded env is deterministic over all its episodes.  Hence a
+    ``Core`` with B rows, ``core.reset([env.task_for_seed(s_b) …], seeds=[s_b …])`` and the
+    same actions plays exactly the B episodes of ``env.reset(seed=s_b)``.
+
+    ## Episode End
+
+    A collector *terminates* when it reaches the final area (success), collides, leaves the
+    area, or has used ``horizon`` slots (SPEC §3: all are terminations; t/T is observed).
+    When every collector has ended, the intruders are *truncated* and ``agents`` is empty.
+    There is no ``max_cycles``: ``horizon`` bounds every episode.
+
+    ``infos[agent]``: ``position`` (x, y) m, ``heading`` rad, ``t`` slots, ``collected`` (this
+    slot), ``data_collected`` (episode total; 0.0 for intruders); collectors also ``gn`` (the
+    connected GN after the slot, −1: none) and, on their last step, ``success``, ``cause``
+    (goal, collision, lost or deadline) and ``episode_return``.
+
+    ## Arguments
+
+    ``UAVSwarmEnv(cfg=None, *, render_mode=None, tasks=None, task_sampler=None, **config)``:
+    ``config`` overrides fields of ``cfg`` (``WorldConfig``; an unknown key is an error);
+    ``tasks``: a fixed task set to draw from uniformly; ``task_sampler``: any object with
+    ``sample_one(rng) -> Task`` (default ``TaskSampler(cfg)``, the paper's p(T));
+    ``render_mode``: ``"rgb_array"`` or ``"human"``.  ``reset`` options: ``task`` (a ``Task``
+    or its dict), ``collector_positions`` ([C, 2] metres inside the area).  Unknown option keys
+    are ignored with a warning (PettingZoo's API test passes one).
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    metadata = {"name": ENV_NAME, "render_modes": ["rgb_array", "human"],
+                "is_parallelizable": True, "render_fps": 5}
+
+    def __init__(self, cfg: WorldConfig | None = None, *, render_mode: str | None = None,
+                 tasks: Sequence[Task] | None = None, task_sampler: Any = None,
+                 **config: Any) -> None:
+        check_keys(config, known_keys() + ENV_KEYS, "UAVSwarmEnv")
+        if cfg is not None and not isinstance(cfg, WorldConfig):
+            raise ConfigError(f"cfg must be a WorldConfig, got {type(cfg).__name__}")
+        cfg = cfg or WorldConfig()
+        self.cfg = cfg = cfg.replace(**config) if config else cfg
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError(f"render_mode must be None or one of "
+                              f"{self.metadata['render_modes']}, got {render_mode!r}")
+        self.render_mode = render_mode
+        if tasks is not None and task_sampler is not None:
+            raise ConfigError("give either tasks or task_sampler, not both")
+        if tasks is not None:
+            tasks = [tasks] if isinstance(tasks, Task) else list(tasks)
+            if not tasks:
+                raise ConfigError("tasks must not be empty")
+            for t in tasks:
+                self._check_task(t)
+        if task_sampler is not None and not callable(getattr(task_sampler, "sample_one", None)):
+            raise ConfigError("task_sampler must have a sample_one(rng) -> Task method")
+        self._tasks = tasks
+        self._sampler = task_sampler if task_sampler is not None else TaskSampler(cfg)
+
+        self.core = Core(cfg, batch_size=1)
+        self.collectors = [f"collector_{c}" for c in range(cfg.collectors)]
+        self.intruders = [f"intruder_{n}" for n in range(cfg.intruders)]
+        self.possible_agents = self.collectors + self.intruders
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        lc, hc = observation_bounds(cfg, "collector")
+        li, hi = observation_bounds(cfg, "intruder")
+        self._obs_spaces = {a: spaces.Box(lc, hc, dtype=np.float32) for a in self.collectors}
+        self._obs_spaces |= {a: spaces.Box(li, hi, dtype=np.float32) for a in self.intruders}
+        self._act_spaces = {a: spaces.Discrete(cfg.n_actions) for a in self.collectors}
+        self._act_spaces |= {a: spaces.Discrete(cfg.intruder_headings) for a in self.intruders}
+        self._straight = int(np.argmin(np.abs(cfg.turn_angles)))
+        self.agents: list[str] = []
+        self.task: Task | None = None
+        """The current episode's task (``None`` before the first reset)."""
+        self.episode_seed: int | None = None
+        """The current episode's seed e (see Starting State)."""
+        self._seeder: np.random.Generator | None = None  # created lazily: copies must differ
+        self._action_rng: np.random.Generator | None = None
+        self._trajectory: list[np.ndarray] = []
+        self._renderer = None
+
+    # ------------------------------------------------------------------ spaces
+    def observation_space(self, agent: str) -> spaces.Box:
+        try:
+            return self._obs_spaces[agent]
+        except (KeyError, TypeError):
+            raise self._unknown(agent) from None
+
+    def action_space(self, agent: str) -> spaces.Discrete:
+        try:
+            return self._act_spaces[agent]
+        except (KeyError, TypeError):
+            raise self._unknown(agent) from None
+
+    def _unknown(self, agent) -> UnknownAgentError:
+        return UnknownAgentError(f"unknown agent {agent!r}; the agents are "
+                                 f"{', '.join(self.possible_agents)}")
+
+    def check_action(self, agent: str, action: Any) -> int:
+        """``action`` of ``agent`` as an int, or the error ``step`` would raise for it."""
+        return check_discrete_action(agent, action, self.action_space(agent))
+
+    # ------------------------------------------------------------------ tasks
+    def _check_task(self, task: Any) -> Task:
+        if isinstance(task, Mapping):
+            task = Task.from_dict(dict(task))
+        if not isinstance(task, Task):
+            raise ConfigError(f"a task must be a Task (or its dict), got {type(task).__name__}")
+        task.check_fits(self.cfg)
+        c, L = task.cluster_center, self.cfg.area_size
+        if not (0 <= c[0] <= L and 0 <= c[1] <= L):
+            raise ConfigError(f"task's cluster centre ({c[0]:g}, {c[1]:g}) lies outside the "
+                              f"{L:g} m serving area")
+        return task
+
+    def task_for_seed(self, seed: int) -> Task:
+        """The task that ``reset(seed=seed)`` plays when its options give none."""
+        rng = stream(_check_seed(seed), TASK_STREAM)
+        if self._tasks is not None:
+            return self._tasks[int(rng.integers(len(self._tasks)))]
+        return self._check_task(self._sampler.sample_one(rng))
+
+    # ------------------------------------------------------------------ reset / step
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        seed = _check_seed(seed)
+        task, starts = None, None
+        if options is not None:
+            if not isinstance(options, Mapping):
+                raise ConfigError(f"options must be a dict, got {type(options).__name__}")
+            unknown = sorted(set(options) - set(RESET_OPTIONS), key=str)
+            if unknown:
+                warnings.warn(f"reset: ignoring unknown option(s) {unknown}; known options: "
+                              f"{', '.join(RESET_OPTIONS)}", stacklevel=2)
+            if options.get("task") is not None:
+                task = self._check_task(options["task"])
+            if options.get("collector_positions") is not None:
+                starts = self._check_starts(options["collector_positions"])
+        if seed is None:
+            seeder = self._seeder if self._seeder is not None else np.random.default_rng()
+            saved = seeder.bit_generator.state
+            episode_seed = int(seeder.integers(2 ** 63))
+        else:
+            seeder, saved, episode_seed = stream(seed, SEED_STREAM), None, seed
+        try:
+            if task is None:
+                task = self.task_for_seed(episode_seed)  # a custom sampler's task is checked
+        except BaseException:
+            if saved is not None:
+                seeder.bit_generator.state = saved
+            raise
+        # every check is done: from here on the env changes
+        self._seeder = seeder
+        res = self.core.reset(task, seeds=[episode_seed],
+                              collector_positions=None if starts is None else starts[None])
+        self.task, self.episode_seed = task, episode_seed
+        self._action_rng = stream(episode_seed, ACTION_STREAM)
+        self.agents = self.possible_agents[:]
+        row = self.core.row_info(0)
+        self._trajectory = [self._collector_xy(row)] if self.render_mode else []
+        obs = self._observations(res, self.agents)
+        infos = self._infos(row, self.agents, np.zeros(self.cfg.collectors),
+                            np.zeros(self.cfg.collectors, bool))
+        return obs, infos
+
+    def _check_starts(self, value) -> np.ndarray:
+        C, L = self.cfg.collectors, self.cfg.area_size
+        p = np.asarray(value, dtype=np.float64)
+        if p.shape != (C, 2):
+            raise ConfigError(f"collector_positions must have shape [{C}, 2], got {list(p.shape)}")
+        if not np.all(np.isfinite(p)) or np.any(p < 0) or np.any(p > L):
+            raise ConfigError(f"collector_positions must lie in [0, {L:g}]², got {p.tolist()}")
+        return p
+
+    def step(self, actions: Mapping[str, Any]):
+        if self.task is None:
+            raise RuntimeError("step() called before reset()")
+        if not isinstance(actions, Mapping):
+            raise ValueError(f"actions must be a dict agent -> action, "
+                             f"got {type(actions).__name__}")
+        live = self.agents
+        a = np.zeros((1, self.cfg.collectors), np.int64)
+        ia = np.zeros((1, self.cfg.intruders), np.int64)
+        missing = []
+        for agent in actions:  # validate everything before anything changes
+            if agent not in self._index:
+                raise self._unknown(agent)
+        for agent in live:
+            if agent not in actions:
+                missing.append(agent)
+                continue
+            i = self._index[agent]
+            v = self.check_action(agent, actions[agent])
+            if i < self.cfg.collectors:
+                a[0, i] = v
+            else:
+                ia[0, i - self.cfg.collectors] = v
+        if not live:
+            warnings.warn("step() called with no live agents (the episode is over); "
+                          "call reset()", stacklevel=2)
+            return {}, {}, {}, {}, {}
+        if missing:
+            warnings.warn(f"step(): no action for {missing}; a collector flies straight on, an "
+                          "intruder random-walks", stacklevel=2)
+            for agent in missing:
+                i = self._index[agent]
+                if i < self.cfg.collectors:
+                    a[0, i] = self._straight
+                else:
+                    ia[0, i - self.cfg.collectors] = self._action_rng.integers(
+                        self.cfg.intruder_headings)
+        res = self.core.step(a, ia)
+        row = self.core.row_info(0)
+        if self.render_mode:
+            self._trajectory.append(self._collector_xy(row))
+        term_c = res.terminated[0]
+        done = bool(res.done[0])
+        obs = self._observations(res, live)
+        infos = self._infos(row, live, res.collected[0], term_c)
+        rewards, terms, truncs = {}, {}, {}
+        for agent in live:
+            i = self._index[agent]
+            if i < self.cfg.collectors:
+                rewards[agent] = float(res.collector_reward[0, i])
+                terms[agent], truncs[agent] = bool(term_c[i]), False
+            else:
+                rewards[agent] = float(res.intruder_reward[0, i - self.cfg.collectors])
+                terms[agent], truncs[agent] = False, done
+        self.agents = [] if done else [x for x in live if not terms[x]]
+        return obs, rewards, terms, truncs, infos
+
+    # ------------------------------------------------------------------ outputs
+    def _observations(self, res, agents) -> dict[str, np.ndarray]:
+        C = self.cfg.collectors
+        co = np.ascontiguousarray(res.collector_obs[0])
+        io = np.ascontiguousarray(res.intruder_obs[0])
+        return {x: (co[i] if i < C else io[i - C]) for x in agents
+                for i in (self._index[x],)}
+
+    def _infos(self, row: dict, agents, collected, ended_now) -> dict[str, dict]:
+        C = self.cfg.collectors
+        infos = {}
+        for agent in agents:
+            i = self._index[agent]
+            x, y = row["positions"][i]
+            info = {"position": (x, y), "heading": row["headings"][i], "t": row["t"]}
+            if i < C:
+                info |= {"collected": float(collected[i]),
+                         "data_collected": row["data_collected"][i], "gn": row["connected"][i]}
+                if ended_now[i]:
+                    info |= {"success": bool(row["success"][i]), "cause": row["cause"][i],
+                             "episode_return": row["episode_return"][i]}
+            else:
+                info |= {"collected": 0.0, "data_collected": 0.0}
+            infos[agent] = info
+        return infos
+
+    def _collector_xy(self, row: dict) -> np.ndarray:
+        return np.asarray(row["positions"][: self.cfg.collectors], dtype=np.float64)
+
+    # ------------------------------------------------------------------ render
+    def render(self):
+        if self.render_mode is None:
+            warnings.warn("render() called without a render_mode; pass render_mode='rgb_array' "
+                          "or 'human' to the env", stacklevel=2)
+            return None
+        if self.task is None:
+            raise RuntimeError("render() called before reset()")
+        from .render import Renderer, Snapshot
+
+        if self._renderer is None:
+            self._renderer = Renderer(human=self.render_mode == "human",
+                                      fps=self.metadata["render_fps"])
+        frame = self._renderer.draw(self.cfg, self.task, Snapshot.from_core(self.core, 0),
+                                    np.asarray(self._trajectory))
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_renderer"] = None  # a matplotlib figure does not travel (SuperSuit pickles envs)
+        return state
+
+
+class _ActionCheck(BaseWrapper):
+    """AEC: rejects a bad action at the agent's own turn, not at the end of the cycle when the
+    parallel env would see it (by then the AEC wrapper has already stored earlier actions)."""
+
+    def step(self, action) -> None:
+        agent = self.agent_selection
+        if self.terminations[agent] or self.truncations[agent]:
+            if action is not None:
+                raise ValueError(f"{agent} has ended: its action must be None, got {action!r}")
+        else:
+            self.unwrapped.check_action(agent, action)
+        super().step(action)
+
+
+def parallel_env(**config: Any) -> UAVSwarmEnv:
+    """The ParallelEnv; ``config``: WorldConfig fields, ``cfg``, ``render_mode``, ``tasks``,
+    ``task_sampler`` (see :class:`UAVSwarmEnv`)."""
+    return UAVSwarmEnv(**config)
+
+
+def raw_env(**config: Any):
+    """The AEC view without the action check and outer order enforcement."""
+    return parallel_to_aec(parallel_env(**config))
+
+
+def env(**config: Any):
+    """The AEC view (``parallel_to_aec``), actions checked at each agent's turn, order-enforced."""
+    return OrderEnforcingWrapper(_ActionCheck(raw_env(**config)))
+
+
+def register() -> None:
+    """Register ``uavswarm/uavswarm_v0`` in PettingZoo's registries (idempotent)."""
+    import pettingzoo
+    from pettingzoo.env_registry.registration import aec_registry, parallel_registry
+
+    norm = REGISTRY_ID.replace("_v0", "-v0")
+    if norm not in parallel_registry:
+        pettingzoo.register("parallel", REGISTRY_ID, entry_point=f"{__name__}:parallel_env")
+    if norm not in aec_registry:
+        pettingzoo.register("aec", REGISTRY_ID, entry_point=f"{__name__}:env")

@@ -1,0 +1,227 @@
+"""Views of the ParallelEnv: some agents played by given policies; a single-agent Gymnasium env.
+
+Both are views of the same :class:`~uavswarm.core.Core` (through :class:`UAVSwarmEnv`): they
+choose actions for the scripted agents and filter the dicts, nothing more.
+
+A policy is anything with ``act(obs [B, D], rng) -> actions [B]`` (``agents.protocol.Policy``);
+``uavswarm`` does not import ``agents``, so the paper's random-walk intruder is defined here
+as well (it is part of the world's model: ``uavswarm.core.random_walk_actions``).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium
+import numpy as np
+from pettingzoo import ParallelEnv
+from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+from .config import ConfigError, WorldConfig
+from .core import random_walk_actions
+from .env import (
+    SCRIPT_STREAM,
+    UAVSwarmEnv,
+    UnknownAgentError,
+    _check_seed,
+    check_discrete_action,
+    stream,
+)
+
+
+class RandomWalk:
+    """The paper's intruder as a policy: a fresh uniform heading every slot."""
+
+    def __init__(self, cfg: WorldConfig) -> None:
+        self.cfg = cfg
+
+    def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return random_walk_actions(rng, (np.asarray(obs).shape[0],), self.cfg).astype(np.int64)
+
+    def __repr__(self) -> str:
+        return f"RandomWalk(headings={self.cfg.intruder_headings})"
+
+
+class ScriptedAgents(BaseParallelWrapper):
+    """A ParallelEnv in which ``policies`` play their agents; only the others are exposed.
+
+    Each step, every live scripted agent acts from its own observation; agents that share one
+    policy object are batched into one ``act`` call (``[n, D]`` in, ``[n]`` out, in
+    ``possible_agents`` order).  The policies draw from one generator: ``seed`` seeds it at
+    construction, and ``reset(seed=s)`` reseeds it from ``s`` (child stream ``SCRIPT_STREAM``),
+    so a seeded reset makes the whole episode reproducible.  An action given for a scripted
+    agent is an error.  When every exposed agent has ended the wrapper's episode is over
+    (``agents`` is empty) even if scripted agents still fly; reset it to go on.
+
+    Args:
+        env: a ParallelEnv (usually :class:`UAVSwarmEnv`).
+        policies: agent name → policy.
+        seed: seed of the policies' generator until the first seeded reset.
+    """
+
+    def __init__(self, env: ParallelEnv, policies: Mapping[str, Any],
+                 seed: int | None = None) -> None:
+        super().__init__(env)
+        for agent, policy in policies.items():
+            if agent not in env.possible_agents:
+                raise UnknownAgentError(f"policy given for unknown agent {agent!r}; the agents "
+                                        f"are {', '.join(env.possible_agents)}")
+            if not callable(getattr(policy, "act", None)):
+                raise ConfigError(f"the policy for {agent} has no act(obs, rng) method: "
+                                  f"{policy!r}")
+        self.policies = dict(policies)
+        self.possible_agents = [a for a in env.possible_agents if a not in self.policies]
+        if not self.possible_agents:
+            raise ConfigError("every agent is scripted: nothing is left to expose")
+        self.agents: list[str] = []
+        self.metadata = env.metadata
+        self.render_mode = getattr(env, "render_mode", None)
+        seed = _check_seed(seed)
+        self._rng = None if seed is None else np.random.default_rng(seed)
+        self._obs: dict[str, np.ndarray] = {}
+        groups: dict[int, list[str]] = {}
+        for agent in env.possible_agents:
+            if agent in self.policies:
+                groups.setdefault(id(self.policies[agent]), []).append(agent)
+        self._groups = list(groups.values())
+
+    @property
+    def scripted(self) -> list[str]:
+        """Names of the agents the wrapper plays."""
+        return [a for a in self.env.possible_agents if a in self.policies]
+
+    def _mine(self, d: dict) -> dict:
+        return {k: v for k, v in d.items() if k not in self.policies}
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        seed = _check_seed(seed)
+        obs, infos = self.env.reset(seed=seed, options=options)
+        if seed is not None:
+            self._rng = stream(seed, SCRIPT_STREAM)
+        elif self._rng is None:
+            self._rng = np.random.default_rng()
+        self._obs = {a: obs[a] for a in self.policies if a in obs}
+        self.agents = [a for a in self.env.agents if a not in self.policies]
+        return self._mine(obs), self._mine(infos)
+
+    def step(self, actions: Mapping[str, Any]):
+        if not isinstance(actions, Mapping):
+            raise ValueError(f"actions must be a dict agent -> action, "
+                             f"got {type(actions).__name__}")
+        for agent in actions:
+            if agent in self.policies:
+                raise ValueError(f"{agent} is played by ScriptedAgents "
+                                 f"({self.policies[agent]!r}); do not pass its action")
+            if agent not in self.possible_agents:
+                raise UnknownAgentError(f"unknown agent {agent!r}; the agents are "
+                                        f"{', '.join(self.possible_agents)}")
+        for agent in self.agents:  # check before the policies draw from the generator
+            space = self.env.action_space(agent)
+            if agent in actions and isinstance(space, gymnasium.spaces.Discrete):
+                check_discrete_action(agent, actions[agent], space)
+        if not self.agents:
+            warnings.warn("step() called with no live agents (the episode is over); "
+                          "call reset()", stacklevel=2)
+            return {}, {}, {}, {}, {}
+        full = dict(actions)
+        live = set(self.env.agents)
+        for group in self._groups:
+            group = [a for a in group if a in live]
+            if not group:
+                continue
+            policy = self.policies[group[0]]
+            batch = np.stack([np.asarray(self._obs[a]) for a in group])
+            acts = np.asarray(policy.act(batch, self._rng))
+            if acts.shape != (len(group),):
+                raise ValueError(f"{policy!r}.act returned shape {list(acts.shape)} for "
+                                 f"{len(group)} observations; expected [{len(group)}]")
+            for agent, act in zip(group, acts):
+                full[agent] = act.item() if isinstance(act, np.generic) else act
+        obs, rewards, terms, truncs, infos = self.env.step(full)
+        self._obs |= {a: obs[a] for a in self.policies if a in obs}
+        self.agents = [a for a in self.env.agents if a not in self.policies]
+        return (self._mine(obs), self._mine(rewards), self._mine(terms), self._mine(truncs),
+                self._mine(infos))
+
+
+def with_random_intruders(env: ParallelEnv, seed: int | None = None) -> ScriptedAgents:
+    """``env`` with every intruder played by the paper's random walk (collectors exposed)."""
+    cfg = env.unwrapped.cfg
+    walk = RandomWalk(cfg)
+    return ScriptedAgents(env, {a: walk for a in env.possible_agents
+                                if a.startswith("intruder_")}, seed=seed)
+
+
+class CollectorGymEnv(gymnasium.Env):
+    """A single collector's view as a Gymnasium env; every other agent is scripted.
+
+    Intruders default to the paper's random walk; other collectors (``collectors > 1``) need a
+    policy in ``policies``.  The episode is the collector's: it terminates when the collector
+    ends (goal, collision, lost or deadline), never truncates.  ``reset(seed=s)`` makes the
+    episode reproducible (the env, the task and the scripted agents all follow ``s``).
+
+    Args:
+        env: a :class:`UAVSwarmEnv` (or a ParallelEnv with the same agents) to view; if
+            ``None``, one is built from ``render_mode`` and ``config``.
+        policies: agent name → policy for the agents other than ``agent``.
+        agent: the collector this env controls.
+        render_mode: ``"rgb_array"``, ``"human"`` or ``None`` (only with ``env=None``).
+        **config: ``UAVSwarmEnv`` arguments (WorldConfig fields, ``tasks``, ...).
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 5}
+
+    def __init__(self, env: ParallelEnv | None = None, *,
+                 policies: Mapping[str, Any] | None = None, agent: str = "collector_0",
+                 render_mode: str | None = None, **config: Any) -> None:
+        if env is None:
+            env = UAVSwarmEnv(render_mode=render_mode, **config)
+        elif config or render_mode is not None:
+            raise ConfigError("give either env or its config / render_mode, not both")
+        if agent not in env.possible_agents or not agent.startswith("collector_"):
+            raise UnknownAgentError(f"agent must be one of the collectors, got {agent!r}")
+        policies = dict(policies or {})
+        if agent in policies:
+            raise ConfigError(f"{agent} is the agent this env controls; it cannot be scripted")
+        walk = RandomWalk(env.unwrapped.cfg)
+        for other in env.possible_agents:
+            if other != agent and other not in policies:
+                if not other.startswith("intruder_"):
+                    raise ConfigError(f"{other} needs a policy: pass policies={{{other!r}: ...}}")
+                policies[other] = walk
+        self.par_env = ScriptedAgents(env, policies)
+        self.agent = agent
+        self.observation_space = env.observation_space(agent)
+        self.action_space = env.action_space(agent)
+        self.render_mode = env.render_mode
+
+    @property
+    def world(self) -> UAVSwarmEnv:
+        """The underlying :class:`UAVSwarmEnv` (its ``core``, ``task``, ``cfg``)."""
+        return self.par_env.unwrapped
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        obs, infos = self.par_env.reset(seed=seed, options=options)
+        return obs[self.agent], infos[self.agent]
+
+    def step(self, action):
+        if self.agent not in self.par_env.agents:
+            raise RuntimeError(f"step() after {self.agent}'s episode ended; call reset()")
+        obs, rewards, terms, truncs, infos = self.par_env.step({self.agent: action})
+        a = self.agent
+        return obs[a], rewards[a], terms[a], truncs[a], infos[a]
+
+    def render(self):
+        return self.par_env.render()
+
+    def close(self) -> None:
+        self.par_env.close()
+
+
+def register() -> None:
+    """Register ``uavswarm/Collector-v0`` with Gymnasium (idempotent)."""
+    if "uavswarm/Collector-v0" not in gymnasium.registry:
+        gymnasium.register("uavswarm/Collector-v0", entry_point=f"{__name__}:CollectorGymEnv")
