@@ -22,6 +22,7 @@ an intruder active while its row is not done.
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -192,7 +193,7 @@ class DecentralisedLearners:
                 "layouts": {n: s.layout for n, s in self.specs.items()},
                 "params": {n: {k: v.detach().clone() for k, v in p.items()}
                            for n, p in self.params.items()},
-                "optimizers": {n: o.state_dict() for n, o in self.opts.items()}}
+                "optimizers": copy.deepcopy({n: o.state_dict() for n, o in self.opts.items()})}
 
     def load_state_dict(self, d: Mapping) -> None:
         if not isinstance(d, Mapping) or d.get("algo") != "decentralised":
@@ -209,5 +210,5 @@ class DecentralisedLearners:
                 for k, v in self.params[name].items():
                     v.copy_(d["params"][name][k])
         for name, opt in self.opts.items():
-            opt.load_state_dict(d["optimizers"][name])
+            opt.load_state_dict(copy.deepcopy(d["optimizers"][name]))
         self.iteration = int(d["iteration"])

@@ -10,6 +10,7 @@ threads).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import time
@@ -238,7 +239,7 @@ class Learner:
         return {"format": STATE_FORMAT, "algo": self.tc.algo, "iteration": self.iteration,
                 "layout": self.spec.layout, "train_config": self.tc.to_dict(),
                 "phi": {n: v.detach().clone() for n, v in self.phi.items()},
-                "optimizer": self._optim_state()}
+                "optimizer": copy.deepcopy(self._optim_state())}  # no aliasing of live state
 
     def load_state_dict(self, d: Mapping[str, Any]) -> None:
         if not isinstance(d, Mapping) or d.get("format") != STATE_FORMAT:
@@ -254,7 +255,7 @@ class Learner:
             for n, v in self.phi.items():
                 v.copy_(d["phi"][n])
         self.iteration = int(d["iteration"])
-        self._load_optim_state(d.get("optimizer"))
+        self._load_optim_state(copy.deepcopy(d.get("optimizer")))
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(algo={self.tc.algo!r}, iteration={self.iteration}, "

@@ -1,0 +1,259 @@
+"""The learners: TrainConfig validation, FOMAML's meta-gradient, second-order MAML against
+finite differences, Reptile's step, joint learning, resumption, a learning smoke test, and the
+decentralised multi-agent learners."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from agents.checkpoint import load_checkpoint, save_checkpoint
+from agents.learners import ALGOS, TrainConfig, make_learner
+from agents.learners.maml import inner_sgd
+from agents.loss import reinforce_loss
+from agents.multiagent import AgentGroup, DecentralisedLearners, pursuit_groups
+from agents.policy import select
+from agents.rollout import rollout
+from uavswarm import ConfigError, TaskSampler, WorldConfig
+
+torch.set_num_threads(1)
+CFG = WorldConfig(horizon=15)
+TASKS = TaskSampler(CFG).sample(6, seed=0)
+TINY = dict(meta_batch=3, inner_updates=3, episodes=4, hidden=(8, 6))
+
+
+def clone(p):
+    return {n: v.detach().clone() for n, v in p.items()}
+
+
+# ------------------------------------------------------------------------------ TrainConfig
+def test_train_config_defaults_are_the_papers():
+    tc = TrainConfig()
+    assert (tc.algo, tc.meta_batch, tc.inner_updates, tc.episodes) == ("fomaml", 20, 20, 20)
+    assert (tc.inner_lr, tc.meta_lr, tc.joint_lr, tc.gamma) == (0.02, 0.03, 1e-5, 0.9)
+    assert tc.meta_optimizer == "sgd" and tc.hidden == (50, 20)
+    assert TrainConfig.from_dict(tc.to_dict()) == tc
+
+
+@pytest.mark.parametrize("field, value", [("algo", "ppo"), ("meta_batch", 0), ("episodes", 2.5),
+                                          ("inner_lr", -1.0), ("gamma", 1.5),
+                                          ("meta_optimizer", "rmsprop"), ("hidden", (5,)),
+                                          ("baseline", 1), ("joint_mode", "both")])
+def test_train_config_rejects_bad_values(field, value):
+    with pytest.raises(ConfigError, match=field) as e:
+        TrainConfig(**{field: value})
+    assert repr(value) in str(e.value)
+
+
+def test_train_config_unknown_key_lists_known():
+    with pytest.raises(ConfigError, match="unknown key.*'lr'.*meta_lr"):
+        TrainConfig.from_dict({"lr": 0.1})
+
+
+def test_make_learner_variants():
+    for algo in ALGOS:
+        L = make_learner(CFG, TASKS, TrainConfig(algo=algo, **TINY))
+        assert L.iteration == 0 and L.phi["w1"].shape[0] == 1
+        assert L.cfg.knows_center == (algo == "joint-center")
+    jc = make_learner(CFG, TASKS, TrainConfig(algo="joint-center"))
+    assert jc.spec.obs_dim == make_learner(CFG, TASKS, TrainConfig(algo="joint")).spec.obs_dim + 2
+    assert make_learner(CFG, TASKS, TrainConfig(algo="vanilla")).tasks == TASKS[:1]
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_every_learner_steps_and_logs(algo):
+    L = make_learner(CFG, TASKS, TrainConfig(algo=algo, **TINY))
+    phi0 = clone(L.phi)
+    m = L.step()
+    for key in ("reward", "data_collected", "success_rate", "entropy", "cause_goal",
+                "cause_collision", "cause_lost", "cause_deadline", "seconds"):
+        assert np.isfinite(m[key]), key
+    causes = m["cause_goal"] + m["cause_collision"] + m["cause_lost"] + m["cause_deadline"]
+    assert causes == pytest.approx(1.0)
+    assert L.iteration == 1 and not torch.equal(phi0["w1"], L.phi["w1"])
+
+
+# ------------------------------------------------------------------------------ the algorithms
+def per_task_gradient(theta, batch, k, loss_cfg):
+    """∇L_Tk at θ_k on task k's data, computed on a K = 1 copy alone."""
+    one = {n: v.requires_grad_(True) for n, v in select(theta, k).items()}
+    loss, _ = reinforce_loss(one, batch.subset(tasks=k), loss_cfg)
+    return dict(zip(one, torch.autograd.grad(loss.sum(), list(one.values()))))
+
+
+@pytest.mark.parametrize("meta_optimizer", ["sgd"])
+def test_fomaml_meta_gradient_is_mean_of_last_inner_gradients(meta_optimizer):
+    L = make_learner(CFG, TASKS, TrainConfig(**TINY, meta_lr=0.5))
+    L.record = True
+    phi0 = clone(L.phi)
+    L.step()
+    theta, batch = L.last["theta"], L.last["batch"]
+    assert not torch.allclose(theta["w3"][0], phi0["w3"][0])  # the I − 1 inner updates moved θ
+    assert not torch.allclose(theta["w3"][0], theta["w3"][1])  # ... differently per task
+    gs = [per_task_gradient(theta, batch, k, L.loss_cfg) for k in range(3)]
+    for n in phi0:
+        mean_g = sum(g[n] for g in gs) / 3
+        # the sign fix: φ moves *down* the mean gradient
+        torch.testing.assert_close(L.phi[n], phi0[n] - 0.5 * mean_g, rtol=1e-4, atol=1e-6)
+
+
+def maml_objective(phi, inner_batches, outer, lr, loss_cfg, K):
+    """(1/K) Σ_k L_Tk(θ_k^{I−1}(φ); D′_k) on fixed data, as a plain function of φ."""
+    theta = {n: v.detach().requires_grad_(True).expand(K, *v.shape[1:]) for n, v in phi.items()}
+    for b in inner_batches:
+        theta, _ = inner_sgd(theta, b, lr, loss_cfg, create_graph=True)
+    return reinforce_loss(theta, outer, loss_cfg)[0].mean()
+
+
+def to_double(batch):
+    return dataclasses.replace(batch, obs=batch.obs.double(), rewards=batch.rewards.double())
+
+
+def test_maml_gradient_matches_finite_differences():
+    """Second-order MAML's meta-gradient is the derivative of the meta-loss through the inner
+    SGD steps (data fixed): checked against central differences in float64, and it differs
+    from the first-order gradient (so the Hessian terms are really there)."""
+    tc = TrainConfig(algo="maml", meta_batch=2, inner_updates=3, episodes=3, hidden=(5, 4),
+                     inner_lr=0.05, meta_lr=1.0)
+    L = make_learner(CFG, TASKS, tc)
+    L.record = True
+    phi0 = clone(L.phi)
+    L.step()
+    grad = {n: phi0[n] - L.phi[n] for n in phi0}  # β = 1, SGD
+    inner = [to_double(b) for b in L.last["inner_batches"]]
+    outer = to_double(L.last["batch"])
+    phi_d = {n: v.double() for n, v in phi0.items()}
+    F = lambda p: maml_objective(p, inner, outer, tc.inner_lr, L.loss_cfg, 2).item()
+    # first-order (FOMAML) gradient at the same θ^{I−1}: no Hessian terms
+    theta = {n: v.clone().requires_grad_(True).expand(2, *v.shape[1:]) for n, v in phi_d.items()}
+    for b in inner:
+        theta, _ = inner_sgd(theta, b, tc.inner_lr, L.loss_cfg, create_graph=False)
+    theta = {n: v.detach().requires_grad_(True) for n, v in theta.items()}
+    lo = reinforce_loss(theta, outer, L.loss_cfg)[0].mean()
+    first = {n: g.sum(0, keepdim=True)
+             for n, g in zip(theta, torch.autograd.grad(lo, list(theta.values())))}
+    g = torch.Generator().manual_seed(0)
+    h = 1e-5
+    for _ in range(3):
+        v = {n: torch.randn(x.shape, generator=g, dtype=torch.float64) for n, x in phi_d.items()}
+        fd = (F({n: phi_d[n] + h * v[n] for n in v}) - F({n: phi_d[n] - h * v[n] for n in v})) / (
+            2 * h)
+        an = sum(float((grad[n].double() * v[n]).sum()) for n in v)
+        fo = sum(float((first[n] * v[n]).sum()) for n in v)
+        assert an == pytest.approx(fd, rel=2e-3, abs=1e-4)
+        assert abs(fo - fd) > 20 * abs(an - fd) + 1e-4
+
+
+def test_reptile_moves_phi_towards_adapted_params():
+    L = make_learner(CFG, TASKS, TrainConfig(algo="reptile", **TINY, reptile_lr=0.25))
+    L.record = True
+    phi0 = clone(L.phi)
+    L.step()
+    theta = L.last["theta"]
+    for n in phi0:
+        want = phi0[n] + 0.25 * (theta[n].detach() - phi0[n]).mean(0, keepdim=True)
+        torch.testing.assert_close(L.phi[n], want, rtol=1e-5, atol=1e-7)
+
+
+def test_joint_sgd_is_algorithm_2():
+    """joint_mode='sequential', SGD: K updates φ ← φ − α2·∇L_Ti(φ), each on fresh episodes of
+    T_i played with the φ of the moment — replayed here from the same random stream."""
+    tc = TrainConfig(algo="joint", joint_mode="sequential", joint_optimizer="sgd",
+                     joint_lr=0.01, **TINY)
+    L = make_learner(CFG, TASKS, tc)
+    phi = clone(L.phi)
+    L.step()
+    rng = np.random.default_rng([tc.seed, 0])
+    tasks = [TASKS[i] for i in rng.choice(len(TASKS), size=3, replace=False)]
+    for task in tasks:
+        batch = rollout(CFG, [task], phi, tc.episodes, rng)
+        g = per_task_gradient(phi, batch, 0, L.loss_cfg)
+        phi = {n: phi[n] - 0.01 * g[n] for n in phi}
+    for n in phi:
+        torch.testing.assert_close(L.phi[n], phi[n], rtol=1e-5, atol=1e-7)
+
+
+# ------------------------------------------------------------------------------ resumption
+RESUME = [("fomaml", {}), ("fomaml", {"meta_optimizer": "adam"}), ("joint", {}),
+          ("vanilla", {}), ("maml", {"inner_updates": 2}), ("reptile", {"meta_optimizer": "adam"})]
+
+
+@pytest.mark.parametrize("algo, extra", RESUME)
+def test_resume_is_bit_exact(algo, extra, tmp_path):
+    tc = TrainConfig(algo=algo, **{**TINY, **extra})
+    straight = make_learner(CFG, TASKS, tc)
+    for _ in range(4):
+        straight.step()
+    first = make_learner(CFG, TASKS, tc)
+    for _ in range(2):
+        first.step()
+    save_checkpoint(tmp_path / "ck.pt", spec=first.spec, cfg=first.cfg, params=first.phi,
+                    learner_state=first.state_dict())
+    ck = load_checkpoint(tmp_path / "ck.pt")
+    resumed = make_learner(ck.cfg, TASKS, tc)
+    resumed.load_state_dict(ck.learner_state)
+    assert resumed.iteration == 2
+    for _ in range(2):
+        resumed.step()
+    for n in straight.phi:
+        assert torch.equal(straight.phi[n], resumed.phi[n]), n
+
+
+def test_load_state_checks_algo_and_layout():
+    fom = make_learner(CFG, TASKS, TrainConfig(**TINY))
+    with pytest.raises(ConfigError, match="algo 'fomaml'"):
+        make_learner(CFG, TASKS, TrainConfig(algo="reptile", **TINY)).load_state_dict(
+            fom.state_dict())
+    other = make_learner(CFG.replace(knows_center=True), TASKS, TrainConfig(**TINY))
+    with pytest.raises(ConfigError, match="observation layout"):
+        other.load_state_dict(fom.state_dict())
+
+
+# ------------------------------------------------------------------------------ learning
+def random_policy_reward(cfg, task, episodes, seed):
+    zero = {n: torch.zeros_like(v) for n, v in
+            make_learner(cfg, [task], TrainConfig(algo="vanilla")).phi.items()}
+    return rollout(cfg, [task], zero, episodes, seed).episode_return.mean()
+
+
+def test_vanilla_beats_a_random_policy_on_its_task():
+    cfg = WorldConfig()
+    task = TaskSampler(cfg).sample(1, seed=3)[0]
+    L = make_learner(cfg, [task], TrainConfig(algo="vanilla", episodes=10, seed=1))
+    for _ in range(40):
+        L.step()
+    trained = rollout(cfg, [task], L.phi, 100, seed=99).episode_return.mean()
+    random = random_policy_reward(cfg, task, 100, seed=99)
+    assert random < 0 and trained > random + 25
+
+
+# ------------------------------------------------------------------------------ multi-agent
+def test_decentralised_learners_train_side_by_side(tmp_path):
+    cfg = CFG.replace(intruder_reward="pursue")
+    tc = TrainConfig(meta_batch=2, episodes=4, hidden=(8, 6))
+    groups = pursuit_groups(cfg, each=True)
+    ma = DecentralisedLearners(cfg, TASKS, groups, tc)
+    assert set(ma.params) == {"collector", "intruder0", "intruder1", "intruder2"}
+    before = {n: clone(p) for n, p in ma.params.items()}
+    m = ma.step()
+    for name in ("intruder0", "intruder1", "intruder2"):
+        assert np.isfinite(m[f"{name}_reward"]) and np.isfinite(m[f"{name}_entropy"])
+    for n, p in ma.params.items():
+        assert not torch.equal(p["w1"], before[n]["w1"]) or n != "collector"
+    ma.step()
+    state = ma.state_dict()
+    again = DecentralisedLearners(cfg, TASKS, groups, tc)
+    again.load_state_dict(state)
+    a, b = ma.step(), again.step()
+    assert a["reward"] == b["reward"]
+    for n in ma.params:
+        assert torch.equal(ma.params[n]["w3"], again.params[n]["w3"])
+
+
+def test_decentralised_groups_are_checked():
+    with pytest.raises(ConfigError, match="already in another group"):
+        DecentralisedLearners(CFG, TASKS, [AgentGroup("c"), AgentGroup("a", "intruder", (0,)),
+                                           AgentGroup("b", "intruder", (0, 1))])
+    with pytest.raises(ConfigError, match="exactly one collector"):
+        DecentralisedLearners(CFG, TASKS, [AgentGroup("a", "intruder")])

@@ -1,0 +1,186 @@
+"""The stacked policy (K task copies in one batched forward) against K separate torch models,
+the stacked Adam against K separate Adams, ``TorchPolicy``, and the rollout on the core
+(shapes, masks, seeding, learned and recorded intruders)."""
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from agents.policy import (
+    PolicySpec,
+    TorchPolicy,
+    check_params,
+    init_params,
+    leaf,
+    logits,
+    repeat_params,
+    select,
+)
+from agents.rollout import rollout
+from uavswarm import CAUSES, ConfigError, TaskSampler, WorldConfig
+from uavswarm.core import collector_obs_dim, intruder_obs_dim
+
+torch.set_num_threads(1)
+K = 3
+SPEC = PolicySpec(obs_dim=7, n_actions=5, hidden=(6, 4))
+
+
+def separate_models(params) -> list[nn.Sequential]:
+    """K independent ``nn.Linear`` stacks holding the stacked copies' values."""
+    models = []
+    for k in range(K):
+        m = nn.Sequential(nn.Linear(7, 6), nn.ReLU(), nn.Linear(6, 4), nn.ReLU(),
+                          nn.Linear(4, 5))
+        with torch.no_grad():
+            for i, lin in enumerate(m[::2], start=1):
+                lin.weight.copy_(params[f"w{i}"][k].T)
+                lin.bias.copy_(params[f"b{i}"][k, 0])
+        models.append(m)
+    return models
+
+
+def task_loss(lg: torch.Tensor, target: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """A REINFORCE-shaped loss: −mean(w · log π(target))."""
+    lp = torch.log_softmax(lg, -1).gather(-1, target[..., None])[..., 0]
+    return -(weight * lp).mean()
+
+
+def test_stacked_forward_equals_separate_models():
+    params = init_params(SPEC, K, seed=0)
+    obs = torch.randn(K, 11, 7)
+    out = logits(params, obs)
+    for k, m in enumerate(separate_models(params)):
+        torch.testing.assert_close(out[k], m(obs[k]), rtol=1e-5, atol=1e-6)
+
+
+def test_stacked_adam_equals_k_separate_adams():
+    """One Adam over the stacked tensors, loss summed over tasks == K models with K Adams,
+    step after step (each task its own data, so the copies drift apart)."""
+    theta = leaf(init_params(SPEC, K, seed=1))
+    models = separate_models(theta)
+    opt = torch.optim.Adam(list(theta.values()), lr=0.05)
+    opts = [torch.optim.Adam(m.parameters(), lr=0.05) for m in models]
+    g = torch.Generator().manual_seed(2)
+    for _ in range(6):
+        obs = torch.randn(K, 13, 7, generator=g)
+        target = torch.randint(0, 5, (K, 13), generator=g)
+        weight = torch.randn(K, 13, generator=g) * torch.arange(1, K + 1)[:, None]
+        lg = logits(theta, obs)
+        opt.zero_grad()
+        sum(task_loss(lg[k], target[k], weight[k]) for k in range(K)).backward()
+        opt.step()
+        for k, (m, o) in enumerate(zip(models, opts)):
+            o.zero_grad()
+            task_loss(m(obs[k]), target[k], weight[k]).backward()
+            o.step()
+    for k, m in enumerate(models):
+        for i, lin in enumerate(m[::2], start=1):
+            torch.testing.assert_close(theta[f"w{i}"][k].T, lin.weight, rtol=1e-5, atol=1e-6)
+            torch.testing.assert_close(theta[f"b{i}"][k, 0], lin.bias, rtol=1e-5, atol=1e-6)
+    assert not torch.allclose(theta["w1"][0], theta["w1"][1])  # they did learn different things
+
+
+def test_init_like_nn_linear_and_copies():
+    p = init_params(SPEC, 2, seed=0)
+    assert p["w1"].shape == (2, 7, 6) and p["b3"].shape == (2, 1, 5)
+    assert p["w1"].abs().max() <= 1 / 7 ** 0.5
+    assert not torch.equal(p["w1"][0], p["w1"][1])
+    torch.testing.assert_close(init_params(SPEC, 2, seed=0)["w2"], p["w2"])
+    r = repeat_params(select(p, 1), 4)
+    assert r["w1"].shape == (4, 7, 6) and torch.equal(r["w1"][3], p["w1"][1])
+    check_params(r, SPEC)
+    with pytest.raises(ValueError, match="w2 has shape"):
+        check_params({**r, "w2": torch.zeros(1, 3, 3)}, SPEC)
+
+
+def test_torch_policy_greedy_and_sampling():
+    p = init_params(SPEC, 1, seed=3)
+    obs = np.random.default_rng(0).standard_normal((50, 7)).astype(np.float32)
+    greedy = TorchPolicy(p, SPEC).act(obs, np.random.default_rng(0))
+    np.testing.assert_array_equal(greedy, logits(p, torch.from_numpy(obs)[None])[0].argmax(-1))
+    a = TorchPolicy(p, SPEC, greedy=False).act(obs, np.random.default_rng(1))
+    assert a.shape == (50,) and a.dtype == np.int64 and 0 <= a.min() and a.max() < 5
+    with pytest.raises(ValueError, match="observations"):
+        TorchPolicy(p, SPEC).act(obs[:, :3], np.random.default_rng(0))
+
+
+# ------------------------------------------------------------------------------ rollout
+CFG = WorldConfig(horizon=12)
+TASKS = TaskSampler(CFG).sample(3, seed=0)
+CSPEC = PolicySpec.for_collector(CFG)
+ISPEC = PolicySpec.for_intruder(CFG)
+
+
+def biased(spec: PolicySpec, action: int, k: int = 1):
+    """A policy that (almost) always takes ``action``."""
+    p = {n: torch.zeros_like(v) for n, v in init_params(spec, k).items()}
+    p["b3"][..., action] = 50.0
+    return p
+
+
+def test_rollout_shapes_mask_and_metrics():
+    r = rollout(CFG, TASKS, repeat_params(init_params(CSPEC, 1, seed=0), 3), 4, seed=0)
+    K_, M, T, D = r.obs.shape
+    assert (K_, M, D) == (3, 4, collector_obs_dim(CFG)) and T <= CFG.horizon
+    assert r.actions.shape == r.rewards.shape == r.mask.shape == (3, 4, T)
+    np.testing.assert_array_equal(r.length, r.mask.sum(-1).numpy())
+    # the mask is a prefix: a collector flies until it ends, then never again
+    m = r.mask.numpy()
+    assert np.all(m[..., :-1] >= m[..., 1:]) and np.all(m[..., 0])
+    np.testing.assert_allclose(r.episode_return, (r.rewards * r.mask).sum(-1).double().numpy(),
+                               rtol=1e-5, atol=1e-4)
+    assert np.all(r.cause > 0)  # every episode ended, one way or another
+    s = r.summary()
+    assert sum(s[f"cause_{c}"] for c in CAUSES[1:]) == pytest.approx(1.0)
+
+
+def test_rollout_is_seeded():
+    p = init_params(CSPEC, 1, seed=0)
+    a, b = rollout(CFG, TASKS, p, 3, seed=7), rollout(CFG, TASKS, p, 3, seed=7)
+    assert torch.equal(a.obs, b.obs) and torch.equal(a.actions, b.actions)
+    c = rollout(CFG, TASKS, p, 3, seed=8)
+    assert not torch.equal(a.actions, c.actions)
+
+
+def test_rollout_greedy_straight_reaches_goal():
+    """A policy that always flies straight (heading π/4) reaches the final area."""
+    cfg = CFG.replace(intruders=0, horizon=50)
+    r = rollout(cfg, TASKS, biased(CSPEC, 2), 2, seed=0, greedy=True)
+    assert (r.actions[r.mask] == 2).all() and r.success.all()
+
+
+def test_record_intruders_and_learned_intruders():
+    cfg = CFG.replace(intruder_reward="pursue")
+    N = cfg.intruders
+    east = biased(ISPEC, 0)  # heading 0: east
+    r = rollout(cfg, TASKS, init_params(CSPEC, 1), 4, seed=1, intruder_params={1: east},
+                record_intruders=True)
+    it = r.intruders
+    assert it.obs.shape == (3, 4 * N, r.obs.shape[2], intruder_obs_dim(cfg))
+    assert it.actions.shape == it.rewards.shape == it.mask.shape == (3, 4 * N, r.obs.shape[2])
+    # intruder 1 (rows 1, 1+N, ...) always flies east; the random walkers do not
+    assert (it.actions[:, 1::N][it.mask[:, 1::N]] == 0).all()
+    assert (it.actions[:, 0::N][it.mask[:, 0::N]] != 0).any()
+    # an intruder flies while its row is not done: as long as the row's longest collector
+    row_len = r.length.reshape(3, 4, 1).repeat(N, 2).reshape(3, 4 * N)
+    np.testing.assert_array_equal(it.length, row_len)
+    # pursue: +50 exactly where an intruder hit the collector
+    assert set(np.unique(it.rewards.numpy())) <= {0.0, 50.0}
+    hits = int((it.rewards > 0).sum())
+    assert hits <= int((r.cause == CAUSES.index("collision")).sum()) * N
+    np.testing.assert_allclose(it.episode_return, it.rewards.sum(-1).numpy())
+    sub = it.subset(rows=slice(1, None, N))
+    assert sub.obs.shape[1] == 4 and torch.equal(sub.actions, it.actions[:, 1::N])
+
+
+def test_intruders_policy_and_params_may_not_overlap():
+    from agents.protocol import RandomWalkPolicy
+
+    with pytest.raises(ConfigError, match="both"):
+        rollout(CFG, TASKS, init_params(CSPEC, 1), 1, seed=0,
+                intruders={0: RandomWalkPolicy(CFG)}, intruder_params={0: biased(ISPEC, 0)})
+    with pytest.raises(ConfigError, match="out of range"):
+        rollout(CFG, TASKS, init_params(CSPEC, 1), 1, seed=0, intruder_params={5: biased(ISPEC, 0)})
+    with pytest.raises(ConfigError, match="copies"):
+        rollout(CFG, TASKS, init_params(CSPEC, 2), 1, seed=0)
