@@ -139,7 +139,10 @@ class Core:
                          np.array([1, -1])[None, :, None] * np.cos(hk)[:, None, None])
         self._int_hd_ref = _wrap_as(ref, f).ravel()  # index 4·k + 2·fx + fy
         self._start_hd = _wrap_as(cfg.start_heading, f)
-        self._id_shift = np.arange(cfg.id_bits - 1, -1, -1)[:, None, None]  # MSB first
+        # ID_g bits by GN index + 1 (column 0: no GN, all zeros), most significant bit first
+        g = np.arange(2 ** cfg.id_bits)
+        self._id_tab = np.zeros((cfg.id_bits, 2 ** cfg.id_bits + 1), np.float32)
+        self._id_tab[:, 1:] = (g[None] >> np.arange(cfg.id_bits - 1, -1, -1)[:, None]) & 1
         iu, ju = np.triu_indices(self.U, 1)
         self._pairs = (iu, ju)
         pair_of = np.full((self.U, self.U), len(iu))  # the diagonal reads the "far" row
@@ -147,8 +150,13 @@ class Core:
         self._pair_of = pair_of
         self._arB = np.arange(B)
         self._not_self = ~np.eye(self.U, dtype=bool)[:, :, None]  # [U, U, 1]
-        self._arU = np.arange(self.U, dtype=f)[None, :, None]
-        self._self_big = (np.eye(self.U, dtype=np.float32) * _BIG)[:, :, None]
+        # sensing scratch: argmin keys as small unsigned ints (measured ~15× faster than the
+        # same arithmetic in float32), flat offsets of each observer's row of the [U, U, B]
+        # distances, and the sensed features with a zero sentinel entry at the end
+        self._key_t = np.uint8 if 2 * self.U - 1 <= 255 else np.uint16
+        self._arU_key = np.arange(self.U, dtype=self._key_t)[None, :, None]
+        self._row_off = (np.arange(self.U) * self.U * B)[:, None]
+        self._feat = np.zeros((SENSED_WIDTH - 1, self.U * B + 1), np.float32)
         self.tasks: list[Task] = []
         self.G = 0
         U, C = self.U, self.C
@@ -215,6 +223,9 @@ class Core:
         self.tasks, self.G = tasks, G
         self._gx, self._gy, self._ginit = gx, gy, gi
         self._grem = gi.copy()
+        # the GN each collector connects to at the start point (0, 0): what an autoreset needs
+        zero = np.zeros((self.C, self.B), f)
+        self._conn_start = _nearest_gn(zero, zero, gx, gy, gi)
         self._center = np.array([t.cluster_center for t in tasks], f).T  # [2, B]
         P = np.array([t.tx_power for t in tasks])
         s2 = np.array([t.noise_power for t in tasks])
@@ -301,8 +312,10 @@ class Core:
         self._success[:, m] = False
         self._cause[:, m] = NONE
         self._grem[:, m] = self._ginit[:, m]
-        self._conn[:, m] = -1
-        self._reconnect(np.broadcast_to(m, (C, B)))
+        cols = np.flatnonzero(m)
+        self._conn[:, cols] = _nearest_gn(self._x[:C, cols], self._y[:C, cols],
+                                          self._gx[:, cols], self._gy[:, cols],
+                                          self._grem[:, cols])
         self._reset_called = True
         co, io = self.observe()
         zc, zn = np.zeros((B, C)), np.zeros((B, N))
@@ -349,20 +362,27 @@ class Core:
         live = ~self._ended  # [C, B]
         row_live = live.any(0)  # [B]
 
-        # 1. moves
-        hc = self._hd[:C] + self._turn[a.T]
+        # 1. moves (an ended collector turns by 0 and flies 0 m: its heading is kept)
+        hc = self._hd[:C] + self._turn[a.T] * live
         hc = hc - f(2 * np.pi) * (hc >= np.pi) + f(2 * np.pi) * (hc < -np.pi)  # |turn| ≤ π
         nx, ny = x.copy(), y.copy()
         nx[:C] += f(cfg.collector_step) * np.cos(hc) * live
         ny[:C] += f(cfg.collector_step) * np.sin(hc) * live
+        self._hd[:C] = hc
         if N:
-            dxi, dyi = self._idx[ia.T], self._idy[ia.T]
-            rx, ry = x[C:] + dxi, y[C:] + dyi
-            fx, fy = (rx < 0) | (rx > L), (ry < 0) | (ry > L)
-            nx[C:] = np.where(row_live, L - np.abs(L - np.abs(rx)), x[C:])
-            ny[C:] = np.where(row_live, L - np.abs(L - np.abs(ry)), y[C:])
-            hi = self._int_hd_ref[4 * ia.T + 2 * fx + fy]
-            self._hd[C:] = np.where(row_live, hi, self._hd[C:])
+            # done rows are rare and few (none at all under autoreset): move every row, then
+            # put the done ones back, instead of a np.where over the whole batch
+            dead = np.flatnonzero(~row_live)
+            iaT = ia.T
+            rx, ry = x[C:] + self._idx.take(iaT), y[C:] + self._idy.take(iaT)
+            flip = 4 * iaT + 2 * ((rx < 0) | (rx > L)) + ((ry < 0) | (ry > L))
+            nx[C:] = L - np.abs(L - np.abs(rx))
+            ny[C:] = L - np.abs(L - np.abs(ry))
+            hd_dead = self._hd[C:, dead]
+            self._hd[C:] = self._int_hd_ref.take(flip)
+            if dead.size:
+                nx[C:, dead], ny[C:, dead] = x[C:, dead], y[C:, dead]
+                self._hd[C:, dead] = hd_dead
         dx, dy = nx - x, ny - y
 
         # 2. lost
@@ -373,42 +393,52 @@ class Core:
         if cfg.collision_check == "swept":
             px, py = x[:C, None] - x[None], y[:C, None] - y[None]  # [C, U, B]
             vx, vy = dx[:C, None] - dx[None], dy[:C, None] - dy[None]
-            vv = vx * vx + vy * vy
-            s = np.clip(-(px * vx + py * vy) / (vv + (vv == 0)), 0, 1)
-            qx, qy = px + s * vx, py + s * vy
+            vv = vx * vx
+            vv += vy * vy
+            pv = px * vx
+            pv += py * vy
+            np.negative(pv, out=pv)
+            pv /= vv + (vv == 0)
+            s = np.minimum(np.maximum(pv, 0, out=pv), 1, out=pv)  # closest approach in [0, 1]
+            vx *= s
+            vy *= s
+            qx, qy = px + vx, py + vy
         else:
             qx, qy = nx[:C, None] - nx[None], ny[:C, None] - ny[None]
-        pair = ((qx * qx + qy * qy) < f((2 * cfg.uav_radius) ** 2)) & self._present[None] \
-            & self._not_self[:C] & live[:, None]
+        qx *= qx
+        qy *= qy
+        qx += qy
+        pair = (qx < f((2 * cfg.uav_radius) ** 2)) & self._present[None]
+        pair &= self._not_self[:C]
+        pair &= live[:, None]
         collided = pair.any(1)  # [C, B]
         ok = live & ~(collided | lost)
 
         # 4. data collection from the connected GN, at the new point
         conn = self._conn
-        ci = np.maximum(conn, 0)
+        gi = np.maximum(conn, 0) * self.B + self._arB  # flat index of each collector's GN
         has = ok & (conn >= 0)
-        gxc, gyc = self._gx[ci, self._arB], self._gy[ci, self._arB]
-        d2g = (pcx - gxc) ** 2 + (pcy - gyc) ** 2
+        d2g = (pcx - self._gx.take(gi)) ** 2 + (pcy - self._gy.take(gi)) ** 2
         rate = np.log2(f(1) + self._k * (d2g + self._h2) ** self._e)
         rem = self._grem
-        rem_c = rem[ci, self._arB]
+        rem_c = rem.take(gi)
         if C == 1:
             got = np.minimum(rate, rem_c) * has
-            rem[ci[0], self._arB] = rem_c[0] - got[0]
+            rem.reshape(-1)[gi] = rem_c - got
         else:  # collectors on one GN share what is left in proportion to their rates
             want = rate * has
+            ci = np.maximum(conn, 0)
             onehot = (ci[:, None] == np.arange(self.G)[None, :, None]) & has[:, None]
             demand = (onehot * want[:, None]).sum(0)  # [G, B]
             short = demand > rem
             share = np.where(short, rem / np.maximum(demand, f(1e-30)), 1)
-            got = want * share[ci, self._arB]
+            got = want * share.take(gi)
             rem[:] = np.where(short, 0, rem - demand)
         self._x, self._y = nx, ny
         # a done row keeps its last velocities (it is frozen); elsewhere dx, dy are the moves
         frozen = ~row_live
         self._vx = dx / f(cfg.collector_step) + self._vx * frozen
         self._vy = dy / f(cfg.collector_step) + self._vy * frozen
-        self._hd[:C] = np.where(live, hc, self._hd[:C])
         self._reconnect(ok)
 
         # 5. goal and deadline
@@ -434,7 +464,8 @@ class Core:
             sign = 1.0 if cfg.intruder_reward == "avoid" else -1.0
             ir = sign * cfg.collision_penalty * pair[:, C:].any(0)
         done = self._ended.all(0)
-        self._present = np.concatenate([~self._ended, np.broadcast_to(~done, (N, self.B))], 0)
+        np.logical_not(self._ended, out=self._present[:C])
+        self._present[C:] = ~done
         if autoreset and done.any():
             self._reset_rows_inplace(done)
         co, io = self.observe()
@@ -442,39 +473,39 @@ class Core:
                           term.T.copy(), live.T.copy(), done)
 
     def _reset_rows_inplace(self, m: np.ndarray) -> None:
-        """Vectorised reset of rows ``m`` [B] for autoreset (same tasks, fresh intruders)."""
-        C = self.C
-        ip, ih = self._draw_start(self.rng, int(m.sum()))
-        self._x[:C, m] = 0
-        self._y[:C, m] = 0
-        self._hd[:C, m] = self._start_hd
-        self._x[C:, m], self._y[C:, m] = ip[..., 0].T, ip[..., 1].T
-        self._hd[C:, m] = self._int_hd[ih.T]
-        keep = ~m
-        for arr in (self._vx, self._vy, self._data, self._ret, self._t, self._cause):
-            arr *= keep
-        self._present |= m
-        self._ended &= keep
-        self._success &= keep
-        self._grem[:, m] = self._ginit[:, m]
-        self._conn[:, m] = -1
-        self._reconnect(np.broadcast_to(m, (C, self.B)))
+        """Reset of rows ``m`` [B] for autoreset (same tasks, fresh intruders).
+
+        Integer column indices, not a boolean mask over the batch axis (measured ~4× faster at
+        B = 8192), and the start GN of each row precomputed by ``set_tasks``."""
+        C, rows = self.C, np.flatnonzero(m)
+        ip, ih = self._draw_start(self.rng, rows.size)
+        self._x[:C, rows] = 0
+        self._y[:C, rows] = 0
+        self._hd[:C, rows] = self._start_hd
+        self._x[C:, rows], self._y[C:, rows] = ip[..., 0].T, ip[..., 1].T
+        self._hd[C:, rows] = self._int_hd[ih.T]
+        for arr in (self._vx, self._vy, self._data, self._ret, self._cause):
+            arr[:, rows] = 0
+        self._t[rows] = 0
+        self._present[:, rows] = True
+        self._ended[:, rows] = False
+        self._success[:, rows] = False
+        self._grem[:, rows] = self._ginit[:, rows]
+        self._conn[:, rows] = self._conn_start[:, rows]
 
     def _reconnect(self, mask: np.ndarray) -> None:
-        """Collectors in ``mask`` [C, B] whose GN is empty (or who have none) connect to the
-        nearest GN that still has data (−1 when every GN is empty)."""
-        conn, rem = self._conn, self._grem
-        cur = rem[np.maximum(conn, 0), self._arB]
-        need = mask & ((conn < 0) | (cur <= 0))
-        if not need.any():
+        """Collectors in ``mask`` [C, B] whose GN was emptied connect to the nearest GN that
+        still has data (−1 when every GN is empty: data never comes back within an episode,
+        so a collector connected to none stays so until its row is reset)."""
+        conn, rem, C = self._conn, self._grem, self.C
+        cur = rem.take(np.maximum(conn, 0) * self.B + self._arB)
+        need = mask & (conn >= 0) & (cur <= 0)
+        cols = np.flatnonzero(need.any(0))  # few rows per slot: work on those columns only
+        if not cols.size:
             return
-        C, G, f = self.C, self.G, self.dtype
-        d2 = (self._x[:C, None] - self._gx[None]) ** 2 + (self._y[:C, None] - self._gy[None]) ** 2
-        d2 = d2 + (rem <= 0)[None] * _BIG  # [C, G, B]
-        m = d2.min(1)
-        j = ((d2 > m[:, None]) * f(G) + np.arange(G, dtype=f)[None, :, None]).min(1)
-        j = np.where(m < _BIG / 2, j.astype(np.int64), -1)
-        self._conn = np.where(need, j, conn)
+        j = _nearest_gn(self._x[:C, cols], self._y[:C, cols], self._gx[:, cols],
+                        self._gy[:, cols], rem[:, cols])
+        conn[:, cols] = np.where(need[:, cols], j, conn[:, cols])
 
     # ------------------------------------------------------------------ observations
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
@@ -490,10 +521,10 @@ class Core:
         co[3] = np.sqrt((x[:C] - fx) ** 2 + (y[:C] - fy) ** 2) / (cfg.collector_step * cfg.horizon)
         co[4] = self._hd[:C] / np.pi
         conn = self._conn
-        ci = np.maximum(conn, 0)
-        init = self._ginit[ci, self._arB]
-        co[5] = (conn >= 0) * self._grem[ci, self._arB] / np.maximum(init, 1e-30)
-        co[6:6 + M] = (ci[None] >> self._id_shift) & 1 & (conn >= 0)
+        gi = np.maximum(conn, 0) * B + self._arB
+        co[5] = (conn >= 0) * self._grem.take(gi) / np.maximum(self._ginit.take(gi), 1e-30)
+        for bit in range(M):
+            np.take(self._id_tab[bit], conn + 1, out=co[6 + bit], mode="wrap")
         if cfg.knows_center:
             co[-2:] = (self._center / L)[:, None, :]
         io = np.empty((intruder_obs_dim(cfg), N, B), np.float32)
@@ -509,36 +540,46 @@ class Core:
         each as (present, x/L, y/L, v_x, v_y) (empty slots all zero), into ``out_c``
         [5·max_sensed, C, B] (collectors) and ``out_i`` [5·max_sensed, N, B] (intruders)."""
         cfg, U, B, C = self.cfg, self.U, self.B, self.C
-        k = cfg.max_sensed
-        out_c[:] = 0
-        out_i[:] = 0
-        if k == 0 or U < 2:
+        n_slots = min(cfg.max_sensed, U - 1)
+        out_c[SENSED_WIDTH * max(n_slots, 0):] = 0  # slots no UAV can fill
+        out_i[SENSED_WIDTH * max(n_slots, 0):] = 0
+        if n_slots <= 0:
             return
         # squared distances of the U(U−1)/2 unordered pairs, then spread to [U, U, B]
         iu, ju = self._pairs
         ddx, ddy = x[iu] - x[ju], y[iu] - y[ju]
-        d2p = ddx * ddx + ddy * ddy
+        d2p = ddx * ddx
+        d2p += ddy * ddy
         d2p += (d2p > np.float32(cfg.sensing_range ** 2)) * _BIG  # out of range: "infinitely" far
         d2 = np.concatenate([d2p, np.full((1, B), _BIG, np.float32)])[self._pair_of]
         d2 += (~self._present * _BIG)[None]  # absent UAVs are not sensed
+        feat = self._feat  # [4, U·B + 1]: x/L, y/L, v_x, v_y of every UAV, then a zero
         inv_l = np.float32(1 / cfg.area_size)
-        flat = [x.ravel() * inv_l, y.ravel() * inv_l,
-                self._vx.astype(np.float32, copy=False).ravel(),
-                self._vy.astype(np.float32, copy=False).ravel()]
-        arU = self._arU
-        n_slots = min(k, U - 1)
+        np.multiply(x.ravel(), inv_l, out=feat[0, :-1])
+        np.multiply(y.ravel(), inv_l, out=feat[1, :-1])
+        feat[2, :-1] = self._vx.ravel()
+        feat[3, :-1] = self._vy.ravel()
+        none = U * B  # the sentinel: an empty slot reads zeros
         for slot in range(n_slots):  # a loop over sensing slots, not over UAVs
             m = d2.min(1)  # [U, B]
-            j = ((d2 > m[:, None]) * np.float32(U) + arU).min(1).astype(np.int64)
+            # first index of the minimum: min over (d2 > m)·U + u, in small unsigned ints
+            key = (d2 > m[:, None]).view(np.uint8).astype(self._key_t, copy=False)
+            key *= self._key_t(U)
+            key += self._arU_key
+            idx = key.min(1).astype(np.int64)
+            idx *= B
+            idx += self._arB  # flat index of the sensed UAV into [U, B]
+            if slot + 1 < n_slots:  # the sensed UAV is not sensed again
+                d2.reshape(-1)[self._row_off + idx] = _BIG  # (setitem: ~2× faster than put)
             hit = m < _BIG / 2
-            idx = j * B + self._arB
+            idx -= none
+            idx *= hit
+            idx += none
             r = SENSED_WIDTH * slot
             out_c[r], out_i[r] = hit[:C], hit[C:]
-            for i, arr in enumerate(flat):
-                v = arr.take(idx) * hit
-                out_c[r + 1 + i], out_i[r + 1 + i] = v[:C], v[C:]
-            if slot + 1 < n_slots:
-                d2 += (arU == j[:, None]) * _BIG
+            for i in range(SENSED_WIDTH - 1):  # indices are valid: "wrap" skips take's buffering
+                np.take(feat[i], idx[:C], out=out_c[r + 1 + i], mode="wrap")
+                np.take(feat[i], idx[C:], out=out_i[r + 1 + i], mode="wrap")
 
     # ------------------------------------------------------------------ views
     def row_info(self, b: int) -> dict:
@@ -556,6 +597,17 @@ class Core:
             "cause": [CAUSES[c] for c in self._cause[:, b]],
             "gn_remaining": self._grem[:n, b].astype(float).tolist(),
         }
+
+
+def _nearest_gn(px, py, gx, gy, rem) -> np.ndarray:
+    """[C, n] index of the GN nearest to the collectors at ``px, py`` [C, n] among those with
+    ``rem`` [G, n] > 0 (the lowest index on a tie), −1 where none has data."""
+    G = gx.shape[0]
+    d2 = (px[:, None] - gx[None]) ** 2 + (py[:, None] - gy[None]) ** 2
+    d2 = d2 + (rem <= 0)[None] * _BIG  # [C, G, n]
+    m = d2.min(1)
+    j = ((d2 > m[:, None]) * np.float32(G) + np.arange(G, dtype=np.float32)[None, :, None]).min(1)
+    return np.where(m < _BIG / 2, j.astype(np.int64), -1)
 
 
 def _wrap(angle):
