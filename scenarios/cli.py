@@ -1,0 +1,344 @@
+"""The ``uavswarm`` command: train, adapt, evaluate, reproduce, study, render.
+
+Every subcommand takes a scenario (a packaged name such as ``paper`` or a ``.toml`` path; for
+the commands that take a checkpoint, ``--scenario`` defaults to the scenario the checkpoint
+was trained on) and the common options ``--seed``, ``--out``, ``--device``, ``--set
+TABLE.KEY=VALUE`` (repeatable), ``--preset NAME`` and ``--quiet``.  A bad path, key or value
+ends with a one-line ``uavswarm <command>: error: ...`` and exit code 2 (set
+``UAVSWARM_DEBUG=1`` for the traceback); Ctrl-C during training saves a checkpoint and exits
+with code 130.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from uavswarm.config import ConfigError
+
+EPILOG = """\
+examples:
+  uavswarm train paper --algo fomaml --out runs/paper/fomaml
+  uavswarm train paper --algo fomaml --out runs/paper/fomaml --resume
+  uavswarm evaluate runs/paper/fomaml/checkpoint.pt --tasks 200
+  uavswarm adapt runs/paper/fomaml/checkpoint.pt --scenario dense_traffic
+  uavswarm reproduce paper --preset quick --out /tmp/q
+  uavswarm study dense_traffic --checkpoint runs/paper/fomaml/checkpoint.pt
+  uavswarm render runs/paper/fomaml/checkpoint.pt --task II --updates 20 --gif
+  uavswarm train paper --algo joint --set world.intruders=5 --set train.iterations=200
+
+scenarios: a packaged name (dense_traffic, large_area, paper, pursuing_intruders,
+varying_channel) or a path to a .toml file; see scenarios/paper.toml for every key.
+"""
+
+ALGO_CHOICES = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile")
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    pass
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
+    return v
+
+
+def _pos_int(text: str) -> int:
+    v = _nonneg_int(text)
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {v}")
+    return v
+
+
+def _nonneg_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v >= 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    common = argparse.ArgumentParser(add_help=False)
+    g = common.add_argument_group("common options")
+    g.add_argument("--seed", type=_nonneg_int, default=None,
+                   help="seed of this command's randomness (train: the learner's seed; "
+                        "evaluate/adapt/render: the episodes'; study: a single seed instead of "
+                        "[study] seeds); default: the scenario's")
+    g.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="output folder (default: runs/<scenario>/<command or algo>, or beside "
+                        "the checkpoint)")
+    g.add_argument("--device", choices=("cpu", "cuda"), default="cpu",
+                   help="torch device; the world is numpy and the policy a 50-20 MLP, so "
+                        "everything runs on the CPU")
+    g.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="TABLE.KEY=VALUE",
+                   help="override a scenario key, value as a TOML literal (repeatable), e.g. "
+                        "--set world.intruders=5 --set train.iterations=200")
+    g.add_argument("--preset", default=None, metavar="NAME",
+                   help="apply the scenario's [reproduce.NAME] overrides, e.g. quick")
+    g.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = argparse.ArgumentParser(
+        prog="uavswarm", formatter_class=_Formatter, epilog=EPILOG,
+        description="UAV trajectory design with meta-reinforcement learning: train the "
+                    "paper's learners on a scenario, adapt and evaluate checkpoints on unseen "
+                    "tasks (Table II), reproduce the paper's figures and table, study "
+                    "collisions, render trajectories.")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    def add(name, help_, description):
+        return sub.add_parser(name, parents=[common], help=help_, description=description,
+                              formatter_class=_Formatter)
+
+    t = add("train", "train one learner on a scenario",
+            "Train one learner on a scenario's training tasks. Streams metrics to "
+            "OUT/metrics.jsonl and OUT/metrics.csv, validates every [train] validate_every "
+            "iterations on the validation tasks (Fig. 2), checkpoints to OUT/checkpoint.pt "
+            "every [train] checkpoint_every iterations. Ctrl-C saves a checkpoint and stops; "
+            "--resume continues bit-exactly.")
+    t.add_argument("scenario", help="scenario name or .toml path")
+    t.add_argument("--algo", required=True, choices=ALGO_CHOICES,
+                   help="fomaml: meta-DRL (Algorithm 1); joint: joint learning; joint-center: "
+                        "joint learning that knows the cluster centre; vanilla: DRL on Task I; "
+                        "maml, reptile: extensions")
+    t.add_argument("--iterations", type=_nonneg_int, default=None,
+                   help="total iterations (default [train] iterations, vanilla_iterations for "
+                        "vanilla)")
+    t.add_argument("--resume", action="store_true",
+                   help="continue the run in OUT from OUT/checkpoint.pt")
+    t.set_defaults(func=cmd_train)
+
+    def checkpoint_args(q):
+        q.add_argument("checkpoint", type=Path, help="a checkpoint.pt written by train")
+        q.add_argument("--scenario", default=None,
+                       help="scenario to play in (default: the checkpoint's own)")
+        q.add_argument("--updates", type=_nonneg_int, default=None,
+                       help="adaptation updates per task (default [eval] updates)")
+        q.add_argument("--lr", type=_nonneg_float, default=None,
+                       help="adaptation learning rate (default [eval] lr)")
+        q.add_argument("--episodes", type=_pos_int, default=None,
+                       help="episodes per adaptation update (default [eval] episodes)")
+        q.add_argument("--task-seed", type=_nonneg_int, default=None,
+                       help="draw the task(s) from this seed instead of the scenario's sets")
+
+    a = add("adapt", "adapt a checkpoint to tasks: reward per update (Figs. 3a/4a)",
+            "Adapt a checkpoint's initialisation to tasks (default: Task I and Task II of the "
+            "scenario) and report the mean episode reward after each update. Writes "
+            "OUT/adapt_curve.csv, OUT/adapt.json, OUT/adapt.png and OUT/adapted.pt.")
+    checkpoint_args(a)
+    a.add_argument("--tasks", type=_pos_int, default=None,
+                   help="adapt on the first N unseen (eval) tasks instead of Task I/II")
+    a.set_defaults(func=cmd_adapt)
+
+    e = add("evaluate", "the Table II protocol on unseen tasks",
+            "The Table II protocol: per unseen task, adapt --updates updates x --episodes "
+            "episodes (0: no update), then measure --eval-episodes fresh episodes (greedy); "
+            "prints data collected, success rate and reward with 95% CIs over tasks and "
+            "writes OUT/evaluate.csv, OUT/evaluate.json, OUT/evaluate_tasks.csv.")
+    checkpoint_args(e)
+    e.add_argument("--tasks", type=_pos_int, default=None,
+                   help="number of unseen tasks (default [tasks] n_eval)")
+    e.add_argument("--eval-episodes", type=_pos_int, default=None,
+                   help="measured episodes per task (default [eval] eval_episodes)")
+    e.add_argument("--sample", action="store_true",
+                   help="sample actions in the measured episodes instead of greedy")
+    e.set_defaults(func=cmd_evaluate)
+
+    r = add("reproduce", "train every method and write Figs. 2-4 and Table II",
+            "Train meta-DRL, joint learning, joint learning knowing the cluster centre and "
+            "vanilla DRL (on Task I) into OUT/<algo>/ (resuming what is there), then write "
+            "Fig. 2, Figs. 3-4, Table II beside the paper's numbers (OUT/report.md, "
+            "OUT/table2.csv). --preset quick runs in minutes with tiny sizes; the default "
+            "uses the paper's sizes.")
+    r.add_argument("scenario", help="scenario name or .toml path")
+    r.set_defaults(func=cmd_reproduce)
+
+    s = add("study", "collision study: sweep intruders, speed, sensing, check, policy",
+            "Sweep, one at a time around the scenario's world, the number of intruders, their "
+            "step, the sensing range, the collision check and the intruder policy ([study] "
+            "lists), over seeds, with a checkpoint's collector (played directly) or a "
+            "built-in baseline. Writes OUT/study.csv, OUT/study.md and OUT/study.png.")
+    s.add_argument("scenario", help="scenario name or .toml path")
+    s.add_argument("--checkpoint", default=None,
+                   help="collector checkpoint (default: the built-in [study] collector)")
+    s.add_argument("--collector", choices=("straight", "random"), default=None,
+                   help="built-in collector without --checkpoint (default [study] collector)")
+    s.add_argument("--intruder-checkpoint", default=None,
+                   help="a learned intruder policy for intruder_policy = 'learned'")
+    s.set_defaults(func=cmd_study)
+
+    d = add("render", "a checkpoint's trajectory as PNG or animated GIF",
+            "Play one greedy episode of a checkpoint on a task (Task I or II, or one drawn "
+            "from --task-seed), optionally after --updates adaptation updates, and draw it "
+            "(uavswarm.render): OUT/render_*.png, or an animated OUT/render_*.gif with --gif.")
+    checkpoint_args(d)
+    d.add_argument("--task", choices=("I", "II"), default="I",
+                   help="which figure task (ignored with --task-seed)")
+    d.add_argument("--gif", action="store_true", help="write an animated GIF")
+    d.add_argument("--sample", action="store_true", help="sample actions instead of greedy")
+    d.set_defaults(func=cmd_render)
+    return p
+
+
+# ------------------------------------------------------------------------------ helpers
+def _check_device(device: str) -> None:
+    if device == "cpu":
+        return
+    import torch
+    if not torch.cuda.is_available():
+        raise ConfigError(f"--device cuda: CUDA is not available (torch {torch.__version__}, "
+                          f"CUDA build {torch.version.cuda or 'none'}); use --device cpu")
+    print("note: --device cuda: the world is numpy and the policy a 50-20 MLP, so uavswarm "
+          "runs on the CPU; the GPU is not used", file=sys.stderr)
+
+
+def _scenario(ref, args):
+    from .scenario import load_scenario
+    return load_scenario(ref, args.overrides, args.preset)
+
+
+def _checkpoint_scenario(args):
+    """``--scenario`` if given, else the scenario stored in the checkpoint."""
+    if args.scenario is not None:
+        return _scenario(args.scenario, args)
+    from agents.checkpoint import load_checkpoint
+
+    from .scenario import Scenario, ScenarioError, apply_override, merge, parse_override
+    ck = load_checkpoint(args.checkpoint)
+    if not ck.scenario:
+        raise ScenarioError(f"{args.checkpoint} stores no scenario; pass --scenario")
+    raw = dict(ck.scenario)
+    if args.preset is not None:
+        raise ScenarioError("--preset needs --scenario (the checkpoint's scenario has its "
+                            "preset applied already)")
+    raw = merge(raw, {})
+    for o in args.overrides:
+        parts, value = parse_override(o)
+        apply_override(raw, parts, value)
+    try:
+        return Scenario.from_dict(raw, source=f"{args.checkpoint} (stored scenario)")
+    except ConfigError as e:
+        raise ScenarioError(f"stored scenario of {args.checkpoint}: {e}") from None
+
+
+def _default_out(args, *parts) -> Path:
+    if args.out is not None:
+        return args.out
+    return Path("runs", *parts)
+
+
+# ------------------------------------------------------------------------------ commands
+def cmd_train(args) -> int:
+    from . import plots
+    from .train import read_metrics, train
+    scn = _scenario(args.scenario, args)
+    out = _default_out(args, scn.name, args.algo)
+    res = train(scn, args.algo, out, iterations=args.iterations, seed=args.seed,
+                resume=args.resume, progress=not args.quiet, log=print)
+    plots.training_figure(read_metrics(out / "metrics.jsonl"), out / "training.png",
+                          title=f"{args.algo} on {scn.name}")
+    last = res.validation[-1] if res.validation else {}
+    val = (f"; last validation (iteration {last['iteration']}): reward "
+           f"{last['val_reward']:.1f} adapted, {last['val_reward_no_update']:.1f} without "
+           "update" if last else "")
+    print(f"trained {args.algo} for {res.iterations} iterations in {res.seconds:.1f} s{val}")
+    print(f"wrote {out / 'checkpoint.pt'}, {out / 'metrics.jsonl'}, {out / 'metrics.csv'}, "
+          f"{out / 'training.png'}")
+    return 0
+
+
+def cmd_adapt(args) -> int:
+    from .evaluation import adapt_checkpoint
+    scn = _checkpoint_scenario(args)
+    out = args.out or args.checkpoint.parent / "adapt"
+    adapt_checkpoint(args.checkpoint, scn, out, updates=args.updates, n_tasks=args.tasks,
+                     lr=args.lr, episodes=args.episodes, seed=args.seed,
+                     task_seed=args.task_seed)
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    from .evaluation import evaluate_checkpoint
+    scn = _checkpoint_scenario(args)
+    out = args.out or args.checkpoint.parent / "evaluate"
+    evaluate_checkpoint(args.checkpoint, scn, out, updates=args.updates, n_tasks=args.tasks,
+                        lr=args.lr, episodes=args.episodes, eval_episodes=args.eval_episodes,
+                        seed=args.seed, greedy=False if args.sample else None,
+                        task_seed=args.task_seed)
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from .reproduce import reproduce
+    scn = _scenario(args.scenario, args)
+    out = _default_out(args, scn.name, "reproduce" + (f"-{args.preset}" if args.preset else ""))
+    reproduce(scn, out, seed=args.seed, progress=not args.quiet, argv=args.argv)
+    return 0
+
+
+def cmd_study(args) -> int:
+    from .study import run_study
+    scn = _scenario(args.scenario, args)
+    if args.collector:
+        import dataclasses
+        scn = scn.replace(study=dataclasses.replace(scn.study, collector=args.collector))
+    out = _default_out(args, scn.name, "study")
+    run_study(scn, out, checkpoint=args.checkpoint,
+              intruder_checkpoint=args.intruder_checkpoint,
+              seeds=None if args.seed is None else [args.seed], progress=not args.quiet)
+    return 0
+
+
+def cmd_render(args) -> int:
+    from .evaluation import render_checkpoint
+    scn = _checkpoint_scenario(args)
+    out = args.out or args.checkpoint.parent / "render"
+    render_checkpoint(args.checkpoint, scn, out, task_seed=args.task_seed, task=args.task,
+                      updates=args.updates or 0, lr=args.lr, episodes=args.episodes,
+                      seed=args.seed, gif=args.gif, greedy=not args.sample)
+    return 0
+
+
+# ------------------------------------------------------------------------------ main
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit code (0 ok, 2 bad input, 130 interrupted)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help (0) or a usage error (2), already printed
+        return int(e.code or 0) if not isinstance(e.code, str) else 2
+    args.argv = argv
+    from .train import TrainingInterrupted
+    try:
+        _check_device(args.device)
+        return args.func(args)
+    except TrainingInterrupted as e:
+        print(f"\nuavswarm {args.command}: {e}; continue with the same command and --resume"
+              if args.command == "train" else
+              f"\nuavswarm {args.command}: {e}; run the same command again to continue",
+              file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print(f"\nuavswarm {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except (ConfigError, OSError, ValueError) as e:
+        if os.environ.get("UAVSWARM_DEBUG"):
+            raise
+        msg = " ".join(str(e).split()) or type(e).__name__
+        print(f"uavswarm {args.command}: error: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

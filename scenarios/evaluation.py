@@ -1,0 +1,309 @@
+"""Using a trained checkpoint on a scenario: the Table II protocol, adaptation curves, renders.
+
+A checkpoint remembers the world it was trained in; it is played in the *scenario's* world
+(so a policy trained on ``paper`` can be tried on ``dense_traffic``), keeping the checkpoint's
+observation options (``knows_center``), and refused with a clear error when its observation
+layout does not fit that world.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uavswarm.config import ConfigError, WorldConfig
+from uavswarm.tasks import Task, TaskSampler
+
+from .scenario import Scenario
+
+
+@dataclass
+class Loaded:
+    """A checkpoint ready to play on a scenario's world."""
+
+    path: Path
+    cfg: WorldConfig
+    spec: Any
+    phi: dict
+    meta: dict
+
+    @property
+    def label(self) -> str:
+        algo = self.meta.get("algo", "?")
+        return f"{algo} @ {self.meta.get('iteration', '?')} it"
+
+
+def load_for(path: str | Path, scn: Scenario) -> Loaded:
+    """Load a checkpoint and the world to play it in (the scenario's, with the checkpoint's
+    ``knows_center``)."""
+    from agents.checkpoint import load_checkpoint
+    from agents.policy import PolicySpec, n_copies, select
+    ck = load_checkpoint(path)
+    cfg = scn.world.replace(knows_center=ck.cfg.knows_center)
+    want = PolicySpec.for_collector(cfg, ck.spec.hidden)
+    if ck.spec.layout != want.layout or ck.spec.obs_dim != want.obs_dim \
+            or ck.spec.n_actions != want.n_actions:
+        raise ConfigError(f"{path} holds a policy for observation layout {ck.spec.layout!r} "
+                          f"({ck.spec.obs_dim} inputs, {ck.spec.n_actions} actions); scenario "
+                          f"{scn.name!r} gives {want.layout!r} ({want.obs_dim} inputs, "
+                          f"{want.n_actions} actions)")
+    phi = ck.params if n_copies(ck.params) == 1 else select(ck.params, 0)
+    return Loaded(Path(path), cfg, ck.spec, phi, dict(ck.meta or {}))
+
+
+def choose_tasks(scn: Scenario, n: int | None = None, task_seed: int | None = None,
+                 task_set: str = "eval", world: WorldConfig | None = None) -> list[Task]:
+    """``n`` tasks of a scenario's set, or ``n`` (default 1) tasks drawn from ``task_seed``."""
+    if n is not None and n < 1:
+        raise ConfigError(f"--tasks must be >= 1, got {n}")
+    if task_seed is not None:
+        if task_seed < 0:
+            raise ConfigError(f"--task-seed must be >= 0, got {task_seed}")
+        return TaskSampler(world or scn.world).sample(n or 1, task_seed)
+    tasks = scn.task_set(task_set, n if task_set != "figure" else None, world=world)
+    return tasks[:n] if n is not None else tasks
+
+
+# ------------------------------------------------------------------------------ Table II
+def fmt_row(summary: Mapping[str, float]) -> dict[str, str]:
+    def pm(key, scale=1.0, digits=2):
+        v, ci = summary[key] * scale, summary.get(key + "_ci", math.nan)
+        ci = "" if ci is None or not math.isfinite(ci) else f" ± {ci * scale:.{digits}f}"
+        return f"{v:.{digits}f}{ci}"
+
+    return {"data collected": pm("data_collected"),
+            "success (%)": pm("success_rate", 100.0, 1),
+            "reward": pm("reward", digits=1)}
+
+
+def text_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> str:
+    """A plain fixed-width table (first column left-aligned, the others right-aligned)."""
+    cells = [[str(c) for c in columns]] + [[str(r.get(c, "")) for c in columns] for r in rows]
+    widths = [max(len(row[i]) for row in cells) for i in range(len(columns))]
+    lines = []
+    for j, row in enumerate(cells):
+        lines.append("  ".join(v.ljust(w) if i == 0 else v.rjust(w)
+                               for i, (v, w) in enumerate(zip(row, widths))))
+        if j == 0:
+            lines.append("  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def markdown_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> str:
+    out = ["| " + " | ".join(columns) + " |", "|" + "|".join("---" for _ in columns) + "|"]
+    out += ["| " + " | ".join(str(r.get(c, "")) for c in columns) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def _clean(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, (np.floating,)):
+        return _clean(float(x))
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    return x
+
+
+def write_json(path: Path, doc: Any) -> Path:
+    path.write_text(json.dumps(_clean(doc), indent=2) + "\n")
+    return path
+
+
+def write_csv(path: Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> Path:
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, list(columns), extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: _clean(v) for k, v in r.items()})
+    return path
+
+
+SUMMARY_COLUMNS = ("method", "n_tasks", "data_collected", "data_collected_ci", "success_rate",
+                   "success_rate_ci", "reward", "reward_ci", "cause_goal", "cause_collision",
+                   "cause_lost", "cause_deadline", "updates", "lr")
+
+
+def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: int | None,
+                        n_tasks: int | None, lr: float | None, episodes: int | None,
+                        eval_episodes: int | None, seed: int | None, greedy: bool | None,
+                        task_seed: int | None = None, log=print) -> dict:
+    """The Table II protocol for one checkpoint (``uavswarm evaluate``); writes
+    ``evaluate.json``, ``evaluate.csv`` (the summary row) and ``evaluate_tasks.csv`` (per
+    task)."""
+    from agents.adapt import evaluate
+    ld = load_for(path, scn)
+    ev = scn.eval
+    settings = {"updates": ev.updates if updates is None else updates,
+                "episodes": ev.episodes if episodes is None else episodes,
+                "lr": ev.lr if lr is None else lr,
+                "eval_episodes": ev.eval_episodes if eval_episodes is None else eval_episodes,
+                "greedy": ev.greedy if greedy is None else greedy,
+                "seed": ev.seed if seed is None else seed}
+    tasks = choose_tasks(scn, n_tasks if n_tasks is not None else scn.tasks.n_eval, task_seed,
+                         world=ld.cfg)
+    res = evaluate(ld.cfg, tasks, ld.phi, **settings, loss_cfg=scn.loss_config())
+    summary = res.summary()
+    method = (f"{ld.meta.get('algo', 'checkpoint')} "
+              + ("(no update)" if settings["updates"] == 0 else
+                 f"(adapt {settings['updates']}, lr {settings['lr']:g})"))
+    row = {"method": method, **summary, "updates": settings["updates"], "lr": settings["lr"]}
+    out.mkdir(parents=True, exist_ok=True)
+    doc = json.loads(res.to_json())
+    doc.update({"checkpoint": str(path), "scenario": scn.name, "method": method,
+                "checkpoint_meta": {k: ld.meta.get(k) for k in ("algo", "iteration")}})
+    write_json(out / "evaluate.json", doc)
+    write_csv(out / "evaluate.csv", [row], SUMMARY_COLUMNS)
+    per_task = res.to_csv_rows()
+    write_csv(out / "evaluate_tasks.csv", per_task, list(per_task[0]))
+    greedy_s = "greedy" if settings["greedy"] else "sampled"
+    log(f"Table II protocol on {len(tasks)} unseen tasks of {scn.name!r}: "
+        + ("no update" if settings["updates"] == 0 else
+           f"adapt {settings['updates']} updates x {settings['episodes']} episodes "
+           f"(lr {settings['lr']:g})")
+        + f", then {settings['eval_episodes']} {greedy_s} episodes per task (95% CI over tasks)")
+    log(text_table([{"method": method, **fmt_row(summary)}],
+                   ["method", "data collected", "success (%)", "reward"]))
+    log("endings: " + ", ".join(f"{c} {summary[f'cause_{c}']}"
+                                for c in ("goal", "collision", "lost", "deadline")))
+    log(f"wrote {out / 'evaluate.csv'}, {out / 'evaluate.json'}, {out / 'evaluate_tasks.csv'}")
+    return row
+
+
+# ------------------------------------------------------------------------------ adapt
+def adapt_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: int | None,
+                     n_tasks: int | None, lr: float | None, episodes: int | None,
+                     seed: int | None, task_seed: int | None = None, log=print) -> dict:
+    """Adapt a checkpoint's φ to tasks and report the reward per update (Figs. 3(a)/4(a));
+    the default tasks are Task I and Task II.  Writes ``adapt_curve.csv``, ``adapt.json``,
+    ``adapt.png`` and ``adapted.pt`` (one adapted copy per task)."""
+    from agents.adapt import adapt, ci95
+    from agents.checkpoint import save_checkpoint
+
+    from . import plots
+    ld = load_for(path, scn)
+    ev = scn.eval
+    updates = ev.updates if updates is None else updates
+    episodes = ev.episodes if episodes is None else episodes
+    lr = ev.lr if lr is None else lr
+    seed = ev.seed if seed is None else seed
+    if n_tasks is None and task_seed is None:
+        tasks, names = choose_tasks(scn, task_set="figure", world=ld.cfg), ["Task I", "Task II"]
+    else:
+        tasks = choose_tasks(scn, n_tasks, task_seed, world=ld.cfg)
+        names = [f"task {i}" for i in range(len(tasks))]
+    res = adapt(ld.cfg, tasks, ld.phi, updates=updates, episodes=episodes, lr=lr, seed=seed,
+                loss_cfg=scn.loss_config())
+    out.mkdir(parents=True, exist_ok=True)
+    rows = [{"update": j, "task": names[k], "reward": float(res.curve[j, k]),
+             "success_rate": float(res.success_curve[j, k]),
+             "data_collected": float(res.data_curve[j, k])}
+            for j in range(res.curve.shape[0]) for k in range(len(tasks))]
+    write_csv(out / "adapt_curve.csv", rows, ["update", "task", "reward", "success_rate",
+                                              "data_collected"])
+    before, after = res.curve[0], res.curve[-1]
+    summary = {"n_tasks": len(tasks), "reward_before": float(before.mean()),
+               "reward_before_ci": ci95(before), "reward_after": float(after.mean()),
+               "reward_after_ci": ci95(after),
+               "success_after": float(res.success_curve[-1].mean()),
+               "data_after": float(res.data_curve[-1].mean())}
+    write_json(out / "adapt.json", {"checkpoint": str(path), "scenario": scn.name,
+                                    "settings": {"updates": updates, "episodes": episodes,
+                                                 "lr": lr, "seed": seed},
+                                    "summary": summary, "tasks": [t.to_dict() for t in tasks],
+                                    "curve": res.curve.tolist()})
+    save_checkpoint(out / "adapted.pt", spec=ld.spec, cfg=ld.cfg, params=res.params,
+                    meta={**ld.meta, "adapted": {"updates": updates, "lr": lr,
+                                                 "episodes": episodes, "seed": seed,
+                                                 "tasks": names}})
+    if len(tasks) <= 8:
+        curves = {n: res.curve[:, k] for k, n in enumerate(names)}
+    else:
+        curves = {f"mean of {len(tasks)} tasks": res.curve.mean(1)}
+    plots.validation_figure(
+        {k: (np.arange(len(v)), v) for k, v in curves.items()}, out / "adapt.png",
+        title=f"{ld.label}: reward during {updates} adaptation updates (lr {lr:g})",
+        xlabel="adaptation update", ylabel="mean episode reward")
+    table = [{"task": names[k], "GNs": tasks[k].n_gns, "reward @0": f"{res.curve[0, k]:.1f}",
+              f"reward @{updates}": f"{res.curve[-1, k]:.1f}",
+              "success": f"{100 * res.success_curve[-1, k]:.0f} %",
+              "data": f"{res.data_curve[-1, k]:.2f}"} for k in range(min(len(tasks), 20))]
+    log(f"adapting {ld.label} on {len(tasks)} task(s) of {scn.name!r}: {updates} updates x "
+        f"{episodes} episodes, lr {lr:g} (sampled actions, as during adaptation)")
+    log(text_table(table, list(table[0])))
+    if len(tasks) > 20:
+        log(f"... {len(tasks) - 20} more in adapt_curve.csv")
+    log(f"mean reward before {summary['reward_before']:.1f}, after "
+        f"{summary['reward_after']:.1f}")
+    log(f"wrote {out / 'adapt_curve.csv'}, {out / 'adapt.json'}, {out / 'adapt.png'}, "
+        f"{out / 'adapted.pt'}")
+    return summary
+
+
+# ------------------------------------------------------------------------------ render
+def render_checkpoint(path: str | Path, scn: Scenario, out: Path, *, task_seed: int | None,
+                      task: str, updates: int, lr: float | None, episodes: int | None,
+                      seed: int | None, gif: bool, greedy: bool = True, log=print) -> Path:
+    """One episode of a checkpoint on a task (after ``updates`` adaptation updates), as a PNG
+    (the last frame, the whole trajectory) or an animated GIF (``uavswarm.render`` frames)."""
+    from agents.adapt import adapt
+    from agents.policy import TorchPolicy
+    from uavswarm.render import Renderer
+
+    from . import plots
+    from .play import play
+    ld = load_for(path, scn)
+    ev = scn.eval
+    seed = ev.seed if seed is None else seed
+    if task_seed is not None:
+        the_task = choose_tasks(scn, 1, task_seed, world=ld.cfg)[0]
+        name = f"task-seed{task_seed}"
+    else:
+        figs = choose_tasks(scn, task_set="figure", world=ld.cfg)
+        if task not in ("I", "II"):
+            raise ConfigError(f"--task must be I or II, got {task!r}")
+        the_task, name = figs[0 if task == "I" else 1], f"task{task}"
+    phi = ld.phi
+    if updates:
+        phi = adapt(ld.cfg, [the_task], phi, updates=updates,
+                    episodes=ev.episodes if episodes is None else episodes,
+                    lr=ev.lr if lr is None else lr, seed=seed, loss_cfg=scn.loss_config(),
+                    final_rollout=False).params
+    played = play(ld.cfg, [the_task], TorchPolicy(phi, ld.spec, greedy=greedy), 1, seed,
+                  record=True, snapshot_rows=[0])
+    snaps = played.snapshots[0]
+    traj = played.positions[0, 0, :, :ld.cfg.collectors]
+    out.mkdir(parents=True, exist_ok=True)
+    stem = f"render_{name}" + (f"_adapt{updates}" if updates else "")
+    renderer = Renderer()
+    try:
+        if gif:
+            frames = [renderer.draw(ld.cfg, the_task, s, traj[:i + 1])
+                      for i, s in enumerate(snaps)]
+            target = plots.save_gif(frames, out / f"{stem}.gif")
+        else:
+            frame = renderer.draw(ld.cfg, the_task, snaps[-1], traj[:len(snaps)])
+            from PIL import Image
+            target = out / f"{stem}.png"
+            Image.fromarray(frame).save(target)
+    finally:
+        renderer.close()
+    from uavswarm.core import CAUSES
+    cause = CAUSES[int(played.cause[0, 0])]
+    log(f"{ld.label} on {name} ({the_task.n_gns} GNs)"
+        + (f" after {updates} updates" if updates else "")
+        + f": {cause}, data {played.data_collected[0, 0]:.2f}, reward "
+        f"{played.episode_return[0, 0]:.1f}, {int(played.length[0, 0])} slots")
+    log(f"wrote {target}")
+    return target

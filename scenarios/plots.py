@@ -1,0 +1,202 @@
+"""The figures: Fig. 2 (validation), Figs. 3–4 (adaptation curves and trajectories), training
+curves and the collision study.  matplotlib with the Agg canvas only (no window, no pyplot
+state), imported on first use so the command line starts fast.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from uavswarm.config import WorldConfig
+from uavswarm.tasks import Task
+
+COLORS = {"meta-DRL": "#1f77b4", "joint": "#ff7f0e", "joint-center": "#2ca02c",
+          "vanilla": "#9467bd", "scratch": "#7f7f7f"}
+"""Method colours, shared by every figure (keys are matched as prefixes of a label)."""
+
+
+def _figure(w: float, h: float, rows: int = 1, cols: int = 1, **kw):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(w, h), dpi=110, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(rows, cols, squeeze=False, **kw)
+    return fig, axes
+
+
+def _color(label: str) -> str | None:
+    for key in sorted(COLORS, key=len, reverse=True):
+        if label.startswith(key):
+            return COLORS[key]
+    return None
+
+
+def _save(fig, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    return path
+
+
+def validation_figure(curves: Mapping[str, tuple[Sequence[float], Sequence[float]]],
+                      path: str | Path, title: str = "", xlabel: str = "meta-iterations",
+                      ylabel: str = "episode reward on validation tasks") -> Path:
+    """Fig. 2: validation reward against (meta-)iterations, one line per label (any
+    ``{label: (x, y)}`` line plot, with other axis labels).
+
+    ``curves``: ``{label: (iterations, rewards)}``."""
+    fig, ax = _figure(6.4, 4.0)
+    ax = ax[0, 0]
+    for label, (x, y) in curves.items():
+        ls = "--" if "no update" in label else "-"
+        ax.plot(x, y, ls, marker="o", ms=3, label=label, color=_color(label))
+    ax.axhline(0, color="black", lw=0.5)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title or "Fig. 2: validation on unseen tasks during training", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def training_figure(rows: Sequence[Mapping], path: str | Path, title: str = "") -> Path:
+    """Training reward per iteration and the validation rewards of one run."""
+    fig, ax = _figure(6.4, 3.6)
+    ax = ax[0, 0]
+    it = [r["iteration"] for r in rows if "reward" in r]
+    ax.plot(it, [r["reward"] for r in rows if "reward" in r], lw=0.8, alpha=0.7,
+            label="training batch reward")
+    val = [r for r in rows if "val_reward" in r]
+    if val:
+        ax.plot([r["iteration"] for r in val], [r["val_reward"] for r in val], "o-",
+                label="validation, adapted")
+        ax.plot([r["iteration"] for r in val], [r["val_reward_no_update"] for r in val], "s--",
+                label="validation, no update")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("episode reward")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def draw_task(ax, cfg: WorldConfig, task: Task) -> None:
+    """The serving area, the final area, the GNs and their cluster centre."""
+    from matplotlib.patches import Rectangle
+    L, f = cfg.area_size, cfg.final_area_size
+    ax.add_patch(Rectangle((0, 0), L, L, facecolor="#f7f7f7", edgecolor="black", lw=1))
+    ax.add_patch(Rectangle((L - f, L - f), f, f, facecolor="#2ca02c", alpha=0.25,
+                           edgecolor="#2ca02c"))
+    g = task.gn_positions
+    ax.plot(g[:, 0], g[:, 1], "o", color="#2ca02c", ms=6, label="GN")
+    ax.plot(*task.cluster_center, "x", color="gray", ms=7)
+    pad = 0.05 * L
+    ax.set_xlim(-pad, L + pad)
+    ax.set_ylim(-pad, L + pad)
+    ax.set_aspect("equal")
+    ax.tick_params(labelsize=7)
+
+
+def draw_episode(ax, positions: np.ndarray, present: np.ndarray, collectors: int,
+                 color: str = "#1f77b4") -> None:
+    """One episode's paths: ``positions`` [T+1, U, 2], ``present`` [T+1, U] (collectors first);
+    intruders in red, faint."""
+    positions = np.asarray(positions)
+    T1, U = positions.shape[:2]
+    for u in range(U):
+        live = np.flatnonzero(present[:, u])
+        n = (live[-1] + 2) if len(live) else 1  # through the slot in which it ended
+        p = positions[:min(n, T1), u]
+        if u < collectors:
+            ax.plot(p[:, 0], p[:, 1], "-o", color=color, lw=1.5, ms=2.5, zorder=3)
+            ax.plot(p[-1, 0], p[-1, 1], "*", color=color, ms=9, zorder=4)
+        else:
+            ax.plot(p[:, 0], p[:, 1], "-", color="#d62728", lw=0.7, alpha=0.5)
+            ax.plot(p[-1, 0], p[-1, 1], "^", color="#d62728", ms=4, alpha=0.7)
+
+
+def adaptation_figure(cfg: WorldConfig, task: Task, curves: Mapping[str, Sequence[float]],
+                      trajectories: Mapping[str, tuple], path: str | Path,
+                      title: str = "") -> Path:
+    """Figs. 3–4: (a) reward per episode batch during the adaptation updates, one line per
+    method; (b…) each method's trajectory after adaptation.
+
+    ``curves``: ``{label: [updates+1] rewards}``; ``trajectories``: ``{label: (positions
+    [T+1, U, 2], present [T+1, U], caption)}``."""
+    n = 1 + len(trajectories)
+    cols = min(n, 3)
+    rows = (n + cols - 1) // cols
+    fig, axes = _figure(4.0 * cols, 3.8 * rows, rows, cols)
+    flat = axes.ravel()
+    ax = flat[0]
+    for label, y in curves.items():
+        ax.plot(np.arange(len(y)), y, marker="o", ms=3, label=label, color=_color(label),
+                ls="--" if label.endswith("lr 0)") else "-")
+    ax.set_xlabel("adaptation update")
+    ax.set_ylabel("mean episode reward")
+    ax.set_title("(a) reward during adaptation", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    for i, (label, (pos, pres, caption)) in enumerate(trajectories.items(), start=1):
+        ax = flat[i]
+        draw_task(ax, cfg, task)
+        draw_episode(ax, pos, pres, cfg.collectors, color=_color(label) or "#1f77b4")
+        ax.set_title(f"({chr(ord('a') + i)}) {label}\n{caption}", fontsize=8)
+    for ax in flat[n:]:
+        ax.axis("off")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return _save(fig, path)
+
+
+def trajectory_figure(cfg: WorldConfig, task: Task, positions: np.ndarray,
+                      present: np.ndarray, path: str | Path, title: str = "") -> Path:
+    """One or more episodes of one task: ``positions`` [E, T+1, U, 2]."""
+    fig, ax = _figure(4.6, 4.6)
+    ax = ax[0, 0]
+    draw_task(ax, cfg, task)
+    for e in range(len(positions)):
+        draw_episode(ax, positions[e], present[e], cfg.collectors)
+    ax.set_title(title, fontsize=9)
+    return _save(fig, path)
+
+
+def study_figure(rows: Sequence[Mapping], path: str | Path, title: str = "") -> Path:
+    """The collision study: per swept factor, collision rate and success rate (95 % CI bars)."""
+    factors = list(dict.fromkeys(r["factor"] for r in rows))
+    fig, axes = _figure(3.2 * max(len(factors), 1), 3.4, 1, max(len(factors), 1))
+    for ax, factor in zip(axes[0], factors):
+        sub = [r for r in rows if r["factor"] == factor]
+        labels = [str(r["value"]) for r in sub]
+        x = np.arange(len(sub))
+        for key, color, dx in (("collision_rate", "#d62728", -0.12),
+                               ("success_rate", "#1f77b4", 0.12)):
+            y = np.array([r[key] for r in sub], float)
+            e = np.nan_to_num(np.array([r[key + "_ci"] for r in sub], float))
+            ax.errorbar(x + dx, y, yerr=e, fmt="o", color=color, capsize=3,
+                        label=key.replace("_", " "))
+        ax.set_xticks(x, labels, fontsize=8)
+        ax.set_xlim(-0.5, len(sub) - 0.5)
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_xlabel(factor)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("fraction of episodes")
+    axes[0][0].legend(fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return _save(fig, path)
+
+
+def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float = 4) -> Path:
+    """Frames ([H, W, 3] uint8) as an animated GIF (pillow), looping, the last frame held."""
+    from PIL import Image
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
+    durations = [int(1000 / fps)] * len(images)
+    durations[-1] = 1500
+    images[0].save(path, save_all=True, append_images=images[1:], duration=durations, loop=0)
+    return path

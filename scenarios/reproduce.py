@@ -1,0 +1,294 @@
+"""``uavswarm reproduce``: every method of the paper trained and compared on one scenario.
+
+1. Training, each into ``DIR/<algo>/`` (resumed when a checkpoint is already there, so an
+   interrupted reproduce continues): meta-DRL (``fomaml``), joint learning (``joint``), joint
+   learning that knows the cluster centre (``joint-center``) and vanilla DRL on Task I.
+2. Fig. 2 (``fig2_validation.png``): validation reward against iterations — meta-DRL after
+   ``validation_updates`` adaptation updates; joint learning and joint-center played directly
+   (no update), as the paper plots them; joint learning adapted as a dashed extra.
+3. Figs. 3–4 (``fig3_task1.png``, ``fig4_task2.png``): in Task I and Task II, the mean episode
+   reward during the ``[eval] updates`` adaptation updates of meta-DRL (lr α), joint learning
+   (lr 0 and lr α) and vanilla DRL (lr α), and each one's greedy trajectory after adaptation.
+4. Table II (``table2.csv``, ``table2.json``, ``report.md``) on the ``n_eval`` unseen tasks,
+   beside the paper's numbers, plus the row the paper lacks: a randomly initialised policy
+   adapted with the same updates ("from scratch").
+
+Decision (SPEC §5): every Table II row without "no update" adapts with the Table II protocol,
+vanilla DRL included (the paper does not say; its Figs. 3–4 adapt it too).
+"""
+
+from __future__ import annotations
+
+import datetime
+import os
+import platform
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from uavswarm.tasks import Task
+
+from .evaluation import load_for, markdown_table, text_table, write_csv, write_json
+from .scenario import Scenario, dump_toml
+from .train import CHECKPOINT, read_metrics, train
+
+METHODS = ("fomaml", "joint", "joint-center", "vanilla")
+PAPER_TABLE2 = {
+    "meta-DRL": (2.14, 0.8360, 173.36),
+    "joint (no update)": (1.11, 0.9657, 93.42),
+    "joint (adapt)": (1.81, 0.8013, 139.50),
+    "joint knows centre (no update)": (2.13, 0.8955, 178.69),
+    "vanilla": (0.78, 0.1875, -0.54),
+}
+"""Table II of the paper: data collected, success rate (fraction), reward."""
+TABLE2_COLUMNS = ("method", "data_collected", "success_rate", "reward")
+
+
+def machine_info() -> dict[str, str]:
+    import torch
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            names = [line.split(":", 1)[1].strip() for line in fh if
+                     line.startswith("model name")]
+        if names:
+            cpu = names[0]
+    except OSError:
+        pass
+    try:
+        avail = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover
+        avail = os.cpu_count()
+    return {"platform": platform.platform(), "cpu": cpu,
+            "cores": f"{avail} usable of {os.cpu_count()}",
+            "torch threads": str(torch.get_num_threads()), "python": sys.version.split()[0],
+            "numpy": np.__version__, "torch": torch.__version__}
+
+
+def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bool = True,
+              argv: list[str] | None = None, log=print) -> dict:
+    from agents.adapt import adapt, evaluate
+    from agents.policy import PolicySpec, TorchPolicy, init_params
+
+    from . import plots
+    from .play import play
+    t_all = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
+    # 1. training -----------------------------------------------------------------------
+    for algo in METHODS:
+        d = out / algo
+        resume = (d / CHECKPOINT).is_file()
+        t0 = time.perf_counter()
+        res = train(scn, algo, d, seed=seed, resume=resume, progress=progress, log=log)
+        timings[f"train {algo}"] = time.perf_counter() - t0
+        log(f"{algo}: {res.iterations} iterations, {res.seconds:.1f} s of training in all")
+    ck = {algo: load_for(out / algo / CHECKPOINT, scn) for algo in METHODS}
+    sets = scn.task_sets()
+    ev = scn.eval
+    tc_seed = scn.train_config("fomaml", seed=seed).seed
+    loss_cfg = scn.loss_config()
+    # 2. Fig. 2 ---------------------------------------------------------------------------
+    t0 = time.perf_counter()
+    up = scn.run.validation_updates
+
+    def series(algo: str, key: str):
+        rows = [r for r in read_metrics(out / algo / "metrics.jsonl") if key in r]
+        return [r["iteration"] for r in rows], [r[key] for r in rows]
+
+    fig2 = {f"meta-DRL (adapted, {up} updates)": series("fomaml", "val_reward"),
+            "joint (no update)": series("joint", "val_reward_no_update"),
+            "joint-center (no update)": series("joint-center", "val_reward_no_update"),
+            f"joint (adapted, {up} updates)": series("joint", "val_reward")}
+    plots.validation_figure(
+        fig2, out / "fig2_validation.png",
+        title=f"Fig. 2: validation on {scn.tasks.n_validation} unseen tasks ({scn.name})")
+    # 3. Figs. 3-4 ------------------------------------------------------------------------
+    lr = ev.lr
+    fig_methods = [(f"meta-DRL (lr {lr:g})", "fomaml", lr), ("joint (lr 0)", "joint", 0.0),
+                   (f"joint (lr {lr:g})", "joint", lr), (f"vanilla (lr {lr:g})", "vanilla", lr)]
+    figs_doc = {}
+    for i, (task, fname) in enumerate(zip(sets["figure"], ("fig3_task1.png",
+                                                            "fig4_task2.png"))):
+        name = ("Task I", "Task II")[i]
+        curves, trajs, doc = {}, {}, {}
+        for label, algo, m_lr in fig_methods:
+            c = ck[algo]
+            res = adapt(c.cfg, [task], c.phi, updates=ev.updates, episodes=ev.episodes,
+                        lr=m_lr, seed=ev.seed, loss_cfg=loss_cfg)
+            curves[label] = res.curve[:, 0]
+            p = play(c.cfg, [task], TorchPolicy(res.params, c.spec, greedy=True), 1, ev.seed,
+                     record=True)
+            from uavswarm.core import CAUSES
+            cause = CAUSES[int(p.cause[0, 0])]
+            caption = (f"{cause}, data {p.data_collected[0, 0]:.2f}, "
+                       f"reward {p.episode_return[0, 0]:.0f}")
+            trajs[label] = (p.positions[0, 0], p.present[0, 0], caption)
+            doc[label] = {"curve": res.curve[:, 0].tolist(), "after": caption}
+        plots.adaptation_figure(
+            ck["fomaml"].cfg, task, curves, trajs, out / fname,
+            title=f"Fig. {3 + i}: {name} ({task.n_gns} GNs around "
+                  f"({task.cluster_center[0]:.0f}, {task.cluster_center[1]:.0f}) m)")
+        figs_doc[name] = {"task": task.to_dict(), "methods": doc}
+    timings["figures 2-4"] = time.perf_counter() - t0
+    # 4. Table II -------------------------------------------------------------------------
+    t0 = time.perf_counter()
+    tasks: list[Task] = sets["eval"]
+    scratch_spec = PolicySpec.for_collector(scn.world, ck["fomaml"].spec.hidden)
+    scratch = init_params(scratch_spec, 1, seed=tc_seed + 1)
+    U = ev.updates
+    rows_spec = [
+        ("meta-DRL", f"meta-DRL (adapt, lr {lr:g})", ck["fomaml"].cfg, ck["fomaml"].phi, U),
+        ("joint (no update)", "joint learning (no update)", ck["joint"].cfg, ck["joint"].phi,
+         0),
+        ("joint (adapt)", f"joint learning (adapt, lr {lr:g})", ck["joint"].cfg,
+         ck["joint"].phi, U),
+        ("joint knows centre (no update)", "joint learning knows cluster centre (no update)",
+         ck["joint-center"].cfg, ck["joint-center"].phi, 0),
+        ("vanilla", f"vanilla DRL (adapt, lr {lr:g})", ck["vanilla"].cfg, ck["vanilla"].phi, U),
+        ("scratch", f"from scratch (random init, adapt, lr {lr:g})", scn.world, scratch, U),
+    ]
+    table = []
+    for key, label, cfg, phi, updates in rows_spec:
+        r = evaluate(cfg, tasks, phi, updates=updates, episodes=ev.episodes, lr=lr,
+                     eval_episodes=ev.eval_episodes, seed=ev.seed, greedy=ev.greedy,
+                     loss_cfg=loss_cfg)
+        s = r.summary()
+        table.append({"key": key, "method": label, **s, "updates": updates})
+        log(f"Table II: {label}: reward {s['reward']:.1f}, success "
+            f"{100 * s['success_rate']:.1f} %, data {s['data_collected']:.2f}")
+    timings["table II"] = time.perf_counter() - t0
+    write_csv(out / "table2.csv", table, TABLE2_COLUMNS)
+    wall = time.perf_counter() - t_all
+    timings["total"] = wall
+    info = machine_info()
+    doc = {"scenario": scn.name, "preset": scn.preset, "wall_seconds": wall,
+           "timings": timings, "machine": info,
+           "table2": [{**r, "paper": dict(zip(TABLE2_COLUMNS[1:], PAPER_TABLE2[r["key"]]))
+                       if r["key"] in PAPER_TABLE2 else None} for r in table],
+           "figures": figs_doc, "fig2": {k: {"iterations": v[0], "reward": v[1]}
+                                         for k, v in fig2.items()}}
+    write_json(out / "report.json", doc)
+    (out / "report.md").write_text(report_markdown(scn, table, fig2, timings, info, argv,
+                                                   len(tasks)))
+    log("")
+    log(text_table([{"method": r["method"], **_pm(r)} for r in table],
+                   ["method", "data collected", "success (%)", "reward"]))
+    log(f"\nwall time {wall:.1f} s; wrote {out / 'report.md'}, {out / 'table2.csv'}, "
+        f"fig2_validation.png, fig3_task1.png, fig4_task2.png")
+    return doc
+
+
+def _pm(r: dict) -> dict[str, str]:
+    def one(key, scale=1.0, digits=2):
+        ci = r.get(key + "_ci")
+        ci_s = "" if ci is None or not np.isfinite(ci) else f" ± {ci * scale:.{digits}f}"
+        return f"{r[key] * scale:.{digits}f}{ci_s}"
+
+    return {"data collected": one("data_collected"),
+            "success (%)": one("success_rate", 100, 1), "reward": one("reward", digits=1)}
+
+
+def claims(table: list[dict]) -> list[tuple[str, bool, str]]:
+    """The paper's Table II statements, checked on our numbers."""
+    by = {r["key"]: r for r in table}
+
+    def rw(k):
+        return by[k]["reward"]
+
+    out = []
+
+    def check(text, ok, detail):
+        out.append((text, bool(ok), detail))
+
+    m, jn, ja, jc, v = ("meta-DRL", "joint (no update)", "joint (adapt)",
+                        "joint knows centre (no update)", "vanilla")
+    check("meta-DRL earns more reward than joint learning without update", rw(m) > rw(jn),
+          f"{rw(m):.1f} vs {rw(jn):.1f}")
+    check("meta-DRL collects more data than joint learning without update",
+          by[m]["data_collected"] > by[jn]["data_collected"],
+          f"{by[m]['data_collected']:.2f} vs {by[jn]['data_collected']:.2f}")
+    check("joint learning without update succeeds more often than meta-DRL",
+          by[jn]["success_rate"] > by[m]["success_rate"],
+          f"{100 * by[jn]['success_rate']:.1f} % vs {100 * by[m]['success_rate']:.1f} %")
+    check("adapting the joint model beats using it directly", rw(ja) > rw(jn),
+          f"{rw(ja):.1f} vs {rw(jn):.1f}")
+    check("meta-DRL beats the adapted joint model", rw(m) > rw(ja),
+          f"{rw(m):.1f} vs {rw(ja):.1f}")
+    ratio = rw(jc) / rw(m) if rw(m) else float("nan")
+    check("joint learning that knows the centre comes close to meta-DRL (within 20 %)",
+          np.isfinite(ratio) and abs(ratio - 1) <= 0.2, f"{rw(jc):.1f} vs {rw(m):.1f}")
+    check("vanilla DRL is the worst of the paper's methods",
+          all(rw(v) < rw(k) for k in (m, jn, ja, jc)),
+          f"{rw(v):.1f} vs min of others {min(rw(k) for k in (m, jn, ja, jc)):.1f}")
+    if "scratch" in by:
+        check("(ours) meta-DRL's initialisation beats adapting from scratch",
+              rw(m) > rw("scratch"), f"{rw(m):.1f} vs {rw('scratch'):.1f}")
+    return out
+
+
+def report_markdown(scn: Scenario, table: list[dict], fig2: dict, timings: dict,
+                    info: dict, argv: list[str] | None, n_tasks: int) -> str:
+    ev, run = scn.eval, scn.run
+    now = datetime.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z")
+    cmd = "uavswarm " + " ".join(shlex.quote(a) for a in argv) if argv else "(library call)"
+    lines = [f"# Reproduction of the paper's §V on scenario `{scn.name}`", "",
+             f"{scn.description}", "",
+             f"- command: `{cmd}`", f"- preset: `{scn.preset or 'default (paper sizes)'}`",
+             f"- date: {now}",
+             f"- wall time: **{timings['total']:.1f} s** ({timings['total'] / 60:.1f} min)", ""]
+    if scn.preset:
+        lines += [f"> Preset `{scn.preset}` shrinks every size (see the settings below): it "
+                  "checks that the whole pipeline runs, its numbers are not expected to "
+                  "reproduce the paper's.", ""]
+    lines += ["## Table II", "",
+              f"{n_tasks} unseen tasks; per task: adapt {ev.updates} updates × {ev.episodes} "
+              f"episodes (lr {ev.lr:g}) from the initialisation (none for \"no update\"), then "
+              f"{ev.eval_episodes} {'greedy' if ev.greedy else 'sampled'} episodes; mean ± 95 % "
+              "CI over tasks (Student's t). Paper numbers from its Table II.", ""]
+    md = []
+    for r in table:
+        p = PAPER_TABLE2.get(r["key"])
+        pm = _pm(r)
+        md.append({"method": r["method"], "data (ours)": pm["data collected"],
+                   "data (paper)": f"{p[0]:.2f}" if p else "—",
+                   "success % (ours)": pm["success (%)"],
+                   "success % (paper)": f"{100 * p[1]:.2f}" if p else "—",
+                   "reward (ours)": pm["reward"],
+                   "reward (paper)": f"{p[2]:.2f}" if p else "—"})
+    lines += [markdown_table(md, list(md[0])), ""]
+    lines += ["Endings of the evaluation episodes (all tasks):", "",
+              markdown_table([{"method": r["method"], **{c: r[f"cause_{c}"] for c in
+                                                         ("goal", "collision", "lost",
+                                                          "deadline")}} for r in table],
+                             ["method", "goal", "collision", "lost", "deadline"]), ""]
+    lines += ["## The paper's claims, on these numbers", ""]
+    lines += [f"- {'✓' if ok else '✗'} {text} ({detail})" for text, ok, detail in claims(table)]
+    lines += ["", "## Figures", "",
+              f"Fig. 2 — validation reward on {scn.tasks.n_validation} unseen tasks every "
+              f"{run.validate_every} iterations (meta-DRL after {run.validation_updates} "
+              "updates, joint learning directly):", "", "![Fig. 2](fig2_validation.png)", "",
+              "Figs. 3–4 — reward during adaptation in Task I and Task II, and the trajectories "
+              "after adaptation (collector blue/coloured, intruders red, GNs green, final area "
+              "shaded):", "", "![Fig. 3](fig3_task1.png)", "", "![Fig. 4](fig4_task2.png)", ""]
+    lines += ["## Time and machine", "",
+              markdown_table([{"phase": k, "seconds": f"{v:.1f}"} for k, v in timings.items()],
+                             ["phase", "seconds"]), "",
+              markdown_table([{"": k, "value": v} for k, v in info.items()], ["", "value"]),
+              ""]
+    lines += ["## Notes", "",
+              "- Validation reward (Fig. 2) is the mean reward of the episodes sampled with the "
+              "adapted parameters (actions sampled, as during adaptation); Table II is greedy.",
+              "- Every Table II row without \"no update\" adapts, vanilla DRL included "
+              "(SPEC §5; the paper does not say).",
+              "- Task I and Task II are two tasks of the task distribution drawn from "
+              "`[tasks] seed`, chosen to differ (another number of GNs, centres ≥ L/3 apart); "
+              "vanilla DRL trains on Task I.",
+              f"- Joint learning's optimiser: `{scn.train.get('joint_optimizer', 'adam')}` "
+              "(`[train] joint_optimizer`; see `agents.learners.joint` for why Adam is the "
+              "default).",
+              "", "## Settings", "", "```toml", dump_toml(scn.to_dict()).rstrip(), "```", ""]
+    return "\n".join(lines)

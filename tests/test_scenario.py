@@ -1,0 +1,198 @@
+"""Scenario files: loading, presets, overrides, errors, task sets; and the built-in players."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from agents.learners import TrainConfig
+from agents.policy import PolicySpec, TorchPolicy, init_params
+from agents.rollout import rollout
+from scenarios.play import Pursuer, RandomCollector, StraightToGoal, play
+from scenarios.scenario import (
+    EvalConfig,
+    RunConfig,
+    ScenarioError,
+    TasksConfig,
+    dump_toml,
+    load_scenario,
+    packaged_scenarios,
+    parse_override,
+)
+from uavswarm import ConfigError, TaskSampler, WorldConfig
+
+
+def test_packaged_scenarios_all_load():
+    names = packaged_scenarios()
+    assert {"paper", "dense_traffic", "large_area", "varying_channel",
+            "pursuing_intruders"} <= set(names)
+    for n in names:
+        s = load_scenario(n)
+        assert s.name == n
+        assert s.train_config("fomaml").algo == "fomaml"
+        assert "quick" in s.presets
+
+
+def test_paper_is_the_spec_defaults():
+    s = load_scenario("paper")
+    assert s.world == WorldConfig()
+    assert s.train_config("fomaml") == TrainConfig()
+    assert s.tasks == TasksConfig() == TasksConfig(n_train=100, n_validation=50, n_eval=200)
+    assert s.eval == EvalConfig()
+    assert s.run == RunConfig()
+    assert s.run.validate_every == 100 and s.run.validation_updates == 20
+
+
+def test_variants_differ_where_they_say():
+    paper = load_scenario("paper").world
+    dense = load_scenario("dense_traffic").world
+    assert dense.intruders > paper.intruders and dense.intruder_step > paper.intruder_step
+    assert load_scenario("large_area").world.area_size > paper.area_size
+    assert load_scenario("pursuing_intruders").world.intruder_reward == "pursue"
+    vc = load_scenario("varying_channel")
+    assert vc.world.tx_power_range and vc.world.noise_power_range
+    assert vc.world.path_loss_exponent_range and vc.world.altitude_range
+    powers = {t.tx_power for t in vc.task_set("train", 5)}
+    assert len(powers) == 5  # every task draws its own channel
+
+
+def test_preset_and_overrides_order():
+    s = load_scenario("paper", ["train.iterations=7", "world.intruders=5"], preset="quick")
+    assert s.run.iterations == 7  # --set wins over the preset
+    assert s.tasks.n_train == 8  # from the preset
+    assert s.world.intruders == 5 and s.preset == "quick"
+    s = load_scenario("paper", ["reproduce.quick.train.iterations=3"], preset="quick")
+    assert s.run.iterations == 3  # a --set into the preset is seen by it
+
+
+@pytest.mark.parametrize("text,value", [
+    ("world.intruders=5", 5), ("world.area_size=2.5", 2.5), ("eval.greedy=false", False),
+    ("study.seeds=[1, 2]", [1, 2]), ("world.collision_check=endpoint", "endpoint"),
+    ('world.collision_check="swept"', "swept")])
+def test_override_values_are_toml_literals(text, value):
+    assert parse_override(text)[1] == value
+
+
+@pytest.mark.parametrize("overrides,words", [
+    (["world.intruderz=5"], ["intruderz", "known keys", "intruders"]),
+    (["train.bogus=1"], ["bogus", "[train]", "meta_batch", "iterations"]),
+    (["tasks.n_tran=1"], ["n_tran", "n_train"]),
+    (["nope.x=1"], ["[nope]", "world, tasks"]),
+    (["world.intruders=five"], ["[world]", "intruders", "'five'"]),
+    (["world.intruders=-1"], ["intruders", "-1"]),
+    (["train.gamma=2.0"], ["gamma", "2.0"]),
+    (["tasks.n_eval=0"], ["n_eval", "0"]),
+    (["study.collision_check=['sideways']"], ["collision_check", "sideways"]),
+    (["train.algo='joint'"], ["--algo"]),
+    (["world.intruders"], ["TABLE.KEY=VALUE"]),
+    (["intruders=3"], ["TABLE.KEY=VALUE"]),
+])
+def test_bad_keys_and_values_name_themselves(overrides, words):
+    with pytest.raises(ScenarioError) as e:
+        load_scenario("paper", overrides)
+    msg = str(e.value)
+    assert "\n" not in msg
+    for w in words:
+        assert w in msg, (w, msg)
+
+
+def test_unknown_scenario_and_preset():
+    with pytest.raises(ScenarioError, match="packaged scenarios: .*paper"):
+        load_scenario("no_such_scenario")
+    with pytest.raises(ScenarioError, match="not found"):
+        load_scenario("/nonexistent/x.toml")
+    with pytest.raises(ScenarioError, match="known presets: quick"):
+        load_scenario("paper", preset="slow")
+
+
+def test_files_extends_unknown_tables_bad_toml(tmp_path):
+    child = tmp_path / "child.toml"
+    child.write_text('extends = "paper"\nname = "child"\n[world]\nintruders = 4\n')
+    s = load_scenario(child)
+    assert s.world.intruders == 4 and s.world.horizon == 50 and s.name == "child"
+    grand = tmp_path / "grand.toml"
+    grand.write_text('extends = "child.toml"\n[tasks]\nn_train = 7\n')
+    s = load_scenario(str(grand))
+    assert s.world.intruders == 4 and s.tasks.n_train == 7
+    (tmp_path / "a.toml").write_text('extends = "b.toml"\n')
+    (tmp_path / "b.toml").write_text('extends = "a.toml"\n')
+    with pytest.raises(ScenarioError, match="cycle"):
+        load_scenario(tmp_path / "a.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[world\nintruders = 3\n")
+    with pytest.raises(ScenarioError, match="not valid TOML"):
+        load_scenario(bad)
+    odd = tmp_path / "odd.toml"
+    odd.write_text("[wrld]\nintruders = 3\n")
+    with pytest.raises(ScenarioError, match=r"wrld.*known keys.*world"):
+        load_scenario(odd)
+    top = tmp_path / "top.toml"
+    top.write_text("world = 3\n")
+    with pytest.raises(ScenarioError, match="must be a table"):
+        load_scenario(top)
+
+
+def test_dump_roundtrip(tmp_path):
+    s = load_scenario("varying_channel", ["world.intruders=2"], preset="quick")
+    path = tmp_path / "s.toml"
+    path.write_text(dump_toml(s.to_dict()))
+    again = load_scenario(path)
+    assert again.to_dict() == s.to_dict()
+    assert again.world == s.world
+
+
+def test_task_sets_are_reproducible_and_distinct():
+    s = load_scenario("paper", preset="quick")
+    a, b = s.task_sets(), s.task_sets()
+    assert all(a[k] == b[k] for k in a)
+    assert {k: len(v) for k, v in a.items()} == {"train": 8, "validation": 6, "eval": 12,
+                                                 "figure": 2}
+    assert a["train"][0] != a["validation"][0] != a["eval"][0]
+    t1, t2 = a["figure"]
+    assert t1.n_gns != t2.n_gns
+    assert np.linalg.norm(t1.cluster_center - t2.cluster_center) >= 80 / 3
+    assert s.task_set("eval", 20)[:12] == a["eval"]  # a larger set extends the smaller
+    other = dataclasses.replace(s, tasks=dataclasses.replace(s.tasks, seed=1))
+    assert other.task_sets()["train"][0] != a["train"][0]
+
+
+def test_play_matches_rollout_greedy():
+    cfg = WorldConfig(intruders=4, horizon=20)
+    tasks = TaskSampler(cfg).sample(3, 0)
+    spec = PolicySpec.for_collector(cfg)
+    p = init_params(spec, 1, seed=3)
+    for intr in (None, Pursuer(cfg)):
+        r = rollout(cfg, tasks, p, 4, 11, greedy=True, intruders=intr)
+        q = play(cfg, tasks, TorchPolicy(p, spec), 4, 11, intruders=intr, record=True,
+                 snapshot_rows=[0])
+        assert np.array_equal(r.episode_return, q.episode_return)
+        assert np.array_equal(r.cause, q.cause) and np.array_equal(r.length, q.length)
+    assert q.positions.shape[:3] == (3, 4, q.positions.shape[2])
+    assert q.positions.shape[3:] == (cfg.n_uavs, 2)
+    assert np.allclose(q.positions[:, :, 0, 0], 0.0)  # collectors start at (0, 0)
+    assert len(q.snapshots[0]) == int(q.length[0, 0]) + 1
+
+
+def test_builtin_players():
+    cfg = WorldConfig(intruders=0)
+    tasks = TaskSampler(cfg).sample(4, 1)
+    straight = play(cfg, tasks, StraightToGoal(cfg), 2, 0)
+    assert straight.success.all()  # nothing in the way: it always arrives
+    rnd = play(cfg, tasks, RandomCollector(cfg), 5, 0)
+    assert rnd.success.mean() < 0.5
+    cfg = WorldConfig(intruders=2)
+    obs = np.zeros((2, 4 + 5 * cfg.max_sensed), np.float32)
+    obs[:, :2] = 0.5
+    obs[0, 4:7] = (1.0, 0.5, 0.6)  # a UAV sensed straight "north"
+    a = Pursuer(cfg).act(obs, np.random.default_rng(0))
+    assert a[0] == 2  # heading 2·2π/8 = π/2
+    assert 0 <= a[1] < cfg.intruder_headings
+    assert math.isclose(cfg.turn_angles[StraightToGoal(cfg).act(
+        np.array([[0, 0, 0, 0, 0.25] + [0] * 14], np.float32), None)[0]], 0.0, abs_tol=1e-9)
+
+
+def test_config_errors_are_config_errors():
+    assert issubclass(ScenarioError, ConfigError)
