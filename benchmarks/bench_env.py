@@ -1,0 +1,173 @@
+"""Env-steps per second: the PettingZoo loop, the batched core, and MPE2 for comparison.
+
+One run, one machine, one table::
+
+    python benchmarks/bench_env.py              # ~3 s per measurement
+    python benchmarks/bench_env.py --quick      # ~0.5 s per measurement
+    python benchmarks/bench_env.py --seconds 5
+
+An *env-step* is one slot of one episode for every agent in it: a ``ParallelEnv.step`` is one,
+a ``Core.step`` at batch size B is B.  Every measurement plays random actions (a fresh draw per
+step; intruders random-walk as in the paper), restarts finished episodes (``reset()`` when the
+ParallelEnv has no agents left; ``autoreset=True`` for the core) and builds every agent's
+observation at every step.  Each measurement is split into 5 chunks after a warm-up, the
+chunks of all rows interleaved (so a change of load hits every row alike); the table gives the
+median chunk rate (the machines are shared and noisy) and the best one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:  # run from a checkout without installing
+    sys.path.insert(0, ROOT)
+
+from uavswarm import Core, TaskSampler, WorldConfig  # noqa: E402
+
+CHUNKS = 5
+
+
+def measure(steps: dict[str, Callable[[], int]], seconds: float, warmup: float
+            ) -> dict[str, tuple[float, float]]:
+    """Call each ``step`` (which returns how many env-steps it made) for about ``seconds`` in
+    all, after ``warmup`` seconds; returns ``{name: (median, best)}`` env-steps per second.
+
+    The chunks are interleaved (chunk 1 of every row, then chunk 2, ...) so that a change of
+    load on a shared machine hits every row alike and the ratios stay meaningful."""
+    for step in steps.values():
+        end = time.perf_counter() + warmup
+        while time.perf_counter() < end:
+            step()
+    rates: dict[str, list[float]] = {name: [] for name in steps}
+    for _ in range(CHUNKS):
+        for name, step in steps.items():
+            n, t0 = 0, time.perf_counter()
+            end = t0 + seconds / CHUNKS
+            while True:
+                n += step()
+                t = time.perf_counter()
+                if t >= end:
+                    break
+            rates[name].append(n / (t - t0))
+    return {name: (statistics.median(r), max(r)) for name, r in rates.items()}
+
+
+class ParallelLoop:
+    """A PettingZoo ``ParallelEnv`` stepped in a Python loop with random actions."""
+
+    def __init__(self, env, seed: int = 0) -> None:
+        self.env = env
+        self.rng = np.random.default_rng(seed)
+        env.reset(seed=seed)
+        self.n = {a: int(env.action_space(a).n) for a in env.possible_agents}
+        self._pool = iter(())
+
+    def _rand(self) -> int:
+        try:
+            return next(self._pool)
+        except StopIteration:  # draw random numbers in blocks: the loop measures the env
+            self._pool = iter(self.rng.integers(0, 2**31, 4096).tolist())
+            return next(self._pool)
+
+    def __call__(self) -> int:
+        env = self.env
+        if not env.agents:
+            env.reset()
+        env.step({a: self._rand() % self.n[a] for a in env.agents})
+        return 1
+
+
+class CoreLoop:
+    """The batched core at batch size B, random collector actions, ``autoreset=True``."""
+
+    def __init__(self, cfg: WorldConfig, B: int, seed: int = 0) -> None:
+        self.core = Core(cfg, batch_size=B)
+        self.core.reset(TaskSampler(cfg).sample(B, seed=seed), seed=seed)
+        self.rng = np.random.default_rng(seed + 1)
+        self.shape, self.n, self.B = (B, cfg.collectors), cfg.n_actions, B
+
+    def __call__(self) -> int:
+        self.core.step(self.rng.integers(0, self.n, self.shape), autoreset=True)
+        return self.B
+
+
+def uavswarm_parallel_env():
+    """``uavswarm.parallel_env()`` if the env module is importable, else the reason why not."""
+    try:
+        import uavswarm
+
+        return uavswarm.parallel_env(), None
+    except Exception as e:  # the env module is written concurrently; report, don't crash
+        return None, f"{type(e).__name__}: {e}"
+
+
+def mpe2_simple_spread():
+    try:
+        from mpe2 import simple_spread_v3
+    except Exception as e:
+        return None, f"{type(e).__name__}: {e}"
+    return simple_spread_v3.parallel_env(), None
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seconds", type=float, default=None,
+                   help="seconds per measurement (default 3; 0.5 with --quick)")
+    p.add_argument("--quick", action="store_true", help="short measurements (a smoke run)")
+    p.add_argument("--batch", type=int, nargs="+", default=[1, 400, 8192],
+                   help="core batch sizes (default 1 400 8192)")
+    args = p.parse_args(argv)
+    seconds = args.seconds if args.seconds is not None else (0.5 if args.quick else 3.0)
+    warmup = min(1.0, seconds / 3)
+    cfg = WorldConfig()
+
+    print(f"# {platform.node()} | {platform.processor() or platform.machine()} | "
+          f"{os.cpu_count()} CPUs | Python {platform.python_version()} | numpy {np.__version__}")
+    print(f"# world: the paper's defaults (C={cfg.collectors}, N={cfg.intruders}, "
+          f"T={cfg.horizon}); {seconds:g} s per measurement, median of {CHUNKS} chunks")
+    rows: list[tuple[str, str, Callable[[], int] | None, str]] = []
+    env, why = uavswarm_parallel_env()
+    rows.append(("uavswarm.parallel_env() loop", "1", ParallelLoop(env) if env else None,
+                 why or ""))
+    for B in args.batch:
+        rows.append(("uavswarm Core.step, autoreset", str(B), CoreLoop(cfg, B), ""))
+    env, why = mpe2_simple_spread()
+    rows.append(("mpe2 simple_spread_v3 loop", "1", ParallelLoop(env) if env else None,
+                 why or ""))
+    got = measure({f"{name} [{batch}]": step for name, batch, step, _ in rows if step},
+                  seconds, warmup)
+    rate = {f"{name} [{batch}]": got.get(f"{name} [{batch}]", (float("nan"),) * 2)
+            for name, batch, _, _ in rows}
+
+    w = max(len(r[0]) for r in rows)
+    print(f"\n| {'what':<{w}} | {'B':>5} | {'env-steps/s':>13} | {'best chunk':>13} | "
+          f"{'µs per call':>11} |")
+    print(f"|{'-' * (w + 2)}|{'-' * 7}|{'-' * 15}|{'-' * 15}|{'-' * 13}|")
+    for name, batch, step, note in rows:
+        if step is None:
+            print(f"| {name:<{w}} | {batch:>5} | {'n/a':>13} | {'':>13} | {'':>11} | {note}")
+            continue
+        med, best = rate[f"{name} [{batch}]"]
+        us = 1e6 * int(batch) / med
+        print(f"| {name:<{w}} | {batch:>5} | {med:>13,.0f} | {best:>13,.0f} | {us:>11,.1f} |")
+    if args.batch:
+        big = max(args.batch)
+        print()
+        top = rate[f"uavswarm Core.step, autoreset [{big}]"][0]
+        for label in ("uavswarm.parallel_env() loop", "mpe2 simple_spread_v3 loop"):
+            ratio = top / rate[f"{label} [1]"][0]  # nan where that row was not measured
+            print(f"core@{big} / {label}: {ratio:,.0f}×")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
