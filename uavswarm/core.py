@@ -178,7 +178,9 @@ class Core:
     # ------------------------------------------------------------------ [B, ...] views
     pos = property(lambda s: np.stack([s._x.T, s._y.T], -1),
                    doc="[B, U, 2] UAV positions, metres (collectors first).")
-    heading = property(lambda s: s._hd.T.copy(), doc="[B, U] headings, radians in [−π, π).")
+    heading = property(lambda s: s._hd.T.copy(),
+                       doc="[B, U] headings, radians in [−π, π) (as rounded to the state's "
+                           "dtype: Φ/π is in [−1, 1)).")
     vel = property(lambda s: np.stack([s._vx.T, s._vy.T], -1),
                    doc="[B, U, 2] last slot's displacement ÷ collector_step.")
     present = property(lambda s: s._present.T.copy(), doc="[B, U] UAVs still in the world.")
@@ -251,10 +253,13 @@ class Core:
             rows: [B] bool: reset only these rows; the others are left untouched.
             intruder_positions: [B, N, 2] metres instead of random starts (hand-built cases).
             intruder_actions: [B, N] initial intruder headings as actions (default random).
-            collector_positions: [B, C, 2] metres instead of the start point (0, 0).
+            collector_positions: [B, C, 2] metres in the area instead of the start point
+                (0, 0).  Every collector starts at (0, 0) by default (SPEC §1), so with
+                ``collectors > 1`` they collide at once unless placed apart here.
             collector_headings: [B, C] radians instead of ``cfg.start_heading``.
 
-        Returns the first observations as a ``StepResult`` with zero rewards.
+        Every argument is validated before anything changes (a ``ConfigError`` leaves the core
+        as it was).  Returns the first observations as a ``StepResult`` with zero rewards.
         """
         cfg, C, N, B = self.cfg, self.C, self.N, self.B
         # validate everything first: a bad argument leaves the core as it was
