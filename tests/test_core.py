@@ -79,6 +79,14 @@ def test_leaving_the_area_is_lost(start, heading):
     assert core.ended[0, 0] and not core.present[0, 0]
 
 
+def test_lost_and_collided_in_one_slot_pays_both():
+    # the collector crosses the intruder at (79, 40) on its way out of the area
+    core = core_at([(78, 40)], [0.0], [(79, 40)])
+    res = step(core, STRAIGHT, intruder_actions=[NORTH])
+    assert res.collector_reward[0, 0] == pytest.approx(-50 - 50 - 1)
+    assert res.collected[0, 0] == 0 and cause(core) == "collision"
+
+
 def test_landing_on_the_border_is_not_lost():
     core = core_at([(70, 40)], [0.0])
     res = step(core, STRAIGHT)
@@ -385,6 +393,15 @@ def test_ended_collectors_are_not_sensed():
     s = sensed(res.intruder_obs[0, 0], 4, 2)
     np.testing.assert_allclose(s[0], [1, 40 / 80, 25 / 80, 1.0, 0], atol=1e-6)
     np.testing.assert_array_equal(s[1], 0)
+
+
+def test_more_sensing_slots_than_other_uavs():
+    core = core_at([(40, 40)], [0.0], [(45, 45)], max_sensed=3)
+    res = step(core, STRAIGHT, intruder_actions=[EAST])  # (50, 40) and (50, 45)
+    s = sensed(res.collector_obs[0, 0], 9, 3)
+    assert s[0, 0] == 1
+    np.testing.assert_array_equal(s[1:], 0)
+    np.testing.assert_array_equal(sensed(res.intruder_obs[0, 0], 4, 3)[1:], 0)
 
 
 def test_max_sensed_zero():
