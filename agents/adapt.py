@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from uavswarm.config import ConfigError, WorldConfig
-from uavswarm.core import CAUSES
+from uavswarm.core import CAUSES, Core
 from uavswarm.tasks import Task
 
 from .loss import LossConfig, reinforce_loss
@@ -83,20 +83,21 @@ def adapt(cfg: WorldConfig, tasks: Sequence[Task], phi: Params, updates: int = 2
     theta = leaf(repeat_params(phi, K) if kp == 1 else phi)
     opt = torch.optim.Adam(list(theta.values()), lr=lr) if updates else None
     rows: list[tuple] = []
+    core = Core(cfg, K * episodes)
 
     def record(batch: Rollout, entropy: torch.Tensor) -> None:
         rows.append((batch.episode_return.mean(1), batch.success.mean(1),
                      batch.data_collected.mean(1), entropy.detach().numpy()))
 
     for _ in range(updates):
-        batch = rollout(cfg, tasks, theta, episodes, rng, intruders=intruders)
+        batch = rollout(cfg, tasks, theta, episodes, rng, intruders=intruders, core=core)
         loss, info = reinforce_loss(theta, batch, loss_cfg)
         opt.zero_grad(set_to_none=True)
         loss.sum().backward()
         opt.step()
         record(batch, info["entropy"])
     if final_rollout:
-        batch = rollout(cfg, tasks, theta, episodes, rng, intruders=intruders)
+        batch = rollout(cfg, tasks, theta, episodes, rng, intruders=intruders, core=core)
         with torch.no_grad():
             _, info = reinforce_loss(theta, batch, loss_cfg)
         record(batch, info["entropy"])

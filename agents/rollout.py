@@ -97,7 +97,7 @@ IntruderParams = Params | Mapping[int, Params] | None
 def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Params, episodes: int,
             seed: int | np.random.Generator, *, greedy: bool = False,
             intruders: IntruderPolicies = None, intruder_params: IntruderParams = None,
-            record_intruders: bool = False) -> Rollout:
+            record_intruders: bool = False, core: Core | None = None) -> Rollout:
     """Play ``episodes`` episodes of each task with policy copy k on task k.
 
     Args:
@@ -115,6 +115,8 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Params, episodes: i
             k plays on task k): one set shared by every intruder, or ``{index: params}``.
             Indices named here must not be named in ``intruders`` too.
         record_intruders: also return the intruders' experience as ``result.intruders``.
+        core: a ``Core`` of this world with B = K·E rows to play on (reused across rollouts:
+            saves building it and, for the same tasks, setting them); results are the same.
     """
     tasks = list(tasks)
     K = len(tasks)
@@ -135,8 +137,11 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Params, episodes: i
     if clash:
         raise ConfigError(f"intruders {clash} are given both a Policy and learned params")
     own_actions = bool(groups or learned or record_intruders) and N > 0
-    core = Core(cfg, B)
-    res = core.reset([t for t in tasks for _ in range(E)], seed=int(rng.integers(2 ** 62)))
+    row_tasks = [t for t in tasks for _ in range(E)]
+    if core is None or core.B != B or (core.cfg is not cfg and core.cfg != cfg):
+        core = Core(cfg, B)
+    same = len(core.tasks) == B and all(a is b for a, b in zip(core.tasks, row_tasks))
+    res = core.reset(None if same else row_tasks, seed=int(rng.integers(2 ** 62)))
 
     def sample(lg: torch.Tensor) -> torch.Tensor:
         if greedy:

@@ -184,3 +184,16 @@ def test_intruders_policy_and_params_may_not_overlap():
         rollout(CFG, TASKS, init_params(CSPEC, 1), 1, seed=0, intruder_params={5: biased(ISPEC, 0)})
     with pytest.raises(ConfigError, match="copies"):
         rollout(CFG, TASKS, init_params(CSPEC, 2), 1, seed=0)
+
+
+def test_rollout_on_a_reused_core_is_the_same():
+    from uavswarm import Core
+
+    p = init_params(CSPEC, 1, seed=0)
+    core = Core(CFG, 3 * 2)
+    fresh = [rollout(CFG, TASKS, p, 2, seed=s) for s in (1, 2)]
+    reused = [rollout(CFG, TASKS, p, 2, seed=s, core=core) for s in (1, 2)]
+    other = rollout(CFG, TASKS[::-1], p, 2, seed=3, core=core)  # new tasks on the same core
+    for a, b in zip(fresh, reused):
+        assert torch.equal(a.obs, b.obs) and torch.equal(a.rewards, b.rewards)
+    assert torch.equal(other.obs, rollout(CFG, TASKS[::-1], p, 2, seed=3).obs)

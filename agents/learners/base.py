@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from uavswarm.config import ConfigError, WorldConfig, check_keys
+from uavswarm.core import Core
 from uavswarm.tasks import Task
 
 from ..loss import LossConfig, reinforce_loss
@@ -57,12 +58,13 @@ class TrainConfig:
     joint_lr: float = 1e-5
     """α2, joint learning's learning rate. Table I."""
     joint_optimizer: str = "adam"
-    """Joint learning's optimiser: 'adam' (default, chosen by measurement: with plain SGD at
-    α2 = 1e-5 φ barely moves, see ``agents.learners.joint``) or 'sgd' (Algorithm 2 literally)."""
+    """Joint learning's optimiser: 'adam' (default; its step does not grow with the returns) or
+    'sgd' (Algorithm 2 literally); measured alike over 300 iterations, see
+    ``agents.learners.joint``."""
     joint_mode: str = "batched"
     """'batched': one rollout of all K tasks with the current φ, then the K per-task updates in
-    turn; 'sequential': Algorithm 2 literally, a fresh rollout of each task with the φ of the
-    moment (see ``agents.learners.joint`` for the measurement behind the default)."""
+    turn (measured 8× faster, learning alike); 'sequential': Algorithm 2 literally, a fresh
+    rollout of each task with the φ of the moment (see ``agents.learners.joint``)."""
     vanilla_lr: float = 0.02
     """Vanilla DRL's Adam learning rate. **Assumed** (the paper's α)."""
     reptile_lr: float = 0.1
@@ -193,6 +195,7 @@ class Learner:
         self.iteration = 0
         self.record = False
         self.last: dict[str, Any] = {}
+        self._cores: dict[int, Core] = {}
         self._setup()
 
     # ---------------------------------------------------------------- for subclasses
@@ -227,7 +230,11 @@ class Learner:
     def collect(self, tasks: Sequence[Task], params: Params, rng: np.random.Generator
                 ) -> Rollout:
         """E fresh episodes of each task, policy copy k on task k, actions sampled."""
-        return rollout(self.cfg, tasks, params, self.tc.episodes, rng, intruders=self.intruders)
+        B = len(tasks) * self.tc.episodes
+        if B not in self._cores:  # one core per batch size, reused (same results, less work)
+            self._cores[B] = Core(self.cfg, B)
+        return rollout(self.cfg, tasks, params, self.tc.episodes, rng, intruders=self.intruders,
+                       core=self._cores[B])
 
     def _remember(self, **items: Any) -> None:
         if self.record:

@@ -8,16 +8,29 @@
 Batching (``joint_mode``): 'batched' (default) plays the K tasks' episodes in one rollout with
 the φ of the iteration's start, then makes the K updates in turn, each gradient taken at the
 current φ on its task's episodes.  The data of update i was sampled with a φ that is i − 1
-small steps old (each at most α2 per weight with Adam) — off-policy by a negligible amount —
-and the rollout is one batched call instead of K.  'sequential' is Algorithm 2 literally
-(a fresh rollout of each task with the φ of the moment).  Measurements (2 CPU cores, K = 20,
-E = 20, paper world): see ``README``/the learners' report; the two modes learn alike while
-'batched' is several times faster per iteration.
+small steps old (Adam moves each weight by at most about α2 = 1e-5 per step), so it is
+off-policy by a negligible amount, and the rollout is one batched call instead of K.
+'sequential' is Algorithm 2 literally (a fresh rollout of each task with the φ of the moment).
 
-Optimiser (``joint_optimizer``): 'adam' (default) or 'sgd' (the box's φ − α2·∇L).  With the
-paper's α2 = 1e-5, plain SGD moves φ by ~1e-5·|∇L| per update, which measured too small to
-change the policy in hundreds of iterations; Adam(α2) moves each weight by up to α2 per update
-whatever the gradient's scale.  One Adam state persists across iterations.
+Optimiser (``joint_optimizer``): 'adam' (default) or 'sgd' (the box's φ − α2·∇L).
+
+Measured (300 iterations, K = 20, E = 20, α2 = 1e-5, paper world, 100 training tasks, seed 0,
+2 shared CPU cores; reward = mean episode return of the training batches, first → last 10
+iterations, and on 50 unseen tasks with sampled actions after the run):
+
+==================  ========  ==============  ===============  ==============
+mode, optimiser     s / it    max |φ − φ_0|   training reward  unseen reward
+==================  ========  ==============  ===============  ==============
+batched, SGD        0.062     0.31            −28.5 → −22.8    −21.9
+batched, Adam       0.053     0.069           −28.6 → −22.1    −19.7
+sequential, Adam    0.434     0.070           −28.0 → −20.8    −19.9
+==================  ========  ==============  ===============  ==============
+
+Batched and sequential learn alike; batched is 8× faster, hence the default.  SGD and Adam
+progress alike over these 300 iterations; Adam is the default because its step does not scale
+with the returns (which grow from ≈ −50 to several hundred as the policy learns, so an SGD step
+at a fixed α2 grows with them) and because every other update of the paper uses Adam.  Joint
+learning at α2 = 1e-5 is slow either way: 300 iterations raised the reward by only 6–7.
 """
 
 from __future__ import annotations

@@ -1,0 +1,176 @@
+"""Wall time of one FOMAML meta-iteration at the paper's scale, beside the loop a user would
+otherwise write.
+
+    python benchmarks/bench_meta.py               # ~1-2 min on 2 CPU cores
+    python benchmarks/bench_meta.py --quick       # fewer repetitions, ~30 s
+
+Paper scale (Table I): K = 20 tasks, I = 20 inner updates (19 Adam updates + the meta-gradient),
+E = 20 episodes per update, T = 50 slots, 3 random-walk intruders: 8,000 episodes per
+meta-iteration.
+
+*batched*: ``agents.learners.FOMAML.step()``: every update plays the K×E = 400 episodes in one
+rollout on the batched core, with the K task-specific policies stacked on a task axis (one
+batched forward per slot), one loss summed over tasks, one stacked Adam.
+
+*naive*: what one writes otherwise: one ``torch.nn.Sequential`` and one Adam per task, the
+PettingZoo ``uavswarm.parallel_env()`` stepped episode by episode, the collector acting from
+``Categorical(logits=model(obs))``, the intruders from ``env.action_space(agent).sample()``,
+eq. (6) per episode.  It is too slow to run whole: the table times the inner loop of
+``--naive-tasks`` task(s) (all I updates × E episodes each) and **extrapolates** linearly to K
+tasks (the tasks are independent, so that is what K of them cost in sequence); the meta-update
+itself is negligible in both.
+
+Both play the same φ, so their episodes have the same length distribution (shown: the cost
+per meta-iteration grows with it).  Two rows: a fresh φ_0 (episodes end within a few slots)
+and φ after ``--warmup`` meta-iterations (longer episodes: the policy has learned to fly to
+the final area).  torch runs on ``--threads`` thread(s) for both.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import time
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:  # run from a checkout without installing
+    sys.path.insert(0, ROOT)
+
+import torch  # noqa: E402
+from torch import nn  # noqa: E402
+
+import uavswarm  # noqa: E402
+from agents.learners import TrainConfig, make_learner  # noqa: E402
+from uavswarm import TaskSampler, WorldConfig  # noqa: E402
+
+
+def model_from(phi) -> nn.Sequential:
+    """One ``nn.Linear`` stack holding φ (the naive user's model)."""
+    sizes = [phi["w1"].shape[1], phi["w1"].shape[2], phi["w2"].shape[2], phi["w3"].shape[2]]
+    m = nn.Sequential(nn.Linear(sizes[0], sizes[1]), nn.ReLU(), nn.Linear(sizes[1], sizes[2]),
+                      nn.ReLU(), nn.Linear(sizes[2], sizes[3]))
+    with torch.no_grad():
+        for i, lin in enumerate(m[::2], start=1):
+            lin.weight.copy_(phi[f"w{i}"][0].T)
+            lin.bias.copy_(phi[f"b{i}"][0, 0])
+    return m
+
+
+def naive_task(cfg: WorldConfig, task, phi, tc: TrainConfig, seed: int) -> dict:
+    """One task's FOMAML inner loop the naive way; returns seconds, episodes, steps."""
+    env = uavswarm.parallel_env(cfg=cfg)
+    for agent in env.possible_agents:
+        env.action_space(agent).seed(seed)
+    model = model_from(phi)
+    opt = torch.optim.Adam(model.parameters(), lr=tc.inner_lr)
+    disc = tc.gamma ** torch.arange(1, cfg.horizon + 1, dtype=torch.float32)
+    t0 = time.perf_counter()
+    steps = episodes = 0
+    returns = []
+    for update in range(tc.inner_updates):
+        losses = []
+        for _ in range(tc.episodes):
+            obs, _ = env.reset(seed=seed, options={"task": task})
+            seed += 1
+            logps, rewards = [], []
+            while env.agents:
+                dist = torch.distributions.Categorical(logits=model(
+                    torch.as_tensor(obs["collector_0"])))
+                a = dist.sample()
+                actions = {ag: env.action_space(ag).sample() for ag in env.agents
+                           if ag != "collector_0"}
+                actions["collector_0"] = int(a)
+                obs, rew, term, trunc, info = env.step(actions)
+                logps.append(dist.log_prob(a))
+                rewards.append(rew["collector_0"])
+            H = len(rewards)
+            r = torch.tensor(rewards, dtype=torch.float32) * disc[:H]  # eq. (6): γ^i r_i
+            g = torch.flip(torch.cumsum(torch.flip(r, [0]), 0), [0])
+            losses.append(-(g * torch.stack(logps)).sum() / H)
+            steps += H
+            episodes += 1
+            returns.append(sum(rewards))
+        opt.zero_grad()
+        torch.stack(losses).mean().backward()
+        if update < tc.inner_updates - 1:
+            opt.step()  # θ_i; the last gradient is the task's meta-gradient, kept in .grad
+    return {"seconds": time.perf_counter() - t0, "episodes": episodes, "steps": steps,
+            "reward": float(np.mean(returns))}
+
+
+def batched(learner, phi, reps: int) -> dict:
+    """``reps`` meta-iterations from φ (restored before each); median seconds."""
+    secs, lengths = [], []
+    collect = type(learner).collect
+
+    def counting(self, tasks, params, rng):  # the episode lengths of every rollout
+        batch = collect(self, tasks, params, rng)
+        lengths.append(batch.length.mean())
+        return batch
+
+    learner.collect = counting.__get__(learner)
+    for _ in range(reps):
+        with torch.no_grad():
+            for n, v in learner.phi.items():
+                v.copy_(phi[n])
+        t0 = time.perf_counter()
+        learner.step()
+        secs.append(time.perf_counter() - t0)
+    del learner.collect
+    return {"seconds": statistics.median(secs), "best": min(secs),
+            "length": float(np.mean(lengths))}
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--reps", type=int, default=5, help="timed batched meta-iterations per row")
+    ap.add_argument("--naive-tasks", type=int, default=1, help="tasks the naive loop times")
+    ap.add_argument("--warmup", type=int, default=20,
+                    help="meta-iterations that make the second row's φ (0: one row only)")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (both loops)")
+    ap.add_argument("--quick", action="store_true", help="--reps 2 --warmup 10")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.reps, args.warmup = 2, 10
+    torch.set_num_threads(args.threads)
+    cfg = WorldConfig()
+    tc = TrainConfig()  # the paper's K, I, E, α, β, γ
+    tasks = TaskSampler(cfg).sample(100, seed=0)
+    learner = make_learner(cfg, tasks, tc)
+    learner.step()  # warm caches and allocator
+    phis = [("phi_0 (fresh)", {n: v.clone() for n, v in make_learner(cfg, tasks, tc).phi.items()})]
+    if args.warmup:
+        trainer = make_learner(cfg, tasks, tc)
+        for _ in range(args.warmup):
+            trainer.step()
+        phis.append((f"phi after {args.warmup} meta-its",
+                     {n: v.clone() for n, v in trainer.phi.items()}))
+    print(f"FOMAML meta-iteration, K={tc.meta_batch} I={tc.inner_updates} E={tc.episodes} "
+          f"T={cfg.horizon}, {cfg.intruders} intruders; torch {torch.__version__}, "
+          f"{args.threads} thread(s), {os.cpu_count()} CPU(s), {platform.processor() or '?'}")
+    print(f"naive: {args.naive_tasks} task(s)' inner loop timed, extrapolated x"
+          f"{tc.meta_batch // args.naive_tasks} to {tc.meta_batch} tasks\n")
+    head = (f"{'policy':<26}{'batched s/it':>13}{'(best)':>8}{'naive s/it':>12}{'ratio':>8}"
+            f"{'ep. length b/n':>16}")
+    print(head)
+    print("-" * len(head))
+    for name, phi in phis:
+        b = batched(learner, phi, args.reps)
+        runs = [naive_task(cfg, tasks[i], phi, tc, seed=1000 * i)
+                for i in range(args.naive_tasks)]
+        per_task = sum(r["seconds"] for r in runs) / len(runs)
+        naive = per_task * tc.meta_batch
+        nlen = sum(r["steps"] for r in runs) / sum(r["episodes"] for r in runs)
+        print(f"{name:<26}{b['seconds']:>13.3f}{b['best']:>8.3f}{naive:>11.1f}*"
+              f"{naive / b['seconds']:>7.0f}x{b['length']:>8.1f} /{nlen:>5.1f}")
+    print("\n* extrapolated from the timed task(s); ratio = naive / batched (median). "
+          "ep. length: mean slots per episode (batched over the meta-iteration / naive).")
+
+
+if __name__ == "__main__":
+    main()
