@@ -634,3 +634,13 @@ def test_integral_floats_and_unsigned_ints_are_accepted():
     ra = a.step(np.array([[1.0], [4.0]]), np.array([[3.0], [0.0]]))
     rb = b.step(np.array([[1], [4]], np.uint8), np.array([[3], [0]], np.uint8))
     np.testing.assert_array_equal(ra.collector_obs, rb.collector_obs)
+
+
+def test_malloc_tuning_is_idempotent_and_optional(monkeypatch):
+    from uavswarm import _malloc
+
+    first = _malloc.keep_freed_memory()
+    assert isinstance(first, bool) and _malloc.keep_freed_memory() is first
+    monkeypatch.setattr(_malloc, "_done", False)
+    monkeypatch.setenv("UAVSWARM_NO_MALLOC_TUNING", "1")
+    assert _malloc.keep_freed_memory() is False

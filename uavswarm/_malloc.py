@@ -25,12 +25,19 @@ def keep_freed_memory() -> bool:
         return True
     if not sys.platform.startswith("linux") or os.environ.get("UAVSWARM_NO_MALLOC_TUNING"):
         return False
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
-    except (OSError, AttributeError):
+    mallopt = None
+    for name in ("libc.so.6", ctypes.util.find_library("c")):  # find_library runs ldconfig
+        try:
+            mallopt = ctypes.CDLL(name).mallopt
+            break
+        except (OSError, AttributeError, TypeError):
+            continue
+    if mallopt is None:
         return False
-    ok = (mallopt(_M_MMAP_THRESHOLD, 256 << 20) and mallopt(_M_TRIM_THRESHOLD, 512 << 20)
-          and mallopt(_M_TOP_PAD, 64 << 20))
-    _done = bool(ok)
+    # some glibc versions refuse an mmap threshold above HEAP_MAX_SIZE / 2 (32 MB on 64-bit):
+    # fall back to smaller ones rather than give up (the temporaries are well below 32 MB)
+    ok = any(mallopt(_M_MMAP_THRESHOLD, size) for size in (256 << 20, 32 << 20, 512 << 10))
+    ok = bool(mallopt(_M_TRIM_THRESHOLD, 512 << 20)) and ok
+    ok = bool(mallopt(_M_TOP_PAD, 64 << 20)) and ok
+    _done = ok
     return _done
