@@ -26,6 +26,9 @@ examples:
   uavswarm adapt runs/paper/fomaml/checkpoint.pt --scenario dense_traffic
   uavswarm reproduce paper --preset quick --out /tmp/q
   uavswarm study dense_traffic --checkpoint runs/paper/fomaml/checkpoint.pt
+  uavswarm train pursuing_intruders --algo pursuit
+  uavswarm study pursuing_intruders \\
+      --intruder-checkpoint runs/pursuing_intruders/pursuit/intruders.pt
   uavswarm render runs/paper/fomaml/checkpoint.pt --task II --updates 20 --gif
   uavswarm train paper --algo joint --set world.intruders=5 --set train.iterations=200
 
@@ -33,7 +36,7 @@ scenarios: a packaged name (dense_traffic, large_area, paper, pursuing_intruders
 varying_channel) or a path to a .toml file; see scenarios/paper.toml for every key.
 """
 
-ALGO_CHOICES = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile")
+ALGO_CHOICES = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile", "pursuit")
 
 
 class _Formatter(argparse.RawDescriptionHelpFormatter):
@@ -71,9 +74,10 @@ def build_parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     g = common.add_argument_group("common options")
     g.add_argument("--seed", type=_nonneg_int, default=None,
-                   help="seed of this command's randomness (train: the learner's seed; "
-                        "evaluate/adapt/render: the episodes'; study: a single seed instead of "
-                        "[study] seeds); default: the scenario's")
+                   help="seed of this command's randomness (train, reproduce: the learners' "
+                        "[train] seed; evaluate/adapt/render: the episodes' [eval] seed; study: "
+                        "a single seed instead of the [study] seeds); task sets always come "
+                        "from [tasks] seed. Default: the scenario's")
     g.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output folder (default: runs/<scenario>/<command or algo>, or beside "
                         "the checkpoint)")
@@ -110,7 +114,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--algo", required=True, choices=ALGO_CHOICES,
                    help="fomaml: meta-DRL (Algorithm 1); joint: joint learning; joint-center: "
                         "joint learning that knows the cluster centre; vanilla: DRL on Task I; "
-                        "maml, reptile: extensions")
+                        "maml, reptile: extensions; pursuit: the collector and the intruders "
+                        "learn side by side (needs [world] intruder_reward), the intruders' "
+                        "policy goes to OUT/intruders.pt")
     t.add_argument("--iterations", type=_nonneg_int, default=None,
                    help="total iterations (default [train] iterations, vanilla_iterations for "
                         "vanilla)")

@@ -45,9 +45,12 @@ import numpy as np
 from uavswarm.config import ConfigError
 from uavswarm.tasks import Task, load_tasks, save_tasks
 
-from .scenario import ALGOS, TASK_SETS, Scenario, dump_toml
+from .scenario import TASK_SETS, TRAIN_ALGOS, Scenario, dump_toml
 
 CHECKPOINT = "checkpoint.pt"
+INTRUDER_CHECKPOINT = "intruders.pt"
+"""With ``--algo pursuit``: the learned intruder policy (for ``uavswarm study
+--intruder-checkpoint``)."""
 VALIDATION_SEED = 7919
 """Seed of every validation (the same intruder walks each time: the curve's changes are φ's)."""
 VAL_KEYS = ("val_reward", "val_data_collected", "val_success_rate", "val_reward_no_update",
@@ -192,6 +195,20 @@ def _floats(d: dict) -> dict:
     return out
 
 
+def pursuit_learners(scn: Scenario, tasks: Sequence[Task], tc):
+    """``--algo pursuit``: the collector and one shared intruder policy learn side by side
+    (``agents.multiagent.DecentralisedLearners``), each with Adam(``vanilla_lr``) on its own
+    REINFORCE loss; the intruders' reward is the world's ``intruder_reward`` preset."""
+    from agents.multiagent import DecentralisedLearners, pursuit_groups
+    cfg = scn.world
+    if cfg.intruders == 0:
+        raise ConfigError("--algo pursuit needs intruders ([world] intruders = 0)")
+    if cfg.intruder_reward == "none":
+        raise ConfigError("--algo pursuit needs an intruder reward: set [world] intruder_reward "
+                          "to 'pursue' or 'avoid' (e.g. the pursuing_intruders scenario)")
+    return DecentralisedLearners(cfg, tasks, pursuit_groups(cfg, lr=tc.vanilla_lr), tc)
+
+
 def checkpoint_meta(scn: Scenario, algo: str, learner, iterations: int, extra: dict) -> dict:
     return {"algo": algo, "iteration": int(learner.iteration), "iterations": int(iterations),
             "train_config": learner.tc.to_dict(), "scenario_name": scn.name,
@@ -215,8 +232,8 @@ def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None =
     from agents.checkpoint import load_checkpoint, save_checkpoint
     if make_learner is None:
         from agents.learners import make_learner
-    if algo not in ALGOS:
-        raise ConfigError(f"--algo must be one of {', '.join(ALGOS)}, got {algo!r}")
+    if algo not in TRAIN_ALGOS:
+        raise ConfigError(f"--algo must be one of {', '.join(TRAIN_ALGOS)}, got {algo!r}")
     out = Path(out)
     total = scn.run.iterations_for(algo) if iterations is None else int(iterations)
     if total < 0:
@@ -228,11 +245,13 @@ def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None =
         raise ConfigError(f"{ckpt_path} exists: pass --resume to continue that run, or choose "
                           "another --out")
     out.mkdir(parents=True, exist_ok=True)
-    tc = scn.train_config(algo, seed=seed)
+    # pursuit: TrainConfig knows no such algo; its episodes, K, loss and seed are used as is
+    tc = scn.train_config("joint" if algo == "pursuit" else algo, seed=seed)
     sets = prepare_tasks(scn, out, check_existing=resume)
     # Task I (Figs. 3-4) is vanilla DRL's task; every other learner draws from the train set.
     train_tasks = sets["figure"][:1] if algo == "vanilla" else sets["train"]
-    learner = make_learner(scn.world, train_tasks, tc)
+    learner = (pursuit_learners(scn, train_tasks, tc) if algo == "pursuit"
+               else make_learner(scn.world, train_tasks, tc))
     prior_seconds = 0.0
     if resume:
         ck = load_checkpoint(ckpt_path)
@@ -242,6 +261,14 @@ def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None =
         if meta.get("train_config") != tc.to_dict():
             raise ConfigError(f"{ckpt_path} was trained with another [train] configuration; "
                               "resume with the scenario and --seed the run was started with")
+        stored = ck.scenario or {}
+        for table in ("world", "tasks"):
+            if stored.get(table) is not None and stored[table] != scn.to_dict()[table]:
+                changed = sorted(k for k in set(stored[table]) | set(scn.to_dict()[table])
+                                 if stored[table].get(k) != scn.to_dict()[table].get(k))
+                raise ConfigError(f"{ckpt_path} was trained with another [{table}] (differs in "
+                                  f"{', '.join(changed)}); resume with the scenario the run "
+                                  "was started with")
         if ck.learner_state is None:
             raise ConfigError(f"{ckpt_path} holds no learner state to resume from")
         learner.load_state_dict(ck.learner_state)
@@ -259,11 +286,14 @@ def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None =
         return prior_seconds + time.perf_counter() - t_start
 
     def save() -> None:
+        meta = checkpoint_meta(scn, algo, learner, total, {"train_seconds": elapsed(),
+                                                           "validation": validation})
+        if algo == "pursuit":  # the intruders' policy first: the collector's file is the mark
+            save_checkpoint(out / INTRUDER_CHECKPOINT, spec=learner.specs["intruders"],
+                            cfg=learner.cfg, params=learner.params["intruders"],
+                            scenario=scn.to_dict(), meta={**meta, "role": "intruder"})
         save_checkpoint(ckpt_path, spec=learner.spec, cfg=learner.cfg, params=learner.phi,
-                        learner_state=learner.state_dict(), scenario=scn.to_dict(),
-                        meta=checkpoint_meta(scn, algo, learner, total,
-                                             {"train_seconds": elapsed(),
-                                              "validation": validation}))
+                        learner_state=learner.state_dict(), scenario=scn.to_dict(), meta=meta)
 
     stop = {"requested": False}
 

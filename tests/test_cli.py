@@ -141,6 +141,13 @@ def test_resume_is_bit_exact(tiny, trained, tmp_path, capsys):
     assert main(["train", str(tiny), "--algo", "joint", "--out", str(out), "--resume",
                  "--quiet"]) == 2
     assert "fomaml" in _error_line(capsys)
+    assert main(base + ["--resume", "--set", "world.intruders=5"]) == 2
+    assert "[world] (differs in intruders)" in _error_line(capsys)
+    assert main(base + ["--resume", "--seed", "9"]) == 2
+    assert "[train] configuration" in _error_line(capsys)
+    assert main(["train", str(tiny), "--algo", "fomaml", "--out", str(tmp_path / "none"),
+                 "--resume"]) == 2
+    assert "no checkpoint" in _error_line(capsys)
 
 
 def test_ctrl_c_saves_and_resumes(tiny, trained, tmp_path, monkeypatch, capsys):
@@ -202,6 +209,16 @@ def test_every_algo_trains(tiny, tmp_path):
         ck = load_checkpoint(out / "checkpoint.pt")
         assert ck.meta["algo"] == algo
         assert ck.cfg.knows_center == (algo == "joint-center")
+    # pursuit: collector and intruders learn together; the intruders' policy is saved apart
+    out = tmp_path / "pursuit"
+    args = ["train", str(tiny), "--algo", "pursuit", "--out", str(out), "--quiet",
+            "--set", "world.intruder_reward='pursue'", "--set", "train.validation_updates=0"]
+    assert main(args + ["--iterations", "1"]) == 0
+    assert main(args + ["--iterations", "2", "--resume"]) == 0
+    intr = load_checkpoint(out / "intruders.pt")
+    assert intr.spec.layout.startswith("intruder") and intr.meta["iteration"] == 2
+    assert main(["train", str(tiny), "--algo", "pursuit", "--out", str(tmp_path / "p2"),
+                 "--quiet"]) == 2  # the paper's intruders have no reward to learn from
 
 
 # ------------------------------------------------------------------------------ evaluate

@@ -62,7 +62,7 @@ def test_variants_differ_where_they_say():
 def test_preset_and_overrides_order():
     s = load_scenario("paper", ["train.iterations=7", "world.intruders=5"], preset="quick")
     assert s.run.iterations == 7  # --set wins over the preset
-    assert s.tasks.n_train == 8  # from the preset
+    assert s.tasks.n_train == 20  # from the preset
     assert s.world.intruders == 5 and s.preset == "quick"
     s = load_scenario("paper", ["reproduce.quick.train.iterations=3"], preset="quick")
     assert s.run.iterations == 3  # a --set into the preset is seen by it
@@ -148,13 +148,13 @@ def test_task_sets_are_reproducible_and_distinct():
     s = load_scenario("paper", preset="quick")
     a, b = s.task_sets(), s.task_sets()
     assert all(a[k] == b[k] for k in a)
-    assert {k: len(v) for k, v in a.items()} == {"train": 8, "validation": 6, "eval": 12,
+    assert {k: len(v) for k, v in a.items()} == {"train": 20, "validation": 10, "eval": 30,
                                                  "figure": 2}
     assert a["train"][0] != a["validation"][0] != a["eval"][0]
     t1, t2 = a["figure"]
     assert t1.n_gns != t2.n_gns
     assert np.linalg.norm(t1.cluster_center - t2.cluster_center) >= 80 / 3
-    assert s.task_set("eval", 20)[:12] == a["eval"]  # a larger set extends the smaller
+    assert s.task_set("eval", 40)[:30] == a["eval"]  # a larger set extends the smaller
     other = dataclasses.replace(s, tasks=dataclasses.replace(s.tasks, seed=1))
     assert other.task_sets()["train"][0] != a["train"][0]
 
