@@ -110,7 +110,7 @@ def batched(learner, phi, reps: int) -> dict:
 
     def counting(self, tasks, params, rng):  # the episode lengths of every rollout
         batch = collect(self, tasks, params, rng)
-        lengths.append(batch.length.mean())
+        lengths.append(batch.length.sum())
         return batch
 
     learner.collect = counting.__get__(learner)
@@ -122,14 +122,16 @@ def batched(learner, phi, reps: int) -> dict:
         learner.step()
         secs.append(time.perf_counter() - t0)
     del learner.collect
+    episodes = reps * learner.tc.meta_batch * learner.tc.inner_updates * learner.tc.episodes
     return {"seconds": statistics.median(secs), "best": min(secs),
-            "length": float(np.mean(lengths))}
+            "length": float(np.sum(lengths)) / episodes,
+            "slot_seconds": float(np.sum(secs) / np.sum(lengths))}
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--reps", type=int, default=5, help="timed batched meta-iterations per row")
-    ap.add_argument("--naive-tasks", type=int, default=1, help="tasks the naive loop times")
+    ap.add_argument("--naive-tasks", type=int, default=2, help="tasks the naive loop times")
     ap.add_argument("--warmup", type=int, default=20,
                     help="meta-iterations that make the second row's φ (0: one row only)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (both loops)")
@@ -155,8 +157,8 @@ def main(argv=None) -> None:
           f"{args.threads} thread(s), {os.cpu_count()} CPU(s), {platform.processor() or '?'}")
     print(f"naive: {args.naive_tasks} task(s)' inner loop timed, extrapolated x"
           f"{tc.meta_batch // args.naive_tasks} to {tc.meta_batch} tasks\n")
-    head = (f"{'policy':<26}{'batched s/it':>13}{'(best)':>8}{'naive s/it':>12}{'ratio':>8}"
-            f"{'ep. length b/n':>16}")
+    head = (f"{'policy':<24}{'batched s/it':>13}{'(best)':>8}{'naive s/it':>12}{'ratio':>7}"
+            f"{'ep. length b/n':>16}{'ratio/slot':>12}")
     print(head)
     print("-" * len(head))
     for name, phi in phis:
@@ -165,11 +167,15 @@ def main(argv=None) -> None:
                 for i in range(args.naive_tasks)]
         per_task = sum(r["seconds"] for r in runs) / len(runs)
         naive = per_task * tc.meta_batch
-        nlen = sum(r["steps"] for r in runs) / sum(r["episodes"] for r in runs)
-        print(f"{name:<26}{b['seconds']:>13.3f}{b['best']:>8.3f}{naive:>11.1f}*"
-              f"{naive / b['seconds']:>7.0f}x{b['length']:>8.1f} /{nlen:>5.1f}")
-    print("\n* extrapolated from the timed task(s); ratio = naive / batched (median). "
-          "ep. length: mean slots per episode (batched over the meta-iteration / naive).")
+        nsteps = sum(r["steps"] for r in runs)
+        nlen = nsteps / sum(r["episodes"] for r in runs)
+        per_slot = sum(r["seconds"] for r in runs) / nsteps / b["slot_seconds"]
+        print(f"{name:<24}{b['seconds']:>13.3f}{b['best']:>8.3f}{naive:>11.1f}*"
+              f"{naive / b['seconds']:>6.0f}x{b['length']:>8.1f} /{nlen:>5.1f}{per_slot:>11.0f}x")
+    print("\n* extrapolated from the timed task(s).  ratio = naive / batched (median) per "
+          "meta-iteration;\n  ep. length: mean slots per episode, batched (every rollout of the "
+          "timed meta-iterations) / naive;\n  ratio/slot: the same ratio per episode-slot played, "
+          "which corrects for the two playing episodes of different mean length.")
 
 
 if __name__ == "__main__":

@@ -82,8 +82,7 @@ def per_task_gradient(theta, batch, k, loss_cfg):
     return dict(zip(one, torch.autograd.grad(loss.sum(), list(one.values()))))
 
 
-@pytest.mark.parametrize("meta_optimizer", ["sgd"])
-def test_fomaml_meta_gradient_is_mean_of_last_inner_gradients(meta_optimizer):
+def test_fomaml_meta_gradient_is_mean_of_last_inner_gradients():
     L = make_learner(CFG, TASKS, TrainConfig(**TINY, meta_lr=0.5))
     L.record = True
     phi0 = clone(L.phi)
