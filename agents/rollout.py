@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from uavswarm.config import ConfigError, WorldConfig
-from uavswarm.core import CAUSES, Core
+from uavswarm.core import CAUSES, Core, intruder_obs_dim
 from uavswarm.tasks import Task
 
 from .policy import Params, logits, n_copies
@@ -67,11 +67,14 @@ class Rollout:
     def summary(self) -> dict[str, float]:
         """Means over every episode: reward, data collected, success rate, length, and the
         fraction of episodes ending in each way (``cause_goal``, ``cause_collision``, ...)."""
+        n = self.cause.size
+        if n == 0:  # e.g. the intruders of a world without intruders
+            return {k: float("nan") for k in ("reward", "data_collected", "success_rate",
+                                               "length", *(f"cause_{c}" for c in CAUSES[1:]))}
         out = {"reward": float(self.episode_return.mean()),
                "data_collected": float(self.data_collected.mean()),
                "success_rate": float(self.success.mean()),
                "length": float(self.length.mean())}
-        n = self.cause.size
         out.update({f"cause_{c}": v / n for c, v in self.cause_counts().items()})
         return out
 
@@ -186,8 +189,6 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Params, episodes: i
 
 
 def _intruder_rollout(isteps, K, E, N, cfg, T) -> Rollout:
-    from uavswarm.core import intruder_obs_dim
-
     if not isteps:  # no intruders in this world
         D = intruder_obs_dim(cfg)
         z = np.zeros((K, 0))
