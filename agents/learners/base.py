@@ -58,9 +58,8 @@ class TrainConfig:
     joint_lr: float = 1e-5
     """α2, joint learning's learning rate. Table I."""
     joint_optimizer: str = "adam"
-    """Joint learning's optimiser: 'adam' (default; its step does not grow with the returns) or
-    'sgd' (Algorithm 2 literally); measured alike over 300 iterations, see
-    ``agents.learners.joint``."""
+    """Joint learning's optimiser: 'adam' (default: measured to learn faster than SGD at
+    α2 = 1e-5, see ``agents.learners.joint``) or 'sgd' (Algorithm 2 literally)."""
     joint_mode: str = "batched"
     """'batched': one rollout of all K tasks with the current φ, then the K per-task updates in
     turn (measured 8× faster, learning alike); 'sequential': Algorithm 2 literally, a fresh

@@ -26,11 +26,13 @@ batched, Adam       0.053     0.069           −28.6 → −22.1    −19.7
 sequential, Adam    0.434     0.070           −28.0 → −20.8    −19.9
 ==================  ========  ==============  ===============  ==============
 
-Batched and sequential learn alike; batched is 8× faster, hence the default.  SGD and Adam
-progress alike over these 300 iterations; Adam is the default because its step does not scale
-with the returns (which grow from ≈ −50 to several hundred as the policy learns, so an SGD step
-at a fixed α2 grows with them) and because every other update of the paper uses Adam.  Joint
-learning at α2 = 1e-5 is slow either way: 300 iterations raised the reward by only 6–7.
+Batched and sequential learn alike; batched is 8× faster, hence the default.  Over 1000
+iterations (batched, same settings) Adam learns faster: mean training reward of the last 50
+iterations −23.7 / −9.4 / 6.5 / 87.8 at iterations 250 / 500 / 750 / 1000 with Adam against
+−23.1 / −15.4 / −5.8 / 8.8 with SGD (entropy at 1000: 0.14 against 0.76); greedily, both play
+the same "diagonal" policy on 50 unseen tasks from iteration 500 on (reward 118.3, success 0.90,
+data 1.36; Adam already at 250: 98.6, 0.78).  Hence Adam by default; its step also does not grow
+with the returns, which rise from ≈ −50 to several hundred as the policy learns.
 """
 
 from __future__ import annotations
