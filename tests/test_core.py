@@ -644,3 +644,45 @@ def test_malloc_tuning_is_idempotent_and_optional(monkeypatch):
     monkeypatch.setattr(_malloc, "_done", False)
     monkeypatch.setenv("UAVSWARM_NO_MALLOC_TUNING", "1")
     assert _malloc.keep_freed_memory() is False
+
+
+def test_several_collectors_start_apart_and_fly_without_colliding():
+    from uavswarm import Core, TaskSampler, WorldConfig
+
+    cfg = WorldConfig(collectors=3, intruders=0)
+    core = Core(cfg, 2)
+    core.reset(TaskSampler(cfg).sample(2, seed=1), seed=0)
+    np.testing.assert_allclose(core.pos[0, :, 0], [0.0, 2.0, 4.0])
+    np.testing.assert_allclose(core.pos[0, :, 1], 0.0)
+    res = core.step(np.full((2, 3), 2))  # all fly straight, in parallel, 2 m apart
+    assert not res.terminated.any()
+
+
+def test_collector_spacing_is_validated():
+    from uavswarm import ConfigError, WorldConfig
+
+    with pytest.raises(ConfigError, match="collector_spacing"):
+        WorldConfig(collectors=3, collector_spacing=50.0)
+
+
+def test_task_with_centre_outside_area_is_refused():
+    from uavswarm import ConfigError, Core, Task, WorldConfig
+
+    task = Task(gn_positions=[[1.0, 1.0]], gn_data=[1.0], cluster_center=[-5.0, 1.0])
+    with pytest.raises(ConfigError, match="cluster_center"):
+        Core(WorldConfig(), 1).reset(task, seed=0)
+
+
+def test_seeds_reset_makes_the_internal_random_walk_reproducible():
+    from uavswarm import Core, TaskSampler, WorldConfig
+
+    cfg = WorldConfig()
+    tasks = TaskSampler(cfg).sample(3, seed=2)
+    runs = []
+    for _ in range(2):
+        core = Core(cfg, 3)
+        core.reset(tasks, seeds=[5, 6, 7])
+        for _ in range(5):
+            core.step(np.full((3, 1), 2))
+        runs.append(core.pos)
+    np.testing.assert_array_equal(runs[0], runs[1])

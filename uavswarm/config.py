@@ -59,6 +59,10 @@ class WorldConfig:
     """Largest turn per slot, radians (60°). §II.B."""
     start_heading: float = math.pi / 4
     """Initial heading of a collector, radians. **Assumed** (towards the final area)."""
+    collector_spacing: float = 2.0
+    """Collector c starts at (c·collector_spacing, 0), metres: collector 0 at the paper's start
+    point (0, 0), the others along the bottom edge so that they do not start in collision.
+    **Assumed** (the paper has one collector)."""
     # --- intruders ------------------------------------------------------------------------
     intruders: int = 3
     """Number of intruder UAVs. §V.A."""
@@ -161,6 +165,10 @@ class WorldConfig:
         if self.final_area_size > self.area_size:
             raise ConfigError(f"final_area_size must be <= area_size ({self.area_size}), "
                               f"got {self.final_area_size!r}")
+        if self.collector_spacing < 0 or \
+                (self.collectors - 1) * self.collector_spacing > self.area_size:
+            raise ConfigError(f"collector_spacing must be >= 0 with (collectors-1)·spacing <= "
+                              f"area_size ({self.area_size}), got {self.collector_spacing!r}")
         if self.intruder_step > self.area_size:
             raise ConfigError(f"intruder_step must be <= area_size ({self.area_size}), "
                               f"got {self.intruder_step!r}")

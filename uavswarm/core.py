@@ -139,6 +139,7 @@ class Core:
                          np.array([1, -1])[None, :, None] * np.cos(hk)[:, None, None])
         self._int_hd_ref = _wrap_as(ref, f).ravel()  # index 4·k + 2·fx + fy
         self._start_hd = _wrap_as(cfg.start_heading, f)
+        self._start_x = (np.arange(self.C) * cfg.collector_spacing).astype(f)  # start points
         # ID_g bits by GN index + 1 (column 0: no GN, all zeros), most significant bit first
         g = np.arange(2 ** cfg.id_bits)
         self._id_tab = np.zeros((cfg.id_bits, 2 ** cfg.id_bits + 1), np.float32)
@@ -225,9 +226,9 @@ class Core:
         self.tasks, self.G = tasks, G
         self._gx, self._gy, self._ginit = gx, gy, gi
         self._grem = gi.copy()
-        # the GN each collector connects to at the start point (0, 0): what an autoreset needs
-        zero = np.zeros((self.C, self.B), f)
-        self._conn_start = _nearest_gn(zero, zero, gx, gy, gi)
+        # the GN each collector connects to at its start point: what an autoreset needs
+        sx = np.broadcast_to(self._start_x[:, None], (self.C, self.B))
+        self._conn_start = _nearest_gn(sx, np.zeros((self.C, self.B), f), gx, gy, gi)
         self._center = np.array([t.cluster_center for t in tasks], f).T  # [2, B]
         P = np.array([t.tx_power for t in tasks])
         s2 = np.array([t.noise_power for t in tasks])
@@ -249,13 +250,13 @@ class Core:
             seed: reseeds the core's generator, from which intruder starts are drawn.
             seeds: one seed per row instead: row b's start is drawn from
                 ``default_rng(seeds[b])`` exactly as a B = 1 core reset with ``seed=seeds[b]``
-                draws it (so a batch row equals a ParallelEnv episode with that seed).
+                draws it (so a batch row equals a ParallelEnv episode with that seed); unless
+                ``seed`` is given, the core's generator is then reseeded from all of ``seeds``.
             rows: [B] bool: reset only these rows; the others are left untouched.
             intruder_positions: [B, N, 2] metres instead of random starts (hand-built cases).
             intruder_actions: [B, N] initial intruder headings as actions (default random).
-            collector_positions: [B, C, 2] metres in the area instead of the start point
-                (0, 0).  Every collector starts at (0, 0) by default (SPEC §1), so with
-                ``collectors > 1`` they collide at once unless placed apart here.
+            collector_positions: [B, C, 2] metres in the area instead of the start points
+                (collector c at (c·collector_spacing, 0); collector 0 at (0, 0), SPEC §1).
             collector_headings: [B, C] radians instead of ``cfg.start_heading``.
 
         Every argument is validated before anything changes (a ``ConfigError`` leaves the core
@@ -284,6 +285,7 @@ class Core:
             intruder_actions = _check_discrete(intruder_actions, (B, N), cfg.intruder_headings,
                                                "reset: intruder", ConfigError)
         cp = np.zeros((B, C, 2))
+        cp[..., 0] = self._start_x
         if collector_positions is not None:
             cp = _as_shape(collector_positions, (B, C, 2), "collector_positions", float)
             if np.any(cp < 0) or np.any(cp > L):
@@ -299,6 +301,8 @@ class Core:
             ip, ih = np.zeros((B, N, 2)), np.zeros((B, N), np.int64)
             for b in np.flatnonzero(m):  # reset only; a step never loops over rows
                 ip[b], ih[b] = self._draw_start(np.random.default_rng(seeds[b]), 1)
+            if seed is None:  # the random walk of step(intruder_actions=None) is seeded too
+                self.rng = np.random.default_rng([int(s) for s in seeds])
         else:
             ip, ih = self._draw_start(self.rng, B)
         if intruder_positions is not None:
@@ -484,7 +488,7 @@ class Core:
         B = 8192), and the start GN of each row precomputed by ``set_tasks``."""
         C, rows = self.C, np.flatnonzero(m)
         ip, ih = self._draw_start(self.rng, rows.size)
-        self._x[:C, rows] = 0
+        self._x[:C, rows] = self._start_x[:, None]
         self._y[:C, rows] = 0
         self._hd[:C, rows] = self._start_hd
         self._x[C:, rows], self._y[C:, rows] = ip[..., 0].T, ip[..., 1].T

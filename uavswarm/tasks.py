@@ -79,10 +79,15 @@ class Task:
         return int(self.gn_positions.shape[0])
 
     def check_fits(self, cfg: WorldConfig) -> None:
-        """Raise if this task cannot be played in ``cfg``'s world (too many GNs for the IDs)."""
+        """Raise if this task cannot be played in ``cfg``'s world: more GNs than IDs, or a
+        cluster centre outside the area (the ``knows_center`` observation reads it)."""
         if self.n_gns > 2 ** cfg.id_bits:
             raise ConfigError(f"task has {self.n_gns} GNs, more than 2^id_bits = "
                               f"{2 ** cfg.id_bits} IDs (id_bits={cfg.id_bits})")
+        c = self.cluster_center
+        if np.any(c < 0) or np.any(c > cfg.area_size):
+            raise ConfigError(f"cluster_center {c.tolist()} lies outside the area "
+                              f"[0, {cfg.area_size}]²")
 
     def to_dict(self) -> dict[str, Any]:
         return {"gn_positions": self.gn_positions.tolist(), "gn_data": self.gn_data.tolist(),
