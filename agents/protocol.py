@@ -15,8 +15,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from uavswarm.config import WorldConfig
-from uavswarm.core import random_walk_actions
+from uavswarm.wrappers import RandomWalk
 
 
 @runtime_checkable
@@ -26,19 +25,6 @@ class Policy(Protocol):
     def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray: ...
 
 
-class RandomWalkPolicy:
-    """The paper's intruder: a fresh uniform heading every slot, whatever it observes.
-
-    Args:
-        cfg: the world (its ``intruder_headings`` is the size of the action space).
-    """
-
-    def __init__(self, cfg: WorldConfig | None = None) -> None:
-        self.cfg = cfg or WorldConfig()
-
-    def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        obs = np.asarray(obs)
-        return random_walk_actions(rng, (obs.shape[0],), self.cfg).astype(np.int64)
-
-    def __repr__(self) -> str:
-        return f"RandomWalkPolicy(headings={self.cfg.intruder_headings})"
+# The world's model owns the paper's random walk (uavswarm must not import agents); this is the
+# same class under the name the agents package uses.
+RandomWalkPolicy = RandomWalk

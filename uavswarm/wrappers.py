@@ -34,8 +34,8 @@ from .env import (
 class RandomWalk:
     """The paper's intruder as a policy: a fresh uniform heading every slot."""
 
-    def __init__(self, cfg: WorldConfig) -> None:
-        self.cfg = cfg
+    def __init__(self, cfg: WorldConfig | None = None) -> None:
+        self.cfg = cfg or WorldConfig()
 
     def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         return random_walk_actions(rng, (np.asarray(obs).shape[0],), self.cfg).astype(np.int64)
