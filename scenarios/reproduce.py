@@ -280,8 +280,8 @@ def report_markdown(scn: Scenario, table: list[dict], fig2: dict, timings: dict,
               markdown_table([{"": k, "value": v} for k, v in info.items()], ["", "value"]),
               ""]
     lines += ["## Notes", "",
-              "- Validation reward (Fig. 2) is the mean reward of the episodes sampled with the "
-              "adapted parameters (actions sampled, as during adaptation); Table II is greedy.",
+              "- Validation (Fig. 2) follows the Table II protocol: adapt with sampled actions, "
+              "then measure greedy episodes.",
               "- Every Table II row without \"no update\" adapts, vanilla DRL included "
               "(SPEC §5; the paper does not say).",
               "- Task I and Task II are two tasks of the task distribution drawn from "
