@@ -192,41 +192,43 @@ def _pm(r: dict) -> dict[str, str]:
             "success (%)": one("success_rate", 100, 1), "reward": one("reward", digits=1)}
 
 
-def claims(table: list[dict]) -> list[tuple[str, bool, str]]:
-    """The paper's Table II statements, checked on our numbers."""
+def claims(table: list[dict]) -> list[tuple[str, str, str]]:
+    """The paper's Table II statements, checked on our numbers: ``(claim, mark, detail)``.
+
+    The mark is ``✓`` when the claim holds by more than the combined 95 % half-widths
+    ``√(ci_a² + ci_b²)``, ``✗`` when the opposite holds by that much, and ``≈`` when the two
+    numbers cannot be told apart at this number of tasks."""
     by = {r["key"]: r for r in table}
-
-    def rw(k):
-        return by[k]["reward"]
-
     out = []
 
-    def check(text, ok, detail):
-        out.append((text, bool(ok), detail))
+    def check(text, a, b, key, scale=1.0, unit="", digits=1):
+        va, vb = by[a][key], by[b][key]
+        margin = float(np.hypot(by[a].get(key + "_ci", 0.0) or 0.0,
+                                by[b].get(key + "_ci", 0.0) or 0.0))
+        mark = "✓" if va - vb > margin else "✗" if vb - va > margin else "≈"
+        out.append((text, mark, f"{va * scale:.{digits}f}{unit} vs {vb * scale:.{digits}f}{unit}"
+                                f", margin ±{margin * scale:.{digits}f}{unit}"))
 
     m, jn, ja, jc, v = ("meta-DRL", "joint (no update)", "joint (adapt)",
                         "joint knows centre (no update)", "vanilla")
-    check("meta-DRL earns more reward than joint learning without update", rw(m) > rw(jn),
-          f"{rw(m):.1f} vs {rw(jn):.1f}")
-    check("meta-DRL collects more data than joint learning without update",
-          by[m]["data_collected"] > by[jn]["data_collected"],
-          f"{by[m]['data_collected']:.2f} vs {by[jn]['data_collected']:.2f}")
-    check("joint learning without update succeeds more often than meta-DRL",
-          by[jn]["success_rate"] > by[m]["success_rate"],
-          f"{100 * by[jn]['success_rate']:.1f} % vs {100 * by[m]['success_rate']:.1f} %")
-    check("adapting the joint model beats using it directly", rw(ja) > rw(jn),
-          f"{rw(ja):.1f} vs {rw(jn):.1f}")
-    check("meta-DRL beats the adapted joint model", rw(m) > rw(ja),
-          f"{rw(m):.1f} vs {rw(ja):.1f}")
-    ratio = rw(jc) / rw(m) if rw(m) else float("nan")
-    check("joint learning that knows the centre comes close to meta-DRL (within 20 %)",
-          np.isfinite(ratio) and abs(ratio - 1) <= 0.2, f"{rw(jc):.1f} vs {rw(m):.1f}")
-    check("vanilla DRL is the worst of the paper's methods",
-          all(rw(v) < rw(k) for k in (m, jn, ja, jc)),
-          f"{rw(v):.1f} vs min of others {min(rw(k) for k in (m, jn, ja, jc)):.1f}")
+    check("meta-DRL earns more reward than joint learning without update", m, jn, "reward")
+    check("meta-DRL collects more data than joint learning without update", m, jn,
+          "data_collected", digits=2)
+    check("meta-DRL collects more data than the adapted joint model", m, ja, "data_collected",
+          digits=2)
+    check("joint learning without update succeeds more often than meta-DRL", jn, m,
+          "success_rate", 100, " %")
+    check("adapting the joint model beats using it directly", ja, jn, "reward")
+    check("meta-DRL beats the adapted joint model", m, ja, "reward")
+    ratio = by[jc]["reward"] / by[m]["reward"] if by[m]["reward"] else float("nan")
+    close = bool(np.isfinite(ratio) and abs(ratio - 1) <= 0.2)
+    out.append(("joint learning that knows the centre comes close to meta-DRL (within 20 %)",
+                "✓" if close else "✗", f"{by[jc]['reward']:.1f} vs {by[m]['reward']:.1f}"))
+    for k in (m, jn, ja, jc):
+        check(f"vanilla DRL is worse than {k}", k, v, "reward")
     if "scratch" in by:
-        check("(ours) meta-DRL's initialisation beats adapting from scratch",
-              rw(m) > rw("scratch"), f"{rw(m):.1f} vs {rw('scratch'):.1f}")
+        check("(ours) meta-DRL's initialisation beats adapting from scratch", m, "scratch",
+              "reward")
     return out
 
 
@@ -266,7 +268,9 @@ def report_markdown(scn: Scenario, table: list[dict], fig2: dict, timings: dict,
                                                           "deadline")}} for r in table],
                              ["method", "goal", "collision", "lost", "deadline"]), ""]
     lines += ["## The paper's claims, on these numbers", ""]
-    lines += [f"- {'✓' if ok else '✗'} {text} ({detail})" for text, ok, detail in claims(table)]
+    lines += ["✓ holds, ✗ the opposite holds, ≈ not distinguishable (the difference is within "
+              "the combined 95 % half-widths).", ""]
+    lines += [f"- {mark} {text} ({detail})" for text, mark, detail in claims(table)]
     lines += ["", "## Figures", "",
               f"Fig. 2 — validation reward on {scn.tasks.n_validation} unseen tasks every "
               f"{run.validate_every} iterations (meta-DRL after {run.validation_updates} "

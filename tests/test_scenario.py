@@ -196,3 +196,22 @@ def test_builtin_players():
 
 def test_config_errors_are_config_errors():
     assert issubclass(ScenarioError, ConfigError)
+
+
+def test_claims_mark_only_differences_beyond_the_confidence_intervals():
+    from scenarios.reproduce import claims
+
+    def row(key, reward, data, success, ci=1.0):
+        return {"key": key, "reward": reward, "reward_ci": ci, "data_collected": data,
+                "data_collected_ci": 0.01, "success_rate": success, "success_rate_ci": 0.01}
+
+    table = [row("meta-DRL", 170.0, 2.1, 0.80), row("joint (no update)", 170.5, 1.1, 0.95),
+             row("joint (adapt)", 140.0, 1.8, 0.80),
+             row("joint knows centre (no update)", 175.0, 2.1, 0.9),
+             row("vanilla", 0.0, 0.8, 0.2), row("scratch", 100.0, 1.0, 0.5)]
+    marks = {text: mark for text, mark, _ in claims(table)}
+    assert marks["meta-DRL earns more reward than joint learning without update"] == "≈"
+    assert marks["meta-DRL collects more data than joint learning without update"] == "✓"
+    assert marks["joint learning without update succeeds more often than meta-DRL"] == "✓"
+    assert marks["adapting the joint model beats using it directly"] == "✗"
+    assert marks["vanilla DRL is worse than meta-DRL"] == "✓"
