@@ -592,6 +592,18 @@ def test_bad_reset_arguments_leave_the_state_unchanged(kw, match):
     assert_same_state(before, snapshot(core))
 
 
+@pytest.mark.parametrize("kw", [{"seed": -1}, {"seed": 1.5}, {"seeds": [-1]},
+                                {"seeds": [2.5]}, {"seeds": [True]}])
+def test_bad_seeds_leave_the_state_unchanged(kw):
+    """A bad seed is refused before the new tasks are set (numpy would refuse it only after)."""
+    core = core_at([(20, 20)], [0.0], [(40, 40), (50, 50), (60, 60)])
+    step(core, STRAIGHT, intruder_actions=[EAST] * 3)
+    before = snapshot(core)
+    with pytest.raises(ConfigError, match="seed"):
+        core.reset(task((10, 10), (30, 30)), **kw)
+    assert_same_state(before, snapshot(core))
+
+
 def test_step_before_reset():
     with pytest.raises(RuntimeError, match="before reset"):
         Core(WorldConfig()).step([[0]])

@@ -271,10 +271,13 @@ class Core:
         m = np.ones(B, bool) if rows is None else np.asarray(rows, bool)
         if m.shape != (B,):
             raise ConfigError(f"rows must have shape [{B}], got {m.shape}")
+        if seed is not None:
+            seed = _check_seed(seed, "seed")
         if seeds is not None:
             seeds = list(seeds)
             if len(seeds) != B:
                 raise ConfigError(f"need {B} seeds (one per row), got {len(seeds)}")
+            seeds = [_check_seed(s, "seeds") for s in seeds]
         L = cfg.area_size
         if intruder_positions is not None:
             intruder_positions = _as_shape(intruder_positions, (B, N, 2), "intruder_positions",
@@ -631,6 +634,15 @@ def _wrap_as(angle, dtype):
     a = np.asarray(_wrap(np.asarray(angle, np.float64))).astype(dtype)
     a = a - dtype(2 * np.pi) * (a >= dtype(np.pi))
     return a if a.ndim else dtype(a)
+
+
+def _check_seed(value, name: str) -> int:
+    """A seed as a non-negative int, else a ``ConfigError`` (checked before reset changes
+    anything: numpy's own error would come after the tasks were already set)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
+            or value < 0:
+        raise ConfigError(f"{name}: a seed must be a non-negative integer, got {value!r}")
+    return int(value)
 
 
 def _as_shape(value, shape, name, kind):
