@@ -698,3 +698,15 @@ def test_seeds_reset_makes_the_internal_random_walk_reproducible():
             core.step(np.full((3, 1), 2))
         runs.append(core.pos)
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_seeds_reset_does_not_replay_the_start_stream():
+    """B = 1, reset(seeds=[s]): the core's own generator is not default_rng(s) again, so an
+    autoreset episode does not restart the intruders where the first one did."""
+    cfg = WorldConfig()
+    core = Core(cfg, 1)
+    core.reset(FAR_GN, seeds=[7])
+    first = core.pos[0, 1:].copy()
+    res = core.step([[0]], np.zeros((1, 3), int), autoreset=True)  # −60° from (0, 0): lost
+    assert res.done[0]
+    assert not np.array_equal(core.pos[0, 1:], first)

@@ -68,6 +68,9 @@ CAUSES = ("none", "goal", "collision", "lost", "deadline")
 """Cause-of-ending codes: ``CAUSES[core.cause[b, c]]``."""
 NONE, GOAL, COLLISION, LOST, DEADLINE = range(5)
 SENSED_WIDTH = 5
+WALK_STREAM = 4
+"""Child stream of ``reset(seeds=...)`` that reseeds the core's own generator (random walk,
+autoreset starts); the env's streams of an episode seed are 0–3 (``uavswarm.env``)."""
 _BIG = np.float32(1e30)  # "infinitely far": arithmetic masking, measured far faster than where
 
 
@@ -251,7 +254,8 @@ class Core:
             seeds: one seed per row instead: row b's start is drawn from
                 ``default_rng(seeds[b])`` exactly as a B = 1 core reset with ``seed=seeds[b]``
                 draws it (so a batch row equals a ParallelEnv episode with that seed); unless
-                ``seed`` is given, the core's generator is then reseeded from all of ``seeds``.
+                ``seed`` is given, the core's generator is then reseeded from all of ``seeds``
+                (child stream ``WALK_STREAM``, independent of every row's start stream).
             rows: [B] bool: reset only these rows; the others are left untouched.
             intruder_positions: [B, N, 2] metres instead of random starts (hand-built cases).
             intruder_actions: [B, N] initial intruder headings as actions (default random).
@@ -304,8 +308,10 @@ class Core:
             ip, ih = np.zeros((B, N, 2)), np.zeros((B, N), np.int64)
             for b in np.flatnonzero(m):  # reset only; a step never loops over rows
                 ip[b], ih[b] = self._draw_start(np.random.default_rng(seeds[b]), 1)
-            if seed is None:  # the random walk of step(intruder_actions=None) is seeded too
-                self.rng = np.random.default_rng([int(s) for s in seeds])
+            if seed is None:  # the random walk and autoreset's starts are seeded too, from a
+                # child stream: default_rng(seeds) itself is row 0's start stream when B = 1
+                self.rng = np.random.default_rng(
+                    np.random.SeedSequence(seeds, spawn_key=(WALK_STREAM,)))
         else:
             ip, ih = self._draw_start(self.rng, B)
         if intruder_positions is not None:
