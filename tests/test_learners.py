@@ -209,6 +209,18 @@ def test_load_state_checks_algo_and_layout():
         other.load_state_dict(fom.state_dict())
 
 
+def test_refused_learner_state_leaves_the_learner_unchanged():
+    sgd = make_learner(CFG, TASKS, TrainConfig(**TINY))
+    sgd.step()
+    adam = make_learner(CFG, TASKS, TrainConfig(meta_optimizer="adam", **TINY))
+    phi0 = clone(adam.phi)
+    with pytest.raises(ConfigError, match="Adam"):
+        adam.load_state_dict(sgd.state_dict())
+    assert adam.iteration == 0
+    for n in phi0:
+        assert torch.equal(adam.phi[n], phi0[n]), n
+
+
 # ------------------------------------------------------------------------------ learning
 def random_policy_reward(cfg, task, episodes, seed):
     zero = {n: torch.zeros_like(v) for n, v in

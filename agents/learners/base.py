@@ -257,11 +257,14 @@ class Learner:
             raise ConfigError(f"learner state was trained for observation layout "
                               f"{d['layout']!r}, this world has {self.spec.layout!r}")
         check_params(d["phi"], self.spec)
+        iteration = int(d["iteration"])
+        # the optimiser state first: it is the part that can still be refused (e.g. an SGD
+        # run's state for an Adam meta-step), and a refused state must leave φ as it was
+        self._load_optim_state(copy.deepcopy(d.get("optimizer")))
         with torch.no_grad():  # in place: persistent optimisers keep their references
             for n, v in self.phi.items():
                 v.copy_(d["phi"][n])
-        self.iteration = int(d["iteration"])
-        self._load_optim_state(copy.deepcopy(d.get("optimizer")))
+        self.iteration = iteration
 
     def __repr__(self) -> str:
         return (f"{type(self).__name__}(algo={self.tc.algo!r}, iteration={self.iteration}, "
