@@ -201,14 +201,19 @@ class DecentralisedLearners:
         if list(d["groups"]) != [g.name for g in self.groups]:
             raise ConfigError(f"state has groups {d['groups']}, these learners "
                               f"{[g.name for g in self.groups]}")
-        for name, spec in self.specs.items():
+        for name, spec in self.specs.items():  # check every group before changing any
             if d["layouts"][name] != spec.layout:
                 raise ConfigError(f"group {name!r} was trained for observation layout "
                                   f"{d['layouts'][name]!r}, this world has {spec.layout!r}")
             check_params(d["params"][name], spec)
-            with torch.no_grad():
-                for k, v in self.params[name].items():
-                    v.copy_(d["params"][name][k])
+        missing = sorted(set(self.opts) - set(d["optimizers"]))
+        if missing:
+            raise ConfigError(f"state lacks the optimiser state of learning group(s) {missing}")
+        iteration = int(d["iteration"])
         for name, opt in self.opts.items():
             opt.load_state_dict(copy.deepcopy(d["optimizers"][name]))
-        self.iteration = int(d["iteration"])
+        with torch.no_grad():
+            for name in self.specs:
+                for k, v in self.params[name].items():
+                    v.copy_(d["params"][name][k])
+        self.iteration = iteration

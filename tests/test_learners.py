@@ -262,6 +262,22 @@ def test_decentralised_learners_train_side_by_side(tmp_path):
         assert torch.equal(ma.params[n]["w3"], again.params[n]["w3"])
 
 
+def test_refused_decentralised_state_leaves_the_learners_unchanged():
+    cfg = CFG.replace(intruder_reward="pursue")
+    tc = TrainConfig(meta_batch=2, episodes=4, hidden=(8, 6))
+    ma = DecentralisedLearners(cfg, TASKS, pursuit_groups(cfg, each=True), tc)
+    ma.step()
+    state = ma.state_dict()
+    state["layouts"]["intruder2"] = "intruder/v0"  # the last group does not fit
+    fresh = DecentralisedLearners(cfg, TASKS, pursuit_groups(cfg, each=True), tc)
+    before = {n: clone(p) for n, p in fresh.params.items()}
+    with pytest.raises(ConfigError, match="intruder2"):
+        fresh.load_state_dict(state)
+    assert fresh.iteration == 0
+    for n, p in fresh.params.items():
+        assert torch.equal(p["w1"], before[n]["w1"]), n
+
+
 def test_decentralised_groups_are_checked():
     with pytest.raises(ConfigError, match="already in another group"):
         DecentralisedLearners(CFG, TASKS, [AgentGroup("c"), AgentGroup("a", "intruder", (0,)),
