@@ -306,11 +306,7 @@ class UAVSwarmEnv(ParallelEnv):
             task = Task.from_dict(dict(task))
         if not isinstance(task, Task):
             raise ConfigError(f"a task must be a Task (or its dict), got {type(task).__name__}")
-        task.check_fits(self.cfg)
-        c, L = task.cluster_center, self.cfg.area_size
-        if not (0 <= c[0] <= L and 0 <= c[1] <= L):
-            raise ConfigError(f"task's cluster centre ({c[0]:g}, {c[1]:g}) lies outside the "
-                              f"{L:g} m serving area")
+        task.check_fits(self.cfg)  # also refuses a cluster centre outside the area
         return task
 
     def task_for_seed(self, seed: int) -> Task:
