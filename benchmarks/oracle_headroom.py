@@ -15,6 +15,7 @@ import argparse
 
 import numpy as np
 
+from agents.adapt import ci95
 from uavswarm import Core, TaskSampler, WorldConfig
 from uavswarm.tasks import load_tasks
 
@@ -47,12 +48,11 @@ def run(cfg: WorldConfig, tasks, episodes: int, mode: str, seed: int = 0) -> dic
             break
     out = {}
     n = len(tasks)
-    t975 = 1.972 if n > 100 else 2.01  # Student's t, 0.975 quantile, ~200 / ~50 tasks
     for key, arr in (("data_collected", core.data_collected), ("success_rate", core.success),
                      ("reward", core.episode_return)):
         per_task = np.asarray(arr, float).reshape(n, episodes).mean(1)
         out[key] = float(per_task.mean())
-        out[key + "_ci"] = float(t975 * per_task.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0
+        out[key + "_ci"] = float(ci95(per_task))
     return out
 
 

@@ -164,7 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
             "Train meta-DRL, joint learning, joint learning knowing the cluster centre and "
             "vanilla DRL (on Task I) into OUT/<algo>/ (resuming what is there), then write "
             "Fig. 2, Figs. 3-4, Table II beside the paper's numbers (OUT/report.md, "
-            "OUT/table2.csv). --preset quick runs in minutes with tiny sizes; the default "
+            "OUT/table2.csv). --preset quick runs in about 20 s with tiny sizes; the default "
             "uses the paper's sizes.")
     r.add_argument("scenario", help="scenario name or .toml path")
     r.set_defaults(func=cmd_reproduce)

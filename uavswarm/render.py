@@ -3,8 +3,9 @@
 A frame is a pure function of ``(cfg, task, snapshot, trajectory)``: :class:`Snapshot` is a
 plain copy of one core row (take it with ``Snapshot.from_core(core, b)``, keep a list of them
 to make a GIF later), ``trajectory`` the collectors' positions so far, [T+1, C, 2] metres.
-:class:`Renderer` keeps one figure and redraws it, so a frame costs a few tens of ms;
-:func:`render_frame` is the one-call form.  matplotlib is imported here only, on first use.
+:class:`Renderer` keeps one figure and blits the moving artists onto a cached background, so
+a frame costs a few ms; :func:`render_frame` is the one-call form.  matplotlib is imported
+here only, on first use.
 
 What is drawn: the serving area, the final area (green), each GN as a disc whose area is
 proportional to its remaining data inside a dashed circle of its initial data (the connected
