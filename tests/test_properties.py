@@ -94,6 +94,10 @@ def test_invariants_over_random_worlds(cfg, B, n_steps, seed, autoreset, scripte
         if not autoreset:
             np.testing.assert_array_equal(res.done, core.done)
             np.testing.assert_array_equal(core.ended.all(1), res.done)
+        else:  # a row that ended in this slot is already a fresh episode of its task
+            assert not core.done.any()
+            assert np.all(core.t[res.done] == 0)
+            np.testing.assert_array_equal(core.data_collected[res.done], 0)
 
 
 @settings(max_examples=15, deadline=None)
