@@ -710,3 +710,17 @@ def test_seeds_reset_does_not_replay_the_start_stream():
     res = core.step([[0]], np.zeros((1, 3), int), autoreset=True)  # −60° from (0, 0): lost
     assert res.done[0]
     assert not np.array_equal(core.pos[0, 1:], first)
+
+
+def test_set_tasks_requires_a_reset_before_the_next_step():
+    from uavswarm import Core, TaskSampler, WorldConfig
+
+    cfg = WorldConfig()
+    core = Core(cfg, 2)
+    core.reset(TaskSampler(cfg).sample(2, seed=0), seed=0)
+    core.step(np.full((2, 1), 2))
+    core.set_tasks(TaskSampler(cfg).sample(2, seed=1))
+    with pytest.raises(RuntimeError, match="reset"):
+        core.step(np.full((2, 1), 2))
+    core.reset(seed=0)
+    core.step(np.full((2, 1), 2))

@@ -207,7 +207,10 @@ class Core:
 
     # ------------------------------------------------------------------ tasks and reset
     def set_tasks(self, tasks: Task | Sequence[Task]) -> None:
-        """Give each row its task (one task is broadcast to every row)."""
+        """Give each row its task (one task is broadcast to every row).
+
+        The episodes in flight no longer match their GNs afterwards, so the core must be
+        ``reset`` before the next ``step`` (``reset(tasks)`` does both)."""
         if isinstance(tasks, Task):
             tasks = [tasks] * self.B
         tasks = list(tasks)
@@ -227,6 +230,7 @@ class Core:
             gi[:n, b] = task.gn_data
             uniq.setdefault(id(task), b)
         self.tasks, self.G = tasks, G
+        self._reset_called = False  # stale episodes: step() refuses until reset()
         self._gx, self._gy, self._ginit = gx, gy, gi
         self._grem = gi.copy()
         # the GN each collector connects to at its start point: what an autoreset needs
