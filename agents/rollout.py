@@ -56,10 +56,6 @@ class Rollout:
     length: np.ndarray
     intruders: Rollout | None = None
 
-    @property
-    def k(self) -> int:
-        return int(self.obs.shape[0])
-
     def cause_counts(self) -> dict[str, int]:
         """How many episodes ended in each way (all tasks together)."""
         return {name: int((self.cause == i).sum()) for i, name in enumerate(CAUSES) if i}

@@ -152,18 +152,6 @@ def adaptation_figure(cfg: WorldConfig, task: Task, curves: Mapping[str, Sequenc
     return _save(fig, path)
 
 
-def trajectory_figure(cfg: WorldConfig, task: Task, positions: np.ndarray,
-                      present: np.ndarray, path: str | Path, title: str = "") -> Path:
-    """One or more episodes of one task: ``positions`` [E, T+1, U, 2]."""
-    fig, ax = _figure(4.6, 4.6)
-    ax = ax[0, 0]
-    draw_task(ax, cfg, task)
-    for e in range(len(positions)):
-        draw_episode(ax, positions[e], present[e], cfg.collectors)
-    ax.set_title(title, fontsize=9)
-    return _save(fig, path)
-
-
 def study_figure(rows: Sequence[Mapping], path: str | Path, title: str = "") -> Path:
     """The collision study: per swept factor, collision rate and success rate (95 % CI bars)."""
     factors = list(dict.fromkeys(r["factor"] for r in rows))
