@@ -7,7 +7,9 @@ Adam over the stacked tensors with the per-task losses summed: exactly K indepen
 ``evaluate`` is the Table II protocol: per unseen task, adapt ``updates`` updates ×
 ``episodes`` episodes from φ (``updates=0``: "no update", φ itself), then measure over
 ``eval_episodes`` fresh episodes — greedy by default (the most probable action, §III.E),
-sampling as an option — the data collected, success rate and reward, per task and as a mean
+sampling as an option, on episodes drawn from their own stream of the seed (so that all
+initialisations evaluated with one seed meet the same episodes) — the data collected, success
+rate and reward, per task and as a mean
 over tasks with a 95 % confidence interval: ``t_{0.975, n−1} · sd / √n`` (Student's t with
 n − 1 degrees of freedom, sd with ddof = 1, n the number of tasks).
 """
@@ -192,14 +194,18 @@ def evaluate(cfg: WorldConfig, tasks: Sequence[Task], phi: Params, updates: int 
              loss_cfg: LossConfig | None = None) -> EvalResult:
     """The Table II protocol (see the module docstring) on ``tasks`` from initialisation φ."""
     eval_episodes = _check_count("eval_episodes", eval_episodes, 1)
-    rng = np.random.default_rng(seed)
+    # adaptation and measurement draw from two child streams of the seed, so every
+    # initialisation evaluated with one seed is measured on the same episodes (the same
+    # intruder starts and walks): the comparisons between Table II rows are paired
+    adapt_ss, measure_ss = np.random.SeedSequence(seed).spawn(2)
     adapted = None
     params = phi
     if _check_count("updates", updates, 0):
-        adapted = adapt(cfg, tasks, phi, updates, episodes, lr, rng, loss_cfg, intruders,
-                        final_rollout=False)
+        adapted = adapt(cfg, tasks, phi, updates, episodes, lr, np.random.default_rng(adapt_ss),
+                        loss_cfg, intruders, final_rollout=False)
         params = adapted.params
-    ev = rollout(cfg, tasks, params, eval_episodes, rng, greedy=greedy, intruders=intruders)
+    ev = rollout(cfg, tasks, params, eval_episodes, np.random.default_rng(measure_ss),
+                 greedy=greedy, intruders=intruders)
     per_task = {"data_collected": ev.data_collected.mean(1),
                 "success_rate": ev.success.mean(1),
                 "reward": ev.episode_return.mean(1)}

@@ -83,3 +83,27 @@ def test_confidence_interval_is_student_t():
     one = EvalResult({"data_collected": np.ones(1), "success_rate": np.ones(1),
                       "reward": np.ones(1), **{f"cause_{c}": np.ones(1, int) for c in CAUSES[1:]}})
     assert json.loads(one.to_json())["summary"]["reward_ci"] is None  # NaN → null, valid JSON
+
+
+def test_every_initialisation_is_measured_on_the_same_episodes():
+    """Table II rows are paired: with one seed, the measured episodes' intruders are the same
+    whatever the initialisation and however many updates it was adapted with."""
+    from agents.adapt import evaluate
+    from agents.policy import PolicySpec, init_params
+    from uavswarm import TaskSampler, WorldConfig
+
+    # a crowded little world: whether the straight path collides depends on the intruders
+    cfg = WorldConfig(horizon=8, area_size=30.0, final_area_size=5.0, intruders=10,
+                      uav_radius=1.5, collector_step=4.0, intruder_step=4.0)
+    tasks = TaskSampler(cfg).sample(2, seed=3)
+    spec = PolicySpec.for_collector(cfg)
+    straight = init_params(spec, 1, seed=0)
+    for name in ("w3",):
+        straight[name] = straight[name] * 0
+    straight["b3"] = straight["b3"] * 0
+    straight["b3"][..., 2] = 10.0  # always "no turn": the same path in every episode
+    a = evaluate(cfg, tasks, straight, updates=0, eval_episodes=16, seed=7)
+    b = evaluate(cfg, tasks, straight, updates=2, episodes=2, lr=0.0, eval_episodes=16, seed=7)
+    assert 0 < a.per_task["cause_collision"].sum() < 32  # the intruders matter here
+    for k in ("reward", "cause_collision", "cause_goal"):
+        np.testing.assert_array_equal(a.per_task[k], b.per_task[k])
