@@ -310,7 +310,8 @@ def cmd_render(args) -> int:
     scn = _checkpoint_scenario(args)
     out = args.out or args.checkpoint.parent / "render"
     render_checkpoint(args.checkpoint, scn, out, task_seed=args.task_seed, task=args.task,
-                      updates=args.updates or 0, lr=args.lr, episodes=args.episodes,
+                      updates=scn.eval.updates if args.updates is None else args.updates,
+                      lr=args.lr, episodes=args.episodes,
                       seed=args.seed, gif=args.gif, greedy=not args.sample)
     return 0
 

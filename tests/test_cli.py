@@ -263,7 +263,9 @@ def test_render_png_and_gif(trained, tmp_path):
     assert main(["render", ckpt, "--out", str(out), "--task", "II"]) == 0
     assert main(["render", ckpt, "--out", str(out), "--task-seed", "3", "--updates", "1",
                  "--episodes", "2", "--gif"]) == 0
-    png, gif = out / "render_taskII.png", out / "render_task-seed3_adapt1.gif"
+    # without --updates, render adapts with [eval] updates, as its help says
+    (png,) = out.glob("render_taskII_adapt*.png")
+    gif = out / "render_task-seed3_adapt1.gif"
     assert Image.open(png).size[0] > 100
     im = Image.open(gif)
     assert im.n_frames >= 2
