@@ -31,7 +31,7 @@ import numpy as np
 
 from uavswarm.tasks import Task
 
-from .evaluation import load_for, markdown_table, text_table, write_csv, write_json
+from .evaluation import fmt_row, load_for, markdown_table, text_table, write_csv, write_json
 from .scenario import Scenario, dump_toml
 from .train import CHECKPOINT, read_metrics, train
 
@@ -175,21 +175,11 @@ def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bo
     (out / "report.md").write_text(report_markdown(scn, table, fig2, timings, info, argv,
                                                    len(tasks)))
     log("")
-    log(text_table([{"method": r["method"], **_pm(r)} for r in table],
+    log(text_table([{"method": r["method"], **fmt_row(r)} for r in table],
                    ["method", "data collected", "success (%)", "reward"]))
     log(f"\nwall time {wall:.1f} s; wrote {out / 'report.md'}, {out / 'table2.csv'}, "
         f"fig2_validation.png, fig3_task1.png, fig4_task2.png")
     return doc
-
-
-def _pm(r: dict) -> dict[str, str]:
-    def one(key, scale=1.0, digits=2):
-        ci = r.get(key + "_ci")
-        ci_s = "" if ci is None or not np.isfinite(ci) else f" ± {ci * scale:.{digits}f}"
-        return f"{r[key] * scale:.{digits}f}{ci_s}"
-
-    return {"data collected": one("data_collected"),
-            "success (%)": one("success_rate", 100, 1), "reward": one("reward", digits=1)}
 
 
 def claims(table: list[dict]) -> list[tuple[str, str, str]]:
@@ -254,7 +244,7 @@ def report_markdown(scn: Scenario, table: list[dict], fig2: dict, timings: dict,
     md = []
     for r in table:
         p = PAPER_TABLE2.get(r["key"])
-        pm = _pm(r)
+        pm = fmt_row(r)
         md.append({"method": r["method"], "data (ours)": pm["data collected"],
                    "data (paper)": f"{p[0]:.2f}" if p else "—",
                    "success % (ours)": pm["success (%)"],
