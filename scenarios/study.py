@@ -60,15 +60,13 @@ def run_study(scn: Scenario, out: Path, *, checkpoint: str | None = None,
     icp = intruder_checkpoint or st.intruder_checkpoint or None
     learned = None
     if icp:
-        from agents.checkpoint import load_checkpoint
-        ck = load_checkpoint(icp)
-        want = PolicySpec.for_intruder(base, ck.spec.hidden)
-        if ck.spec.layout != want.layout or ck.spec.obs_dim != want.obs_dim:
-            raise ConfigError(f"{icp} is not an intruder policy for this world (layout "
-                              f"{ck.spec.layout!r}, expected {want.layout!r})")
-        from agents.policy import n_copies, select
-        p = ck.params if n_copies(ck.params) == 1 else select(ck.params, 0)
-        learned = TorchPolicy(p, ck.spec, greedy=False)
+        from agents.checkpoint import CheckpointError, load_checkpoint, policy_from_checkpoint
+        load_checkpoint(icp)  # a missing or corrupt file keeps its own error
+        try:
+            learned = policy_from_checkpoint(icp, greedy=False,
+                                             expect_layout=PolicySpec.for_intruder(base))
+        except CheckpointError as e:
+            raise ConfigError(f"{icp} is not an intruder policy for this world: {e}") from None
     policies = {"random_walk": None, "pursuer": "pursuer", "learned": learned}
     notes = []
     if "learned" in st.intruder_policy and learned is None:
