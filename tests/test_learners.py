@@ -284,3 +284,20 @@ def test_decentralised_groups_are_checked():
                                            AgentGroup("b", "intruder", (0, 1))])
     with pytest.raises(ConfigError, match="exactly one collector"):
         DecentralisedLearners(CFG, TASKS, [AgentGroup("a", "intruder")])
+
+
+def test_pursuing_intruders_that_hit_the_collector_learn():
+    """In a crowded world the intruders hit the collector; each intruder group with hits gets a
+    non-zero policy gradient and its parameters move (the side-by-side test above can only
+    check the collector, since intruders without hits have zero reward)."""
+    cfg = WorldConfig(horizon=10, area_size=25.0, final_area_size=5.0, intruders=4,
+                      uav_radius=2.0, intruder_step=5.0, intruder_reward="pursue")
+    tasks = TaskSampler(cfg).sample(2, seed=1)
+    tc = TrainConfig(meta_batch=2, episodes=16, hidden=(8, 6))
+    ma = DecentralisedLearners(cfg, tasks, pursuit_groups(cfg, each=True), tc)
+    before = {n: clone(p) for n, p in ma.params.items()}
+    m = ma.step()
+    hit = [n for n in ma.params if n != "collector" and m[f"{n}_hit_rate"] > 0]
+    assert hit, "the crowded world should produce hits"
+    for n in hit:
+        assert not torch.equal(ma.params[n]["w3"], before[n]["w3"]), n
