@@ -129,7 +129,7 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Params, episodes: i
     E, C, N = int(episodes), cfg.collectors, cfg.intruders
     B, M = K * E, E * C
     p = _stacked(params, K, "params")
-    groups = _intruder_groups(intruders, N)
+    groups = intruder_groups(intruders, N)
     learned = _learned_groups(intruder_params, N, K)
     taken = [i for _, idx in groups for i in idx]
     clash = sorted({i for _, idx in learned for i in idx} & set(taken))
@@ -156,7 +156,7 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Params, episodes: i
         for _ in range(cfg.horizon):
             o = torch.from_numpy(np.ascontiguousarray(res.collector_obs)).view(K, M, -1)
             a = sample(logits(p, o))
-            ia = _intruder_actions(groups, res.intruder_obs, rng, cfg, B, N, learned=learned,
+            ia = intruder_actions(groups, res.intruder_obs, rng, cfg, B, N, learned=learned,
                                    sample=sample, always=own_actions)
             if record_intruders and N:
                 io_all = torch.from_numpy(np.ascontiguousarray(res.intruder_obs)).view(
@@ -216,7 +216,7 @@ def _check_indices(idx, n: int) -> None:
         raise ConfigError(f"intruder indices {bad} out of range [0, {n})")
 
 
-def _intruder_groups(intruders: IntruderPolicies, n: int) -> list[tuple[Policy, list[int]]]:
+def intruder_groups(intruders: IntruderPolicies, n: int) -> list[tuple[Policy, list[int]]]:
     """Group intruder indices by policy object, so one policy plays all of its intruders in
     one batched call."""
     if intruders is None or n == 0:
@@ -230,7 +230,7 @@ def _intruder_groups(intruders: IntruderPolicies, n: int) -> list[tuple[Policy, 
     return [(intruders, list(range(n)))]
 
 
-def _intruder_actions(groups, obs: np.ndarray, rng: np.random.Generator, cfg: WorldConfig,
+def intruder_actions(groups, obs: np.ndarray, rng: np.random.Generator, cfg: WorldConfig,
                       B: int, N: int, *, learned=(), sample=None, always: bool = False):
     """[B, N] intruder actions: the random walk (from ``rng``) where no policy is assigned,
     ``Policy`` groups, then learned groups (``sample(logits)``); ``None`` (the core plays the
@@ -249,7 +249,7 @@ def _intruder_actions(groups, obs: np.ndarray, rng: np.random.Generator, cfg: Wo
 
 
 def _learned_groups(params: IntruderParams, n: int, K: int) -> list[tuple[Params, list[int]]]:
-    """Learned intruder parameters grouped like ``_intruder_groups`` (stacked to K copies)."""
+    """Learned intruder parameters grouped like ``intruder_groups`` (stacked to K copies)."""
     if params is None or n == 0:
         return []
     if "w1" in params:  # one parameter set for every intruder

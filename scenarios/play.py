@@ -19,13 +19,13 @@ Built-in policies (the ``Policy`` protocol, ``act(obs [B, D], rng) -> [B]``):
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from agents.protocol import Policy
-from agents.rollout import IntruderPolicies
+from agents.rollout import IntruderPolicies, intruder_actions, intruder_groups
 from uavswarm.config import ConfigError, WorldConfig
 from uavswarm.core import CAUSES, Core
 from uavswarm.tasks import Task
@@ -141,7 +141,7 @@ def play(cfg: WorldConfig, tasks: Sequence[Task], collector: Policy, episodes: i
     B = K * E
     core = Core(cfg, B)
     res = core.reset([t for t in tasks for _ in range(E)], seed=int(rng.integers(2 ** 62)))
-    groups = _groups(intruders, N)
+    groups = intruder_groups(intruders, N)
     pos, pres = ([core.pos], [core.present]) if record else ([], [])
     snaps: dict[int, list] = {}
     if snapshot_rows:
@@ -151,12 +151,7 @@ def play(cfg: WorldConfig, tasks: Sequence[Task], collector: Policy, episodes: i
     for _ in range(cfg.horizon):
         obs = np.ascontiguousarray(res.collector_obs).reshape(B * C, -1)
         a = np.asarray(collector.act(obs, rng)).reshape(B, C)
-        ia = None
-        if groups:  # as agents.rollout draws it: a random walk, then each policy's intruders
-            ia = rng.integers(0, cfg.intruder_headings, size=(B, N))
-            for pol, idx in groups:
-                io = np.ascontiguousarray(res.intruder_obs[:, idx]).reshape(B * len(idx), -1)
-                ia[:, idx] = np.asarray(pol.act(io, rng)).reshape(B, len(idx))
+        ia = intruder_actions(groups, res.intruder_obs, rng, cfg, B, N)  # as rollout draws it
         res = core.step(a, ia)
         length += res.active
         if record:
@@ -177,21 +172,6 @@ def play(cfg: WorldConfig, tasks: Sequence[Task], collector: Policy, episodes: i
         q = np.stack(pres, 1)
         out.present = q.reshape(K, E, *q.shape[1:])
     return out
-
-
-def _groups(intruders: IntruderPolicies, n: int) -> list[tuple[Policy, list[int]]]:
-    """Intruder indices grouped by policy object (one batched ``act`` per policy)."""
-    if intruders is None or n == 0:
-        return []
-    if not isinstance(intruders, Mapping):
-        return [(intruders, list(range(n)))]
-    bad = [i for i in intruders if not (isinstance(i, (int, np.integer)) and 0 <= i < n)]
-    if bad:
-        raise ConfigError(f"intruder indices {bad} out of range [0, {n})")
-    groups: dict[int, tuple[Policy, list[int]]] = {}
-    for i, pol in intruders.items():
-        groups.setdefault(id(pol), (pol, []))[1].append(int(i))
-    return list(groups.values())
 
 
 def baseline_collector(name: str, cfg: WorldConfig) -> Policy:
