@@ -85,23 +85,15 @@ def training_figure(rows: Sequence[Mapping], path: str | Path, title: str = "") 
 
 def draw_task(ax, cfg: WorldConfig, task: Task) -> None:
     """The serving area, the final area, the GNs and their cluster centre."""
-    from matplotlib.patches import Rectangle
-    L, f = cfg.area_size, cfg.final_area_size
-    ax.add_patch(Rectangle((0, 0), L, L, facecolor="#f7f7f7", edgecolor="black", lw=1))
-    ax.add_patch(Rectangle((L - f, L - f), f, f, facecolor="#2ca02c", alpha=0.25,
-                           edgecolor="#2ca02c"))
+    from uavswarm.render import GN_COLOR, draw_area
+    draw_area(ax, cfg, pad=0.05)
     g = task.gn_positions
-    ax.plot(g[:, 0], g[:, 1], "o", color="#2ca02c", ms=6, label="GN")
+    ax.plot(g[:, 0], g[:, 1], "o", color=GN_COLOR, ms=6, label="GN")
     ax.plot(*task.cluster_center, "x", color="gray", ms=7)
-    pad = 0.05 * L
-    ax.set_xlim(-pad, L + pad)
-    ax.set_ylim(-pad, L + pad)
-    ax.set_aspect("equal")
-    ax.tick_params(labelsize=7)
 
 
 def draw_episode(ax, positions: np.ndarray, present: np.ndarray, collectors: int,
-                 color: str = "#1f77b4") -> None:
+                 color: str = "#1f77b4") -> None:  # uavswarm.render.COLLECTOR_COLOR
     """One episode's paths: ``positions`` [T+1, U, 2], ``present`` [T+1, U] (collectors first);
     intruders in red, faint."""
     positions = np.asarray(positions)

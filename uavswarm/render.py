@@ -26,7 +26,23 @@ import numpy as np
 from .config import WorldConfig
 from .tasks import Task
 
-_COLLECTOR, _INTRUDER, _GN, _FA = "#1f77b4", "#d62728", "#2ca02c", "#2ca02c"
+COLLECTOR_COLOR, INTRUDER_COLOR, GN_COLOR, FINAL_AREA_COLOR = (
+    "#1f77b4", "#d62728", "#2ca02c", "#2ca02c")
+_COLLECTOR, _INTRUDER, _GN, _FA = COLLECTOR_COLOR, INTRUDER_COLOR, GN_COLOR, FINAL_AREA_COLOR
+
+
+def draw_area(ax, cfg: WorldConfig, pad: float = 0.06) -> None:
+    """The serving area and the final area on a matplotlib ``ax``: equal axes, a margin of
+    ``pad``·L (shared by the env's frames and the CLI's figures)."""
+    from matplotlib.patches import Rectangle
+
+    L, f = cfg.area_size, cfg.final_area_size
+    ax.set_xlim(-pad * L, L + pad * L)
+    ax.set_ylim(-pad * L, L + pad * L)
+    ax.set_aspect("equal")
+    ax.tick_params(labelsize=7)
+    ax.add_patch(Rectangle((0, 0), L, L, facecolor="#f7f7f7", edgecolor="black", lw=1))
+    ax.add_patch(Rectangle((L - f, L - f), f, f, facecolor=_FA, alpha=0.25, edgecolor=_FA))
 
 
 @dataclass(frozen=True)
@@ -119,18 +135,12 @@ class Renderer:
     def _setup(self, cfg: WorldConfig, task: Task) -> None:
         """Draw what stays fixed during an episode and create the artists a frame updates."""
         from matplotlib.collections import LineCollection
-        from matplotlib.patches import Circle, Rectangle
+        from matplotlib.patches import Circle
 
         fig, ax = self._figure()
         ax.cla()
-        L, f, C = cfg.area_size, cfg.final_area_size, cfg.collectors
-        pad = 0.06 * L
-        ax.set_xlim(-pad, L + pad)
-        ax.set_ylim(-pad, L + pad)
-        ax.set_aspect("equal")
-        ax.tick_params(labelsize=7)
-        ax.add_patch(Rectangle((0, 0), L, L, facecolor="#f7f7f7", edgecolor="black", lw=1))
-        ax.add_patch(Rectangle((L - f, L - f), f, f, facecolor=_FA, alpha=0.25, edgecolor=_FA))
+        L, C = cfg.area_size, cfg.collectors
+        draw_area(ax, cfg)
         r = self._r_gn = 0.025 * L
         self._gn_fill, self._gn_ring = [], []
         for gx, gy in task.gn_positions:
