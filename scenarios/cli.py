@@ -18,6 +18,8 @@ from pathlib import Path
 
 from uavswarm.config import ConfigError
 
+from .scenario import TRAIN_ALGOS as ALGO_CHOICES  # the one list (no torch import)
+
 EPILOG = """\
 examples:
   uavswarm train paper --algo fomaml --out runs/paper/fomaml
@@ -36,7 +38,6 @@ scenarios: a packaged name (dense_traffic, large_area, paper, pursuing_intruders
 varying_channel) or a path to a .toml file; see scenarios/paper.toml for every key.
 """
 
-ALGO_CHOICES = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile", "pursuit")
 
 
 class _Formatter(argparse.RawDescriptionHelpFormatter):

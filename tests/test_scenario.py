@@ -215,3 +215,13 @@ def test_claims_mark_only_differences_beyond_the_confidence_intervals():
     assert marks["joint learning without update succeeds more often than meta-DRL"] == "✓"
     assert marks["adapting the joint model beats using it directly"] == "✗"
     assert marks["vanilla DRL is worse than meta-DRL"] == "✓"
+
+
+def test_the_scenario_layer_knows_the_same_learners_as_agents():
+    # scenarios.scenario keeps its own copy so that reading a scenario never imports torch
+    from agents.learners.base import ALGOS
+    from scenarios.scenario import ALGOS as SCENARIO_ALGOS
+    from scenarios.scenario import TRAIN_ALGOS
+
+    assert SCENARIO_ALGOS == ALGOS
+    assert set(TRAIN_ALGOS) == {*ALGOS, "pursuit"}
