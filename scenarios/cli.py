@@ -34,8 +34,9 @@ examples:
   uavswarm render runs/paper/fomaml/checkpoint.pt --task II --updates 20 --gif
   uavswarm train paper --algo joint --set world.intruders=5 --set train.iterations=200
 
-scenarios: a packaged name (dense_traffic, large_area, paper, pursuing_intruders,
-varying_channel) or a path to a .toml file; see scenarios/paper.toml for every key.
+scenarios: a packaged name (dense_traffic, large_area, paper, paper_explore,
+pursuing_intruders, varying_channel) or a path to a .toml file; see scenarios/paper.toml for
+every key.
 """
 
 
