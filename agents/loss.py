@@ -6,9 +6,14 @@ averaged over the E episodes of each task (H is each episode's own length).  Dec
 (SPEC §5): the discount runs γ^i *from the episode start* (i = 1 for the first slot, as the paper
 writes it) by default; ``reward_to_go=True`` gives the usual Σ_{i≥t} γ^(i−t) r_i.  An optional
 baseline (off by default) subtracts, per task and slot, the mean return of the task's episodes
-still flying in that slot.  An optional entropy bonus (``entropy_coef``, off by default)
-subtracts ``entropy_coef ×`` the mean policy entropy over the flying slots: a counter to
-REINFORCE's early collapse into a deterministic policy (see ``agents.learners``).
+still flying in that slot.  An optional standardisation (``normalize``, off by default) then
+divides each task's weights by their standard deviation over its flying slots (after
+subtracting their mean when there is no baseline), the usual "advantage normalisation": the
+gradient's scale no longer follows the returns' (O(100) here), so an entropy weight or an SGD
+step means the same thing early and late in training.  An optional entropy bonus
+(``entropy_coef``, off by default) subtracts ``entropy_coef ×`` the mean policy entropy over
+the flying slots: a counter to REINFORCE's early collapse into a deterministic policy (see
+``agents.learners``).
 
 Returns one loss per task, ``[K]``: summing them and calling ``backward`` gives each stacked
 copy θ_k exactly its own task's gradient.
@@ -34,6 +39,8 @@ class LossConfig:
     """Discount γ^(i−t) from the current slot instead of the paper's γ^i from the start."""
     baseline: bool = False
     """Subtract the per-slot mean return over the task's episodes (variance reduction)."""
+    normalize: bool = False
+    """Standardise each task's weights over its flying slots (zero mean, unit deviation)."""
     entropy_coef: float = 0.0
     """Weight of the entropy bonus (0: the paper's loss)."""
 
@@ -73,6 +80,12 @@ def reinforce_loss(params: Params, batch: Rollout, cfg: LossConfig = LossConfig(
     if cfg.baseline:
         n = mask.sum(1, keepdim=True).clamp(min=1)
         g = (g - (g * mask).sum(1, keepdim=True) / n) * mask
+    if cfg.normalize:
+        n = mask.sum((1, 2), keepdim=True).clamp(min=1)
+        if not cfg.baseline:
+            g = (g - (g * mask).sum((1, 2), keepdim=True) / n) * mask
+        sd = ((g ** 2 * mask).sum((1, 2), keepdim=True) / n).sqrt()
+        g = g / (sd + 1e-8)
     p = params
     if p["w1"].shape[0] == 1 and K > 1:
         p = {k: v.expand(K, *v.shape[1:]) for k, v in p.items()}

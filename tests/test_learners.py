@@ -97,6 +97,30 @@ def test_fomaml_meta_gradient_is_mean_of_last_inner_gradients():
         torch.testing.assert_close(L.phi[n], phi0[n] - 0.5 * mean_g, rtol=1e-4, atol=1e-6)
 
 
+def test_fomaml_all_meta_gradient_averages_the_whole_inner_loop():
+    """meta_gradient='all': with α = 0 every θ_i^j is φ, so the meta-gradient is the mean over
+    the I batches (the I − 1 inner ones and D′) and the K tasks of ∇L at φ."""
+    L = make_learner(CFG, TASKS, TrainConfig(**TINY, meta_lr=0.5, inner_lr=0.0,
+                                             meta_gradient="all"))
+    seen = []
+    collect = L.collect
+    L.collect = lambda *a, **k: seen.append(collect(*a, **k)) or seen[-1]
+    phi0 = clone(L.phi)
+    L.step()
+    assert len(seen) == TINY["inner_updates"]
+    theta = {n: v.expand(3, *v.shape[1:]) for n, v in phi0.items()}
+    gs = [per_task_gradient(theta, b, k, L.loss_cfg) for b in seen for k in range(3)]
+    for n in phi0:
+        mean_g = sum(g[n] for g in gs) / len(gs)
+        torch.testing.assert_close(L.phi[n], phi0[n] - 0.5 * mean_g, rtol=1e-4, atol=1e-6)
+    # with one inner update there is no inner loop: 'all' is 'last'
+    a, b = (make_learner(CFG, TASKS, TrainConfig(**{**TINY, "inner_updates": 1},
+                                                 meta_gradient=m)) for m in ("all", "last"))
+    a.step(), b.step()
+    for n in a.phi:
+        assert torch.equal(a.phi[n], b.phi[n])
+
+
 def maml_objective(phi, inner_batches, outer, lr, loss_cfg, K):
     """(1/K) Σ_k L_Tk(θ_k^{I−1}(φ); D′_k) on fixed data, as a plain function of φ."""
     theta = {n: v.detach().requires_grad_(True).expand(K, *v.shape[1:]) for n, v in phi.items()}

@@ -81,6 +81,32 @@ def test_baseline_by_hand():
     assert loss.item() == pytest.approx(loss_by_hand(adv, logp), rel=1e-5)
 
 
+@pytest.mark.parametrize("baseline", [False, True])
+def test_normalize_by_hand(baseline):
+    """Standardised weights: (w − mean) / RMS over the task's flying slots (the baseline's
+    per-slot mean replaces the global mean); scaling the rewards leaves the loss unchanged."""
+    params = init_params(SPEC, 1, seed=3)
+    batch = tiny_batch()
+    cfg = LossConfig(gamma=0.5, baseline=baseline, normalize=True)
+    loss, _ = reinforce_loss(params, batch, cfg)
+    flying = [(e, t) for e in range(2) for t in range(3) if batch.mask[0, e, t]]
+    if baseline:
+        b = [(PAPER[0][0] + PAPER[1][0]) / 2, (PAPER[0][1] + PAPER[1][1]) / 2, PAPER[0][2]]
+        adv = [[PAPER[e][t] - b[t] for t in range(3)] for e in range(2)]
+    else:
+        mean = sum(PAPER[e][t] for e, t in flying) / len(flying)
+        adv = [[PAPER[e][t] - mean for t in range(3)] for e in range(2)]
+    rms = math.sqrt(sum(adv[e][t] ** 2 for e, t in flying) / len(flying))
+    adv = [[a / rms for a in row] for row in adv]
+    logp = log_probs_by_hand(params, batch.obs[0], ACTIONS)
+    assert loss.item() == pytest.approx(loss_by_hand(adv, logp), rel=1e-5)
+    batch.rewards *= 37.0
+    scaled, _ = reinforce_loss(params, batch, cfg)
+    assert scaled.item() == pytest.approx(loss.item(), rel=1e-5)
+    plain, _ = reinforce_loss(params, batch, LossConfig(gamma=0.5, baseline=baseline))
+    assert plain.item() != pytest.approx(loss.item(), rel=1e-3)
+
+
 def test_entropy_bonus_by_hand():
     """A zero network is uniform: entropy log A, and the bonus lowers the loss by coef·log A."""
     params = {n: torch.zeros_like(v) for n, v in init_params(SPEC, 1).items()}

@@ -55,6 +55,10 @@ class TrainConfig:
     """β, the meta learning rate (FOMAML, MAML). Table I."""
     meta_optimizer: str = "sgd"
     """'sgd': the paper's φ ← φ − β·mean g; 'adam': Adam(β) on the mean meta-gradient."""
+    meta_gradient: str = "last"
+    """FOMAML's task gradient: 'last' (the paper's g_i = ∇L(θ_i) on D′ after the I − 1 inner
+    steps) or 'all' (the first-order multi-step loss of MAML++, Antoniou et al. 2019: the mean
+    of the I gradients taken along the inner loop, at φ = θ_i^0, θ_i^1, …, θ_i^(I−1))."""
     joint_lr: float = 1e-5
     """α2, joint learning's learning rate. Table I."""
     joint_optimizer: str = "adam"
@@ -74,6 +78,8 @@ class TrainConfig:
     """Discount γ^(i−t) from the current slot instead of eq. (6)'s γ^i (SPEC §5)."""
     baseline: bool = False
     """Subtract the per-slot mean return of the task's episodes (variance reduction)."""
+    normalize: bool = False
+    """Standardise each task's loss weights (advantage normalisation, ``agents.loss``)."""
     entropy_coef: float = 0.0
     """Entropy bonus weight (0: the paper's loss); counters REINFORCE's early collapse."""
     hidden: tuple = (50, 20)
@@ -85,6 +91,7 @@ class TrainConfig:
         if isinstance(self.hidden, list):
             object.__setattr__(self, "hidden", tuple(self.hidden))
         choices = {"algo": ALGOS, "meta_optimizer": ("sgd", "adam"),
+                   "meta_gradient": ("last", "all"),
                    "joint_optimizer": ("sgd", "adam"), "joint_mode": ("batched", "sequential")}
         for name, options in choices.items():
             if getattr(self, name) not in options:
@@ -103,7 +110,7 @@ class TrainConfig:
                 raise ConfigError(f"{name} must be a finite number >= 0, got {v!r}")
         if self.gamma > 1:
             raise ConfigError(f"gamma must be in [0, 1], got {self.gamma!r}")
-        for name in ("reward_to_go", "baseline"):
+        for name in ("reward_to_go", "baseline", "normalize"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
         if (len(self.hidden) != 2 or not all(isinstance(h, int) and not isinstance(h, bool)
@@ -114,7 +121,8 @@ class TrainConfig:
     @property
     def loss(self) -> LossConfig:
         return LossConfig(gamma=self.gamma, reward_to_go=self.reward_to_go,
-                          baseline=self.baseline, entropy_coef=self.entropy_coef)
+                          baseline=self.baseline, normalize=self.normalize,
+                          entropy_coef=self.entropy_coef)
 
     def replace(self, **changes: Any) -> TrainConfig:
         check_keys(changes, known_train_keys(), "TrainConfig")
@@ -147,13 +155,18 @@ def task_gradients(theta: Params, batch: Rollout, loss_cfg: LossConfig
     return dict(zip(leaves, grads)), info["entropy"]
 
 
-def descend(opt: torch.optim.Optimizer, theta: Params, batch: Rollout, loss_cfg: LossConfig
-            ) -> torch.Tensor:
+def descend(opt: torch.optim.Optimizer, theta: Params, batch: Rollout, loss_cfg: LossConfig,
+            grads_into: Params | None = None) -> torch.Tensor:
     """One optimiser step on the summed per-task losses (stacked copies stay independent:
-    Adam and SGD are elementwise).  Returns the entropy [K]."""
+    Adam and SGD are elementwise).  Returns the entropy [K].  ``grads_into``: a dict like
+    ``theta`` to which the step's gradients (before the step) are added."""
     loss, info = reinforce_loss(theta, batch, loss_cfg)
     opt.zero_grad(set_to_none=True)
     loss.sum().backward()
+    if grads_into is not None:
+        with torch.no_grad():
+            for n, v in theta.items():
+                grads_into[n] += v.grad
     opt.step()
     return info["entropy"]
 

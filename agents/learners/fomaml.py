@@ -13,6 +13,12 @@ Sign fix: Algorithm 1 line 10 writes the step as φ − (β/K)Σ(θ′_i − θ_
 moves φ *up* the loss (θ′ − θ is minus a descent step).  FOMAML, as eq. (13) derives it, is
 φ ← φ − β·mean_i ∇L_Ti(θ_i): that is what is implemented.  ``meta_optimizer="adam"`` applies
 Adam(β) to the same mean gradient instead.
+
+``meta_gradient="all"`` replaces g_i by the mean of the I gradients of the inner loop (the ones
+lines 5–6 step on, the first of them at φ itself, and g_i): the first-order form of MAML++'s
+multi-step loss (Antoniou et al., "How to train your MAML", 2019).  It costs nothing extra
+(those gradients are computed anyway) and keeps a share of joint learning's gradient at φ in
+the meta-step, so φ itself stays a policy that flies safely while it is trained to adapt.
 """
 
 from __future__ import annotations
@@ -36,12 +42,16 @@ class FOMAML(Learner):
         theta = leaf(repeat_params(self.phi, len(tasks)))  # line 4
         inner = torch.optim.Adam(list(theta.values()), lr=tc.inner_lr)
         before = None
+        every = tc.meta_gradient == "all"
+        acc = {n: torch.zeros_like(v) for n, v in theta.items()} if every else None
         for _ in range(tc.inner_updates - 1):  # lines 5-6
             batch = self.collect(tasks, theta, rng)
-            entropy = descend(inner, theta, batch, self.loss_cfg)
+            entropy = descend(inner, theta, batch, self.loss_cfg, grads_into=acc)
             before = before or batch_metrics(batch, entropy, "before_")
         batch = self.collect(tasks, theta, rng)  # line 7: D′ with θ_i
         grads, entropy = task_gradients(theta, batch, self.loss_cfg)  # line 8: g_i
+        if every:
+            grads = {n: (acc[n] + g) / tc.inner_updates for n, g in grads.items()}
         meta_grad = {n: g.mean(0, keepdim=True) for n, g in grads.items()}
         self.meta(meta_grad)  # line 10, sign fixed
         self._remember(tasks=tasks, theta=theta, batch=batch, grads=grads)
