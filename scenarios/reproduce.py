@@ -157,7 +157,10 @@ def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bo
                      eval_episodes=ev.eval_episodes, seed=ev.seed, greedy=ev.greedy,
                      loss_cfg=loss_cfg)
         s = r.summary()
-        table.append({"key": key, "method": label, **s, "updates": updates})
+        per_task = {m: r.per_task[m].tolist() for m in ("data_collected", "success_rate",
+                                                        "reward")}
+        table.append({"key": key, "method": label, **s, "updates": updates,
+                      "per_task": per_task})
         log(f"Table II: {label}: reward {s['reward']:.1f}, success "
             f"{100 * s['success_rate']:.1f} %, data {s['data_collected']:.2f}")
     timings["table II"] = time.perf_counter() - t0
@@ -185,19 +188,31 @@ def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bo
 def claims(table: list[dict]) -> list[tuple[str, str, str]]:
     """The paper's Table II statements, checked on our numbers: ``(claim, mark, detail)``.
 
-    The mark is ``✓`` when the claim holds by more than the combined 95 % half-widths
-    ``√(ci_a² + ci_b²)``, ``✗`` when the opposite holds by that much, and ``≈`` when the two
-    numbers cannot be told apart at this number of tasks."""
+    When both rows hold their per-task values (``row["per_task"][metric]``, the same tasks and
+    measured episodes: ``agents.adapt.evaluate`` pairs them), the test is on the per-task
+    differences: the mark is ``✓`` when the mean difference exceeds the 95 % half-width of
+    its Student-t interval, ``✗`` when the opposite holds by that much, ``≈`` otherwise.
+    Without per-task values it falls back to the unpaired test: the difference of the means
+    against the combined half-widths ``√(ci_a² + ci_b²)``."""
+    from agents.adapt import ci95
     by = {r["key"]: r for r in table}
     out = []
 
     def check(text, a, b, key, scale=1.0, unit="", digits=1):
         va, vb = by[a][key], by[b][key]
-        margin = float(np.hypot(by[a].get(key + "_ci", 0.0) or 0.0,
-                                by[b].get(key + "_ci", 0.0) or 0.0))
-        mark = "✓" if va - vb > margin else "✗" if vb - va > margin else "≈"
+        pa, pb = (by[x].get("per_task", {}).get(key) for x in (a, b))
+        if pa is not None and pb is not None and len(pa) == len(pb) and len(pa) > 1:
+            diff = np.asarray(pa, float) - np.asarray(pb, float)
+            centre, margin, how = float(diff.mean()), ci95(diff), "paired"
+        else:
+            centre = va - vb
+            margin = float(np.hypot(by[a].get(key + "_ci", 0.0) or 0.0,
+                                    by[b].get(key + "_ci", 0.0) or 0.0))
+            how = "unpaired"
+        mark = "✓" if centre > margin else "✗" if -centre > margin else "≈"
         out.append((text, mark, f"{va * scale:.{digits}f}{unit} vs {vb * scale:.{digits}f}{unit}"
-                                f", margin ±{margin * scale:.{digits}f}{unit}"))
+                                f", difference {centre * scale:+.{digits}f} ± "
+                                f"{margin * scale:.{digits}f}{unit} {how}"))
 
     m, jn, ja, jc, v = ("meta-DRL", "joint (no update)", "joint (adapt)",
                         "joint knows centre (no update)", "vanilla")
@@ -258,8 +273,9 @@ def report_markdown(scn: Scenario, table: list[dict], fig2: dict, timings: dict,
                                                           "deadline")}} for r in table],
                              ["method", "goal", "collision", "lost", "deadline"]), ""]
     lines += ["## The paper's claims, on these numbers", ""]
-    lines += ["✓ holds, ✗ the opposite holds, ≈ not distinguishable (the difference is within "
-              "the combined 95 % half-widths).", ""]
+    lines += ["✓ holds, ✗ the opposite holds, ≈ not distinguishable at 95 %: every row is "
+              "measured on the same tasks and episodes, so each claim is tested on the per-task "
+              "differences (mean ± the 95 % half-width of their Student-t interval).", ""]
     lines += [f"- {mark} {text} ({detail})" for text, mark, detail in claims(table)]
     lines += ["", "## Figures", "",
               f"Fig. 2 — validation reward on {scn.tasks.n_validation} unseen tasks every "

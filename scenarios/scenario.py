@@ -58,6 +58,7 @@ TASK_SETS = ("train", "validation", "eval", "figure")
 holds Task I and Task II of Figs. 3–4."""
 COLLECTORS = ("straight", "random")
 INTRUDER_POLICIES = ("random_walk", "pursuer", "learned")
+ADAPT_LOSSES = ("train", "paper")
 
 
 class ScenarioError(ConfigError):
@@ -123,11 +124,19 @@ class EvalConfig:
     eval_episodes: int = 20
     greedy: bool = True
     seed: int = 0
+    adapt_loss: str = "train"
+    """The loss of every adaptation (Table II, Figs. 3–4, the Fig. 2 validation): 'train' (the
+    ``[train]`` loss options: γ, reward-to-go, baseline, entropy bonus) or 'paper' (eq. 6 as
+    written, γ = 0.9 of Table I, no baseline, no entropy bonus), so that a model trained with a
+    regularised loss is still adapted the paper's way."""
 
     def check(self) -> None:
         _at_least(self, ("episodes", "eval_episodes"), 1)
         _at_least(self, ("updates", "seed"), 0)
         _at_least(self, ("lr",), 0)
+        if self.adapt_loss not in ADAPT_LOSSES:
+            raise ConfigError(f"adapt_loss must be one of {ADAPT_LOSSES}, "
+                              f"got {self.adapt_loss!r}")
 
 
 @dataclass(frozen=True)
@@ -307,8 +316,12 @@ class Scenario:
         return _train_config(d, algo)
 
     def loss_config(self):
-        """The eq. (6) loss options of ``[train]`` (γ, reward-to-go, baseline, entropy), used by
-        every adaptation on this scenario."""
+        """The loss of every adaptation on this scenario (``[eval] adapt_loss``): the eq. (6)
+        options of ``[train]`` (γ, reward-to-go, baseline, entropy) for 'train', eq. (6) as the
+        paper writes it for 'paper'."""
+        if self.eval.adapt_loss == "paper":
+            from agents.loss import LossConfig
+            return LossConfig()
         return self.train_config("fomaml").loss
 
     def replace(self, **changes: Any) -> Scenario:

@@ -173,7 +173,7 @@ def validate(learner, tasks: Sequence[Task], scn: Scenario) -> dict[str, float]:
         res = evaluate(learner.cfg, tasks, learner.phi, updates=updates,
                        episodes=run.validation_episodes, lr=run.validation_lr,
                        eval_episodes=run.validation_episodes, seed=VALIDATION_SEED,
-                       greedy=True, loss_cfg=learner.tc.loss)
+                       greedy=True, loss_cfg=scn.loss_config())
         s = res.summary()
         for key in ("reward", "data_collected", "success_rate"):
             out[f"val_{key}{suffix}"] = float(s[key])

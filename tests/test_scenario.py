@@ -225,3 +225,43 @@ def test_the_scenario_layer_knows_the_same_learners_as_agents():
 
     assert SCENARIO_ALGOS == ALGOS
     assert set(TRAIN_ALGOS) == {*ALGOS, "pursuit"}
+
+
+def test_adapt_loss_chooses_the_loss_of_every_adaptation():
+    from agents.loss import LossConfig
+    s = load_scenario("paper", overrides=["train.entropy_coef=5.0", "train.baseline=true",
+                                           "train.gamma=0.99"])
+    assert s.loss_config() == LossConfig(gamma=0.99, baseline=True, entropy_coef=5.0)
+    p = load_scenario("paper", overrides=["train.entropy_coef=5.0", "train.baseline=true",
+                                           "train.gamma=0.99", 'eval.adapt_loss="paper"'])
+    assert p.loss_config() == LossConfig()  # eq. (6) as written, whatever [train] says
+    assert p.train_config("joint").entropy_coef == 5.0  # training keeps its own loss
+    with pytest.raises(ConfigError, match="adapt_loss.*'sometimes'"):
+        load_scenario("paper", overrides=['eval.adapt_loss="sometimes"'])
+
+
+def test_claims_test_paired_differences_when_rows_hold_per_task_values():
+    """Same tasks for both rows: a small but consistent difference is beyond the paired
+    interval though far inside the unpaired one; a difference of mixed signs is not."""
+    from scenarios.reproduce import claims
+    rng = np.random.default_rng(0)
+    base = rng.normal(100.0, 40.0, 200)  # task-to-task spread dominates the unpaired CI
+
+    def row(key, reward):
+        return {"key": key, "reward": float(np.mean(reward)), "reward_ci": 5.6,
+                "data_collected": 1.0, "data_collected_ci": 0.1, "success_rate": 0.9,
+                "success_rate_ci": 0.05, "per_task": {"reward": list(reward)}}
+
+    table = [row("meta-DRL", base + 3.0), row("joint (no update)", base),
+             row("joint (adapt)", base + rng.normal(0.0, 10.0, 200)),
+             row("joint knows centre (no update)", base), row("vanilla", base - 50.0)]
+    got = {text: (mark, detail) for text, mark, detail in claims(table)}
+    mark, detail = got["meta-DRL earns more reward than joint learning without update"]
+    assert mark == "✓" and "paired" in detail and "+3.0 ± 0.0" in detail
+    assert got["adapting the joint model beats using it directly"][0] == "≈"
+    # without per-task values the same means fall back to the unpaired test: ≈ (3 < 7.9)
+    for r in table:
+        del r["per_task"]
+    mark, detail = {t: (m, d) for t, m, d in claims(table)}[
+        "meta-DRL earns more reward than joint learning without update"]
+    assert mark == "≈" and "unpaired" in detail
