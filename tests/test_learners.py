@@ -39,7 +39,9 @@ def test_train_config_defaults_are_the_papers():
 @pytest.mark.parametrize("field, value", [("algo", "ppo"), ("meta_batch", 0), ("episodes", 2.5),
                                           ("inner_lr", -1.0), ("gamma", 1.5),
                                           ("meta_optimizer", "rmsprop"), ("hidden", (5,)),
-                                          ("baseline", 1), ("joint_mode", "both")])
+                                          ("baseline", 1), ("joint_mode", "both"),
+                                          ("meta_gradient", "every"), ("meta_steps", "each"),
+                                          ("normalize", "yes")])
 def test_train_config_rejects_bad_values(field, value):
     with pytest.raises(ConfigError, match=field) as e:
         TrainConfig(**{field: value})
@@ -119,6 +121,29 @@ def test_fomaml_all_meta_gradient_averages_the_whole_inner_loop():
     a.step(), b.step()
     for n in a.phi:
         assert torch.equal(a.phi[n], b.phi[n])
+
+
+def test_fomaml_first_plus_last_and_per_task_meta_steps():
+    """'first+last' with α = 0: g_i + ∇L(φ; D_i⁰), both at φ; 'per_task' with SGD makes K
+    steps of β·g_i, which is one step of K·β on the mean."""
+    L = make_learner(CFG, TASKS, TrainConfig(**TINY, meta_lr=0.5, inner_lr=0.0,
+                                             meta_gradient="first+last"))
+    seen = []
+    collect = L.collect
+    L.collect = lambda *a, **k: seen.append(collect(*a, **k)) or seen[-1]
+    phi0 = clone(L.phi)
+    L.step()
+    theta = {n: v.expand(3, *v.shape[1:]) for n, v in phi0.items()}
+    gs = [per_task_gradient(theta, b, k, L.loss_cfg) for b in (seen[0], seen[-1])
+          for k in range(3)]
+    for n in phi0:
+        step = sum(g[n] for g in gs) / 3  # mean over tasks of (first + last)
+        torch.testing.assert_close(L.phi[n], phi0[n] - 0.5 * step, rtol=1e-4, atol=1e-6)
+    per, mean = (make_learner(CFG, TASKS, TrainConfig(**TINY, meta_lr=lr, meta_steps=m))
+                 for m, lr in (("per_task", 0.1), ("mean", 0.3)))
+    per.step(), mean.step()
+    for n in per.phi:
+        torch.testing.assert_close(per.phi[n], mean.phi[n], rtol=1e-4, atol=1e-6)
 
 
 def maml_objective(phi, inner_batches, outer, lr, loss_cfg, K):

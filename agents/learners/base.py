@@ -58,7 +58,11 @@ class TrainConfig:
     meta_gradient: str = "last"
     """FOMAML's task gradient: 'last' (the paper's g_i = ∇L(θ_i) on D′ after the I − 1 inner
     steps) or 'all' (the first-order multi-step loss of MAML++, Antoniou et al. 2019: the mean
-    of the I gradients taken along the inner loop, at φ = θ_i^0, θ_i^1, …, θ_i^(I−1))."""
+    of the I gradients taken along the inner loop, at φ = θ_i^0, θ_i^1, …, θ_i^(I−1)) or
+    'first+last' (g_i + the gradient at φ on the first inner batch: L(φ) + L(θ_i), first order)."""
+    meta_steps: str = "mean"
+    """FOMAML's meta-step: 'mean' (one step on the mean of the K task gradients, Algorithm 1) or
+    'per_task' (K successive steps of the meta-optimiser, one per task gradient)."""
     joint_lr: float = 1e-5
     """α2, joint learning's learning rate. Table I."""
     joint_optimizer: str = "adam"
@@ -91,7 +95,8 @@ class TrainConfig:
         if isinstance(self.hidden, list):
             object.__setattr__(self, "hidden", tuple(self.hidden))
         choices = {"algo": ALGOS, "meta_optimizer": ("sgd", "adam"),
-                   "meta_gradient": ("last", "all"),
+                   "meta_gradient": ("last", "all", "first+last"),
+                   "meta_steps": ("mean", "per_task"),
                    "joint_optimizer": ("sgd", "adam"), "joint_mode": ("batched", "sequential")}
         for name, options in choices.items():
             if getattr(self, name) not in options:

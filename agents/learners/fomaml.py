@@ -19,6 +19,15 @@ lines 5–6 step on, the first of them at φ itself, and g_i): the first-order f
 multi-step loss (Antoniou et al., "How to train your MAML", 2019).  It costs nothing extra
 (those gradients are computed anyway) and keeps a share of joint learning's gradient at φ in
 the meta-step, so φ itself stays a policy that flies safely while it is trained to adapt.
+``meta_gradient="first+last"`` is g_i + ∇L(φ; D_i⁰), the gradient of L(φ) + L(θ_i(φ)) to first
+order: the initialisation is asked to fly well itself (joint learning's objective, on the first
+inner batch, sampled with φ) and to adapt well.
+
+``meta_steps="per_task"`` makes the K task gradients K successive steps of the meta-optimiser
+(as joint learning makes K steps per iteration) instead of one step on their mean (the paper's
+``"mean"``).  With Adam this matters: averaged first, the K noisy gradients give a consistent
+direction that Adam follows at its full rate β each step; taken in turn, their disagreement
+shows in Adam's second moment and slows it where the tasks disagree.
 """
 
 from __future__ import annotations
@@ -42,18 +51,26 @@ class FOMAML(Learner):
         theta = leaf(repeat_params(self.phi, len(tasks)))  # line 4
         inner = torch.optim.Adam(list(theta.values()), lr=tc.inner_lr)
         before = None
-        every = tc.meta_gradient == "all"
-        acc = {n: torch.zeros_like(v) for n, v in theta.items()} if every else None
-        for _ in range(tc.inner_updates - 1):  # lines 5-6
+        mode = tc.meta_gradient
+        acc = {n: torch.zeros_like(v) for n, v in theta.items()} if mode != "last" else None
+        for j in range(tc.inner_updates - 1):  # lines 5-6
             batch = self.collect(tasks, theta, rng)
-            entropy = descend(inner, theta, batch, self.loss_cfg, grads_into=acc)
+            keep = mode == "all" or (mode == "first+last" and j == 0)
+            entropy = descend(inner, theta, batch, self.loss_cfg,
+                              grads_into=acc if keep else None)
             before = before or batch_metrics(batch, entropy, "before_")
         batch = self.collect(tasks, theta, rng)  # line 7: D′ with θ_i
         grads, entropy = task_gradients(theta, batch, self.loss_cfg)  # line 8: g_i
-        if every:
+        if mode == "all":
             grads = {n: (acc[n] + g) / tc.inner_updates for n, g in grads.items()}
+        elif mode == "first+last":
+            grads = {n: acc[n] + g for n, g in grads.items()}
         meta_grad = {n: g.mean(0, keepdim=True) for n, g in grads.items()}
-        self.meta(meta_grad)  # line 10, sign fixed
+        if tc.meta_steps == "per_task":  # one step of the meta-optimiser per task, in turn
+            for k in range(len(tasks)):
+                self.meta({n: g[k:k + 1] for n, g in grads.items()})
+        else:
+            self.meta(meta_grad)  # line 10, sign fixed
         self._remember(tasks=tasks, theta=theta, batch=batch, grads=grads)
         out = batch_metrics(batch, entropy)
         out.update(before or {})
