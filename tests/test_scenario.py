@@ -57,6 +57,15 @@ def test_variants_differ_where_they_say():
     assert vc.world.path_loss_exponent_range and vc.world.altitude_range
     powers = {t.tx_power for t in vc.task_set("train", 5)}
     assert len(powers) == 5  # every task draws its own channel
+    # paper_adapt: the paper's world and protocol sizes, its own training loss and meta-step,
+    # and every adaptation with eq. (6) as written at 0.005
+    pa, p = load_scenario("paper_adapt"), load_scenario("paper")
+    assert pa.world == p.world and pa.tasks == p.tasks
+    assert pa.eval.lr == pa.run.validation_lr == 0.005 and pa.eval.adapt_loss == "paper"
+    assert pa.loss_config() == p.loss_config()
+    tc = pa.train_config("fomaml")
+    assert (tc.meta_gradient, tc.meta_steps, tc.entropy_coef) == ("first+last", "per_task", 5.0)
+    assert (tc.meta_batch, tc.inner_updates, tc.episodes) == (20, 20, 20)
 
 
 def test_preset_and_overrides_order():
