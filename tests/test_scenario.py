@@ -64,7 +64,7 @@ def test_variants_differ_where_they_say():
     assert pa.eval.lr == pa.run.validation_lr == 0.005 and pa.eval.adapt_loss == "paper"
     assert pa.loss_config() == p.loss_config()
     tc = pa.train_config("fomaml")
-    assert (tc.meta_gradient, tc.meta_steps, tc.entropy_coef) == ("first+last", "per_task", 5.0)
+    assert (tc.meta_gradient, tc.meta_steps, tc.entropy_coef) == ("first+last", "per_task", 10.0)
     assert (tc.meta_batch, tc.inner_updates, tc.episodes) == (20, 20, 20)
 
 
