@@ -99,14 +99,24 @@ def test_fomaml_meta_gradient_is_mean_of_last_inner_gradients():
         torch.testing.assert_close(L.phi[n], phi0[n] - 0.5 * mean_g, rtol=1e-4, atol=1e-6)
 
 
+def record_batches(learner) -> list:
+    """Make ``learner.collect`` also append every rollout it returns to the list returned."""
+    seen, collect = [], learner.collect
+
+    def recording(*args, **kwargs):
+        seen.append(collect(*args, **kwargs))
+        return seen[-1]
+
+    learner.collect = recording
+    return seen
+
+
 def test_fomaml_all_meta_gradient_averages_the_whole_inner_loop():
     """meta_gradient='all': with α = 0 every θ_i^j is φ, so the meta-gradient is the mean over
     the I batches (the I − 1 inner ones and D′) and the K tasks of ∇L at φ."""
     L = make_learner(CFG, TASKS, TrainConfig(**TINY, meta_lr=0.5, inner_lr=0.0,
                                              meta_gradient="all"))
-    seen = []
-    collect = L.collect
-    L.collect = lambda *a, **k: seen.append(collect(*a, **k)) or seen[-1]
+    seen = record_batches(L)
     phi0 = clone(L.phi)
     L.step()
     assert len(seen) == TINY["inner_updates"]
@@ -128,9 +138,7 @@ def test_fomaml_first_plus_last_and_per_task_meta_steps():
     steps of β·g_i, which is one step of K·β on the mean."""
     L = make_learner(CFG, TASKS, TrainConfig(**TINY, meta_lr=0.5, inner_lr=0.0,
                                              meta_gradient="first+last"))
-    seen = []
-    collect = L.collect
-    L.collect = lambda *a, **k: seen.append(collect(*a, **k)) or seen[-1]
+    seen = record_batches(L)
     phi0 = clone(L.phi)
     L.step()
     theta = {n: v.expand(3, *v.shape[1:]) for n, v in phi0.items()}

@@ -16,18 +16,19 @@ Adam(β) to the same mean gradient instead.
 
 ``meta_gradient="all"`` replaces g_i by the mean of the I gradients of the inner loop (the ones
 lines 5–6 step on, the first of them at φ itself, and g_i): the first-order form of MAML++'s
-multi-step loss (Antoniou et al., "How to train your MAML", 2019).  It costs nothing extra
-(those gradients are computed anyway) and keeps a share of joint learning's gradient at φ in
-the meta-step, so φ itself stays a policy that flies safely while it is trained to adapt.
-``meta_gradient="first+last"`` is g_i + ∇L(φ; D_i⁰), the gradient of L(φ) + L(θ_i(φ)) to first
-order: the initialisation is asked to fly well itself (joint learning's objective, on the first
-inner batch, sampled with φ) and to adapt well.
+multi-step loss (Antoniou et al., "How to train your MAML", 2019); it costs nothing extra
+(those gradients are computed anyway).  ``meta_gradient="first+last"`` is g_i + ∇L(φ; D_i⁰),
+the gradient of L(φ) + L(θ_i(φ)) to first order: the initialisation is asked to fly well itself
+(joint learning's objective, on the first inner batch, sampled with φ) and to adapt well.
 
 ``meta_steps="per_task"`` makes the K task gradients K successive steps of the meta-optimiser
 (as joint learning makes K steps per iteration) instead of one step on their mean (the paper's
-``"mean"``).  With Adam this matters: averaged first, the K noisy gradients give a consistent
-direction that Adam follows at its full rate β each step; taken in turn, their disagreement
-shows in Adam's second moment and slows it where the tasks disagree.
+``"mean"``); with SGD that is one step of K·β on the mean.
+
+Measured (``docs/results/experiments/init_adapt_fomaml.log``; 300 meta-iterations, entropy 5,
+Adam 1e-3, adapted on 50 unseen tasks with eq. (6) at lr 0.005): 'last' with 'mean' (and
+'all', and 'last' with 'per_task') collapse φ onto the straight flight (118.5); 'first+last'
+keeps φ stochastic: 148.9 with 'mean', 172.2 with 'per_task' (the ``paper_adapt`` scenario).
 """
 
 from __future__ import annotations
