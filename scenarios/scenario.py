@@ -49,10 +49,10 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 ``importlib.resources``, which fails for a namespace-mapped editable install)."""
 TABLES = ("world", "tasks", "train", "eval", "study", "reproduce")
 TOP_KEYS = ("name", "description", "extends")
-ALGOS = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile")
-TRAIN_ALGOS = (*ALGOS, "pursuit")
-"""What ``uavswarm train --algo`` accepts: the learners, and 'pursuit' (a collector and the
-intruders learning side by side, ``agents.multiagent``)."""
+ALGOS = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile", "pursuit")
+TRAIN_ALGOS = ALGOS
+"""What ``uavswarm train --algo`` accepts: the learners, 'pursuit' among them (a collector and
+the intruders learning side by side, ``agents.multiagent``)."""
 TASK_SETS = ("train", "validation", "eval", "figure")
 """Task sets of a scenario, each drawn from its own child stream of ``[tasks] seed``; ``figure``
 holds Task I and Task II of Figs. 3–4."""

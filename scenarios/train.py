@@ -36,7 +36,8 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,9 +49,6 @@ from uavswarm.tasks import Task, load_tasks, save_tasks
 from .scenario import TASK_SETS, TRAIN_ALGOS, Scenario, dump_toml
 
 CHECKPOINT = "checkpoint.pt"
-INTRUDER_CHECKPOINT = "intruders.pt"
-"""With ``--algo pursuit``: the learned intruder policy (for ``uavswarm study
---intruder-checkpoint``)."""
 VALIDATION_SEED = 7919
 """Seed of every validation (the same intruder walks each time: the curve's changes are φ's)."""
 VAL_KEYS = ("val_reward", "val_data_collected", "val_success_rate", "val_reward_no_update",
@@ -195,20 +193,6 @@ def _floats(d: dict) -> dict:
     return out
 
 
-def pursuit_learners(scn: Scenario, tasks: Sequence[Task], tc):
-    """``--algo pursuit``: the collector and one shared intruder policy learn side by side
-    (``agents.multiagent.DecentralisedLearners``), each with Adam(``vanilla_lr``) on its own
-    REINFORCE loss; the intruders' reward is the world's ``intruder_reward`` preset."""
-    from agents.multiagent import DecentralisedLearners, pursuit_groups
-    cfg = scn.world
-    if cfg.intruders == 0:
-        raise ConfigError("--algo pursuit needs intruders ([world] intruders = 0)")
-    if cfg.intruder_reward == "none":
-        raise ConfigError("--algo pursuit needs an intruder reward: set [world] intruder_reward "
-                          "to 'pursue' or 'avoid' (e.g. the pursuing_intruders scenario)")
-    return DecentralisedLearners(cfg, tasks, pursuit_groups(cfg, lr=tc.vanilla_lr), tc)
-
-
 def checkpoint_meta(scn: Scenario, algo: str, learner, iterations: int, extra: dict) -> dict:
     return {"algo": algo, "iteration": int(learner.iteration), "iterations": int(iterations),
             "train_config": learner.tc.to_dict(), "scenario_name": scn.name,
@@ -229,12 +213,39 @@ def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None =
 
     Raises ``TrainingInterrupted`` after saving a checkpoint on Ctrl-C.
     """
-    from agents.checkpoint import load_checkpoint, save_checkpoint
+    from agents.learners import LEARNERS
     if make_learner is None:
         from agents.learners import make_learner
+    out = Path(out)
+    total = _check_request(scn, algo, out, iterations, resume)
+    out.mkdir(parents=True, exist_ok=True)
+    tc = scn.train_config(algo, seed=seed)
+    sets = prepare_tasks(scn, out, check_existing=resume)
+    learner = make_learner(scn.world, sets[LEARNERS[algo].task_set], tc)
+    prior_seconds = 0.0
+    if resume:
+        prior_seconds = _resume(learner, out / CHECKPOINT, scn, algo)
+        log(f"resuming {algo} from iteration {learner.iteration} of {total} "
+            f"({out / CHECKPOINT})")
+    (out / "scenario.toml").write_text(dump_toml(scn.to_dict()))
+    run = _Run(scn, algo, out, total, learner, sets["validation"], prior_seconds,
+               MetricsLog(out, keep_until=learner.iteration if resume else None))
+    with _sigint_stops(log) as stop:
+        run.loop(stop, progress)
+    result = TrainResult(algo=algo, out=out, iterations=learner.iteration,
+                         seconds=run.elapsed(), validation=run.validation,
+                         checkpoint=run.ckpt_path)
+    if stop.requested and learner.iteration < total:
+        raise TrainingInterrupted(learner.iteration, run.ckpt_path)
+    return result
+
+
+def _check_request(scn: Scenario, algo: str, out: Path, iterations: int | None,
+                   resume: bool) -> int:
+    """The run's total iterations, after checking the request: a known algo, iterations >= 0,
+    and a checkpoint in ``out`` exactly when resuming."""
     if algo not in TRAIN_ALGOS:
         raise ConfigError(f"--algo must be one of {', '.join(TRAIN_ALGOS)}, got {algo!r}")
-    out = Path(out)
     total = scn.run.iterations_for(algo) if iterations is None else int(iterations)
     if total < 0:
         raise ConfigError(f"--iterations must be >= 0, got {total}")
@@ -244,111 +255,141 @@ def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None =
     if not resume and ckpt_path.exists():
         raise ConfigError(f"{ckpt_path} exists: pass --resume to continue that run, or choose "
                           "another --out")
-    out.mkdir(parents=True, exist_ok=True)
-    # pursuit: TrainConfig knows no such algo; its episodes, K, loss and seed are used as is
-    tc = scn.train_config("joint" if algo == "pursuit" else algo, seed=seed)
-    sets = prepare_tasks(scn, out, check_existing=resume)
-    # Task I (Figs. 3-4) is vanilla DRL's task; every other learner draws from the train set.
-    train_tasks = sets["figure"][:1] if algo == "vanilla" else sets["train"]
-    learner = (pursuit_learners(scn, train_tasks, tc) if algo == "pursuit"
-               else make_learner(scn.world, train_tasks, tc))
-    prior_seconds = 0.0
-    if resume:
-        ck = load_checkpoint(ckpt_path)
-        meta = ck.meta or {}
-        if meta.get("algo") != algo:
-            raise ConfigError(f"{ckpt_path} is a run of --algo {meta.get('algo')}, not {algo}")
-        if meta.get("train_config") != tc.to_dict():
-            raise ConfigError(f"{ckpt_path} was trained with another [train] configuration; "
-                              "resume with the scenario and --seed the run was started with")
-        stored = ck.scenario or {}
-        for table in ("world", "tasks"):
-            if stored.get(table) is not None and stored[table] != scn.to_dict()[table]:
-                changed = sorted(k for k in set(stored[table]) | set(scn.to_dict()[table])
-                                 if stored[table].get(k) != scn.to_dict()[table].get(k))
-                raise ConfigError(f"{ckpt_path} was trained with another [{table}] (differs in "
-                                  f"{', '.join(changed)}); resume with the scenario the run "
-                                  "was started with")
-        if ck.learner_state is None:
-            raise ConfigError(f"{ckpt_path} holds no learner state to resume from")
-        learner.load_state_dict(ck.learner_state)
-        prior_seconds = float(meta.get("train_seconds", 0.0))
-        log(f"resuming {algo} from iteration {learner.iteration} of {total} ({ckpt_path})")
-    (out / "scenario.toml").write_text(dump_toml(scn.to_dict()))
-    metrics = MetricsLog(out, keep_until=learner.iteration if resume else None)
-    validation = [{k: r[k] for k in ("iteration", *VAL_KEYS) if k in r}
-                  for r in metrics.rows if "val_reward" in r]
-    val_tasks = sets["validation"]
-    run = scn.run
-    t_start = time.perf_counter()
+    return total
 
-    def elapsed() -> float:
-        return prior_seconds + time.perf_counter() - t_start
 
-    def save() -> None:
-        meta = checkpoint_meta(scn, algo, learner, total, {"train_seconds": elapsed(),
-                                                           "validation": validation})
-        if algo == "pursuit":  # the intruders' policy first: the collector's file is the mark
-            save_checkpoint(out / INTRUDER_CHECKPOINT, spec=learner.specs["intruders"],
-                            cfg=learner.cfg, params=learner.params["intruders"],
-                            scenario=scn.to_dict(), meta={**meta, "role": "intruder"})
-        save_checkpoint(ckpt_path, spec=learner.spec, cfg=learner.cfg, params=learner.phi,
-                        learner_state=learner.state_dict(), scenario=scn.to_dict(), meta=meta)
+def _resume(learner, ckpt_path: Path, scn: Scenario, algo: str) -> float:
+    """Restore ``learner`` from the checkpoint of the run being resumed, after checking that it
+    is a run of the same algo, [train] configuration, [world] and [tasks]; returns the training
+    seconds the run had taken."""
+    from agents.checkpoint import load_checkpoint
+    ck = load_checkpoint(ckpt_path)
+    meta = ck.meta or {}
+    if meta.get("algo") != algo:
+        raise ConfigError(f"{ckpt_path} is a run of --algo {meta.get('algo')}, not {algo}")
+    if meta.get("train_config") != learner.tc.to_dict():
+        raise ConfigError(f"{ckpt_path} was trained with another [train] configuration; "
+                          "resume with the scenario and --seed the run was started with")
+    stored, now = ck.scenario or {}, scn.to_dict()
+    for table in ("world", "tasks"):
+        if stored.get(table) is not None and stored[table] != now[table]:
+            changed = sorted(k for k in set(stored[table]) | set(now[table])
+                             if stored[table].get(k) != now[table].get(k))
+            raise ConfigError(f"{ckpt_path} was trained with another [{table}] (differs in "
+                              f"{', '.join(changed)}); resume with the scenario the run "
+                              "was started with")
+    if ck.learner_state is None:
+        raise ConfigError(f"{ckpt_path} holds no learner state to resume from")
+    learner.load_state_dict(ck.learner_state)
+    return float(meta.get("train_seconds", 0.0))
 
-    stop = {"requested": False}
+
+class _StopRequest:
+    """Set by the first Ctrl-C: the loop stops after the current iteration."""
+
+    requested = False
+
+
+@contextmanager
+def _sigint_stops(log: Callable[[str], None]) -> Iterator[_StopRequest]:
+    """While inside: the first Ctrl-C (SIGINT) sets ``requested``, a second one raises
+    ``KeyboardInterrupt``.  Only the main thread can handle signals; elsewhere (a run in a
+    worker thread) Ctrl-C keeps its default and ``requested`` stays False."""
+    stop = _StopRequest()
 
     def on_sigint(signum, frame):
-        if stop["requested"]:
+        if stop.requested:
             raise KeyboardInterrupt
-        stop["requested"] = True
+        stop.requested = True
         log("\nCtrl-C: stopping after this iteration and saving a checkpoint "
             "(press Ctrl-C again to stop now)")
 
-    handler_installed = threading.current_thread() is threading.main_thread()
-    old_handler = signal.signal(signal.SIGINT, on_sigint) if handler_installed else None
-    bar = None
+    installed = threading.current_thread() is threading.main_thread()
+    old_handler = signal.signal(signal.SIGINT, on_sigint) if installed else None
     try:
-        from tqdm import tqdm
-        bar = tqdm(total=total, initial=min(learner.iteration, total), desc=f"train {algo}",
-                   unit="it", disable=not progress, dynamic_ncols=True, file=sys.stderr)
-        snapshot = copy.deepcopy(learner.state_dict())
-        last_val = validation[-1]["val_reward"] if validation else float("nan")
-        try:
-            if learner.iteration == 0 and not validation:
-                row = {"iteration": 0, **validate(learner, val_tasks, scn)}
-                validation.append(row)
-                metrics.write(row)
-                last_val = row["val_reward"]
-            while learner.iteration < total and not stop["requested"]:
-                m = _floats(learner.step())
-                it = learner.iteration
-                row = {**m, "iteration": it, "wall": elapsed()}
-                if it % run.validate_every == 0 or it == total:
-                    v = validate(learner, val_tasks, scn)
-                    row.update(v)
-                    validation.append({"iteration": it, **v})
-                    last_val = v["val_reward"]
-                metrics.write(row)
-                snapshot = copy.deepcopy(learner.state_dict())
-                bar.update(1)
-                bar.set_postfix(reward=f"{m.get('reward', float('nan')):.1f}",
-                                val=f"{last_val:.1f}", refresh=False)
-                if it % run.checkpoint_every == 0 and it < total:
-                    save()
-        except KeyboardInterrupt:
-            # Stopped inside an iteration: go back to the last completed one.
-            learner.load_state_dict(snapshot)
-            stop["requested"] = True
-            validation = [v for v in validation if v["iteration"] <= learner.iteration]
-        save()
+        yield stop
     finally:
-        if bar is not None:
-            bar.close()
-        metrics.close()
-        if handler_installed:
+        if installed:
             signal.signal(signal.SIGINT, old_handler)
-    result = TrainResult(algo=algo, out=out, iterations=learner.iteration, seconds=elapsed(),
-                         validation=validation, checkpoint=ckpt_path)
-    if stop["requested"] and learner.iteration < total:
-        raise TrainingInterrupted(learner.iteration, ckpt_path)
-    return result
+
+
+class _Run:
+    """The loop of one ``train`` call: iterations, validation and checkpoint cadence, the
+    rollback to the last completed iteration when Ctrl-C lands inside one."""
+
+    def __init__(self, scn: Scenario, algo: str, out: Path, total: int, learner,
+                 val_tasks: Sequence[Task], prior_seconds: float, metrics: MetricsLog) -> None:
+        self.scn, self.algo, self.out, self.total, self.learner = scn, algo, out, total, learner
+        self.val_tasks, self.prior_seconds, self.metrics = val_tasks, prior_seconds, metrics
+        self.ckpt_path = out / CHECKPOINT
+        self.validation = [{k: r[k] for k in ("iteration", *VAL_KEYS) if k in r}
+                           for r in metrics.rows if "val_reward" in r]
+        self.last_val = self.validation[-1]["val_reward"] if self.validation else float("nan")
+        self.t_start = time.perf_counter()
+
+    def elapsed(self) -> float:
+        return self.prior_seconds + time.perf_counter() - self.t_start
+
+    def save(self) -> None:
+        """The checkpoint, after the learner's other policies (the collector's file is the
+        mark of a complete save)."""
+        from agents.checkpoint import save_checkpoint
+        learner, scenario = self.learner, self.scn.to_dict()
+        meta = checkpoint_meta(self.scn, self.algo, learner, self.total,
+                               {"train_seconds": self.elapsed(), "validation": self.validation})
+        for name, (spec, params, extra) in learner.extra_policies().items():
+            save_checkpoint(self.out / name, spec=spec, cfg=learner.cfg, params=params,
+                            scenario=scenario, meta={**meta, **extra})
+        save_checkpoint(self.ckpt_path, spec=learner.spec, cfg=learner.cfg, params=learner.phi,
+                        learner_state=learner.state_dict(), scenario=scenario, meta=meta)
+
+    def validate(self, iteration: int) -> dict[str, float]:
+        v = validate(self.learner, self.val_tasks, self.scn)
+        self.validation.append({"iteration": iteration, **v})
+        self.last_val = v["val_reward"]
+        return v
+
+    def iterate(self) -> dict:
+        """One learner step and its metrics row (with a validation every ``validate_every``
+        iterations and at the end); the state after it becomes the rollback point."""
+        m = _floats(self.learner.step())
+        it = self.learner.iteration
+        row = {**m, "iteration": it, "wall": self.elapsed()}
+        if it % self.scn.run.validate_every == 0 or it == self.total:
+            row.update(self.validate(it))
+        self.metrics.write(row)
+        self.snapshot = copy.deepcopy(self.learner.state_dict())
+        return m
+
+    def loop(self, stop: _StopRequest, progress: bool) -> None:
+        """Iterate up to ``total`` or a stop request, checkpointing every ``checkpoint_every``
+        iterations, then save.  A ``KeyboardInterrupt`` inside an iteration first restores the
+        learner to the last completed one."""
+        learner, bar = self.learner, None
+        try:
+            from tqdm import tqdm
+            bar = tqdm(total=self.total, initial=min(learner.iteration, self.total),
+                       desc=f"train {self.algo}", unit="it", disable=not progress,
+                       dynamic_ncols=True, file=sys.stderr)
+            self.snapshot = copy.deepcopy(learner.state_dict())
+            try:
+                if learner.iteration == 0 and not self.validation:
+                    self.metrics.write({"iteration": 0, **self.validate(0)})
+                while learner.iteration < self.total and not stop.requested:
+                    m = self.iterate()
+                    bar.update(1)
+                    bar.set_postfix(reward=f"{m.get('reward', float('nan')):.1f}",
+                                    val=f"{self.last_val:.1f}", refresh=False)
+                    if learner.iteration % self.scn.run.checkpoint_every == 0 \
+                            and learner.iteration < self.total:
+                        self.save()
+            except KeyboardInterrupt:
+                learner.load_state_dict(self.snapshot)
+                stop.requested = True
+                self.validation = [v for v in self.validation
+                                   if v["iteration"] <= learner.iteration]
+            self.save()
+        finally:
+            if bar is not None:
+                bar.close()
+            self.metrics.close()

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from agents.checkpoint import load_checkpoint, save_checkpoint
-from agents.learners import ALGOS, TrainConfig, make_learner
+from agents.learners import ALGOS, LEARNERS, TrainConfig, make_learner
 from agents.learners.maml import inner_sgd
 from agents.loss import reinforce_loss
 from agents.multiagent import AgentGroup, DecentralisedLearners, pursuit_groups
@@ -53,19 +53,39 @@ def test_train_config_unknown_key_lists_known():
         TrainConfig.from_dict({"lr": 0.1})
 
 
+def world_for(algo):
+    """CFG, with an intruder reward for 'pursuit' (whose intruders learn from it)."""
+    return CFG.replace(intruder_reward="pursue") if algo == "pursuit" else CFG
+
+
 def test_make_learner_variants():
     for algo in ALGOS:
-        L = make_learner(CFG, TASKS, TrainConfig(algo=algo, **TINY))
+        L = make_learner(world_for(algo), TASKS, TrainConfig(algo=algo, **TINY))
+        assert isinstance(L, LEARNERS[algo])
         assert L.iteration == 0 and L.phi["w1"].shape[0] == 1
         assert L.cfg.knows_center == (algo == "joint-center")
+        assert L.tasks == (TASKS[:1] if algo == "vanilla" else TASKS)
+        assert LEARNERS[algo].task_set == ("figure" if algo == "vanilla" else "train")
+        assert list(L.extra_policies()) == (["intruders.pt"] if algo == "pursuit" else [])
     jc = make_learner(CFG, TASKS, TrainConfig(algo="joint-center"))
     assert jc.spec.obs_dim == make_learner(CFG, TASKS, TrainConfig(algo="joint")).spec.obs_dim + 2
-    assert make_learner(CFG, TASKS, TrainConfig(algo="vanilla")).tasks == TASKS[:1]
+
+
+def test_pursuit_needs_intruders_with_a_reward():
+    tc = TrainConfig(algo="pursuit", **TINY)
+    with pytest.raises(ConfigError, match="needs intruders"):
+        make_learner(CFG.replace(intruders=0, intruder_reward="pursue"), TASKS, tc)
+    with pytest.raises(ConfigError, match="needs an intruder reward"):
+        make_learner(CFG, TASKS, tc)
+    L = make_learner(world_for("pursuit"), TASKS, tc)
+    ((spec, params, meta),) = L.extra_policies().values()
+    assert spec.layout.startswith("intruder") and params is L.params["intruders"]
+    assert meta == {"role": "intruder"}
 
 
 @pytest.mark.parametrize("algo", ALGOS)
 def test_every_learner_steps_and_logs(algo):
-    L = make_learner(CFG, TASKS, TrainConfig(algo=algo, **TINY))
+    L = make_learner(world_for(algo), TASKS, TrainConfig(algo=algo, **TINY))
     phi0 = clone(L.phi)
     m = L.step()
     for key in ("reward", "data_collected", "success_rate", "entropy", "cause_goal",
@@ -345,8 +365,8 @@ def test_decentralised_groups_are_checked():
 
 def test_pursuing_intruders_that_hit_the_collector_learn():
     """In a crowded world the intruders hit the collector; each intruder group with hits gets a
-    non-zero policy gradient and its parameters move (the side-by-side test above can only
-    check the collector, since intruders without hits have zero reward)."""
+    non-zero policy gradient and its parameters move, the others keep theirs (in the sparse
+    world of the side-by-side test above no intruder hits)."""
     cfg = WorldConfig(horizon=10, area_size=25.0, final_area_size=5.0, intruders=4,
                       uav_radius=2.0, intruder_step=5.0, intruder_reward="pursue")
     tasks = TaskSampler(cfg).sample(2, seed=1)

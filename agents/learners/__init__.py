@@ -6,14 +6,17 @@ algo           what ``step()`` does
 fomaml         meta-DRL, the paper's Algorithm 1 (first-order MAML, sign fixed)
 joint          joint learning, Algorithm 2: one global model over the tasks
 joint-center   joint learning in a world whose observation holds the cluster centre
-vanilla        REINFORCE on Task I (``train_tasks[0]``) alone
+vanilla        REINFORCE on Task I alone
 maml           exact second-order MAML through I − 1 inner SGD steps
 reptile        Reptile: φ moves towards the adapted parameters
+pursuit        the collector and the intruders learn side by side (``agents.multiagent``)
 =============  ==============================================================================
 
 ``make_learner(cfg, train_tasks, TrainConfig(algo=...))`` builds one; each has ``.phi`` (K = 1
-parameters), ``.spec``, ``.cfg``, ``.iteration``, ``.step() -> metrics`` and ``state_dict`` /
-``load_state_dict`` for bit-exact resumption.
+parameters: the collector's), ``.spec``, ``.cfg``, ``.iteration``, ``.step() -> metrics`` and
+``state_dict`` / ``load_state_dict`` for bit-exact resumption.  What a learner trains on and
+saves is its class's business (``task_set``, ``n_tasks``, ``extra_policies``, see
+``base.LearnerBase``), so callers treat every algo alike.
 """
 
 from __future__ import annotations
@@ -24,29 +27,36 @@ from uavswarm.config import WorldConfig
 from uavswarm.tasks import Task
 
 from ..rollout import IntruderPolicies
-from .base import ALGOS, Learner, MetaStep, TrainConfig, known_train_keys, task_gradients
+from .base import (
+    ALGOS,
+    Learner,
+    LearnerBase,
+    MetaLearner,
+    MetaStep,
+    TrainConfig,
+    known_train_keys,
+    task_gradients,
+)
+from .decentralised import Pursuit
 from .fomaml import FOMAML
-from .joint import Joint
+from .joint import Joint, JointCenter
 from .maml import MAML, inner_sgd
 from .reptile import Reptile
 from .vanilla import Vanilla
 
-LEARNERS: dict[str, type[Learner]] = {"fomaml": FOMAML, "joint": Joint, "joint-center": Joint,
-                                      "vanilla": Vanilla, "maml": MAML, "reptile": Reptile}
+LEARNERS: dict[str, type[LearnerBase]] = {
+    "fomaml": FOMAML, "joint": Joint, "joint-center": JointCenter, "vanilla": Vanilla,
+    "maml": MAML, "reptile": Reptile, "pursuit": Pursuit}
+"""The learner class of every algo in ``ALGOS``."""
 
 
 def make_learner(cfg: WorldConfig, train_tasks: list[Task] | Sequence[Task], tc: TrainConfig,
-                 intruders: IntruderPolicies = None) -> Learner:
-    """The learner of ``tc.algo``.  'joint-center' plays ``cfg.replace(knows_center=True)``;
-    'vanilla' trains on ``train_tasks[0]`` (Task I) only."""
-    tasks = list(train_tasks)
-    if tc.algo == "joint-center":
-        cfg = cfg.replace(knows_center=True)
-    if tc.algo == "vanilla":
-        tasks = tasks[:1]
-    return LEARNERS[tc.algo](cfg, tasks, tc, intruders)
+                 intruders: IntruderPolicies = None) -> LearnerBase:
+    """The learner of ``tc.algo`` on ``cfg``'s world and ``train_tasks`` (of which it keeps
+    what its class says: vanilla DRL the first, Task I)."""
+    return LEARNERS[tc.algo](cfg, train_tasks, tc, intruders)
 
 
-__all__ = ["ALGOS", "FOMAML", "LEARNERS", "Joint", "Learner", "MAML", "MetaStep", "Reptile",
-           "TrainConfig", "Vanilla", "inner_sgd", "known_train_keys", "make_learner",
-           "task_gradients"]
+__all__ = ["ALGOS", "FOMAML", "LEARNERS", "Joint", "JointCenter", "Learner", "LearnerBase",
+           "MAML", "MetaLearner", "MetaStep", "Pursuit", "Reptile", "TrainConfig", "Vanilla",
+           "inner_sgd", "known_train_keys", "make_learner", "task_gradients"]

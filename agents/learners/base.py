@@ -16,7 +16,7 @@ import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -26,10 +26,10 @@ from uavswarm.core import Core
 from uavswarm.tasks import Task
 
 from ..loss import LossConfig, reinforce_loss
-from ..policy import Params, PolicySpec, check_params, init_params
+from ..policy import Params, PolicySpec, check_params, init_params, leaf, repeat_params
 from ..rollout import IntruderPolicies, Rollout, rollout
 
-ALGOS = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile")
+ALGOS = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile", "pursuit")
 STATE_FORMAT = "uavswarm-learner/1"
 
 
@@ -183,52 +183,53 @@ def batch_metrics(batch: Rollout, entropy: torch.Tensor, prefix: str = "") -> di
     return {prefix + k: v for k, v in out.items()}
 
 
-class Learner:
-    """Base of every learner: one ``step()`` is one meta-iteration (or one iteration).
+class Optimiser(Protocol):
+    """What a learner's persistent optimiser offers: a ``torch.optim.Optimizer`` or a
+    ``MetaStep``.  Its state is saved with the learner's and restored on resumption."""
+
+    def state_dict(self) -> dict | None: ...
+
+    def load_state_dict(self, state: dict | None) -> None: ...
+
+
+class LearnerBase:
+    """What every learner shares, single-policy or several side by side: the training tasks,
+    the iteration count and each iteration's randomness (module docstring), task sampling and
+    the frame of ``step()``.
+
+    Class attributes a learner sets to say what it trains on (read by ``scenarios.train``):
+
+    - ``task_set``: the scenario's task set (``scenarios.scenario.TASK_SETS``) it is given;
+    - ``n_tasks``: how many of the given tasks it keeps (``None``: all of them).
 
     Attributes:
-        cfg: the world it plays (``knows_center`` set for joint-center).
-        spec: the policy's ``PolicySpec``.
-        phi: K = 1 parameters: the initialisation (FOMAML, MAML, Reptile), the global model
-            (joint learning) or the task model (vanilla DRL).
+        cfg: the world it plays.
+        tc: its ``TrainConfig``; ``loss_cfg`` its eq. (6) options.
+        tasks: the training tasks kept.
         iteration: completed steps.
-        tasks: the training tasks.
         record: keep the last step's intermediate results in ``self.last`` (tests, debugging).
     """
 
-    algo = ""
+    task_set = "train"
+    n_tasks: int | None = None
 
     def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc: TrainConfig,
                  intruders: IntruderPolicies = None) -> None:
         self.cfg, self.tc, self.intruders = cfg, tc, intruders
-        self.tasks = list(train_tasks)
+        self.tasks = list(train_tasks)[:self.n_tasks]
         if not self.tasks:
             raise ConfigError("a learner needs at least one training task")
         for t in self.tasks:
             t.check_fits(cfg)
-        self.spec = PolicySpec.for_collector(cfg, tc.hidden)
         self.loss_cfg = tc.loss
-        self.phi: Params = init_params(self.spec, 1, seed=tc.seed)
         self.iteration = 0
         self.record = False
         self.last: dict[str, Any] = {}
-        self._cores: dict[int, Core] = {}
-        self._setup()
-
-    # ---------------------------------------------------------------- for subclasses
-    def _setup(self) -> None:
-        """Create persistent optimisers (called once, after ``phi`` exists)."""
 
     def _step(self, rng: np.random.Generator) -> dict[str, float]:
+        """One iteration's work, every random draw from ``rng``; returns its metrics."""
         raise NotImplementedError
 
-    def _optim_state(self) -> dict | None:
-        return None
-
-    def _load_optim_state(self, state: dict | None) -> None:
-        pass
-
-    # ---------------------------------------------------------------- shared pieces
     def step(self) -> dict[str, float]:
         """One (meta-)iteration; returns its metrics (reward, data_collected, success_rate,
         entropy, cause fractions, seconds, ...)."""
@@ -241,8 +242,64 @@ class Learner:
         return metrics
 
     def sample_tasks(self, rng: np.random.Generator) -> list[Task]:
+        """K = ``meta_batch`` tasks, without replacement unless there are fewer than K."""
         n, k = len(self.tasks), self.tc.meta_batch
         return [self.tasks[i] for i in rng.choice(n, size=k, replace=k > n)]
+
+    def _remember(self, **items: Any) -> None:
+        if self.record:
+            self.last = items
+
+    def extra_policies(self) -> dict[str, tuple[PolicySpec, Params, dict]]:
+        """Policies other than ``phi`` that a run saves beside its checkpoint:
+        ``{file name: (spec, params, meta entries)}`` (none by default)."""
+        return {}
+
+    def state_dict(self) -> dict:
+        raise NotImplementedError
+
+    def load_state_dict(self, d: Mapping[str, Any]) -> None:
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return (f"{type(self).__name__}(algo={self.tc.algo!r}, iteration={self.iteration}, "
+                f"tasks={len(self.tasks)})")
+
+
+class Learner(LearnerBase):
+    """Base of the single-policy learners: one ``step()`` is one meta-iteration (or one
+    iteration) that updates ``phi``.
+
+    A subclass implements ``_step`` and creates its persistent optimiser in ``_setup``; the
+    optimiser it returns there is saved and restored with the learner's state.
+
+    Attributes (besides ``LearnerBase``'s):
+        cfg: the world it plays (``knows_center`` set for joint-center).
+        spec: the policy's ``PolicySpec``.
+        phi: K = 1 parameters: the initialisation (FOMAML, MAML, Reptile), the global model
+            (joint learning) or the task model (vanilla DRL).
+        optimiser: what ``_setup`` returned (``None``: no state to keep).
+    """
+
+    def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc: TrainConfig,
+                 intruders: IntruderPolicies = None) -> None:
+        super().__init__(cfg, train_tasks, tc, intruders)
+        self.spec = PolicySpec.for_collector(cfg, tc.hidden)
+        self.phi: Params = init_params(self.spec, 1, seed=tc.seed)
+        self._cores: dict[int, Core] = {}
+        self.optimiser = self._setup()
+
+    def _setup(self) -> Optimiser | None:
+        """Create the persistent optimiser (called once, after ``phi`` exists) and return it."""
+        return None
+
+    def _optimise_phi(self, cls: type[torch.optim.Optimizer], lr: float
+                      ) -> torch.optim.Optimizer:
+        """``cls(lr)`` over φ itself, made to require gradients: the persistent optimiser of the
+        learners that descend on φ directly (joint learning, vanilla DRL)."""
+        for v in self.phi.values():
+            v.requires_grad_(True)
+        return cls(list(self.phi.values()), lr=lr)
 
     def collect(self, tasks: Sequence[Task], params: Params, rng: np.random.Generator
                 ) -> Rollout:
@@ -253,17 +310,14 @@ class Learner:
         return rollout(self.cfg, tasks, params, self.tc.episodes, rng, intruders=self.intruders,
                        core=self._cores[B])
 
-    def _remember(self, **items: Any) -> None:
-        if self.record:
-            self.last = items
-
     # ---------------------------------------------------------------- state
     def state_dict(self) -> dict:
         """Everything needed to resume bit-exactly (plain containers and tensors)."""
+        optim = None if self.optimiser is None else self.optimiser.state_dict()
         return {"format": STATE_FORMAT, "algo": self.tc.algo, "iteration": self.iteration,
                 "layout": self.spec.layout, "train_config": self.tc.to_dict(),
                 "phi": {n: v.detach().clone() for n, v in self.phi.items()},
-                "optimizer": copy.deepcopy(self._optim_state())}  # no aliasing of live state
+                "optimizer": copy.deepcopy(optim)}  # no aliasing of live state
 
     def load_state_dict(self, d: Mapping[str, Any]) -> None:
         if not isinstance(d, Mapping) or d.get("format") != STATE_FORMAT:
@@ -278,15 +332,12 @@ class Learner:
         iteration = int(d["iteration"])
         # the optimiser state first: it is the part that can still be refused (e.g. an SGD
         # run's state for an Adam meta-step), and a refused state must leave φ as it was
-        self._load_optim_state(copy.deepcopy(d.get("optimizer")))
+        if self.optimiser is not None:
+            self.optimiser.load_state_dict(copy.deepcopy(d.get("optimizer")))
         with torch.no_grad():  # in place: persistent optimisers keep their references
             for n, v in self.phi.items():
                 v.copy_(d["phi"][n])
         self.iteration = iteration
-
-    def __repr__(self) -> str:
-        return (f"{type(self).__name__}(algo={self.tc.algo!r}, iteration={self.iteration}, "
-                f"tasks={len(self.tasks)})")
 
 
 class MetaStep:
@@ -317,3 +368,24 @@ class MetaStep:
             if state is None:
                 raise ConfigError("learner state lacks the meta optimiser's (Adam) state")
             self.adam.load_state_dict(state)
+
+
+class MetaLearner(Learner):
+    """Base of FOMAML, MAML and Reptile: a ``MetaStep`` of ``meta_optimizer`` at ``meta_lr()``
+    (``self.meta``) is the outer update of φ."""
+
+    def meta_lr(self) -> float:
+        """The meta-step's learning rate: β (``meta_lr``)."""
+        return self.tc.meta_lr
+
+    def _setup(self) -> MetaStep:
+        self.meta = MetaStep(self.phi, self.tc.meta_optimizer, self.meta_lr())
+        return self.meta
+
+    def _inner_loop_start(self, rng: np.random.Generator
+                          ) -> tuple[list[Task], Params, torch.optim.Adam]:
+        """The start of a first-order meta-iteration: K tasks drawn, θ_i = φ for every task
+        (stacked leaves [K, ...]) and a fresh Adam(α = ``inner_lr``) over them."""
+        tasks = self.sample_tasks(rng)
+        theta = leaf(repeat_params(self.phi, len(tasks)))
+        return tasks, theta, torch.optim.Adam(list(theta.values()), lr=self.tc.inner_lr)

@@ -36,21 +36,13 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..policy import leaf, repeat_params
-from .base import Learner, MetaStep, batch_metrics, descend, task_gradients
+from .base import MetaLearner, batch_metrics, descend, task_gradients
 
 
-class FOMAML(Learner):
-    algo = "fomaml"
-
-    def _setup(self) -> None:
-        self.meta = MetaStep(self.phi, self.tc.meta_optimizer, self.tc.meta_lr)
-
+class FOMAML(MetaLearner):
     def _step(self, rng: np.random.Generator) -> dict[str, float]:
         tc = self.tc
-        tasks = self.sample_tasks(rng)  # line 3
-        theta = leaf(repeat_params(self.phi, len(tasks)))  # line 4
-        inner = torch.optim.Adam(list(theta.values()), lr=tc.inner_lr)
+        tasks, theta, inner = self._inner_loop_start(rng)  # lines 3-4
         before = None
         mode = tc.meta_gradient
         acc = {n: torch.zeros_like(v) for n, v in theta.items()} if mode != "last" else None
@@ -77,9 +69,3 @@ class FOMAML(Learner):
         out.update(before or {})
         out["meta_grad_norm"] = float(torch.sqrt(sum((g ** 2).sum() for g in meta_grad.values())))
         return out
-
-    def _optim_state(self):
-        return self.meta.state_dict()
-
-    def _load_optim_state(self, state) -> None:
-        self.meta.load_state_dict(state)

@@ -37,20 +37,23 @@ with the returns, which rise from ≈ −50 to several hundred as the policy lea
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import torch
 
-from .base import Learner, batch_metrics, descend
+from uavswarm.config import WorldConfig
+from uavswarm.tasks import Task
+
+from ..rollout import IntruderPolicies
+from .base import Learner, TrainConfig, batch_metrics, descend
 
 
 class Joint(Learner):
-    algo = "joint"
-
-    def _setup(self) -> None:
-        for v in self.phi.values():
-            v.requires_grad_(True)
+    def _setup(self) -> torch.optim.Optimizer:
         cls = torch.optim.Adam if self.tc.joint_optimizer == "adam" else torch.optim.SGD
-        self.opt = cls(list(self.phi.values()), lr=self.tc.joint_lr)
+        self.opt = self._optimise_phi(cls, self.tc.joint_lr)
+        return self.opt
 
     def _step(self, rng: np.random.Generator) -> dict[str, float]:
         tasks = self.sample_tasks(rng)  # line 3
@@ -68,8 +71,11 @@ class Joint(Learner):
         out["entropy"] = float(torch.cat(entropy).mean())
         return out
 
-    def _optim_state(self):
-        return self.opt.state_dict()
 
-    def _load_optim_state(self, state) -> None:
-        self.opt.load_state_dict(state)
+class JointCenter(Joint):
+    """'joint-center': joint learning in a world whose observation also holds the task's cluster
+    centre (``knows_center``), the paper's "joint learning knowing the cluster centre"."""
+
+    def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc: TrainConfig,
+                 intruders: IntruderPolicies = None) -> None:
+        super().__init__(cfg.replace(knows_center=True), train_tasks, tc, intruders)

@@ -20,7 +20,7 @@ import torch
 from ..loss import LossConfig, reinforce_loss
 from ..policy import Params
 from ..rollout import Rollout
-from .base import Learner, MetaStep, batch_metrics
+from .base import MetaLearner, batch_metrics
 
 
 def inner_sgd(theta: Params, batch: Rollout, lr: float, loss_cfg: LossConfig,
@@ -31,12 +31,7 @@ def inner_sgd(theta: Params, batch: Rollout, lr: float, loss_cfg: LossConfig,
     return {n: v - lr * g for (n, v), g in zip(theta.items(), grads)}, info["entropy"]
 
 
-class MAML(Learner):
-    algo = "maml"
-
-    def _setup(self) -> None:
-        self.meta = MetaStep(self.phi, self.tc.meta_optimizer, self.tc.meta_lr)
-
+class MAML(MetaLearner):
     def _step(self, rng: np.random.Generator) -> dict[str, float]:
         tc = self.tc
         tasks = self.sample_tasks(rng)
@@ -56,9 +51,3 @@ class MAML(Learner):
         out = batch_metrics(batch, info["entropy"])
         out["meta_grad_norm"] = float(torch.sqrt(sum((g ** 2).sum() for g in grad.values())))
         return out
-
-    def _optim_state(self):
-        return self.meta.state_dict()
-
-    def _load_optim_state(self, state) -> None:
-        self.meta.load_state_dict(state)

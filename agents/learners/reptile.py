@@ -11,23 +11,18 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..policy import leaf, repeat_params
-from .base import Learner, MetaStep, batch_metrics, descend
+from .base import MetaLearner, batch_metrics, descend
 
 
-class Reptile(Learner):
-    algo = "reptile"
-
-    def _setup(self) -> None:
-        self.meta = MetaStep(self.phi, self.tc.meta_optimizer, self.tc.reptile_lr)
+class Reptile(MetaLearner):
+    def meta_lr(self) -> float:
+        """ε (``reptile_lr``)."""
+        return self.tc.reptile_lr
 
     def _step(self, rng: np.random.Generator) -> dict[str, float]:
-        tc = self.tc
-        tasks = self.sample_tasks(rng)
-        theta = leaf(repeat_params(self.phi, len(tasks)))
-        inner = torch.optim.Adam(list(theta.values()), lr=tc.inner_lr)
+        tasks, theta, inner = self._inner_loop_start(rng)
         before = None
-        for _ in range(tc.inner_updates):
+        for _ in range(self.tc.inner_updates):
             batch = self.collect(tasks, theta, rng)
             entropy = descend(inner, theta, batch, self.loss_cfg)
             before = before or batch_metrics(batch, entropy, "before_")
@@ -38,9 +33,3 @@ class Reptile(Learner):
         out = batch_metrics(batch, entropy)  # the last update's data, with θ after I − 1 steps
         out.update(before)
         return out
-
-    def _optim_state(self):
-        return self.meta.state_dict()
-
-    def _load_optim_state(self, state) -> None:
-        self.meta.load_state_dict(state)

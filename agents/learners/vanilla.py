@@ -40,21 +40,16 @@ from .base import Learner, batch_metrics, descend
 
 
 class Vanilla(Learner):
-    algo = "vanilla"
+    task_set = "figure"
+    n_tasks = 1
+    """Task I, the first of the scenario's figure set (Figs. 3-4), or of the tasks given."""
 
-    def _setup(self) -> None:
-        for v in self.phi.values():
-            v.requires_grad_(True)
-        self.opt = torch.optim.Adam(list(self.phi.values()), lr=self.tc.vanilla_lr)
+    def _setup(self) -> torch.optim.Optimizer:
+        self.opt = self._optimise_phi(torch.optim.Adam, self.tc.vanilla_lr)
+        return self.opt
 
     def _step(self, rng: np.random.Generator) -> dict[str, float]:
-        batch = self.collect(self.tasks[:1], self.phi, rng)
+        batch = self.collect(self.tasks, self.phi, rng)
         entropy = descend(self.opt, self.phi, batch, self.loss_cfg)
         self._remember(batch=batch)
         return batch_metrics(batch, entropy)
-
-    def _optim_state(self):
-        return self.opt.state_dict()
-
-    def _load_optim_state(self, state) -> None:
-        self.opt.load_state_dict(state)
