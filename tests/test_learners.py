@@ -327,8 +327,11 @@ def test_decentralised_learners_train_side_by_side(tmp_path):
     m = ma.step()
     for name in ("intruder0", "intruder1", "intruder2"):
         assert np.isfinite(m[f"{name}_reward"]) and np.isfinite(m[f"{name}_entropy"])
+    # the collector learns; an intruder moves exactly when it hit the collector (without a hit
+    # its reward, and so its gradient and Adam step, is zero)
     for n, p in ma.params.items():
-        assert not torch.equal(p["w1"], before[n]["w1"]) or n != "collector"
+        learns = n == "collector" or m[f"{n}_hit_rate"] > 0
+        assert torch.equal(p["w1"], before[n]["w1"]) != learns, n
     ma.step()
     state = ma.state_dict()
     again = DecentralisedLearners(cfg, TASKS, groups, tc)
@@ -376,5 +379,6 @@ def test_pursuing_intruders_that_hit_the_collector_learn():
     m = ma.step()
     hit = [n for n in ma.params if n != "collector" and m[f"{n}_hit_rate"] > 0]
     assert hit, "the crowded world should produce hits"
-    for n in hit:
-        assert not torch.equal(ma.params[n]["w3"], before[n]["w3"]), n
+    for n in ma.params:
+        moved = not torch.equal(ma.params[n]["w3"], before[n]["w3"])
+        assert moved == (n == "collector" or n in hit), n
