@@ -2,11 +2,13 @@
 
 Every subcommand takes a scenario (a packaged name such as ``paper`` or a ``.toml`` path; for
 the commands that take a checkpoint, ``--scenario`` defaults to the scenario the checkpoint
-was trained on) and the common options ``--seed``, ``--out``, ``--device``, ``--set
-TABLE.KEY=VALUE`` (repeatable), ``--preset NAME`` and ``--quiet``.  A bad path, key or value
-ends with a one-line ``uavswarm <command>: error: ...`` and exit code 2 (set
-``UAVSWARM_DEBUG=1`` for the traceback); Ctrl-C during training saves a checkpoint and exits
-with code 130.
+was trained on) and the common options ``--seed``, ``--out``, ``--set TABLE.KEY=VALUE``
+(repeatable), ``--preset NAME`` and ``--quiet``.  A bad path, key or value ends with a one-line
+``uavswarm <command>: error: ...`` and exit code 2 (set ``UAVSWARM_DEBUG=1`` for the
+traceback); Ctrl-C during training saves a checkpoint and exits with code 130.
+
+Everything runs on the CPU: the world is numpy and the policy a 50-20 MLP, too small for a GPU
+to pay for the copies, so there is no device option.
 """
 
 from __future__ import annotations
@@ -38,11 +40,6 @@ scenarios: a packaged name (dense_traffic, large_area, paper, paper_explore,
 pursuing_intruders, varying_channel) or a path to a .toml file; see scenarios/paper.toml for
 every key.
 """
-
-
-
-class _Formatter(argparse.RawDescriptionHelpFormatter):
-    pass
 
 
 def _nonneg_int(text: str) -> int:
@@ -83,9 +80,6 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output folder (default: runs/<scenario>/<command or algo>, or beside "
                         "the checkpoint)")
-    g.add_argument("--device", choices=("cpu", "cuda"), default="cpu",
-                   help="torch device; the world is numpy and the policy a 50-20 MLP, so "
-                        "everything runs on the CPU")
     g.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="TABLE.KEY=VALUE",
                    help="override a scenario key, value as a TOML literal (repeatable), e.g. "
@@ -95,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--quiet", action="store_true", help="no progress bar")
 
     p = argparse.ArgumentParser(
-        prog="uavswarm", formatter_class=_Formatter, epilog=EPILOG,
+        prog="uavswarm", formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG,
         description="UAV trajectory design with meta-reinforcement learning: train the "
                     "paper's learners on a scenario, adapt and evaluate checkpoints on unseen "
                     "tasks (Table II), reproduce the paper's figures and table, study "
@@ -104,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     def add(name, help_, description):
         return sub.add_parser(name, parents=[common], help=help_, description=description,
-                              formatter_class=_Formatter)
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
 
     t = add("train", "train one learner on a scenario",
             "Train one learner on a scenario's training tasks. Streams metrics to "
@@ -199,17 +193,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # ------------------------------------------------------------------------------ helpers
-def _check_device(device: str) -> None:
-    if device == "cpu":
-        return
-    import torch
-    if not torch.cuda.is_available():
-        raise ConfigError(f"--device cuda: CUDA is not available (torch {torch.__version__}, "
-                          f"CUDA build {torch.version.cuda or 'none'}); use --device cpu")
-    print("note: --device cuda: the world is numpy and the policy a 50-20 MLP, so uavswarm "
-          "runs on the CPU; the GPU is not used", file=sys.stderr)
-
-
 def _scenario(ref, args):
     from .scenario import load_scenario
     return load_scenario(ref, args.overrides, args.preset)
@@ -265,25 +248,25 @@ def cmd_train(args) -> int:
     return 0
 
 
+def _on_tasks(args, run, **options) -> int:
+    """adapt and evaluate: ``run(checkpoint, scenario, OUT, ...)`` with the adaptation options
+    both take (OUT defaults to ``<checkpoint folder>/<command>``) and ``options``."""
+    run(args.checkpoint, _checkpoint_scenario(args),
+        args.out or args.checkpoint.parent / args.command, updates=args.updates,
+        n_tasks=args.tasks, lr=args.lr, episodes=args.episodes, seed=args.seed,
+        task_seed=args.task_seed, **options)
+    return 0
+
+
 def cmd_adapt(args) -> int:
     from .evaluation import adapt_checkpoint
-    scn = _checkpoint_scenario(args)
-    out = args.out or args.checkpoint.parent / "adapt"
-    adapt_checkpoint(args.checkpoint, scn, out, updates=args.updates, n_tasks=args.tasks,
-                     lr=args.lr, episodes=args.episodes, seed=args.seed,
-                     task_seed=args.task_seed)
-    return 0
+    return _on_tasks(args, adapt_checkpoint)
 
 
 def cmd_evaluate(args) -> int:
     from .evaluation import evaluate_checkpoint
-    scn = _checkpoint_scenario(args)
-    out = args.out or args.checkpoint.parent / "evaluate"
-    evaluate_checkpoint(args.checkpoint, scn, out, updates=args.updates, n_tasks=args.tasks,
-                        lr=args.lr, episodes=args.episodes, eval_episodes=args.eval_episodes,
-                        seed=args.seed, greedy=False if args.sample else None,
-                        task_seed=args.task_seed)
-    return 0
+    return _on_tasks(args, evaluate_checkpoint, eval_episodes=args.eval_episodes,
+                     greedy=False if args.sample else None)
 
 
 def cmd_reproduce(args) -> int:
@@ -330,7 +313,6 @@ def main(argv: list[str] | None = None) -> int:
     args.argv = argv
     from .train import TrainingInterrupted
     try:
-        _check_device(args.device)
         return args.func(args)
     except TrainingInterrupted as e:
         print(f"\nuavswarm {args.command}: {e}; continue with the same command and --resume"

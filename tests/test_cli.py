@@ -99,8 +99,9 @@ def test_help(capsys):
     for cmd in ("train", "adapt", "evaluate", "reproduce", "study", "render"):
         assert main([cmd, "--help"]) == 0
         text = capsys.readouterr().out
-        for opt in ("--seed", "--out", "--device", "--set"):
+        for opt in ("--seed", "--out", "--set", "--preset", "--quiet"):
             assert opt in text, (cmd, opt)
+        assert "--device" not in text  # everything runs on the CPU
 
 
 # ------------------------------------------------------------------------------ train
@@ -367,14 +368,11 @@ def test_usage_errors_exit_2(capsys):
     assert main(["frobnicate"]) == 2
 
 
-def test_corrupt_checkpoint_and_device(tmp_path, capsys):
+def test_corrupt_checkpoint(tmp_path, capsys):
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a checkpoint")
     assert main(["evaluate", str(bad), "--scenario", "paper"]) == 2
     assert "not a readable checkpoint" in _error_line(capsys)
-    if not torch.cuda.is_available():
-        assert main(["study", "paper", "--device", "cuda", "--out", str(tmp_path)]) == 2
-        assert "CUDA is not available" in _error_line(capsys)
 
 
 def test_layout_mismatch_is_refused(trained, capsys, tmp_path):
