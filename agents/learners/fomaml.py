@@ -25,10 +25,10 @@ the gradient of L(φ) + L(θ_i(φ)) to first order: the initialisation is asked 
 (as joint learning makes K steps per iteration) instead of one step on their mean (the paper's
 ``"mean"``); with SGD that is one step of K·β on the mean.
 
-Measured (``docs/results/experiments/init_adapt_fomaml.log``; 300 meta-iterations, entropy 5,
-Adam 1e-3, adapted on 50 unseen tasks with eq. (6) at lr 0.005): 'last' with 'mean' (and
-'all', and 'last' with 'per_task') collapse φ onto the straight flight (118.5); 'first+last'
-keeps φ stochastic: 148.9 with 'mean', 172.2 with 'per_task' (the ``paper_adapt`` scenario).
+Why the options exist: with the paper's 'last' and 'mean' (and with 'all', or 'per_task'
+alone) short runs collapsed φ onto the straight flight, which adapts no further; 'first+last'
+kept φ stochastic, most with 'per_task', the pair the ``paper_adapt`` scenario uses.  The
+measurements and their commands are in ``docs/results/learners.md``.
 """
 
 from __future__ import annotations

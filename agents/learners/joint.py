@@ -14,25 +14,10 @@ off-policy by a negligible amount, and the rollout is one batched call instead o
 
 Optimiser (``joint_optimizer``): 'adam' (default) or 'sgd' (the box's φ − α2·∇L).
 
-Measured (300 iterations, K = 20, E = 20, α2 = 1e-5, paper world, 100 training tasks, seed 0,
-2 shared CPU cores; reward = mean episode return of the training batches, first → last 10
-iterations, and on 50 unseen tasks with sampled actions after the run):
-
-==================  ========  ==============  ===============  ==============
-mode, optimiser     s / it    max |φ − φ_0|   training reward  unseen reward
-==================  ========  ==============  ===============  ==============
-batched, SGD        0.062     0.31            −28.5 → −22.8    −21.9
-batched, Adam       0.053     0.069           −28.6 → −22.1    −19.7
-sequential, Adam    0.434     0.070           −28.0 → −20.8    −19.9
-==================  ========  ==============  ===============  ==============
-
-Batched and sequential learn alike; batched is 8× faster, hence the default.  Over 1000
-iterations (batched, same settings) Adam learns faster: mean training reward of the last 50
-iterations −23.7 / −9.4 / 6.5 / 87.8 at iterations 250 / 500 / 750 / 1000 with Adam against
-−23.1 / −15.4 / −5.8 / 8.8 with SGD (entropy at 1000: 0.14 against 0.76); greedily, both play
-the same "diagonal" policy on 50 unseen tasks from iteration 500 on (reward 118.3, success 0.90,
-data 1.36; Adam already at 250: 98.6, 0.78).  Hence Adam by default; its step also does not grow
-with the returns, which rise from ≈ −50 to several hundred as the policy learns.
+The defaults are the measured ones (``docs/results/learners.md``): 'batched' learned like
+'sequential' at a fraction of the time, and Adam learned faster than SGD at α2 = 1e-5; Adam's
+step also does not grow with the returns, which rise from ≈ −50 to several hundred as the
+policy learns.
 """
 
 from __future__ import annotations
