@@ -133,28 +133,28 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--task-seed", type=_nonneg_int, default=None,
                        help="draw the task(s) from this seed instead of the scenario's sets")
 
-    a = add("adapt", "adapt a checkpoint to tasks: reward per update (Figs. 3a/4a)",
-            "Adapt a checkpoint's initialisation to tasks (default: Task I and Task II of the "
-            "scenario) and report the mean episode reward after each update. Writes "
-            "OUT/adapt_curve.csv, OUT/adapt.json, OUT/adapt.png and OUT/adapted.pt.")
-    checkpoint_args(a)
-    a.add_argument("--tasks", type=_pos_int, default=None,
-                   help="adapt on the first N unseen (eval) tasks instead of Task I/II")
-    a.set_defaults(func=cmd_adapt)
+    def on_tasks(name, help_, description, tasks_help, func):
+        q = add(name, help_, description)
+        checkpoint_args(q)
+        q.add_argument("--tasks", type=_pos_int, default=None, help=tasks_help)
+        q.set_defaults(func=func)
+        return q
 
-    e = add("evaluate", "the Table II protocol on unseen tasks",
-            "The Table II protocol: per unseen task, adapt --updates updates x --episodes "
-            "episodes (0: no update), then measure --eval-episodes fresh episodes (greedy); "
-            "prints data collected, success rate and reward with 95% CIs over tasks and "
-            "writes OUT/evaluate.csv, OUT/evaluate.json, OUT/evaluate_tasks.csv.")
-    checkpoint_args(e)
-    e.add_argument("--tasks", type=_pos_int, default=None,
-                   help="number of unseen tasks (default [tasks] n_eval)")
+    on_tasks("adapt", "adapt a checkpoint to tasks: reward per update (Figs. 3a/4a)",
+             "Adapt a checkpoint's initialisation to tasks (default: Task I and Task II of the "
+             "scenario) and report the mean episode reward after each update. Writes "
+             "OUT/adapt_curve.csv, OUT/adapt.json, OUT/adapt.png and OUT/adapted.pt.",
+             "adapt on the first N unseen (eval) tasks instead of Task I/II", cmd_adapt)
+    e = on_tasks("evaluate", "the Table II protocol on unseen tasks",
+                 "The Table II protocol: per unseen task, adapt --updates updates x --episodes "
+                 "episodes (0: no update), then measure --eval-episodes fresh episodes "
+                 "(greedy); prints data collected, success rate and reward with 95% CIs over "
+                 "tasks and writes OUT/evaluate.csv, OUT/evaluate.json, OUT/evaluate_tasks.csv.",
+                 "number of unseen tasks (default [tasks] n_eval)", cmd_evaluate)
     e.add_argument("--eval-episodes", type=_pos_int, default=None,
                    help="measured episodes per task (default [eval] eval_episodes)")
     e.add_argument("--sample", action="store_true",
                    help="sample actions in the measured episodes instead of greedy")
-    e.set_defaults(func=cmd_evaluate)
 
     r = add("reproduce", "train every method and write Figs. 2-4 and Table II",
             "Train meta-DRL, joint learning, joint learning knowing the cluster centre and "
