@@ -13,6 +13,8 @@ What a run writes into its folder ``OUT``:
                            plots joint learning), with the data collected and success rate of
                            both (see :func:`validate`)
 ``checkpoint.pt``          ``agents.checkpoint`` file: φ, the world it plays, the learner's state
+``intruders.pt`` ...       the learner's other policies (``extra_policies()``), saved before
+                           ``checkpoint.pt``: with ``--algo pursuit`` the learned intruders'
 ``events.*``               TensorBoard scalars, when ``torch.utils.tensorboard`` imports
 =========================  ======================================================================
 
@@ -24,6 +26,10 @@ are dropped on resumption.
 
 Ctrl-C: the first one lets the current iteration finish, then saves a checkpoint and stops;
 a second one stops at once, saving the state of the last *completed* iteration.
+
+Every algo goes through the same steps (``train``): the request checked, the learner built by
+``agents.learners.make_learner`` on the task set its class names (``task_set``), resumed if
+asked, then the loop of ``_Run`` under ``_sigint_stops``.
 """
 
 from __future__ import annotations
