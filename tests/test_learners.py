@@ -364,6 +364,8 @@ def test_decentralised_groups_are_checked():
                                            AgentGroup("b", "intruder", (0, 1))])
     with pytest.raises(ConfigError, match="exactly one collector"):
         DecentralisedLearners(CFG, TASKS, [AgentGroup("a", "intruder")])
+    with pytest.raises(ConfigError, match="at least one training task"):
+        DecentralisedLearners(CFG, [], pursuit_groups(CFG))
 
 
 def test_pursuing_intruders_that_hit_the_collector_learn():
