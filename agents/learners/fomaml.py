@@ -25,10 +25,10 @@ the gradient of L(φ) + L(θ_i(φ)) to first order: the initialisation is asked 
 (as joint learning makes K steps per iteration) instead of one step on their mean (the paper's
 ``"mean"``); with SGD that is one step of K·β on the mean.
 
-Measured (``docs/results/experiments/init_adapt_fomaml.log``; 300 meta-iterations, entropy 5,
-Adam 1e-3, adapted on 50 unseen tasks with eq. (6) at lr 0.005): 'last' with 'mean' (and
-'all', and 'last' with 'per_task') collapse φ onto the straight flight (118.5); 'first+last'
-keeps φ stochastic: 148.9 with 'mean', 172.2 with 'per_task' (the ``paper_adapt`` scenario).
+Why the options exist: with the paper's 'last' and 'mean' (and with 'all', or 'per_task'
+alone) short runs collapsed φ onto the straight flight, which adapts no further; 'first+last'
+kept φ stochastic, most with 'per_task', the pair the ``paper_adapt`` scenario uses.  The
+measurements and their commands are in ``docs/results/learners.md``.
 """
 
 from __future__ import annotations
@@ -36,21 +36,13 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ..policy import leaf, repeat_params
-from .base import Learner, MetaStep, batch_metrics, descend, task_gradients
+from .base import MetaLearner, batch_metrics, descend, task_gradients
 
 
-class FOMAML(Learner):
-    algo = "fomaml"
-
-    def _setup(self) -> None:
-        self.meta = MetaStep(self.phi, self.tc.meta_optimizer, self.tc.meta_lr)
-
+class FOMAML(MetaLearner):
     def _step(self, rng: np.random.Generator) -> dict[str, float]:
         tc = self.tc
-        tasks = self.sample_tasks(rng)  # line 3
-        theta = leaf(repeat_params(self.phi, len(tasks)))  # line 4
-        inner = torch.optim.Adam(list(theta.values()), lr=tc.inner_lr)
+        tasks, theta, inner = self._inner_loop_start(rng)  # lines 3-4
         before = None
         mode = tc.meta_gradient
         acc = {n: torch.zeros_like(v) for n, v in theta.items()} if mode != "last" else None
@@ -77,9 +69,3 @@ class FOMAML(Learner):
         out.update(before or {})
         out["meta_grad_norm"] = float(torch.sqrt(sum((g ** 2).sum() for g in meta_grad.values())))
         return out
-
-    def _optim_state(self):
-        return self.meta.state_dict()
-
-    def _load_optim_state(self, state) -> None:
-        self.meta.load_state_dict(state)
