@@ -88,8 +88,9 @@ def adapt(cfg: WorldConfig, tasks: Sequence[Task], phi: Params, updates: int = 2
     core = Core(cfg, K * episodes)
 
     def record(batch: Rollout, entropy: torch.Tensor) -> None:
-        rows.append((batch.episode_return.mean(1), batch.success.mean(1),
-                     batch.data_collected.mean(1), entropy.detach().numpy()))
+        m = batch.per_task()
+        rows.append((m["reward"], m["success_rate"], m["data_collected"],
+                     entropy.detach().numpy()))
 
     for _ in range(updates):
         batch = rollout(cfg, tasks, theta, episodes, rng, intruders=intruders, core=core)
@@ -206,12 +207,9 @@ def evaluate(cfg: WorldConfig, tasks: Sequence[Task], phi: Params, updates: int 
         params = adapted.params
     ev = rollout(cfg, tasks, params, eval_episodes, np.random.default_rng(measure_ss),
                  greedy=greedy, intruders=intruders)
-    per_task = {"data_collected": ev.data_collected.mean(1),
-                "success_rate": ev.success.mean(1),
-                "reward": ev.episode_return.mean(1)}
-    for i, c in enumerate(CAUSES):
-        if i:
-            per_task[f"cause_{c}"] = (ev.cause == i).sum(1)
+    means = ev.per_task()
+    per_task = {m: means[m] for m in METRICS}
+    per_task.update({f"cause_{c}": n for c, n in ev.cause_counts(per_task=True).items()})
     settings = {"updates": updates, "episodes": episodes, "lr": lr,
                 "eval_episodes": eval_episodes, "greedy": greedy, "seed": seed}
     return EvalResult(per_task, settings, adapted)

@@ -94,6 +94,19 @@ def logits(params: Params, obs: torch.Tensor) -> torch.Tensor:
     return torch.baddbmm(params["b3"], h, params["w3"])
 
 
+def sample_actions(lg: torch.Tensor, generator: torch.Generator | None,
+                   greedy: bool = False) -> torch.Tensor:
+    """One action per row of the logits ``lg [..., A]``: the most probable one (``greedy``,
+    the paper's evaluation, §III.E) or a draw from ``softmax(lg)`` by the Gumbel-max trick,
+    ``argmax(lg + G)`` with ``G = −log(−log U)``, ``U ~ U(0, 1)`` from ``generator`` (one
+    uniform per logit, clamped to [1e-12, 1] so that the logarithms stay finite).  Every
+    sampled action of the package (the rollout, ``TorchPolicy``) is drawn here."""
+    if greedy:
+        return lg.argmax(-1)
+    u = torch.rand(lg.shape, generator=generator).clamp_(1e-12, 1.0)
+    return (lg - torch.log(-torch.log(u))).argmax(-1)
+
+
 def n_copies(params: Params) -> int:
     return int(params["w1"].shape[0])
 
@@ -133,7 +146,9 @@ class TorchPolicy:
     Args:
         params: K = 1 parameters.
         spec: the policy's spec (checked against ``params``).
-        greedy: take the most probable action (the paper's evaluation, §III.E); else sample.
+        greedy: take the most probable action (the paper's evaluation, §III.E); else sample
+            with ``sample_actions`` (Gumbel-max), from a torch generator seeded by one draw of
+            the caller's ``rng`` per call.
     """
 
     def __init__(self, params: Params, spec: PolicySpec, greedy: bool = True) -> None:
@@ -151,8 +166,5 @@ class TorchPolicy:
             raise ValueError(f"expected observations [B, {self.spec.obs_dim}], "
                              f"got {tuple(x.shape)}")
         lg = logits(self.params, x[None])[0]
-        if self.greedy:
-            return lg.argmax(-1).numpy().astype(np.int64)
-        p = torch.softmax(lg, -1).numpy().astype(np.float64)
-        u = rng.random((p.shape[0], 1))
-        return np.minimum((p.cumsum(-1) < u).sum(-1), p.shape[1] - 1).astype(np.int64)
+        gen = None if self.greedy else torch.Generator().manual_seed(int(rng.integers(2 ** 62)))
+        return sample_actions(lg, gen, self.greedy).numpy().astype(np.int64)

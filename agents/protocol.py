@@ -5,8 +5,9 @@ A policy maps a batch of *one agent's* observations to a batch of actions, seede
     actions = policy.act(obs, rng)      # obs [B, D] float32 -> actions [B] int64
 
 Decentralised by construction: the policy sees only the observation of the agent it plays.
-Anything with such an ``act`` method is a policy (a learned torch policy, a scripted one, the
-random walk below).
+Anything with such an ``act`` method is a policy (a checkpoint's ``agents.policy.TorchPolicy``,
+a scripted one of ``agents.baselines``, the random walk below), and ``agents.rollout.rollout``
+plays any of them, as the collector or as intruders.
 """
 
 from __future__ import annotations

@@ -1,33 +1,51 @@
-"""Rollout: K tasks × E episodes at once on the batched core, one policy per agent.
+"""Rollout: the package's one episode loop, K tasks × E episodes at once on the batched core.
 
-Row ``b = k·E + e`` of the core plays episode e of task k.  Every collector acts from its own
-observation with the policy copy of its task (``params`` stacked on the task axis, see
-``agents.policy``); collectors of one row share that copy (parameter sharing, decentralised
-execution).  Intruders play their own policies on their own observations: the paper's random
-walk by default, any ``Policy`` object (e.g. one loaded from a checkpoint), or learned stacked
+Row ``b = k·E + e`` of the core plays episode e of task k.  The collectors play either
+
+- stacked policy parameters (``agents.policy``; copy k on task k, collectors of one row sharing
+  it: parameter sharing, decentralised execution), their actions sampled by
+  ``agents.policy.sample_actions`` (Gumbel-max) or greedy, or
+- any ``Policy`` object (``agents.protocol``: a scripted baseline of ``agents.baselines``, a
+  checkpoint's ``TorchPolicy``): ``act(obs [B·C, D], rng)``, rows ``b·C + c``.
+
+Intruders play their own policies on their own observations: the paper's random walk by
+default, any ``Policy`` object (e.g. one loaded from a checkpoint), or learned stacked
 parameters (``intruder_params``, sampled like the collector's, for multi-agent learning).
 
+Randomness, all from ``seed`` and always in this order: one draw seeds the torch generator of
+every sampled action, one draws the core's reset (intruder starts, and the core's own random
+walk when no intruder action is given); then, every slot, a collector ``Policy``'s ``act``, the
+intruders' random walk (``uavswarm.core.random_walk_actions``, drawn for every intruder when
+any intruder has its own policy) and the intruder ``Policy`` objects' ``act``.
+
 The result is padded tensors ``[K, M, T, ...]`` with ``M = E·C`` (episode-major, collector-minor)
-and a ``mask`` of the slots in which the collector was flying, plus per-episode metrics.  With
-``record_intruders=True`` the intruders' experience comes back too, as a second ``Rollout``
-``[K, E·N, T, ...]`` (episode-major, intruder-minor): an intruder is active in a slot while its
-row is not done, its reward is the core's intruder reward (``cfg.intruder_reward``).
+and a ``mask`` of the slots in which the collector was flying, plus per-episode metrics
+(``Rollout.per_task`` and ``Rollout.summary`` aggregate them).  With ``record_intruders=True``
+the intruders' experience comes back too, as a second ``Rollout`` ``[K, E·N, T, ...]``
+(episode-major, intruder-minor): an intruder is active in a slot while its row is not done, its
+reward is the core's intruder reward (``cfg.intruder_reward``).  A :class:`Trajectories`
+recorder keeps every UAV's position in every slot and render snapshots (the figures).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 import torch
 
 from uavswarm.config import ConfigError, WorldConfig
-from uavswarm.core import CAUSES, Core, intruder_obs_dim
+from uavswarm.core import CAUSES, Core, intruder_obs_dim, random_walk_actions
 from uavswarm.tasks import Task
 
-from .policy import Params, logits, n_copies
+from .policy import Params, logits, n_copies, sample_actions
 from .protocol import Policy
+
+SUMMARY_KEYS = ("reward", "data_collected", "success_rate", "length",
+                *(f"cause_{c}" for c in CAUSES[1:]))
+"""The metrics of ``Rollout.per_task`` and ``Rollout.summary``, in this order."""
 
 
 @dataclass
@@ -56,23 +74,35 @@ class Rollout:
     length: np.ndarray
     intruders: Rollout | None = None
 
-    def cause_counts(self) -> dict[str, int]:
-        """How many episodes ended in each way (all tasks together)."""
-        return {name: int((self.cause == i).sum()) for i, name in enumerate(CAUSES) if i}
+    def _means(self, axis: int | None) -> dict[str, np.ndarray]:
+        """``SUMMARY_KEYS`` as means over ``axis`` (None: every episode; 1: per task)."""
+        if self.cause.size == 0:  # e.g. the intruders of a world without intruders
+            shape = () if axis is None else self.cause.shape[:1]
+            return {k: np.full(shape, np.nan) for k in SUMMARY_KEYS}
+        out = {"reward": self.episode_return.mean(axis),
+               "data_collected": self.data_collected.mean(axis),
+               "success_rate": self.success.mean(axis),
+               "length": self.length.mean(axis)}
+        out.update({f"cause_{c}": (self.cause == i).mean(axis)
+                    for i, c in enumerate(CAUSES) if i})
+        return out
+
+    def per_task(self) -> dict[str, np.ndarray]:
+        """``{metric: [K] array}``: each task's means over its episodes of the reward, data
+        collected, success (a fraction), length (slots), and the fraction of its episodes
+        ending in each way (``cause_goal``, ``cause_collision``, ``cause_lost``,
+        ``cause_deadline``).  Every per-task number of the package comes from here."""
+        return self._means(1)
 
     def summary(self) -> dict[str, float]:
-        """Means over every episode: reward, data collected, success rate, length, and the
-        fraction of episodes ending in each way (``cause_goal``, ``cause_collision``, ...)."""
-        n = self.cause.size
-        if n == 0:  # e.g. the intruders of a world without intruders
-            return {k: float("nan") for k in ("reward", "data_collected", "success_rate",
-                                               "length", *(f"cause_{c}" for c in CAUSES[1:]))}
-        out = {"reward": float(self.episode_return.mean()),
-               "data_collected": float(self.data_collected.mean()),
-               "success_rate": float(self.success.mean()),
-               "length": float(self.length.mean())}
-        out.update({f"cause_{c}": v / n for c, v in self.cause_counts().items()})
-        return out
+        """The metrics of ``per_task`` as means over every episode (all tasks together)."""
+        return {k: float(v) for k, v in self._means(None).items()}
+
+    def cause_counts(self, per_task: bool = False) -> dict[str, int | np.ndarray]:
+        """How many episodes ended in each way: all tasks together, or ``[K]`` per task."""
+        if per_task:
+            return {name: (self.cause == i).sum(1) for i, name in enumerate(CAUSES) if i}
+        return {name: int((self.cause == i).sum()) for i, name in enumerate(CAUSES) if i}
 
     def subset(self, tasks=None, rows=None) -> Rollout:
         """The experience of some tasks (index/slice on K) and/or rows (on M), e.g.
@@ -89,25 +119,72 @@ class Rollout:
         return Rollout(**ten, **arr, intruders=None)
 
 
+@dataclass
+class Trajectories:
+    """A recorder for ``rollout(..., recorder=)``: where every UAV was in every slot, and
+    render snapshots of some rows (the figures, ``uavswarm render``).
+
+    Args:
+        snapshot_rows: rows ``b = k·E + e`` whose every slot is kept as a
+            ``uavswarm.render.Snapshot``, until the row's last collector has ended.
+
+    Attributes (after the rollout):
+        positions: [K, E, T+1, U, 2] every UAV's position in every slot (metres); slot 0 is
+            the start.
+        present: [K, E, T+1, U] the UAVs in the world.
+        snapshots: ``{row b: [Snapshot per slot]}`` for ``snapshot_rows``.
+    """
+
+    snapshot_rows: Sequence[int] = ()
+    positions: np.ndarray | None = None
+    present: np.ndarray | None = None
+    snapshots: dict[int, list] = field(default_factory=dict)
+
+    def start(self, core: Core) -> None:
+        """Record the state just after the reset."""
+        from uavswarm.render import Snapshot  # matplotlib-free; imported only when recording
+        self._snapshot = Snapshot
+        self._pos, self._pres = [core.pos], [core.present]
+        self.snapshots = {int(b): [Snapshot.from_core(core, int(b))] for b in self.snapshot_rows}
+
+    def step(self, core: Core) -> None:
+        """Record the state after a step."""
+        self._pos.append(core.pos)
+        self._pres.append(core.present)
+        for b, lst in self.snapshots.items():
+            if any(c == "none" for c in lst[-1].cause):  # until the row's last collector ends
+                lst.append(self._snapshot.from_core(core, b))
+
+    def finish(self, K: int, E: int) -> None:
+        """Stack the slots into ``positions`` and ``present`` ([K, E, T+1, ...])."""
+        p, q = np.stack(self._pos, 1), np.stack(self._pres, 1)  # [B, T+1, U, ...]
+        self.positions = p.reshape(K, E, *p.shape[1:])
+        self.present = q.reshape(K, E, *q.shape[1:])
+
+
 IntruderPolicies = Policy | Mapping[int, Policy] | None
 IntruderParams = Params | Mapping[int, Params] | None
+Collector = Params | Policy
+CollectorActions = Callable[[torch.Tensor, np.random.Generator], np.ndarray]
 
 
-def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Params, episodes: int,
+def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes: int,
             seed: int | np.random.Generator, *, greedy: bool = False,
             intruders: IntruderPolicies = None, intruder_params: IntruderParams = None,
-            record_intruders: bool = False, core: Core | None = None) -> Rollout:
-    """Play ``episodes`` episodes of each task with policy copy k on task k.
+            record_intruders: bool = False, core: Core | None = None,
+            recorder: Trajectories | None = None) -> Rollout:
+    """Play ``episodes`` episodes of each task with collector policy copy k on task k.
 
     Args:
         cfg: the world.
         tasks: K tasks; ``params`` must hold K copies (or one, shared by all tasks).
-        params: stacked collector policy parameters (``agents.policy``); not modified.
+        params: stacked collector policy parameters (``agents.policy``; not modified), or a
+            ``Policy`` object that plays every collector of every task.
         episodes: E, episodes per task.
-        seed: seeds everything random here (intruder starts and walks, action sampling); a
-            ``Generator`` is drawn from (so successive rollouts on one generator differ).
-        greedy: every learned policy here takes its most probable action (evaluation, §III.E)
-            instead of sampling.
+        seed: seeds everything random here (see the module docstring); a ``Generator`` is
+            drawn from (so successive rollouts on one generator differ).
+        greedy: every policy given as parameters here takes its most probable action
+            (evaluation, §III.E) instead of sampling (a ``Policy`` object acts as it acts).
         intruders: ``None`` for the paper's random walk, one ``Policy`` for every intruder,
             or ``{intruder index: Policy}`` (missing indices walk randomly).
         intruder_params: learned intruder policies as stacked parameters (1 or K copies, copy
@@ -116,72 +193,113 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Params, episodes: i
         record_intruders: also return the intruders' experience as ``result.intruders``.
         core: a ``Core`` of this world with B = K·E rows to play on (reused across rollouts:
             saves building it and, for the same tasks, setting them); results are the same.
+        recorder: a :class:`Trajectories` to fill with every slot's positions (and
+            snapshots); it changes nothing else.
     """
-    tasks = list(tasks)
-    K = len(tasks)
-    if K == 0:
-        raise ConfigError("rollout needs at least one task")
-    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) \
-            or episodes < 1:
-        raise ConfigError(f"episodes must be a positive integer, got {episodes!r}")
+    tasks, E = _check_batch(tasks, episodes)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(int(rng.integers(2 ** 62)))
-    E, C, N = int(episodes), cfg.collectors, cfg.intruders
+    K, C, N = len(tasks), cfg.collectors, cfg.intruders
     B, M = K * E, E * C
-    p = _stacked(params, K, "params")
-    groups = intruder_groups(intruders, N)
-    learned = _learned_groups(intruder_params, N, K)
-    taken = [i for _, idx in groups for i in idx]
-    clash = sorted({i for _, idx in learned for i in idx} & set(taken))
-    if clash:
-        raise ConfigError(f"intruders {clash} are given both a Policy and learned params")
+    act = _collector_actions(params, K, gen, greedy)
+    groups, learned = _intruder_players(intruders, intruder_params, N, K)
     own_actions = bool(groups or learned or record_intruders) and N > 0
-    row_tasks = [t for t in tasks for _ in range(E)]
-    if core is None or core.B != B or (core.cfg is not cfg and core.cfg != cfg):
-        core = Core(cfg, B)
-    same = len(core.tasks) == B and all(a is b for a, b in zip(core.tasks, row_tasks))
-    res = core.reset(None if same else row_tasks, seed=int(rng.integers(2 ** 62)))
-
-    def sample(lg: torch.Tensor) -> torch.Tensor:
-        if greedy:
-            return lg.argmax(-1)
-        # Gumbel-max: one independent draw per row from softmax(logits)
-        u = torch.rand(lg.shape, generator=gen).clamp_(1e-12, 1.0)
-        return (lg - torch.log(-torch.log(u))).argmax(-1)
-
+    core, res = _reset(cfg, core, tasks, E, rng)
+    if recorder is not None:
+        recorder.start(core)
+    sample = partial(sample_actions, generator=gen, greedy=greedy)
     steps: list[tuple] = []
     isteps: list[tuple] = []
     row_done = np.zeros(B, bool)
     with torch.no_grad():
         for _ in range(cfg.horizon):
             o = torch.from_numpy(np.ascontiguousarray(res.collector_obs)).view(K, M, -1)
-            a = sample(logits(p, o))
+            a = act(o, rng).reshape(B, C)
             ia = intruder_actions(groups, res.intruder_obs, rng, cfg, B, N, learned=learned,
                                    sample=sample, always=own_actions)
-            if record_intruders and N:
-                io_all = torch.from_numpy(np.ascontiguousarray(res.intruder_obs)).view(
-                    K, E * N, -1)
-            res = core.step(a.view(B, C).numpy(), ia)
-            steps.append((o, a, torch.from_numpy(res.collector_reward.astype(np.float32)),
+            io = _intruder_obs(res, K, E * N) if record_intruders and N else None
+            res = core.step(a, ia)
+            steps.append((o, torch.from_numpy(np.array(a, np.int64)).view(K, M),
+                          torch.from_numpy(res.collector_reward.astype(np.float32)),
                           torch.from_numpy(res.active)))
-            if record_intruders and N:
-                act = np.broadcast_to(~row_done[:, None], (B, N))
-                isteps.append((io_all, torch.from_numpy(ia).view(K, E * N),
+            if io is not None:
+                active = np.broadcast_to(~row_done[:, None], (B, N))
+                isteps.append((io, torch.from_numpy(ia).view(K, E * N),
                                torch.from_numpy(res.intruder_reward.astype(np.float32)),
-                               torch.from_numpy(np.ascontiguousarray(act))))
+                               torch.from_numpy(np.ascontiguousarray(active))))
+            if recorder is not None:
+                recorder.step(core)
             row_done = res.done
             if row_done.all():
                 break
-    obs, act, rew, mask = (torch.stack(x, 2) for x in zip(*steps))
-    mask = mask.view(K, M, -1)
-    out = Rollout(obs=obs, actions=act, rewards=rew.view(K, M, -1), mask=mask,
-                  data_collected=core.data_collected.reshape(K, M),
-                  success=core.success.reshape(K, M), cause=core.cause.reshape(K, M),
-                  episode_return=core.episode_return.reshape(K, M),
-                  length=mask.sum(-1).numpy())
+    if recorder is not None:
+        recorder.finish(K, E)
+    out = _collector_rollout(steps, core, K, M)
     if record_intruders:
         out.intruders = _intruder_rollout(isteps, K, E, N, cfg, out.obs.shape[2])
     return out
+
+
+def _check_batch(tasks: Sequence[Task], episodes: int) -> tuple[list[Task], int]:
+    tasks = list(tasks)
+    if not tasks:
+        raise ConfigError("rollout needs at least one task")
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) \
+            or episodes < 1:
+        raise ConfigError(f"episodes must be a positive integer, got {episodes!r}")
+    return tasks, int(episodes)
+
+
+def _collector_actions(params: Collector, K: int, gen: torch.Generator,
+                       greedy: bool) -> CollectorActions:
+    """``act(obs [K, M, D], rng) -> [K·M]`` actions for the core, from stacked parameters
+    (sampled from ``gen``) or a ``Policy`` (its ``act`` on ``[K·M, D]``, drawing from
+    ``rng``; what it returns goes to the core as it is, so the core checks it)."""
+    if isinstance(params, Mapping):
+        p = _stacked(params, K, "params")
+        return lambda o, rng: sample_actions(logits(p, o), gen, greedy).view(-1).numpy()
+    if isinstance(params, Policy):
+        return lambda o, rng: np.asarray(params.act(o.view(-1, o.shape[-1]).numpy(), rng))
+    raise ConfigError(f"the collector must be stacked parameters or a Policy (act(obs, rng)), "
+                      f"got {type(params).__name__}")
+
+
+def _intruder_players(intruders: IntruderPolicies, intruder_params: IntruderParams, N: int,
+                      K: int) -> tuple[list, list]:
+    """The intruders' ``Policy`` groups and learned groups, refusing an index in both."""
+    groups = intruder_groups(intruders, N)
+    learned = _learned_groups(intruder_params, N, K)
+    taken = [i for _, idx in groups for i in idx]
+    clash = sorted({i for _, idx in learned for i in idx} & set(taken))
+    if clash:
+        raise ConfigError(f"intruders {clash} are given both a Policy and learned params")
+    return groups, learned
+
+
+def _reset(cfg: WorldConfig, core: Core | None, tasks: list[Task], E: int,
+           rng: np.random.Generator):
+    """The core to play on (``core`` when it fits, else a new one), reset with every row's
+    task (set only when they changed) and a seed drawn from ``rng``."""
+    row_tasks = [t for t in tasks for _ in range(E)]
+    B = len(row_tasks)
+    if core is None or core.B != B or (core.cfg is not cfg and core.cfg != cfg):
+        core = Core(cfg, B)
+    same = len(core.tasks) == B and all(a is b for a, b in zip(core.tasks, row_tasks))
+    return core, core.reset(None if same else row_tasks, seed=int(rng.integers(2 ** 62)))
+
+
+def _intruder_obs(res, K: int, M: int) -> torch.Tensor:
+    return torch.from_numpy(np.ascontiguousarray(res.intruder_obs)).view(K, M, -1)
+
+
+def _collector_rollout(steps: list[tuple], core: Core, K: int, M: int) -> Rollout:
+    obs, act, rew, mask = (torch.stack(x, 2) for x in zip(*steps))
+    mask = mask.view(K, M, -1)
+    return Rollout(obs=obs, actions=act, rewards=rew.view(K, M, -1), mask=mask,
+                   data_collected=core.data_collected.reshape(K, M),
+                   success=core.success.reshape(K, M), cause=core.cause.reshape(K, M),
+                   episode_return=core.episode_return.reshape(K, M),
+                   length=mask.sum(-1).numpy())
 
 
 def _intruder_rollout(isteps, K, E, N, cfg, T) -> Rollout:
@@ -237,7 +355,7 @@ def intruder_actions(groups, obs: np.ndarray, rng: np.random.Generator, cfg: Wor
     random walk itself) when nothing is assigned and ``always`` is False."""
     if not (groups or learned or always) or N == 0:
         return None
-    ia = rng.integers(0, cfg.intruder_headings, size=(B, N))
+    ia = random_walk_actions(rng, (B, N), cfg)
     for pol, idx in groups:
         o = np.ascontiguousarray(obs[:, idx]).reshape(B * len(idx), -1)
         ia[:, idx] = np.asarray(pol.act(o, rng)).reshape(B, len(idx))

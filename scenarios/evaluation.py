@@ -258,11 +258,10 @@ def render_checkpoint(path: str | Path, scn: Scenario, out: Path, *, task_seed: 
     """One episode of a checkpoint on a task (after ``updates`` adaptation updates), as a PNG
     (the last frame, the whole trajectory) or an animated GIF (``uavswarm.render`` frames)."""
     from agents.adapt import adapt
-    from agents.policy import TorchPolicy
+    from agents.rollout import Trajectories, rollout
     from uavswarm.render import Renderer
 
     from . import plots
-    from .play import play
     ld = load_for(path, scn)
     ev = scn.eval
     seed = ev.seed if seed is None else seed
@@ -280,10 +279,10 @@ def render_checkpoint(path: str | Path, scn: Scenario, out: Path, *, task_seed: 
                     episodes=ev.episodes if episodes is None else episodes,
                     lr=ev.lr if lr is None else lr, seed=seed, loss_cfg=scn.loss_config(),
                     final_rollout=False).params
-    played = play(ld.cfg, [the_task], TorchPolicy(phi, ld.spec, greedy=greedy), 1, seed,
-                  record=True, snapshot_rows=[0])
-    snaps = played.snapshots[0]
-    traj = played.positions[0, 0, :, :ld.cfg.collectors]
+    rec = Trajectories(snapshot_rows=[0])
+    played = rollout(ld.cfg, [the_task], phi, 1, seed, greedy=greedy, recorder=rec)
+    snaps = rec.snapshots[0]
+    traj = rec.positions[0, 0, :, :ld.cfg.collectors]
     out.mkdir(parents=True, exist_ok=True)
     stem = f"render_{name}" + (f"_adapt{updates}" if updates else "")
     renderer = Renderer()

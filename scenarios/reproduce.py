@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from uavswarm.core import CAUSES
 from uavswarm.tasks import Task
 
 from .evaluation import fmt_row, load_for, markdown_table, text_table, write_csv, write_json
@@ -71,10 +72,10 @@ def machine_info() -> dict[str, str]:
 def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bool = True,
               argv: list[str] | None = None, log=print) -> dict:
     from agents.adapt import adapt, evaluate
-    from agents.policy import PolicySpec, TorchPolicy, init_params
+    from agents.policy import PolicySpec, init_params
+    from agents.rollout import Trajectories, rollout
 
     from . import plots
-    from .play import play
     t_all = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
@@ -120,13 +121,12 @@ def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bo
             res = adapt(c.cfg, [task], c.phi, updates=ev.updates, episodes=ev.episodes,
                         lr=m_lr, seed=ev.seed, loss_cfg=loss_cfg)
             curves[label] = res.curve[:, 0]
-            p = play(c.cfg, [task], TorchPolicy(res.params, c.spec, greedy=True), 1, ev.seed,
-                     record=True)
-            from uavswarm.core import CAUSES
+            rec = Trajectories()
+            p = rollout(c.cfg, [task], res.params, 1, ev.seed, greedy=True, recorder=rec)
             cause = CAUSES[int(p.cause[0, 0])]
             caption = (f"{cause}, data {p.data_collected[0, 0]:.2f}, "
                        f"reward {p.episode_return[0, 0]:.0f}")
-            trajs[label] = (p.positions[0, 0], p.present[0, 0], caption)
+            trajs[label] = (rec.positions[0, 0], rec.present[0, 0], caption)
             doc[label] = {"curve": res.curve[:, 0].tolist(), "after": caption}
         plots.adaptation_figure(
             ck["fomaml"].cfg, task, curves, trajs, out / fname,

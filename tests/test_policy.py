@@ -15,6 +15,7 @@ from agents.policy import (
     leaf,
     logits,
     repeat_params,
+    sample_actions,
     select,
 )
 from agents.rollout import rollout
@@ -105,6 +106,24 @@ def test_torch_policy_greedy_and_sampling():
         TorchPolicy(p, SPEC).act(obs[:, :3], np.random.default_rng(0))
 
 
+def test_one_sampling_function_draws_from_the_softmax():
+    """``sample_actions`` (Gumbel-max) is what the rollout and ``TorchPolicy`` both sample
+    with: its frequencies are softmax(logits), and ``TorchPolicy`` draws through it from a
+    generator seeded by one draw of its ``rng``."""
+    lg = torch.tensor([[2.0, 0.0, -1.0, 1.0, -3.0]]).expand(40000, 5)
+    a = sample_actions(lg, torch.Generator().manual_seed(0))
+    freq = np.bincount(a.numpy(), minlength=5) / len(a)
+    np.testing.assert_allclose(freq, torch.softmax(lg[0], -1).numpy(), atol=0.01)
+    assert torch.equal(sample_actions(lg[:3], None, greedy=True), torch.zeros(3, dtype=torch.long))
+    p = init_params(SPEC, 1, seed=3)
+    obs = np.random.default_rng(0).standard_normal((50, 7)).astype(np.float32)
+    seed = int(np.random.default_rng(5).integers(2 ** 62))
+    want = sample_actions(logits(p, torch.from_numpy(obs)[None])[0],
+                          torch.Generator().manual_seed(seed))
+    got = TorchPolicy(p, SPEC, greedy=False).act(obs, np.random.default_rng(5))
+    np.testing.assert_array_equal(got, want.numpy())
+
+
 # ------------------------------------------------------------------------------ rollout
 CFG = WorldConfig(horizon=12)
 TASKS = TaskSampler(CFG).sample(3, seed=0)
@@ -133,6 +152,17 @@ def test_rollout_shapes_mask_and_metrics():
     assert np.all(r.cause > 0)  # every episode ended, one way or another
     s = r.summary()
     assert sum(s[f"cause_{c}"] for c in CAUSES[1:]) == pytest.approx(1.0)
+    # per task: the same metrics, each task's means; counts agree with the rates
+    t = r.per_task()
+    assert list(t) == list(s) and all(v.shape == (3,) for v in t.values())
+    np.testing.assert_array_equal(t["reward"], r.episode_return.mean(1))
+    np.testing.assert_array_equal(t["success_rate"], r.success.mean(1))
+    for k in s:  # equal episodes per task: the mean of the task means is the overall mean
+        assert t[k].mean() == pytest.approx(s[k])
+    counts = r.cause_counts(per_task=True)
+    for c in CAUSES[1:]:
+        np.testing.assert_array_equal(counts[c], t[f"cause_{c}"] * 4)
+        assert r.cause_counts()[c] == counts[c].sum()
 
 
 def test_rollout_is_seeded():
@@ -172,6 +202,11 @@ def test_record_intruders_and_learned_intruders():
     np.testing.assert_allclose(it.episode_return, it.rewards.sum(-1).numpy())
     sub = it.subset(rows=slice(1, None, N))
     assert sub.obs.shape[1] == 4 and torch.equal(sub.actions, it.actions[:, 1::N])
+    # a world without intruders records none: their metrics are NaN, not an error
+    none = rollout(cfg.replace(intruders=0), TASKS, init_params(CSPEC, 1), 2, seed=1,
+                   record_intruders=True).intruders
+    assert none.obs.shape[1] == 0 and all(np.isnan(v) for v in none.summary().values())
+    assert all(v.shape == (3,) and np.isnan(v).all() for v in none.per_task().values())
 
 
 def test_intruders_policy_and_params_may_not_overlap():

@@ -1,17 +1,13 @@
-"""Scenario files: loading, presets, overrides, errors, task sets; and the built-in players."""
+"""Scenario files: loading, presets, overrides, errors, task sets."""
 
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 import pytest
 
 from agents.learners import TrainConfig
-from agents.policy import PolicySpec, TorchPolicy, init_params
-from agents.rollout import rollout
-from scenarios.play import Pursuer, RandomCollector, StraightToGoal, play
 from scenarios.scenario import (
     EvalConfig,
     RunConfig,
@@ -22,7 +18,7 @@ from scenarios.scenario import (
     packaged_scenarios,
     parse_override,
 )
-from uavswarm import ConfigError, TaskSampler, WorldConfig
+from uavswarm import ConfigError, WorldConfig
 
 
 def test_packaged_scenarios_all_load():
@@ -166,41 +162,6 @@ def test_task_sets_are_reproducible_and_distinct():
     assert s.task_set("eval", 40)[:30] == a["eval"]  # a larger set extends the smaller
     other = dataclasses.replace(s, tasks=dataclasses.replace(s.tasks, seed=1))
     assert other.task_sets()["train"][0] != a["train"][0]
-
-
-def test_play_matches_rollout_greedy():
-    cfg = WorldConfig(intruders=4, horizon=20)
-    tasks = TaskSampler(cfg).sample(3, 0)
-    spec = PolicySpec.for_collector(cfg)
-    p = init_params(spec, 1, seed=3)
-    for intr in (None, Pursuer(cfg)):
-        r = rollout(cfg, tasks, p, 4, 11, greedy=True, intruders=intr)
-        q = play(cfg, tasks, TorchPolicy(p, spec), 4, 11, intruders=intr, record=True,
-                 snapshot_rows=[0])
-        assert np.array_equal(r.episode_return, q.episode_return)
-        assert np.array_equal(r.cause, q.cause) and np.array_equal(r.length, q.length)
-    assert q.positions.shape[:3] == (3, 4, q.positions.shape[2])
-    assert q.positions.shape[3:] == (cfg.n_uavs, 2)
-    assert np.allclose(q.positions[:, :, 0, 0], 0.0)  # collectors start at (0, 0)
-    assert len(q.snapshots[0]) == int(q.length[0, 0]) + 1
-
-
-def test_builtin_players():
-    cfg = WorldConfig(intruders=0)
-    tasks = TaskSampler(cfg).sample(4, 1)
-    straight = play(cfg, tasks, StraightToGoal(cfg), 2, 0)
-    assert straight.success.all()  # nothing in the way: it always arrives
-    rnd = play(cfg, tasks, RandomCollector(cfg), 5, 0)
-    assert rnd.success.mean() < 0.5
-    cfg = WorldConfig(intruders=2)
-    obs = np.zeros((2, 4 + 5 * cfg.max_sensed), np.float32)
-    obs[:, :2] = 0.5
-    obs[0, 4:7] = (1.0, 0.5, 0.6)  # a UAV sensed straight "north"
-    a = Pursuer(cfg).act(obs, np.random.default_rng(0))
-    assert a[0] == 2  # heading 2·2π/8 = π/2
-    assert 0 <= a[1] < cfg.intruder_headings
-    assert math.isclose(cfg.turn_angles[StraightToGoal(cfg).act(
-        np.array([[0, 0, 0, 0, 0.25] + [0] * 14], np.float32), None)[0]], 0.0, abs_tol=1e-9)
 
 
 def test_config_errors_are_config_errors():

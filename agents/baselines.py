@@ -1,0 +1,148 @@
+"""Scripted policies: the study's built-in collectors and intruder, and the benchmark's oracle.
+
+All follow the ``Policy`` protocol of ``agents.protocol`` (``act(obs [B, D], rng) -> [B]``
+int64) and are played by ``agents.rollout.rollout`` like any learned policy.
+
+- :class:`StraightToGoal` (collector): turns towards the final area's centre, as far as the
+  largest turn allows; it reads only its own position and heading and avoids nothing, so its
+  collision rate measures how often the traffic is in the way.
+- :class:`RandomCollector` (collector): a uniform turn every slot.
+- :class:`NoTurn` (collector): the middle action every slot (no turn when ``n_actions`` is odd):
+  from the start, the diagonal to the final area.
+- :class:`NearestGNOracle` (collector, *privileged*): reads every GN's position and remaining
+  data from the core it is bound to, flies to the nearest GN that still has data and heads for
+  the final area's centre once every GN is empty or the slots left are just enough to get
+  there (+3).  It bounds what a collector could collect (``benchmarks/oracle_headroom.py``).
+- :class:`Pursuer` (intruder): heads for the nearest UAV it senses (collector or intruder: the
+  observation does not tell them apart), else walks randomly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from uavswarm.config import ConfigError, WorldConfig
+from uavswarm.core import Core, random_walk_actions
+
+from .protocol import Policy
+
+# The observation fields the scripted policies read, by index into uavswarm.core's layouts
+# (the tables in its module docstring).  To be replaced by uavswarm's layout object.
+COLLECTOR_FIELDS = {"x": 0, "y": 1, "heading": 4}
+"""Collector observation: x/L, y/L (own position) and Φ/π (own heading)."""
+INTRUDER_FIELDS = {"x": 0, "y": 1, "sensed": 4}
+"""Intruder observation: x/L, y/L, then (from ``sensed``) ``max_sensed`` slots of
+``SENSED_WIDTH`` values each, nearest first: present (1/0), x/L, y/L, v_x, v_y."""
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    """Angles wrapped to [−π, π)."""
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _turn_towards(cfg: WorldConfig, want: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """[B] the action whose turn brings ``heading`` closest to ``want`` (radians, [B] each)."""
+    turn = _wrap(want - heading)
+    return np.abs(turn[:, None] - np.asarray(cfg.turn_angles)[None]).argmin(-1).astype(np.int64)
+
+
+class _Scripted:
+    """A scripted policy of one world (``cfg``); ``repr`` is its class name."""
+
+    def __init__(self, cfg: WorldConfig) -> None:
+        self.cfg = cfg
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+class StraightToGoal(_Scripted):
+    """Collector baseline: the turn that points it most nearly at the final area's centre."""
+
+    def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        cfg, f = self.cfg, COLLECTOR_FIELDS
+        obs = np.asarray(obs, dtype=np.float64)
+        x, y = obs[:, f["x"]] * cfg.area_size, obs[:, f["y"]] * cfg.area_size
+        gx, gy = cfg.final_area_center
+        return _turn_towards(cfg, np.arctan2(gy - y, gx - x), obs[:, f["heading"]] * np.pi)
+
+
+class RandomCollector(_Scripted):
+    """Collector baseline: a uniformly random turn every slot."""
+
+    def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return rng.integers(0, self.cfg.n_actions, size=len(obs)).astype(np.int64)
+
+
+class NoTurn(_Scripted):
+    """Collector baseline: always the middle action ``n_actions // 2``."""
+
+    def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return np.full(len(obs), self.cfg.n_actions // 2, np.int64)
+
+
+class NearestGNOracle(_Scripted):
+    """Privileged collector: nearest GN with data first, then home (see the module docstring).
+
+    It reads the state of ``core`` (positions and headings of its collectors, GN positions and
+    remaining data, the slot), not the observations, so it must be played on that core:
+    ``rollout(cfg, tasks, NearestGNOracle(cfg, core), E, seed, core=core)`` with
+    ``core.B = len(tasks)·E``; ``obs`` only gives the batch size (rows ``b·C + c``).
+    """
+
+    def __init__(self, cfg: WorldConfig, core: Core) -> None:
+        super().__init__(cfg)
+        self.core = core
+
+    def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        cfg, core, C = self.cfg, self.core, self.cfg.collectors
+        if len(obs) != core.B * C:
+            raise ConfigError(f"NearestGNOracle is bound to a core of {core.B} rows x {C} "
+                              f"collectors, got {len(obs)} observations")
+        pos = core.pos[:, :C].reshape(-1, 2)  # [B·C, 2], row b·C + c
+        heading = core.heading[:, :C].reshape(-1)
+        gp, rem, t = (np.repeat(a, C, axis=0) for a in (core.gn_pos, core.gn_remaining, core.t))
+        d = np.linalg.norm(gp - pos[:, None], axis=-1) + np.where(rem > 1e-9, 0, np.inf)
+        j, has = d.argmin(1), np.isfinite(d.min(1))
+        fa = np.asarray(cfg.final_area_center)
+        need = np.linalg.norm(fa - pos, axis=-1) / cfg.collector_step + 3
+        home = ~has | (cfg.horizon - t <= need)
+        tgt = np.where(home[:, None], fa, gp[np.arange(len(pos)), j])
+        want = np.arctan2(tgt[:, 1] - pos[:, 1], tgt[:, 0] - pos[:, 0])
+        # the residual turn is wrapped per action (StraightToGoal wraps before subtracting)
+        turns = np.asarray(cfg.turn_angles)
+        return np.abs(_wrap(want[:, None] - heading[:, None] - turns[None])).argmin(1)
+
+
+class Pursuer(_Scripted):
+    """Intruder: flies the heading closest to the nearest sensed UAV; random walk otherwise."""
+
+    def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        cfg, f = self.cfg, INTRUDER_FIELDS
+        obs = np.asarray(obs, dtype=np.float64)
+        n = cfg.intruder_headings
+        walk = random_walk_actions(rng, (len(obs),), cfg)
+        if cfg.max_sensed == 0:
+            return walk.astype(np.int64)
+        first = f["sensed"]  # the nearest sensed UAV: present, x/L, y/L, ...
+        present = obs[:, first] > 0.5
+        dx = (obs[:, first + 1] - obs[:, f["x"]]) * cfg.area_size
+        dy = (obs[:, first + 2] - obs[:, f["y"]]) * cfg.area_size
+        k = np.round(np.arctan2(dy, dx) / (2 * np.pi / n)).astype(np.int64) % n
+        return np.where(present, k, walk).astype(np.int64)
+
+
+BUILTIN_COLLECTORS = {"straight": StraightToGoal, "random": RandomCollector}
+"""The collectors ``[study] collector`` names."""
+
+
+def baseline_collector(name: str, cfg: WorldConfig) -> Policy:
+    """The built-in collector ``name`` (``BUILTIN_COLLECTORS``) for world ``cfg``."""
+    if name not in BUILTIN_COLLECTORS:
+        raise ConfigError(f"unknown built-in collector {name!r}; known: "
+                          + ", ".join(BUILTIN_COLLECTORS))
+    return BUILTIN_COLLECTORS[name](cfg)
+
+
+__all__ = ["BUILTIN_COLLECTORS", "COLLECTOR_FIELDS", "INTRUDER_FIELDS", "NearestGNOracle",
+           "NoTurn", "Pursuer", "RandomCollector", "StraightToGoal", "baseline_collector"]
