@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.protocol import Policy
 from uavswarm.config import ConfigError, WorldConfig
 from uavswarm.tasks import TaskSampler
 
@@ -50,9 +51,9 @@ class Players:
     learned intruder policy (None without one)."""
 
     world: WorldConfig
-    collector: Any
+    collector: Policy
     who: str
-    learned: Any = None
+    learned: Policy | None = None
 
 
 def run_study(scn: Scenario, out: Path, *, checkpoint: str | None = None,
