@@ -1,10 +1,17 @@
-"""The world's parameters as one frozen, validated dataclass.
+"""The world's parameters as one frozen, validated dataclass, and the one field validator that
+every configuration dataclass of the project uses.
 
 Every number of the paper's Table I is a field default here; every value the paper leaves
 open is marked **assumed** in its field's docstring (see ``shared/SPEC.md`` §1, §3).  A config is
 data: it never changes after construction, it is validated on construction (an error names the
 field and the value), and it loads from a TOML table where an unknown key is an error that lists
 the known keys.
+
+A field's rules are declared beside it: ``setting(default, ge=..., choices=...)`` stores them in
+the field's metadata, and :class:`Settings` (the base of ``WorldConfig``, of
+``agents.config.TrainConfig`` and ``LossConfig`` and of the scenario sections) checks every field
+with :func:`check_fields` in ``__post_init__``, then calls the class's ``check()`` for the rules
+that tie several fields together.
 """
 
 from __future__ import annotations
@@ -12,7 +19,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -30,168 +37,304 @@ class ConfigError(ValueError):
     """A configuration value or key is invalid; the message names it."""
 
 
-def _range_field(doc: str) -> Any:
-    return field(default=None, metadata={"doc": doc})
+# ------------------------------------------------------------------------------ the validator
+def setting(default: Any = None, *, kind: str | None = None, ge: float | None = None,
+            gt: float | None = None, le: float | None = None, choices: tuple | None = None,
+            item: str | None = None) -> Any:
+    """A dataclass field whose value :func:`check_fields` validates.
+
+    ``kind`` is what the value must be, by default the kind of ``default``: 'bool', 'int',
+    'float' (a finite number, stored as a float), 'str', 'list' (a list or tuple of ``item``
+    values, stored as a tuple; ``item`` defaults to the kind of the default's first value),
+    'pair' (a ``(low, high)`` pair of finite numbers with low <= high, stored as floats) or
+    'table' (a nested :class:`Settings`, also accepted as a mapping of its keys).  ``None`` is
+    allowed exactly when it is the default.  ``ge``, ``gt`` and ``le`` bound the value (each
+    value of a list, both ends of a pair); ``choices`` lists the allowed values (of each value
+    of a list)."""
+    kind = kind or _kind_of(default)
+    rules: dict[str, Any] = {"kind": kind, "optional": default is None}
+    if kind == "list":
+        rules["item"] = item or _kind_of(default[0])
+    bounds = {"ge": ge, "gt": gt, "le": le, "choices": choices}
+    rules.update({k: v for k, v in bounds.items() if v is not None})
+    return field(default=default, metadata={"rules": rules})
 
 
+def _kind_of(value: Any) -> str:
+    for kind, types in (("bool", bool), ("int", int), ("float", float), ("str", str),
+                        ("list", tuple), ("table", Settings)):
+        if isinstance(value, types):
+            return kind
+    raise TypeError(f"setting() needs kind= for a default of {value!r}")
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _as_bool(name: str, v: Any, rules: Mapping[str, Any]) -> bool:
+    if not isinstance(v, bool):
+        raise ConfigError(f"{name} must be true or false, got {v!r}")
+    return v
+
+
+def _as_int(name: str, v: Any, rules: Mapping[str, Any]) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise ConfigError(f"{name} must be an integer, got {v!r}")
+    return v
+
+
+def _as_float(name: str, v: Any, rules: Mapping[str, Any]) -> float:
+    if not _is_number(v) or not math.isfinite(v):
+        raise ConfigError(f"{name} must be a finite number, got {v!r}")
+    return float(v)
+
+
+def _as_str(name: str, v: Any, rules: Mapping[str, Any]) -> str:
+    if not isinstance(v, str):
+        raise ConfigError(f"{name} must be a string, got {v!r}")
+    return v
+
+
+def _as_list(name: str, v: Any, rules: Mapping[str, Any]) -> tuple:
+    if not isinstance(v, (list, tuple)):
+        raise ConfigError(f"{name} must be a list, got {v!r}")
+    item = {**rules, "kind": rules["item"], "optional": False}
+    try:
+        return tuple(check_value(f"{name}[{i}]", x, item) for i, x in enumerate(v))
+    except ConfigError as e:
+        raise ConfigError(f"{e} (in {name} = {list(v)!r})") from None
+
+
+def _as_pair(name: str, v: Any, rules: Mapping[str, Any]) -> tuple[float, float]:
+    if (not isinstance(v, (list, tuple)) or len(v) != 2
+            or not all(_is_number(x) and math.isfinite(x) for x in v) or v[0] > v[1]):
+        raise ConfigError(f"{name} must be a (low, high) pair with low <= high, got {v!r}")
+    pair = (float(v[0]), float(v[1]))
+    _check_bounds(name, pair[0], rules, shown=v)
+    _check_bounds(name, pair[1], rules, shown=v)
+    return pair
+
+
+def _as_table(name: str, v: Any, rules: Mapping[str, Any]) -> Settings:
+    cls = rules["cls"]
+    if isinstance(v, cls):
+        return v
+    return cls.from_dict(v, f"{rules['parent']}.{name}" if rules["parent"] else name)
+
+
+_KINDS: dict[str, Callable[[str, Any, Mapping[str, Any]], Any]] = {
+    "bool": _as_bool, "int": _as_int, "float": _as_float, "str": _as_str, "list": _as_list,
+    "pair": _as_pair, "table": _as_table}
+
+
+def _check_bounds(name: str, v: Any, rules: Mapping[str, Any], shown: Any = None) -> None:
+    shown = v if shown is None else shown
+    if "choices" in rules and v not in rules["choices"]:
+        raise ConfigError(f"{name} must be one of {rules['choices']}, got {shown!r}")
+    lo, hi = rules.get("ge"), rules.get("le")
+    if lo is not None and hi is not None and not lo <= v <= hi:
+        raise ConfigError(f"{name} must be in [{lo}, {hi}], got {shown!r}")
+    for key, text, bad in (("gt", ">", lambda b: v <= b), ("ge", ">=", lambda b: v < b),
+                           ("le", "<=", lambda b: v > b)):
+        if key in rules and bad(rules[key]):
+            raise ConfigError(f"{name} must be {text} {rules[key]}, got {shown!r}")
+
+
+def check_value(name: str, value: Any, rules: Mapping[str, Any]) -> Any:
+    """``value`` checked against the rules of :func:`setting`; returns it in its stored form
+    (a tuple for a list, a float for a float, a :class:`Settings` for a table)."""
+    if value is None and rules["optional"]:
+        return None
+    value = _KINDS[rules["kind"]](name, value, rules)
+    if rules["kind"] not in ("list", "pair", "table"):
+        _check_bounds(name, value, rules)
+    return value
+
+
+def check_fields(obj: Any) -> None:
+    """Validate every field of a frozen dataclass declared with :func:`setting`, storing each
+    value in its checked form; the first bad value raises a ``ConfigError`` that names the
+    field and the value."""
+    for f in fields(obj):
+        rules = f.metadata.get("rules")
+        if rules is None:
+            continue
+        if rules["kind"] == "table":
+            rules = {**rules, "cls": type(f.default), "parent": getattr(obj, "TABLE", "")}
+        value = getattr(obj, f.name)
+        checked = check_value(f.name, value, rules)
+        if checked is not value:
+            object.__setattr__(obj, f.name, checked)
+
+
+def check_keys(given: Any, known: tuple[str, ...] | list[str], where: str) -> None:
+    """``given`` must be a mapping whose keys are all in ``known``; the error lists them."""
+    if not isinstance(given, Mapping):
+        raise ConfigError(f"{where} must be a table, got {given!r}")
+    unknown = sorted(set(given) - set(known))
+    if unknown:
+        raise ConfigError(f"unknown key(s) {unknown} in {where}; known keys: "
+                          f"{', '.join(sorted(known))}")
+
+
+def plain(v: Any) -> Any:
+    """A value as TOML/JSON data: tuples as lists, settings and mappings as dicts, at any
+    depth."""
+    if isinstance(v, Settings):
+        return v.to_dict()
+    if isinstance(v, Mapping):
+        return {k: plain(x) for k, x in v.items()}
+    if isinstance(v, (tuple, list)):
+        return [plain(x) for x in v]
+    return v
+
+
+class Settings:
+    """Base of the frozen configuration dataclasses: validation on construction, ``replace``,
+    ``to_dict``/``from_dict`` with unknown keys reported.  ``TABLE`` names the class's table
+    in errors of ``from_dict``."""
+
+    TABLE = ""
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+        self.check()
+
+    def check(self) -> None:
+        """Rules that tie several fields together (each field is checked on its own first)."""
+
+    @classmethod
+    def known_keys(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    def replace(self, **changes: Any) -> Any:
+        """A copy with ``changes`` applied (validated); unknown keys are an error."""
+        check_keys(changes, self.known_keys(), type(self).__name__)
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: plain(getattr(self, f.name)) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, table: Mapping[str, Any], where: str | None = None) -> Any:
+        """Build from a mapping (a TOML table); an unknown key lists the known ones."""
+        check_keys(table, cls.known_keys(), where or cls.TABLE or cls.__name__)
+        return cls(**dict(table))
+
+
+# ------------------------------------------------------------------------------ the world
 @dataclass(frozen=True)
-class WorldConfig:
+class WorldConfig(Settings):
     """Parameters of the data-collection world (paper §II–III, Table I; SPEC §1–4).
 
     Lengths are metres, times are slots.  ``WorldConfig()`` is the paper's world.
     """
 
+    TABLE = "world"
     # --- geometry -------------------------------------------------------------------------
-    area_size: float = 80.0
+    area_size: float = setting(80.0, gt=0)
     """Side L of the square serving area (0,0)–(L,L), metres. Table I."""
-    final_area_size: float = 10.0
+    final_area_size: float = setting(10.0, gt=0)
     """Side of the square final area in the top-right corner, metres. **Assumed** (10 m)."""
-    horizon: int = 50
+    horizon: int = setting(50, ge=1)
     """T, the most slots a collector may fly. Table I."""
     # --- collectors -----------------------------------------------------------------------
-    collectors: int = 1
+    collectors: int = setting(1, ge=1)
     """Number of data-collecting UAVs. The paper has one; more share the GNs (see core)."""
-    collector_step: float = 10.0
+    collector_step: float = setting(10.0, gt=0)
     """Distance a collector flies per slot, metres. Table I."""
-    n_actions: int = 5
+    n_actions: int = setting(5, ge=1)
     """Number of turning angles, uniform in [−max_turn, max_turn]. §III.C."""
-    max_turn: float = math.pi / 3
+    max_turn: float = setting(math.pi / 3, ge=0, le=math.pi)
     """Largest turn per slot, radians (60°). §II.B."""
-    start_heading: float = math.pi / 4
+    start_heading: float = setting(math.pi / 4)
     """Initial heading of a collector, radians. **Assumed** (towards the final area)."""
-    collector_spacing: float = 2.0
+    collector_spacing: float = setting(2.0, ge=0)
     """Collector c starts at (c·collector_spacing, 0), metres: collector 0 at the paper's start
     point (0, 0), the others along the bottom edge so that they do not start in collision.
     **Assumed** (the paper has one collector)."""
     # --- intruders ------------------------------------------------------------------------
-    intruders: int = 3
+    intruders: int = setting(3, ge=0)
     """Number of intruder UAVs. §V.A."""
-    intruder_step: float = 5.0
+    intruder_step: float = setting(5.0, gt=0)
     """Distance an intruder flies per slot, metres. Table I."""
-    intruder_headings: int = 8
+    intruder_headings: int = setting(8, ge=1)
     """Size of an intruder's Discrete action: heading k·2π/intruder_headings. **Assumed**."""
-    intruder_reward: str = "none"
+    intruder_reward: str = setting("none", choices=INTRUDER_REWARDS)
     """Intruder reward preset: 'none' (always 0); 'avoid' (collision_penalty when it hits a
     collector); 'pursue' (−collision_penalty, i.e. +50, when it hits a collector)."""
     # --- sensing and collisions -----------------------------------------------------------
-    uav_radius: float = 0.5
+    uav_radius: float = setting(0.5, gt=0)
     """r_u, metres; two UAVs collide when closer than 2·r_u. Table I."""
-    sensing_range: float = 10.0
+    sensing_range: float = setting(10.0, gt=0)
     """r_A, metres: a UAV senses other UAVs within this distance. Table I."""
-    max_sensed: int = 2
+    max_sensed: int = setting(2, ge=0)
     """How many of the nearest sensed UAVs enter an observation. §III.B."""
-    collision_check: str = "swept"
+    collision_check: str = setting("swept", choices=COLLISION_CHECKS)
     """'swept': closest approach along the slot's straight-line moves (decision, SPEC §3);
     'endpoint': distance at the end of the slot only."""
     # --- ground nodes and channel (the task distribution p(T)) ----------------------------
-    gn_min: int = 2
+    gn_min: int = setting(2, ge=1)
     """Fewest GNs in a task. §V.A."""
-    gn_max: int = 6
+    gn_max: int = setting(6)
     """Most GNs in a task (at most 2^id_bits). §V.A."""
-    cluster_std: float = 5.0
+    cluster_std: float = setting(5.0, ge=0)
     """Std of the 2-D Gaussian GN layout around the cluster centre, metres. **Assumed**."""
-    gn_data: float = 1.0
+    gn_data: float = setting(1.0, gt=0)
     """Data D per GN, in rate × slot units. **Assumed** (same for every GN, §III.A)."""
-    id_bits: int = 3
+    id_bits: int = setting(3, ge=1)
     """M, bits of a GN's ID in the observation (up to 2^M GNs). Table I."""
-    tx_power: float = 0.1
+    tx_power: float = setting(0.1, gt=0)
     """GN transmit power P, watts. Table I."""
-    noise_power: float = 1e-6
+    noise_power: float = setting(1e-6, gt=0)
     """Noise power σ², watts. Table I."""
-    path_loss_exponent: float = 4.0
+    path_loss_exponent: float = setting(4.0, gt=0)
     """Γ. Table I."""
-    altitude: float = 10.0
+    altitude: float = setting(10.0, gt=0)
     """UAV altitude H_v, metres. **Assumed** (not given)."""
-    tx_power_range: tuple[float, float] | None = _range_field(
-        "If set, each task draws P uniformly from this range (channel conditions vary).")
-    noise_power_range: tuple[float, float] | None = _range_field(
-        "If set, each task draws σ² log-uniformly from this range.")
-    path_loss_exponent_range: tuple[float, float] | None = _range_field(
-        "If set, each task draws Γ uniformly from this range.")
-    altitude_range: tuple[float, float] | None = _range_field(
-        "If set, each task draws H_v uniformly from this range.")
+    tx_power_range: tuple[float, float] | None = setting(kind="pair", gt=0)
+    """If set, each task draws P uniformly from this range (channel conditions vary)."""
+    noise_power_range: tuple[float, float] | None = setting(kind="pair", gt=0)
+    """If set, each task draws σ² log-uniformly from this range."""
+    path_loss_exponent_range: tuple[float, float] | None = setting(kind="pair", gt=0)
+    """If set, each task draws Γ uniformly from this range."""
+    altitude_range: tuple[float, float] | None = setting(kind="pair", gt=0)
+    """If set, each task draws H_v uniformly from this range."""
     # --- reward (eq. 5) -------------------------------------------------------------------
-    data_reward: float = 50.0
+    data_reward: float = setting(50.0)
     """ε, reward per unit of data collected; also scales R_goal. §III.D."""
-    collision_penalty: float = -50.0
+    collision_penalty: float = setting(-50.0)
     """P_col. §III.D."""
-    lost_penalty: float = -50.0
+    lost_penalty: float = setting(-50.0)
     """P_lost (leaving the serving area). §III.D."""
-    time_penalty: float = -50.0
+    time_penalty: float = setting(-50.0)
     """P_time (deadline missed). §III.D."""
-    step_cost: float = 1.0
+    step_cost: float = setting(1.0)
     """Subtracted from every slot's reward (the '−1' of eq. 5)."""
     # --- observation ----------------------------------------------------------------------
-    knows_center: bool = False
+    knows_center: bool = setting(False)
     """Append the cluster centre (c_x/L, c_y/L) to the collector's observation (the paper's
     'joint learning knows cluster centre' variant)."""
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name.endswith("_range") and f.name != "sensing_range" and v is not None:
-                if isinstance(v, list):
-                    v = tuple(v)
-                    object.__setattr__(self, f.name, v)
-                if (not isinstance(v, tuple) or len(v) != 2
-                        or not all(_is_number(x) and math.isfinite(x) for x in v)
-                        or v[0] > v[1]):
-                    raise ConfigError(f"{f.name} must be a (low, high) pair with low <= high, "
-                                      f"got {v!r}")
-        ints = ("horizon", "collectors", "n_actions", "intruders", "intruder_headings",
-                "max_sensed", "gn_min", "gn_max", "id_bits")
-        for name in ints:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int):
-                raise ConfigError(f"{name} must be an integer, got {v!r}")
-        floats = [f.name for f in fields(self) if f.type in ("float", float)]
-        for name in floats:
-            v = getattr(self, name)
-            if not _is_number(v) or not math.isfinite(v):
-                raise ConfigError(f"{name} must be a finite number, got {v!r}")
-        if not isinstance(self.knows_center, bool):
-            raise ConfigError(f"knows_center must be true or false, got {self.knows_center!r}")
-        positive = ("area_size", "final_area_size", "collector_step", "intruder_step",
-                    "uav_radius", "sensing_range", "gn_data", "tx_power", "noise_power",
-                    "altitude", "path_loss_exponent")
-        for name in positive:
-            if getattr(self, name) <= 0:
-                raise ConfigError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        at_least = {"horizon": 1, "collectors": 1, "n_actions": 1, "intruders": 0,
-                    "intruder_headings": 1, "max_sensed": 0, "gn_min": 1, "id_bits": 1}
-        for name, lo in at_least.items():
-            if getattr(self, name) < lo:
-                raise ConfigError(f"{name} must be >= {lo}, got {getattr(self, name)!r}")
-        if self.final_area_size > self.area_size:
-            raise ConfigError(f"final_area_size must be <= area_size ({self.area_size}), "
+    def check(self) -> None:
+        """The rules between fields: the final area, the collectors' start row and an
+        intruder's step fit in the serving area; the GN count range fits the ID bits."""
+        L = self.area_size
+        if self.final_area_size > L:
+            raise ConfigError(f"final_area_size must be <= area_size ({L}), "
                               f"got {self.final_area_size!r}")
-        if self.collector_spacing < 0 or \
-                (self.collectors - 1) * self.collector_spacing > self.area_size:
+        if (self.collectors - 1) * self.collector_spacing > L:
             raise ConfigError(f"collector_spacing must be >= 0 with (collectors-1)·spacing <= "
-                              f"area_size ({self.area_size}), got {self.collector_spacing!r}")
-        if self.intruder_step > self.area_size:
-            raise ConfigError(f"intruder_step must be <= area_size ({self.area_size}), "
+                              f"area_size ({L}), got {self.collector_spacing!r}")
+        if self.intruder_step > L:
+            raise ConfigError(f"intruder_step must be <= area_size ({L}), "
                               f"got {self.intruder_step!r}")
         if self.gn_max < self.gn_min:
             raise ConfigError(f"gn_max must be >= gn_min ({self.gn_min}), got {self.gn_max!r}")
         if self.gn_max > 2 ** self.id_bits:
             raise ConfigError(f"gn_max={self.gn_max} exceeds 2^id_bits = {2 ** self.id_bits} "
                               "GN IDs; raise id_bits or lower gn_max")
-        if self.cluster_std < 0:
-            raise ConfigError(f"cluster_std must be >= 0, got {self.cluster_std!r}")
-        if not 0 <= self.max_turn <= math.pi:
-            raise ConfigError(f"max_turn must be in [0, pi], got {self.max_turn!r}")
-        if self.collision_check not in COLLISION_CHECKS:
-            raise ConfigError(f"collision_check must be one of {COLLISION_CHECKS}, "
-                              f"got {self.collision_check!r}")
-        if self.intruder_reward not in INTRUDER_REWARDS:
-            raise ConfigError(f"intruder_reward must be one of {INTRUDER_REWARDS}, "
-                              f"got {self.intruder_reward!r}")
-        for name in ("tx_power_range", "noise_power_range", "altitude_range",
-                     "path_loss_exponent_range"):
-            v = getattr(self, name)
-            if v is not None and v[0] <= 0:
-                raise ConfigError(f"{name} must be positive, got {v!r}")
 
     # ----------------------------------------------------------------------------------
     @property
@@ -212,21 +355,6 @@ class WorldConfig:
         return tuple(-self.max_turn + 2 * self.max_turn * k / (self.n_actions - 1)
                      for k in range(self.n_actions))
 
-    def replace(self, **changes: Any) -> WorldConfig:
-        """A copy with ``changes`` applied (validated); unknown keys are an error."""
-        check_keys(changes, known_keys(), "WorldConfig")
-        return dataclasses.replace(self, **changes)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v)
-                for f in fields(self)}
-
-    @classmethod
-    def from_dict(cls, table: Mapping[str, Any]) -> WorldConfig:
-        """Build from a mapping (a TOML table); an unknown key lists the known ones."""
-        check_keys(table, known_keys(), "world")
-        return cls(**dict(table))
-
     @classmethod
     def from_toml(cls, path: str | Path, table: str | None = "world") -> WorldConfig:
         """Load from a TOML file; ``table`` names the table (``None``: the top level)."""
@@ -242,16 +370,6 @@ class WorldConfig:
         return cls.from_dict(data)
 
 
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
 def known_keys() -> tuple[str, ...]:
-    return tuple(f.name for f in fields(WorldConfig))
-
-
-def check_keys(given: Mapping[str, Any], known: tuple[str, ...], where: str) -> None:
-    unknown = sorted(set(given) - set(known))
-    if unknown:
-        raise ConfigError(f"unknown key(s) {unknown} in {where}; known keys: "
-                          f"{', '.join(sorted(known))}")
+    """The ``WorldConfig`` fields (the keys of a ``[world]`` table)."""
+    return WorldConfig.known_keys()
