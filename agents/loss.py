@@ -13,7 +13,7 @@ gradient's scale no longer follows the returns' (O(100) here), so an entropy wei
 step means the same thing early and late in training.  An optional entropy bonus
 (``entropy_coef``, off by default) subtracts ``entropy_coef ×`` the mean policy entropy over
 the flying slots: a counter to REINFORCE's early collapse into a deterministic policy (see
-``agents.learners``).
+``agents.learners``).  The options are ``agents.config.LossConfig`` (re-exported here).
 
 Returns one loss per task, ``[K]``: summing them and calling ``backward`` gives each stacked
 copy θ_k exactly its own task's gradient.
@@ -21,34 +21,14 @@ copy θ_k exactly its own task's gradient.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 
+from .config import LossConfig
 from .policy import Params, logits
 from .rollout import Rollout
 
-
-@dataclass(frozen=True)
-class LossConfig:
-    """Options of the eq. (6) loss."""
-
-    gamma: float = 0.9
-    """Discount γ. Table I."""
-    reward_to_go: bool = False
-    """Discount γ^(i−t) from the current slot instead of the paper's γ^i from the start."""
-    baseline: bool = False
-    """Subtract the per-slot mean return over the task's episodes (variance reduction)."""
-    normalize: bool = False
-    """Standardise each task's weights over its flying slots (zero mean, unit deviation)."""
-    entropy_coef: float = 0.0
-    """Weight of the entropy bonus (0: the paper's loss)."""
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.gamma <= 1.0:
-            raise ValueError(f"gamma must be in [0, 1], got {self.gamma!r}")
-        if not self.entropy_coef >= 0.0:
-            raise ValueError(f"entropy_coef must be >= 0, got {self.entropy_coef!r}")
+PAPER_LOSS = LossConfig()
+"""Eq. (6) as the paper writes it: γ = 0.9 from the episode start, no baseline, no entropy."""
 
 
 def returns(rewards: torch.Tensor, mask: torch.Tensor, gamma: float,
@@ -67,7 +47,7 @@ def returns(rewards: torch.Tensor, mask: torch.Tensor, gamma: float,
     return torch.flip(torch.cumsum(torch.flip(r * disc, [-1]), -1), [-1]) * mask
 
 
-def reinforce_loss(params: Params, batch: Rollout, cfg: LossConfig = LossConfig()
+def reinforce_loss(params: Params, batch: Rollout, cfg: LossConfig = PAPER_LOSS
                    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Eq. (6) for every task: ``(loss [K], {"entropy": [K]})``.
 

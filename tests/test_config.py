@@ -1,9 +1,12 @@
-"""WorldConfig: Table I defaults, validation (errors name the field and value), TOML, replace()."""
+"""The configuration dataclasses: WorldConfig (Table I defaults, validation whose errors name the
+field and the value, TOML, replace()), TrainConfig and LossConfig, and the one field validator
+they share."""
 
 import math
 
 import pytest
 
+from agents.config import LossConfig, TrainConfig
 from uavswarm import ConfigError, WorldConfig
 from uavswarm.config import known_keys
 
@@ -128,3 +131,59 @@ def test_toml_bad_values_and_bad_table(tmp_path):
     p.write_text("[world\nhorizon = 3\n")
     with pytest.raises(ConfigError, match="bad.toml"):
         WorldConfig.from_toml(p)
+
+
+# ------------------------------------------------------------------------------ learning settings
+def test_train_config_defaults_are_the_papers():
+    tc = TrainConfig()
+    assert (tc.algo, tc.meta_batch, tc.inner_updates, tc.episodes) == ("fomaml", 20, 20, 20)
+    assert (tc.inner_lr, tc.meta_lr, tc.joint_lr, tc.loss.gamma) == (0.02, 0.03, 1e-5, 0.9)
+    assert tc.meta_optimizer == "sgd" and tc.hidden == (50, 20)
+    assert tc.loss == LossConfig()  # eq. (6) as written
+    assert TrainConfig.from_dict(tc.to_dict()) == tc
+
+
+def test_train_config_nests_the_loss():
+    tc = TrainConfig(loss={"gamma": 0.99, "entropy_coef": 5})
+    assert tc.loss == LossConfig(gamma=0.99, entropy_coef=5.0)
+    assert isinstance(tc.loss.entropy_coef, float)
+    d = tc.to_dict()
+    assert d["loss"] == {"gamma": 0.99, "reward_to_go": False, "baseline": False,
+                         "normalize": False, "entropy_coef": 5.0}
+    assert TrainConfig.from_dict(d) == tc
+    assert tc.replace(hidden=[8, 6]).hidden == (8, 6)
+    with pytest.raises(ConfigError, match=r"unknown key\(s\) \['gama'\] in train.loss.*gamma"):
+        TrainConfig(loss={"gama": 0.5})
+    with pytest.raises(ConfigError, match="loss must be a table, got 0.5"):
+        TrainConfig(loss=0.5)
+
+
+@pytest.mark.parametrize("field, value", [("algo", "ppo"), ("meta_batch", 0), ("episodes", 2.5),
+                                          ("inner_lr", -1.0), ("meta_optimizer", "rmsprop"),
+                                          ("hidden", (5,)), ("hidden", (50, 0)),
+                                          ("joint_mode", "both"), ("meta_gradient", "every"),
+                                          ("meta_steps", "each"), ("seed", -1),
+                                          ("meta_lr", float("nan")), ("inner_lr", True)])
+def test_train_config_rejects_bad_values(field, value):
+    with pytest.raises(ConfigError, match=field) as e:
+        TrainConfig(**{field: value})
+    assert repr(value) in str(e.value) or repr(list(value)) in str(e.value)
+
+
+@pytest.mark.parametrize("field, value", [("gamma", 1.5), ("gamma", -0.1), ("baseline", 1),
+                                          ("normalize", "yes"), ("reward_to_go", None),
+                                          ("entropy_coef", -1.0), ("entropy_coef", math.inf)])
+def test_loss_config_rejects_bad_values_alone_and_nested(field, value):
+    for build in (lambda: LossConfig(**{field: value}),
+                  lambda: TrainConfig(loss={field: value})):
+        with pytest.raises(ConfigError, match=field) as e:
+            build()
+        assert repr(value) in str(e.value)
+
+
+def test_train_config_unknown_key_lists_known():
+    with pytest.raises(ConfigError, match="unknown key.*'lr'.*meta_lr"):
+        TrainConfig.from_dict({"lr": 0.1})
+    with pytest.raises(ConfigError, match=r"unknown key\(s\) \['entropy_coef'\] in TrainConfig"):
+        TrainConfig().replace(entropy_coef=1.0)
+    assert TrainConfig().replace(seed=3).seed == 3

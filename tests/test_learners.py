@@ -1,6 +1,6 @@
-"""The learners: TrainConfig validation, FOMAML's meta-gradient, second-order MAML against
-finite differences, Reptile's step, joint learning, resumption, a learning smoke test, and the
-decentralised multi-agent learners."""
+"""The learners: FOMAML's meta-gradient, second-order MAML against finite differences,
+Reptile's step, joint learning, resumption, a learning smoke test, and the decentralised
+multi-agent learners (TrainConfig's validation: tests/test_config.py)."""
 
 import dataclasses
 
@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from agents.checkpoint import load_checkpoint, save_checkpoint
-from agents.learners import ALGOS, TrainConfig, make_learner
+from agents.learners import LEARNERS, TrainConfig, make_learner
 from agents.learners.maml import inner_sgd
 from agents.loss import reinforce_loss
 from agents.multiagent import AgentGroup, DecentralisedLearners, pursuit_groups
@@ -27,34 +27,8 @@ def clone(p):
     return {n: v.detach().clone() for n, v in p.items()}
 
 
-# ------------------------------------------------------------------------------ TrainConfig
-def test_train_config_defaults_are_the_papers():
-    tc = TrainConfig()
-    assert (tc.algo, tc.meta_batch, tc.inner_updates, tc.episodes) == ("fomaml", 20, 20, 20)
-    assert (tc.inner_lr, tc.meta_lr, tc.joint_lr, tc.gamma) == (0.02, 0.03, 1e-5, 0.9)
-    assert tc.meta_optimizer == "sgd" and tc.hidden == (50, 20)
-    assert TrainConfig.from_dict(tc.to_dict()) == tc
-
-
-@pytest.mark.parametrize("field, value", [("algo", "ppo"), ("meta_batch", 0), ("episodes", 2.5),
-                                          ("inner_lr", -1.0), ("gamma", 1.5),
-                                          ("meta_optimizer", "rmsprop"), ("hidden", (5,)),
-                                          ("baseline", 1), ("joint_mode", "both"),
-                                          ("meta_gradient", "every"), ("meta_steps", "each"),
-                                          ("normalize", "yes")])
-def test_train_config_rejects_bad_values(field, value):
-    with pytest.raises(ConfigError, match=field) as e:
-        TrainConfig(**{field: value})
-    assert repr(value) in str(e.value)
-
-
-def test_train_config_unknown_key_lists_known():
-    with pytest.raises(ConfigError, match="unknown key.*'lr'.*meta_lr"):
-        TrainConfig.from_dict({"lr": 0.1})
-
-
 def test_make_learner_variants():
-    for algo in ALGOS:
+    for algo in LEARNERS:
         L = make_learner(CFG, TASKS, TrainConfig(algo=algo, **TINY))
         assert L.iteration == 0 and L.phi["w1"].shape[0] == 1
         assert L.cfg.knows_center == (algo == "joint-center")
@@ -63,7 +37,7 @@ def test_make_learner_variants():
     assert make_learner(CFG, TASKS, TrainConfig(algo="vanilla")).tasks == TASKS[:1]
 
 
-@pytest.mark.parametrize("algo", ALGOS)
+@pytest.mark.parametrize("algo", list(LEARNERS))
 def test_every_learner_steps_and_logs(algo):
     L = make_learner(CFG, TASKS, TrainConfig(algo=algo, **TINY))
     phi0 = clone(L.phi)

@@ -1,5 +1,6 @@
-"""What every learner shares: the training configuration, the per-iteration randomness, task
-sampling, experience collection, per-task gradients and the meta-update.
+"""What every learner shares: the per-iteration randomness, task sampling, experience
+collection, per-task gradients and the meta-update (the training configuration itself is
+``agents.config.TrainConfig``, re-exported here).
 
 Randomness: iteration n of a learner draws everything (tasks, intruder starts and walks, action
 samples) from ``numpy.random.default_rng([seed, n])``, so a learner restored from
@@ -11,142 +12,25 @@ threads).
 from __future__ import annotations
 
 import copy
-import dataclasses
-import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
 import torch
 
-from uavswarm.config import ConfigError, WorldConfig, check_keys
+from uavswarm.config import ConfigError, WorldConfig
 from uavswarm.core import Core
 from uavswarm.tasks import Task
 
+from ..config import ALGOS as ALGOS  # re-exported: the settings live in agents.config
+from ..config import TrainConfig
+from ..config import known_train_keys as known_train_keys
 from ..loss import LossConfig, reinforce_loss
 from ..policy import Params, PolicySpec, check_params, init_params
 from ..rollout import IntruderPolicies, Rollout, rollout
 
-ALGOS = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile")
 STATE_FORMAT = "uavswarm-learner/1"
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Learning settings (paper Table I, SPEC §5); ``TrainConfig()`` is the paper's FOMAML."""
-
-    algo: str = "fomaml"
-    """One of ``ALGOS``: 'fomaml' (Algorithm 1), 'joint' (Algorithm 2), 'joint-center' (joint
-    learning in a world whose observation holds the cluster centre), 'vanilla' (REINFORCE on
-    Task I), 'maml' (exact second-order MAML, SGD inner steps), 'reptile'."""
-    meta_batch: int = 20
-    """K, tasks per meta-iteration (drawn without replacement from the training set, with
-    replacement when the set is smaller than K). Table I."""
-    inner_updates: int = 20
-    """I: the first I−1 inner updates give θ_i, the I-th gradient is the task's meta-gradient
-    (Reptile: I updates give θ′_i). Table I."""
-    episodes: int = 20
-    """Episodes averaged per gradient (every inner, joint, vanilla and adaptation update). §V.A."""
-    inner_lr: float = 0.02
-    """α, the inner (adaptation) learning rate: Adam for FOMAML and Reptile, SGD for MAML."""
-    meta_lr: float = 0.03
-    """β, the meta learning rate (FOMAML, MAML). Table I."""
-    meta_optimizer: str = "sgd"
-    """'sgd': the paper's φ ← φ − β·mean g; 'adam': Adam(β) on the mean meta-gradient."""
-    meta_gradient: str = "last"
-    """FOMAML's task gradient: 'last' (the paper's g_i = ∇L(θ_i) on D′ after the I − 1 inner
-    steps) or 'all' (the first-order multi-step loss of MAML++, Antoniou et al. 2019: the mean
-    of the I gradients taken along the inner loop, at φ = θ_i^0, θ_i^1, …, θ_i^(I−1)) or
-    'first+last' (g_i + the gradient at φ on the first inner batch: L(φ) + L(θ_i), first order)."""
-    meta_steps: str = "mean"
-    """FOMAML's meta-step: 'mean' (one step on the mean of the K task gradients, Algorithm 1) or
-    'per_task' (K successive steps of the meta-optimiser, one per task gradient)."""
-    joint_lr: float = 1e-5
-    """α2, joint learning's learning rate. Table I."""
-    joint_optimizer: str = "adam"
-    """Joint learning's optimiser: 'adam' (default: measured to learn faster than SGD at
-    α2 = 1e-5, see ``agents.learners.joint``) or 'sgd' (Algorithm 2 literally)."""
-    joint_mode: str = "batched"
-    """'batched': one rollout of all K tasks with the current φ, then the K per-task updates in
-    turn (measured 8× faster, learning alike); 'sequential': Algorithm 2 literally, a fresh
-    rollout of each task with the φ of the moment (see ``agents.learners.joint``)."""
-    vanilla_lr: float = 0.02
-    """Vanilla DRL's Adam learning rate. **Assumed** (the paper's α)."""
-    reptile_lr: float = 0.1
-    """ε, Reptile's step φ ← φ + ε·mean(θ′_i − φ). **Assumed**."""
-    gamma: float = 0.9
-    """Discount γ of eq. (6). Table I."""
-    reward_to_go: bool = False
-    """Discount γ^(i−t) from the current slot instead of eq. (6)'s γ^i (SPEC §5)."""
-    baseline: bool = False
-    """Subtract the per-slot mean return of the task's episodes (variance reduction)."""
-    normalize: bool = False
-    """Standardise each task's loss weights (advantage normalisation, ``agents.loss``)."""
-    entropy_coef: float = 0.0
-    """Entropy bonus weight (0: the paper's loss); counters REINFORCE's early collapse."""
-    hidden: tuple = (50, 20)
-    """Hidden layer sizes of the policy. §V.A."""
-    seed: int = 0
-    """Seeds φ_0 and every iteration's randomness."""
-
-    def __post_init__(self) -> None:
-        if isinstance(self.hidden, list):
-            object.__setattr__(self, "hidden", tuple(self.hidden))
-        choices = {"algo": ALGOS, "meta_optimizer": ("sgd", "adam"),
-                   "meta_gradient": ("last", "all", "first+last"),
-                   "meta_steps": ("mean", "per_task"),
-                   "joint_optimizer": ("sgd", "adam"), "joint_mode": ("batched", "sequential")}
-        for name, options in choices.items():
-            if getattr(self, name) not in options:
-                raise ConfigError(f"{name} must be one of {options}, got {getattr(self, name)!r}")
-        for name in ("meta_batch", "inner_updates", "episodes", "seed"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int):
-                raise ConfigError(f"{name} must be an integer, got {v!r}")
-            if v < (0 if name == "seed" else 1):
-                raise ConfigError(f"{name} must be >= {0 if name == 'seed' else 1}, got {v!r}")
-        for name in ("inner_lr", "meta_lr", "joint_lr", "vanilla_lr", "reptile_lr", "gamma",
-                     "entropy_coef"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                    or v < 0:
-                raise ConfigError(f"{name} must be a finite number >= 0, got {v!r}")
-        if self.gamma > 1:
-            raise ConfigError(f"gamma must be in [0, 1], got {self.gamma!r}")
-        for name in ("reward_to_go", "baseline", "normalize"):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
-        if (len(self.hidden) != 2 or not all(isinstance(h, int) and not isinstance(h, bool)
-                                             and h >= 1 for h in self.hidden)):
-            raise ConfigError(f"hidden must be two positive integers (the paper's net), "
-                              f"got {self.hidden!r}")
-
-    @property
-    def loss(self) -> LossConfig:
-        return LossConfig(gamma=self.gamma, reward_to_go=self.reward_to_go,
-                          baseline=self.baseline, normalize=self.normalize,
-                          entropy_coef=self.entropy_coef)
-
-    def replace(self, **changes: Any) -> TrainConfig:
-        check_keys(changes, known_train_keys(), "TrainConfig")
-        return dataclasses.replace(self, **changes)
-
-    def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        d["hidden"] = list(self.hidden)
-        return d
-
-    @classmethod
-    def from_dict(cls, table: Mapping[str, Any]) -> TrainConfig:
-        """Build from a mapping (a TOML table); an unknown key lists the known ones."""
-        check_keys(table, known_train_keys(), "train")
-        return cls(**dict(table))
-
-
-def known_train_keys() -> tuple[str, ...]:
-    return tuple(f.name for f in fields(TrainConfig))
 
 
 def task_gradients(theta: Params, batch: Rollout, loss_cfg: LossConfig

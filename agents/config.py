@@ -1,0 +1,105 @@
+"""The learning settings: the eq. (6) loss options, the training configuration and the list of
+learners, as frozen, validated dataclasses (``uavswarm.config.Settings``).
+
+This module imports no torch, so that reading a scenario (``scenarios.scenario``) stays light;
+``agents.loss`` and ``agents.learners`` re-export what they use of it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from uavswarm.config import ConfigError, Settings, setting
+
+ALGOS = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile", "pursuit")
+"""What ``TrainConfig.algo`` (and ``uavswarm train --algo``) accepts: the learners of
+``agents.learners``, and 'pursuit' (a collector and the intruders learning side by side,
+``agents.multiagent``)."""
+OPTIMIZERS = ("sgd", "adam")
+
+
+@dataclass(frozen=True)
+class LossConfig(Settings):
+    """Options of the eq. (6) loss (``agents.loss``); ``LossConfig()`` is eq. (6) as the paper
+    writes it."""
+
+    TABLE = "loss"
+    gamma: float = setting(0.9, ge=0, le=1)
+    """Discount γ. Table I."""
+    reward_to_go: bool = setting(False)
+    """Discount γ^(i−t) from the current slot instead of the paper's γ^i from the start
+    (SPEC §5)."""
+    baseline: bool = setting(False)
+    """Subtract the per-slot mean return over the task's episodes (variance reduction)."""
+    normalize: bool = setting(False)
+    """Standardise each task's weights over its flying slots (zero mean, unit deviation:
+    advantage normalisation)."""
+    entropy_coef: float = setting(0.0, ge=0)
+    """Weight of the entropy bonus (0: the paper's loss); counters REINFORCE's early
+    collapse."""
+
+
+@dataclass(frozen=True)
+class TrainConfig(Settings):
+    """Learning settings (paper Table I, SPEC §5); ``TrainConfig()`` is the paper's FOMAML."""
+
+    TABLE = "train"
+    algo: str = setting("fomaml", choices=ALGOS)
+    """One of ``ALGOS``: 'fomaml' (Algorithm 1), 'joint' (Algorithm 2), 'joint-center' (joint
+    learning in a world whose observation holds the cluster centre), 'vanilla' (REINFORCE on
+    Task I), 'maml' (exact second-order MAML, SGD inner steps), 'reptile', 'pursuit'."""
+    meta_batch: int = setting(20, ge=1)
+    """K, tasks per meta-iteration (drawn without replacement from the training set, with
+    replacement when the set is smaller than K). Table I."""
+    inner_updates: int = setting(20, ge=1)
+    """I: the first I−1 inner updates give θ_i, the I-th gradient is the task's meta-gradient
+    (Reptile: I updates give θ′_i). Table I."""
+    episodes: int = setting(20, ge=1)
+    """Episodes averaged per gradient (every inner, joint, vanilla and adaptation update). §V.A."""
+    inner_lr: float = setting(0.02, ge=0)
+    """α, the inner (adaptation) learning rate: Adam for FOMAML and Reptile, SGD for MAML."""
+    meta_lr: float = setting(0.03, ge=0)
+    """β, the meta learning rate (FOMAML, MAML). Table I."""
+    meta_optimizer: str = setting("sgd", choices=OPTIMIZERS)
+    """'sgd': the paper's φ ← φ − β·mean g; 'adam': Adam(β) on the mean meta-gradient."""
+    meta_gradient: str = setting("last", choices=("last", "all", "first+last"))
+    """FOMAML's task gradient: 'last' (the paper's g_i = ∇L(θ_i) on D′ after the I − 1 inner
+    steps) or 'all' (the first-order multi-step loss of MAML++, Antoniou et al. 2019: the mean
+    of the I gradients taken along the inner loop, at φ = θ_i^0, θ_i^1, …, θ_i^(I−1)) or
+    'first+last' (g_i + the gradient at φ on the first inner batch: L(φ) + L(θ_i), first order)."""
+    meta_steps: str = setting("mean", choices=("mean", "per_task"))
+    """FOMAML's meta-step: 'mean' (one step on the mean of the K task gradients, Algorithm 1) or
+    'per_task' (K successive steps of the meta-optimiser, one per task gradient)."""
+    joint_lr: float = setting(1e-5, ge=0)
+    """α2, joint learning's learning rate. Table I."""
+    joint_optimizer: str = setting("adam", choices=OPTIMIZERS)
+    """Joint learning's optimiser: 'adam' (default: measured to learn faster than SGD at
+    α2 = 1e-5, see ``agents.learners.joint``) or 'sgd' (Algorithm 2 literally)."""
+    joint_mode: str = setting("batched", choices=("batched", "sequential"))
+    """'batched': one rollout of all K tasks with the current φ, then the K per-task updates in
+    turn (measured 8× faster, learning alike); 'sequential': Algorithm 2 literally, a fresh
+    rollout of each task with the φ of the moment (see ``agents.learners.joint``)."""
+    vanilla_lr: float = setting(0.02, ge=0)
+    """Vanilla DRL's Adam learning rate. **Assumed** (the paper's α)."""
+    reptile_lr: float = setting(0.1, ge=0)
+    """ε, Reptile's step φ ← φ + ε·mean(θ′_i − φ). **Assumed**."""
+    loss: LossConfig = setting(LossConfig())
+    """The eq. (6) loss of every update of training (``[train.loss]`` in a scenario)."""
+    hidden: tuple[int, ...] = setting((50, 20), ge=1)
+    """Hidden layer sizes of the policy, two of them (the paper's net). §V.A."""
+    seed: int = setting(0, ge=0)
+    """Seeds φ_0 and every iteration's randomness."""
+
+    def check(self) -> None:
+        if len(self.hidden) != 2:
+            raise ConfigError(f"hidden must be two positive integers (the paper's net), "
+                              f"got {self.hidden!r}")
+
+
+def known_train_keys() -> tuple[str, ...]:
+    """The ``TrainConfig`` fields (the keys of ``TrainConfig.from_dict``)."""
+    return TrainConfig.known_keys()
+
+
+__all__ = ["ALGOS", "LossConfig", "TrainConfig", "known_train_keys"]
+
