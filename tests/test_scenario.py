@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -64,7 +68,8 @@ def test_variants_differ_where_they_say():
     assert pa.eval.lr == pa.run.validation_lr == 0.005 and pa.eval.adapt_loss == "paper"
     assert pa.loss_config() == p.loss_config()
     tc = pa.train_config("fomaml")
-    assert (tc.meta_gradient, tc.meta_steps, tc.entropy_coef) == ("first+last", "per_task", 10.0)
+    assert (tc.meta_gradient, tc.meta_steps, tc.loss.entropy_coef) == ("first+last", "per_task",
+                                                                   10.0)
     assert (tc.meta_batch, tc.inner_updates, tc.episodes) == (20, 20, 20)
 
 
@@ -92,7 +97,10 @@ def test_override_values_are_toml_literals(text, value):
     (["nope.x=1"], ["[nope]", "world, tasks"]),
     (["world.intruders=five"], ["[world]", "intruders", "'five'"]),
     (["world.intruders=-1"], ["intruders", "-1"]),
-    (["train.gamma=2.0"], ["gamma", "2.0"]),
+    (["train.loss.gamma=2.0"], ["[train]", "gamma", "2.0"]),
+    (["train.loss.gama=0.5"], ["gama", "gamma", "entropy_coef"]),
+    (["train.loss=0.5"], ["loss", "table", "0.5"]),
+    (["train.gamma=0.5"], ["gamma", "[train.loss]", "train.loss.gamma", "0.5"]),
     (["tasks.n_eval=0"], ["n_eval", "0"]),
     (["study.collision_check=['sideways']"], ["collision_check", "sideways"]),
     (["train.algo='joint'"], ["--algo"]),
@@ -144,13 +152,17 @@ def test_files_extends_unknown_tables_bad_toml(tmp_path):
         load_scenario(top)
 
 
-def test_dump_roundtrip(tmp_path):
-    s = load_scenario("varying_channel", ["world.intruders=2"], preset="quick")
+@pytest.mark.parametrize("name", ["paper", "paper_adapt", "varying_channel"])
+def test_dump_roundtrip(tmp_path, name):
+    """What ``uavswarm train`` writes as ``scenario.toml`` loads back to the same scenario."""
+    s = load_scenario(name, ["world.intruders=2", "train.loss.entropy_coef=5"], preset="quick")
     path = tmp_path / "s.toml"
     path.write_text(dump_toml(s.to_dict()))
     again = load_scenario(path)
+    assert again == s.replace(source=str(path), presets={}, preset=None)
     assert again.to_dict() == s.to_dict()
-    assert again.world == s.world
+    assert again.train_config("fomaml") == s.train_config("fomaml")
+    assert again.train_config("fomaml").loss.entropy_coef == 5.0
 
 
 def test_task_sets_are_reproducible_and_distinct():
@@ -203,8 +215,14 @@ def test_builtin_players():
         np.array([[0, 0, 0, 0, 0.25] + [0] * 14], np.float32), None)[0]], 0.0, abs_tol=1e-9)
 
 
-def test_config_errors_are_config_errors():
-    assert issubclass(ScenarioError, ConfigError)
+def test_scenario_errors_are_caught_as_config_errors():
+    # the CLI catches ConfigError for every bad input; a scenario's errors are among them and
+    # name the table, the field and the value
+    with pytest.raises(ConfigError, match="unknown scenario 'no_such_scenario'"):
+        load_scenario("no_such_scenario")
+    with pytest.raises(ConfigError, match=r"^scenario 'paper': \[world\] horizon must be >= 1, "
+                                          "got 0$"):
+        load_scenario("paper", ["world.horizon=0"])
 
 
 def test_claims_mark_only_differences_beyond_the_confidence_intervals():
@@ -226,25 +244,34 @@ def test_claims_mark_only_differences_beyond_the_confidence_intervals():
     assert marks["vanilla DRL is worse than meta-DRL"] == "✓"
 
 
-def test_the_scenario_layer_knows_the_same_learners_as_agents():
-    # scenarios.scenario keeps its own copy so that reading a scenario never imports torch
-    from agents.learners.base import ALGOS
-    from scenarios.scenario import ALGOS as SCENARIO_ALGOS
-    from scenarios.scenario import TRAIN_ALGOS
+def test_reading_a_scenario_imports_no_torch():
+    code = ("import sys; from scenarios.scenario import load_scenario; "
+            "s = load_scenario('paper_adapt'); s.train_config('pursuit'); s.loss_config(); "
+            "assert 'torch' not in sys.modules, sorted(m for m in sys.modules if 'torch' in m)")
+    root = str(Path(__file__).resolve().parents[1])
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                       cwd=root, timeout=120)
+    assert r.returncode == 0, r.stderr
 
-    assert SCENARIO_ALGOS == ALGOS
-    assert set(TRAIN_ALGOS) == {*ALGOS, "pursuit"}
+
+def test_train_config_accepts_every_algo_of_the_cli():
+    from agents.config import ALGOS
+    s = load_scenario("paper")
+    assert "pursuit" in ALGOS and {"fomaml", "joint", "vanilla", "maml", "reptile"} <= set(ALGOS)
+    assert [s.train_config(a).algo for a in ALGOS] == list(ALGOS)
+    with pytest.raises(ConfigError, match="algo must be one of .*'pursuit'.*got 'ppo'"):
+        s.train_config("ppo")
 
 
 def test_adapt_loss_chooses_the_loss_of_every_adaptation():
     from agents.loss import LossConfig
-    s = load_scenario("paper", overrides=["train.entropy_coef=5.0", "train.baseline=true",
-                                           "train.gamma=0.99"])
+    loss = ["train.loss.entropy_coef=5.0", "train.loss.baseline=true", "train.loss.gamma=0.99"]
+    s = load_scenario("paper", overrides=loss)
     assert s.loss_config() == LossConfig(gamma=0.99, baseline=True, entropy_coef=5.0)
-    p = load_scenario("paper", overrides=["train.entropy_coef=5.0", "train.baseline=true",
-                                           "train.gamma=0.99", 'eval.adapt_loss="paper"'])
+    p = load_scenario("paper", overrides=[*loss, 'eval.adapt_loss="paper"'])
     assert p.loss_config() == LossConfig()  # eq. (6) as written, whatever [train] says
-    assert p.train_config("joint").entropy_coef == 5.0  # training keeps its own loss
+    assert p.train_config("joint").loss.entropy_coef == 5.0  # training keeps its own loss
     with pytest.raises(ConfigError, match="adapt_loss.*'sometimes'"):
         load_scenario("paper", overrides=['eval.adapt_loss="sometimes"'])
 
