@@ -12,6 +12,7 @@ with code 130.
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import sys
 from pathlib import Path
@@ -221,15 +222,14 @@ def _checkpoint_scenario(args):
         return _scenario(args.scenario, args)
     from agents.checkpoint import load_checkpoint
 
-    from .scenario import Scenario, ScenarioError, apply_override, merge, parse_override
+    from .scenario import Scenario, ScenarioError, apply_override, parse_override
     ck = load_checkpoint(args.checkpoint)
     if not ck.scenario:
         raise ScenarioError(f"{args.checkpoint} stores no scenario; pass --scenario")
-    raw = dict(ck.scenario)
     if args.preset is not None:
         raise ScenarioError("--preset needs --scenario (the checkpoint's scenario has its "
                             "preset applied already)")
-    raw = merge(raw, {})
+    raw = copy.deepcopy(dict(ck.scenario))
     for o in args.overrides:
         parts, value = parse_override(o)
         apply_override(raw, parts, value)

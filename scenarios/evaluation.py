@@ -72,11 +72,21 @@ def choose_tasks(scn: Scenario, n: int | None = None, task_seed: int | None = No
 
 
 # ------------------------------------------------------------------------------ Table II
+def plus_minus(value: float, ci: float | None, scale: float = 1.0, digits: int = 2) -> str:
+    """``"value ± ci"``, both multiplied by ``scale`` (100 for a percentage) and written with
+    ``digits`` decimals; without the ``± ci`` part when the half-width is missing or not finite
+    (a mean over one task has none)."""
+    text = f"{value * scale:.{digits}f}"
+    if ci is None or not math.isfinite(ci):
+        return text
+    return f"{text} ± {ci * scale:.{digits}f}"
+
+
 def fmt_row(summary: Mapping[str, float]) -> dict[str, str]:
+    """A Table II row's cells: data collected, success (%) and reward, each ``mean ± 95 % CI``
+    (the ``*_ci`` keys of ``EvalResult.summary()``)."""
     def pm(key, scale=1.0, digits=2):
-        v, ci = summary[key] * scale, summary.get(key + "_ci", math.nan)
-        ci = "" if ci is None or not math.isfinite(ci) else f" ± {ci * scale:.{digits}f}"
-        return f"{v:.{digits}f}{ci}"
+        return plus_minus(summary[key], summary.get(key + "_ci"), scale, digits)
 
     return {"data collected": pm("data_collected"),
             "success (%)": pm("success_rate", 100.0, 1),
@@ -97,12 +107,15 @@ def text_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> str
 
 
 def markdown_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> str:
+    """A GitHub-flavoured markdown table of ``rows`` (missing cells empty)."""
     out = ["| " + " | ".join(columns) + " |", "|" + "|".join("---" for _ in columns) + "|"]
     out += ["| " + " | ".join(str(r.get(c, "")) for c in columns) + " |" for r in rows]
     return "\n".join(out)
 
 
 def _clean(x: Any) -> Any:
+    """``x`` as JSON/CSV data: NaN and ±inf as ``None`` (JSON has no NaN), numpy scalars as
+    Python numbers, tuples as lists, at any depth."""
     if isinstance(x, float) and not math.isfinite(x):
         return None
     if isinstance(x, (np.floating,)):
@@ -117,11 +130,14 @@ def _clean(x: Any) -> Any:
 
 
 def write_json(path: Path, doc: Any) -> Path:
+    """``doc`` as indented JSON, cleaned by :func:`_clean`."""
     path.write_text(json.dumps(_clean(doc), indent=2) + "\n")
     return path
 
 
 def write_csv(path: Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> Path:
+    """``rows`` as CSV with the header ``columns`` (other keys left out), cleaned by
+    :func:`_clean` (a NaN is an empty cell)."""
     with open(path, "w", newline="") as fh:
         w = csv.DictWriter(fh, list(columns), extrasaction="ignore")
         w.writeheader()
@@ -160,7 +176,8 @@ def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: 
                  f"(adapt {settings['updates']}, lr {settings['lr']:g})"))
     row = {"method": method, **summary, "updates": settings["updates"], "lr": settings["lr"]}
     out.mkdir(parents=True, exist_ok=True)
-    doc = json.loads(res.to_json())
+    doc = {"summary": summary, "settings": res.settings,
+           "per_task": {k: [float(x) for x in v] for k, v in res.per_task.items()}}
     doc.update({"checkpoint": str(path), "scenario": scn.name, "method": method,
                 "checkpoint_meta": {k: ld.meta.get(k) for k in ("algo", "iteration")}})
     write_json(out / "evaluate.json", doc)

@@ -25,7 +25,7 @@ import numpy as np
 from uavswarm.config import ConfigError
 from uavswarm.tasks import TaskSampler
 
-from .evaluation import load_for, markdown_table, write_csv
+from .evaluation import load_for, markdown_table, plus_minus, write_csv
 from .play import Pursuer, baseline_collector, play
 from .scenario import Scenario, dump_toml
 
@@ -111,11 +111,7 @@ def run_study(scn: Scenario, out: Path, *, checkpoint: str | None = None,
                        title=f"collision study on {scn.name!r} ({kind} collector)")
 
     def pm(r, m, pct=False):
-        v, ci = r[m], r[m + "_ci"]
-        s = 100.0 if pct else 1.0
-        d = 1 if pct else 2
-        ci_s = "" if not np.isfinite(ci) else f" ± {ci * s:.{d}f}"
-        return f"{v * s:.{d}f}{ci_s}"
+        return plus_minus(r[m], r[m + "_ci"], 100.0 if pct else 1.0, 1 if pct else 2)
 
     md_rows = [{"factor": r["factor"], "value": r["value"], "n": r["n"],
                 "collision (%)": pm(r, "collision_rate", True),
