@@ -22,7 +22,8 @@ class TasksConfig(Settings):
 
     TABLE = "[tasks]"
     n_train: int = setting(100, ge=1)
-    """Training tasks (meta-DRL and joint learning draw their batches from them). §V.A"""
+    """Training tasks: meta-DRL and joint learning draw each iteration's K tasks from them
+    (vanilla DRL trains on Task I alone). §V.A"""
     n_validation: int = setting(50, ge=1)
     """Unseen tasks of the validation curve (Fig. 2). §V.B"""
     n_eval: int = setting(200, ge=1)
@@ -37,7 +38,8 @@ class RunConfig(Settings):
 
     TABLE = "[train]"
     iterations: int = setting(1000, ge=1)
-    """Meta-iterations (steps of the learner) of every method but vanilla DRL. **Assumed**."""
+    """Meta-iterations (steps of the learner) of every method but vanilla DRL; ``uavswarm train
+    --iterations`` overrides it. **Assumed** (Fig. 2 does not state its length)."""
     vanilla_iterations: int = setting(500, ge=1)
     """Updates of vanilla DRL on Task I ("until convergence"). **Assumed**."""
     checkpoint_every: int = setting(50, ge=1)
@@ -62,11 +64,18 @@ class EvalConfig(Settings):
 
     TABLE = "[eval]"
     updates: int = setting(20, ge=0)
+    """Adaptation updates of φ per unseen task (Table II: 20); the "no update" rows of Table II
+    use 0, whatever this says. SPEC §5"""
     episodes: int = setting(20, ge=1)
+    """Episodes per adaptation update. §V.A"""
     lr: float = setting(0.02, ge=0)
+    """α, the adaptation learning rate (Adam)."""
     eval_episodes: int = setting(20, ge=1)
+    """Fresh episodes measured per task after adaptation. **Assumed**."""
     greedy: bool = setting(True)
+    """Measure with the most probable action (§III.E); false samples from the policy."""
     seed: int = setting(0, ge=0)
+    """Seed of the adaptation and measurement episodes."""
     adapt_loss: str = setting("train", choices=ADAPT_LOSSES)
     """The loss of every adaptation (Table II, Figs. 3–4, the Fig. 2 validation): 'train' (the
     ``[train.loss]`` options: γ, reward-to-go, baseline, entropy bonus) or 'paper' (eq. 6 as

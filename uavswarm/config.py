@@ -238,7 +238,8 @@ class WorldConfig(Settings):
     final_area_size: float = setting(10.0, gt=0)
     """Side of the square final area in the top-right corner, metres. **Assumed** (10 m)."""
     horizon: int = setting(50, ge=1)
-    """T, the most slots a collector may fly. Table I."""
+    """T, the most slots a collector may fly: one that has used T slots outside the final area
+    ends its episode with P_time (``time_penalty``). Table I."""
     # --- collectors -----------------------------------------------------------------------
     collectors: int = setting(1, ge=1)
     """Number of data-collecting UAVs. The paper has one; more share the GNs (see core)."""
