@@ -68,7 +68,7 @@ def naive_task(cfg: WorldConfig, task, phi, tc: TrainConfig, seed: int) -> dict:
         env.action_space(agent).seed(seed)
     model = model_from(phi)
     opt = torch.optim.Adam(model.parameters(), lr=tc.inner_lr)
-    disc = tc.gamma ** torch.arange(1, cfg.horizon + 1, dtype=torch.float32)
+    disc = tc.loss.gamma ** torch.arange(1, cfg.horizon + 1, dtype=torch.float32)
     t0 = time.perf_counter()
     steps = episodes = 0
     returns = []
