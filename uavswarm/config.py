@@ -2,7 +2,7 @@
 every configuration dataclass of the project uses.
 
 Every number of the paper's Table I is a field default here; every value the paper leaves
-open is marked **assumed** in its field's docstring (see ``shared/SPEC.md`` §1, §3).  A config is
+open is marked **assumed** in its field's docstring (see ``docs/model.md`` §1, §3).  A config is
 data: it never changes after construction, it is validated on construction (an error names the
 field and the value), and it loads from a TOML table where an unknown key is an error that lists
 the known keys.
