@@ -27,7 +27,7 @@ from agents.protocol import Policy
 from uavswarm.config import ConfigError, WorldConfig
 from uavswarm.tasks import TaskSampler
 
-from .evaluation import load_for, markdown_table, text_table, write_csv
+from .evaluation import load_for, markdown_table, plus_minus, text_table, write_csv
 from .scenario import Scenario, StudyConfig, dump_toml
 
 FACTORS = ("intruders", "intruder_step", "sensing_range", "collision_check", "intruder_policy")
@@ -154,11 +154,7 @@ def _cell(cfg: WorldConfig, st: StudyConfig, players: Players, policy: str,
 
 def _pm(r: dict, m: str, pct: bool = False) -> str:
     """``mean ± ci`` of metric ``m`` of a study row (in % with ``pct``)."""
-    v, ci = r[m], r[m + "_ci"]
-    s = 100.0 if pct else 1.0
-    d = 1 if pct else 2
-    ci_s = "" if not np.isfinite(ci) else f" ± {ci * s:.{d}f}"
-    return f"{v * s:.{d}f}{ci_s}"
+    return plus_minus(r[m], r[m + "_ci"], 100.0 if pct else 1.0, 1 if pct else 2)
 
 
 def _markdown_row(r: dict) -> dict[str, Any]:

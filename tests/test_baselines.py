@@ -146,6 +146,6 @@ def test_the_oracle_collects_more_than_the_diagonal():
 def test_the_scenario_layer_knows_the_same_collectors():
     # scenarios.scenario keeps its own list so that reading a scenario never imports torch
     from agents.baselines import BUILTIN_COLLECTORS
-    from scenarios.scenario import COLLECTORS
+    from scenarios.sections import COLLECTORS
 
     assert tuple(COLLECTORS) == tuple(BUILTIN_COLLECTORS)

@@ -1,6 +1,6 @@
-"""The learners: TrainConfig validation, FOMAML's meta-gradient, second-order MAML against
-finite differences, Reptile's step, joint learning, resumption, a learning smoke test, and the
-decentralised multi-agent learners."""
+"""The learners: FOMAML's meta-gradient, second-order MAML against finite differences,
+Reptile's step, joint learning, resumption, a learning smoke test, and the decentralised
+multi-agent learners (TrainConfig's validation: tests/test_config.py)."""
 
 import dataclasses
 
@@ -25,32 +25,6 @@ TINY = dict(meta_batch=3, inner_updates=3, episodes=4, hidden=(8, 6))
 
 def clone(p):
     return {n: v.detach().clone() for n, v in p.items()}
-
-
-# ------------------------------------------------------------------------------ TrainConfig
-def test_train_config_defaults_are_the_papers():
-    tc = TrainConfig()
-    assert (tc.algo, tc.meta_batch, tc.inner_updates, tc.episodes) == ("fomaml", 20, 20, 20)
-    assert (tc.inner_lr, tc.meta_lr, tc.joint_lr, tc.gamma) == (0.02, 0.03, 1e-5, 0.9)
-    assert tc.meta_optimizer == "sgd" and tc.hidden == (50, 20)
-    assert TrainConfig.from_dict(tc.to_dict()) == tc
-
-
-@pytest.mark.parametrize("field, value", [("algo", "ppo"), ("meta_batch", 0), ("episodes", 2.5),
-                                          ("inner_lr", -1.0), ("gamma", 1.5),
-                                          ("meta_optimizer", "rmsprop"), ("hidden", (5,)),
-                                          ("baseline", 1), ("joint_mode", "both"),
-                                          ("meta_gradient", "every"), ("meta_steps", "each"),
-                                          ("normalize", "yes")])
-def test_train_config_rejects_bad_values(field, value):
-    with pytest.raises(ConfigError, match=field) as e:
-        TrainConfig(**{field: value})
-    assert repr(value) in str(e.value)
-
-
-def test_train_config_unknown_key_lists_known():
-    with pytest.raises(ConfigError, match="unknown key.*'lr'.*meta_lr"):
-        TrainConfig.from_dict({"lr": 0.1})
 
 
 def world_for(algo):
@@ -83,7 +57,7 @@ def test_pursuit_needs_intruders_with_a_reward():
     assert meta == {"role": "intruder"}
 
 
-@pytest.mark.parametrize("algo", ALGOS)
+@pytest.mark.parametrize("algo", list(LEARNERS))
 def test_every_learner_steps_and_logs(algo):
     L = make_learner(world_for(algo), TASKS, TrainConfig(algo=algo, **TINY))
     phi0 = clone(L.phi)
