@@ -1,4 +1,4 @@
-"""Adaptation to unseen tasks and the Table II evaluation protocol (SPEC §5).
+"""Adaptation to unseen tasks and the Table II evaluation protocol (docs/model.md §5).
 
 ``adapt`` starts K task-specific copies θ_k = φ and gives each a few Adam updates on its own
 task's fresh episodes, all tasks at once (stacked copies, one batched rollout per update, one

@@ -28,7 +28,7 @@ class LossConfig(Settings):
     """Discount γ. Table I."""
     reward_to_go: bool = setting(False)
     """Discount γ^(i−t) from the current slot instead of the paper's γ^i from the start
-    (SPEC §5)."""
+    (docs/model.md §5)."""
     baseline: bool = setting(False)
     """Subtract the per-slot mean return over the task's episodes (variance reduction)."""
     normalize: bool = setting(False)
@@ -41,7 +41,9 @@ class LossConfig(Settings):
 
 @dataclass(frozen=True)
 class TrainConfig(Settings):
-    """Learning settings (paper Table I, SPEC §5); ``TrainConfig()`` is the paper's FOMAML."""
+    """Learning settings (paper Table I, docs/model.md §5).
+
+    ``TrainConfig()`` is the paper's FOMAML."""
 
     TABLE = "train"
     algo: str = setting("fomaml", choices=ALGOS)

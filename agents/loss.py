@@ -2,9 +2,10 @@
 
     L(θ) = −(1/H) Σ_{t=1..H} (Σ_{i=t..H} γ^i r_i) · log π_θ(a_t | s_t)            (6)
 
-averaged over the E episodes of each task (H is each episode's own length).  Decisions
-(SPEC §5): the discount runs γ^i *from the episode start* (i = 1 for the first slot, as the paper
-writes it) by default; ``reward_to_go=True`` gives the usual Σ_{i≥t} γ^(i−t) r_i.  An optional
+averaged over the E episodes of each task (H is each episode's own length).
+Decisions (docs/model.md §5): the discount runs γ^i *from the episode start* (i = 1 for the
+first slot, as the paper writes it) by default; ``reward_to_go=True`` gives the usual
+Σ_{i≥t} γ^(i−t) r_i.  An optional
 baseline (off by default) subtracts, per task and slot, the mean return of the task's episodes
 still flying in that slot.  An optional standardisation (``normalize``, off by default) then
 divides each task's weights by their standard deviation over its flying slots (after

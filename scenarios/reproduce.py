@@ -13,8 +13,8 @@
    beside the paper's numbers, plus the row the paper lacks: a randomly initialised policy
    adapted with the same updates ("from scratch").
 
-Decision (SPEC §5): every Table II row without "no update" adapts with the Table II protocol,
-vanilla DRL included (the paper does not say; its Figs. 3–4 adapt it too).
+Decision (docs/model.md §5): every Table II row without "no update" adapts with the Table II
+protocol, vanilla DRL included (the paper does not say; its Figs. 3–4 adapt it too).
 """
 
 from __future__ import annotations
@@ -293,7 +293,7 @@ def report_markdown(scn: Scenario, table: list[dict], fig2: dict, timings: dict,
               "- Validation (Fig. 2) follows the Table II protocol: adapt with sampled actions, "
               "then measure greedy episodes.",
               "- Every Table II row without \"no update\" adapts, vanilla DRL included "
-              "(SPEC §5; the paper does not say).",
+              "(docs/model.md §5; the paper does not say).",
               "- Task I and Task II are two tasks of the task distribution drawn from "
               "`[tasks] seed`, chosen to differ (another number of GNs, centres ≥ L/3 apart); "
               "vanilla DRL trains on Task I.",

@@ -59,13 +59,15 @@ class RunConfig(Settings):
 
 @dataclass(frozen=True)
 class EvalConfig(Settings):
-    """``[eval]``: the Table II protocol (SPEC §5): per unseen task, adapt ``updates`` updates of
-    ``episodes`` episodes from the initialisation, then measure ``eval_episodes`` fresh ones."""
+    """``[eval]``: the Table II protocol (docs/model.md §5).
+
+    Per unseen task, adapt ``updates`` updates of ``episodes`` episodes from the
+    initialisation, then measure ``eval_episodes`` fresh ones."""
 
     TABLE = "[eval]"
     updates: int = setting(20, ge=0)
     """Adaptation updates of φ per unseen task (Table II: 20); the "no update" rows of Table II
-    use 0, whatever this says. SPEC §5"""
+    use 0, whatever this says. docs/model.md §5"""
     episodes: int = setting(20, ge=1)
     """Episodes per adaptation update. §V.A"""
     lr: float = setting(0.02, ge=0)

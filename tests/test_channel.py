@@ -1,4 +1,4 @@
-"""The channel of eqs. (1)–(4) against SPEC §1's sanity values, and the core's per-slot rate."""
+"""The channel of eqs. (1)–(4) against docs/model.md §1's sanity values, and the core's rate."""
 
 import math
 

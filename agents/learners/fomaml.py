@@ -1,4 +1,4 @@
-"""Meta-DRL with first-order MAML: the paper's Algorithm 1, with SPEC §5's sign fix.
+"""Meta-DRL with first-order MAML: the paper's Algorithm 1, with docs/model.md §5's sign fix.
 
     1: φ = φ_0
     2: every meta-iteration:
