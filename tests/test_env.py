@@ -12,8 +12,8 @@ from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, ren
 
 import uavswarm
 from uavswarm import ConfigError, Core, Task, TaskSampler, UAVSwarmEnv, WorldConfig
-from uavswarm.env import UnknownAgentError, observation_bounds
 from uavswarm.render import Renderer, Snapshot, render_frame
+from uavswarm.swarm_env import UnknownAgentError, observation_bounds
 
 STRAIGHT = 2  # collector action of the zero turn with the default 5 actions
 

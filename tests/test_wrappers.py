@@ -12,7 +12,8 @@ from pettingzoo.test import parallel_api_test
 import uavswarm
 from agents.protocol import RandomWalkPolicy
 from uavswarm import CollectorGymEnv, ConfigError, ScriptedAgents, with_random_intruders
-from uavswarm.env import SCRIPT_STREAM, UnknownAgentError, stream
+from uavswarm.seeding import SCRIPT_STREAM, stream
+from uavswarm.swarm_env import UnknownAgentError
 from uavswarm.wrappers import RandomWalk
 
 STRAIGHT = 2

@@ -3,24 +3,24 @@
 The world of "Trajectory Design for Unmanned Aerial Vehicles via Meta-Reinforcement Learning":
 a collector UAV flies from (0, 0) to the final area, collecting data from ground nodes, among
 intruder UAVs that it senses only within its sensing range.
+
+``uavswarm.env`` is the AEC factory, as in PettingZoo's env modules; the env's implementation is
+the module ``uavswarm.swarm_env`` and ``uavswarm.uavswarm_v0`` its versioned entry point.
 """
 
-# ``uavswarm.env`` is the AEC factory, as in PettingZoo's env modules (so ``import uavswarm.env as
-# m`` gives the function: use ``from uavswarm.env import ...``); ``uavswarm.uavswarm_v0`` is the
-# env module under its versioned name.
-from . import env as uavswarm_v0
+from . import uavswarm_v0
 from . import wrappers as _wrappers
 from .config import ConfigError, WorldConfig
-from .core import CAUSES, Core, StepResult, collector_obs_dim, intruder_obs_dim
-from .env import UAVSwarmEnv, parallel_env, raw_env
-from .env import env as env
+from .core import CAUSES, Core, StepResult, collector_obs_dim, intruder_obs_dim, random_walk_actions
+from .swarm_env import UAVSwarmEnv, env, parallel_env, raw_env
 from .tasks import Task, TaskSampler, load_tasks, save_tasks
-from .wrappers import CollectorGymEnv, ScriptedAgents, with_random_intruders
+from .wrappers import CollectorGymEnv, RandomWalk, ScriptedAgents, with_random_intruders
 
 uavswarm_v0.register()  # pettingzoo.make("parallel" | "aec", "uavswarm/uavswarm_v0")
 _wrappers.register()  # gymnasium.make("uavswarm/Collector-v0")
 
 __all__ = ["CAUSES", "ConfigError", "Core", "StepResult", "Task", "TaskSampler", "WorldConfig",
-           "collector_obs_dim", "intruder_obs_dim", "load_tasks", "save_tasks",
-           "CollectorGymEnv", "ScriptedAgents", "UAVSwarmEnv", "env", "parallel_env", "raw_env",
-           "uavswarm_v0", "with_random_intruders"]
+           "collector_obs_dim", "intruder_obs_dim", "load_tasks",
+           "random_walk_actions", "save_tasks", "CollectorGymEnv", "RandomWalk",
+           "ScriptedAgents", "UAVSwarmEnv", "env", "parallel_env", "raw_env", "uavswarm_v0",
+           "with_random_intruders"]

@@ -62,15 +62,13 @@ import numpy as np
 
 from ._malloc import keep_freed_memory
 from .config import ConfigError, WorldConfig
+from .seeding import WALK_STREAM, check_seed
 from .tasks import Task
 
 CAUSES = ("none", "goal", "collision", "lost", "deadline")
 """Cause-of-ending codes: ``CAUSES[core.cause[b, c]]``."""
 NONE, GOAL, COLLISION, LOST, DEADLINE = range(5)
 SENSED_WIDTH = 5
-WALK_STREAM = 4
-"""Child stream of ``reset(seeds=...)`` that reseeds the core's own generator (random walk,
-autoreset starts); the env's streams of an episode seed are 0–3 (``uavswarm.env``)."""
 _BIG = np.float32(1e30)  # "infinitely far": arithmetic masking, measured far faster than where
 
 
@@ -280,12 +278,12 @@ class Core:
         if m.shape != (B,):
             raise ConfigError(f"rows must have shape [{B}], got {m.shape}")
         if seed is not None:
-            seed = _check_seed(seed, "seed")
+            seed = check_seed(seed, "seed")
         if seeds is not None:
             seeds = list(seeds)
             if len(seeds) != B:
                 raise ConfigError(f"need {B} seeds (one per row), got {len(seeds)}")
-            seeds = [_check_seed(s, "seeds") for s in seeds]
+            seeds = [check_seed(s, f"seeds[{i}]", allow_none=False) for i, s in enumerate(seeds)]
         L = cfg.area_size
         if intruder_positions is not None:
             intruder_positions = _as_shape(intruder_positions, (B, N, 2), "intruder_positions",
@@ -644,15 +642,6 @@ def _wrap_as(angle, dtype):
     a = np.asarray(_wrap(np.asarray(angle, np.float64))).astype(dtype)
     a = a - dtype(2 * np.pi) * (a >= dtype(np.pi))
     return a if a.ndim else dtype(a)
-
-
-def _check_seed(value, name: str) -> int:
-    """A seed as a non-negative int, else a ``ConfigError`` (checked before reset changes
-    anything: numpy's own error would come after the tasks were already set)."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
-            or value < 0:
-        raise ConfigError(f"{name}: a seed must be a non-negative integer, got {value!r}")
-    return int(value)
 
 
 def _as_shape(value, shape, name, kind):

@@ -21,14 +21,8 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from .config import ConfigError, WorldConfig
 from .core import random_walk_actions
-from .env import (
-    SCRIPT_STREAM,
-    UAVSwarmEnv,
-    UnknownAgentError,
-    _check_seed,
-    check_discrete_action,
-    stream,
-)
+from .seeding import SCRIPT_STREAM, check_seed, stream
+from .swarm_env import UAVSwarmEnv, UnknownAgentError, check_discrete_action
 
 
 class RandomWalk:
@@ -78,7 +72,7 @@ class ScriptedAgents(BaseParallelWrapper):
         self.agents: list[str] = []
         self.metadata = env.metadata
         self.render_mode = getattr(env, "render_mode", None)
-        seed = _check_seed(seed)
+        seed = check_seed(seed)
         self._rng = None if seed is None else np.random.default_rng(seed)
         self._obs: dict[str, np.ndarray] = {}
         groups: dict[int, list[str]] = {}
@@ -96,7 +90,7 @@ class ScriptedAgents(BaseParallelWrapper):
         return {k: v for k, v in d.items() if k not in self.policies}
 
     def reset(self, seed: int | None = None, options: dict | None = None):
-        seed = _check_seed(seed)
+        seed = check_seed(seed)
         obs, infos = self.env.reset(seed=seed, options=options)
         if seed is not None:
             self._rng = stream(seed, SCRIPT_STREAM)

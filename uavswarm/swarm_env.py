@@ -11,13 +11,14 @@ Entry points (PettingZoo style)::
     par = uavswarm.parallel_env(intruders=2)          # ParallelEnv (UAVSwarmEnv)
     aec = uavswarm.env(intruders=2)                   # AEC view, order-enforced
     par = pettingzoo.make("parallel", "uavswarm/uavswarm_v0", intruders=2)   # the registry
-    from uavswarm import uavswarm_v0                  # this module, under its versioned name
+    from uavswarm import uavswarm_v0                  # the versioned module: env, parallel_env,
+                                                      # raw_env
 
 Importing ``uavswarm`` registers ``"uavswarm/uavswarm_v0"`` in PettingZoo's ``parallel`` and
-``aec`` registries.  Note that the *attribute* ``uavswarm.env`` is the AEC factory (as in
-PettingZoo's env modules); import this module's contents with ``from uavswarm.env import ...``.
+``aec`` registries.  This module is named ``swarm_env`` rather than ``env`` so that it is not
+shadowed by the AEC factory ``uavswarm.env`` (the name PettingZoo's env modules give it), and so
+that ``uavswarm/uavswarm_v0.py`` can be the thin versioned module MPE2's envs have.
 """
-
 from __future__ import annotations
 
 import math
@@ -33,6 +34,7 @@ from pettingzoo.utils.wrappers import BaseWrapper, OrderEnforcingWrapper
 
 from .config import ConfigError, WorldConfig, check_keys, known_keys
 from .core import Core, collector_obs_dim, intruder_obs_dim
+from .seeding import ACTION_STREAM, SEED_STREAM, TASK_STREAM, check_seed, stream
 from .tasks import Task, TaskSampler
 
 ENV_NAME = "uavswarm_v0"
@@ -40,17 +42,6 @@ REGISTRY_ID = "uavswarm/uavswarm_v0"
 ENV_KEYS = ("cfg", "render_mode", "tasks", "task_sampler")
 """Constructor keys besides the ``WorldConfig`` fields."""
 RESET_OPTIONS = ("task", "collector_positions")
-
-# Independent random streams of one episode seed e (see UAVSwarmEnv.reset): the core draws the
-# intruder starts from default_rng(e) itself; the others are SeedSequence children of e.
-TASK_STREAM = 0
-"""Child stream of the episode seed that draws the task (when the reset gives none)."""
-ACTION_STREAM = 1
-"""Child stream that plays agents whose action is missing from ``step`` (random walk)."""
-SEED_STREAM = 2
-"""Child stream of a ``reset(seed=s)`` that draws the episode seeds of later unseeded resets."""
-SCRIPT_STREAM = 3
-"""Child stream that ``wrappers.ScriptedAgents`` gives its policies after ``reset(seed=s)``."""
 
 _PAD = 1e-4  # slack on bounds computed in float32 (positions, distance, velocity)
 
@@ -60,20 +51,6 @@ class UnknownAgentError(KeyError):
 
     def __str__(self) -> str:  # KeyError would quote the whole message
         return str(self.args[0])
-
-
-def stream(seed: int, key: int) -> np.random.Generator:
-    """Generator of child stream ``key`` of seed ``seed`` (``SeedSequence(seed, spawn_key=(key,))``,
-    independent of ``default_rng(seed)`` and of the other children)."""
-    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(key,)))
-
-
-def _check_seed(seed) -> int | None:
-    if seed is None:
-        return None
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be None or a non-negative integer, got {seed!r}")
-    return int(seed)
 
 
 def check_discrete_action(agent: str, action: Any, space: spaces.Discrete) -> int:
@@ -311,14 +288,14 @@ class UAVSwarmEnv(ParallelEnv):
 
     def task_for_seed(self, seed: int) -> Task:
         """The task that ``reset(seed=seed)`` plays when its options give none."""
-        rng = stream(_check_seed(seed), TASK_STREAM)
+        rng = stream(check_seed(seed, allow_none=False), TASK_STREAM)
         if self._tasks is not None:
             return self._tasks[int(rng.integers(len(self._tasks)))]
         return self._check_task(self._sampler.sample_one(rng))
 
     # ------------------------------------------------------------------ reset / step
     def reset(self, seed: int | None = None, options: dict | None = None):
-        seed = _check_seed(seed)
+        seed = check_seed(seed)
         task, starts = None, None
         if options is not None:
             if not isinstance(options, Mapping):
@@ -517,7 +494,8 @@ def register() -> None:
     from pettingzoo.env_registry.registration import aec_registry, parallel_registry
 
     norm = REGISTRY_ID.replace("_v0", "-v0")
+    versioned = f"{__package__}.{ENV_NAME}"  # uavswarm.uavswarm_v0, which re-exports these
     if norm not in parallel_registry:
-        pettingzoo.register("parallel", REGISTRY_ID, entry_point=f"{__name__}:parallel_env")
+        pettingzoo.register("parallel", REGISTRY_ID, entry_point=f"{versioned}:parallel_env")
     if norm not in aec_registry:
-        pettingzoo.register("aec", REGISTRY_ID, entry_point=f"{__name__}:env")
+        pettingzoo.register("aec", REGISTRY_ID, entry_point=f"{versioned}:env")
