@@ -70,3 +70,30 @@ def test_batch_rows_use_their_own_channel():
         assert res.collected[b, 0] == pytest.approx(
             float(channel.rate(d, t.tx_power, t.noise_power, t.path_loss_exponent, t.altitude)),
             rel=2e-5)
+
+
+def test_snr_and_rate_are_the_terms_form():
+    d = np.linspace(0, 60, 13)
+    for consts in [(0.1, 1e-6, 4.0, 10.0), (0.3, 1e-7, 2.5, 25.0)]:
+        terms = channel.snr_terms(*consts)
+        np.testing.assert_array_equal(channel.snr(d, *consts), channel.snr_at(d * d, *terms))
+        np.testing.assert_array_equal(channel.rate(d, *consts), channel.rate_at(d * d, *terms))
+
+
+def test_core_rate_is_channel_rate_at_bit_for_bit():
+    """The core collects ``channel.rate_at`` of its float32 squared distance and float32 terms:
+    the same float operations, hence the same bits."""
+    gn = np.array([[23.0, 9.0]])
+    consts = [(0.1, 1e-6, 4.0, 10.0), (0.5, 3e-7, 2.7, 22.0), (0.02, 1e-5, 3.3, 4.0)]
+    tasks = [Task(gn_positions=gn, gn_data=[1e6], cluster_center=gn[0], tx_power=P,
+                  noise_power=s2, path_loss_exponent=g, altitude=H) for P, s2, g, H in consts]
+    core = Core(WorldConfig(intruders=0), batch_size=3)
+    core.reset(tasks, collector_positions=[[[3.0, 4.0]]] * 3, collector_headings=[[0.3]] * 3)
+    res = core.step(np.full((3, 1), 2))
+    p, g = core.pos[:, 0].T[:, None], core.gn_pos[:, 0].T[:, None]  # [2, 1, B] float32
+    d2 = (p[0] - g[0]) ** 2 + (p[1] - g[1]) ** 2
+    terms = [np.array(v, np.float64).astype(np.float32)[None]
+             for v in channel.snr_terms(*np.array(consts).T)]
+    expect = channel.rate_at(d2, *terms)
+    assert expect.dtype == np.float32
+    np.testing.assert_array_equal(res.collected.T, expect.astype(np.float64))
