@@ -724,3 +724,40 @@ def test_set_tasks_requires_a_reset_before_the_next_step():
         core.step(np.full((2, 1), 2))
     core.reset(seed=0)
     core.step(np.full((2, 1), 2))
+
+
+def test_the_internal_random_walk_is_random_walk_actions():
+    """``step`` without intruder actions plays ``random_walk_actions`` from the core's generator
+    (the one implementation that ``wrappers.RandomWalk`` wraps too)."""
+    from uavswarm import RandomWalk, random_walk_actions
+
+    cfg = WorldConfig(intruders=4)
+    tasks = TaskSampler(cfg).sample(5, seed=1)
+    walked, given = Core(cfg, 5), Core(cfg, 5)
+    walked.reset(tasks, seed=3)
+    given.reset(tasks, seed=3)
+    rng = copy.deepcopy(given.rng)
+    a = np.full((5, 1), STRAIGHT)
+    for _ in range(8):
+        ia = random_walk_actions(rng, (5, 4), cfg)
+        assert ia.shape == (5, 4) and ia.dtype == np.int64 and 0 <= ia.min() <= ia.max() < 8
+        r1, r2 = walked.step(a), given.step(a, ia)  # no autoreset: it draws starts too
+        np.testing.assert_array_equal(r1.intruder_obs, r2.intruder_obs)
+    np.testing.assert_array_equal(walked.pos, given.pos)
+    assert not walked.done.all()  # the intruders were still walking
+    r1, r2 = np.random.default_rng(9), np.random.default_rng(9)
+    np.testing.assert_array_equal(RandomWalk(cfg).act(np.zeros((7, 3)), r1),
+                                  random_walk_actions(r2, (7,), cfg))
+
+
+def test_check_seed_is_the_one_seed_check():
+    from uavswarm.seeding import check_seed
+
+    assert check_seed(np.int64(5)) == 5 and type(check_seed(np.int64(5))) is int
+    assert check_seed(None) is None
+    for bad in (-1, 1.0, True, "3"):
+        with pytest.raises(ConfigError, match=f"seed must be None or a non-negative integer, "
+                                              f"got {bad!r}"):
+            check_seed(bad)
+    with pytest.raises(ConfigError, match=r"seeds\[1\] must be a non-negative integer, got None"):
+        check_seed(None, "seeds[1]", allow_none=False)

@@ -3,6 +3,7 @@ every observation, whole-episode determinism, equality with a batched Core, epis
 infos, bad input (clear error, state unchanged), rendering and the registry."""
 
 import copy
+import inspect
 import warnings
 
 import numpy as np
@@ -142,6 +143,22 @@ def test_registry_and_module_entry_points():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         uavswarm.uavswarm_v0.register()
+
+
+def test_env_names_do_not_shadow_each_other():
+    """``uavswarm.env`` is the AEC factory (no module of that name hides it); the implementation
+    is ``uavswarm.swarm_env``, which ``uavswarm_v0`` re-exports and the registry points to."""
+    from pettingzoo.env_registry.registration import aec_registry, parallel_registry
+
+    from uavswarm import swarm_env
+
+    assert uavswarm.env is uavswarm.uavswarm_v0.env is swarm_env.env
+    assert uavswarm.parallel_env is uavswarm.uavswarm_v0.parallel_env
+    assert uavswarm.raw_env is uavswarm.uavswarm_v0.raw_env
+    assert inspect.isfunction(uavswarm.env)
+    assert parallel_registry["uavswarm/uavswarm-v0"].entry_point == \
+        "uavswarm.uavswarm_v0:parallel_env"
+    assert aec_registry["uavswarm/uavswarm-v0"].entry_point == "uavswarm.uavswarm_v0:env"
 
 
 # --------------------------------------------------------------------- spaces

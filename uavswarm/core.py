@@ -9,48 +9,37 @@ UAV axis ``U = collectors + intruders``: indices ``0..C-1`` are collectors, ``C.
 intruders.  Shapes below use B (batch), C (collectors), N (intruders), G (GNs, padded to the
 largest task of the batch).
 
-One slot of the world (SPEC §2–3), in this order:
+One slot of the world (SPEC §2–3), in this order (``Core.step`` calls one method per phase):
 
-1. every live collector turns by its action's angle (``cfg.turn_angles``) and flies
-   ``collector_step`` metres; every intruder flies ``intruder_step`` metres along its action's
-   heading ``2πk/intruder_headings`` and is reflected at the border (it never leaves the area;
-   the swept check uses the straight segment from its old to its new point);
-2. *lost*: a collector whose new point is outside [0, L]² is lost (P_lost);
-3. *collision*: a collector whose move comes closer than 2·r_u to another UAV present in the
-   slot (closest approach of the two straight-line moves, or the end points only with
-   ``collision_check="endpoint"``) collides (P_col).  Intruder–intruder encounters are not
+1. *move* (``_move_collectors``, ``_move_intruders``): every live collector turns by its
+   action's angle (``cfg.turn_angles``) and flies ``collector_step`` metres; every intruder
+   flies ``intruder_step`` metres along its action's heading ``2πk/intruder_headings`` and is
+   reflected at the border (it never leaves the area; the swept check uses the straight
+   segment from its old to its new point);
+2. *lost* (``_lost``): a collector whose new point is outside [0, L]² is lost (P_lost);
+3. *collision* (``_collisions``): a collector whose move comes closer than 2·r_u to another UAV
+   present in the slot (closest approach of the two straight-line moves, or the end points only
+   with ``collision_check="endpoint"``) collides (P_col).  Intruder–intruder encounters are not
    checked: they do not end anything;
-4. collectors that neither collided nor got lost collect ``c = min(Rate(d at the new point),
-   remaining data of the connected GN)`` (several collectors on one GN share what is left in
-   proportion to their rates); a collector whose GN is empty connects to the nearest GN that still
-   has data, effective from the next slot;
-5. *goal*: a collector inside the final area ends with R_goal = ε·Σc (its episode's data);
-   *deadline*: a collector that has used T slots outside the final area ends with P_time;
-6. reward (eq. 5) ``r = ε·c + P_col + P_lost + P_time + R_goal − step_cost``.
+4. *collect* (``_collect``, then ``_reconnect``): collectors that neither collided nor got lost
+   collect ``c = min(Rate(d at the new point), remaining data of the connected GN)`` (eqs. 3–4
+   through ``uavswarm.channel``; several collectors on one GN share what is left in proportion
+   to their rates); a collector whose GN is empty connects to the nearest GN that still has
+   data, effective from the next slot;
+5. *end* (``_goal_and_deadline``): *goal*: a collector inside the final area ends with
+   R_goal = ε·Σc (its episode's data); *deadline*: a collector that has used T slots outside the
+   final area ends with P_time;
+6. *reward* (``_reward``, eq. 5) ``r = ε·c + P_col + P_lost + P_time + R_goal − step_cost``;
+   then ``_record_endings`` and ``_intruder_reward``.
 
-When every collector of a row has ended, the row is *done*: its intruders are truncated and the
-row is frozen (later steps leave it unchanged) until it is reset.
+When every collector of a row has ended, the row is *done* (``_close_done_rows``): its
+intruders are truncated and the row is frozen (later steps leave it unchanged) until it is
+reset.
 
-Observations are built for every agent at every step.  Collector layout (``D_c`` =
-``6 + id_bits + 5·max_sensed (+2)``), with the defaults ``D_c = 19``:
-
-=====================  =====================================================================
-index                  meaning
-=====================  =====================================================================
-0, 1                   x/L, y/L: own position
-2                      t/T: slots used
-3                      d_U/(collector_step·T): distance to the final area's centre
-4                      Φ/π: own heading, wrapped to [−1, 1)
-5                      data_g: remaining data of the connected GN ÷ its initial data (0: none)
-6 … 6+M−1              ID_g: the connected GN's index as M bits, most significant first
-then, per sensed UAV   5 values, nearest first: present (1/0), x/L, y/L, v_x, v_y (velocity of
-(max_sensed slots)     the last slot ÷ collector_step); an empty slot is all zeros, present = 0
-last 2 (knows_center)  c_x/L, c_y/L: the task's cluster centre
-=====================  =====================================================================
-
-Intruder layout (``D_i = 4 + 5·max_sensed``): x/L, y/L, Φ/π, t/T, then the sensed UAVs as above
-(the collector included).  Sensing: the ``max_sensed`` nearest other UAVs present in the slot
-within ``sensing_range`` (``≤``), every UAV alike.
+Observations are built for every agent at every step (``observe``), field by field through
+:func:`uavswarm.layout.observation_layout`, which also documents them (with the defaults a
+collector sees 19 values, an intruder 14).  Sensing: the ``max_sensed`` nearest other UAVs
+present in the slot within ``sensing_range`` (``≤``), every UAV alike.
 """
 
 from __future__ import annotations
@@ -60,30 +49,28 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import channel
 from ._malloc import keep_freed_memory
 from .config import ConfigError, WorldConfig
+from .layout import SENSED_WIDTH, collector_obs_dim, intruder_obs_dim, observation_layout
 from .seeding import WALK_STREAM, check_seed
 from .tasks import Task
+
+__all__ = ["CAUSES", "Core", "SENSED_WIDTH", "StepResult", "collector_obs_dim",
+           "intruder_obs_dim", "random_walk_actions"]
 
 CAUSES = ("none", "goal", "collision", "lost", "deadline")
 """Cause-of-ending codes: ``CAUSES[core.cause[b, c]]``."""
 NONE, GOAL, COLLISION, LOST, DEADLINE = range(5)
-SENSED_WIDTH = 5
 _BIG = np.float32(1e30)  # "infinitely far": arithmetic masking, measured far faster than where
 
 
-def collector_obs_dim(cfg: WorldConfig) -> int:
-    """Length of a collector's observation vector."""
-    return 6 + cfg.id_bits + SENSED_WIDTH * cfg.max_sensed + (2 if cfg.knows_center else 0)
-
-
-def intruder_obs_dim(cfg: WorldConfig) -> int:
-    """Length of an intruder's observation vector."""
-    return 4 + SENSED_WIDTH * cfg.max_sensed
-
-
 def random_walk_actions(rng: np.random.Generator, shape, cfg: WorldConfig) -> np.ndarray:
-    """The paper's random walk: a fresh uniform heading every slot, as intruder actions."""
+    """The paper's random walk: a fresh uniform heading every slot, as intruder actions.
+
+    ``shape``: e.g. ``(B, N)`` ([B, N] int64 actions in ``[0, intruder_headings)``), or
+    ``None`` for one action.  The one implementation of the random walk: the core plays it
+    when ``step`` gets no intruder actions, ``wrappers.RandomWalk`` is it as a policy."""
     return rng.integers(0, cfg.intruder_headings, size=shape)
 
 
@@ -102,6 +89,15 @@ class StepResult(NamedTuple):
     terminated: np.ndarray  # [B, C] bool: the collector ended in this slot
     active: np.ndarray  # [B, C] bool: the collector was flying during this slot
     done: np.ndarray  # [B] bool: every collector of the row has ended (before any autoreset)
+
+
+class _Starts(NamedTuple):
+    """``Core.reset``'s checked start arguments (float64 metres / radians, int actions)."""
+
+    collector_positions: np.ndarray  # [B, C, 2]
+    collector_headings: np.ndarray  # [B, C]
+    intruder_positions: np.ndarray | None  # [B, N, 2], None: random starts
+    intruder_actions: np.ndarray | None  # [B, N], None: random headings
 
 
 class Core:
@@ -132,14 +128,17 @@ class Core:
         self.rng = np.random.default_rng()
         self._turn = np.asarray(cfg.turn_angles, dtype=f)
         hk = 2 * np.pi * np.arange(cfg.intruder_headings) / cfg.intruder_headings
-        self._idx = (np.cos(hk) * cfg.intruder_step).astype(f)
-        self._idy = (np.sin(hk) * cfg.intruder_step).astype(f)
-        self._int_hd = _wrap_as(hk, f)
+        self._step_dx = (np.cos(hk) * cfg.intruder_step).astype(f)
+        self._step_dy = (np.sin(hk) * cfg.intruder_step).astype(f)
+        self._intruder_hd = _wrap_as(hk, f)
         # heading after the reflection at the border, by (action, flipped x, flipped y)
         ref = np.arctan2(np.array([1, -1])[None, None, :] * np.sin(hk)[:, None, None],
                          np.array([1, -1])[None, :, None] * np.cos(hk)[:, None, None])
-        self._int_hd_ref = _wrap_as(ref, f).ravel()  # index 4·k + 2·fx + fy
+        self._reflected_hd = _wrap_as(ref, f).ravel()  # index 4·k + 2·fx + fy
         self._start_hd = _wrap_as(cfg.start_heading, f)
+        self.collector_layout = observation_layout(cfg, "collector")
+        """The ``ObservationLayout`` of a collector's observation (``observe`` writes by it)."""
+        self.intruder_layout = observation_layout(cfg, "intruder")
         self._start_x = (np.arange(self.C) * cfg.collector_spacing).astype(f)  # start points
         # ID_g bits by GN index + 1 (column 0: no GN, all zeros), most significant bit first
         g = np.arange(2 ** cfg.id_bits)
@@ -239,10 +238,8 @@ class Core:
         s2 = np.array([t.noise_power for t in tasks])
         gam = np.array([t.path_loss_exponent for t in tasks])
         H = np.array([t.altitude for t in tasks])
-        # Rate = log2(1 + k·(d² + H²)^e), eqs. (3)–(4), one (k, H², e) per row.
-        self._k = (P / s2 * H).astype(f)
-        self._h2 = (H * H).astype(f)
-        self._e = (-(1.0 + gam) / 2).astype(f)
+        # eqs. (3)–(4) as Rate = log2(1 + k·(d² + h2)^e), one (k, h2, e) per row
+        self._k, self._h2, self._e = (v.astype(f) for v in channel.snr_terms(P, s2, gam, H))
 
     def reset(self, tasks: Task | Sequence[Task] | None = None, seed: int | None = None, *,
               seeds: Sequence[int] | None = None, rows=None, intruder_positions=None,
@@ -268,8 +265,22 @@ class Core:
         Every argument is validated before anything changes (a ``ConfigError`` leaves the core
         as it was).  Returns the first observations as a ``StepResult`` with zero rewards.
         """
-        cfg, C, N, B = self.cfg, self.C, self.N, self.B
-        # validate everything first: a bad argument leaves the core as it was
+        m, seed, seeds = self._check_reset_rows(tasks, seed, seeds, rows)
+        starts = self._check_reset_starts(intruder_positions, intruder_actions,
+                                          collector_positions, collector_headings)
+        # every argument is valid: from here on the core changes
+        if tasks is not None:
+            self.set_tasks(tasks)  # validates before it changes anything
+        self._apply_reset(m, self._draw_starts(seed, seeds, m), starts)
+        B, C, N = self.B, self.C, self.N
+        co, io = self.observe()
+        zc, zn = np.zeros((B, C)), np.zeros((B, N))
+        return StepResult(co, io, zc, zn, zc.copy(), np.zeros((B, C), bool),
+                          np.zeros((B, C), bool), self.done)
+
+    def _check_reset_rows(self, tasks, seed, seeds, rows):
+        """``reset``'s task, row and seed arguments checked: ``(rows as [B] bool, seed, seeds)``."""
+        B = self.B
         if tasks is not None and rows is not None:
             raise ConfigError("reset: give either new tasks or rows, not both")
         if tasks is None and not self.tasks:
@@ -277,70 +288,86 @@ class Core:
         m = np.ones(B, bool) if rows is None else np.asarray(rows, bool)
         if m.shape != (B,):
             raise ConfigError(f"rows must have shape [{B}], got {m.shape}")
-        if seed is not None:
-            seed = check_seed(seed, "seed")
+        seed = check_seed(seed, "seed")
         if seeds is not None:
             seeds = list(seeds)
             if len(seeds) != B:
                 raise ConfigError(f"need {B} seeds (one per row), got {len(seeds)}")
             seeds = [check_seed(s, f"seeds[{i}]", allow_none=False) for i, s in enumerate(seeds)]
-        L = cfg.area_size
+        return m, seed, seeds
+
+    def _check_reset_starts(self, intruder_positions, intruder_actions, collector_positions,
+                            collector_headings) -> _Starts:
+        """``reset``'s start arguments checked, the collectors' defaults filled in."""
+        cfg, B, C, N = self.cfg, self.B, self.C, self.N
         if intruder_positions is not None:
-            intruder_positions = _as_shape(intruder_positions, (B, N, 2), "intruder_positions",
-                                           float)
-            if np.any(intruder_positions < 0) or np.any(intruder_positions > L):
-                raise ConfigError(f"intruder_positions must lie in [0, {L}]²")
+            intruder_positions = _in_area(intruder_positions, (B, N, 2), "intruder_positions",
+                                          cfg.area_size)
         if intruder_actions is not None:
             intruder_actions = _check_discrete(intruder_actions, (B, N), cfg.intruder_headings,
                                                "reset: intruder", ConfigError)
-        cp = np.zeros((B, C, 2))
-        cp[..., 0] = self._start_x
-        if collector_positions is not None:
-            cp = _as_shape(collector_positions, (B, C, 2), "collector_positions", float)
-            if np.any(cp < 0) or np.any(cp > L):
-                raise ConfigError(f"collector_positions must lie in [0, {L}]²")
-        ch = np.full((B, C), cfg.start_heading)
-        if collector_headings is not None:
+        if collector_positions is None:
+            cp = np.zeros((B, C, 2))
+            cp[..., 0] = self._start_x
+        else:
+            cp = _in_area(collector_positions, (B, C, 2), "collector_positions", cfg.area_size)
+        if collector_headings is None:
+            ch = np.full((B, C), cfg.start_heading)
+        else:
             ch = _as_shape(collector_headings, (B, C), "collector_headings", float)
-        if tasks is not None:
-            self.set_tasks(tasks)  # validates before it changes anything
+        return _Starts(cp, ch, intruder_positions, intruder_actions)
+
+    def _draw_starts(self, seed: int | None, seeds: list[int] | None, m: np.ndarray):
+        """Random intruder starts ``([B, N, 2] metres, [B, N] heading actions)``; reseeds the
+        core's generator from ``seed`` or, failing that, from ``seeds`` (see ``reset``)."""
         if seed is not None:
             self.rng = np.random.default_rng(seed)
-        if seeds is not None:
-            ip, ih = np.zeros((B, N, 2)), np.zeros((B, N), np.int64)
-            for b in np.flatnonzero(m):  # reset only; a step never loops over rows
-                ip[b], ih[b] = self._draw_start(np.random.default_rng(seeds[b]), 1)
-            if seed is None:  # the random walk and autoreset's starts are seeded too, from a
-                # child stream: default_rng(seeds) itself is row 0's start stream when B = 1
-                self.rng = np.random.default_rng(
-                    np.random.SeedSequence(seeds, spawn_key=(WALK_STREAM,)))
-        else:
-            ip, ih = self._draw_start(self.rng, B)
-        if intruder_positions is not None:
-            ip = intruder_positions
-        if intruder_actions is not None:
-            ih = intruder_actions
-        self._x[:C, m], self._y[:C, m] = cp[m, :, 0].T, cp[m, :, 1].T
-        self._x[C:, m], self._y[C:, m] = ip[m, :, 0].T, ip[m, :, 1].T
-        self._hd[:C, m] = _wrap_as(ch[m].T, self.dtype)
-        self._hd[C:, m] = self._int_hd[ih[m].T]
-        for a in (self._vx, self._vy, self._data, self._ret):
-            a[:, m] = 0
-        self._present[:, m] = True
-        self._t[m] = 0
-        self._ended[:, m] = False
-        self._success[:, m] = False
-        self._cause[:, m] = NONE
-        self._grem[:, m] = self._ginit[:, m]
-        cols = np.flatnonzero(m)
+        if seeds is None:
+            return self._draw_start(self.rng, self.B)
+        ip, ih = np.zeros((self.B, self.N, 2)), np.zeros((self.B, self.N), np.int64)
+        for b in np.flatnonzero(m):  # reset only; a step never loops over rows
+            ip[b], ih[b] = self._draw_start(np.random.default_rng(seeds[b]), 1)
+        if seed is None:  # the random walk and autoreset's starts are seeded too, from a child
+            # stream: default_rng(seeds) itself is row 0's start stream when B = 1
+            self.rng = np.random.default_rng(
+                np.random.SeedSequence(seeds, spawn_key=(WALK_STREAM,)))
+        return ip, ih
+
+    def _apply_reset(self, m: np.ndarray, drawn, starts: _Starts) -> None:
+        """Rows ``m`` start their episodes: intruders from ``drawn`` (random starts) unless
+        ``starts`` gives them, collectors from ``starts``; each collector connects to its
+        nearest GN."""
+        ip, ih = drawn
+        if starts.intruder_positions is not None:
+            ip = starts.intruder_positions
+        if starts.intruder_actions is not None:
+            ih = starts.intruder_actions
+        C, cols = self.C, np.flatnonzero(m)
+        cp = starts.collector_positions[cols]
+        self._start_rows(cols, cp[..., 0].T, cp[..., 1].T,
+                         _wrap_as(starts.collector_headings[cols].T, self.dtype),
+                         ip[cols, :, 0].T, ip[cols, :, 1].T, self._intruder_hd[ih[cols].T])
         self._conn[:, cols] = _nearest_gn(self._x[:C, cols], self._y[:C, cols],
                                           self._gx[:, cols], self._gy[:, cols],
                                           self._grem[:, cols])
         self._reset_called = True
-        co, io = self.observe()
-        zc, zn = np.zeros((B, C)), np.zeros((B, N))
-        return StepResult(co, io, zc, zn, zc.copy(), np.zeros((B, C), bool),
-                          np.zeros((B, C), bool), self.done)
+
+    def _start_rows(self, cols, cx, cy, chd, ix, iy, ihd) -> None:
+        """Columns ``cols`` (integer row indices: measured ~4× faster than a boolean mask at
+        B = 8192) start a new episode: collectors at ``cx, cy`` [C, n] metres with headings
+        ``chd``, intruders at ``ix, iy`` [N, n] with headings ``ihd`` (anything broadcasting to
+        those shapes), every counter zeroed and each GN full again.  The caller connects the
+        collectors."""
+        C = self.C
+        self._x[:C, cols], self._y[:C, cols], self._hd[:C, cols] = cx, cy, chd
+        self._x[C:, cols], self._y[C:, cols], self._hd[C:, cols] = ix, iy, ihd
+        for arr in (self._vx, self._vy, self._data, self._ret, self._cause):
+            arr[:, cols] = 0  # _cause: NONE
+        self._t[cols] = 0
+        self._present[:, cols] = True
+        self._ended[:, cols] = False
+        self._success[:, cols] = False
+        self._grem[:, cols] = self._ginit[:, cols]
 
     def _draw_start(self, rng: np.random.Generator, n: int):
         """Intruder starts: uniform points in the area, uniform headings."""
@@ -349,16 +376,16 @@ class Core:
         return ip, ih
 
     # ------------------------------------------------------------------ step
-    def check_actions(self, collector_actions, intruder_actions):
-        """Validate actions ([B, C] and [B, N] ints); an error names the offending value."""
+    def check_actions(self, collector_actions, intruder_actions=None):
+        """Validate actions ([B, C] and [B, N] ints; ``intruder_actions`` may be ``None``):
+        ``(collector, intruder or None)`` as integer arrays; an error names the offending
+        value.  Draws nothing: ``step`` plays the random walk where this returns ``None``."""
         cfg = self.cfg
         a = _check_discrete(collector_actions, (self.B, self.C), cfg.n_actions, "collector")
-        if intruder_actions is None:
-            ia = random_walk_actions(self.rng, (self.B, self.N), cfg)
-        else:
-            ia = _check_discrete(intruder_actions, (self.B, self.N), cfg.intruder_headings,
-                                 "intruder")
-        return a, ia
+        if intruder_actions is not None:
+            intruder_actions = _check_discrete(intruder_actions, (self.B, self.N),
+                                               cfg.intruder_headings, "intruder")
+        return a, intruder_actions
 
     def step(self, collector_actions, intruder_actions=None, autoreset: bool = False
              ) -> StepResult:
@@ -367,7 +394,7 @@ class Core:
         Args:
             collector_actions: [B, C] ints in ``[0, n_actions)`` (ignored for ended collectors).
             intruder_actions: [B, N] ints in ``[0, intruder_headings)``; ``None`` plays the
-                paper's random walk from the core's generator.
+                paper's random walk (``random_walk_actions``) from the core's generator.
             autoreset: rows that are done after this slot start a new episode of the same task
                 at once (intruder starts from the core's generator); the returned observations
                 of those rows are then the new episode's first ones, while rewards, ``terminated``
@@ -375,41 +402,78 @@ class Core:
         """
         if not self._reset_called:
             raise RuntimeError("step() called before reset()")
-        cfg, C, N, f = self.cfg, self.C, self.N, self.dtype
         a, ia = self.check_actions(collector_actions, intruder_actions)
-        L = f(cfg.area_size)
-        x, y = self._x, self._y
+        if ia is None:
+            ia = random_walk_actions(self.rng, (self.B, self.N), self.cfg)
         live = ~self._ended  # [C, B]
         row_live = live.any(0)  # [B]
+        nx, ny = self._move_collectors(a, live)
+        self._move_intruders(ia, row_live, nx, ny)
+        dx, dy = nx - self._x, ny - self._y
+        lost = self._lost(nx, ny, live)
+        pair = self._collisions(nx, ny, dx, dy, live)  # [C, U, B]
+        collided = pair.any(1)  # [C, B]
+        ok = live & ~(collided | lost)
+        got = self._collect(nx, ny, ok)
+        self._commit_moves(nx, ny, dx, dy, row_live)
+        self._reconnect(ok)
+        goal, deadline = self._goal_and_deadline(ok, row_live)
+        r = self._reward(live, got, collided, lost, goal, deadline)
+        term = self._record_endings(live, collided, lost, goal, deadline)
+        ir = self._intruder_reward(pair)
+        done = self._close_done_rows(autoreset)
+        co, io = self.observe()
+        return StepResult(co, io, r.T.astype(np.float64), ir.T, got.T.astype(np.float64),
+                          term.T.copy(), live.T.copy(), done)
 
-        # 1. moves (an ended collector turns by 0 and flies 0 m: its heading is kept)
+    def _move_collectors(self, a: np.ndarray, live: np.ndarray):
+        """Phase 1a: every live collector turns by action ``a`` [B, C] and flies one step;
+        sets their headings and returns the new positions of every UAV ``(nx, ny)`` [U, B]
+        (intruders still at their old points).  An ended collector turns by 0 and flies 0 m:
+        its heading is kept."""
+        cfg, C, f = self.cfg, self.C, self.dtype
         hc = self._hd[:C] + self._turn[a.T] * live
         hc = hc - f(2 * np.pi) * (hc >= np.pi) + f(2 * np.pi) * (hc < -np.pi)  # |turn| ≤ π
-        nx, ny = x.copy(), y.copy()
+        nx, ny = self._x.copy(), self._y.copy()
         nx[:C] += f(cfg.collector_step) * np.cos(hc) * live
         ny[:C] += f(cfg.collector_step) * np.sin(hc) * live
         self._hd[:C] = hc
-        if N:
-            # done rows are rare and few (none at all under autoreset): move every row, then
-            # put the done ones back, instead of a np.where over the whole batch
-            dead = np.flatnonzero(~row_live)
-            iaT = ia.T
-            rx, ry = x[C:] + self._idx.take(iaT), y[C:] + self._idy.take(iaT)
-            flip = 4 * iaT + 2 * ((rx < 0) | (rx > L)) + ((ry < 0) | (ry > L))
-            nx[C:] = L - np.abs(L - np.abs(rx))
-            ny[C:] = L - np.abs(L - np.abs(ry))
-            hd_dead = self._hd[C:, dead]
-            self._hd[C:] = self._int_hd_ref.take(flip)
-            if dead.size:
-                nx[C:, dead], ny[C:, dead] = x[C:, dead], y[C:, dead]
-                self._hd[C:, dead] = hd_dead
-        dx, dy = nx - x, ny - y
+        return nx, ny
 
-        # 2. lost
+    def _move_intruders(self, ia: np.ndarray, row_live: np.ndarray, nx: np.ndarray,
+                        ny: np.ndarray) -> None:
+        """Phase 1b: every intruder of a live row flies along heading action ``ia`` [B, N],
+        reflected at the border; writes its new point into ``nx, ny`` [U, B] and its heading.
+
+        Done rows are rare and few (none at all under autoreset): move every row, then put the
+        done ones back, instead of a np.where over the whole batch."""
+        if not self.N:
+            return
+        C, L = self.C, self.dtype(self.cfg.area_size)
+        x, y, hd = self._x, self._y, self._hd
+        dead = np.flatnonzero(~row_live)
+        iaT = ia.T
+        rx, ry = x[C:] + self._step_dx.take(iaT), y[C:] + self._step_dy.take(iaT)
+        flip = 4 * iaT + 2 * ((rx < 0) | (rx > L)) + ((ry < 0) | (ry > L))
+        nx[C:] = L - np.abs(L - np.abs(rx))
+        ny[C:] = L - np.abs(L - np.abs(ry))
+        hd_dead = hd[C:, dead]
+        hd[C:] = self._reflected_hd.take(flip)
+        if dead.size:
+            nx[C:, dead], ny[C:, dead] = x[C:, dead], y[C:, dead]
+            hd[C:, dead] = hd_dead
+
+    def _lost(self, nx: np.ndarray, ny: np.ndarray, live: np.ndarray) -> np.ndarray:
+        """Phase 2: [C, B] live collectors whose new point is outside the area."""
+        L, C = self.dtype(self.cfg.area_size), self.C
         pcx, pcy = nx[:C], ny[:C]
-        lost = live & ((pcx < 0) | (pcx > L) | (pcy < 0) | (pcy > L))
+        return live & ((pcx < 0) | (pcx > L) | (pcy < 0) | (pcy > L))
 
-        # 3. collisions: each collector against every other UAV present in the slot
+    def _collisions(self, nx, ny, dx, dy, live) -> np.ndarray:
+        """Phase 3: [C, U, B] live collector c came closer than 2·r_u to UAV u, present in the
+        slot, during the slot's straight moves (``dx, dy`` [U, B]; only at the new points
+        ``nx, ny`` with ``collision_check="endpoint"``)."""
+        cfg, C, x, y = self.cfg, self.C, self._x, self._y
         if cfg.collision_check == "swept":
             px, py = x[:C, None] - x[None], y[:C, None] - y[None]  # [C, U, B]
             vx, vy = dx[:C, None] - dx[None], dy[:C, None] - dy[None]
@@ -428,18 +492,22 @@ class Core:
         qx *= qx
         qy *= qy
         qx += qy
-        pair = (qx < f((2 * cfg.uav_radius) ** 2)) & self._present[None]
+        pair = (qx < self.dtype((2 * cfg.uav_radius) ** 2)) & self._present[None]
         pair &= self._not_self[:C]
         pair &= live[:, None]
-        collided = pair.any(1)  # [C, B]
-        ok = live & ~(collided | lost)
+        return pair
 
-        # 4. data collection from the connected GN, at the new point
+    def _collect(self, nx: np.ndarray, ny: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        """Phase 4: the data [C, B] that collectors ``ok`` collect at their new points from
+        their connected GN (eq. 4 through ``channel.rate_at``), taken from the GNs' remaining
+        data and added to the episodes' totals."""
+        C, f = self.C, self.dtype
+        pcx, pcy = nx[:C], ny[:C]
         conn = self._conn
         gi = np.maximum(conn, 0) * self.B + self._arB  # flat index of each collector's GN
         has = ok & (conn >= 0)
         d2g = (pcx - self._gx.take(gi)) ** 2 + (pcy - self._gy.take(gi)) ** 2
-        rate = np.log2(f(1) + self._k * (d2g + self._h2) ** self._e)
+        rate = channel.rate_at(d2g, self._k, self._h2, self._e)
         rem = self._grem
         rem_c = rem.take(gi)
         if C == 1:
@@ -454,63 +522,73 @@ class Core:
             share = np.where(short, rem / np.maximum(demand, f(1e-30)), 1)
             got = want * share.take(gi)
             rem[:] = np.where(short, 0, rem - demand)
-        self._x, self._y = nx, ny
-        # a done row keeps its last velocities (it is frozen); elsewhere dx, dy are the moves
-        frozen = ~row_live
-        self._vx = dx / f(cfg.collector_step) + self._vx * frozen
-        self._vy = dy / f(cfg.collector_step) + self._vy * frozen
-        self._reconnect(ok)
-
-        # 5. goal and deadline
-        self._t += row_live
-        fa = L - f(cfg.final_area_size)
-        goal = ok & (pcx >= fa) & (pcy >= fa)
-        deadline = ok & ~goal & (self._t >= cfg.horizon)
-
-        # 6. reward, eq. (5)
         self._data += got
+        return got
+
+    def _commit_moves(self, nx, ny, dx, dy, row_live) -> None:
+        """The new points become the state; velocities are the moves ÷ collector_step, except
+        that a done row keeps its last velocities (it is frozen)."""
+        step = self.dtype(self.cfg.collector_step)
+        self._x, self._y = nx, ny
+        frozen = ~row_live
+        self._vx = dx / step + self._vx * frozen
+        self._vy = dy / step + self._vy * frozen
+
+    def _goal_and_deadline(self, ok: np.ndarray, row_live: np.ndarray):
+        """Phase 5: counts the slot, then ``(goal, deadline)`` [C, B] among collectors ``ok``:
+        inside the final area, or out of slots outside it."""
+        cfg, C, f = self.cfg, self.C, self.dtype
+        self._t += row_live
+        fa = f(cfg.area_size) - f(cfg.final_area_size)
+        goal = ok & (self._x[:C] >= fa) & (self._y[:C] >= fa)
+        deadline = ok & ~goal & (self._t >= cfg.horizon)
+        return goal, deadline
+
+    def _reward(self, live, got, collided, lost, goal, deadline) -> np.ndarray:
+        """Phase 6: eq. (5) for live collectors [C, B], added to the episodes' returns."""
+        cfg = self.cfg
         r = (cfg.data_reward * got - cfg.step_cost + cfg.collision_penalty * collided
              + cfg.lost_penalty * lost + cfg.time_penalty * deadline
              + cfg.data_reward * self._data * goal) * live
         self._ret += r
+        return r
+
+    def _record_endings(self, live, collided, lost, goal, deadline) -> np.ndarray:
+        """The collectors [C, B] that ended in this slot, with their cause and success."""
         term = live & (collided | lost | goal | deadline)
         # one cause per ended collector, in this priority (the events below are all ⊂ live)
         self._cause += (COLLISION * collided + LOST * (lost & ~collided) + GOAL * goal
                         + DEADLINE * deadline).astype(np.int8)
         self._success |= goal
         self._ended |= term
-        ir = np.zeros((N, self.B))
-        if N and cfg.intruder_reward != "none":
-            sign = 1.0 if cfg.intruder_reward == "avoid" else -1.0
-            ir = sign * cfg.collision_penalty * pair[:, C:].any(0)
+        return term
+
+    def _intruder_reward(self, pair: np.ndarray) -> np.ndarray:
+        """[N, B]: the ``cfg.intruder_reward`` preset for intruders a collector hit (``pair``
+        from ``_collisions``); zeros with ``"none"``."""
+        cfg, C, N = self.cfg, self.C, self.N
+        if not N or cfg.intruder_reward == "none":
+            return np.zeros((N, self.B))
+        sign = 1.0 if cfg.intruder_reward == "avoid" else -1.0
+        return sign * cfg.collision_penalty * pair[:, C:].any(0)
+
+    def _close_done_rows(self, autoreset: bool) -> np.ndarray:
+        """[B] rows whose collectors have all ended: their intruders leave (are no longer
+        present); with ``autoreset`` those rows start a new episode at once."""
         done = self._ended.all(0)
-        np.logical_not(self._ended, out=self._present[:C])
-        self._present[C:] = ~done
+        np.logical_not(self._ended, out=self._present[:self.C])
+        self._present[self.C:] = ~done
         if autoreset and done.any():
             self._reset_rows_inplace(done)
-        co, io = self.observe()
-        return StepResult(co, io, r.T.astype(np.float64), ir.T, got.T.astype(np.float64),
-                          term.T.copy(), live.T.copy(), done)
+        return done
 
     def _reset_rows_inplace(self, m: np.ndarray) -> None:
-        """Reset of rows ``m`` [B] for autoreset (same tasks, fresh intruders).
-
-        Integer column indices, not a boolean mask over the batch axis (measured ~4× faster at
-        B = 8192), and the start GN of each row precomputed by ``set_tasks``."""
-        C, rows = self.C, np.flatnonzero(m)
+        """Reset of rows ``m`` [B] for autoreset (same tasks, fresh intruders), with the start
+        GN of each row precomputed by ``set_tasks``."""
+        rows = np.flatnonzero(m)
         ip, ih = self._draw_start(self.rng, rows.size)
-        self._x[:C, rows] = self._start_x[:, None]
-        self._y[:C, rows] = 0
-        self._hd[:C, rows] = self._start_hd
-        self._x[C:, rows], self._y[C:, rows] = ip[..., 0].T, ip[..., 1].T
-        self._hd[C:, rows] = self._int_hd[ih.T]
-        for arr in (self._vx, self._vy, self._data, self._ret, self._cause):
-            arr[:, rows] = 0
-        self._t[rows] = 0
-        self._present[:, rows] = True
-        self._ended[:, rows] = False
-        self._success[:, rows] = False
-        self._grem[:, rows] = self._ginit[:, rows]
+        self._start_rows(rows, self._start_x[:, None], 0, self._start_hd,
+                         ip[..., 0].T, ip[..., 1].T, self._intruder_hd[ih.T])
         self._conn[:, rows] = self._conn_start[:, rows]
 
     def _reconnect(self, mask: np.ndarray) -> None:
@@ -529,30 +607,36 @@ class Core:
 
     # ------------------------------------------------------------------ observations
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
-        """Every agent's sensing-limited observation: ``([B, C, D_c], [B, N, D_i])`` float32."""
+        """Every agent's sensing-limited observation: ``([B, C, D_c], [B, N, D_i])`` float32,
+        written field by field through ``collector_layout`` / ``intruder_layout``."""
         cfg, C, N, B = self.cfg, self.C, self.N, self.B
+        lc, li = self.collector_layout, self.intruder_layout
         L = np.float32(cfg.area_size)
         x, y = self._x.astype(np.float32, copy=False), self._y.astype(np.float32, copy=False)
-        M, k5 = cfg.id_bits, SENSED_WIDTH * cfg.max_sensed
-        co = np.empty((collector_obs_dim(cfg), C, B), np.float32)
-        co[0], co[1] = x[:C] / L, y[:C] / L
-        co[2] = self._t / cfg.horizon
+        co = np.empty((lc.dim, C, B), np.float32)
+        pos = co[lc.position]
+        pos[0], pos[1] = x[:C] / L, y[:C] / L
+        co[lc.time] = self._t / cfg.horizon
         fx, fy = cfg.final_area_center
-        co[3] = np.sqrt((x[:C] - fx) ** 2 + (y[:C] - fy) ** 2) / (cfg.collector_step * cfg.horizon)
-        co[4] = self._hd[:C] / np.pi
+        co[lc.goal_distance] = (np.sqrt((x[:C] - fx) ** 2 + (y[:C] - fy) ** 2)
+                                / (cfg.collector_step * cfg.horizon))
+        co[lc.heading] = self._hd[:C] / np.pi
         conn = self._conn
         gi = np.maximum(conn, 0) * B + self._arB
-        co[5] = (conn >= 0) * self._grem.take(gi) / np.maximum(self._ginit.take(gi), 1e-30)
-        for bit in range(M):
-            np.take(self._id_tab[bit], conn + 1, out=co[6 + bit], mode="wrap")
+        co[lc.gn_data] = (conn >= 0) * self._grem.take(gi) / np.maximum(self._ginit.take(gi),
+                                                                        1e-30)
+        gn_id = co[lc.gn_id]
+        for bit in range(cfg.id_bits):
+            np.take(self._id_tab[bit], conn + 1, out=gn_id[bit], mode="wrap")
         if cfg.knows_center:
-            co[-2:] = (self._center / L)[:, None, :]
-        io = np.empty((intruder_obs_dim(cfg), N, B), np.float32)
+            co[lc.center] = (self._center / L)[:, None, :]
+        io = np.empty((li.dim, N, B), np.float32)
         if N:
-            io[0], io[1] = x[C:] / L, y[C:] / L
-            io[2] = self._hd[C:] / np.pi
-            io[3] = self._t / cfg.horizon
-        self._sense(x, y, co[6 + M:6 + M + k5], io[4:])
+            pos = io[li.position]
+            pos[0], pos[1] = x[C:] / L, y[C:] / L
+            io[li.heading] = self._hd[C:] / np.pi
+            io[li.time] = self._t / cfg.horizon
+        self._sense(x, y, co[lc.sensed], io[li.sensed])
         return co.transpose(2, 1, 0), io.transpose(2, 1, 0)
 
     def _sense(self, x: np.ndarray, y: np.ndarray, out_c: np.ndarray, out_i: np.ndarray) -> None:
@@ -642,6 +726,14 @@ def _wrap_as(angle, dtype):
     a = np.asarray(_wrap(np.asarray(angle, np.float64))).astype(dtype)
     a = a - dtype(2 * np.pi) * (a >= dtype(np.pi))
     return a if a.ndim else dtype(a)
+
+
+def _in_area(value, shape, name, side):
+    """``value`` as float64 points of ``shape`` (metres) inside [0, side]², else a ConfigError."""
+    arr = _as_shape(value, shape, name, float)
+    if np.any(arr < 0) or np.any(arr > side):
+        raise ConfigError(f"{name} must lie in [0, {side}]²")
+    return arr
 
 
 def _as_shape(value, shape, name, kind):

@@ -33,7 +33,8 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from pettingzoo.utils.wrappers import BaseWrapper, OrderEnforcingWrapper
 
 from .config import ConfigError, WorldConfig, check_keys, known_keys
-from .core import Core, collector_obs_dim, intruder_obs_dim
+from .core import Core, random_walk_actions
+from .layout import observation_layout
 from .seeding import ACTION_STREAM, SEED_STREAM, TASK_STREAM, check_seed, stream
 from .tasks import Task, TaskSampler
 
@@ -73,35 +74,30 @@ def check_discrete_action(agent: str, action: Any, space: spaces.Discrete) -> in
 
 
 def observation_bounds(cfg: WorldConfig, kind: str) -> tuple[np.ndarray, np.ndarray]:
-    """``(low, high)`` float32 bounds of a ``"collector"`` or ``"intruder"`` observation.
+    """``(low, high)`` float32 bounds of a ``"collector"`` or ``"intruder"`` observation, set
+    field by field through :func:`~uavswarm.layout.observation_layout`.
 
     Every bound is one the core's values really respect (tested over random episodes):
     positions leave [0, 1] only on a collector's *lost* slot, by at most one step; sensed UAVs
     are always inside the area (lost collectors are no longer sensed); a sensed velocity is at
-    most ``max(collector_step, intruder_step) / collector_step`` per axis.
+    most ``max(collector_step, intruder_step) / collector_step`` per axis.  Fields not set
+    below lie in [0, 1].
     """
+    lay = observation_layout(cfg, kind)
     L, s, T = cfg.area_size, cfg.collector_step, cfg.horizon
+    low, high = np.zeros(lay.dim), np.ones(lay.dim)
+    low[lay.heading] = -1.0
     vmax = max(1.0, cfg.intruder_step / s) + _PAD
-    sensed_lo = [0.0, 0.0, 0.0, -vmax, -vmax] * cfg.max_sensed
-    sensed_hi = [1.0, 1.0, 1.0, vmax, vmax] * cfg.max_sensed
+    for k in range(cfg.max_sensed):
+        v = lay.slot(k)
+        low[[v.vx, v.vy]], high[[v.vx, v.vy]] = -vmax, vmax
     if kind == "collector":
         out = s / L + _PAD
+        low[lay.position], high[lay.position] = -out, 1 + out
         fx, fy = cfg.final_area_center
         d_max = max(math.hypot(px - fx, py - fy) for px in (-s, L + s) for py in (-s, L + s))
-        M = cfg.id_bits
-        low = [-out, -out, 0.0, 0.0, -1.0, 0.0] + [0.0] * M + sensed_lo
-        high = [1 + out, 1 + out, 1.0, d_max / (s * T) + _PAD, 1.0, 1.0] + [1.0] * M + sensed_hi
-        if cfg.knows_center:
-            low += [0.0, 0.0]
-            high += [1.0, 1.0]
-        assert len(low) == collector_obs_dim(cfg)
-    elif kind == "intruder":
-        low = [0.0, 0.0, -1.0, 0.0] + sensed_lo
-        high = [1.0, 1.0, 1.0, 1.0] + sensed_hi
-        assert len(low) == intruder_obs_dim(cfg)
-    else:
-        raise ValueError(f"kind must be 'collector' or 'intruder', got {kind!r}")
-    return np.asarray(low, np.float32), np.asarray(high, np.float32)
+        high[lay.goal_distance] = d_max / (s * T) + _PAD
+    return low.astype(np.float32), high.astype(np.float32)
 
 
 class UAVSwarmEnv(ParallelEnv):
@@ -141,24 +137,36 @@ class UAVSwarmEnv(ParallelEnv):
 
     ## Observation Space
 
-    ``Box`` float32; the bounds are :func:`observation_bounds`.  Collector, ``D_c = 6 + M +
-    5K (+2)`` (M = ``id_bits``, K = ``max_sensed``; the defaults give 19):
+    ``Box`` float32, laid out by :func:`uavswarm.layout.observation_layout` (read a field as
+    ``obs[lay.heading]``; the tables below are its ``markdown()``, checked by the tests) and
+    bounded by :func:`observation_bounds`.  Collector, ``D_c = 6 + M + 5K (+2)`` (M =
+    ``id_bits``, K = ``max_sensed``), with the defaults and ``knows_center=True``:
 
-    | index | meaning | range |
-    |---|---|---|
-    | 0, 1 | x/L, y/L: own position | [0, 1]; ±step/L on the slot it gets lost |
-    | 2 | t/T: slots used | [0, 1] |
-    | 3 | d_U/(collector_step·T): distance to the final area's centre | [0, 0.25) by default |
-    | 4 | Φ/π: own heading | [−1, 1) |
-    | 5 | data_g: remaining data of the connected GN ÷ its initial data (0: none) | [0, 1] |
-    | 6 … 6+M−1 | ID_g: connected GN index as M bits, most significant first (0s: none) | {0, 1} |
-    | 6+M+5k | sensed UAV k (nearest first; k < K): present (1/0) | {0, 1} |
-    | 6+M+5k+1, +2 | its x/L, y/L | [0, 1] |
-    | 6+M+5k+3, +4 | its v_x, v_y: last slot's displacement ÷ collector_step | ±max(1, s_i/s_c) |
-    | last 2 (``knows_center``) | c_x/L, c_y/L: the task's cluster centre | [0, 1] |
+    | index | field | meaning | range |
+    |---|---|---|---|
+    | 0, 1 | `position` | x/L, y/L: own position | [0, 1] (±step/L when lost) |
+    | 2 | `time` | t/T: slots used | [0, 1] |
+    | 3 | `goal_distance` | d_U/(collector_step·T): distance to the final area's centre | ≥ 0 |
+    | 4 | `heading` | Φ/π: own heading | [−1, 1) |
+    | 5 | `gn_data` | data_g: connected GN's remaining ÷ initial data (0: none) | [0, 1] |
+    | 6 … 8 | `gn_id` | ID_g: connected GN's index, M = 3 bits, MSB first (0s: none) | {0, 1} |
+    | 9 … 18 | `sensed` | K = 2 × (present, x/L, y/L, v_x, v_y), nearest first | [0, 1]; v: ±1 |
+    | 19, 20 | `center` | c_x/L, c_y/L: the task's cluster centre (`knows_center`) | [0, 1] |
 
-    An empty sensing slot is all zeros (present = 0), so it cannot read as a UAV at (0, 0).
-    Intruder, ``D_i = 4 + 5K``: x/L, y/L, Φ/π, t/T, then K sensed UAVs as above.
+    Intruder, ``D_i = 4 + 5K``, with the defaults:
+
+    | index | field | meaning | range |
+    |---|---|---|---|
+    | 0, 1 | `position` | x/L, y/L: own position | [0, 1] |
+    | 2 | `heading` | Φ/π: own heading | [−1, 1) |
+    | 3 | `time` | t/T: slots used | [0, 1] |
+    | 4 … 13 | `sensed` | K = 2 × (present, x/L, y/L, v_x, v_y), nearest first | [0, 1]; v: ±1 |
+
+    Sensing slot k holds the k-th nearest other UAV present within ``sensing_range`` (every UAV
+    alike: an intruder senses the collectors too): present (1/0), its x/L, y/L, and v_x, v_y,
+    its last slot's displacement ÷ collector_step (at most max(1, intruder_step/collector_step)
+    per axis).  An empty slot is all zeros (present = 0), so it cannot read as a UAV at (0, 0).
+    A collector's position leaves [0, 1] only on the slot it gets lost, by at most one step.
 
     ## Rewards
 
@@ -347,26 +355,8 @@ class UAVSwarmEnv(ParallelEnv):
     def step(self, actions: Mapping[str, Any]):
         if self.task is None:
             raise RuntimeError("step() called before reset()")
-        if not isinstance(actions, Mapping):
-            raise ValueError(f"actions must be a dict agent -> action, "
-                             f"got {type(actions).__name__}")
         live = self.agents
-        a = np.zeros((1, self.cfg.collectors), np.int64)
-        ia = np.zeros((1, self.cfg.intruders), np.int64)
-        missing = []
-        for agent in actions:  # validate everything before anything changes
-            if agent not in self._index:
-                raise self._unknown(agent)
-        for agent in live:
-            if agent not in actions:
-                missing.append(agent)
-                continue
-            i = self._index[agent]
-            v = self.check_action(agent, actions[agent])
-            if i < self.cfg.collectors:
-                a[0, i] = v
-            else:
-                ia[0, i - self.cfg.collectors] = v
+        a, ia, missing = self._core_actions(actions, live)  # checks all before any change
         if not live:
             warnings.warn("step() called with no live agents (the episode is over); "
                           "call reset()", stacklevel=2)
@@ -374,32 +364,68 @@ class UAVSwarmEnv(ParallelEnv):
         if missing:
             warnings.warn(f"step(): no action for {missing}; a collector flies straight on, an "
                           "intruder random-walks", stacklevel=2)
-            for agent in missing:
-                i = self._index[agent]
-                if i < self.cfg.collectors:
-                    a[0, i] = self._straight
-                else:
-                    ia[0, i - self.cfg.collectors] = self._action_rng.integers(
-                        self.cfg.intruder_headings)
+            self._play_missing(missing, a, ia)
         res = self.core.step(a, ia)
         row = self.core.row_info(0)
         if self.render_mode:
             self._trajectory.append(self._collector_xy(row))
-        term_c = res.terminated[0]
-        done = bool(res.done[0])
         obs = self._observations(res, live)
-        infos = self._infos(row, live, res.collected[0], term_c)
+        infos = self._infos(row, live, res.collected[0], res.terminated[0])
+        rewards, terms, truncs = self._rewards_and_ends(res, live)
+        self.agents = [] if res.done[0] else [x for x in live if not terms[x]]
+        return obs, rewards, terms, truncs, infos
+
+    def _core_actions(self, actions: Any, live: list[str]):
+        """``actions`` checked and laid out for the core: ``([1, C], [1, N], missing)``, where
+        ``missing`` lists the live agents without an action (their entries are 0 for now)."""
+        if not isinstance(actions, Mapping):
+            raise ValueError(f"actions must be a dict agent -> action, "
+                             f"got {type(actions).__name__}")
+        for agent in actions:
+            if agent not in self._index:
+                raise self._unknown(agent)
+        a = np.zeros((1, self.cfg.collectors), np.int64)
+        ia = np.zeros((1, self.cfg.intruders), np.int64)
+        missing = []
+        for agent in live:
+            if agent in actions:
+                self._put_action(agent, self.check_action(agent, actions[agent]), a, ia)
+            else:
+                missing.append(agent)
+        return a, ia, missing
+
+    def _play_missing(self, missing: list[str], a: np.ndarray, ia: np.ndarray) -> None:
+        """Actions for agents whose action is missing: a collector flies straight on, an
+        intruder random-walks from the episode's ``ACTION_STREAM`` (one draw per intruder, in
+        agent order)."""
+        for agent in missing:
+            if self._index[agent] < self.cfg.collectors:
+                v = self._straight
+            else:
+                v = random_walk_actions(self._action_rng, None, self.cfg)
+            self._put_action(agent, v, a, ia)
+
+    def _put_action(self, agent: str, value: int, a: np.ndarray, ia: np.ndarray) -> None:
+        i, C = self._index[agent], self.cfg.collectors
+        if i < C:
+            a[0, i] = value
+        else:
+            ia[0, i - C] = value
+
+    def _rewards_and_ends(self, res, live: list[str]):
+        """``(rewards, terminations, truncations)`` of the live agents after ``res``: a
+        collector terminates when it ends; the intruders are truncated when the row is done."""
+        C, done = self.cfg.collectors, bool(res.done[0])
         rewards, terms, truncs = {}, {}, {}
         for agent in live:
             i = self._index[agent]
-            if i < self.cfg.collectors:
+            if i < C:
                 rewards[agent] = float(res.collector_reward[0, i])
-                terms[agent], truncs[agent] = bool(term_c[i]), False
+                terms[agent], truncs[agent] = bool(res.terminated[0, i]), False
             else:
-                rewards[agent] = float(res.intruder_reward[0, i - self.cfg.collectors])
+                rewards[agent] = float(res.intruder_reward[0, i - C])
                 terms[agent], truncs[agent] = False, done
-        self.agents = [] if done else [x for x in live if not terms[x]]
-        return obs, rewards, terms, truncs, infos
+        return rewards, terms, truncs
 
     # ------------------------------------------------------------------ outputs
     def _observations(self, res, agents) -> dict[str, np.ndarray]:

@@ -3,9 +3,10 @@
 Both are views of the same :class:`~uavswarm.core.Core` (through :class:`UAVSwarmEnv`): they
 choose actions for the scripted agents and filter the dicts, nothing more.
 
-A policy is anything with ``act(obs [B, D], rng) -> actions [B]`` (``agents.protocol.Policy``);
-``uavswarm`` does not import ``agents``, so the paper's random-walk intruder is defined here
-as well (it is part of the world's model: ``uavswarm.core.random_walk_actions``).
+A policy is anything with ``act(obs [B, D], rng) -> actions [B]`` (``agents.protocol.Policy``).
+The paper's random-walk intruder is part of the world's model, so ``uavswarm`` defines it (it
+does not import ``agents``): :func:`uavswarm.core.random_walk_actions` is the one
+implementation, :class:`RandomWalk` the same draw as a policy.
 """
 
 from __future__ import annotations
@@ -26,13 +27,16 @@ from .swarm_env import UAVSwarmEnv, UnknownAgentError, check_discrete_action
 
 
 class RandomWalk:
-    """The paper's intruder as a policy: a fresh uniform heading every slot."""
+    """The paper's intruder as a policy: a fresh uniform heading every slot.
+
+    ``act(obs [n, D], rng)`` is ``random_walk_actions(rng, (n,), cfg)``: [n] int64 heading
+    actions; the observations are not read."""
 
     def __init__(self, cfg: WorldConfig | None = None) -> None:
         self.cfg = cfg or WorldConfig()
 
     def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        return random_walk_actions(rng, (np.asarray(obs).shape[0],), self.cfg).astype(np.int64)
+        return random_walk_actions(rng, (np.asarray(obs).shape[0],), self.cfg)
 
     def __repr__(self) -> str:
         return f"RandomWalk(headings={self.cfg.intruder_headings})"

@@ -1,0 +1,166 @@
+"""The observation layout: which entries of an agent's observation vector mean what.
+
+:func:`observation_layout` builds, from a ``WorldConfig``, the layout of a collector's or an
+intruder's observation: named fields in index order, each a ``slice`` of the vector.  The core
+writes observations field by field through it, the env's observation bounds are set field by
+field from it, and plots or baselines read observations through it (``obs[..., lay.heading]``)
+instead of by index.  :meth:`ObservationLayout.markdown` renders the table that the README and
+the env's docstring show (tests check that they agree with it).
+
+Sensing slots: the field ``sensed`` holds ``max_sensed`` slots of ``SENSED_WIDTH`` values each,
+``SENSED_FIELDS`` in this order; :meth:`ObservationLayout.slot` gives the indices of slot k.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import NamedTuple
+
+from .config import WorldConfig
+
+SENSED_FIELDS = ("present", "x", "y", "vx", "vy")
+"""The values of one sensing slot: present (1/0), x/L, y/L, v_x, v_y."""
+SENSED_WIDTH = len(SENSED_FIELDS)
+KINDS = ("collector", "intruder")
+
+
+class Field(NamedTuple):
+    """One field of an observation: ``name``, its ``slice`` of the vector, and its documentation
+    (``meaning``, ``range``: text for the tables, not the bounds themselves)."""
+
+    name: str
+    slice: slice
+    meaning: str
+    range: str
+
+    @property
+    def width(self) -> int:
+        return self.slice.stop - self.slice.start
+
+
+class SensedSlot(NamedTuple):
+    """Indices of one sensing slot's values in the observation vector."""
+
+    present: int
+    x: int
+    y: int
+    vx: int
+    vy: int
+
+    @property
+    def values(self) -> slice:
+        """The slot's ``SENSED_WIDTH`` values as one slice."""
+        return slice(self.present, self.vy + 1)
+
+
+@dataclass(frozen=True)
+class ObservationLayout:
+    """The fields of one kind of agent's observation, contiguous and in index order.
+
+    Each field's slice is an attribute: ``lay.position``, ``lay.time``, ``lay.heading``,
+    ``lay.sensed`` for both kinds; ``lay.goal_distance``, ``lay.gn_data``, ``lay.gn_id`` and,
+    with ``knows_center``, ``lay.center`` for collectors.  ``dim`` is the vector's length.
+    """
+
+    kind: str
+    fields: tuple[Field, ...]
+    max_sensed: int
+
+    @property
+    def dim(self) -> int:
+        return self.fields[-1].slice.stop if self.fields else 0
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(f.name for f in self.fields)
+
+    def __getattr__(self, name: str) -> slice:
+        if name.startswith("_") or name == "fields":  # not a field (copy/pickle probe this)
+            raise AttributeError(name)
+        for f in self.fields:
+            if f.name == name:
+                return f.slice
+        raise AttributeError(f"a {self.kind} observation has no field {name!r}; its fields are "
+                             f"{', '.join(self.names)}")
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.names
+
+    def slot(self, k: int) -> SensedSlot:
+        """Indices of sensing slot ``k`` (0: the nearest sensed UAV)."""
+        if not 0 <= k < self.max_sensed:
+            raise IndexError(f"sensing slot {k} is outside [0, {self.max_sensed})")
+        return SensedSlot(*range(self.sensed.start + SENSED_WIDTH * k,
+                                 self.sensed.start + SENSED_WIDTH * (k + 1)))
+
+    def markdown(self) -> str:
+        """The layout as a markdown table (index, field, meaning, range), one row per field."""
+        rows = ["| index | field | meaning | range |", "|---|---|---|---|"]
+        for f in self.fields:
+            if f.width:
+                rows.append(f"| {_indices(f.slice)} | `{f.name}` | {f.meaning} | {f.range} |")
+        return "\n".join(rows)
+
+
+def _indices(s: slice) -> str:
+    if s.stop - s.start == 1:
+        return str(s.start)
+    if s.stop - s.start == 2:
+        return f"{s.start}, {s.start + 1}"
+    return f"{s.start} … {s.stop - 1}"
+
+
+def _sensed_doc(cfg: WorldConfig) -> tuple[str, str]:
+    vmax = max(1.0, cfg.intruder_step / cfg.collector_step)
+    return (f"K = {cfg.max_sensed} × (present, x/L, y/L, v_x, v_y), nearest first",
+            f"[0, 1]; v: ±{vmax:g}")
+
+
+@lru_cache(maxsize=64)
+def observation_layout(cfg: WorldConfig, kind: str) -> ObservationLayout:
+    """The layout of a ``"collector"``'s or an ``"intruder"``'s observation in world ``cfg``.
+
+    Collector: position, time, goal_distance, heading, gn_data, gn_id (``id_bits`` values),
+    sensed (``SENSED_WIDTH·max_sensed``), center (2, only with ``knows_center``).  Intruder:
+    position, heading, time, sensed (the collectors included)."""
+    M = cfg.id_bits
+    if kind == "collector":
+        specs = [
+            ("position", 2, "x/L, y/L: own position", "[0, 1] (±step/L when lost)"),
+            ("time", 1, "t/T: slots used", "[0, 1]"),
+            ("goal_distance", 1, "d_U/(collector_step·T): distance to the final area's centre",
+             "≥ 0"),
+            ("heading", 1, "Φ/π: own heading", "[−1, 1)"),
+            ("gn_data", 1, "data_g: connected GN's remaining ÷ initial data (0: none)", "[0, 1]"),
+            ("gn_id", M, f"ID_g: connected GN's index, M = {M} bits, MSB first (0s: none)",
+             "{0, 1}"),
+            ("sensed", SENSED_WIDTH * cfg.max_sensed, *_sensed_doc(cfg)),
+        ]
+        if cfg.knows_center:
+            specs.append(("center", 2, "c_x/L, c_y/L: the task's cluster centre (`knows_center`)",
+                          "[0, 1]"))
+    elif kind == "intruder":
+        specs = [
+            ("position", 2, "x/L, y/L: own position", "[0, 1]"),
+            ("heading", 1, "Φ/π: own heading", "[−1, 1)"),
+            ("time", 1, "t/T: slots used", "[0, 1]"),
+            ("sensed", SENSED_WIDTH * cfg.max_sensed, *_sensed_doc(cfg)),
+        ]
+    else:
+        raise ValueError(f"kind must be one of {', '.join(map(repr, KINDS))}, got {kind!r}")
+    fields, start = [], 0
+    for name, width, meaning, rng in specs:
+        fields.append(Field(name, slice(start, start + width), meaning, rng))
+        start += width
+    return ObservationLayout(kind, tuple(fields), cfg.max_sensed)
+
+
+def collector_obs_dim(cfg: WorldConfig) -> int:
+    """Length of a collector's observation vector."""
+    return observation_layout(cfg, "collector").dim
+
+
+def intruder_obs_dim(cfg: WorldConfig) -> int:
+    """Length of an intruder's observation vector."""
+    return observation_layout(cfg, "intruder").dim
