@@ -75,12 +75,13 @@ class ObservationLayout:
     def names(self) -> tuple[str, ...]:
         return tuple(f.name for f in self.fields)
 
-    def __getattr__(self, name: str) -> slice:
-        if name.startswith("_") or name == "fields":  # not a field (copy/pickle probe this)
+    def __post_init__(self) -> None:
+        for f in self.fields:  # plain attributes: the core reads them every step
+            object.__setattr__(self, f.name, f.slice)
+
+    def __getattr__(self, name: str) -> slice:  # only called for names that are not fields
+        if name.startswith("_") or name == "fields":  # copy and pickle probe these
             raise AttributeError(name)
-        for f in self.fields:
-            if f.name == name:
-                return f.slice
         raise AttributeError(f"a {self.kind} observation has no field {name!r}; its fields are "
                              f"{', '.join(self.names)}")
 
