@@ -47,9 +47,9 @@ def test_fields_tile_the_vector_and_match_the_core(cfg):
             assert a.slice.stop == b.slice.start
         assert obs.shape[-1] == lay.dim == observation_bounds(cfg, kind)[0].size
         assert lay.sensed.stop - lay.sensed.start == SENSED_WIDTH * cfg.max_sensed
-    assert uavswarm.collector_obs_dim(cfg) == core.collector_layout.dim
-    assert uavswarm.intruder_obs_dim(cfg) == core.intruder_layout.dim
-    assert ("center" in core.collector_layout) == cfg.knows_center
+    assert uavswarm.collector_obs_dim(cfg) == core.collector_obs_layout.dim
+    assert uavswarm.intruder_obs_dim(cfg) == core.intruder_obs_layout.dim
+    assert ("center" in core.collector_obs_layout) == cfg.knows_center
 
 
 def test_core_observations_read_through_the_layout():
@@ -57,7 +57,7 @@ def test_core_observations_read_through_the_layout():
     core = Core(cfg, batch_size=64)
     core.reset(TaskSampler(cfg).sample(64, seed=1), seed=1)
     rng = np.random.default_rng(0)
-    lc, li = core.collector_layout, core.intruder_layout
+    lc, li = core.collector_obs_layout, core.intruder_obs_layout
     L = cfg.area_size
     for _ in range(15):
         res = core.step(rng.integers(0, cfg.n_actions, (64, 1)), autoreset=True)

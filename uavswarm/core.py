@@ -128,6 +128,7 @@ class Core:
         self.rng = np.random.default_rng()
         self._turn = np.asarray(cfg.turn_angles, dtype=f)
         hk = 2 * np.pi * np.arange(cfg.intruder_headings) / cfg.intruder_headings
+        # an intruder's displacement (metres) in one slot, by heading action
         self._step_dx = (np.cos(hk) * cfg.intruder_step).astype(f)
         self._step_dy = (np.sin(hk) * cfg.intruder_step).astype(f)
         self._intruder_hd = _wrap_as(hk, f)
@@ -136,9 +137,9 @@ class Core:
                          np.array([1, -1])[None, :, None] * np.cos(hk)[:, None, None])
         self._reflected_hd = _wrap_as(ref, f).ravel()  # index 4·k + 2·fx + fy
         self._start_hd = _wrap_as(cfg.start_heading, f)
-        self.collector_layout = observation_layout(cfg, "collector")
-        """The ``ObservationLayout`` of a collector's observation (``observe`` writes by it)."""
-        self.intruder_layout = observation_layout(cfg, "intruder")
+        # what each entry of an observation means: ``observe`` writes by these
+        self.collector_obs_layout = observation_layout(cfg, "collector")
+        self.intruder_obs_layout = observation_layout(cfg, "intruder")
         self._start_x = (np.arange(self.C) * cfg.collector_spacing).astype(f)  # start points
         # ID_g bits by GN index + 1 (column 0: no GN, all zeros), most significant bit first
         g = np.arange(2 ** cfg.id_bits)
@@ -608,9 +609,9 @@ class Core:
     # ------------------------------------------------------------------ observations
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
         """Every agent's sensing-limited observation: ``([B, C, D_c], [B, N, D_i])`` float32,
-        written field by field through ``collector_layout`` / ``intruder_layout``."""
+        written field by field through ``collector_obs_layout`` / ``intruder_obs_layout``."""
         cfg, C, N, B = self.cfg, self.C, self.N, self.B
-        lc, li = self.collector_layout, self.intruder_layout
+        lc, li = self.collector_obs_layout, self.intruder_obs_layout
         L = np.float32(cfg.area_size)
         x, y = self._x.astype(np.float32, copy=False), self._y.astype(np.float32, copy=False)
         co = np.empty((lc.dim, C, B), np.float32)
