@@ -185,7 +185,8 @@ class UAVSwarmEnv(ParallelEnv):
     ``e = s``; a later ``reset()`` plays the next seed of a stream seeded by ``s``
     (``SEED_STREAM``), so a seeded env is deterministic over all its episodes.  Hence a
     ``Core`` with B rows, ``core.reset([env.task_for_seed(s_b) …], seeds=[s_b …])`` and the
-    same actions plays exactly the B episodes of ``env.reset(seed=s_b)``.
+    same actions plays exactly the B episodes of ``env.reset(seed=s_b)``.  The stream keys
+    are listed in :mod:`uavswarm.seeding`.
 
     ## Episode End
 
