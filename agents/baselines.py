@@ -23,16 +23,9 @@ import numpy as np
 
 from uavswarm.config import ConfigError, WorldConfig
 from uavswarm.core import Core, random_walk_actions
+from uavswarm.layout import observation_layout
 
 from .protocol import Policy
-
-# The observation fields the scripted policies read, by index into uavswarm.core's layouts
-# (the tables in its module docstring).  To be replaced by uavswarm's layout object.
-COLLECTOR_FIELDS = {"x": 0, "y": 1, "heading": 4}
-"""Collector observation: x/L, y/L (own position) and Φ/π (own heading)."""
-INTRUDER_FIELDS = {"x": 0, "y": 1, "sensed": 4}
-"""Intruder observation: x/L, y/L, then (from ``sensed``) ``max_sensed`` slots of
-``SENSED_WIDTH`` values each, nearest first: present (1/0), x/L, y/L, v_x, v_y."""
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -60,11 +53,12 @@ class StraightToGoal(_Scripted):
     """Collector baseline: the turn that points it most nearly at the final area's centre."""
 
     def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        cfg, f = self.cfg, COLLECTOR_FIELDS
+        cfg, lay = self.cfg, observation_layout(self.cfg, "collector")
         obs = np.asarray(obs, dtype=np.float64)
-        x, y = obs[:, f["x"]] * cfg.area_size, obs[:, f["y"]] * cfg.area_size
+        x = obs[:, lay.position.start] * cfg.area_size
+        y = obs[:, lay.position.start + 1] * cfg.area_size
         gx, gy = cfg.final_area_center
-        return _turn_towards(cfg, np.arctan2(gy - y, gx - x), obs[:, f["heading"]] * np.pi)
+        return _turn_towards(cfg, np.arctan2(gy - y, gx - x), obs[:, lay.heading.start] * np.pi)
 
 
 class RandomCollector(_Scripted):
@@ -118,16 +112,16 @@ class Pursuer(_Scripted):
     """Intruder: flies the heading closest to the nearest sensed UAV; random walk otherwise."""
 
     def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        cfg, f = self.cfg, INTRUDER_FIELDS
+        cfg, lay = self.cfg, observation_layout(self.cfg, "intruder")
         obs = np.asarray(obs, dtype=np.float64)
         n = cfg.intruder_headings
         walk = random_walk_actions(rng, (len(obs),), cfg)
         if cfg.max_sensed == 0:
             return walk.astype(np.int64)
-        first = f["sensed"]  # the nearest sensed UAV: present, x/L, y/L, ...
-        present = obs[:, first] > 0.5
-        dx = (obs[:, first + 1] - obs[:, f["x"]]) * cfg.area_size
-        dy = (obs[:, first + 2] - obs[:, f["y"]]) * cfg.area_size
+        near = lay.slot(0)  # the nearest sensed UAV
+        present = obs[:, near.present] > 0.5
+        dx = (obs[:, near.x] - obs[:, lay.position.start]) * cfg.area_size
+        dy = (obs[:, near.y] - obs[:, lay.position.start + 1]) * cfg.area_size
         k = np.round(np.arctan2(dy, dx) / (2 * np.pi / n)).astype(np.int64) % n
         return np.where(present, k, walk).astype(np.int64)
 
@@ -144,5 +138,5 @@ def baseline_collector(name: str, cfg: WorldConfig) -> Policy:
     return BUILTIN_COLLECTORS[name](cfg)
 
 
-__all__ = ["BUILTIN_COLLECTORS", "COLLECTOR_FIELDS", "INTRUDER_FIELDS", "NearestGNOracle",
+__all__ = ["BUILTIN_COLLECTORS", "NearestGNOracle",
            "NoTurn", "Pursuer", "RandomCollector", "StraightToGoal", "baseline_collector"]

@@ -226,7 +226,7 @@ class Settings:
 # ------------------------------------------------------------------------------ the world
 @dataclass(frozen=True)
 class WorldConfig(Settings):
-    """Parameters of the data-collection world (paper §II–III, Table I; SPEC §1–4).
+    """Parameters of the data-collection world (paper §II–III, Table I; docs/model.md §1–4).
 
     Lengths are metres, times are slots.  ``WorldConfig()`` is the paper's world.
     """
@@ -273,7 +273,7 @@ class WorldConfig(Settings):
     max_sensed: int = setting(2, ge=0)
     """How many of the nearest sensed UAVs enter an observation. §III.B."""
     collision_check: str = setting("swept", choices=COLLISION_CHECKS)
-    """'swept': closest approach along the slot's straight-line moves (decision, SPEC §3);
+    """'swept': closest approach along the slot's straight-line moves (decision, docs/model.md §3);
     'endpoint': distance at the end of the slot only."""
     # --- ground nodes and channel (the task distribution p(T)) ----------------------------
     gn_min: int = setting(2, ge=1)

@@ -9,7 +9,8 @@ UAV axis ``U = collectors + intruders``: indices ``0..C-1`` are collectors, ``C.
 intruders.  Shapes below use B (batch), C (collectors), N (intruders), G (GNs, padded to the
 largest task of the batch).
 
-One slot of the world (SPEC §2–3), in this order (``Core.step`` calls one method per phase):
+One slot of the world (docs/model.md §2–3), in this order (``Core.step`` calls one method per
+phase):
 
 1. *move* (``_move_collectors``, ``_move_intruders``): every live collector turns by its
    action's angle (``cfg.turn_angles``) and flies ``collector_step`` metres; every intruder
@@ -260,7 +261,7 @@ class Core:
             intruder_positions: [B, N, 2] metres instead of random starts (hand-built cases).
             intruder_actions: [B, N] initial intruder headings as actions (default random).
             collector_positions: [B, C, 2] metres in the area instead of the start points
-                (collector c at (c·collector_spacing, 0); collector 0 at (0, 0), SPEC §1).
+                (collector c at (c·collector_spacing, 0); collector 0 at (0, 0), docs/model.md §1).
             collector_headings: [B, C] radians instead of ``cfg.start_heading``.
 
         Every argument is validated before anything changes (a ``ConfigError`` leaves the core

@@ -106,8 +106,8 @@ class UAVSwarmEnv(ParallelEnv):
     ## Description
 
     The world of "Trajectory Design for Unmanned Aerial Vehicles via Meta-Reinforcement
-    Learning" (SPEC §1–4): collector UAVs start at (0, 0) and must reach the final area (the
-    top-right square) within ``horizon`` slots, collecting data on the way from ground nodes
+    Learning" (docs/model.md §1–4): collector UAVs start at (0, 0) and must reach the final area
+    (the top-right square) within ``horizon`` slots, collecting data on the way from ground nodes
     (GNs) whose positions they do not observe, while avoiding intruder UAVs they sense only
     within ``sensing_range``.  The env is a B = 1 view of :class:`uavswarm.core.Core`; read
     that module's docstring for the exact order of events in a slot.
@@ -170,9 +170,9 @@ class UAVSwarmEnv(ParallelEnv):
 
     ## Rewards
 
-    Collector: eq. (5), ``ε·c + P_col + P_lost + P_time + R_goal − step_cost`` (SPEC §3), from
-    the core.  Intruder: ``cfg.intruder_reward`` preset (``"none"``: 0; ``"avoid"``: −50 when it
-    hits a collector; ``"pursue"``: +50).
+    Collector: eq. (5), ``ε·c + P_col + P_lost + P_time + R_goal − step_cost``
+    (docs/model.md §3), from the core.  Intruder: ``cfg.intruder_reward`` preset (``"none"``: 0;
+    ``"avoid"``: −50 when it hits a collector; ``"pursue"``: +50).
 
     ## Starting State
 
@@ -191,7 +191,7 @@ class UAVSwarmEnv(ParallelEnv):
     ## Episode End
 
     A collector *terminates* when it reaches the final area (success), collides, leaves the
-    area, or has used ``horizon`` slots (SPEC §3: all are terminations; t/T is observed).
+    area, or has used ``horizon`` slots (docs/model.md §3: all are terminations; t/T is observed).
     When every collector has ended, the intruders are *truncated* and ``agents`` is empty.
     There is no ``max_cycles``: ``horizon`` bounds every episode.
 

@@ -1,4 +1,4 @@
-"""Tasks and the task distribution p(T) (paper §II.B, §V.A; SPEC §1).
+"""Tasks and the task distribution p(T) (paper §II.B, §V.A; docs/model.md §1).
 
 A *task* is data: where the ground nodes (GNs) are, how much data each holds, the cluster centre
 they were drawn around, and the channel constants (P, σ², Γ, H_v).  The intruders' starting
