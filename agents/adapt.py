@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from uavswarm.config import ConfigError, WorldConfig
+from uavswarm.config import ConfigError, WorldConfig, plain
 from uavswarm.core import CAUSES, Core
 from uavswarm.tasks import Task
 
@@ -172,15 +172,9 @@ class EvalResult:
         return out
 
     def to_json(self) -> str:
-        def clean(x):
-            if isinstance(x, float) and not math.isfinite(x):
-                return None
-            return x
-
-        doc = {"summary": {k: clean(v) for k, v in self.summary().items()},
-               "settings": self.settings,
-               "per_task": {k: [clean(float(x)) for x in v] for k, v in self.per_task.items()}}
-        return json.dumps(doc, indent=2)
+        doc = {"summary": self.summary(), "settings": self.settings,
+               "per_task": {k: [float(x) for x in v] for k, v in self.per_task.items()}}
+        return json.dumps(plain(doc, json=True), indent=2)
 
     def to_csv_rows(self) -> list[dict]:
         """One dict per task (``task`` index first), for ``csv.DictWriter``."""

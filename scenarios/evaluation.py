@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from uavswarm.config import ConfigError, WorldConfig
+from uavswarm.config import ConfigError, WorldConfig, plain
 from uavswarm.tasks import Task, TaskSampler
 
 from .scenario import Scenario
@@ -113,25 +113,9 @@ def markdown_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) ->
     return "\n".join(out)
 
 
-def _clean(x: Any) -> Any:
-    """``x`` as JSON/CSV data: NaN and ±inf as ``None`` (JSON has no NaN), numpy scalars as
-    Python numbers, tuples as lists, at any depth."""
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, (np.floating,)):
-        return _clean(float(x))
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    return x
-
-
 def write_json(path: Path, doc: Any) -> Path:
-    """``doc`` as indented JSON, cleaned by :func:`_clean`."""
-    path.write_text(json.dumps(_clean(doc), indent=2) + "\n")
+    """``doc`` as indented JSON, NaN and ±inf written as null (``uavswarm.config.plain``)."""
+    path.write_text(json.dumps(plain(doc, json=True), indent=2) + "\n")
     return path
 
 
@@ -142,7 +126,7 @@ def write_csv(path: Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[s
         w = csv.DictWriter(fh, list(columns), extrasaction="ignore")
         w.writeheader()
         for r in rows:
-            w.writerow({k: _clean(v) for k, v in r.items()})
+            w.writerow(plain(dict(r), json=True))
     return path
 
 

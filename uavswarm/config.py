@@ -24,6 +24,8 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
@@ -178,15 +180,19 @@ def check_keys(given: Any, known: tuple[str, ...] | list[str], where: str) -> No
                           f"{', '.join(sorted(known))}")
 
 
-def plain(v: Any) -> Any:
-    """A value as TOML/JSON data: tuples as lists, settings and mappings as dicts, at any
-    depth."""
+def plain(v: Any, json: bool = False) -> Any:
+    """A value as TOML/JSON data, at any depth: tuples as lists, settings and mappings as dicts,
+    numpy scalars as Python numbers; with ``json``, NaN and ±inf as ``None`` (JSON has none)."""
     if isinstance(v, Settings):
-        return v.to_dict()
+        return plain(v.to_dict(), json)
     if isinstance(v, Mapping):
-        return {k: plain(x) for k, x in v.items()}
+        return {k: plain(x, json) for k, x in v.items()}
     if isinstance(v, (tuple, list)):
-        return [plain(x) for x in v]
+        return [plain(x, json) for x in v]
+    if isinstance(v, np.generic):
+        v = v.item()
+    if json and isinstance(v, float) and not math.isfinite(v):
+        return None
     return v
 
 
