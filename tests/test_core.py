@@ -3,6 +3,7 @@ data collection, intruders, sensing, the observation layout, resets and bad inpu
 
 import copy
 import math
+import re
 
 import numpy as np
 import pytest
@@ -761,3 +762,34 @@ def test_check_seed_is_the_one_seed_check():
             check_seed(bad)
     with pytest.raises(ConfigError, match=r"seeds\[1\] must be a non-negative integer, got None"):
         check_seed(None, "seeds[1]", allow_none=False)
+
+
+# ------------------------------------------------------------------ the border (docs/model.md §7)
+def test_a_collector_back_on_the_border_is_not_lost():
+    # from (0, 0) at π/4, turns +30°, −60°, −30°, −60° fly 75°, 15°, −15°, −75°: exact
+    # arithmetic ends on y = 0, float32 at about −2e−6 m (lost before the rule): inside the
+    # area (the border belongs to it), and put on the border
+    core = core_at([(0.0, 0.0)], [PI / 4])
+    for a in (3, 0, 1, 0):
+        res = step(core, a)
+    assert res.active[0, 0] and not res.terminated[0, 0] and CAUSES[core.cause[0, 0]] == "none"
+    assert core.pos[0, 0, 1] == 0.0 and 0 < core.pos[0, 0, 0] <= 80
+    assert res.collector_obs[0, 0, 1] == 0.0
+
+
+@pytest.mark.parametrize("overshoot, lost", [(5e-5, False), (5e-4, True)])
+def test_lost_means_beyond_the_border_by_more_than_the_tolerance(overshoot, lost):
+    from uavswarm.core import BORDER_TOLERANCE
+    assert 5e-5 < BORDER_TOLERANCE < 5e-4
+    core = core_at([(1.0, 40.0)], [PI], collector_step=1.0 + overshoot)  # flies west to −overshoot
+    res = step(core, STRAIGHT)
+    assert (CAUSES[core.cause[0, 0]] == "lost") == lost
+    if not lost:
+        assert core.pos[0, 0, 0] == 0.0 and res.collector_reward[0, 0] > -2  # no P_lost
+
+
+@pytest.mark.parametrize("action, shown", [(1e20, "1e+20"), (-3.0, "-3.0"), (7, "7")])
+def test_an_out_of_range_action_is_reported_as_given(action, shown):
+    core = core_at([(40.0, 40.0)], [0.0])
+    with pytest.raises(ValueError, match=rf"collector action {re.escape(shown)} is outside"):
+        core.step(np.array([[action]]), np.zeros((1, 0), np.int64))

@@ -410,9 +410,10 @@ class Core:
         live = ~self._ended  # [C, B]
         row_live = live.any(0)  # [B]
         nx, ny = self._move_collectors(a, live)
+        lost = self._lost(nx, ny, live)
+        self._snap_to_area(nx, ny, live & ~lost)
         self._move_intruders(ia, row_live, nx, ny)
         dx, dy = nx - self._x, ny - self._y
-        lost = self._lost(nx, ny, live)
         pair = self._collisions(nx, ny, dx, dy, live)  # [C, U, B]
         collided = pair.any(1)  # [C, B]
         ok = live & ~(collided | lost)
@@ -466,10 +467,22 @@ class Core:
             hd[C:, dead] = hd_dead
 
     def _lost(self, nx: np.ndarray, ny: np.ndarray, live: np.ndarray) -> np.ndarray:
-        """Phase 2: [C, B] live collectors whose new point is outside the area."""
-        L, C = self.dtype(self.cfg.area_size), self.C
+        """Phase 2: [C, B] live collectors whose new point is outside the area: beyond
+        [0, L]² by more than ``BORDER_TOLERANCE`` (the border belongs to the area)."""
+        C, tol = self.C, self.dtype(BORDER_TOLERANCE)
+        lo, hi = -tol, self.dtype(self.cfg.area_size) + tol
         pcx, pcy = nx[:C], ny[:C]
-        return live & ((pcx < 0) | (pcx > L) | (pcy < 0) | (pcy > L))
+        return live & ((pcx < lo) | (pcx > hi) | (pcy < lo) | (pcy > hi))
+
+    def _snap_to_area(self, nx: np.ndarray, ny: np.ndarray, flying: np.ndarray) -> None:
+        """Phase 2b: a flying collector (``flying`` [C, B]: live and not lost) that lies within ``BORDER_TOLERANCE`` outside
+        the area (float rounding of a point that exact arithmetic puts on the border) is put on
+        the border, so every position and observation of a flying collector is in [0, L]²."""
+        C, L = self.C, self.dtype(self.cfg.area_size)
+        for p in (nx[:C], ny[:C]):
+            off = ((p < 0) | (p > L)) & flying
+            if off.any():
+                p[off] = np.clip(p[off], 0, L)
 
     def _collisions(self, nx, ny, dx, dy, live) -> np.ndarray:
         """Phase 3: [C, U, B] live collector c came closer than 2·r_u to UAV u, present in the
@@ -747,23 +760,28 @@ def _as_shape(value, shape, name, kind):
     return arr
 
 
+BORDER_TOLERANCE = 1e-4
+"""Metres beyond [0, L]² that still count as inside (docs/model.md §7): a float32 position can
+put a collector that exact arithmetic puts on the border (a move at 75° then one at 105°) at
+−1e−6 m, and that is not "lost"."""
+
+
 def _check_discrete(actions, shape, n, who, error=ValueError):
     """``actions`` as an integer array of ``shape`` in [0, n); else ``error`` naming the first
     offending value (integral floats are accepted)."""
     a = np.asarray(actions)
     if a.shape != shape:
         raise error(f"{who} actions must have shape {list(shape)}, got {list(a.shape)}")
-    if a.dtype.kind not in "iu":
-        if a.dtype.kind == "f":
-            bad = ~np.isfinite(a) | (a != np.round(a))
-            if not bad.any():
-                return _check_discrete(a.astype(np.int64), shape, n, who, error)
-            first = a[bad].flat[0]
-        else:
-            first = a.flat[0] if a.size else a
+    if a.dtype.kind not in "iuf":
+        first = a.flat[0] if a.size else a
         raise error(f"{who} actions must be integers in [0, {n}), got {first!r} "
                     f"(dtype {a.dtype})")
-    if a.size and (a.min() < 0 or a.max() >= n):
-        bad = a[(a < 0) | (a >= n)].flat[0]
-        raise error(f"{who} action {bad} is outside Discrete({n})")
-    return a
+    if a.dtype.kind == "f":
+        bad = ~np.isfinite(a) | (a != np.round(a))
+        if bad.any():
+            raise error(f"{who} actions must be integers in [0, {n}), got "
+                        f"{a[bad].flat[0].item()!r} (dtype {a.dtype})")
+    if a.size and (a.min() < 0 or a.max() >= n):  # checked before any cast: 1e20 stays 1e20
+        raise error(f"{who} action {a[(a < 0) | (a >= n)].flat[0].item()!r} is outside "
+                    f"Discrete({n})")
+    return a.astype(np.int64) if a.dtype.kind == "f" else a
