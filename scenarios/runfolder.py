@@ -1,0 +1,217 @@
+"""Output folders that survive concurrent writers, kills and typos.
+
+Every command that writes into a folder (``uavswarm train``, ``adapt``, ``evaluate``,
+``render``, ``reproduce``, ``study``) does so under :func:`hold`:
+
+* **one writer per folder.**  ``hold`` takes an exclusive ``fcntl.flock`` on ``OUT/.uavswarm.lock``
+  and writes the holder's pid (and host) into it; a second process asking for the same folder
+  fails at once with a ``RunFolderBusy`` naming that pid.  The operating system drops the lock
+  when its process ends, however it ends (SIGKILL, a crash, a reboot), so a lock file left by
+  a dead process is simply taken over: there is no stale lock to clear by hand.  The lock is
+  per process and re-entrant (``uavswarm train`` holds its folder, and ``scenarios.train.train``
+  inside it asks again).
+* **no torn files.**  :func:`replacing` writes a file beside its target under a temporary
+  name, ``<name>.<pid>.<random>.tmp``, and renames it over the target (``os.replace``, atomic
+  on POSIX): a reader, or a writer killed mid-write, sees the old file or the new one, never a
+  mixture.  Temporary files of dead writers (their pid no longer runs; ``agents.checkpoint``
+  names its own the same way) are removed when a folder is next held (:func:`clean_stale`).
+* **outputs checked first.**  :func:`check_outputs` refuses, before any computation, an
+  ``--out`` that is a file, an output name that is a folder, and an output that is one of the
+  command's own inputs (``uavswarm adapt D/adapted.pt --out D``).
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import os
+import re
+import socket
+import tempfile
+import threading
+import time
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from uavswarm.config import ConfigError
+
+LOCK_NAME = ".uavswarm.lock"
+
+
+class RunFolderBusy(ConfigError):
+    """Another process holds the folder's lock."""
+
+
+_held: dict[tuple[int, int], list] = {}  # (st_dev, st_ino) of a held folder -> [fd, depth]
+_guard = threading.Lock()
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
+
+def _holder(lock_path: Path) -> str:
+    """'pid N' (and the host, when not this one) from a lock file; the holder writes it just
+    after taking the lock, so an empty file is read again for a moment."""
+    text = ""
+    for _ in range(25):
+        try:
+            text = lock_path.read_text().strip()
+        except OSError:
+            text = ""
+        if text:
+            break
+        time.sleep(0.02)
+    pid, _, host = text.partition(" ")
+    if not pid:
+        return "pid unknown"
+    return f"pid {pid}" + (f" on {host}" if host and host != socket.gethostname() else "")
+
+
+def _lock(folder: Path) -> int:
+    """An open descriptor of ``folder``'s lock file, flock-ed exclusively, with our pid in it."""
+    lock_path = folder / LOCK_NAME
+    fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as e:
+        os.close(fd)
+        if e.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+            raise
+        raise RunFolderBusy(f"{folder} is in use by another uavswarm process "
+                            f"({_holder(lock_path)}, see {lock_path}); wait for it to finish "
+                            "or choose another --out") from None
+    os.ftruncate(fd, 0)
+    os.write(fd, f"{os.getpid()} {socket.gethostname()}\n".encode())
+    return fd
+
+
+def _not_a_file(out: str | Path) -> Path:
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} is a file; --out takes a folder")
+    return out
+
+
+def ensure_folder(out: str | Path) -> Path:
+    """``out`` as a folder, created if missing; a file there is a ``ConfigError``."""
+    out = _not_a_file(out)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+@contextmanager
+def hold(out: str | Path, log=print) -> Iterator[Path]:
+    """While inside: this process is the only writer of folder ``out`` (created if missing; see
+    the module docstring).  On first taking the lock, temporary files of dead writers are
+    removed, each one reported through ``log`` (None: silently)."""
+    out = ensure_folder(out)
+    st = out.stat()
+    key = (st.st_dev, st.st_ino)
+    with _guard:
+        entry = _held.get(key)
+        if entry is None:
+            entry = _held[key] = [_lock(out), 0]
+            clean_stale(out, log)
+        entry[1] += 1
+    try:
+        yield out
+    finally:
+        with _guard:
+            entry[1] -= 1
+            if entry[1] == 0:
+                del _held[key]
+                os.close(entry[0])  # releases the flock
+
+
+# ------------------------------------------------------------------------------ temp files
+def temp_prefix(path: Path) -> str:
+    """The prefix of a temporary file beside ``path``: ``<name>.<pid>.`` (then mkstemp's random
+    part and ``.tmp``), which tells :func:`clean_stale` whose it is."""
+    return f"{path.name}.{os.getpid()}."
+
+
+@contextmanager
+def replacing(path: str | Path) -> Iterator[Path]:
+    """A temporary path beside ``path`` to write; when the block ends normally it is flushed to
+    disk and renamed over ``path``, otherwise removed."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=temp_prefix(path), suffix=".tmp")
+    os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp's 0600 would hide the file from other users
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_text(path: str | Path, text: str) -> None:
+    """``path.write_text(text)``, atomically (:func:`replacing`)."""
+    with replacing(path) as tmp:
+        tmp.write_text(text)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process: alive
+        return True
+    return True
+
+
+def _is_stale(name: str) -> bool:
+    """Whether ``name`` is a temporary file of a dead writer: ``<name>.<pid>.<random>.tmp``
+    whose pid no longer runs (ours is a live thread's), or a pid-less one of a writer that
+    held no lock: ``<name>.pt.<random>.tmp`` (checkpoints of older versions) and
+    ``tmp<random>.tmp`` (``uavswarm.save_tasks``, mkstemp's default name)."""
+    if re.fullmatch(r"tmp[a-z0-9_]{8}\.tmp", name):
+        return True
+    parts = name[:-4].rsplit(".", 2) if name.endswith(".tmp") else []
+    if len(parts) != 3:
+        return False
+    if parts[1] == "pt":
+        return True
+    return parts[1].isdigit() and int(parts[1]) != os.getpid() and not _alive(int(parts[1]))
+
+
+def clean_stale(out: Path, log=None) -> list[Path]:
+    """Remove the temporary files in ``out`` left by writers that died before renaming them
+    (see :func:`replacing` and :func:`_is_stale`; the caller holds the folder, so no live
+    uavswarm process is writing them).  Returns the removed paths."""
+    removed = [p for p in sorted(out.iterdir()) if _is_stale(p.name)]
+    for p in removed:
+        p.unlink(missing_ok=True)
+        if log is not None:
+            log(f"removed {p}, a temporary file its writer (killed?) left behind")
+    return removed
+
+
+# ------------------------------------------------------------------------------ checks
+def _same_file(a: Path, b: str | Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one of them does not exist (yet): nothing to overwrite
+        return False
+
+
+def check_outputs(out: str | Path, names: Iterable[str],
+                  inputs: Iterable[str | Path | None] = ()) -> Path:
+    """Refuse, before any work, what would fail or destroy at writing time: ``out`` a file,
+    an output ``out/<name>`` a folder, or an output that is one of ``inputs`` (the files the
+    command reads; None entries are skipped).  Returns ``out`` as a Path."""
+    out = _not_a_file(out)
+    inputs = [p for p in inputs if p is not None]
+    for name in names:
+        target = out / name
+        if target.is_dir():
+            raise ConfigError(f"{target} is a folder; this command writes a file there")
+        for src in inputs:
+            if _same_file(target, src):
+                raise ConfigError(f"--out {out} would overwrite this command's input {src} "
+                                  f"with its {name}; choose another --out")
+    return out
