@@ -7,9 +7,12 @@ A checkpoint is one ``torch.save`` file of plain containers (loaded back with
      WorldConfig.to_dict(), "params": {name: tensor [K, ...]}, "learner_state": dict | None,
      "scenario": dict | None, "meta": dict}
 
-It is written atomically (a temp file beside the target, then ``os.replace``), so a crash
-mid-write never leaves a half-written checkpoint under the final name.  Loading checks the
-format tag and, when asked, the observation layout the policy was trained for.
+It is written atomically (a temp file ``<name>.<pid>.<random>.tmp`` beside the target, then
+``os.replace``), so a crash mid-write never leaves a half-written checkpoint under the final
+name; the pid in the temp name lets ``scenarios.runfolder`` remove the temp files of writers
+that were killed.  Parameters holding NaN or infinity (a diverged training) are refused both
+ways: never saved, and never loaded to be played.  Loading checks the format tag and, when
+asked, the observation layout the policy was trained for.
 """
 
 from __future__ import annotations
@@ -43,18 +46,28 @@ class Checkpoint:
     meta: dict = field(default_factory=dict)
 
 
+def non_finite(params: Params) -> list[str]:
+    """The names of the tensors of ``params`` holding a NaN or an infinity."""
+    return [n for n, v in params.items() if not bool(torch.isfinite(v).all())]
+
+
 def save_checkpoint(path: str | Path, *, spec: PolicySpec, cfg: WorldConfig, params: Params,
                     learner_state: dict | None = None, scenario: dict | None = None,
                     meta: dict | None = None) -> None:
-    """Write a checkpoint atomically (see the module docstring)."""
+    """Write a checkpoint atomically (see the module docstring); non-finite parameters are a
+    ``CheckpointError`` and write nothing."""
     check_params(params, spec)
+    bad = non_finite(params)
+    if bad:
+        raise CheckpointError(f"refusing to save {path}: parameters {', '.join(bad)} hold NaN "
+                              "or infinite values")
     doc: dict[str, Any] = {
         "format": CHECKPOINT_FORMAT, "spec": spec.to_dict(), "world": cfg.to_dict(),
         "params": {n: v.detach().cpu().clone() for n, v in params.items()},
         "learner_state": learner_state, "scenario": scenario, "meta": dict(meta or {})}
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".",
-                               prefix=path.name + ".", suffix=".tmp")
+                               prefix=f"{path.name}.{os.getpid()}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
             torch.save(doc, fh)
@@ -69,8 +82,9 @@ def save_checkpoint(path: str | Path, *, spec: PolicySpec, cfg: WorldConfig, par
 
 def load_checkpoint(path: str | Path, expect_layout: str | PolicySpec | None = None
                     ) -> Checkpoint:
-    """Read a checkpoint; a missing, corrupt or foreign file, or (with ``expect_layout``) one
-    made for another observation layout, is a ``CheckpointError`` saying which."""
+    """Read a checkpoint; a missing, corrupt or foreign file, one whose parameters are not all
+    finite, or (with ``expect_layout``) one made for another observation layout, is a
+    ``CheckpointError`` saying which."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"no checkpoint file at {path}")
@@ -92,6 +106,10 @@ def load_checkpoint(path: str | Path, expect_layout: str | PolicySpec | None = N
         check_params(params, spec)
     except (KeyError, TypeError, ValueError) as e:
         raise CheckpointError(f"{path}: malformed checkpoint: {e}") from None
+    bad = non_finite(params)
+    if bad:
+        raise CheckpointError(f"{path} holds non-finite parameters ({', '.join(bad)}): the "
+                              "training that wrote it diverged")
     if expect_layout is not None:
         want = expect_layout.layout if isinstance(expect_layout, PolicySpec) else expect_layout
         if spec.layout != want:

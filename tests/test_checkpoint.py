@@ -1,6 +1,7 @@
-"""Checkpoints: round trip, atomic writes, and a clear error for a missing, truncated, garbage,
-foreign or code-carrying file and for an observation-layout mismatch; learned policies loaded
-from a checkpoint play in the rollout (as intruders too)."""
+"""Checkpoints: round trip, atomic writes (temp names carrying the writer's pid), non-finite
+parameters refused both ways, and a clear error for a missing, truncated, garbage, foreign or
+code-carrying file and for an observation-layout mismatch; learned policies loaded from a
+checkpoint play in the rollout (as intruders too)."""
 
 import os
 import pickle
@@ -50,6 +51,36 @@ def test_round_trip(ckpt):
     save_checkpoint(path, spec=SPEC, cfg=CFG, params=init_params(SPEC, 1, seed=9))  # overwrite
     assert torch.equal(load_checkpoint(path).params["w1"], init_params(SPEC, 1, seed=9)["w1"])
     assert load_checkpoint(path).learner_state is None
+
+
+def test_temp_name_carries_the_pid(tmp_path, monkeypatch):
+    """``<name>.<pid>.<random>.tmp``: how ``scenarios.runfolder`` tells a dead writer's."""
+    seen = []
+    real = os.replace
+    monkeypatch.setattr(os, "replace", lambda src, dst: (seen.append(src), real(src, dst)))
+    save_checkpoint(tmp_path / "c.pt", spec=SPEC, cfg=CFG, params=init_params(SPEC, 1))
+    (src,) = seen
+    name = os.path.basename(src)
+    assert name.startswith(f"c.pt.{os.getpid()}.") and name.endswith(".tmp")
+
+
+def test_non_finite_parameters_are_refused(tmp_path):
+    """A diverged φ is never saved; a file holding one (older versions saved them) is never
+    loaded to be played."""
+    params = init_params(SPEC, 1, seed=0)
+    params["w3"][..., 0] = float("nan")
+    with pytest.raises(CheckpointError, match=r"refusing to save .*c\.pt: parameters w3 hold "
+                                              "NaN or infinite values"):
+        save_checkpoint(tmp_path / "c.pt", spec=SPEC, cfg=CFG, params=params)
+    assert os.listdir(tmp_path) == []
+    save_checkpoint(tmp_path / "c.pt", spec=SPEC, cfg=CFG, params=init_params(SPEC, 1))
+    doc = torch.load(tmp_path / "c.pt", weights_only=True)
+    doc["params"]["b2"][..., 1] = -float("inf")
+    torch.save(doc, tmp_path / "c.pt")
+    with pytest.raises(CheckpointError, match=r"non-finite parameters \(b2\)"):
+        load_checkpoint(tmp_path / "c.pt")
+    with pytest.raises(CheckpointError, match="non-finite"):
+        policy_from_checkpoint(tmp_path / "c.pt")
 
 
 def test_missing_file(tmp_path):
