@@ -22,14 +22,23 @@ Resumption is bit-exact: a learner's iteration n draws its randomness from ``(se
 ``agents.learners.base``) and the validation from a fixed seed, so a run stopped and resumed
 from its checkpoint produces the same φ and the same metrics as an uninterrupted one (on the
 same machine and thread count).  Metric rows past the checkpoint (from a run that was killed)
-are dropped on resumption.
+are dropped on resumption, and so is a torn last line (the row a killed writer was appending),
+with a warning; any other unreadable line is an error naming the file and the line.
 
 Ctrl-C: the first one lets the current iteration finish, then saves a checkpoint and stops;
-a second one stops at once, saving the state of the last *completed* iteration.
+a second one stops at once, saving the state of the last *completed* iteration.  SIGTERM (what
+``timeout``, batch schedulers and Ray send) stops at once like a second Ctrl-C.  A signal that
+arrives while a checkpoint is being written waits for the write to finish.
 
-Every algo goes through the same steps (``train``): the request checked, the learner built by
-``agents.learners.make_learner`` on the task set its class names (``task_set``), resumed if
-asked, then the loop of ``_Run`` under ``_sigint_stops``.
+Safety of the folder (``scenarios.runfolder``): the run holds ``OUT`` exclusively (a second
+writer fails at once, naming this one's pid); ``metrics.*`` and ``scenario.toml`` are rewritten
+through a temporary file and a rename, so a kill at any moment leaves whole files; an
+iteration whose parameters come out NaN or infinite stops the run with ``TrainingDiverged``
+before anything of it is written, keeping the last good checkpoint.
+
+Every algo goes through the same steps (``train``): the request checked, the folder held, then
+(``_start``) the learner built by ``agents.learners.make_learner`` on the task set its class
+names (``task_set``) and resumed if asked, then the loop of ``_Run`` under ``_stop_on_signals``.
 """
 
 from __future__ import annotations
@@ -52,6 +61,7 @@ import numpy as np
 from uavswarm.config import ConfigError
 from uavswarm.tasks import Task, load_tasks, save_tasks
 
+from .runfolder import check_outputs, hold, replacing, write_text
 from .scenario import TASK_SETS, TRAIN_ALGOS, Scenario, dump_toml
 
 CHECKPOINT = "checkpoint.pt"
@@ -62,12 +72,17 @@ VAL_KEYS = ("val_reward", "val_data_collected", "val_success_rate", "val_reward_
 
 
 class TrainingInterrupted(Exception):
-    """Ctrl-C stopped a run; its checkpoint is saved."""
+    """Ctrl-C (``signum`` SIGINT) or SIGTERM stopped a run; its checkpoint is saved."""
 
-    def __init__(self, iteration: int, checkpoint: Path) -> None:
-        super().__init__(f"interrupted at iteration {iteration}; checkpoint saved to "
-                         f"{checkpoint}")
-        self.iteration, self.checkpoint = iteration, checkpoint
+    def __init__(self, iteration: int, checkpoint: Path, signum: int = signal.SIGINT) -> None:
+        how = ("interrupted" if signum == signal.SIGINT else
+               f"stopped by {signal.Signals(signum).name}")
+        super().__init__(f"{how} at iteration {iteration}; checkpoint saved to {checkpoint}")
+        self.iteration, self.checkpoint, self.signum = iteration, checkpoint, int(signum)
+
+
+class TrainingDiverged(ConfigError):
+    """An iteration produced non-finite parameters; nothing of it was saved."""
 
 
 @dataclass
@@ -90,32 +105,29 @@ def prepare_tasks(scn: Scenario, out: Path, check_existing: bool = False) -> dic
         if check_existing and path.exists() and load_tasks(path) != sets[name]:
             raise ConfigError(f"{path} holds other tasks than the scenario's [tasks] give now; "
                               "resume with the scenario the run was started with")
-        save_tasks(sets[name], path, meta={"scenario": scn.name, "set": name,
-                                           "seed": scn.tasks.seed})
+        with replacing(path) as tmp:
+            save_tasks(sets[name], tmp, meta={"scenario": scn.name, "set": name,
+                                              "seed": scn.tasks.seed})
     return sets
 
 
 # ------------------------------------------------------------------------------ metrics
 class MetricsLog:
-    """Rows streamed to ``metrics.jsonl`` and ``metrics.csv`` (and TensorBoard if present)."""
+    """Rows streamed to ``metrics.jsonl`` and ``metrics.csv`` (and TensorBoard if present).
 
-    def __init__(self, out: Path, keep_until: int | None = None, tensorboard: bool = True):
+    Opening it rewrites both files with ``rows`` (those kept from the run being resumed; none
+    for a new run), each through a temporary file and a rename: a run killed at that moment
+    leaves the previous files whole.  Rows are then appended one line at a time."""
+
+    def __init__(self, out: Path, rows: Sequence[dict] = (), tensorboard: bool = True):
         self.jsonl, self.csv = out / "metrics.jsonl", out / "metrics.csv"
-        rows: list[dict] = []
-        if keep_until is not None and self.jsonl.exists():
-            with open(self.jsonl) as fh:
-                rows = [r for r in (json.loads(line) for line in fh if line.strip())
-                        if r.get("iteration", 0) <= keep_until]
-        self.rows = rows
+        self.rows = list(rows)
         self.header: list[str] | None = None
-        with open(self.jsonl, "w") as fh:
-            for r in rows:
-                fh.write(json.dumps(r) + "\n")
-        self.csv.unlink(missing_ok=True)
-        for i, r in enumerate(rows):
-            self.rows = rows[:i + 1]
-            self._csv_row(r)
-        self.rows = rows
+        write_text(self.jsonl, "".join(json.dumps(r) + "\n" for r in self.rows))
+        if self.rows:
+            self._rewrite_csv(_csv_header(set().union(*self.rows)))
+        else:
+            self.csv.unlink(missing_ok=True)
         self.tb = None
         if tensorboard:
             try:
@@ -133,14 +145,15 @@ class MetricsLog:
             with open(self.csv, "a", newline="") as fh:
                 csv.DictWriter(fh, self.header, extrasaction="ignore").writerow(row)
             return
-        known = set(self.header or ()) | set(keys)
-        self.header = (["iteration"] + sorted(k for k in known if k not in VAL_KEYS
-                                               and k != "iteration")
-                       + [k for k in VAL_KEYS if k in known])
-        with open(self.csv, "w", newline="") as fh:
+        self._rewrite_csv(_csv_header(set(self.header or ()) | set(keys)))
+
+    def _rewrite_csv(self, header: list[str]) -> None:
+        """``metrics.csv`` anew with ``header`` and every row so far (atomically)."""
+        self.header = header
+        with replacing(self.csv) as tmp, open(tmp, "w", newline="") as fh:
             w = csv.DictWriter(fh, self.header, extrasaction="ignore")
             w.writeheader()
-            for r in self.rows:  # the new row is the last of them
+            for r in self.rows:
                 w.writerow(r)
 
     def write(self, row: dict) -> None:
@@ -158,9 +171,40 @@ class MetricsLog:
             self.tb.close()
 
 
-def read_metrics(path: Path) -> list[dict]:
-    with open(path) as fh:
-        return [json.loads(line) for line in fh if line.strip()]
+def _csv_header(keys: set[str]) -> list[str]:
+    """``metrics.csv``'s columns for rows with ``keys``: the iteration, the learner's metrics
+    (sorted), then the validation's (``VAL_KEYS`` order)."""
+    return (["iteration"] + sorted(k for k in keys if k not in VAL_KEYS and k != "iteration")
+            + [k for k in VAL_KEYS if k in keys])
+
+
+def _json_object(line: str) -> dict | None:
+    try:
+        row = json.loads(line)
+    except ValueError:
+        return None
+    return row if isinstance(row, dict) else None
+
+
+def read_metrics(path: Path, log: Callable[[str], None] | None = None) -> list[dict]:
+    """The rows of a ``metrics.jsonl``.  A last line that is not a JSON object is the row a
+    killed writer was appending: it is dropped, with a warning through ``log``; any other such
+    line is a ``ConfigError`` naming the file and the line."""
+    lines = Path(path).read_text(errors="replace").split("\n")
+    numbered = [(n, line) for n, line in enumerate(lines, 1) if line.strip()]
+    rows = []
+    for n, line in numbered:
+        row = _json_object(line)
+        if row is not None:
+            rows.append(row)
+        elif n == numbered[-1][0]:
+            if log is not None:
+                log(f"warning: {path} line {n} is a torn row (its writer was killed while "
+                    "writing it); dropped")
+        else:
+            raise ConfigError(f"{path} line {n} is not a metrics row (one JSON object per "
+                              f"line): {line[:60]!r}")
+    return rows
 
 
 # ------------------------------------------------------------------------------ validation
@@ -208,7 +252,8 @@ def checkpoint_meta(scn: Scenario, algo: str, learner, iterations: int, extra: d
 def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None = None,
           seed: int | None = None, resume: bool = False, progress: bool = True,
           log: Callable[[str], None] = print, make_learner=None) -> TrainResult:
-    """Train ``algo`` on ``scn`` into ``out`` (see the module docstring).
+    """Train ``algo`` on ``scn`` into ``out`` (see the module docstring), holding ``out``
+    (``scenarios.runfolder.hold``) from the checks to the last write.
 
     Args:
         iterations: total iterations (default ``[train] iterations``, or
@@ -217,39 +262,29 @@ def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None =
         resume: continue from ``out/checkpoint.pt``.
         make_learner: the learner factory (default ``agents.learners.make_learner``; tests).
 
-    Raises ``TrainingInterrupted`` after saving a checkpoint on Ctrl-C.
+    Raises ``TrainingInterrupted`` after saving a checkpoint on Ctrl-C or SIGTERM, and
+    ``TrainingDiverged`` when an iteration produces non-finite parameters.
     """
-    from agents.learners import LEARNERS
-    if make_learner is None:
-        from agents.learners import make_learner
     out = Path(out)
     total = _check_request(scn, algo, out, iterations, resume)
-    out.mkdir(parents=True, exist_ok=True)
-    tc = scn.train_config(algo, seed=seed)
-    sets = prepare_tasks(scn, out, check_existing=resume)
-    learner = make_learner(scn.world, sets[LEARNERS[algo].task_set], tc)
-    prior_seconds = 0.0
-    if resume:
-        prior_seconds = _resume(learner, out / CHECKPOINT, scn, algo)
-        log(f"resuming {algo} from iteration {learner.iteration} of {total} "
-            f"({out / CHECKPOINT})")
-    (out / "scenario.toml").write_text(dump_toml(scn.to_dict()))
-    run = _Run(scn, algo, out, total, learner, sets["validation"], prior_seconds,
-               MetricsLog(out, keep_until=learner.iteration if resume else None))
-    with _sigint_stops(log) as stop:
-        run.loop(stop, progress)
+    with hold(out, log=log):
+        run = _start(scn, algo, out, total, seed, resume, log, make_learner)
+        with _stop_on_signals(log) as stop:
+            run.loop(stop, progress)
+    learner = run.learner
     result = TrainResult(algo=algo, out=out, iterations=learner.iteration,
                          seconds=run.elapsed(), validation=run.validation,
                          checkpoint=run.ckpt_path)
     if stop.requested and learner.iteration < total:
-        raise TrainingInterrupted(learner.iteration, run.ckpt_path)
+        raise TrainingInterrupted(learner.iteration, run.ckpt_path, stop.signum)
     return result
 
 
 def _check_request(scn: Scenario, algo: str, out: Path, iterations: int | None,
                    resume: bool) -> int:
     """The run's total iterations, after checking the request: a known algo, iterations >= 0,
-    and a checkpoint in ``out`` exactly when resuming."""
+    and a checkpoint in ``out`` when resuming (none when not: checked again under the lock, by
+    ``_check_fresh``)."""
     if algo not in TRAIN_ALGOS:
         raise ConfigError(f"--algo must be one of {', '.join(TRAIN_ALGOS)}, got {algo!r}")
     total = scn.run.iterations_for(algo) if iterations is None else int(iterations)
@@ -258,10 +293,52 @@ def _check_request(scn: Scenario, algo: str, out: Path, iterations: int | None,
     ckpt_path = out / CHECKPOINT
     if resume and not ckpt_path.is_file():
         raise ConfigError(f"--resume: no checkpoint at {ckpt_path}")
+    _check_fresh(out, resume)
+    return total
+
+
+def _check_fresh(out: Path, resume: bool) -> None:
+    """A new run (not ``resume``) refuses a folder holding a checkpoint."""
+    ckpt_path = out / CHECKPOINT
     if not resume and ckpt_path.exists():
         raise ConfigError(f"{ckpt_path} exists: pass --resume to continue that run, or choose "
                           "another --out")
-    return total
+
+
+def _scenario_text(scn: Scenario, out: Path) -> str | None:
+    """The resolved scenario for ``out/scenario.toml``; None when the file holds it already.
+    Refused when that file is the scenario being read and would change."""
+    path, text = out / "scenario.toml", dump_toml(scn.to_dict())
+    if path.is_file() and path.read_text() == text:
+        return None
+    check_outputs(out, ["scenario.toml"], inputs=[scn.source])
+    return text
+
+
+def _start(scn: Scenario, algo: str, out: Path, total: int, seed: int | None, resume: bool,
+           log: Callable[[str], None], make_learner) -> _Run:
+    """Inside the held folder: the checks that read it, then the learner (resumed if asked),
+    the task sets, ``scenario.toml`` and the metrics (the rows up to the checkpoint kept)."""
+    from agents.learners import LEARNERS
+    if make_learner is None:
+        from agents.learners import make_learner
+    _check_fresh(out, resume)
+    scenario_text = _scenario_text(scn, out)
+    jsonl = out / "metrics.jsonl"
+    rows = read_metrics(jsonl, log) if resume and jsonl.is_file() else []
+    tc = scn.train_config(algo, seed=seed)
+    sets = prepare_tasks(scn, out, check_existing=resume)
+    learner = make_learner(scn.world, sets[LEARNERS[algo].task_set], tc)
+    prior_seconds = 0.0
+    if resume:
+        prior_seconds = _resume(learner, out / CHECKPOINT, scn, algo)
+        log(f"resuming {algo} from iteration {learner.iteration} of {total} "
+            f"({out / CHECKPOINT})")
+    if scenario_text is not None:
+        write_text(out / "scenario.toml", scenario_text)
+    metrics = MetricsLog(out, [r for r in rows if r.get("iteration", 0) <= learner.iteration])
+    return _Run(scn, algo, out, total, learner, sets["validation"], prior_seconds, metrics,
+                saved_at=learner.iteration if resume else None)
 
 
 def _resume(learner, ckpt_path: Path, scn: Scenario, algo: str) -> float:
@@ -291,63 +368,87 @@ def _resume(learner, ckpt_path: Path, scn: Scenario, algo: str) -> float:
 
 
 class _StopRequest:
-    """Set by the first Ctrl-C: the loop stops after the current iteration."""
+    """What signals asked for: ``requested``, stop after the current iteration (the first
+    Ctrl-C); ``signum``, the signal to report (SIGTERM once one came, else SIGINT);
+    ``shielded``, while a checkpoint is written or a rollback done, when a signal only asks."""
 
     requested = False
+    signum: int = signal.SIGINT
+    shielded = False
+
+    @contextmanager
+    def shield(self) -> Iterator[None]:
+        self.shielded = True
+        try:
+            yield
+        finally:
+            self.shielded = False
 
 
 @contextmanager
-def _sigint_stops(log: Callable[[str], None]) -> Iterator[_StopRequest]:
-    """While inside: the first Ctrl-C (SIGINT) sets ``requested``, a second one raises
-    ``KeyboardInterrupt``.  Only the main thread can handle signals; elsewhere (a run in a
-    worker thread) Ctrl-C keeps its default and ``requested`` stays False."""
+def _stop_on_signals(log: Callable[[str], None]) -> Iterator[_StopRequest]:
+    """While inside: the first Ctrl-C (SIGINT) sets ``requested``; a second one, or a SIGTERM,
+    raises ``KeyboardInterrupt`` (the loop rolls back to the last completed iteration and
+    saves), unless ``shielded``.  Only the main thread can handle signals; elsewhere (a run in
+    a worker thread) both keep their default and ``requested`` stays False."""
     stop = _StopRequest()
 
-    def on_sigint(signum, frame):
-        if stop.requested:
-            raise KeyboardInterrupt
+    def on_signal(signum, frame):
+        at_once = stop.requested or signum == signal.SIGTERM
+        if signum == signal.SIGTERM or not stop.requested:
+            stop.signum = signum
         stop.requested = True
-        log("\nCtrl-C: stopping after this iteration and saving a checkpoint "
-            "(press Ctrl-C again to stop now)")
+        if at_once and not stop.shielded:
+            raise KeyboardInterrupt
+        log("\nCtrl-C: stopping after this iteration and saving a checkpoint (press Ctrl-C "
+            "again to stop now)" if not at_once else
+            f"\n{signal.Signals(signum).name}: stopping once this checkpoint is written")
 
     installed = threading.current_thread() is threading.main_thread()
-    old_handler = signal.signal(signal.SIGINT, on_sigint) if installed else None
+    old = ({s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+           if installed else {})
     try:
         yield stop
     finally:
-        if installed:
-            signal.signal(signal.SIGINT, old_handler)
+        for s, handler in old.items():
+            signal.signal(s, signal.SIG_DFL if handler is None else handler)
 
 
 class _Run:
     """The loop of one ``train`` call: iterations, validation and checkpoint cadence, the
-    rollback to the last completed iteration when Ctrl-C lands inside one."""
+    rollback to the last completed iteration when a signal lands inside one, the refusal of
+    non-finite parameters."""
 
     def __init__(self, scn: Scenario, algo: str, out: Path, total: int, learner,
-                 val_tasks: Sequence[Task], prior_seconds: float, metrics: MetricsLog) -> None:
+                 val_tasks: Sequence[Task], prior_seconds: float, metrics: MetricsLog,
+                 saved_at: int | None = None) -> None:
         self.scn, self.algo, self.out, self.total, self.learner = scn, algo, out, total, learner
         self.val_tasks, self.prior_seconds, self.metrics = val_tasks, prior_seconds, metrics
-        self.ckpt_path = out / CHECKPOINT
+        self.ckpt_path, self.saved_at = out / CHECKPOINT, saved_at
         self.validation = [{k: r[k] for k in ("iteration", *VAL_KEYS) if k in r}
                            for r in metrics.rows if "val_reward" in r]
         self.last_val = self.validation[-1]["val_reward"] if self.validation else float("nan")
+        self.snapshot = copy.deepcopy(learner.state_dict())
         self.t_start = time.perf_counter()
 
     def elapsed(self) -> float:
         return self.prior_seconds + time.perf_counter() - self.t_start
 
-    def save(self) -> None:
+    def save(self, stop: _StopRequest) -> None:
         """The checkpoint, after the learner's other policies (the collector's file is the
-        mark of a complete save)."""
+        mark of a complete save), shielded from signals."""
         from agents.checkpoint import save_checkpoint
         learner, scenario = self.learner, self.scn.to_dict()
         meta = checkpoint_meta(self.scn, self.algo, learner, self.total,
                                {"train_seconds": self.elapsed(), "validation": self.validation})
-        for name, (spec, params, extra) in learner.extra_policies().items():
-            save_checkpoint(self.out / name, spec=spec, cfg=learner.cfg, params=params,
-                            scenario=scenario, meta={**meta, **extra})
-        save_checkpoint(self.ckpt_path, spec=learner.spec, cfg=learner.cfg, params=learner.phi,
-                        learner_state=learner.state_dict(), scenario=scenario, meta=meta)
+        with stop.shield():
+            for name, (spec, params, extra) in learner.extra_policies().items():
+                save_checkpoint(self.out / name, spec=spec, cfg=learner.cfg, params=params,
+                                scenario=scenario, meta={**meta, **extra})
+            save_checkpoint(self.ckpt_path, spec=learner.spec, cfg=learner.cfg,
+                            params=learner.phi, learner_state=learner.state_dict(),
+                            scenario=scenario, meta=meta)
+        self.saved_at = learner.iteration
 
     def validate(self, iteration: int) -> dict[str, float]:
         v = validate(self.learner, self.val_tasks, self.scn)
@@ -355,11 +456,27 @@ class _Run:
         self.last_val = v["val_reward"]
         return v
 
+    def check_finite(self, iteration: int) -> None:
+        """``TrainingDiverged`` when the learner's parameters (φ and its other policies) hold
+        a NaN or an infinity after ``iteration``."""
+        from agents.checkpoint import non_finite
+        bad = non_finite(self.learner.phi) + [
+            f"{name}:{n}" for name, (_, params, _) in self.learner.extra_policies().items()
+            for n in non_finite(params)]
+        if not bad:
+            return
+        kept = (f"{self.ckpt_path} (iteration {self.saved_at}) is kept"
+                if self.saved_at is not None else "no checkpoint was saved")
+        raise TrainingDiverged(f"iteration {iteration} produced non-finite parameters "
+                               f"({', '.join(bad)}); nothing of it was saved and {kept}; is a "
+                               "learning rate or a world value too large?")
+
     def iterate(self) -> dict:
         """One learner step and its metrics row (with a validation every ``validate_every``
         iterations and at the end); the state after it becomes the rollback point."""
         m = _floats(self.learner.step())
         it = self.learner.iteration
+        self.check_finite(it)
         row = {**m, "iteration": it, "wall": self.elapsed()}
         if it % self.scn.run.validate_every == 0 or it == self.total:
             row.update(self.validate(it))
@@ -367,35 +484,39 @@ class _Run:
         self.snapshot = copy.deepcopy(self.learner.state_dict())
         return m
 
+    def iterations(self, stop: _StopRequest, bar) -> None:
+        """The validation of φ₀ (a new run), then iterations up to ``total`` or a stop request,
+        checkpointing every ``checkpoint_every`` iterations."""
+        learner = self.learner
+        if learner.iteration == 0 and not self.validation:
+            self.metrics.write({"iteration": 0, **self.validate(0)})
+        while learner.iteration < self.total and not stop.requested:
+            m = self.iterate()
+            bar.update(1)
+            bar.set_postfix(reward=f"{m.get('reward', float('nan')):.1f}",
+                            val=f"{self.last_val:.1f}", refresh=False)
+            if learner.iteration % self.scn.run.checkpoint_every == 0 \
+                    and learner.iteration < self.total:
+                self.save(stop)
+
     def loop(self, stop: _StopRequest, progress: bool) -> None:
-        """Iterate up to ``total`` or a stop request, checkpointing every ``checkpoint_every``
-        iterations, then save.  A ``KeyboardInterrupt`` inside an iteration first restores the
-        learner to the last completed one."""
-        learner, bar = self.learner, None
-        try:
-            from tqdm import tqdm
-            bar = tqdm(total=self.total, initial=min(learner.iteration, self.total),
+        """``iterations``, then save.  A ``KeyboardInterrupt`` inside an iteration first
+        restores the learner to the last completed one."""
+        from tqdm import tqdm
+        with stop.shield():
+            bar = tqdm(total=self.total, initial=min(self.learner.iteration, self.total),
                        desc=f"train {self.algo}", unit="it", disable=not progress,
                        dynamic_ncols=True, file=sys.stderr)
-            self.snapshot = copy.deepcopy(learner.state_dict())
+        try:
             try:
-                if learner.iteration == 0 and not self.validation:
-                    self.metrics.write({"iteration": 0, **self.validate(0)})
-                while learner.iteration < self.total and not stop.requested:
-                    m = self.iterate()
-                    bar.update(1)
-                    bar.set_postfix(reward=f"{m.get('reward', float('nan')):.1f}",
-                                    val=f"{self.last_val:.1f}", refresh=False)
-                    if learner.iteration % self.scn.run.checkpoint_every == 0 \
-                            and learner.iteration < self.total:
-                        self.save()
+                self.iterations(stop, bar)
             except KeyboardInterrupt:
-                learner.load_state_dict(self.snapshot)
-                stop.requested = True
-                self.validation = [v for v in self.validation
-                                   if v["iteration"] <= learner.iteration]
-            self.save()
+                with stop.shield():
+                    self.learner.load_state_dict(self.snapshot)
+                    stop.requested = True
+                    self.validation = [v for v in self.validation
+                                       if v["iteration"] <= self.learner.iteration]
+            self.save(stop)
         finally:
-            if bar is not None:
-                bar.close()
+            bar.close()
             self.metrics.close()
