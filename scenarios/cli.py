@@ -5,7 +5,15 @@ the commands that take a checkpoint, ``--scenario`` defaults to the scenario the
 was trained on) and the common options ``--seed``, ``--out``, ``--set TABLE.KEY=VALUE``
 (repeatable), ``--preset NAME`` and ``--quiet``.  A bad path, key or value ends with a one-line
 ``uavswarm <command>: error: ...`` and exit code 2 (set ``UAVSWARM_DEBUG=1`` for the
-traceback); Ctrl-C during training saves a checkpoint and exits with code 130.
+traceback).  During training, Ctrl-C saves a checkpoint and exits with code 130; SIGTERM (what
+``timeout``, batch schedulers and Ray send) saves the last completed iteration at once and
+exits with code 143 (128 + the signal, as a shell reports a process the signal killed); a run
+continues with ``--resume``.
+
+Every command holds its output folder exclusively while it runs (``scenarios.runfolder``): a
+second command writing the same ``--out`` fails at once, naming the first one's pid.  Outputs
+are checked before any computation (``--out`` a file, an output that is the command's own
+input), and files are replaced atomically.
 
 Everything runs on the CPU: the world is numpy and the policy a 50-20 MLP, too small for a GPU
 to pay for the copies, so there is no device option.
@@ -20,6 +28,7 @@ from pathlib import Path
 
 from uavswarm.config import ConfigError
 
+from .runfolder import hold
 from .scenario import TRAIN_ALGOS as ALGO_CHOICES  # the one list (no torch import)
 
 EPILOG = """\
@@ -104,8 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
             "Train one learner on a scenario's training tasks. Streams metrics to "
             "OUT/metrics.jsonl and OUT/metrics.csv, validates every [train] validate_every "
             "iterations on the validation tasks (Fig. 2), checkpoints to OUT/checkpoint.pt "
-            "every [train] checkpoint_every iterations. Ctrl-C saves a checkpoint and stops; "
-            "--resume continues bit-exactly.")
+            "every [train] checkpoint_every iterations. Ctrl-C or SIGTERM saves a checkpoint "
+            "and stops (exit code 130 or 143); --resume continues bit-exactly.")
     t.add_argument("scenario", help="scenario name or .toml path")
     t.add_argument("--algo", required=True, choices=ALGO_CHOICES,
                    help="fomaml: meta-DRL (Algorithm 1); joint: joint learning; joint-center: "
@@ -199,13 +208,14 @@ def _scenario(ref, args):
 
 
 def _checkpoint_scenario(args):
-    """``--scenario`` if given, else the scenario stored in the checkpoint."""
-    if args.scenario is not None:
-        return _scenario(args.scenario, args)
+    """``--scenario`` if given, else the scenario stored in the checkpoint.  The checkpoint is
+    read either way: a missing or bad one is refused before the output folder is made."""
     from agents.checkpoint import load_checkpoint
 
     from .scenario import Scenario, ScenarioError, apply_override, merge, parse_override
     ck = load_checkpoint(args.checkpoint)
+    if args.scenario is not None:
+        return _scenario(args.scenario, args)
     if not ck.scenario:
         raise ScenarioError(f"{args.checkpoint} stores no scenario; pass --scenario")
     raw = dict(ck.scenario)
@@ -234,10 +244,11 @@ def cmd_train(args) -> int:
     from .train import read_metrics, train
     scn = _scenario(args.scenario, args)
     out = _default_out(args, scn.name, args.algo)
-    res = train(scn, args.algo, out, iterations=args.iterations, seed=args.seed,
-                resume=args.resume, progress=not args.quiet, log=print)
-    plots.training_figure(read_metrics(out / "metrics.jsonl"), out / "training.png",
-                          title=f"{args.algo} on {scn.name}")
+    with hold(out):
+        res = train(scn, args.algo, out, iterations=args.iterations, seed=args.seed,
+                    resume=args.resume, progress=not args.quiet, log=print)
+        plots.training_figure(read_metrics(out / "metrics.jsonl"), out / "training.png",
+                              title=f"{args.algo} on {scn.name}")
     last = res.validation[-1] if res.validation else {}
     val = (f"; last validation (iteration {last['iteration']}): reward "
            f"{last['val_reward']:.1f} adapted, {last['val_reward_no_update']:.1f} without "
@@ -251,10 +262,10 @@ def cmd_train(args) -> int:
 def _on_tasks(args, run, **options) -> int:
     """adapt and evaluate: ``run(checkpoint, scenario, OUT, ...)`` with the adaptation options
     both take (OUT defaults to ``<checkpoint folder>/<command>``) and ``options``."""
-    run(args.checkpoint, _checkpoint_scenario(args),
-        args.out or args.checkpoint.parent / args.command, updates=args.updates,
-        n_tasks=args.tasks, lr=args.lr, episodes=args.episodes, seed=args.seed,
-        task_seed=args.task_seed, **options)
+    scn = _checkpoint_scenario(args)
+    with hold(args.out or args.checkpoint.parent / args.command) as out:
+        run(args.checkpoint, scn, out, updates=args.updates, n_tasks=args.tasks, lr=args.lr,
+            episodes=args.episodes, seed=args.seed, task_seed=args.task_seed, **options)
     return 0
 
 
@@ -273,7 +284,8 @@ def cmd_reproduce(args) -> int:
     from .reproduce import reproduce
     scn = _scenario(args.scenario, args)
     out = _default_out(args, scn.name, "reproduce" + (f"-{args.preset}" if args.preset else ""))
-    reproduce(scn, out, seed=args.seed, progress=not args.quiet, argv=args.argv)
+    with hold(out):
+        reproduce(scn, out, seed=args.seed, progress=not args.quiet, argv=args.argv)
     return 0
 
 
@@ -283,27 +295,28 @@ def cmd_study(args) -> int:
     if args.collector:
         import dataclasses
         scn = scn.replace(study=dataclasses.replace(scn.study, collector=args.collector))
-    out = _default_out(args, scn.name, "study")
-    run_study(scn, out, checkpoint=args.checkpoint,
-              intruder_checkpoint=args.intruder_checkpoint,
-              seeds=None if args.seed is None else [args.seed], progress=not args.quiet)
+    with hold(_default_out(args, scn.name, "study")) as out:
+        run_study(scn, out, checkpoint=args.checkpoint,
+                  intruder_checkpoint=args.intruder_checkpoint,
+                  seeds=None if args.seed is None else [args.seed], progress=not args.quiet)
     return 0
 
 
 def cmd_render(args) -> int:
     from .evaluation import render_checkpoint
     scn = _checkpoint_scenario(args)
-    out = args.out or args.checkpoint.parent / "render"
-    render_checkpoint(args.checkpoint, scn, out, task_seed=args.task_seed, task=args.task,
-                      updates=scn.eval.updates if args.updates is None else args.updates,
-                      lr=args.lr, episodes=args.episodes,
-                      seed=args.seed, gif=args.gif, greedy=not args.sample)
+    with hold(args.out or args.checkpoint.parent / "render") as out:
+        render_checkpoint(args.checkpoint, scn, out, task_seed=args.task_seed, task=args.task,
+                          updates=scn.eval.updates if args.updates is None else args.updates,
+                          lr=args.lr, episodes=args.episodes,
+                          seed=args.seed, gif=args.gif, greedy=not args.sample)
     return 0
 
 
 # ------------------------------------------------------------------------------ main
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; returns the exit code (0 ok, 2 bad input, 130 interrupted)."""
+    """Run the command line; returns the exit code (0 ok, 2 bad input, 130 interrupted by
+    Ctrl-C, 143 stopped by SIGTERM)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     try:
@@ -319,7 +332,7 @@ def main(argv: list[str] | None = None) -> int:
               if args.command == "train" else
               f"\nuavswarm {args.command}: {e}; run the same command again to continue",
               file=sys.stderr)
-        return 130
+        return 128 + e.signum
     except KeyboardInterrupt:
         print(f"\nuavswarm {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -21,6 +21,7 @@ import numpy as np
 from uavswarm.config import ConfigError, WorldConfig
 from uavswarm.tasks import Task, TaskSampler
 
+from .runfolder import check_outputs
 from .scenario import Scenario
 
 
@@ -130,6 +131,8 @@ def write_csv(path: Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[s
     return path
 
 
+EVALUATE_FILES = ("evaluate.json", "evaluate.csv", "evaluate_tasks.csv")
+ADAPT_FILES = ("adapt_curve.csv", "adapt.json", "adapt.png", "adapted.pt")
 SUMMARY_COLUMNS = ("method", "n_tasks", "data_collected", "data_collected_ci", "success_rate",
                    "success_rate_ci", "reward", "reward_ci", "cause_goal", "cause_collision",
                    "cause_lost", "cause_deadline", "updates", "lr")
@@ -141,8 +144,9 @@ def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: 
                         task_seed: int | None = None, log=print) -> dict:
     """The Table II protocol for one checkpoint (``uavswarm evaluate``); writes
     ``evaluate.json``, ``evaluate.csv`` (the summary row) and ``evaluate_tasks.csv`` (per
-    task)."""
+    task), after checking them (``runfolder.check_outputs``)."""
     from agents.adapt import evaluate
+    check_outputs(out, EVALUATE_FILES, inputs=[path])
     ld = load_for(path, scn)
     ev = scn.eval
     settings = {"updates": ev.updates if updates is None else updates,
@@ -187,11 +191,13 @@ def adapt_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: int
                      seed: int | None, task_seed: int | None = None, log=print) -> dict:
     """Adapt a checkpoint's φ to tasks and report the reward per update (Figs. 3(a)/4(a));
     the default tasks are Task I and Task II.  Writes ``adapt_curve.csv``, ``adapt.json``,
-    ``adapt.png`` and ``adapted.pt`` (one adapted copy per task)."""
+    ``adapt.png`` and ``adapted.pt`` (one adapted copy per task), after checking them
+    (``runfolder.check_outputs``: ``adapted.pt`` may not be the checkpoint adapted)."""
     from agents.adapt import adapt, ci95
     from agents.checkpoint import save_checkpoint
 
     from . import plots
+    check_outputs(out, ADAPT_FILES, inputs=[path])
     ld = load_for(path, scn)
     ev = scn.eval
     updates = ev.updates if updates is None else updates
@@ -263,6 +269,7 @@ def render_checkpoint(path: str | Path, scn: Scenario, out: Path, *, task_seed: 
 
     from . import plots
     from .play import play
+    check_outputs(out, ())
     ld = load_for(path, scn)
     ev = scn.eval
     seed = ev.seed if seed is None else seed

@@ -32,6 +32,7 @@ import numpy as np
 from uavswarm.tasks import Task
 
 from .evaluation import fmt_row, load_for, markdown_table, text_table, write_csv, write_json
+from .runfolder import ensure_folder
 from .scenario import Scenario, dump_toml
 from .train import CHECKPOINT, read_metrics, train
 
@@ -76,7 +77,7 @@ def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bo
     from . import plots
     from .play import play
     t_all = time.perf_counter()
-    out.mkdir(parents=True, exist_ok=True)
+    ensure_folder(out)
     timings: dict[str, float] = {}
     # 1. training -----------------------------------------------------------------------
     for algo in METHODS:

@@ -27,6 +27,7 @@ from uavswarm.tasks import TaskSampler
 
 from .evaluation import load_for, markdown_table, write_csv
 from .play import Pursuer, baseline_collector, play
+from .runfolder import check_outputs
 from .scenario import Scenario, dump_toml
 
 FACTORS = ("intruders", "intruder_step", "sensing_range", "collision_check", "intruder_policy")
@@ -43,6 +44,8 @@ def run_study(scn: Scenario, out: Path, *, checkpoint: str | None = None,
     from agents.policy import PolicySpec, TorchPolicy
 
     from . import plots
+    check_outputs(out, ("study.csv", "study.md", "study.png"),
+                  inputs=[checkpoint, intruder_checkpoint])
     t0 = time.perf_counter()
     st = scn.study
     seeds = list(st.seeds) if seeds is None else seeds
