@@ -28,6 +28,7 @@ from uavswarm.config import ConfigError, WorldConfig
 from uavswarm.tasks import TaskSampler
 
 from .evaluation import load_for, markdown_table, plus_minus, text_table, write_csv
+from .runfolder import check_outputs
 from .scenario import Scenario, StudyConfig, dump_toml
 
 FACTORS = ("intruders", "intruder_step", "sensing_range", "collision_check", "intruder_policy")
@@ -61,6 +62,8 @@ def run_study(scn: Scenario, out: Path, *, checkpoint: str | None = None,
               progress: bool = False, log=print) -> list[dict[str, Any]]:
     """Run the sweep; writes ``study.csv``, ``study.md`` and ``study.png`` into ``out``."""
     from . import plots
+    check_outputs(out, ("study.csv", "study.md", "study.png"),
+                  inputs=[checkpoint, intruder_checkpoint])
     t0 = time.perf_counter()
     st = scn.study
     seeds = list(st.seeds) if seeds is None else seeds

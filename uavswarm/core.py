@@ -475,9 +475,10 @@ class Core:
         return live & ((pcx < lo) | (pcx > hi) | (pcy < lo) | (pcy > hi))
 
     def _snap_to_area(self, nx: np.ndarray, ny: np.ndarray, flying: np.ndarray) -> None:
-        """Phase 2b: a flying collector (``flying`` [C, B]: live and not lost) that lies within ``BORDER_TOLERANCE`` outside
-        the area (float rounding of a point that exact arithmetic puts on the border) is put on
-        the border, so every position and observation of a flying collector is in [0, L]²."""
+        """Phase 2b: a flying collector (``flying`` [C, B]: live and not lost) that lies within
+        ``BORDER_TOLERANCE`` outside the area (float rounding of a point that exact arithmetic
+        puts on the border) is put on the border, so every position and observation of a
+        flying collector is in [0, L]²."""
         C, L = self.C, self.dtype(self.cfg.area_size)
         for p in (nx[:C], ny[:C]):
             off = ((p < 0) | (p > L)) & flying
