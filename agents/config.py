@@ -9,13 +9,27 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from uavswarm.config import ConfigError, Settings, setting
+from uavswarm.config import (
+    FLOAT32_MAX,
+    MAX_BATCH_TASKS,
+    MAX_EPISODES,
+    SEED_BOUNDS,
+    WHY_FLOAT32,
+    WHY_MEMORY,
+    ConfigError,
+    Settings,
+    setting,
+)
 
 ALGOS = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile", "pursuit")
 """What ``TrainConfig.algo`` (and ``uavswarm train --algo``) accepts: the learners of
 ``agents.learners``, and 'pursuit' (a collector and the intruders learning side by side,
 ``agents.multiagent``)."""
 OPTIMIZERS = ("sgd", "adam")
+MAX_WIDTH = 1024
+"""Widest hidden layer: evaluation adapts one copy of the net per task, all at once (200 tasks
+× 1024² weights, with their gradients and Adam's two moments, take about 3 GB; 4096 would take
+50 GB)."""
 
 
 @dataclass(frozen=True)
@@ -34,9 +48,9 @@ class LossConfig(Settings):
     normalize: bool = setting(False)
     """Standardise each task's weights over its flying slots (zero mean, unit deviation:
     advantage normalisation)."""
-    entropy_coef: float = setting(0.0, ge=0)
-    """Weight of the entropy bonus (0: the paper's loss); counters REINFORCE's early
-    collapse."""
+    entropy_coef: float = setting(0.0, ge=0, le=FLOAT32_MAX, why=WHY_FLOAT32)
+    """Weight of the entropy bonus (0: the paper's loss, at most the largest float32); counters
+    REINFORCE's early collapse."""
 
 
 @dataclass(frozen=True)
@@ -48,17 +62,20 @@ class TrainConfig(Settings):
     """One of ``ALGOS``: 'fomaml' (Algorithm 1), 'joint' (Algorithm 2), 'joint-center' (joint
     learning in a world whose observation holds the cluster centre), 'vanilla' (REINFORCE on
     Task I), 'maml' (exact second-order MAML, SGD inner steps), 'reptile', 'pursuit'."""
-    meta_batch: int = setting(20, ge=1)
+    meta_batch: int = setting(20, ge=1, le=MAX_BATCH_TASKS, why=WHY_MEMORY)
     """K, tasks per meta-iteration (drawn without replacement from the training set, with
-    replacement when the set is smaller than K). Table I."""
+    replacement when the set is smaller than K), at most ``MAX_BATCH_TASKS`` (10 000).
+    Table I."""
     inner_updates: int = setting(20, ge=1)
     """I: the first I−1 inner updates give θ_i, the I-th gradient is the task's meta-gradient
     (Reptile: I updates give θ′_i). Table I."""
-    episodes: int = setting(20, ge=1)
-    """Episodes averaged per gradient (every inner, joint, vanilla and adaptation update). §V.A."""
-    inner_lr: float = setting(0.02, ge=0)
-    """α, the inner (adaptation) learning rate: Adam for FOMAML and Reptile, SGD for MAML."""
-    meta_lr: float = setting(0.03, ge=0)
+    episodes: int = setting(20, ge=1, le=MAX_EPISODES, why=WHY_MEMORY)
+    """Episodes averaged per gradient (every inner, joint, vanilla and adaptation update), at
+    most ``MAX_EPISODES`` (1000). §V.A."""
+    inner_lr: float = setting(0.02, ge=0, le=FLOAT32_MAX, why=WHY_FLOAT32)
+    """α, the inner (adaptation) learning rate: Adam for FOMAML and Reptile, SGD for MAML.
+    Every learning rate is at most the largest float32 (3.4e38)."""
+    meta_lr: float = setting(0.03, ge=0, le=FLOAT32_MAX, why=WHY_FLOAT32)
     """β, the meta learning rate (FOMAML, MAML). Table I."""
     meta_optimizer: str = setting("sgd", choices=OPTIMIZERS)
     """'sgd': the paper's φ ← φ − β·mean g; 'adam': Adam(β) on the mean meta-gradient."""
@@ -70,7 +87,7 @@ class TrainConfig(Settings):
     meta_steps: str = setting("mean", choices=("mean", "per_task"))
     """FOMAML's meta-step: 'mean' (one step on the mean of the K task gradients, Algorithm 1) or
     'per_task' (K successive steps of the meta-optimiser, one per task gradient)."""
-    joint_lr: float = setting(1e-5, ge=0)
+    joint_lr: float = setting(1e-5, ge=0, le=FLOAT32_MAX, why=WHY_FLOAT32)
     """α2, joint learning's learning rate. Table I."""
     joint_optimizer: str = setting("adam", choices=OPTIMIZERS)
     """Joint learning's optimiser: 'adam' (default: measured to learn faster than SGD at
@@ -79,16 +96,18 @@ class TrainConfig(Settings):
     """'batched': one rollout of all K tasks with the current φ, then the K per-task updates in
     turn (measured 8× faster, learning alike); 'sequential': Algorithm 2 literally, a fresh
     rollout of each task with the φ of the moment (see ``agents.learners.joint``)."""
-    vanilla_lr: float = setting(0.02, ge=0)
+    vanilla_lr: float = setting(0.02, ge=0, le=FLOAT32_MAX, why=WHY_FLOAT32)
     """Vanilla DRL's Adam learning rate. **Assumed** (the paper's α)."""
-    reptile_lr: float = setting(0.1, ge=0)
+    reptile_lr: float = setting(0.1, ge=0, le=FLOAT32_MAX, why=WHY_FLOAT32)
     """ε, Reptile's step φ ← φ + ε·mean(θ′_i − φ). **Assumed**."""
     loss: LossConfig = setting(LossConfig())
     """The eq. (6) loss of every update of training (``[train.loss]`` in a scenario)."""
-    hidden: tuple[int, ...] = setting((50, 20), ge=1)
-    """Hidden layer sizes of the policy, two of them (the paper's net). §V.A."""
-    seed: int = setting(0, ge=0)
-    """Seeds φ_0 and every iteration's randomness."""
+    hidden: tuple[int, ...] = setting((50, 20), ge=1, le=MAX_WIDTH, why=WHY_MEMORY)
+    """Hidden layer sizes of the policy, two of them (the paper's net), each at most
+    ``MAX_WIDTH`` (1024). §V.A."""
+    seed: int = setting(0, **SEED_BOUNDS)
+    """Seeds φ_0 and every iteration's randomness; at most ``uavswarm.config.MAX_SEED``
+    (2^63 − 1)."""
 
     def check(self) -> None:
         if len(self.hidden) != 2:
@@ -101,5 +120,5 @@ def known_train_keys() -> tuple[str, ...]:
     return TrainConfig.known_keys()
 
 
-__all__ = ["ALGOS", "LossConfig", "TrainConfig", "known_train_keys"]
+__all__ = ["ALGOS", "MAX_WIDTH", "LossConfig", "TrainConfig", "known_train_keys"]
 

@@ -6,7 +6,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from uavswarm.config import COLLISION_CHECKS, ConfigError, Settings, setting
+from uavswarm.config import (
+    COLLISION_CHECKS,
+    FLOAT32_MAX,
+    LENGTH_BOUNDS,
+    MAX_BATCH_TASKS,
+    MAX_EPISODES,
+    MAX_INTRUDERS,
+    MAX_TASK_SET,
+    SEED_BOUNDS,
+    WHY_FLOAT32,
+    WHY_MEMORY,
+    ConfigError,
+    Settings,
+    setting,
+)
 
 TASK_SETS = ("train", "validation", "eval", "figure")
 """Task sets of a scenario, each drawn from its own child stream of ``[tasks] seed``; ``figure``
@@ -21,15 +35,17 @@ class TasksConfig(Settings):
     """``[tasks]``: how many tasks each set holds, and the seed every set derives from."""
 
     TABLE = "[tasks]"
-    n_train: int = setting(100, ge=1)
+    n_train: int = setting(100, ge=1, le=MAX_TASK_SET, why=WHY_MEMORY)
     """Training tasks: meta-DRL and joint learning draw each iteration's K tasks from them
-    (vanilla DRL trains on Task I alone). §V.A"""
-    n_validation: int = setting(50, ge=1)
-    """Unseen tasks of the validation curve (Fig. 2). §V.B"""
-    n_eval: int = setting(200, ge=1)
-    """Newly generated tasks of Table II. §V.B"""
-    seed: int = setting(0, ge=0)
-    """Seed of every task set (train, validation, eval, Task I/II), independent streams."""
+    (vanilla DRL trains on Task I alone); at most ``MAX_TASK_SET`` (10^6). §V.A"""
+    n_validation: int = setting(50, ge=1, le=MAX_BATCH_TASKS, why=WHY_MEMORY)
+    """Unseen tasks of the validation curve (Fig. 2), adapted all at once: at most
+    ``MAX_BATCH_TASKS`` (10 000). §V.B"""
+    n_eval: int = setting(200, ge=1, le=MAX_BATCH_TASKS, why=WHY_MEMORY)
+    """Newly generated tasks of Table II, adapted all at once: at most 10 000. §V.B"""
+    seed: int = setting(0, **SEED_BOUNDS)
+    """Seed of every task set (train, validation, eval, Task I/II), independent streams; at
+    most 2^63 − 1."""
 
 
 @dataclass(frozen=True)
@@ -48,10 +64,10 @@ class RunConfig(Settings):
     """Iterations between validations (Fig. 2: every 100). Validation also runs at 0 and last."""
     validation_updates: int = setting(20, ge=0)
     """Adaptation updates of φ on each validation task (Fig. 2: 20)."""
-    validation_episodes: int = setting(20, ge=1)
-    """Episodes per validation update."""
-    validation_lr: float = setting(0.02, ge=0)
-    """Adaptation learning rate of the validation (α)."""
+    validation_episodes: int = setting(20, ge=1, le=MAX_EPISODES, why=WHY_MEMORY)
+    """Episodes per validation update, at most ``MAX_EPISODES`` (1000)."""
+    validation_lr: float = setting(0.02, ge=0, le=FLOAT32_MAX, why=WHY_FLOAT32)
+    """Adaptation learning rate of the validation (α), at most the largest float32."""
 
     def iterations_for(self, algo: str) -> int:
         return self.vanilla_iterations if algo == "vanilla" else self.iterations
@@ -66,16 +82,18 @@ class EvalConfig(Settings):
     updates: int = setting(20, ge=0)
     """Adaptation updates of φ per unseen task (Table II: 20); the "no update" rows of Table II
     use 0, whatever this says. SPEC §5"""
-    episodes: int = setting(20, ge=1)
-    """Episodes per adaptation update. §V.A"""
-    lr: float = setting(0.02, ge=0)
-    """α, the adaptation learning rate (Adam)."""
-    eval_episodes: int = setting(20, ge=1)
-    """Fresh episodes measured per task after adaptation. **Assumed**."""
+    episodes: int = setting(20, ge=1, le=MAX_EPISODES, why=WHY_MEMORY)
+    """Episodes per adaptation update, at most ``MAX_EPISODES`` (1000; also bounds
+    ``--episodes``). §V.A"""
+    lr: float = setting(0.02, ge=0, le=FLOAT32_MAX, why=WHY_FLOAT32)
+    """α, the adaptation learning rate (Adam), at most the largest float32."""
+    eval_episodes: int = setting(20, ge=1, le=MAX_EPISODES, why=WHY_MEMORY)
+    """Fresh episodes measured per task after adaptation, at most 1000. **Assumed**."""
     greedy: bool = setting(True)
     """Measure with the most probable action (§III.E); false samples from the policy."""
-    seed: int = setting(0, ge=0)
-    """Seed of the adaptation and measurement episodes."""
+    seed: int = setting(0, **SEED_BOUNDS)
+    """Seed of the adaptation and measurement episodes, at most 2^63 − 1 (also bounds
+    ``--seed``)."""
     adapt_loss: str = setting("train", choices=ADAPT_LOSSES)
     """The loss of every adaptation (Table II, Figs. 3–4, the Fig. 2 validation): 'train' (the
     ``[train.loss]`` options: γ, reward-to-go, baseline, entropy bonus) or 'paper' (eq. 6 as
@@ -88,18 +106,25 @@ class StudyConfig(Settings):
     """``[study]``: the collision study sweeps one factor at a time around ``[world]``."""
 
     TABLE = "[study]"
-    intruders: tuple[int, ...] = setting((0, 1, 3, 5, 8), ge=0)
-    intruder_step: tuple[float, ...] = setting((2.5, 5.0, 10.0), gt=0)
-    sensing_range: tuple[float, ...] = setting((5.0, 10.0, 20.0), gt=0)
+    intruders: tuple[int, ...] = setting((0, 1, 3, 5, 8), ge=0, le=MAX_INTRUDERS,
+                                         why=WHY_MEMORY)
+    """Intruder counts, each at most ``uavswarm.config.MAX_INTRUDERS`` (256)."""
+    intruder_step: tuple[float, ...] = setting((2.5, 5.0, 10.0), gt=0,
+                                               **LENGTH_BOUNDS)
+    """Intruder steps, metres (each at most the world's area_size)."""
+    sensing_range: tuple[float, ...] = setting((5.0, 10.0, 20.0), gt=0,
+                                               **LENGTH_BOUNDS)
+    """Sensing ranges, metres, each at most ``uavswarm.config.MAX_LENGTH`` (1e9)."""
     collision_check: tuple[str, ...] = setting(COLLISION_CHECKS, choices=COLLISION_CHECKS)
     intruder_policy: tuple[str, ...] = setting(("random_walk", "pursuer"),
                                                choices=INTRUDER_POLICIES)
-    seeds: tuple[int, ...] = setting((0, 1, 2), ge=0)
-    """The seeds of every cell (at least one)."""
-    tasks: int = setting(20, ge=1)
-    """Tasks per seed (drawn from the seed, so each seed sees other tasks)."""
-    episodes: int = setting(20, ge=1)
-    """Episodes per task."""
+    seeds: tuple[int, ...] = setting((0, 1, 2), **SEED_BOUNDS)
+    """The seeds of every cell (at least one), each at most 2^63 − 1."""
+    tasks: int = setting(20, ge=1, le=MAX_BATCH_TASKS, why=WHY_MEMORY)
+    """Tasks per seed (drawn from the seed, so each seed sees other tasks), played at once:
+    at most 10 000."""
+    episodes: int = setting(20, ge=1, le=MAX_EPISODES, why=WHY_MEMORY)
+    """Episodes per task, at most 1000."""
     collector: str = setting("straight", choices=COLLECTORS)
     """Built-in collector used without ``--checkpoint``: 'straight' (turns towards the final
     area, never avoids anything) or 'random' (uniform turns)."""
@@ -109,3 +134,4 @@ class StudyConfig(Settings):
     def check(self) -> None:
         if not self.seeds:
             raise ConfigError("seeds must hold at least one seed")
+

@@ -187,3 +187,33 @@ def test_train_config_unknown_key_lists_known():
     with pytest.raises(ConfigError, match=r"unknown key\(s\) \['entropy_coef'\] in TrainConfig"):
         TrainConfig().replace(entropy_coef=1.0)
     assert TrainConfig().replace(seed=3).seed == 3
+
+
+def test_a_bounds_reason_is_in_its_error_and_bounds_read_short():
+    from dataclasses import dataclass
+
+    from uavswarm.config import Settings, check_value, setting
+
+    @dataclass(frozen=True)
+    class Sizes(Settings):
+        n: int = setting(1, ge=1, le=10, why="more would exhaust memory")
+        h: float = setting(10.0, ge=1.0, le=1e9, why={"ge": "low", "le": "high"})
+        frac: float = setting(0.5, ge=0, le=1)
+
+    # a reason for the upper bound only: the lower one's error is as it was
+    with pytest.raises(ConfigError, match=r"^n must be >= 1, got 0$"):
+        Sizes(n=0)
+    with pytest.raises(ConfigError, match=r"^n must be <= 10, got 11 \(more would exhaust "
+                                          r"memory\)$"):
+        Sizes(n=11)
+    with pytest.raises(ConfigError, match=r"^h must be >= 1, got 0.5 \(low\)$"):
+        Sizes(h=0.5)
+    with pytest.raises(ConfigError, match=r"^h must be <= 1e\+09, got 1e\+30 \(high\)$"):
+        Sizes(h=1e30)
+    with pytest.raises(ConfigError, match=r"^frac must be in \[0, 1\], got 2.0$"):
+        Sizes(frac=2)
+    assert check_value("--n", 10, Sizes.rules("n")) == 10
+    with pytest.raises(ConfigError, match=r"^--n must be <= 10"):
+        check_value("--n", 11, Sizes.rules("n"))
+    with pytest.raises(ConfigError, match=r"max_turn must be in \[0, 3.141592653589793\]"):
+        WorldConfig(max_turn=4.0)

@@ -12,6 +12,10 @@ the field's metadata, and :class:`Settings` (the base of ``WorldConfig``, of
 ``agents.config.TrainConfig`` and ``LossConfig`` and of the scenario sections) checks every field
 with :func:`check_fields` in ``__post_init__``, then calls the class's ``check()`` for the rules
 that tie several fields together.
+
+The bounds that no paper value comes near (``MAX_LENGTH``, ``MAX_SNR_FACTOR``, ``MAX_ID_BITS``,
+...) are what the world's float32 arithmetic and a 24 GiB machine can hold; each is defined
+once below with its reason, stated in its fields' docstrings, and named in the error.
 """
 
 from __future__ import annotations
@@ -37,10 +41,95 @@ class ConfigError(ValueError):
     """A configuration value or key is invalid; the message names it."""
 
 
+# ------------------------------------------------------------------------------ limits
+# The core steps the world in float32 (largest finite value 3.4e38) and marks a UAV or a GN as
+# "infinitely far" by adding 1e30 to its squared distance; the bounds on values keep every
+# number of a step finite and every real squared distance far below that mark.  The bounds on
+# sizes keep what one command allocates within a 24 GiB machine when the other settings are
+# the paper's (several sizes near their bounds at once can still exceed it: the CLI then says
+# so in one line).
+FLOAT32_MAX = 3.4028234663852886e38
+"""The largest finite float32: a learning rate or loss weight above it is inf in torch."""
+MAX_LENGTH = 1e9
+"""Largest length of the world, metres (area side, steps, radii, sensing range, GN spread,
+altitude): a squared distance is then at most 2·(L + step)² ≈ 8e18 m², far below the core's
+1e30 "infinitely far" mark, and so is the channel's d² + H_v²."""
+MIN_ALTITUDE = 1.0
+"""Lowest altitude H_v, metres: with d² + H_v² ≥ 1 the core's float32 power
+(d² + H_v²)^(−(1+Γ)/2) of eq. (3) is at most 1 for every Γ > 0 (lower, it overflows to inf
+for a large Γ, and the rate to inf or NaN)."""
+MAX_SNR_FACTOR = 1e30
+"""Largest k = P/σ²·H_v, the factor of eq. (3) that the core holds in float32: with
+``MIN_ALTITUDE`` the SNR is at most k, so a slot's rate log2(1 + SNR) is below 100."""
+MAX_DATA = 1e6
+"""Most data a GN holds (rate × slot units)."""
+MAX_REWARD = 1e6
+"""Largest magnitude of each constant of eq. (5) (ε, P_col, P_lost, P_time, the step cost):
+with every bound at its largest an episode's return is at most
+T·(2·ε·G·D + 4·MAX_REWARD) ≈ 1.3e21, which the learners' float32 sums over slots and
+episodes hold with room to spare."""
+MAX_HORIZON = 10_000
+"""Most slots of an episode: a rollout keeps every slot of every episode ([K, E, T, D]
+float32; [eval]'s 200 tasks × 20 episodes × 10 000 slots hold 3 GB of observations)."""
+MAX_ID_BITS = 16
+"""Most GN-ID bits M: the core tabulates the 2^M IDs (16 bits: 4 MB; 30 bits: 128 GB), and a
+task holds at most 2^16 = 65 536 GNs."""
+MAX_COLLECTORS = 64
+"""Most collectors: every collector of every row is a row of the rollout's observations."""
+MAX_INTRUDERS = 256
+"""Most intruders: sensing holds the U² pair distances of every row (≈ 16·U² bytes a row:
+1 MB at U = 257, so the 4 000 rows of [eval] take 4 GB; 1 000 intruders would take 64 GB)."""
+MAX_SENSED = 256
+"""Most sensed UAVs in an observation (5 numbers each; more than U − 1 are always empty)."""
+MAX_ACTIONS = 4096
+"""Most actions of a Discrete action space (the policy's output layer has one per action)."""
+MAX_SEED = 2 ** 63 - 1
+"""Largest seed: seeds reach ``torch.Generator.manual_seed`` and numpy int64 arrays, which hold
+a signed 64-bit integer."""
+MAX_TASK_SET = 1_000_000
+"""Most tasks of a task set that is drawn from, not played at once (``[tasks] n_train``)."""
+MAX_BATCH_TASKS = 10_000
+"""Most tasks played at once (K, validation and eval sets, a study cell): a rollout plays
+tasks × episodes rows together."""
+MAX_EPISODES = 1_000
+"""Most episodes per task and update (200 eval tasks × 1 000 episodes are 200 000 rows)."""
+# the reasons that errors give for these bounds
+WHY_LENGTH = "the core squares lengths in float32"
+WHY_MEMORY = "more would exhaust memory"
+WHY_FLOAT32 = "torch computes in float32"
+SEED_BOUNDS: dict[str, Any] = {"ge": 0, "le": MAX_SEED, "why": "a seed is a signed 64-bit "
+                                                               "integer"}
+"""The bounds of every seed setting: ``setting(0, **SEED_BOUNDS)``."""
+LENGTH_BOUNDS: dict[str, Any] = {"le": MAX_LENGTH, "why": WHY_LENGTH}
+"""The upper bound of every length setting: ``setting(80.0, gt=0, **LENGTH_BOUNDS)``."""
+_REWARD = "rewards and returns are float32"
+REWARD_BOUNDS: dict[str, Any] = {"ge": -MAX_REWARD, "le": MAX_REWARD,
+                                 "why": {"ge": _REWARD, "le": _REWARD}}
+"""The bounds of every constant of eq. (5)."""
+ALTITUDE_BOUNDS: dict[str, Any] = {
+    "ge": MIN_ALTITUDE, "le": MAX_LENGTH,
+    "why": {"ge": "lower, eq. (3)'s float32 power (d² + H_v²)^(−(1+Γ)/2) can overflow",
+            "le": WHY_LENGTH}}
+"""The bounds of the altitude and of both ends of its range."""
+_HORIZON = "a rollout keeps every slot: more would exhaust memory"
+
+
+def check_channel(tx_power: float, noise_power: float, altitude: float,
+                  names: tuple[str, str, str] = ("tx_power", "noise_power", "altitude")) -> None:
+    """Refuse a channel whose factor k = P/σ²·H_v of eq. (3) exceeds ``MAX_SNR_FACTOR``
+    (the core holds k in float32); ``names`` are the settings the three values come from."""
+    k = tx_power / noise_power * altitude
+    if not k <= MAX_SNR_FACTOR:
+        given = ", ".join(f"{n}={v!r}" for n, v in zip(names, (tx_power, noise_power, altitude)))
+        raise ConfigError(f"{names[0]}/{names[1]}·{names[2]} = {k:g} must be <= "
+                          f"{MAX_SNR_FACTOR:g} (eq. (3)'s factor P/σ²·H_v is float32), "
+                          f"got {given}")
+
+
 # ------------------------------------------------------------------------------ the validator
 def setting(default: Any = None, *, kind: str | None = None, ge: float | None = None,
             gt: float | None = None, le: float | None = None, choices: tuple | None = None,
-            item: str | None = None) -> Any:
+            item: str | None = None, why: str | Mapping[str, str] | None = None) -> Any:
     """A dataclass field whose value :func:`check_fields` validates.
 
     ``kind`` is what the value must be, by default the kind of ``default``: 'bool', 'int',
@@ -50,12 +139,15 @@ def setting(default: Any = None, *, kind: str | None = None, ge: float | None = 
     'table' (a nested :class:`Settings`, also accepted as a mapping of its keys).  ``None`` is
     allowed exactly when it is the default.  ``ge``, ``gt`` and ``le`` bound the value (each
     value of a list, both ends of a pair); ``choices`` lists the allowed values (of each value
-    of a list)."""
+    of a list); ``why`` is the reason for the bound ``le`` (or ``{"ge": ..., "le": ...}``, a
+    reason per bound), added to the error of a value past it."""
     kind = kind or _kind_of(default)
     rules: dict[str, Any] = {"kind": kind, "optional": default is None}
     if kind == "list":
         rules["item"] = item or _kind_of(default[0])
-    bounds = {"ge": ge, "gt": gt, "le": le, "choices": choices}
+    if isinstance(why, str):
+        why = {"le": why}
+    bounds = {"ge": ge, "gt": gt, "le": le, "choices": choices, "why": why}
     rules.update({k: v for k, v in bounds.items() if v is not None})
     return field(default=default, metadata={"rules": rules})
 
@@ -128,17 +220,25 @@ _KINDS: dict[str, Callable[[str, Any, Mapping[str, Any]], Any]] = {
     "pair": _as_pair, "table": _as_table}
 
 
+def _bound(b: float) -> str:
+    """A bound as an error shows it: ``1e+09`` rather than ``1000000000.0``, π in full."""
+    return f"{b:g}" if isinstance(b, float) and float(f"{b:g}") == b else str(b)
+
+
 def _check_bounds(name: str, v: Any, rules: Mapping[str, Any], shown: Any = None) -> None:
     shown = v if shown is None else shown
     if "choices" in rules and v not in rules["choices"]:
         raise ConfigError(f"{name} must be one of {rules['choices']}, got {shown!r}")
+    why = rules.get("why", {})
     lo, hi = rules.get("ge"), rules.get("le")
-    if lo is not None and hi is not None and not lo <= v <= hi:
-        raise ConfigError(f"{name} must be in [{lo}, {hi}], got {shown!r}")
+    if lo is not None and hi is not None and not why and not lo <= v <= hi:
+        raise ConfigError(f"{name} must be in [{_bound(lo)}, {_bound(hi)}], got {shown!r}")
     for key, text, bad in (("gt", ">", lambda b: v <= b), ("ge", ">=", lambda b: v < b),
                            ("le", "<=", lambda b: v > b)):
         if key in rules and bad(rules[key]):
-            raise ConfigError(f"{name} must be {text} {rules[key]}, got {shown!r}")
+            reason = f" ({why[key]})" if key in why else ""
+            raise ConfigError(f"{name} must be {text} {_bound(rules[key])}, got {shown!r}"
+                              f"{reason}")
 
 
 def check_value(name: str, value: Any, rules: Mapping[str, Any]) -> Any:
@@ -208,6 +308,12 @@ class Settings:
     def known_keys(cls) -> tuple[str, ...]:
         return tuple(f.name for f in fields(cls))
 
+    @classmethod
+    def rules(cls, name: str) -> Mapping[str, Any]:
+        """The :func:`setting` rules of field ``name`` (to check a value given elsewhere, e.g.
+        a command-line option that stands for the field, with :func:`check_value`)."""
+        return next(f for f in fields(cls) if f.name == name).metadata["rules"]
+
     def replace(self, **changes: Any) -> Any:
         """A copy with ``changes`` applied (validated); unknown keys are an error."""
         check_keys(changes, self.known_keys(), type(self).__name__)
@@ -233,20 +339,25 @@ class WorldConfig(Settings):
 
     TABLE = "world"
     # --- geometry -------------------------------------------------------------------------
-    area_size: float = setting(80.0, gt=0)
-    """Side L of the square serving area (0,0)–(L,L), metres. Table I."""
+    area_size: float = setting(80.0, gt=0, **LENGTH_BOUNDS)
+    """Side L of the square serving area (0,0)–(L,L), metres, at most ``MAX_LENGTH`` (1e9).
+    Table I."""
     final_area_size: float = setting(10.0, gt=0)
-    """Side of the square final area in the top-right corner, metres. **Assumed** (10 m)."""
-    horizon: int = setting(50, ge=1)
+    """Side of the square final area in the top-right corner, metres (at most L).
+    **Assumed** (10 m)."""
+    horizon: int = setting(50, ge=1, le=MAX_HORIZON, why=_HORIZON)
     """T, the most slots a collector may fly: one that has used T slots outside the final area
-    ends its episode with P_time (``time_penalty``). Table I."""
+    ends its episode with P_time (``time_penalty``); at most ``MAX_HORIZON`` (10 000).
+    Table I."""
     # --- collectors -----------------------------------------------------------------------
-    collectors: int = setting(1, ge=1)
-    """Number of data-collecting UAVs. The paper has one; more share the GNs (see core)."""
-    collector_step: float = setting(10.0, gt=0)
-    """Distance a collector flies per slot, metres. Table I."""
-    n_actions: int = setting(5, ge=1)
-    """Number of turning angles, uniform in [−max_turn, max_turn]. §III.C."""
+    collectors: int = setting(1, ge=1, le=MAX_COLLECTORS, why=WHY_MEMORY)
+    """Number of data-collecting UAVs, at most ``MAX_COLLECTORS`` (64). The paper has one; more
+    share the GNs (see core)."""
+    collector_step: float = setting(10.0, gt=0, **LENGTH_BOUNDS)
+    """Distance a collector flies per slot, metres (at most 1e9). Table I."""
+    n_actions: int = setting(5, ge=1, le=MAX_ACTIONS, why=WHY_MEMORY)
+    """Number of turning angles, uniform in [−max_turn, max_turn], at most ``MAX_ACTIONS``
+    (4096). §III.C."""
     max_turn: float = setting(math.pi / 3, ge=0, le=math.pi)
     """Largest turn per slot, radians (60°). §II.B."""
     start_heading: float = setting(math.pi / 4)
@@ -256,22 +367,24 @@ class WorldConfig(Settings):
     point (0, 0), the others along the bottom edge so that they do not start in collision.
     **Assumed** (the paper has one collector)."""
     # --- intruders ------------------------------------------------------------------------
-    intruders: int = setting(3, ge=0)
-    """Number of intruder UAVs. §V.A."""
+    intruders: int = setting(3, ge=0, le=MAX_INTRUDERS, why=WHY_MEMORY)
+    """Number of intruder UAVs, at most ``MAX_INTRUDERS`` (256). §V.A."""
     intruder_step: float = setting(5.0, gt=0)
-    """Distance an intruder flies per slot, metres. Table I."""
-    intruder_headings: int = setting(8, ge=1)
-    """Size of an intruder's Discrete action: heading k·2π/intruder_headings. **Assumed**."""
+    """Distance an intruder flies per slot, metres (at most L). Table I."""
+    intruder_headings: int = setting(8, ge=1, le=MAX_ACTIONS, why=WHY_MEMORY)
+    """Size of an intruder's Discrete action: heading k·2π/intruder_headings; at most
+    ``MAX_ACTIONS`` (4096). **Assumed**."""
     intruder_reward: str = setting("none", choices=INTRUDER_REWARDS)
     """Intruder reward preset: 'none' (always 0); 'avoid' (collision_penalty when it hits a
     collector); 'pursue' (−collision_penalty, i.e. +50, when it hits a collector)."""
     # --- sensing and collisions -----------------------------------------------------------
-    uav_radius: float = setting(0.5, gt=0)
-    """r_u, metres; two UAVs collide when closer than 2·r_u. Table I."""
-    sensing_range: float = setting(10.0, gt=0)
-    """r_A, metres: a UAV senses other UAVs within this distance. Table I."""
-    max_sensed: int = setting(2, ge=0)
-    """How many of the nearest sensed UAVs enter an observation. §III.B."""
+    uav_radius: float = setting(0.5, gt=0, **LENGTH_BOUNDS)
+    """r_u, metres (at most 1e9); two UAVs collide when closer than 2·r_u. Table I."""
+    sensing_range: float = setting(10.0, gt=0, **LENGTH_BOUNDS)
+    """r_A, metres (at most 1e9): a UAV senses other UAVs within this distance. Table I."""
+    max_sensed: int = setting(2, ge=0, le=MAX_SENSED, why=WHY_MEMORY)
+    """How many of the nearest sensed UAVs enter an observation, at most ``MAX_SENSED``
+    (256). §III.B."""
     collision_check: str = setting("swept", choices=COLLISION_CHECKS)
     """'swept': closest approach along the slot's straight-line moves (decision, SPEC §3);
     'endpoint': distance at the end of the slot only."""
@@ -280,38 +393,46 @@ class WorldConfig(Settings):
     """Fewest GNs in a task. §V.A."""
     gn_max: int = setting(6)
     """Most GNs in a task (at most 2^id_bits). §V.A."""
-    cluster_std: float = setting(5.0, ge=0)
-    """Std of the 2-D Gaussian GN layout around the cluster centre, metres. **Assumed**."""
-    gn_data: float = setting(1.0, gt=0)
-    """Data D per GN, in rate × slot units. **Assumed** (same for every GN, §III.A)."""
-    id_bits: int = setting(3, ge=1)
-    """M, bits of a GN's ID in the observation (up to 2^M GNs). Table I."""
+    cluster_std: float = setting(5.0, ge=0, **LENGTH_BOUNDS)
+    """Std of the 2-D Gaussian GN layout around the cluster centre, metres (at most 1e9).
+    **Assumed**."""
+    gn_data: float = setting(1.0, gt=0, le=MAX_DATA, why=_REWARD)
+    """Data D per GN, in rate × slot units, at most ``MAX_DATA`` (1e6). **Assumed** (same for
+    every GN, §III.A)."""
+    id_bits: int = setting(3, ge=1, le=MAX_ID_BITS, why="the core tabulates 2^id_bits IDs")
+    """M, bits of a GN's ID in the observation (up to 2^M GNs), at most ``MAX_ID_BITS`` (16).
+    Table I."""
     tx_power: float = setting(0.1, gt=0)
-    """GN transmit power P, watts. Table I."""
+    """GN transmit power P, watts (P/σ²·H_v at most ``MAX_SNR_FACTOR``, 1e30). Table I."""
     noise_power: float = setting(1e-6, gt=0)
-    """Noise power σ², watts. Table I."""
+    """Noise power σ², watts (P/σ²·H_v at most 1e30). Table I."""
     path_loss_exponent: float = setting(4.0, gt=0)
     """Γ. Table I."""
-    altitude: float = setting(10.0, gt=0)
-    """UAV altitude H_v, metres. **Assumed** (not given)."""
+    altitude: float = setting(10.0, **ALTITUDE_BOUNDS)
+    """UAV altitude H_v, metres, in [``MIN_ALTITUDE``, ``MAX_LENGTH``] = [1, 1e9]. **Assumed**
+    (not given)."""
     tx_power_range: tuple[float, float] | None = setting(kind="pair", gt=0)
-    """If set, each task draws P uniformly from this range (channel conditions vary)."""
+    """If set, each task draws P uniformly from this range (channel conditions vary); its
+    high end counts for the bound P/σ²·H_v ≤ 1e30."""
     noise_power_range: tuple[float, float] | None = setting(kind="pair", gt=0)
-    """If set, each task draws σ² log-uniformly from this range."""
+    """If set, each task draws σ² log-uniformly from this range (its low end counts for
+    P/σ²·H_v ≤ 1e30)."""
     path_loss_exponent_range: tuple[float, float] | None = setting(kind="pair", gt=0)
     """If set, each task draws Γ uniformly from this range."""
-    altitude_range: tuple[float, float] | None = setting(kind="pair", gt=0)
-    """If set, each task draws H_v uniformly from this range."""
-    # --- reward (eq. 5) -------------------------------------------------------------------
-    data_reward: float = setting(50.0)
+    altitude_range: tuple[float, float] | None = setting(kind="pair",
+                                                          **ALTITUDE_BOUNDS)
+    """If set, each task draws H_v uniformly from this range, within [1, 1e9] metres (its
+    high end counts for P/σ²·H_v ≤ 1e30)."""
+    # --- reward (eq. 5): each within ±MAX_REWARD (1e6) ------------------------------------
+    data_reward: float = setting(50.0, **REWARD_BOUNDS)
     """ε, reward per unit of data collected; also scales R_goal. §III.D."""
-    collision_penalty: float = setting(-50.0)
+    collision_penalty: float = setting(-50.0, **REWARD_BOUNDS)
     """P_col. §III.D."""
-    lost_penalty: float = setting(-50.0)
+    lost_penalty: float = setting(-50.0, **REWARD_BOUNDS)
     """P_lost (leaving the serving area). §III.D."""
-    time_penalty: float = setting(-50.0)
+    time_penalty: float = setting(-50.0, **REWARD_BOUNDS)
     """P_time (deadline missed). §III.D."""
-    step_cost: float = setting(1.0)
+    step_cost: float = setting(1.0, **REWARD_BOUNDS)
     """Subtracted from every slot's reward (the '−1' of eq. 5)."""
     # --- observation ----------------------------------------------------------------------
     knows_center: bool = setting(False)
@@ -336,6 +457,17 @@ class WorldConfig(Settings):
         if self.gn_max > 2 ** self.id_bits:
             raise ConfigError(f"gn_max={self.gn_max} exceeds 2^id_bits = {2 ** self.id_bits} "
                               "GN IDs; raise id_bits or lower gn_max")
+        # the largest factor P/σ²·H_v a task can draw
+        (p, p_name), (s2, s2_name), (h, h_name) = (
+            self._extreme("tx_power", 1), self._extreme("noise_power", 0),
+            self._extreme("altitude", 1))
+        check_channel(p, s2, h, (p_name, s2_name, h_name))
+
+    def _extreme(self, name: str, end: int) -> tuple[float, str]:
+        """The value of a channel constant that a task can draw at the ``end`` (0: low, 1:
+        high) of its range, or the constant itself; with the setting it comes from."""
+        r = getattr(self, name + "_range")
+        return (getattr(self, name), name) if r is None else (r[end], f"{name}_range[{end}]")
 
     # ----------------------------------------------------------------------------------
     @property

@@ -23,9 +23,33 @@ from typing import Any
 
 import numpy as np
 
-from .config import ConfigError, WorldConfig
+from .config import (
+    MAX_DATA,
+    MAX_ID_BITS,
+    MAX_LENGTH,
+    MAX_TASK_SET,
+    WHY_LENGTH,
+    ConfigError,
+    WorldConfig,
+    check_channel,
+    check_value,
+)
 
 TASK_FORMAT = "uavswarm-tasks/1"
+MAX_GNS = 2 ** MAX_ID_BITS
+"""Most GNs of a task: as many as ``WorldConfig.id_bits`` can name at its largest."""
+
+
+def _check_array(name: str, arr: np.ndarray, lo: float, hi: float, why: str) -> None:
+    """Every value of ``arr`` finite and in [lo, hi]; the error names the first one that is not
+    and, past ``hi`` (a bound of ``uavswarm.config``), ``why``."""
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{name} must be finite, got {arr.tolist()}")
+    shown = arr.tolist() if arr.size <= 20 else f"an array of shape {list(arr.shape)}"
+    for bad, text in ((arr < lo, f">= {lo:g}"), (arr > hi, f"<= {hi:g} ({why})")):
+        if bad.any():
+            raise ConfigError(f"{name} must be {text}, got {float(arr[bad][0])!r} in "
+                              f"{shown}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,21 +77,24 @@ class Task:
         centre = np.array(self.cluster_center, dtype=np.float64, copy=True)
         if pos.ndim != 2 or pos.shape[1] != 2 or pos.shape[0] < 1:
             raise ConfigError(f"gn_positions must have shape [G>=1, 2], got {pos.shape}")
+        if pos.shape[0] > MAX_GNS:
+            raise ConfigError(f"a task holds at most 2^{MAX_ID_BITS} = {MAX_GNS} GNs (the most "
+                              f"that id_bits can name), got {pos.shape[0]}")
         if data.shape != (pos.shape[0],):
             raise ConfigError(f"gn_data must have shape [{pos.shape[0]}], got {data.shape}")
         if centre.shape != (2,):
             raise ConfigError(f"cluster_center must have shape [2], got {centre.shape}")
-        for name, arr in (("gn_positions", pos), ("gn_data", data), ("cluster_center", centre)):
-            if not np.all(np.isfinite(arr)):
-                raise ConfigError(f"{name} must be finite, got {arr.tolist()}")
-        if np.any(data < 0):
-            raise ConfigError(f"gn_data must be >= 0, got {data.tolist()}")
+        _check_array("gn_positions", pos, -MAX_LENGTH, MAX_LENGTH, WHY_LENGTH)
+        _check_array("gn_data", data, 0, MAX_DATA, "rewards and returns are float32")
+        _check_array("cluster_center", centre, -MAX_LENGTH, MAX_LENGTH, WHY_LENGTH)
         for name in ("tx_power", "noise_power", "path_loss_exponent", "altitude"):
             v = getattr(self, name)
             if (isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v)
                     or v <= 0):
                 raise ConfigError(f"{name} must be a positive number, got {v!r}")
             object.__setattr__(self, name, float(v))
+        check_value("altitude", self.altitude, WorldConfig.rules("altitude"))
+        check_channel(self.tx_power, self.noise_power, self.altitude)
         for arr in (pos, data, centre):
             arr.setflags(write=False)
         object.__setattr__(self, "gn_positions", pos)
@@ -150,6 +177,9 @@ class TaskSampler:
         """``n`` tasks, reproducible from ``seed``."""
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ConfigError(f"number of tasks must be a non-negative integer, got {n!r}")
+        if n > MAX_TASK_SET:
+            raise ConfigError(f"number of tasks must be <= {MAX_TASK_SET} (more would exhaust "
+                              f"memory), got {n!r}")
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         return [self.sample_one(rng) for _ in range(int(n))]
 
