@@ -311,8 +311,10 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as e:  # --help (0) or a usage error (2), already printed
         return int(e.code or 0) if not isinstance(e.code, str) else 2
     args.argv = argv
+    from .sections import check_options
     from .train import TrainingInterrupted
     try:
+        check_options(args)  # --seed, --episodes, ...: their scenario keys' bounds, up front
         return args.func(args)
     except TrainingInterrupted as e:
         print(f"\nuavswarm {args.command}: {e}; continue with the same command and --resume"
@@ -323,10 +325,17 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"\nuavswarm {args.command}: interrupted", file=sys.stderr)
         return 130
-    except (ConfigError, OSError, ValueError) as e:
-        if os.environ.get("UAVSWARM_DEBUG"):
+    except (ConfigError, OSError, ValueError, MemoryError, OverflowError, RuntimeError) as e:
+        # past the settings' bounds (uavswarm.config): torch's out-of-memory is a RuntimeError
+        memory = isinstance(e, MemoryError) or (isinstance(e, RuntimeError)
+                                                and "allocate" in str(e))
+        if os.environ.get("UAVSWARM_DEBUG") or (isinstance(e, RuntimeError) and not memory):
             raise
         msg = " ".join(str(e).split()) or type(e).__name__
+        if memory or isinstance(e, OverflowError):
+            msg = (f"{type(e).__name__} ({msg[:200]}): " + (
+                "out of memory; lower the sizes played at once (tasks x episodes, intruders, "
+                "horizon, hidden)" if memory else "a number too large; lower the largest setting"))
         print(f"uavswarm {args.command}: error: {msg}", file=sys.stderr)
         return 2
 

@@ -1,10 +1,12 @@
 """The tables of a scenario file that are neither the world nor the learner: ``[tasks]``, the
 run's keys of ``[train]``, ``[eval]`` and ``[study]``, as frozen dataclasses validated field by
-field (``uavswarm.config.setting``) on construction."""
+field (``uavswarm.config.setting``) on construction; and :func:`check_options`, which holds the
+command-line options that stand for one of their keys to that key's rules."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from uavswarm.config import (
     COLLISION_CHECKS,
@@ -19,6 +21,7 @@ from uavswarm.config import (
     WHY_MEMORY,
     ConfigError,
     Settings,
+    check_value,
     setting,
 )
 
@@ -135,3 +138,21 @@ class StudyConfig(Settings):
         if not self.seeds:
             raise ConfigError("seeds must hold at least one seed")
 
+
+CLI_OPTIONS: dict[str, tuple[type[Settings], str]] = {
+    "seed": (EvalConfig, "seed"), "task_seed": (TasksConfig, "seed"),
+    "tasks": (TasksConfig, "n_eval"), "episodes": (EvalConfig, "episodes"),
+    "eval_episodes": (EvalConfig, "eval_episodes"), "lr": (EvalConfig, "lr")}
+"""The ``uavswarm`` options (by argparse name) that stand for a scenario key: ``--episodes``
+is ``[eval] episodes`` for one command, so it has that key's bounds.  Every seed setting has the
+same bounds, so ``--seed`` (the [train], [eval] or [study] seed, by command) is checked as one."""
+
+
+def check_options(options: Any) -> None:
+    """Check the command-line options of :data:`CLI_OPTIONS` that ``options`` (an argparse
+    namespace) holds against their keys' rules, before the command reads or writes anything;
+    the error names the option."""
+    for attr, (section, key) in CLI_OPTIONS.items():
+        value = getattr(options, attr, None)
+        if value is not None:
+            check_value("--" + attr.replace("_", "-"), value, section.rules(key))

@@ -1,7 +1,7 @@
 """The limits of the settings (``uavswarm.config``'s ``MAX_*``): a value that the core's float32
 arithmetic cannot hold, or a size that would exhaust memory, is refused where it is set, with
-the bound in the error; every value at its bound plays finite numbers; every seed setting is
-a signed 64-bit integer."""
+the bound in the error; every value at its bound plays finite numbers; and the ``uavswarm``
+command refuses such values, and out-of-range seeds, before it writes anything."""
 
 from __future__ import annotations
 
@@ -12,6 +12,8 @@ import pytest
 import torch
 
 from agents.config import MAX_WIDTH, LossConfig, TrainConfig
+from scenarios import cli
+from scenarios.cli import main
 from scenarios.scenario import load_scenario
 from scenarios.sections import EvalConfig, RunConfig, StudyConfig, TasksConfig
 from uavswarm import ConfigError, Task, TaskSampler, WorldConfig, parallel_env
@@ -212,6 +214,71 @@ def test_the_largest_seed_is_one_torch_and_numpy_take():
     np.random.default_rng([MAX_SEED, 10**6])
     with pytest.raises((RuntimeError, ValueError, OverflowError)):
         torch.Generator().manual_seed(BIG_SEED)  # what the report saw, after writing tasks
+
+
+# ------------------------------------------------------------------------------ the CLI
+@pytest.mark.parametrize("argv, words", [
+    (["--set", "world.id_bits=64"], "id_bits must be <= 16, got 64"),
+    (["--set", "world.id_bits=40"], "id_bits must be <= 16, got 40"),
+    (["--set", "world.intruders=20000"], "intruders must be <= 256"),
+    (["--set", "world.area_size=1e30"], "area_size must be <= 1e+09"),
+    (["--set", "world.sensing_range=1e300"], "sensing_range must be <= 1e+09"),
+    (["--set", "train.meta_lr=1e308"], "meta_lr must be <= 3.4028234663852886e+38"),
+    (["--set", "train.hidden=[100000,100000]"], "hidden[0] must be <= 1024"),
+    (["--set", "tasks.n_train=100000000"], "n_train must be <= 1000000"),
+    (["--seed", str(BIG_SEED)], f"--seed must be <= 9223372036854775807, got {BIG_SEED}"),
+])
+def test_train_refuses_before_writing_anything(argv, words, tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["train", "paper", "--algo", "fomaml", "--out", str(out), "--quiet",
+                 *argv]) == 2
+    err = capsys.readouterr().err
+    assert words in err and err.count("\n") == 1, err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--episodes", "1000000000"], "--episodes must be <= 1000, got 1000000000"),
+    (["--eval-episodes", "1000000000"], "--eval-episodes must be <= 1000"),
+    (["--tasks", "100000000"], "--tasks must be <= 10000"),
+    (["--seed", str(BIG_SEED)], "--seed must be <= 9223372036854775807"),
+    (["--task-seed", str(BIG_SEED)], "--task-seed must be <= 9223372036854775807"),
+    (["--lr", "1e308"], "--lr must be <= 3.4028234663852886e+38"),
+])
+def test_evaluate_options_have_their_eval_keys_bounds(argv, words, tmp_path, capsys):
+    # checked before the checkpoint is even read (this one does not exist)
+    assert main(["evaluate", str(tmp_path / "none.pt"), "--out", str(tmp_path / "ev"),
+                 *argv]) == 2
+    err = capsys.readouterr().err
+    assert words in err and err.count("\n") == 1, err
+    assert not (tmp_path / "ev").exists()
+
+
+@pytest.mark.parametrize("error, words", [
+    (MemoryError("Unable to allocate 64.0 GiB for an array with shape (8589934592,)"),
+     "MemoryError (Unable to allocate 64.0 GiB"),
+    (RuntimeError("[enforce fail at alloc_cpu.cpp:127] DefaultCPUAllocator: can't allocate "
+                  "memory: you tried to allocate 40000000000 bytes."), "RuntimeError ("),
+    (OverflowError("(34, 'Numerical result out of range')"), "a number too large"),
+])
+def test_memory_and_overflow_errors_are_one_line(error, words, monkeypatch, capsys):
+    def boom(args):
+        raise error
+    monkeypatch.setattr(cli, "cmd_study", boom)
+    assert main(["study", "paper", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("uavswarm study: error: ") and words in err, err
+    assert err.count("\n") == 1
+    if not isinstance(error, OverflowError):
+        assert "out of memory; lower the sizes" in err
+
+
+def test_other_runtime_errors_still_raise(monkeypatch):
+    def boom(args):
+        raise RuntimeError("step() called before reset()")
+    monkeypatch.setattr(cli, "cmd_study", boom)
+    with pytest.raises(RuntimeError, match="before reset"):
+        main(["study", "paper", "--quiet"])
 
 
 def test_defaults_and_packaged_scenarios_stay_within_the_bounds():
