@@ -42,7 +42,7 @@ import numpy as np
 import tomli_w
 
 from agents.config import ALGOS, LossConfig, TrainConfig
-from uavswarm.config import ConfigError, WorldConfig, check_keys, plain
+from uavswarm.config import ConfigError, WorldConfig, check_keys, plain, read_toml
 from uavswarm.tasks import Task, TaskSampler
 
 from .sections import TASK_SETS, EvalConfig, RunConfig, StudyConfig, TasksConfig
@@ -257,10 +257,7 @@ def read_raw(ref: str | Path, _seen: tuple[Path, ...] = (), _rel: Path | None = 
         raise ScenarioError(f"scenario {path} extends itself (cycle: "
                             f"{' -> '.join(str(p) for p in (*_seen, real))})")
     try:
-        with open(path, "rb") as fh:
-            raw = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"scenario {path} is not valid TOML: {e}") from None
+        raw = read_toml(path, "scenario ", ScenarioError)
     except OSError as e:
         raise ScenarioError(f"cannot read scenario {path}: {e.strerror}") from None
     parent = raw.pop("extends", None)

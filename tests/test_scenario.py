@@ -148,6 +148,20 @@ def test_files_extends_unknown_tables_bad_toml(tmp_path):
         load_scenario(top)
 
 
+def test_a_file_that_is_not_utf8_is_named_with_its_line(tmp_path):
+    bad = tmp_path / "latin1.toml"
+    bad.write_bytes(b'name = "x"\n[world]\nintruders = 3  # caf\xe9\n')
+    with pytest.raises(ScenarioError, match=r"^scenario .*latin1\.toml is not UTF-8 text: "
+                                            r"byte 0xe9 on line 3$"):
+        load_scenario(bad)
+    child = tmp_path / "child.toml"
+    child.write_text('extends = "latin1.toml"\n')
+    with pytest.raises(ScenarioError, match=r"latin1\.toml is not UTF-8"):
+        load_scenario(child)  # the file at fault, not the one that was asked for
+    with pytest.raises(ConfigError, match=r"latin1\.toml is not UTF-8 text"):
+        WorldConfig.from_toml(bad)
+
+
 @pytest.mark.parametrize("name", ["paper", "paper_adapt", "varying_channel"])
 def test_dump_roundtrip(tmp_path, name):
     """What ``uavswarm train`` writes as ``scenario.toml`` loads back to the same scenario."""

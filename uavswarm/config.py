@@ -268,6 +268,23 @@ def check_fields(obj: Any) -> None:
             object.__setattr__(obj, f.name, checked)
 
 
+def read_toml(path: str | Path, what: str = "", error: type[ConfigError] = ConfigError) -> dict:
+    """The tables of a TOML file (what ``tomllib.load`` reads); a file that is not UTF-8 TOML
+    raises ``error`` naming it, ``what`` first (``"scenario "``), and the line of a bad byte."""
+    with open(path, "rb") as fh:
+        data = fh.read()
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data.count(b"\n", 0, e.start) + 1
+        raise error(f"{what}{path} is not UTF-8 text: byte 0x{data[e.start]:02x} on line "
+                    f"{line}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{what}{path} is not valid TOML: {e}") from None
+
+
 def check_keys(given: Any, known: tuple[str, ...] | list[str], where: str) -> None:
     """``given`` must be a mapping whose keys are all in ``known``; the error lists them."""
     if not isinstance(given, Mapping):
@@ -491,11 +508,7 @@ class WorldConfig(Settings):
     @classmethod
     def from_toml(cls, path: str | Path, table: str | None = "world") -> WorldConfig:
         """Load from a TOML file; ``table`` names the table (``None``: the top level)."""
-        with open(path, "rb") as fh:
-            try:
-                data = tomllib.load(fh)
-            except tomllib.TOMLDecodeError as e:
-                raise ConfigError(f"{path} is not valid TOML: {e}") from None
+        data = read_toml(path)
         if table is not None:
             data = data.get(table, {})
             if not isinstance(data, dict):
