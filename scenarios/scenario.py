@@ -6,8 +6,10 @@ A scenario is looked up by name (a file packaged in ``scenarios/``: ``paper``, `
 =====================  =========================================================================
 table                  keys
 =====================  =========================================================================
-top level              ``name``, ``description``, ``extends`` (a scenario name or a path,
-                       relative to this file, whose tables this file overrides key by key)
+top level              ``name`` (letters, digits, ``_.-``: it names the run folders
+                       ``runs/<name>/...``), ``description``, ``extends`` (a scenario name or
+                       a path, relative to this file, whose tables this file overrides key by
+                       key)
 ``[world]``            every ``uavswarm.WorldConfig`` field (Table I; validated there)
 ``[tasks]``            ``n_train``, ``n_validation``, ``n_eval``, ``seed`` (:class:`TasksConfig`)
 ``[train]``            every ``agents.config.TrainConfig`` field except ``algo`` (chosen on the
@@ -32,6 +34,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import re
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -62,6 +65,9 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 ``importlib.resources``, which fails for a namespace-mapped editable install)."""
 TABLES = ("world", "tasks", "train", "eval", "study", "reproduce")
 TOP_KEYS = ("name", "description", "extends")
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")
+"""What a scenario ``name`` may be: it becomes a folder of ``runs/`` (the default ``--out``), so
+one path component, no separator, no leading dot, no ``..``, at most 100 characters."""
 TRAIN_ALGOS = ALGOS
 """What ``uavswarm train --algo`` accepts (``agents.config.ALGOS``, under the CLI's name)."""
 
@@ -114,7 +120,7 @@ class Scenario:
         presets = dict(raw.get("reproduce", {}))
         for pname, ptable in presets.items():
             _check_preset(pname, ptable)
-        return cls(name=str(raw.get("name", Path(source).stem)),
+        return cls(name=raw.get("name", _name_of(source)),
                    description=str(raw.get("description", "")), source=source, world=world,
                    tasks=tasks, train=train, run=run, eval=ev, study=study,
                    presets=presets, preset=preset)
@@ -180,6 +186,23 @@ def _check_top_level(raw: Mapping[str, Any]) -> None:
     for key in ("name", "description"):
         if key in raw and not isinstance(raw[key], str):
             raise ConfigError(f"{key} must be a string, got {raw[key]!r}")
+    name = raw.get("name")
+    if name is not None and not _is_safe_name(name):
+        raise ConfigError(f"name must be letters, digits and '_.-' (not first), without '..', "
+                          f"at most 100 characters (it names the folder runs/<name>), "
+                          f"got {name!r}")
+
+
+def _is_safe_name(name: str) -> bool:
+    return NAME_PATTERN.fullmatch(name) is not None and ".." not in name
+
+
+def _name_of(source: str) -> str:
+    """The name of a scenario whose file gives none: its file name, with every character
+    that a ``name`` may not hold replaced by '_' and none of '_.-' first (so that it is a safe
+    folder name too), or 'scenario' when nothing is left."""
+    stem = re.sub(r"[^A-Za-z0-9_.-]", "_", Path(source).stem).replace("..", "__")
+    return stem.lstrip("_.-")[:100] or "scenario"
 
 
 def _check_preset(name: str, table: Any) -> None:

@@ -162,6 +162,39 @@ def test_a_file_that_is_not_utf8_is_named_with_its_line(tmp_path):
         WorldConfig.from_toml(bad)
 
 
+@pytest.mark.parametrize("name", ["/elsewhere/x", "../../x", "..", "a/b", "a\\b", ".hidden",
+                                  "", "x..y", "-x", "a b", "x" * 101])
+def test_a_name_that_is_no_safe_folder_is_refused(name, tmp_path):
+    # the name is the default run folder runs/<name>/<algo>: it must stay inside runs/
+    path = tmp_path / "s.toml"
+    path.write_text(dump_toml({"extends": "paper", "name": name}))
+    with pytest.raises(ScenarioError, match="name must be letters, digits") as e:
+        load_scenario(path)
+    assert repr(name) in str(e.value)
+
+
+def test_safe_names_and_names_from_file_names(tmp_path):
+    for name in ("paper_v2", "dense-traffic.1", "A", "x" * 100):
+        path = tmp_path / "s.toml"
+        path.write_text(dump_toml({"extends": "paper", "name": name}))
+        assert load_scenario(path).name == name
+    # without a name the file's name is used, made safe
+    for stem, name in (("my scenario", "my_scenario"), ("..x", "x"), ("a..b", "a__b"),
+                       (".hidden", "hidden"), ("ünï", "n_"), ("--", "scenario")):
+        path = tmp_path / f"{stem}.toml"
+        path.write_text("[world]\nintruders = 2\n")
+        assert load_scenario(path).name == name
+
+
+def test_train_without_out_stays_inside_runs(tmp_path, monkeypatch, capsys):
+    from scenarios.cli import main
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "evil.toml").write_text('extends = "paper"\nname = "../../x"\n')
+    assert main(["train", "evil.toml", "--algo", "fomaml", "--quiet"]) == 2
+    assert "name must be letters" in capsys.readouterr().err
+    assert os.listdir(tmp_path) == ["evil.toml"]
+
+
 @pytest.mark.parametrize("name", ["paper", "paper_adapt", "varying_channel"])
 def test_dump_roundtrip(tmp_path, name):
     """What ``uavswarm train`` writes as ``scenario.toml`` loads back to the same scenario."""
