@@ -310,10 +310,11 @@ def test_train_keeps_its_scenario_input(scn, tmp_path, capsys):
 
 # ------------------------------------------------------------------------------ non-finite
 def test_diverged_training_saves_nothing(scn, tmp_path, capsys):
-    """``--set train.meta_lr=1e308``: the first iteration's φ is infinite; training stops with
+    """``--set train.meta_lr=1e38`` (float32 holds it; 1e308 is refused at loading): the first
+    iteration's φ is infinite; training stops with
     a one-line error naming it and saves no checkpoint."""
     out = tmp_path / "D"
-    assert main(_train(scn, out, "--set", "train.meta_lr=1e308")) == 2
+    assert main(_train(scn, out, "--set", "train.meta_lr=1e38")) == 2
     line = _error_line(capsys)
     assert "iteration 1 produced non-finite parameters" in line
     assert "no checkpoint was saved" in line
