@@ -9,16 +9,19 @@ UAV axis ``U = collectors + intruders``: indices ``0..C-1`` are collectors, ``C.
 intruders.  Shapes below use B (batch), C (collectors), N (intruders), G (GNs, padded to the
 largest task of the batch).
 
-One slot of the world (docs/model.md §2–3), in this order (``Core.step`` calls one method per
-phase):
+One slot of the world (docs/model.md §2–3), in this order.  ``Core.step`` runs the phases as
+compiled kernels of ``uavswarm._kernels`` (``turn``: 1a; ``move``: 1–3 and the commit of the
+moves; ``settle``: 4–6 and the closing of done rows; ``observe``), named after the phases below;
+they are the only implementation of the dynamics, and leave the transcendental functions to
+numpy so that trajectories are bit-identical to the numpy core they replaced:
 
-1. *move* (``_move_collectors``, ``_move_intruders``): every live collector turns by its
+1. *move* (``_fly``, ``_walk``): every live collector turns by its
    action's angle (``cfg.turn_angles``) and flies ``collector_step`` metres; every intruder
    flies ``intruder_step`` metres along its action's heading ``2πk/intruder_headings`` and is
    reflected at the border (it never leaves the area; the swept check uses the straight
    segment from its old to its new point);
-2. *lost* (``_lost``): a collector whose new point is outside [0, L]² is lost (P_lost);
-3. *collision* (``_collisions``): a collector whose move comes closer than 2·r_u to another UAV
+2. *lost* (``_fly``): a collector whose new point is outside [0, L]² is lost (P_lost);
+3. *collision* (``_collide``): a collector whose move comes closer than 2·r_u to another UAV
    present in the slot (closest approach of the two straight-line moves, or the end points only
    with ``collision_check="endpoint"``) collides (P_col).  Intruder–intruder encounters are not
    checked: they do not end anything;
@@ -27,13 +30,13 @@ phase):
    through ``uavswarm.channel``; several collectors on one GN share what is left in proportion
    to their rates); a collector whose GN is empty connects to the nearest GN that still has
    data, effective from the next slot;
-5. *end* (``_goal_and_deadline``): *goal*: a collector inside the final area ends with
+5. *end* (``_end``): *goal*: a collector inside the final area ends with
    R_goal = ε·Σc (its episode's data); *deadline*: a collector that has used T slots outside the
    final area ends with P_time;
 6. *reward* (``_reward``, eq. 5) ``r = ε·c + P_col + P_lost + P_time + R_goal − step_cost``;
-   then ``_record_endings`` and ``_intruder_reward``.
+   then the endings and the intruders' rewards (``_end``, ``settle``).
 
-When every collector of a row has ended, the row is *done* (``_close_done_rows``): its
+When every collector of a row has ended, the row is *done* (``settle``): its
 intruders are truncated and the row is frozen (later steps leave it unchanged) until it is
 reset.
 
@@ -50,7 +53,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import channel
+from . import _kernels, channel
 from ._malloc import keep_freed_memory
 from .config import ConfigError, WorldConfig
 from .layout import SENSED_WIDTH, collector_obs_dim, intruder_obs_dim, observation_layout
@@ -78,8 +81,7 @@ def random_walk_actions(rng: np.random.Generator, shape, cfg: WorldConfig) -> np
 class StepResult(NamedTuple):
     """What ``Core.reset`` and ``Core.step`` return.
 
-    Observation arrays are ``[B, ·, D]`` views of batch-last buffers (not C-contiguous; use
-    ``np.ascontiguousarray`` where that matters).  Every array is fresh for each call.
+    Observation arrays are C-contiguous ``[B, ·, D]``.  Every array is fresh for each call.
     """
 
     collector_obs: np.ndarray  # [B, C, D_c] float32
@@ -99,6 +101,20 @@ class _Starts(NamedTuple):
     collector_headings: np.ndarray  # [B, C]
     intruder_positions: np.ndarray | None  # [B, N, 2], None: random starts
     intruder_actions: np.ndarray | None  # [B, N], None: random headings
+
+
+class _Scratch(NamedTuple):
+    """The step's scratch arrays, [C, B] (``ihit`` [N, B]), made once per core."""
+
+    hc: np.ndarray  # new collector headings
+    cos: np.ndarray
+    sin: np.ndarray
+    d2g: np.ndarray  # squared distance to the connected GN, m²
+    live: np.ndarray
+    lost: np.ndarray
+    ok: np.ndarray  # live, neither collided nor lost
+    collided: np.ndarray
+    ihit: np.ndarray  # intruders a collector hit
 
 
 class Core:
@@ -146,20 +162,7 @@ class Core:
         g = np.arange(2 ** cfg.id_bits)
         self._id_tab = np.zeros((cfg.id_bits, 2 ** cfg.id_bits + 1), np.float32)
         self._id_tab[:, 1:] = (g[None] >> np.arange(cfg.id_bits - 1, -1, -1)[:, None]) & 1
-        iu, ju = np.triu_indices(self.U, 1)
-        self._pairs = (iu, ju)
-        pair_of = np.full((self.U, self.U), len(iu))  # the diagonal reads the "far" row
-        pair_of[iu, ju] = pair_of[ju, iu] = np.arange(len(iu))
-        self._pair_of = pair_of
-        self._arB = np.arange(B)
-        self._not_self = ~np.eye(self.U, dtype=bool)[:, :, None]  # [U, U, 1]
-        # sensing scratch: argmin keys as small unsigned ints (measured ~15× faster than the
-        # same arithmetic in float32), flat offsets of each observer's row of the [U, U, B]
-        # distances, and the sensed features with a zero sentinel entry at the end
-        self._key_t = np.uint8 if 2 * self.U - 1 <= 255 else np.uint16
-        self._arU_key = np.arange(self.U, dtype=self._key_t)[None, :, None]
-        self._row_off = (np.arange(self.U) * self.U * B)[:, None]
-        self._feat = np.zeros((SENSED_WIDTH - 1, self.U * B + 1), np.float32)
+        self._consts(cfg)
         self.tasks: list[Task] = []
         self.G = 0
         U, C = self.U, self.C
@@ -177,6 +180,35 @@ class Core:
         self._ret = np.zeros((C, B), np.float64)
         self._conn = np.full((C, B), -1, np.int64)
         self._reset_called = False
+
+    def _consts(self, cfg: WorldConfig) -> None:
+        """The kernels' constants (``uavswarm._kernels``: ``K_*`` in the state's dtype, ``K64_*``
+        float64, ``KO_*`` float32 for the observations), the observation offsets and the
+        step's scratch arrays, made once."""
+        f = self.dtype
+        L, tol = f(cfg.area_size), f(BORDER_TOLERANCE)
+        self._k = np.array([cfg.collector_step, L, tol, 2 * np.pi, np.pi,
+                            (2 * cfg.uav_radius) ** 2, L - f(cfg.final_area_size),
+                            cfg.data_reward, cfg.step_cost, 1e-30, _BIG, 0, 1], f)
+        sign = 0.0 if cfg.intruder_reward == "none" else \
+            (1.0 if cfg.intruder_reward == "avoid" else -1.0)
+        self._k64 = np.array([cfg.collision_penalty, cfg.lost_penalty, cfg.time_penalty,
+                              sign * cfg.collision_penalty])
+        fx, fy = cfg.final_area_center
+        self._ko = np.array([cfg.area_size, 1 / cfg.area_size, fx, fy,
+                             cfg.collector_step * cfg.horizon, cfg.sensing_range ** 2],
+                            np.float32)
+        lc, li = self.collector_obs_layout, self.intruder_obs_layout
+        self._lay_c = np.array([lc.position.start, lc.time.start, lc.heading.start,
+                                lc.goal_distance.start, lc.gn_data.start, lc.gn_id.start,
+                                lc.center.start if cfg.knows_center else -1, lc.sensed.start])
+        self._lay_i = np.array([li.position.start, li.time.start, li.heading.start,
+                                li.sensed.start])
+        self._n_slots = max(min(cfg.max_sensed, self.U - 1), 0)
+        C, N, B = self.C, self.N, self.B
+        # the step's scratch (not state: overwritten by every step before it is read)
+        self._tmp = _Scratch(*(np.empty((C, B), f) for _ in range(4)),
+                             *(np.empty((C, B), bool) for _ in range(4)), np.zeros((N, B), bool))
 
     # ------------------------------------------------------------------ [B, ...] views
     pos = property(lambda s: np.stack([s._x.T, s._y.T], -1),
@@ -241,7 +273,7 @@ class Core:
         gam = np.array([t.path_loss_exponent for t in tasks])
         H = np.array([t.altitude for t in tasks])
         # eqs. (3)–(4) as Rate = log2(1 + k·(d² + h2)^e), one (k, h2, e) per row
-        self._k, self._h2, self._e = (v.astype(f) for v in channel.snr_terms(P, s2, gam, H))
+        self._rk, self._h2, self._e = (v.astype(f) for v in channel.snr_terms(P, s2, gam, H))
 
     def reset(self, tasks: Task | Sequence[Task] | None = None, seed: int | None = None, *,
               seeds: Sequence[int] | None = None, rows=None, intruder_positions=None,
@@ -407,196 +439,31 @@ class Core:
         a, ia = self.check_actions(collector_actions, intruder_actions)
         if ia is None:
             ia = random_walk_actions(self.rng, (self.B, self.N), self.cfg)
-        live = ~self._ended  # [C, B]
-        row_live = live.any(0)  # [B]
-        nx, ny = self._move_collectors(a, live)
-        lost = self._lost(nx, ny, live)
-        self._snap_to_area(nx, ny, live & ~lost)
-        self._move_intruders(ia, row_live, nx, ny)
-        dx, dy = nx - self._x, ny - self._y
-        pair = self._collisions(nx, ny, dx, dy, live)  # [C, U, B]
-        collided = pair.any(1)  # [C, B]
-        ok = live & ~(collided | lost)
-        got = self._collect(nx, ny, ok)
-        self._commit_moves(nx, ny, dx, dy, row_live)
-        self._reconnect(ok)
-        goal, deadline = self._goal_and_deadline(ok, row_live)
-        r = self._reward(live, got, collided, lost, goal, deadline)
-        term = self._record_endings(live, collided, lost, goal, deadline)
-        ir = self._intruder_reward(pair)
-        done = self._close_done_rows(autoreset)
-        co, io = self.observe()
-        return StepResult(co, io, r.T.astype(np.float64), ir.T, got.T.astype(np.float64),
-                          term.T.copy(), live.T.copy(), done)
-
-    def _move_collectors(self, a: np.ndarray, live: np.ndarray):
-        """Phase 1a: every live collector turns by action ``a`` [B, C] and flies one step;
-        sets their headings and returns the new positions of every UAV ``(nx, ny)`` [U, B]
-        (intruders still at their old points).  An ended collector turns by 0 and flies 0 m:
-        its heading is kept."""
-        cfg, C, f = self.cfg, self.C, self.dtype
-        hc = self._hd[:C] + self._turn[a.T] * live
-        hc = hc - f(2 * np.pi) * (hc >= np.pi) + f(2 * np.pi) * (hc < -np.pi)  # |turn| ≤ π
-        nx, ny = self._x.copy(), self._y.copy()
-        nx[:C] += f(cfg.collector_step) * np.cos(hc) * live
-        ny[:C] += f(cfg.collector_step) * np.sin(hc) * live
-        self._hd[:C] = hc
-        return nx, ny
-
-    def _move_intruders(self, ia: np.ndarray, row_live: np.ndarray, nx: np.ndarray,
-                        ny: np.ndarray) -> None:
-        """Phase 1b: every intruder of a live row flies along heading action ``ia`` [B, N],
-        reflected at the border; writes its new point into ``nx, ny`` [U, B] and its heading.
-
-        Done rows are rare and few (none at all under autoreset): move every row, then put the
-        done ones back, instead of a np.where over the whole batch."""
-        if not self.N:
-            return
-        C, L = self.C, self.dtype(self.cfg.area_size)
-        x, y, hd = self._x, self._y, self._hd
-        dead = np.flatnonzero(~row_live)
-        iaT = ia.T
-        rx, ry = x[C:] + self._step_dx.take(iaT), y[C:] + self._step_dy.take(iaT)
-        flip = 4 * iaT + 2 * ((rx < 0) | (rx > L)) + ((ry < 0) | (ry > L))
-        nx[C:] = L - np.abs(L - np.abs(rx))
-        ny[C:] = L - np.abs(L - np.abs(ry))
-        hd_dead = hd[C:, dead]
-        hd[C:] = self._reflected_hd.take(flip)
-        if dead.size:
-            nx[C:, dead], ny[C:, dead] = x[C:, dead], y[C:, dead]
-            hd[C:, dead] = hd_dead
-
-    def _lost(self, nx: np.ndarray, ny: np.ndarray, live: np.ndarray) -> np.ndarray:
-        """Phase 2: [C, B] live collectors whose new point is outside the area: beyond
-        [0, L]² by more than ``BORDER_TOLERANCE`` (the border belongs to the area)."""
-        C, tol = self.C, self.dtype(BORDER_TOLERANCE)
-        lo, hi = -tol, self.dtype(self.cfg.area_size) + tol
-        pcx, pcy = nx[:C], ny[:C]
-        return live & ((pcx < lo) | (pcx > hi) | (pcy < lo) | (pcy > hi))
-
-    def _snap_to_area(self, nx: np.ndarray, ny: np.ndarray, flying: np.ndarray) -> None:
-        """Phase 2b: a flying collector (``flying`` [C, B]: live and not lost) that lies within
-        ``BORDER_TOLERANCE`` outside the area (float rounding of a point that exact arithmetic
-        puts on the border) is put on the border, so every position and observation of a
-        flying collector is in [0, L]²."""
-        C, L = self.C, self.dtype(self.cfg.area_size)
-        for p in (nx[:C], ny[:C]):
-            off = ((p < 0) | (p > L)) & flying
-            if off.any():
-                p[off] = np.clip(p[off], 0, L)
-
-    def _collisions(self, nx, ny, dx, dy, live) -> np.ndarray:
-        """Phase 3: [C, U, B] live collector c came closer than 2·r_u to UAV u, present in the
-        slot, during the slot's straight moves (``dx, dy`` [U, B]; only at the new points
-        ``nx, ny`` with ``collision_check="endpoint"``)."""
-        cfg, C, x, y = self.cfg, self.C, self._x, self._y
-        if cfg.collision_check == "swept":
-            px, py = x[:C, None] - x[None], y[:C, None] - y[None]  # [C, U, B]
-            vx, vy = dx[:C, None] - dx[None], dy[:C, None] - dy[None]
-            vv = vx * vx
-            vv += vy * vy
-            pv = px * vx
-            pv += py * vy
-            np.negative(pv, out=pv)
-            pv /= vv + (vv == 0)
-            s = np.minimum(np.maximum(pv, 0, out=pv), 1, out=pv)  # closest approach in [0, 1]
-            vx *= s
-            vy *= s
-            qx, qy = px + vx, py + vy
-        else:
-            qx, qy = nx[:C, None] - nx[None], ny[:C, None] - ny[None]
-        qx *= qx
-        qy *= qy
-        qx += qy
-        pair = (qx < self.dtype((2 * cfg.uav_radius) ** 2)) & self._present[None]
-        pair &= self._not_self[:C]
-        pair &= live[:, None]
-        return pair
-
-    def _collect(self, nx: np.ndarray, ny: np.ndarray, ok: np.ndarray) -> np.ndarray:
-        """Phase 4: the data [C, B] that collectors ``ok`` collect at their new points from
-        their connected GN (eq. 4 through ``channel.rate_at``), taken from the GNs' remaining
-        data and added to the episodes' totals."""
-        C, f = self.C, self.dtype
-        pcx, pcy = nx[:C], ny[:C]
-        conn = self._conn
-        gi = np.maximum(conn, 0) * self.B + self._arB  # flat index of each collector's GN
-        has = ok & (conn >= 0)
-        d2g = (pcx - self._gx.take(gi)) ** 2 + (pcy - self._gy.take(gi)) ** 2
-        rate = channel.rate_at(d2g, self._k, self._h2, self._e)
-        rem = self._grem
-        rem_c = rem.take(gi)
-        if C == 1:
-            got = np.minimum(rate, rem_c) * has
-            rem.reshape(-1)[gi] = rem_c - got
-        else:  # collectors on one GN share what is left in proportion to their rates
-            want = rate * has
-            ci = np.maximum(conn, 0)
-            onehot = (ci[:, None] == np.arange(self.G)[None, :, None]) & has[:, None]
-            demand = (onehot * want[:, None]).sum(0)  # [G, B]
-            short = demand > rem
-            share = np.where(short, rem / np.maximum(demand, f(1e-30)), 1)
-            got = want * share.take(gi)
-            rem[:] = np.where(short, 0, rem - demand)
-        self._data += got
-        return got
-
-    def _commit_moves(self, nx, ny, dx, dy, row_live) -> None:
-        """The new points become the state; velocities are the moves ÷ collector_step, except
-        that a done row keeps its last velocities (it is frozen)."""
-        step = self.dtype(self.cfg.collector_step)
-        self._x, self._y = nx, ny
-        frozen = ~row_live
-        self._vx = dx / step + self._vx * frozen
-        self._vy = dy / step + self._vy * frozen
-
-    def _goal_and_deadline(self, ok: np.ndarray, row_live: np.ndarray):
-        """Phase 5: counts the slot, then ``(goal, deadline)`` [C, B] among collectors ``ok``:
-        inside the final area, or out of slots outside it."""
-        cfg, C, f = self.cfg, self.C, self.dtype
-        self._t += row_live
-        fa = f(cfg.area_size) - f(cfg.final_area_size)
-        goal = ok & (self._x[:C] >= fa) & (self._y[:C] >= fa)
-        deadline = ok & ~goal & (self._t >= cfg.horizon)
-        return goal, deadline
-
-    def _reward(self, live, got, collided, lost, goal, deadline) -> np.ndarray:
-        """Phase 6: eq. (5) for live collectors [C, B], added to the episodes' returns."""
-        cfg = self.cfg
-        r = (cfg.data_reward * got - cfg.step_cost + cfg.collision_penalty * collided
-             + cfg.lost_penalty * lost + cfg.time_penalty * deadline
-             + cfg.data_reward * self._data * goal) * live
-        self._ret += r
-        return r
-
-    def _record_endings(self, live, collided, lost, goal, deadline) -> np.ndarray:
-        """The collectors [C, B] that ended in this slot, with their cause and success."""
-        term = live & (collided | lost | goal | deadline)
-        # one cause per ended collector, in this priority (the events below are all ⊂ live)
-        self._cause += (COLLISION * collided + LOST * (lost & ~collided) + GOAL * goal
-                        + DEADLINE * deadline).astype(np.int8)
-        self._success |= goal
-        self._ended |= term
-        return term
-
-    def _intruder_reward(self, pair: np.ndarray) -> np.ndarray:
-        """[N, B]: the ``cfg.intruder_reward`` preset for intruders a collector hit (``pair``
-        from ``_collisions``); zeros with ``"none"``."""
-        cfg, C, N = self.cfg, self.C, self.N
-        if not N or cfg.intruder_reward == "none":
-            return np.zeros((N, self.B))
-        sign = 1.0 if cfg.intruder_reward == "avoid" else -1.0
-        return sign * cfg.collision_penalty * pair[:, C:].any(0)
-
-    def _close_done_rows(self, autoreset: bool) -> np.ndarray:
-        """[B] rows whose collectors have all ended: their intruders leave (are no longer
-        present); with ``autoreset`` those rows start a new episode at once."""
-        done = self._ended.all(0)
-        np.logical_not(self._ended, out=self._present[:self.C])
-        self._present[self.C:] = ~done
+        a, ia = (np.ascontiguousarray(v, dtype=np.int64) for v in (a, ia))
+        B, C, N, tmp = self.B, self.C, self.N, self._tmp
+        live = tmp.live
+        _kernels.turn(self._hd, self._ended, a, self._turn, self._k, tmp.hc, live)  # phase 1a
+        np.cos(tmp.hc, out=tmp.cos)  # numpy's transcendental functions: see _kernels
+        np.sin(tmp.hc, out=tmp.sin)
+        _kernels.move(self._x, self._y, self._hd, self._vx, self._vy, self._present, live,
+                      tmp.cos, tmp.sin, ia, self._k, self._step_dx, self._step_dy,
+                      self._reflected_hd, self.cfg.collision_check == "swept", self._conn,
+                      self._gx, self._gy, tmp.collided, tmp.lost, tmp.ok, tmp.ihit,
+                      tmp.d2g)  # phases 1-3, the moves committed
+        rate = channel.rate_at(tmp.d2g, self._rk, self._h2, self._e)  # eq. (4), [C, B]
+        got, r = np.empty((B, C)), np.empty((B, C))
+        term, ir, done = np.empty((B, C), bool), np.empty((B, N)), np.empty(B, bool)
+        active = live.T.copy()
+        _kernels.settle(rate, tmp.ok, live, tmp.collided, tmp.lost, tmp.ihit,
+                        self._conn, self._grem, self._gx, self._gy, self._data, self._ret,
+                        self._t, self._x, self._y, self._ended, self._success, self._cause,
+                        self._present, self._k, self._k64, self.cfg.horizon,
+                        self.cfg.intruder_reward != "none", got, r, term, ir,
+                        done)  # phases 4-6, the done rows closed
         if autoreset and done.any():
             self._reset_rows_inplace(done)
-        return done
+        co, io = self.observe()
+        return StepResult(co, io, r, ir, got, term, active, done)
 
     def _reset_rows_inplace(self, m: np.ndarray) -> None:
         """Reset of rows ``m`` [B] for autoreset (same tasks, fresh intruders), with the start
@@ -607,99 +474,18 @@ class Core:
                          ip[..., 0].T, ip[..., 1].T, self._intruder_hd[ih.T])
         self._conn[:, rows] = self._conn_start[:, rows]
 
-    def _reconnect(self, mask: np.ndarray) -> None:
-        """Collectors in ``mask`` [C, B] whose GN was emptied connect to the nearest GN that
-        still has data (−1 when every GN is empty: data never comes back within an episode,
-        so a collector connected to none stays so until its row is reset)."""
-        conn, rem, C = self._conn, self._grem, self.C
-        cur = rem.take(np.maximum(conn, 0) * self.B + self._arB)
-        need = mask & (conn >= 0) & (cur <= 0)
-        cols = np.flatnonzero(need.any(0))  # few rows per slot: work on those columns only
-        if not cols.size:
-            return
-        j = _nearest_gn(self._x[:C, cols], self._y[:C, cols], self._gx[:, cols],
-                        self._gy[:, cols], rem[:, cols])
-        conn[:, cols] = np.where(need[:, cols], j, conn[:, cols])
-
     # ------------------------------------------------------------------ observations
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
         """Every agent's sensing-limited observation: ``([B, C, D_c], [B, N, D_i])`` float32,
-        written field by field through ``collector_obs_layout`` / ``intruder_obs_layout``."""
-        cfg, C, N, B = self.cfg, self.C, self.N, self.B
-        lc, li = self.collector_obs_layout, self.intruder_obs_layout
-        L = np.float32(cfg.area_size)
-        x, y = self._x.astype(np.float32, copy=False), self._y.astype(np.float32, copy=False)
-        co = np.empty((lc.dim, C, B), np.float32)
-        pos = co[lc.position]
-        pos[0], pos[1] = x[:C] / L, y[:C] / L
-        co[lc.time] = self._t / cfg.horizon
-        fx, fy = cfg.final_area_center
-        co[lc.goal_distance] = (np.sqrt((x[:C] - fx) ** 2 + (y[:C] - fy) ** 2)
-                                / (cfg.collector_step * cfg.horizon))
-        co[lc.heading] = self._hd[:C] / np.pi
-        conn = self._conn
-        gi = np.maximum(conn, 0) * B + self._arB
-        co[lc.gn_data] = (conn >= 0) * self._grem.take(gi) / np.maximum(self._ginit.take(gi),
-                                                                        1e-30)
-        gn_id = co[lc.gn_id]
-        for bit in range(cfg.id_bits):
-            np.take(self._id_tab[bit], conn + 1, out=gn_id[bit], mode="wrap")
-        if cfg.knows_center:
-            co[lc.center] = (self._center / L)[:, None, :]
-        io = np.empty((li.dim, N, B), np.float32)
-        if N:
-            pos = io[li.position]
-            pos[0], pos[1] = x[C:] / L, y[C:] / L
-            io[li.heading] = self._hd[C:] / np.pi
-            io[li.time] = self._t / cfg.horizon
-        self._sense(x, y, co[lc.sensed], io[li.sensed])
-        return co.transpose(2, 1, 0), io.transpose(2, 1, 0)
-
-    def _sense(self, x: np.ndarray, y: np.ndarray, out_c: np.ndarray, out_i: np.ndarray) -> None:
-        """Write, per UAV, the nearest other UAVs present within sensing range, nearest first,
-        each as (present, x/L, y/L, v_x, v_y) (empty slots all zero), into ``out_c``
-        [5·max_sensed, C, B] (collectors) and ``out_i`` [5·max_sensed, N, B] (intruders)."""
-        cfg, U, B, C = self.cfg, self.U, self.B, self.C
-        n_slots = min(cfg.max_sensed, U - 1)
-        out_c[SENSED_WIDTH * max(n_slots, 0):] = 0  # slots no UAV can fill
-        out_i[SENSED_WIDTH * max(n_slots, 0):] = 0
-        if n_slots <= 0:
-            return
-        # squared distances of the U(U−1)/2 unordered pairs, then spread to [U, U, B]
-        iu, ju = self._pairs
-        ddx, ddy = x[iu] - x[ju], y[iu] - y[ju]
-        d2p = ddx * ddx
-        d2p += ddy * ddy
-        d2p += (d2p > np.float32(cfg.sensing_range ** 2)) * _BIG  # out of range: "infinitely" far
-        d2 = np.concatenate([d2p, np.full((1, B), _BIG, np.float32)])[self._pair_of]
-        d2 += (~self._present * _BIG)[None]  # absent UAVs are not sensed
-        feat = self._feat  # [4, U·B + 1]: x/L, y/L, v_x, v_y of every UAV, then a zero
-        inv_l = np.float32(1 / cfg.area_size)
-        np.multiply(x.ravel(), inv_l, out=feat[0, :-1])
-        np.multiply(y.ravel(), inv_l, out=feat[1, :-1])
-        feat[2, :-1] = self._vx.ravel()
-        feat[3, :-1] = self._vy.ravel()
-        none = U * B  # the sentinel: an empty slot reads zeros
-        for slot in range(n_slots):  # a loop over sensing slots, not over UAVs
-            m = d2.min(1)  # [U, B]
-            # first index of the minimum: min over (d2 > m)·U + u, in small unsigned ints
-            key = (d2 > m[:, None]).view(np.uint8).astype(self._key_t, copy=False)
-            key *= self._key_t(U)
-            key += self._arU_key
-            idx = key.min(1).astype(np.int64)
-            idx *= B
-            idx += self._arB  # flat index of the sensed UAV into [U, B]
-            if slot + 1 < n_slots:  # the sensed UAV is not sensed again
-                d2.reshape(-1)[self._row_off + idx] = _BIG  # (setitem: ~2× faster than put)
-            hit = m < _BIG / 2
-            idx -= none
-            idx *= hit
-            idx += none
-            r = SENSED_WIDTH * slot
-            out_c[r], out_i[r] = hit[:C], hit[C:]
-            for i in range(SENSED_WIDTH - 1):  # indices are valid: "wrap" skips take's buffering
-                np.take(feat[i], idx[:C], out=out_c[r + 1 + i], mode="wrap")
-                np.take(feat[i], idx[C:], out=out_i[r + 1 + i], mode="wrap")
+        written field by field at the offsets of ``collector_obs_layout`` /
+        ``intruder_obs_layout`` (``uavswarm._kernels.observe``)."""
+        co = np.empty((self.B, self.C, self.collector_obs_layout.dim), np.float32)
+        io = np.empty((self.B, self.N, self.intruder_obs_layout.dim), np.float32)
+        _kernels.observe(self._x, self._y, self._hd, self._vx, self._vy, self._present,
+                         self._t, self._conn, self._grem, self._ginit, self._center,
+                         self._id_tab, self._k, self._ko, self.cfg.horizon, self._n_slots,
+                         self._lay_c, self._lay_i, co, io)
+        return co, io
 
     # ------------------------------------------------------------------ views
     def row_info(self, b: int) -> dict:
@@ -721,13 +507,12 @@ class Core:
 
 def _nearest_gn(px, py, gx, gy, rem) -> np.ndarray:
     """[C, n] index of the GN nearest to the collectors at ``px, py`` [C, n] among those with
-    ``rem`` [G, n] > 0 (the lowest index on a tie), −1 where none has data."""
-    G = gx.shape[0]
-    d2 = (px[:, None] - gx[None]) ** 2 + (py[:, None] - gy[None]) ** 2
-    d2 = d2 + (rem <= 0)[None] * _BIG  # [C, G, n]
-    m = d2.min(1)
-    j = ((d2 > m[:, None]) * np.float32(G) + np.arange(G, dtype=np.float32)[None, :, None]).min(1)
-    return np.where(m < _BIG / 2, j.astype(np.int64), -1)
+    ``rem`` [G, n] > 0 (the lowest index on a tie), −1 where none has data
+    (``uavswarm._kernels.nearest_gn``, the one used when a GN is emptied)."""
+    out = np.empty(px.shape, np.int64)
+    _kernels.connect(*(np.ascontiguousarray(v) for v in (px, py, gx, gy, rem)),
+                     gx.dtype.type(_BIG), out)
+    return out
 
 
 def _wrap(angle):

@@ -1,0 +1,418 @@
+"""The core's compiled phases (numba): one pass over the batch per phase, no temporaries.
+
+``Core.step`` is four calls here with three numpy calls between them: the transcendental
+functions (``cos``, ``sin`` of the new headings, and eqs. (3)–(4) through
+``uavswarm.channel.rate_at``) stay numpy's, on the same contiguous ``[C, B]`` arrays as
+before, because numba's ``sinf``/``powf``/``log2f`` round differently from numpy's SIMD loops
+in the last bit; every other operation is IEEE ``+ − × ÷ √ min max`` in the same order and dtype
+as the numpy expressions it replaces, so trajectories, observations and rewards are the same
+bit for bit (tests/test_core_equivalence.py replays episodes through the old numpy core).
+
+State arrays are the core's batch-last ``[U, B]``, ``[C, B]``, ``[G, B]`` arrays, changed in
+place; ``k`` holds the world's constants in the state's dtype (indices ``K_*``), ``k64`` the
+float64 ones of the reward.  Each kernel calls one function per phase, which loops over the
+rows (every row is independent); the phases are documented in ``uavswarm.core``.  Helpers are
+called once per phase, not once per row: a compiled call that takes arrays costs ~80 ns
+(reference counts), as much as a row's whole phase.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# indices into the state-dtype constants ``k`` (see Core.__init__)
+K_STEP, K_L, K_TOL, K_2PI, K_PI, K_COL2, K_FA, K_DR, K_SC, K_TINY, K_BIG, K_ZERO, K_ONE = range(13)
+# indices into the float64 constants ``k64``
+K64_CP, K64_LP, K64_TP, K64_IR = range(4)
+# indices into the float32 observation constants ``ko``
+KO_L, KO_INV_L, KO_FX, KO_FY, KO_GD, KO_R2 = range(6)
+
+_opts = {"cache": True, "nogil": True}
+
+
+@njit(**_opts)
+def turn(hd, ended, a, turn_tab, k, hc, live):
+    """Phase 1a, headings: ``live`` [C, B] = not ended; ``hc`` [C, B] = heading + turn of
+    action ``a`` [B, C] (× 0 for an ended collector), wrapped back into [−π, π)."""
+    C, B = ended.shape
+    two_pi, pi, zero = k[K_2PI], k[K_PI], k[K_ZERO]
+    for c in range(C):
+        for b in range(B):
+            lv = not ended[c, b]
+            live[c, b] = lv
+            t = turn_tab[a[b, c]]
+            h = hd[c, b] + (t if lv else t * zero)
+            up, down = h >= pi, h < -pi
+            h = (h - (two_pi if up else zero)) + (two_pi if down else zero)
+            hc[c, b] = h
+            hd[c, b] = h
+
+
+@njit(**_opts)
+def _fly(x, y, cs, sn, live, k, nx, ny, lost):
+    """Phases 1a–2b for the collectors: fly one step; lost beyond the tolerance, else within
+    it snapped onto the border."""
+    C, B = live.shape
+    step, L, tol, zero = k[K_STEP], k[K_L], k[K_TOL], k[K_ZERO]
+    lo, hi = -tol, L + tol
+    for c in range(C):
+        for b in range(B):
+            px, py = step * cs[c, b], step * sn[c, b]
+            if not live[c, b]:
+                px, py = px * zero, py * zero
+            ax, ay = x[c, b] + px, y[c, b] + py
+            out = (ax < lo) | (ax > hi) | (ay < lo) | (ay > hi)
+            lost[c, b] = live[c, b] and out
+            if live[c, b] and not out:  # within the tolerance: onto the border
+                ax = _clip(ax, zero, L)
+                ay = _clip(ay, zero, L)
+            nx[c, b], ny[c, b] = ax, ay
+
+
+@njit(**_opts)
+def _clip(v, lo, hi):
+    """``v`` if inside [lo, hi], else the nearer bound (inside: unchanged, −0 stays −0)."""
+    return min(max(v, lo), hi) if (v < lo or v > hi) else v
+
+
+@njit(**_opts)
+def _walk(x, y, hd, ia, k, step_dx, step_dy, refl_hd, row_live, nx, ny):
+    """Phase 1b: every intruder of a live row takes one step along heading action ``ia``
+    [B, N], reflected at the border (a done row's intruders stay where they are)."""
+    U, B = x.shape
+    C = U - ia.shape[1]
+    L, zero = k[K_L], k[K_ZERO]
+    for u in range(C, U):
+        for b in range(B):
+            if not row_live[b]:
+                nx[u, b], ny[u, b] = x[u, b], y[u, b]
+                continue
+            j = ia[b, u - C]
+            rx, ry = x[u, b] + step_dx[j], y[u, b] + step_dy[j]
+            flip = 4 * j + 2 * ((rx < zero) | (rx > L)) + ((ry < zero) | (ry > L))
+            nx[u, b] = L - abs(L - abs(rx))
+            ny[u, b] = L - abs(L - abs(ry))
+            hd[u, b] = refl_hd[flip]
+
+
+@njit(**_opts)
+def _closest(px, py, vx, vy, zero, one):
+    """Squared closest distance of two straight moves: relative start ``px, py`` and relative
+    displacement ``vx, vy``, at the time ``s`` in [0, 1] of closest approach."""
+    vv = vx * vx + vy * vy
+    pv = -(px * vx + py * vy) / (vv + (one if vv == zero else zero))
+    s = min(max(pv, zero), one)
+    qx, qy = px + vx * s, py + vy * s
+    return qx * qx + qy * qy
+
+
+@njit(**_opts)
+def _pair_d2(x, y, nx, ny, c, u, b, swept, zero, one):
+    """Squared distance of collector c and UAV u of row b that decides a collision: closest
+    approach of the two moves (``swept``) or of the end points."""
+    if swept:
+        return _closest(x[c, b] - x[u, b], y[c, b] - y[u, b],
+                        (nx[c, b] - x[c, b]) - (nx[u, b] - x[u, b]),
+                        (ny[c, b] - y[c, b]) - (ny[u, b] - y[u, b]), zero, one)
+    qx, qy = nx[c, b] - nx[u, b], ny[c, b] - ny[u, b]
+    return qx * qx + qy * qy
+
+
+@njit(**_opts)
+def _collide(x, y, nx, ny, present, live, k, swept, collided, ihit):
+    """Phase 3: ``collided`` [C, B] live collectors that came closer than 2·r_u to a present
+    UAV; ``ihit`` [N, B] intruders that a collector hit."""
+    C, B = live.shape
+    U = x.shape[0]
+    r2, zero, one = k[K_COL2], k[K_ZERO], k[K_ONE]
+    ihit[:] = False
+    for c in range(C):
+        for b in range(B):
+            hit = False
+            for u in range(U):
+                if u == c or not present[u, b] or not live[c, b]:
+                    continue
+                if _pair_d2(x, y, nx, ny, c, u, b, swept, zero, one) < r2:
+                    hit = True
+                    if u >= C:
+                        ihit[u - C, b] = True
+            collided[c, b] = hit
+
+
+@njit(**_opts)
+def _commit(x, y, vx, vy, nx, ny, row_live, k):
+    """The new points become the state; velocities are the moves ÷ collector_step, except
+    that a done row keeps its last velocities (it is frozen)."""
+    U, B = x.shape
+    step, zero, one = k[K_STEP], k[K_ZERO], k[K_ONE]
+    for u in range(U):
+        for b in range(B):
+            fr = zero if row_live[b] else one
+            vx[u, b] = (nx[u, b] - x[u, b]) / step + vx[u, b] * fr
+            vy[u, b] = (ny[u, b] - y[u, b]) / step + vy[u, b] * fr
+            x[u, b], y[u, b] = nx[u, b], ny[u, b]
+
+
+@njit(**_opts)
+def _rows_live(live):
+    """[B]: rows with a live collector."""
+    C, B = live.shape
+    out = np.zeros(B, np.bool_)
+    for c in range(C):
+        for b in range(B):
+            out[b] |= live[c, b]
+    return out
+
+
+@njit(**_opts)
+def move(x, y, hd, vx, vy, present, live, cs, sn, ia, k, step_dx, step_dy, refl_hd, swept,
+         conn, gx, gy, collided, lost, ok, ihit, d2g):
+    """Phases 1–3 and the commit of the moves: positions, headings and velocities become the
+    new state; ``collided``, ``lost``, ``ok`` (live, neither) [C, B], ``ihit`` [N, B], and
+    ``d2g`` [C, B] the squared distance of each collector's new point to its connected GN (for
+    the rate)."""
+    C, B = live.shape
+    nx, ny = np.empty_like(x), np.empty_like(y)
+    row_live = _rows_live(live)
+    _fly(x, y, cs, sn, live, k, nx, ny, lost)
+    _walk(x, y, hd, ia, k, step_dx, step_dy, refl_hd, row_live, nx, ny)
+    _collide(x, y, nx, ny, present, live, k, swept, collided, ihit)
+    _commit(x, y, vx, vy, nx, ny, row_live, k)
+    for c in range(C):
+        for b in range(B):
+            ok[c, b] = live[c, b] and not (collided[c, b] or lost[c, b])
+            g = max(conn[c, b], 0)
+            ex, ey = x[c, b] - gx[g, b], y[c, b] - gy[g, b]
+            d2g[c, b] = ex * ex + ey * ey
+
+
+@njit(**_opts)
+def _want(rate, ok, conn, k, c, b):
+    """The data collector c of row b would take: its rate if it collects from a GN, else 0."""
+    return rate[c, b] * (k[K_ONE] if ok[c, b] and conn[c, b] >= 0 else k[K_ZERO])
+
+
+@njit(**_opts)
+def _share(rate, ok, conn, rem, k, got):
+    """Phase 4 with several collectors: what each collects, collectors on one GN sharing
+    what is left in proportion to their rates."""
+    C, B = ok.shape
+    G = rem.shape[0]
+    zero, one, tiny = k[K_ZERO], k[K_ONE], k[K_TINY]
+    demand = np.empty(G, rem.dtype)
+    for b in range(B):
+        for g in range(G):  # Σ over the collectors on GN g of the data they want
+            s = zero
+            for c in range(C):
+                want = _want(rate, ok, conn, k, c, b)
+                on_g = max(conn[c, b], 0) == g and ok[c, b] and conn[c, b] >= 0
+                s = s + (want if on_g else want * zero)
+            demand[g] = s
+        for c in range(C):
+            g = max(conn[c, b], 0)
+            share = rem[g, b] / max(demand[g], tiny) if demand[g] > rem[g, b] else one
+            got[c, b] = _want(rate, ok, conn, k, c, b) * share
+        for g in range(G):
+            rem[g, b] = zero if demand[g] > rem[g, b] else rem[g, b] - demand[g]
+
+
+@njit(**_opts)
+def _collect(rate, ok, conn, rem, data, k, got):
+    """Phase 4: the data each collector collects from its connected GN, taken from the GN's
+    remaining data and added to the episode's total."""
+    C, B = ok.shape
+    if C == 1:
+        for b in range(B):
+            g = max(conn[0, b], 0)
+            rc = rem[g, b]
+            v = min(rate[0, b], rc)
+            if not (ok[0, b] and conn[0, b] >= 0):
+                v = v * k[K_ZERO]
+            got[0, b] = v
+            rem[g, b] = rc - v
+    else:
+        _share(rate, ok, conn, rem, k, got)
+    for c in range(C):
+        for b in range(B):
+            data[c, b] += got[c, b]
+
+
+@njit(**_opts)
+def nearest_gn(px, py, gx, gy, rem, big, b):
+    """The GN nearest to (px, py) among row b's GNs with data left (lowest index on a tie);
+    −1 when every GN is empty."""
+    G = gx.shape[0]
+    m, j = big, -1
+    for g in range(G):
+        ex, ey = px - gx[g, b], py - gy[g, b]
+        d2 = ex * ex + ey * ey
+        if rem[g, b] <= 0:
+            d2 = d2 + big
+        if g == 0 or d2 < m:
+            m, j = d2, g
+    return j if m < big / 2 else -1
+
+
+@njit(**_opts)
+def _reconnect(ok, conn, rem, x, y, gx, gy, k):
+    """Collectors ``ok`` whose GN was emptied connect to the nearest GN that still has data,
+    effective from the next slot."""
+    C, B = ok.shape
+    for c in range(C):
+        for b in range(B):
+            if ok[c, b] and conn[c, b] >= 0 and rem[conn[c, b], b] <= 0:
+                conn[c, b] = nearest_gn(x[c, b], y[c, b], gx, gy, rem, k[K_BIG], b)
+
+
+@njit(**_opts)
+def _reward(got, data, live, collided, lost, goal, deadline, k, k64):
+    """Eq. (5) in the dtypes of the numpy expression it replaces (the data terms in the
+    state's dtype, the penalties and the sum in float64)."""
+    zero, one = k[K_ZERO], k[K_ONE]
+    r = np.float64(k[K_DR] * got - k[K_SC]) + k64[K64_CP] * (1.0 if collided else 0.0)
+    r = r + k64[K64_LP] * (1.0 if lost else 0.0)
+    r = r + k64[K64_TP] * (1.0 if deadline else 0.0)
+    r = r + np.float64(k[K_DR] * data * (one if goal else zero))
+    return r * (1.0 if live else 0.0)
+
+
+@njit(**_opts)
+def _end(got, data, live, ok, collided, lost, x, y, t, ret, ended, success, cause, k, k64,
+         horizon, r_out, term_out):
+    """Phases 5–6: the slot counted, goal and deadline, eq. (5), the endings and causes."""
+    C, B = live.shape
+    t += _rows_live(live)
+    fa = k[K_FA]
+    for c in range(C):
+        for b in range(B):
+            col, lst = collided[c, b], lost[c, b]
+            goal = ok[c, b] and x[c, b] >= fa and y[c, b] >= fa
+            deadline = ok[c, b] and not goal and t[b] >= horizon
+            r = _reward(got[c, b], data[c, b], live[c, b], col, lst, goal, deadline, k, k64)
+            ret[c, b] += r
+            r_out[b, c] = r
+            term = live[c, b] and (col or lst or goal or deadline)
+            cause[c, b] += 2 * col + 3 * (lst and not col) + 1 * goal + 4 * deadline
+            success[c, b] |= goal
+            ended[c, b] |= term
+            term_out[b, c] = term
+
+
+@njit(**_opts)
+def settle(rate, ok, live, collided, lost, ihit, conn, rem, gx, gy, data, ret, t, x, y, ended,
+           success, cause, present, k, k64, horizon, intruder_reward, got_out, r_out, term_out,
+           ir_out, done_out):
+    """Phases 4–6 and the end of the slot: collect, reconnect, goal, deadline, reward,
+    endings, intruder rewards; then the done rows' intruders leave.  Writes the step's
+    ``[B, ·]`` results (``got_out``, ``r_out`` float64, ``term_out``, ``ir_out``,
+    ``done_out``)."""
+    C, B = live.shape
+    N = ihit.shape[0]
+    got = np.empty((C, B), data.dtype)
+    _collect(rate, ok, conn, rem, data, k, got)
+    _reconnect(ok, conn, rem, x, y, gx, gy, k)
+    _end(got, data, live, ok, collided, lost, x, y, t, ret, ended, success, cause, k, k64,
+         horizon, r_out, term_out)
+    done_out[:] = True
+    for c in range(C):
+        for b in range(B):
+            got_out[b, c] = got[c, b]
+            present[c, b] = not ended[c, b]
+            done_out[b] &= ended[c, b]
+    for n in range(N):
+        for b in range(B):
+            hit = 1.0 if ihit[n, b] else 0.0
+            ir_out[b, n] = k64[K64_IR] * hit if intruder_reward else 0.0
+            present[C + n, b] = not done_out[b]
+
+
+@njit(**_opts)
+def _sense(x, y, vx, vy, present, ko, n_slots, out, first, start):
+    """Sensing for UAVs ``first…first+len(out[0])-1``, written from column ``start`` of
+    ``out`` [B, n, D]: per UAV the nearest other UAVs present within sensing range, nearest
+    first (lowest index on a tie), as (1, x/L, y/L, v_x, v_y); empty slots stay zero."""
+    U, B = x.shape
+    inv_l, r2 = ko[KO_INV_L], ko[KO_R2]
+    d2 = np.empty(U, np.float32)
+    for b in range(B):
+        for i in range(out.shape[1]):
+            u = first + i
+            for j in range(U):
+                lo, hi = min(u, j), max(u, j)
+                ex = np.float32(x[lo, b]) - np.float32(x[hi, b])
+                ey = np.float32(y[lo, b]) - np.float32(y[hi, b])
+                e2 = ex * ex + ey * ey
+                d2[j] = e2 if (j != u and present[j, b] and not e2 > r2) else np.inf
+            for s in range(n_slots):
+                best = -1
+                for j in range(U):
+                    if d2[j] < np.inf and (best < 0 or d2[j] < d2[best]):
+                        best = j
+                if best < 0:
+                    break
+                d2[best] = np.inf
+                o = start + 5 * s
+                out[b, i, o] = 1
+                out[b, i, o + 1] = np.float32(x[best, b]) * inv_l
+                out[b, i, o + 2] = np.float32(y[best, b]) * inv_l
+                out[b, i, o + 3] = np.float32(vx[best, b])
+                out[b, i, o + 4] = np.float32(vy[best, b])
+
+
+@njit(**_opts)
+def _own_fields(x, y, hd, t, k, ko, horizon, lay, out, first):
+    """The fields every agent has, for UAVs ``first…``: position, time and heading at the
+    offsets ``lay`` (position, time, heading, …); zeros from ``lay[-1]`` (sensed) on."""
+    B, n, D = out.shape
+    L = ko[KO_L]
+    for b in range(B):
+        for i in range(n):
+            u = first + i
+            out[b, i, lay[-1]:] = 0
+            out[b, i, lay[0]] = np.float32(x[u, b]) / L
+            out[b, i, lay[0] + 1] = np.float32(y[u, b]) / L
+            out[b, i, lay[1]] = np.float32(t[b] / horizon)
+            out[b, i, lay[2]] = np.float32(hd[u, b] / k[K_PI])
+
+
+@njit(**_opts)
+def _collector_fields(x, y, conn, rem, ginit, center, id_tab, k, ko, lay, co):
+    """A collector's fields beyond ``_own_fields``: goal distance, GN data, GN id, and the
+    cluster centre when ``lay[6] >= 0``."""
+    B, C, D = co.shape
+    for b in range(B):
+        for c in range(C):
+            ex, ey = np.float32(x[c, b]) - ko[KO_FX], np.float32(y[c, b]) - ko[KO_FY]
+            co[b, c, lay[3]] = np.sqrt(ex * ex + ey * ey) / ko[KO_GD]
+            g = max(conn[c, b], 0)
+            has = rem[g, b] if conn[c, b] >= 0 else rem[g, b] * k[K_ZERO]
+            co[b, c, lay[4]] = np.float32(has / max(ginit[g, b], k[K_TINY]))
+            for i in range(id_tab.shape[0]):
+                co[b, c, lay[5] + i] = id_tab[i, conn[c, b] + 1]
+            if lay[6] >= 0:
+                co[b, c, lay[6]] = np.float32(center[0, b] / ko[KO_L])
+                co[b, c, lay[6] + 1] = np.float32(center[1, b] / ko[KO_L])
+
+
+@njit(**_opts)
+def observe(x, y, hd, vx, vy, present, t, conn, rem, ginit, center, id_tab, k, ko, horizon,
+            n_slots, lay_c, lay_i, co, io):
+    """Every agent's observation: ``co`` [B, C, D_c] and ``io`` [B, N, D_i] float32, field by
+    field at the offsets ``lay_c`` (position, time, heading, goal_distance, gn_data, gn_id,
+    center or −1, sensed) and ``lay_i`` (position, time, heading, sensed) of
+    ``uavswarm.layout``; sensing slots past ``n_slots`` are zeros."""
+    C = co.shape[1]
+    _own_fields(x, y, hd, t, k, ko, horizon, lay_c, co, 0)
+    _collector_fields(x, y, conn, rem, ginit, center, id_tab, k, ko, lay_c, co)
+    _sense(x, y, vx, vy, present, ko, n_slots, co, 0, lay_c[-1])
+    _own_fields(x, y, hd, t, k, ko, horizon, lay_i, io, C)
+    _sense(x, y, vx, vy, present, ko, n_slots, io, C, lay_i[-1])
+
+@njit(**_opts)
+def connect(px, py, gx, gy, rem, big, out):
+    """``out`` [C, n]: ``nearest_gn`` of every collector at ``px, py`` [C, n] (resets)."""
+    C, n = px.shape
+    for c in range(C):
+        for b in range(n):
+            out[c, b] = nearest_gn(px[c, b], py[c, b], gx, gy, rem, big, b)
