@@ -1,10 +1,17 @@
-"""Env-steps per second: the PettingZoo loop, the batched core, and MPE2 for comparison.
+"""Env-steps per second: the PettingZoo loop, the batched core, MPE2's and VMAS's simple_spread.
 
 One run, one machine, one table::
 
     python benchmarks/bench_env.py              # ~3 s per measurement
     python benchmarks/bench_env.py --quick      # ~0.5 s per measurement
-    python benchmarks/bench_env.py --seconds 5
+    python benchmarks/bench_env.py --compare mpe2   # only MPE2 beside uavswarm (or: none)
+
+The comparison libraries come with ``pip install -e ".[bench]"``; one asked for by
+``--compare`` (default: both) that is missing is an error, not a silently empty row.  MPE2's
+``simple_spread`` (``simple_spread_v4``, or ``_v3`` in older releases) is stepped as a
+PettingZoo ``ParallelEnv`` like ours; VMAS's ``simple_spread`` (4 agents, discrete actions, on
+the CPU, one torch thread) at the same batch sizes as the core, without resets (its
+episodes do not end).
 
 An *env-step* is one slot of one episode for every agent in it: a ``ParallelEnv.step`` is one,
 a ``Core.step`` at batch size B is B.  Every measurement plays random actions (a fresh draw per
@@ -110,12 +117,48 @@ def uavswarm_parallel_env():
         return None, f"{type(e).__name__}: {e}"
 
 
+class VmasLoop:
+    """VMAS's ``simple_spread`` at batch size B: random discrete actions, 4 agents."""
+
+    def __init__(self, B: int, seed: int = 0) -> None:
+        import torch
+        import vmas
+
+        torch.set_num_threads(1)  # 2 threads on 2 busy cores measured up to 20x slower
+        self.env = vmas.make_env("simple_spread", num_envs=B, device="cpu",
+                                 continuous_actions=False, n_agents=4, seed=seed)
+        self.env.reset()
+        self.gen = torch.Generator().manual_seed(seed)
+        self.torch, self.B = torch, B
+
+    def __call__(self) -> int:
+        t = self.torch
+        self.env.step([t.randint(0, 5, (self.B,), generator=self.gen) for _ in self.env.agents])
+        return self.B
+
+
 def mpe2_simple_spread():
+    """MPE2's ``simple_spread`` as a ParallelEnv, under either name its releases use."""
+    import importlib
+
+    for name in ("simple_spread_v4", "simple_spread_v3"):
+        try:
+            return importlib.import_module(f"mpe2.{name}").parallel_env(), name
+        except ModuleNotFoundError as e:
+            if e.name not in (f"mpe2.{name}",):
+                raise
+    raise ModuleNotFoundError("mpe2 has neither simple_spread_v4 nor simple_spread_v3")
+
+
+def need(library: str):
+    """Import a comparison library that was asked for, or exit naming it."""
+    import importlib
+
     try:
-        from mpe2 import simple_spread_v3
-    except Exception as e:
-        return None, f"{type(e).__name__}: {e}"
-    return simple_spread_v3.parallel_env(), None
+        return importlib.import_module(library)
+    except ImportError as e:
+        sys.exit(f"bench_env: --compare {library} needs {library} ({type(e).__name__}: {e}); "
+                 f"pip install -e \".[bench]\" or pass --compare none")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -125,7 +168,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="short measurements (a smoke run)")
     p.add_argument("--batch", type=int, nargs="+", default=[1, 400, 8192],
                    help="core batch sizes (default 1 400 8192)")
+    p.add_argument("--compare", nargs="+", default=["mpe2", "vmas"],
+                   choices=["mpe2", "vmas", "none"],
+                   help="comparison libraries (default mpe2 vmas; each must be installed)")
     args = p.parse_args(argv)
+    compare = [c for c in args.compare if c != "none"]
+    for lib in compare:
+        need(lib)
     seconds = args.seconds if args.seconds is not None else (0.5 if args.quick else 3.0)
     warmup = min(1.0, seconds / 3)
     cfg = WorldConfig()
@@ -140,9 +189,12 @@ def main(argv: list[str] | None = None) -> int:
                  why or ""))
     for B in args.batch:
         rows.append(("uavswarm Core.step, autoreset", str(B), CoreLoop(cfg, B), ""))
-    env, why = mpe2_simple_spread()
-    rows.append(("mpe2 simple_spread_v3 loop", "1", ParallelLoop(env) if env else None,
-                 why or ""))
+    if "mpe2" in compare:
+        env, name = mpe2_simple_spread()
+        rows.append((f"mpe2 {name} loop", "1", ParallelLoop(env), ""))
+    if "vmas" in compare:
+        for B in args.batch:
+            rows.append(("vmas simple_spread", str(B), VmasLoop(B), ""))
     got = measure({f"{name} [{batch}]": step for name, batch, step, _ in rows if step},
                   seconds, warmup)
     rate = {f"{name} [{batch}]": got.get(f"{name} [{batch}]", (float("nan"),) * 2)
@@ -159,14 +211,24 @@ def main(argv: list[str] | None = None) -> int:
         med, best = rate[f"{name} [{batch}]"]
         us = 1e6 * int(batch) / med
         print(f"| {name:<{w}} | {batch:>5} | {med:>13,.0f} | {best:>13,.0f} | {us:>11,.1f} |")
-    if args.batch:
-        big = max(args.batch)
-        print()
-        top = rate[f"uavswarm Core.step, autoreset [{big}]"][0]
-        for label in ("uavswarm.parallel_env() loop", "mpe2 simple_spread_v3 loop"):
-            ratio = top / rate[f"{label} [1]"][0]  # nan where that row was not measured
-            print(f"core@{big} / {label}: {ratio:,.0f}×")
+    print()
+    for line in ratios(rate, args.batch):
+        print(line)
     return 0
+
+
+def ratios(rate: dict, batches: list[int]) -> list[str]:
+    """The ratios the issue's targets name: our PettingZoo loop over MPE2's, and the core
+    over VMAS at each batch size."""
+    ours = rate["uavswarm.parallel_env() loop [1]"][0]
+    out = [f"uavswarm.parallel_env() loop / {k[:-4]}: {ours / v[0]:.2f}×"
+           for k, v in rate.items() if k.startswith("mpe2 ")]
+    for B in batches:
+        if f"vmas simple_spread [{B}]" in rate:
+            core = rate[f"uavswarm Core.step, autoreset [{B}]"][0]
+            out.append(f"Core.step / vmas simple_spread at B = {B}: "
+                       f"{core / rate[f'vmas simple_spread [{B}]'][0]:.1f}×")
+    return out
 
 
 if __name__ == "__main__":
