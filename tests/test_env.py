@@ -12,7 +12,7 @@ import pytest
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test, seed_test
 
 import uavswarm
-from uavswarm import ConfigError, Core, Task, TaskSampler, UAVSwarmEnv, WorldConfig
+from uavswarm import CAUSES, ConfigError, Core, Task, TaskSampler, UAVSwarmEnv, WorldConfig
 from uavswarm.render import Renderer, Snapshot, render_frame
 from uavswarm.swarm_env import UnknownAgentError, observation_bounds
 
@@ -133,12 +133,15 @@ def test_renderer_redraws_new_task_and_is_reusable():
 
 
 def test_registry_and_module_entry_points():
+    assert isinstance(uavswarm.uavswarm_v0.raw_env(), pettingzoo.AECEnv)
+    if not hasattr(pettingzoo, "make"):  # pettingzoo < 1.27 has no registry: import still works
+        uavswarm.uavswarm_v0.register()
+        pytest.skip(f"pettingzoo {pettingzoo.__version__} has no env registry")
     par = pettingzoo.make("parallel", "uavswarm/uavswarm_v0", intruders=1)
     assert isinstance(par, UAVSwarmEnv) and par.possible_agents == ["collector_0", "intruder_0"]
     aec = pettingzoo.make("aec", "uavswarm/uavswarm_v0", knows_center=True)
     assert isinstance(aec, pettingzoo.AECEnv) and aec.unwrapped.cfg.knows_center
     assert uavswarm.uavswarm_v0.parallel_env().metadata["name"] == "uavswarm_v0"
-    assert isinstance(uavswarm.uavswarm_v0.raw_env(), pettingzoo.AECEnv)
     uavswarm.uavswarm_v0.register()  # idempotent, no "overriding" warning
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -148,14 +151,14 @@ def test_registry_and_module_entry_points():
 def test_env_names_do_not_shadow_each_other():
     """``uavswarm.env`` is the AEC factory (no module of that name hides it); the implementation
     is ``uavswarm.swarm_env``, which ``uavswarm_v0`` re-exports and the registry points to."""
-    from pettingzoo.env_registry.registration import aec_registry, parallel_registry
-
     from uavswarm import swarm_env
 
     assert uavswarm.env is uavswarm.uavswarm_v0.env is swarm_env.env
     assert uavswarm.parallel_env is uavswarm.uavswarm_v0.parallel_env
     assert uavswarm.raw_env is uavswarm.uavswarm_v0.raw_env
     assert inspect.isfunction(uavswarm.env)
+    registration = pytest.importorskip("pettingzoo.env_registry.registration")  # >= 1.27
+    aec_registry, parallel_registry = registration.aec_registry, registration.parallel_registry
     assert parallel_registry["uavswarm/uavswarm-v0"].entry_point == \
         "uavswarm.uavswarm_v0:parallel_env"
     assert aec_registry["uavswarm/uavswarm-v0"].entry_point == "uavswarm.uavswarm_v0:env"
@@ -200,7 +203,7 @@ def test_every_observation_lies_in_its_space(name):
                 assert space.contains(o), (name, agent, o, space.low, space.high)
                 lo[agent] = np.minimum(lo[agent], o)
                 hi[agent] = np.maximum(hi[agent], o)
-            causes |= {i["cause"] for i in step[-1].values() if "cause" in i}
+            causes |= {CAUSES[i["cause"]] for i in step[-1].values()}
     assert "lost" in causes, causes
     if name != "cramped":  # there, intruders end most episodes early
         assert "deadline" in causes, causes
@@ -223,17 +226,21 @@ def test_bounds_match_the_documented_layout():
 
 
 # --------------------------------------------------------------------- determinism
+def same(a, b) -> bool:
+    """Equal values, types and dtypes, at any depth of dicts and tuples (infos hold arrays)."""
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+    if isinstance(a, (tuple, list)):
+        return type(a) is type(b) and len(a) == len(b) and all(map(same, a, b))
+    if isinstance(a, np.ndarray):
+        return isinstance(b, np.ndarray) and a.dtype == b.dtype and np.array_equal(a, b)
+    return type(a) is type(b) and a == b
+
+
 def assert_same_episodes(a, b):
     assert len(a) == len(b)
     for sa, sb in zip(a, b):
-        assert len(sa) == len(sb)
-        for da, db in zip(sa, sb):
-            assert da.keys() == db.keys()
-            for k in da:
-                if isinstance(da[k], np.ndarray):
-                    assert np.array_equal(da[k], db[k]) and da[k].dtype == db[k].dtype
-                else:
-                    assert da[k] == db[k], (k, da[k], db[k])
+        assert same(sa, sb), (sa, sb)
 
 
 @pytest.mark.parametrize("name", ["paper", "two_collectors_no_intruders", "cramped"])
@@ -249,7 +256,7 @@ def test_same_seed_and_actions_give_identical_episodes(name):
         assert_same_episodes(a, b)
     # successive episodes differ, and so does another seed
     assert not np.array_equal(first[1][0][0]["collector_0"], first[2][0][0]["collector_0"]) \
-        or first[1][0][1] != first[2][0][1]
+        or not same(first[1][0][1], first[2][0][1])
     env = uavswarm.parallel_env(**CONFIGS[name])
     env.reset(seed=7)
     t7 = env.unwrapped.task
@@ -316,19 +323,19 @@ def test_env_equals_batched_core(cfg_kw, starts):
                 assert np.array_equal(obs[name], res.collector_obs[b, c])
                 assert rew[name] == res.collector_reward[b, c]
                 assert term[name] == res.terminated[b, c] and not trunc[name]
-                assert infos[name]["position"] == tuple(row["positions"][c])
+                assert np.array_equal(infos[name]["position"], row["positions"][c])
                 assert infos[name]["collected"] == res.collected[b, c]
                 assert infos[name]["data_collected"] == row["data_collected"][c]
                 assert infos[name]["gn"] == row["connected"][c]
-                if term[name]:
-                    assert infos[name]["cause"] == row["cause"][c]
-                    assert infos[name]["success"] == row["success"][c]
+                assert CAUSES[infos[name]["cause"]] == row["cause"][c]
+                assert infos[name]["success"] is row["success"][c]
+                assert infos[name]["episode_return"] == row["episode_return"][c]
             for n in range(N):
                 name = f"intruder_{n}"
                 assert np.array_equal(obs[name], res.intruder_obs[b, n])
                 assert rew[name] == res.intruder_reward[b, n]
-                assert trunc[name] == res.done[b] and not term[name]
-                assert infos[name]["position"] == tuple(row["positions"][C + n])
+                assert term[name] == res.done[b] and not trunc[name]
+                assert np.array_equal(infos[name]["position"], row["positions"][C + n])
             assert (not e.agents) == res.done[b]
     assert steps > 10
 
@@ -341,15 +348,16 @@ def straight(env):
 def test_goal_ends_everyone_collector_terminated_intruders_truncated():
     env = uavswarm.parallel_env(intruders=0)  # heading π/4 from (0, 0) reaches the final area
     obs, infos = env.reset(seed=0)
-    assert infos["collector_0"].keys() == {"position", "heading", "t", "collected",
-                                           "data_collected", "gn"}
+    assert tuple(infos["collector_0"]) == uavswarm.swarm_env.INFO_KEYS
     n = 0
     while env.agents:
         obs, rew, term, trunc, infos = env.step(straight(env))
         n += 1
+        if env.agents:
+            assert infos["collector_0"]["success"] is False and infos["collector_0"]["cause"] == 0
     info = infos["collector_0"]
     assert term == {"collector_0": True} and trunc == {"collector_0": False}
-    assert info["cause"] == "goal" and info["success"] is True and n == 10
+    assert CAUSES[info["cause"]] == "goal" and info["success"] is True and n == 10
     assert info["episode_return"] == pytest.approx(env.unwrapped.core.episode_return[0, 0])
     assert rew["collector_0"] > 0  # R_goal = ε Σc
     with pytest.warns(UserWarning, match="no live agents"):
@@ -363,9 +371,11 @@ def test_deadline_is_a_termination_and_aec_counts_like_max_cycles():
     for _ in range(4):
         obs, rew, term, trunc, infos = env.step(straight(env))
     assert not env.agents
-    assert term == {"collector_0": True, "intruder_0": False, "intruder_1": False}
-    assert trunc == {"collector_0": False, "intruder_0": True, "intruder_1": True}
-    assert infos["collector_0"]["cause"] == "deadline" and not infos["collector_0"]["success"]
+    # the episode is over for everyone: every agent ends with the same flag (RLlib's __all__)
+    assert term == dict.fromkeys(["collector_0", "intruder_0", "intruder_1"], True)
+    assert trunc == dict.fromkeys(["collector_0", "intruder_0", "intruder_1"], False)
+    assert CAUSES[infos["collector_0"]["cause"]] == "deadline"
+    assert not infos["collector_0"]["success"]
     assert rew["collector_0"] == pytest.approx(-51 + 50 * infos["collector_0"]["collected"])
     assert infos["intruder_0"]["data_collected"] == 0.0
     aec = uavswarm.env(**cfg)
@@ -382,13 +392,14 @@ def test_lost_and_collision_causes_and_a_collector_leaving_early():
     env = uavswarm.parallel_env(intruders=0)
     env.reset(seed=0)
     _, rew, term, _, infos = env.step({"collector_0": 0})  # −60°: heading −15°, y < 0
-    assert term["collector_0"] and infos["collector_0"]["cause"] == "lost"
+    assert term["collector_0"] and CAUSES[infos["collector_0"]["cause"]] == "lost"
     assert rew["collector_0"] == -51.0
     # two collectors 0.5 m apart collide at once (and every collector starts at (0, 0))
     env = uavswarm.parallel_env(collectors=2, intruders=1)
     env.reset(seed=0, options={"collector_positions": [[0.0, 0.0], [0.5, 0.0]]})
     _, _, term, trunc, infos = env.step(straight(env))
-    assert infos["collector_1"]["cause"] == "collision" and trunc["intruder_0"]
+    assert CAUSES[infos["collector_1"]["cause"]] == "collision" and term["intruder_0"]
+    assert not any(trunc.values())
     # one collector lost, the other keeps flying with the intruder
     env.reset(seed=0, options={"collector_positions": [[40.0, 0.0], [10.0, 10.0]]})
     _, _, term, _, infos = env.step({"collector_0": 0, "collector_1": STRAIGHT, "intruder_0": 0})
@@ -412,7 +423,7 @@ def test_missing_actions_warn_then_fly_straight_and_random_walk():
     twin.reset(seed=4)
     with pytest.warns(UserWarning):
         _, _, _, _, infos2 = twin.step({"intruder_0": 3})
-    assert infos2 == infos
+    assert same(infos2, infos)
 
 
 # --------------------------------------------------------------------- bad input

@@ -11,7 +11,7 @@ from pettingzoo.test import parallel_api_test
 
 import uavswarm
 from agents.protocol import RandomWalkPolicy
-from uavswarm import CollectorGymEnv, ConfigError, ScriptedAgents, with_random_intruders
+from uavswarm import CAUSES, CollectorGymEnv, ConfigError, ScriptedAgents, with_random_intruders
 from uavswarm.seeding import SCRIPT_STREAM, stream
 from uavswarm.swarm_env import UnknownAgentError
 from uavswarm.wrappers import RandomWalk
@@ -63,7 +63,7 @@ def test_scripting_the_collector_exposes_the_intruders():
     while env.agents:
         _, _, term, trunc, _ = env.step({a: 0 for a in env.agents})
         n += 1
-    assert all(trunc.values()) and not any(term.values())  # the collector ended the episode
+    assert all(term.values()) and not any(trunc.values())  # the collector ended the episode
     assert pol.batches[-1] == (1, env.unwrapped.observation_space("collector_0").shape[0])
 
 
@@ -102,7 +102,9 @@ def test_scripted_episode_equals_the_raw_env_with_the_documented_stream():
                                                              for n in range(3)})
         assert np.array_equal(ow["collector_0"], orr["collector_0"])
         assert rw["collector_0"] == rr["collector_0"] and tw["collector_0"] == tr["collector_0"]
-        assert iw["collector_0"] == ir["collector_0"]
+        assert iw["collector_0"].keys() == ir["collector_0"].keys()
+        for k, v in iw["collector_0"].items():
+            assert np.array_equal(v, ir["collector_0"][k]), k
     assert not raw.agents
 
 
@@ -175,7 +177,7 @@ def test_collector_gym_env_runs_episodes_and_ends_them():
                 int(rng.integers(5)) if rng.random() < 0.2 else STRAIGHT)
             assert obs in env.observation_space and not truncated
             assert isinstance(reward, float)
-        causes.add(info["cause"])
+        causes.add(CAUSES[info["cause"]])
     assert "goal" in causes
     with pytest.raises(RuntimeError, match="ended"):
         env.step(STRAIGHT)
@@ -191,7 +193,7 @@ def test_collector_gym_env_other_collectors_need_policies():
     terminated = False
     while not terminated:
         _, _, terminated, _, info = env.step(STRAIGHT)
-    assert info["cause"] in ("goal", "collision", "lost", "deadline")
+    assert CAUSES[info["cause"]] in ("goal", "collision", "lost", "deadline")
     par = uavswarm.parallel_env(intruders=1)
     with pytest.raises(ConfigError, match="either"):
         CollectorGymEnv(par, intruders=2)

@@ -32,19 +32,56 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 from pettingzoo.utils.wrappers import BaseWrapper, OrderEnforcingWrapper
 
-from .config import ConfigError, WorldConfig, check_keys, known_keys
-from .core import Core, random_walk_actions
+from .config import ConfigError, WorldConfig, known_keys
+from .core import CAUSES, Core, random_walk_actions
 from .layout import observation_layout
 from .seeding import ACTION_STREAM, SEED_STREAM, TASK_STREAM, check_seed, stream
 from .tasks import Task, TaskSampler
 
 ENV_NAME = "uavswarm_v0"
 REGISTRY_ID = "uavswarm/uavswarm_v0"
-ENV_KEYS = ("cfg", "render_mode", "tasks", "task_sampler")
-"""Constructor keys besides the ``WorldConfig`` fields."""
+ENV_KEYS = ("cfg", "render_mode", "tasks", "task_sampler", "max_cycles")
+"""Constructor keys besides the ``WorldConfig`` fields (``max_cycles``: PettingZoo's name for
+``horizon``)."""
 RESET_OPTIONS = ("task", "collector_positions")
+INFO_KEYS = ("position", "heading", "t", "collected", "data_collected", "gn", "success", "cause",
+             "episode_return")
+"""The keys of every agent's info on every step (see :class:`UAVSwarmEnv`, Episode End)."""
 
 _PAD = 1e-4  # slack on bounds computed in float32 (positions, distance, velocity)
+
+
+class UnknownArgumentError(ConfigError, TypeError):
+    """A keyword argument the env does not take.
+
+    Both a ``ConfigError`` (what the project raises for bad configuration) and a ``TypeError``
+    worded like Python's own ("got an unexpected keyword argument 'x'"): clients that probe
+    optional arguments (TorchRL's ``GymEnv`` passes ``frameskip``) catch exactly that."""
+
+
+def check_arguments(given: Mapping[str, Any], known: Sequence[str], where: str) -> None:
+    """Raise :class:`UnknownArgumentError` for the first key of ``given`` not in ``known``;
+    the message lists the known keys."""
+    unknown = [k for k in given if k not in known]
+    if unknown:
+        more = f" (and {sorted(map(str, unknown[1:]))})" if unknown[1:] else ""
+        raise UnknownArgumentError(f"{where}() got an unexpected keyword argument "
+                                   f"{unknown[0]!r}{more}; known keys: "
+                                   f"{', '.join(sorted(known))}")
+
+
+def with_max_cycles(config: dict[str, Any]) -> dict[str, Any]:
+    """``config`` with PettingZoo's ``max_cycles`` renamed ``horizon`` (T: every episode lasts
+    at most T slots, as ``max_cycles`` bounds a PettingZoo episode); both given must agree."""
+    if "max_cycles" not in config:
+        return config
+    config = dict(config)
+    cycles = config.pop("max_cycles")
+    if "horizon" in config and config["horizon"] != cycles:
+        raise ConfigError(f"max_cycles={cycles!r} and horizon={config['horizon']!r} disagree: "
+                          "max_cycles is PettingZoo's name for horizon; give one")
+    config["horizon"] = cycles
+    return config
 
 
 class UnknownAgentError(KeyError):
@@ -98,6 +135,57 @@ def observation_bounds(cfg: WorldConfig, kind: str) -> tuple[np.ndarray, np.ndar
         d_max = max(math.hypot(px - fx, py - fy) for px in (-s, L + s) for py in (-s, L + s))
         high[lay.goal_distance] = d_max / (s * T) + _PAD
     return low.astype(np.float32), high.astype(np.float32)
+
+
+STATE_UAV = ("x", "y", "heading", "vx", "vy", "present")
+"""Per-UAV fields of the global state, in order (see :func:`global_state`)."""
+STATE_GN = ("exists", "x", "y", "remaining")
+"""Per-GN fields of the global state, in order."""
+
+
+def state_dim(cfg: WorldConfig) -> int:
+    """D_s = 6·U + 4·2^M + 1: every UAV, every GN slot a task can have (M = ``id_bits``), t."""
+    return len(STATE_UAV) * cfg.n_uavs + len(STATE_GN) * 2 ** cfg.id_bits + 1
+
+
+def state_bounds(cfg: WorldConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` float32 bounds of :func:`global_state`'s rows (the same bounds as the
+    observations' fields: a collector's position may lie one step outside the area once it is
+    lost, a velocity is at most max(1, intruder_step/collector_step) per axis)."""
+    U, C = cfg.n_uavs, cfg.collectors
+    out = cfg.collector_step / cfg.area_size + _PAD
+    vmax = max(1.0, cfg.intruder_step / cfg.collector_step) + _PAD
+    low_u = np.tile([0.0, 0.0, -1.0, -vmax, -vmax, 0.0], (U, 1))
+    high_u = np.tile([1.0, 1.0, 1.0, vmax, vmax, 1.0], (U, 1))
+    low_u[:C, :2], high_u[:C, :2] = -out, 1 + out
+    n_gn = len(STATE_GN) * 2 ** cfg.id_bits
+    low = np.concatenate([low_u.ravel(), np.zeros(n_gn + 1)])
+    high = np.concatenate([high_u.ravel(), np.ones(n_gn + 1)])
+    return low.astype(np.float32), high.astype(np.float32)
+
+
+def global_state(core: Core) -> np.ndarray:
+    """[B, D_s] float32: the whole world of every row, for centralised critics.
+
+    Per UAV (collectors first, ``STATE_UAV``): x/L, y/L, heading/π, v_x, v_y (last slot's
+    displacement ÷ collector_step), present (1 while it flies); per GN slot (2^M of them,
+    ``STATE_GN``): exists (0 for slots the task does not use, whose other fields are 0), x/L,
+    y/L (clipped to [0, 1]: only a hand-made task puts a GN outside the area), remaining ÷
+    initial data (0 for a GN that held none); then t/T."""
+    cfg, B, G = core.cfg, core.B, 2 ** core.cfg.id_bits
+    L = cfg.area_size
+    uav = np.concatenate([core.pos / L, core.heading[..., None] / np.pi, core.vel,
+                          core.present[..., None]], -1)
+    gn = np.zeros((B, G, len(STATE_GN)))
+    for b, task in enumerate(core.tasks):  # B = 1 for the env; tasks are fixed per episode
+        n = task.n_gns
+        gn[b, :n, 0] = 1
+        gn[b, :n, 1:3] = np.clip(task.gn_positions / L, 0, 1)
+        init = task.gn_data
+        gn[b, :n, 3] = np.divide(core.gn_remaining[b, :n], init, out=np.zeros(n),
+                                 where=init > 0)
+    t = (core.t / cfg.horizon)[:, None]
+    return np.concatenate([uav.reshape(B, -1), gn.reshape(B, -1), t], -1).astype(np.float32)
 
 
 class UAVSwarmEnv(ParallelEnv):
@@ -221,7 +309,8 @@ class UAVSwarmEnv(ParallelEnv):
     def __init__(self, cfg: WorldConfig | None = None, *, render_mode: str | None = None,
                  tasks: Sequence[Task] | None = None, task_sampler: Any = None,
                  **config: Any) -> None:
-        check_keys(config, known_keys() + ENV_KEYS, "UAVSwarmEnv")
+        check_arguments(config, known_keys() + ENV_KEYS, type(self).__name__)
+        config = with_max_cycles(config)
         if cfg is not None and not isinstance(cfg, WorldConfig):
             raise ConfigError(f"cfg must be a WorldConfig, got {type(cfg).__name__}")
         cfg = cfg or WorldConfig()
@@ -254,7 +343,11 @@ class UAVSwarmEnv(ParallelEnv):
         self._obs_spaces |= {a: spaces.Box(li, hi, dtype=np.float32) for a in self.intruders}
         self._act_spaces = {a: spaces.Discrete(cfg.n_actions) for a in self.collectors}
         self._act_spaces |= {a: spaces.Discrete(cfg.intruder_headings) for a in self.intruders}
+        low, high = state_bounds(cfg)
+        self.state_space = spaces.Box(low, high, dtype=np.float32)
+        """The global state's space (see :meth:`state`)."""
         self._straight = int(np.argmin(np.abs(cfg.turn_angles)))
+        self._intruder_return = np.zeros(cfg.intruders)
         self.agents: list[str] = []
         self.task: Task | None = None
         """The current episode's task (``None`` before the first reset)."""
@@ -281,6 +374,13 @@ class UAVSwarmEnv(ParallelEnv):
     def _unknown(self, agent) -> UnknownAgentError:
         return UnknownAgentError(f"unknown agent {agent!r}; the agents are "
                                  f"{', '.join(self.possible_agents)}")
+
+    def state(self) -> np.ndarray:
+        """The global state [D_s] float32 (:func:`global_state`, in ``state_space``): every
+        UAV, every GN's remaining data and t, for centralised critics."""
+        if self.task is None:
+            raise RuntimeError("state() called before reset()")
+        return global_state(self.core)[0]
 
     def check_action(self, agent: str, action: Any) -> int:
         """``action`` of ``agent`` as an int, or the error ``step`` would raise for it."""
@@ -337,12 +437,11 @@ class UAVSwarmEnv(ParallelEnv):
         self.task, self.episode_seed = task, episode_seed
         self._action_rng = stream(episode_seed, ACTION_STREAM)
         self.agents = self.possible_agents[:]
+        self._intruder_return[:] = 0
         row = self.core.row_info(0)
         self._trajectory = [self._collector_xy(row)] if self.render_mode else []
         obs = self._observations(res, self.agents)
-        infos = self._infos(row, self.agents, np.zeros(self.cfg.collectors),
-                            np.zeros(self.cfg.collectors, bool))
-        return obs, infos
+        return obs, self._infos(row, self.agents, np.zeros(self.cfg.collectors))
 
     def _check_starts(self, value) -> np.ndarray:
         C, L = self.cfg.collectors, self.cfg.area_size
@@ -371,8 +470,9 @@ class UAVSwarmEnv(ParallelEnv):
         if self.render_mode:
             self._trajectory.append(self._collector_xy(row))
         obs = self._observations(res, live)
-        infos = self._infos(row, live, res.collected[0], res.terminated[0])
         rewards, terms, truncs = self._rewards_and_ends(res, live)
+        self._intruder_return += res.intruder_reward[0]
+        infos = self._infos(row, live, res.collected[0])
         self.agents = [] if res.done[0] else [x for x in live if not terms[x]]
         return obs, rewards, terms, truncs, infos
 
@@ -415,7 +515,9 @@ class UAVSwarmEnv(ParallelEnv):
 
     def _rewards_and_ends(self, res, live: list[str]):
         """``(rewards, terminations, truncations)`` of the live agents after ``res``: a
-        collector terminates when it ends; the intruders are truncated when the row is done."""
+        collector terminates when it ends; the intruders terminate when the row is done (the
+        world ends with its last collector: nothing is left for them to do or earn), so on an
+        episode's last step every live agent is terminated and none truncated."""
         C, done = self.cfg.collectors, bool(res.done[0])
         rewards, terms, truncs = {}, {}, {}
         for agent in live:
@@ -425,7 +527,7 @@ class UAVSwarmEnv(ParallelEnv):
                 terms[agent], truncs[agent] = bool(res.terminated[0, i]), False
             else:
                 rewards[agent] = float(res.intruder_reward[0, i - C])
-                terms[agent], truncs[agent] = False, done
+                terms[agent], truncs[agent] = done, False
         return rewards, terms, truncs
 
     # ------------------------------------------------------------------ outputs
@@ -436,21 +538,24 @@ class UAVSwarmEnv(ParallelEnv):
         return {x: (co[i] if i < C else io[i - C]) for x in agents
                 for i in (self._index[x],)}
 
-    def _infos(self, row: dict, agents, collected, ended_now) -> dict[str, dict]:
+    def _infos(self, row: dict, agents, collected) -> dict[str, dict]:
+        """Every agent's info: the keys ``INFO_KEYS`` with the same types and shapes on every
+        step (spec-based clients build their specs from ``reset``'s infos)."""
         C = self.cfg.collectors
         infos = {}
         for agent in agents:
             i = self._index[agent]
-            x, y = row["positions"][i]
-            info = {"position": (x, y), "heading": row["headings"][i], "t": row["t"]}
+            info = {"position": np.array(row["positions"][i]), "heading": row["headings"][i],
+                    "t": row["t"]}
             if i < C:
                 info |= {"collected": float(collected[i]),
-                         "data_collected": row["data_collected"][i], "gn": row["connected"][i]}
-                if ended_now[i]:
-                    info |= {"success": bool(row["success"][i]), "cause": row["cause"][i],
-                             "episode_return": row["episode_return"][i]}
+                         "data_collected": row["data_collected"][i], "gn": row["connected"][i],
+                         "success": bool(row["success"][i]),
+                         "cause": CAUSES.index(row["cause"][i]),
+                         "episode_return": row["episode_return"][i]}
             else:
-                info |= {"collected": 0.0, "data_collected": 0.0}
+                info |= {"collected": 0.0, "data_collected": 0.0, "gn": -1, "success": False,
+                         "cause": 0, "episode_return": float(self._intruder_return[i - C])}
             infos[agent] = info
         return infos
 
@@ -458,7 +563,14 @@ class UAVSwarmEnv(ParallelEnv):
         return np.asarray(row["positions"][: self.cfg.collectors], dtype=np.float64)
 
     # ------------------------------------------------------------------ render
-    def render(self):
+    def render(self, mode: str | None = None):
+        """The current frame (``render_mode="rgb_array"``: an [H, W, 3] uint8 array) or a
+        window update (``"human"``: ``None``).  ``mode`` is accepted for clients that pass the
+        mode again (RLlib's ``ParallelPettingZooEnv`` passes ``render_mode``); it must be
+        ``None`` or the env's ``render_mode``."""
+        if mode is not None and mode != self.render_mode:
+            raise ValueError(f"render(mode={mode!r}): this env renders {self.render_mode!r}; "
+                             "set render_mode when making it")
         if self.render_mode is None:
             warnings.warn("render() called without a render_mode; pass render_mode='rgb_array' "
                           "or 'human' to the env", stacklevel=2)
@@ -518,7 +630,11 @@ def env(**config: Any):
 def register() -> None:
     """Register ``uavswarm/uavswarm_v0`` in PettingZoo's registries (idempotent)."""
     import pettingzoo
-    from pettingzoo.env_registry.registration import aec_registry, parallel_registry
+
+    try:  # the registry exists from pettingzoo 1.27 on; older releases have no pettingzoo.make
+        from pettingzoo.env_registry.registration import aec_registry, parallel_registry
+    except ImportError:
+        return
 
     norm = REGISTRY_ID.replace("_v0", "-v0")
     versioned = f"{__package__}.{ENV_NAME}"  # uavswarm.uavswarm_v0, which re-exports these
