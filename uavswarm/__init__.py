@@ -13,15 +13,25 @@ from . import wrappers as _wrappers
 from .config import ConfigError, WorldConfig
 from .core import CAUSES, Core, StepResult, random_walk_actions
 from .layout import ObservationLayout, collector_obs_dim, intruder_obs_dim, observation_layout
-from .swarm_env import UAVSwarmEnv, env, parallel_env, raw_env
+from .swarm_env import (
+                        INFO_KEYS,
+                        UAVSwarmEnv,
+                        UnknownArgumentError,
+                        env,
+                        global_state,
+                        parallel_env,
+                        raw_env,
+)
 from .tasks import Task, TaskSampler, load_tasks, save_tasks
+from .vector import CollectorVectorEnv
 from .wrappers import CollectorGymEnv, RandomWalk, ScriptedAgents, with_random_intruders
 
 uavswarm_v0.register()  # pettingzoo.make("parallel" | "aec", "uavswarm/uavswarm_v0")
-_wrappers.register()  # gymnasium.make("uavswarm/Collector-v0")
+_wrappers.register()  # gymnasium.make / make_vec("uavswarm/Collector-v0")
 
 __all__ = ["CAUSES", "ConfigError", "Core", "ObservationLayout", "StepResult", "Task",
            "TaskSampler", "WorldConfig", "collector_obs_dim", "intruder_obs_dim", "load_tasks",
            "observation_layout", "random_walk_actions", "save_tasks", "CollectorGymEnv",
-           "RandomWalk", "ScriptedAgents", "UAVSwarmEnv", "env", "parallel_env", "raw_env",
+           "CollectorVectorEnv", "INFO_KEYS", "RandomWalk", "ScriptedAgents", "UAVSwarmEnv",
+           "UnknownArgumentError", "env", "global_state", "parallel_env", "raw_env",
            "uavswarm_v0", "with_random_intruders"]

@@ -280,18 +280,42 @@ class UAVSwarmEnv(ParallelEnv):
 
     A collector *terminates* when it reaches the final area (success), collides, leaves the
     area, or has used ``horizon`` slots (docs/model.md §3: all are terminations; t/T is observed).
-    When every collector has ended, the intruders are *truncated* and ``agents`` is empty.
-    There is no ``max_cycles``: ``horizon`` bounds every episode.
+    When every collector has ended the world ends: the intruders *terminate* in that same step
+    (nothing is left for them to earn, so nothing is to be bootstrapped) and ``agents`` is
+    empty.  The last step of an episode thus ends every live agent with ``terminated=True`` and
+    none truncated, which is what clients that reduce the flags per kind need (RLlib sets
+    ``__all__`` to ``all(terminations)`` and ``all(truncations)`` separately).  ``horizon``
+    bounds every episode; ``max_cycles`` (PettingZoo's name) is accepted for it.
 
-    ``infos[agent]``: ``position`` (x, y) m, ``heading`` rad, ``t`` slots, ``collected`` (this
-    slot), ``data_collected`` (episode total; 0.0 for intruders); collectors also ``gn`` (the
-    connected GN after the slot, −1: none) and, on their last step, ``success``, ``cause``
-    (goal, collision, lost or deadline) and ``episode_return``.
+    ``infos[agent]`` has the same keys (``INFO_KEYS``), types and shapes for every agent on
+    every step, ``reset`` included, so that clients which build specs from the first infos
+    (TorchRL, Tianshou's buffers) read every step:
+
+    | key | type | meaning |
+    |---|---|---|
+    | ``position`` | float64 [2] | x, y, metres |
+    | ``heading`` | float | radians |
+    | ``t`` | int | slots used |
+    | ``collected`` | float | data collected in this slot (intruders: 0.0) |
+    | ``data_collected`` | float | episode total so far (intruders: 0.0) |
+    | ``gn`` | int | the connected GN after the slot (−1: none; intruders: −1) |
+    | ``success`` | bool | reached the final area (False until the step it does) |
+    | ``cause`` | int | why it ended: an index into ``uavswarm.CAUSES`` (0 until it ends) |
+    | ``episode_return`` | float | Σ of its rewards this episode so far |
+
+    ``CAUSES = ("none", "goal", "collision", "lost", "deadline")``; an intruder's cause stays 0.
+    The cause is a number, not its name: TorchRL makes every info a tensor, and a string in an
+    info breaks its spec (``uavswarm.CAUSES[info["cause"]]`` is the name).
+
+    ``state()``: the global state [D_s] float32 in ``state_space`` (:func:`global_state`: every
+    UAV, every GN's position and remaining data, t/T), for centralised critics.
 
     ## Arguments
 
     ``UAVSwarmEnv(cfg=None, *, render_mode=None, tasks=None, task_sampler=None, **config)``:
-    ``config`` overrides fields of ``cfg`` (``WorldConfig``; an unknown key is an error);
+    ``config`` overrides fields of ``cfg`` (``WorldConfig``; ``max_cycles`` is ``horizon``; an
+    unknown key raises :class:`UnknownArgumentError`, a ``ConfigError`` and a ``TypeError``
+    worded like Python's "got an unexpected keyword argument");
     ``tasks``: a fixed task set to draw from uniformly; ``task_sampler``: any object with
     ``sample_one(rng) -> Task`` (default ``TaskSampler(cfg)``, the paper's p(T));
     ``render_mode``: ``"rgb_array"`` or ``"human"``.  ``reset`` options: ``task`` (a ``Task``
@@ -300,7 +324,8 @@ class UAVSwarmEnv(ParallelEnv):
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version; infos with fixed keys and a numeric ``cause``, intruders terminated
+      (no longer truncated) with the last collector, ``state()``, ``max_cycles``.
     """
 
     metadata = {"name": ENV_NAME, "render_modes": ["rgb_array", "human"],

@@ -220,6 +220,9 @@ class CollectorGymEnv(gymnasium.Env):
 
 
 def register() -> None:
-    """Register ``uavswarm/Collector-v0`` with Gymnasium (idempotent)."""
+    """Register ``uavswarm/Collector-v0`` with Gymnasium (idempotent): ``gymnasium.make`` gives
+    a :class:`CollectorGymEnv`, ``gymnasium.make_vec(..., vectorization_mode=
+    "vector_entry_point")`` a :class:`uavswarm.vector.CollectorVectorEnv` (one batched core)."""
     if "uavswarm/Collector-v0" not in gymnasium.registry:
-        gymnasium.register("uavswarm/Collector-v0", entry_point=f"{__name__}:CollectorGymEnv")
+        gymnasium.register("uavswarm/Collector-v0", entry_point=f"{__name__}:CollectorGymEnv",
+                           vector_entry_point=f"{__package__}.vector:make_vec_env")

@@ -1,0 +1,250 @@
+"""The batched Gymnasium face: :class:`CollectorVectorEnv`, N collector episodes on one ``Core``.
+
+``gymnasium.make_vec("uavswarm/Collector-v0", num_envs=N, vectorization_mode="vector_entry_point")``
+returns it (``"sync"`` and ``"async"`` still give Gymnasium's own vectorisers over N
+:class:`~uavswarm.wrappers.CollectorGymEnv`).  Sub-env b is row b of a ``Core`` with B = N, so
+one ``step`` is one vectorised ``Core.step`` instead of N Python envs: no loop over the
+sub-envs, except at ``reset`` (one task per row).
+
+Autoreset: Gymnasium's ``AutoresetMode.NEXT_STEP`` (its default, and the mode its vector
+wrappers accept): the step in which sub-env b's collector ends returns that episode's last
+observation, reward and ``terminated=True``; the *next* ``step`` ignores b's action and returns
+b's new episode's first observation with reward 0 and both flags False.  (The core's own
+``step(autoreset=True)`` would be ``SAME_STEP`` without the final observation Gymnasium's
+``SAME_STEP`` promises, so it is not used here: the env resets the ended rows with
+``Core.reset(rows=...)`` at the start of the next step instead.)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from .config import ConfigError, known_keys
+from .core import Core, random_walk_actions
+from .seeding import SCRIPT_STREAM, SEED_STREAM, check_seed, stream
+from .swarm_env import ENV_KEYS, INFO_KEYS, UAVSwarmEnv, UnknownAgentError, check_arguments
+
+
+class CollectorVectorEnv(VectorEnv):
+    """N single-collector episodes as one Gymnasium ``VectorEnv``, stepped by one batched core.
+
+    Each sub-env is what :class:`~uavswarm.wrappers.CollectorGymEnv` is for one episode: the
+    collector ``agent`` acts, every other agent is played — intruders by the paper's random
+    walk (the core's own generator) unless ``policies`` gives them a policy, other collectors
+    (``collectors > 1``) by the policy ``policies`` must give them.  Agents that share one policy
+    object are batched into one ``act(obs [N·n, D], rng)`` call.  A sub-env's episode ends when
+    its collector ends (``terminated``; it never truncates).
+
+    Spaces: ``single_observation_space`` / ``single_action_space`` are the collector's
+    (``Box`` [D_c] float32, ``Discrete(n_actions)``); ``observation_space`` is [N, D_c],
+    ``action_space`` ``MultiDiscrete`` [N].
+
+    Seeding: ``reset(seed=s)`` gives sub-env b the episode seed s + b (Gymnasium's convention; a
+    list gives one seed per sub-env): its task is ``UAVSwarmEnv.task_for_seed(s + b)`` and its
+    intruder starts the core's row draw for that seed, so each first observation equals
+    ``CollectorGymEnv().reset(seed=s + b)``'s.  The random walk, the autoreset starts and the
+    policies' generator then follow from the seeds too (the walk is one generator for all rows,
+    so later steps are not those of N separate envs); an unseeded ``reset`` continues a seeded
+    one's stream.  A sub-env keeps its task across autoresets (the core's autoreset starts the
+    same task with fresh intruders); ``reset()`` draws new tasks for all of them.
+
+    ``infos``: the keys of the env's infos (``uavswarm.swarm_env.INFO_KEYS``), each an array
+    over the sub-envs (``position`` [N, 2]), with Gymnasium's ``_key`` masks (all True: every
+    key is present for every sub-env on every step).
+
+    Args:
+        num_envs: N.
+        policies: agent name → policy (``act(obs, rng) -> actions``) for agents other than
+            ``agent``.
+        agent: the collector the sub-envs control.
+        render_mode: only ``None`` (render a single ``CollectorGymEnv`` to watch an episode).
+        **config: ``UAVSwarmEnv`` arguments (WorldConfig fields, ``max_cycles``, ``cfg``,
+            ``tasks``, ``task_sampler``).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int = 1, *, policies: Mapping[str, Any] | None = None,
+                 agent: str = "collector_0", render_mode: str | None = None,
+                 **config: Any) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
+                or num_envs < 1:
+            raise ConfigError(f"num_envs must be a positive integer, got {num_envs!r}")
+        self.num_envs = n = int(num_envs)
+        if render_mode is not None:
+            raise ConfigError(f"CollectorVectorEnv does not render (render_mode={render_mode!r});"
+                              " render a CollectorGymEnv instead")
+        check_arguments(config, known_keys() + ENV_KEYS, type(self).__name__)
+        self.world = UAVSwarmEnv(**config)
+        """A B = 1 env of the same world: tasks per seed, spaces and argument checks."""
+        cfg = self.cfg = self.world.cfg
+        if agent not in self.world.collectors:
+            raise UnknownAgentError(f"agent must be one of the collectors "
+                                    f"{self.world.collectors}, got {agent!r}")
+        self.agent, self._c = agent, self.world.collectors.index(agent)
+        self._groups_c, self._groups_i = _policy_groups(self.world, dict(policies or {}), agent)
+        self.core = Core(cfg, batch_size=n)
+        """The batched world: row b is sub-env b."""
+        self.single_observation_space = self.world.observation_space(agent)
+        self.single_action_space = self.world.action_space(agent)
+        self.observation_space = batch_space(self.single_observation_space, n)
+        self.action_space = batch_space(self.single_action_space, n)
+        self.render_mode = None
+        self._seeder: np.random.Generator | None = None
+        self._rng: np.random.Generator | None = None
+        self._autoreset = np.zeros(n, bool)
+        self._obs: tuple[np.ndarray, np.ndarray] | None = None
+
+    # ------------------------------------------------------------------ reset / step
+    def reset(self, *, seed: int | Sequence[int] | None = None, options: dict | None = None):
+        """New episodes (new tasks) in every sub-env; ``seed``: an int (sub-env b plays s + b),
+        one seed per sub-env, or ``None``.  ``options`` are not supported."""
+        if options:
+            raise ConfigError(f"CollectorVectorEnv.reset takes no options, got {options!r}")
+        seeds = self._episode_seeds(seed)
+        tasks = [self.world.task_for_seed(s) for s in seeds]
+        res = self.core.reset(tasks, seeds=seeds)
+        self._autoreset[:] = False
+        self._obs = (res.collector_obs, res.intruder_obs)
+        return self._out(res.collector_obs), self._infos(np.zeros(self.num_envs))
+
+    def _episode_seeds(self, seed) -> list[int]:
+        """The sub-envs' episode seeds; seeds the policies' generator and the stream of later
+        unseeded resets."""
+        n = self.num_envs
+        if seed is None:
+            if self._seeder is None:
+                self._seeder = np.random.default_rng()
+            seeds = [int(s) for s in self._seeder.integers(2 ** 62, size=n)]
+            if self._rng is None:
+                self._rng = stream(seeds[0], SCRIPT_STREAM)
+            return seeds
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+            first = check_seed(seed)
+            seeds = [first + b for b in range(n)]
+        else:
+            seeds = [check_seed(s, f"seed[{b}]", allow_none=False) for b, s in enumerate(seed)]
+            if len(seeds) != n:
+                raise ConfigError(f"need {n} seeds (one per sub-env), got {len(seeds)}")
+        self._seeder = stream(seeds[0], SEED_STREAM)
+        self._rng = stream(seeds[0], SCRIPT_STREAM)
+        return seeds
+
+    def step(self, actions):
+        """One slot in every sub-env (see the module docstring for the autoreset)."""
+        if self._obs is None:
+            raise RuntimeError("step() called before reset()")
+        a = np.asarray(actions)
+        if a.shape != (self.num_envs,):
+            raise ValueError(f"actions must have shape [{self.num_envs}], got {list(a.shape)}")
+        ca, ia = self._joint_actions(a)
+        res = self.core.step(ca, ia)  # rows ended last step are frozen: reward 0, nothing moves
+        co, io = res.collector_obs, res.intruder_obs
+        resetting = self._autoreset.copy()
+        if resetting.any():
+            co, io = self.core.reset(rows=resetting)[:2]
+        c = self._c
+        terminated = res.terminated[:, c] & ~resetting
+        self._autoreset = terminated.copy()
+        self._obs = (co, io)
+        rewards = np.where(resetting, 0.0, res.collector_reward[:, c])
+        return (self._out(co), rewards, terminated, np.zeros(self.num_envs, bool),
+                self._infos(np.where(resetting, 0.0, res.collected[:, c])))
+
+    def _joint_actions(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """``a`` [N] for the controlled collector, with the other agents' actions from their
+        policies: ``([N, C], [N, N_i] or None)`` (``None``: the core's random walk)."""
+        cfg, n = self.cfg, self.num_envs
+        co, io = self._obs
+        ca = np.zeros((n, cfg.collectors), np.int64)
+        ca[:, self._c] = _checked(a, cfg.n_actions)
+        for policy, idx in self._groups_c:
+            ca[:, idx] = _play(policy, co[:, idx], self._rng)
+        if not self._groups_i:
+            return ca, None
+        ia = random_walk_actions(self._rng, (n, cfg.intruders), cfg)
+        for policy, idx in self._groups_i:
+            ia[:, idx] = _play(policy, io[:, idx], self._rng)
+        return ca, ia
+
+    # ------------------------------------------------------------------ outputs
+    def _out(self, collector_obs: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(collector_obs[:, self._c])
+
+    def _infos(self, collected: np.ndarray) -> dict[str, np.ndarray]:
+        """Every ``INFO_KEYS`` entry as an array over the sub-envs, plus its ``_key`` mask."""
+        core, c = self.core, self._c
+        info = {"position": core.pos[:, c].astype(np.float64),
+                "heading": core.heading[:, c].astype(np.float64), "t": core.t,
+                "collected": np.asarray(collected, np.float64),
+                "data_collected": core.data_collected[:, c], "gn": core.connected[:, c],
+                "success": core.success[:, c], "cause": core.cause[:, c].astype(np.int64),
+                "episode_return": core.episode_return[:, c]}
+        assert tuple(info) == INFO_KEYS
+        ones = np.ones(self.num_envs, bool)
+        return info | {f"_{k}": ones for k in INFO_KEYS}
+
+    def close(self, **kwargs: Any) -> None:
+        self.world.close()
+
+    def __repr__(self) -> str:
+        return f"CollectorVectorEnv(num_envs={self.num_envs}, agent={self.agent!r})"
+
+
+def _checked(a: np.ndarray, n: int) -> np.ndarray:
+    """The controlled collector's actions [N] as int64 in [0, n); else a ValueError naming the
+    first bad value."""
+    if a.dtype.kind not in "iu":
+        raise ValueError(f"actions must be integers in [0, {n}), got dtype {a.dtype}")
+    bad = (a < 0) | (a >= n)
+    if bad.any():
+        raise ValueError(f"action {a[bad][0]} is outside Discrete({n})")
+    return a.astype(np.int64)
+
+
+def _play(policy: Any, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """``policy`` on ``obs`` [N, n, D]: actions [N, n] (one ``act`` call on [N·n, D])."""
+    n, k, d = obs.shape
+    acts = np.asarray(policy.act(np.ascontiguousarray(obs).reshape(n * k, d), rng))
+    if acts.shape != (n * k,):
+        raise ValueError(f"{policy!r}.act returned shape {list(acts.shape)} for {n * k} "
+                         f"observations; expected [{n * k}]")
+    return acts.reshape(n, k)
+
+
+def _policy_groups(world: UAVSwarmEnv, policies: dict[str, Any], agent: str):
+    """``(collector groups, intruder groups)``: lists of ``(policy, indices)`` of the agents
+    each policy object plays (indices into the collectors / intruders); every collector other
+    than ``agent`` must have a policy."""
+    if agent in policies:
+        raise ConfigError(f"{agent} is the agent this env controls; it cannot be scripted")
+    for name, policy in policies.items():
+        if name not in world.possible_agents:
+            raise UnknownAgentError(f"policy given for unknown agent {name!r}; the agents are "
+                                    f"{', '.join(world.possible_agents)}")
+        if not callable(getattr(policy, "act", None)):
+            raise ConfigError(f"the policy for {name} has no act(obs, rng) method: {policy!r}")
+    for other in world.collectors:
+        if other != agent and other not in policies:
+            raise ConfigError(f"{other} needs a policy: pass policies={{{other!r}: ...}}")
+    groups = []
+    for names in (world.collectors, world.intruders):
+        by_id: dict[int, tuple[Any, list[int]]] = {}
+        for i, name in enumerate(names):
+            if name in policies:
+                by_id.setdefault(id(policies[name]), (policies[name], []))[1].append(i)
+        groups.append(list(by_id.values()))
+    return groups[0], groups[1]
+
+
+def make_vec_env(num_envs: int = 1, **kwargs: Any) -> CollectorVectorEnv:
+    """Gymnasium's ``vector_entry_point`` for ``uavswarm/Collector-v0``."""
+    return CollectorVectorEnv(num_envs, **kwargs)
+
+
+__all__ = ["CollectorVectorEnv", "make_vec_env"]
