@@ -14,13 +14,13 @@ from .config import ConfigError, WorldConfig
 from .core import CAUSES, Core, StepResult, random_walk_actions
 from .layout import ObservationLayout, collector_obs_dim, intruder_obs_dim, observation_layout
 from .swarm_env import (
-                        INFO_KEYS,
-                        UAVSwarmEnv,
-                        UnknownArgumentError,
-                        env,
-                        global_state,
-                        parallel_env,
-                        raw_env,
+    INFO_KEYS,
+    UAVSwarmEnv,
+    UnknownArgumentError,
+    env,
+    global_state,
+    parallel_env,
+    raw_env,
 )
 from .tasks import Task, TaskSampler, load_tasks, save_tasks
 from .vector import CollectorVectorEnv
