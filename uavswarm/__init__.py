@@ -24,14 +24,20 @@ from .swarm_env import (
 )
 from .tasks import Task, TaskSampler, load_tasks, save_tasks
 from .vector import CollectorVectorEnv
-from .wrappers import CollectorGymEnv, RandomWalk, ScriptedAgents, with_random_intruders
+from .wrappers import (
+    AgentGymEnv,
+    CollectorGymEnv,
+    RandomWalk,
+    ScriptedAgents,
+    with_random_intruders,
+)
 
 uavswarm_v0.register()  # pettingzoo.make("parallel" | "aec", "uavswarm/uavswarm_v0")
 _wrappers.register()  # gymnasium.make / make_vec("uavswarm/Collector-v0")
 
-__all__ = ["CAUSES", "ConfigError", "Core", "ObservationLayout", "StepResult", "Task",
-           "TaskSampler", "WorldConfig", "collector_obs_dim", "intruder_obs_dim", "load_tasks",
-           "observation_layout", "random_walk_actions", "save_tasks", "CollectorGymEnv",
-           "CollectorVectorEnv", "INFO_KEYS", "RandomWalk", "ScriptedAgents", "UAVSwarmEnv",
-           "UnknownArgumentError", "env", "global_state", "parallel_env", "raw_env",
+__all__ = ["AgentGymEnv", "CAUSES", "CollectorGymEnv", "CollectorVectorEnv", "ConfigError", "Core",
+           "INFO_KEYS", "ObservationLayout", "RandomWalk", "ScriptedAgents", "StepResult", "Task",
+           "TaskSampler", "UAVSwarmEnv", "UnknownArgumentError", "WorldConfig",
+           "collector_obs_dim", "env", "global_state", "intruder_obs_dim", "load_tasks",
+           "observation_layout", "parallel_env", "random_walk_actions", "raw_env", "save_tasks",
            "uavswarm_v0", "with_random_intruders"]

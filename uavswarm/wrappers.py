@@ -1,4 +1,4 @@
-"""Views of the ParallelEnv: some agents played by given policies; a single-agent Gymnasium env.
+"""Views of the ParallelEnv: some agents played by given policies; single-agent Gymnasium envs.
 
 Both are views of the same :class:`~uavswarm.core.Core` (through :class:`UAVSwarmEnv`): they
 choose actions for the scripted agents and filter the dicts, nothing more.
@@ -152,34 +152,36 @@ def with_random_intruders(env: ParallelEnv, seed: int | None = None) -> Scripted
                                 if a.startswith("intruder_")}, seed=seed)
 
 
-class CollectorGymEnv(gymnasium.Env):
-    """A single collector's view as a Gymnasium env; every other agent is scripted.
+class AgentGymEnv(gymnasium.Env):
+    """One agent's view as a Gymnasium env; every other agent is scripted.
 
-    Intruders default to the paper's random walk; other collectors (``collectors > 1``) need a
-    policy in ``policies``.  The episode is the collector's: it terminates when the collector
-    ends (goal, collision, lost or deadline), never truncates.  ``reset(seed=s)`` makes the
-    episode reproducible (the env, the task and the scripted agents all follow ``s``).
+    Intruders default to the paper's random walk; collectors other than ``agent`` need a policy
+    in ``policies``.  The episode is the agent's and is always *terminated*, never truncated: a
+    collector's ends when it ends (goal, collision, lost or deadline), an intruder's when the
+    world does (its last collector ended).  ``reset(seed=s)`` makes the episode reproducible
+    (the env, the task and the scripted agents all follow ``s``).
 
     Args:
         env: a :class:`UAVSwarmEnv` (or a ParallelEnv with the same agents) to view; if
             ``None``, one is built from ``render_mode`` and ``config``.
+        agent: the agent this env controls (e.g. ``"intruder_0"``, to train an intruder).
         policies: agent name → policy for the agents other than ``agent``.
-        agent: the collector this env controls.
         render_mode: ``"rgb_array"``, ``"human"`` or ``None`` (only with ``env=None``).
         **config: ``UAVSwarmEnv`` arguments (WorldConfig fields, ``tasks``, ...).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 5}
 
-    def __init__(self, env: ParallelEnv | None = None, *,
-                 policies: Mapping[str, Any] | None = None, agent: str = "collector_0",
-                 render_mode: str | None = None, **config: Any) -> None:
+    def __init__(self, env: ParallelEnv | None = None, *, agent: str,
+                 policies: Mapping[str, Any] | None = None, render_mode: str | None = None,
+                 **config: Any) -> None:
         if env is None:
             env = UAVSwarmEnv(render_mode=render_mode, **config)
         elif config or render_mode is not None:
             raise ConfigError("give either env or its config / render_mode, not both")
-        if agent not in env.possible_agents or not agent.startswith("collector_"):
-            raise UnknownAgentError(f"agent must be one of the collectors, got {agent!r}")
+        if agent not in env.possible_agents:
+            raise UnknownAgentError(f"unknown agent {agent!r}; the agents are "
+                                    f"{', '.join(env.possible_agents)}")
         policies = dict(policies or {})
         if agent in policies:
             raise ConfigError(f"{agent} is the agent this env controls; it cannot be scripted")
@@ -217,6 +219,23 @@ class CollectorGymEnv(gymnasium.Env):
 
     def close(self) -> None:
         self.par_env.close()
+
+
+class CollectorGymEnv(AgentGymEnv):
+    """A single collector's view as a Gymnasium env (``uavswarm/Collector-v0``): an
+    :class:`AgentGymEnv` whose agent must be a collector (``"collector_0"`` by default).
+
+    ``gymnasium.make_vec("uavswarm/Collector-v0", num_envs=N,
+    vectorization_mode="vector_entry_point")`` runs N of these on one batched core
+    (:class:`uavswarm.vector.CollectorVectorEnv`)."""
+
+    def __init__(self, env: ParallelEnv | None = None, *,
+                 policies: Mapping[str, Any] | None = None, agent: str = "collector_0",
+                 render_mode: str | None = None, **config: Any) -> None:
+        if not isinstance(agent, str) or not agent.startswith("collector_"):
+            raise UnknownAgentError(f"agent must be one of the collectors, got {agent!r}")
+        super().__init__(env, agent=agent, policies=policies, render_mode=render_mode,
+                         **config)
 
 
 def register() -> None:

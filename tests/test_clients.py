@@ -1,0 +1,249 @@
+"""What the libraries people train with expect of an env, checked against the env itself
+(PettingZoo's own max_cycles and state tests, TypeError probing, uniform infos, render(mode),
+old pettingzoo without a registry) and against each client that is installed (TorchRL,
+Stable-Baselines3, Tianshou, RLlib: each skipped where absent)."""
+
+import builtins
+import types
+import warnings
+from functools import partial
+
+import gymnasium
+import numpy as np
+import pytest
+from pettingzoo.test import max_cycles_test, state_test
+
+import uavswarm
+from uavswarm import CAUSES, INFO_KEYS, ConfigError, UnknownArgumentError
+from uavswarm.swarm_env import global_state, state_dim
+
+
+@pytest.fixture(autouse=True)
+def _quiet():
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=DeprecationWarning)
+        warnings.filterwarnings("ignore", module="pettingzoo.test")
+        warnings.filterwarnings("ignore", message="reset: ignoring unknown option")
+        yield
+
+
+# --------------------------------------------------------------------- conventions
+@pytest.mark.parametrize("make", [uavswarm.parallel_env, uavswarm.CollectorGymEnv,
+                                  partial(gymnasium.make, "uavswarm/Collector-v0")])
+def test_unknown_keyword_is_a_type_error_worded_like_pythons(make):
+    with pytest.raises(TypeError, match="unexpected keyword argument 'frameskip'") as err:
+        make(frameskip=4)
+    assert isinstance(err.value, ConfigError) and isinstance(err.value, UnknownArgumentError)
+    assert "horizon" in str(err.value)  # the known keys are listed
+
+
+def test_max_cycles_is_the_horizon_and_pettingzoos_max_cycles_test_passes():
+    env = uavswarm.parallel_env(max_cycles=7)
+    assert env.cfg.horizon == 7
+    assert uavswarm.parallel_env(max_cycles=7, horizon=7).cfg.horizon == 7
+    with pytest.raises(ConfigError, match="max_cycles=7 and horizon=9"):
+        uavswarm.parallel_env(max_cycles=7, horizon=9)
+    # max_cycles_test plays random actions and needs the episode to last max_cycles slots, so
+    # it runs on a world where no collector can end early: one straight action (heading π/4
+    # from (0, 0) stays in the area), intruders too small to hit it
+    world = {"n_actions": 1, "intruders": 2, "uav_radius": 1e-6}
+    max_cycles_test(types.SimpleNamespace(parallel_env=partial(uavswarm.parallel_env, **world),
+                                          env=partial(uavswarm.env, **world)))
+
+
+@pytest.mark.parametrize("kw", [{}, {"collectors": 2, "intruders": 4, "id_bits": 2,
+                                     "gn_max": 4}])
+def test_state_passes_pettingzoos_state_test_and_reads_the_core(kw):
+    state_test(uavswarm.env(**kw), uavswarm.parallel_env(**kw), num_cycles=60)
+    env = uavswarm.parallel_env(**kw)
+    cfg = env.cfg
+    assert env.state_space.shape == (state_dim(cfg),)
+    env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    while env.agents:
+        s = env.state()
+        assert s in env.state_space and s.dtype == np.float32
+        core = env.core
+        U, G = cfg.n_uavs, 2 ** cfg.id_bits
+        uav = s[:6 * U].reshape(U, 6)
+        np.testing.assert_allclose(uav[:, :2], core.pos[0] / cfg.area_size, rtol=1e-6)
+        assert np.array_equal(uav[:, 5], core.present[0])
+        gn = s[6 * U:-1].reshape(G, 4)
+        n = env.task.n_gns
+        assert gn[:n, 0].all() and not gn[n:].any()
+        np.testing.assert_allclose(gn[:n, 3], core.gn_remaining[0, :n] / env.task.gn_data,
+                                   rtol=1e-6)
+        assert s[-1] == pytest.approx(core.t[0] / cfg.horizon)
+        env.step({a: int(rng.integers(env.action_space(a).n)) for a in env.agents})
+    assert np.array_equal(global_state(env.core)[0], env.state())
+    with pytest.raises(RuntimeError, match="before reset"):
+        uavswarm.parallel_env().state()
+
+
+def test_infos_have_the_same_keys_types_and_shapes_on_every_step():
+    env = uavswarm.parallel_env(collectors=2, intruders=3)
+    _, infos = env.reset(seed=0)
+    spec = {k: (type(v), np.shape(v)) for k, v in infos["collector_0"].items()}
+    assert tuple(spec) == INFO_KEYS and spec["position"] == (np.ndarray, (2,))
+    rng = np.random.default_rng(1)
+    seen = set()
+    for episode in range(6):
+        _, infos = env.reset(seed=episode, options={"collector_positions": [[0, 0], [30, 0]]})
+        while True:
+            for info in infos.values():
+                assert {k: (type(v), np.shape(v)) for k, v in info.items()} == spec
+            if not env.agents:
+                break
+            acts = {a: int(rng.integers(env.action_space(a).n)) for a in env.agents}
+            _, _, term, trunc, infos = env.step(acts)
+            assert not any(trunc.values())
+            for agent, info in infos.items():
+                if agent.startswith("collector"):
+                    assert (info["cause"] != 0) == term[agent]  # 0 ("none") until it ends
+                    assert info["success"] == (CAUSES[info["cause"]] == "goal")
+                    seen.add(CAUSES[info["cause"]])
+                else:
+                    assert info["cause"] == 0 and info["gn"] == -1
+    assert {"none", "lost"} <= seen
+
+
+def test_intruder_episode_return_is_the_sum_of_its_rewards():
+    env = uavswarm.parallel_env(intruders=4, intruder_reward="pursue", area_size=20.0,
+                                final_area_size=5.0, intruder_step=8.0)
+    total = dict.fromkeys(env.possible_agents, 0.0)
+    for seed in range(30):
+        env.reset(seed=seed)
+        total = dict.fromkeys(env.possible_agents, 0.0)
+        while env.agents:
+            _, rew, _, _, infos = env.step({a: 0 for a in env.agents})
+            for a, r in rew.items():
+                total[a] += r
+                assert infos[a]["episode_return"] == pytest.approx(total[a])
+        if any(total[a] for a in env.intruders):
+            return
+    pytest.fail("no intruder ever earned a reward")
+
+
+def test_render_accepts_the_mode_again():
+    env = uavswarm.parallel_env(render_mode="rgb_array")
+    env.reset(seed=0)
+    assert env.render("rgb_array").ndim == 3 and env.render(mode=None).ndim == 3
+    with pytest.raises(ValueError, match="human"):
+        env.render("human")
+    env.close()
+
+
+def test_import_works_without_pettingzoos_registry(monkeypatch):
+    """pettingzoo 1.24-1.26 have no pettingzoo.env_registry: import uavswarm still works (the
+    registry test is skipped there); tested for real in a venv with pettingzoo 1.24.3."""
+    real_import = builtins.__import__
+
+    def no_registry(name, *args, **kwargs):
+        if name.startswith("pettingzoo.env_registry"):
+            raise ModuleNotFoundError(f"No module named {name!r}")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_registry)
+    with pytest.raises(ModuleNotFoundError):
+        __import__("pettingzoo.env_registry.registration")  # the patch works
+    uavswarm.uavswarm_v0.register()  # returns quietly
+
+
+def test_agent_gym_env_trains_an_intruder_view():
+    from agents.baselines import StraightToGoal
+
+    cfg = uavswarm.WorldConfig(intruders=2, intruder_reward="pursue")
+    env = uavswarm.wrappers.AgentGymEnv(agent="intruder_0", cfg=cfg,
+                                        policies={"collector_0": StraightToGoal(cfg)})
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(env, skip_render_check=True)
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (uavswarm.intruder_obs_dim(cfg),)
+    n, done = 0, False
+    while not done:
+        obs, rew, done, trunc, info = env.step(0)
+        n += 1
+        assert not trunc
+    assert 0 < n <= cfg.horizon
+
+
+# --------------------------------------------------------------------- the clients
+def test_torchrl_pettingzoo_wrapper_rolls_out_across_episodes():
+    torchrl_envs = pytest.importorskip("torchrl.envs")
+    from torchrl.envs.utils import check_env_specs
+
+    env = torchrl_envs.PettingZooWrapper(uavswarm.parallel_env(intruders=2), use_mask=True,
+                                         return_state=True)
+    assert env.group_map == {"collector": ["collector_0"],
+                             "intruder": ["intruder_0", "intruder_1"]}
+    check_env_specs(env)
+    td = env.rollout(150, break_when_any_done=False)  # resets inside: several episodes
+    assert td["next", "done"].sum() >= 2
+    cause = td["next", "collector", "info", "cause"]
+    assert set(cause.unique().tolist()) <= set(range(len(CAUSES))) and cause.max() > 0
+    assert td["next", "state"].shape[-1] == state_dim(uavswarm.WorldConfig(intruders=2))
+
+
+def test_torchrl_gym_env_probes_frameskip():
+    torchrl_envs = pytest.importorskip("torchrl.envs")
+    env = torchrl_envs.GymEnv("uavswarm/Collector-v0")
+    td = env.rollout(200, break_when_any_done=False)
+    assert td["next", "done"].any()
+
+
+def test_sb3_check_env_and_vec_env():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.env_checker import check_env
+    from stable_baselines3.common.env_util import make_vec_env
+
+    check_env(uavswarm.CollectorGymEnv(), warn=True)
+    venv = make_vec_env("uavswarm/Collector-v0", n_envs=2, seed=0)
+    venv.reset()
+    for _ in range(40):
+        _, _, dones, infos = venv.step(np.array([2, 2]))
+        for d, info in zip(dones, infos):
+            if d:
+                assert "terminal_observation" in info and CAUSES[info["cause"]] != "none"
+
+
+def test_tianshou_collects_padded_multi_agent_episodes_without_nans():
+    pytest.importorskip("tianshou")
+    import supersuit as ss
+    from tianshou.algorithm.multiagent.marl import MultiAgentPolicy
+    from tianshou.algorithm.random import MARLRandomDiscreteMaskedOffPolicyAlgorithm as Random
+    from tianshou.data import Collector, VectorReplayBuffer
+    from tianshou.env import DummyVectorEnv, PettingZooEnv
+
+    def make():
+        return PettingZooEnv(ss.pad_action_space_v0(ss.pad_observations_v0(
+            uavswarm.env(intruders=2))))
+
+    env = make()
+    policy = MultiAgentPolicy({a: Random.Policy(env.action_space) for a in env.agents})
+    venv = DummyVectorEnv([make, make])
+    collector = Collector(policy, venv, VectorReplayBuffer(2000, 2))
+    collector.reset()
+    stats = collector.collect(n_episode=6)
+    assert stats.n_collected_episodes >= 6
+    assert not collector.buffer.hasnull()
+
+
+def test_rllib_parallel_pettingzoo_env_ends_every_episode_on_time():
+    pytest.importorskip("ray.rllib")
+    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
+
+    env = ParallelPettingZooEnv(uavswarm.parallel_env(intruders=2, render_mode="rgb_array"))
+    rng = np.random.default_rng(0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)  # "no live agents" would be an error
+        for seed in range(5):
+            obs, _ = env.reset(seed=seed)
+            assert env.render().ndim == 3
+            while True:
+                acts = {a: int(rng.integers(env.action_space[a].n)) for a in obs}
+                obs, _, term, trunc, _ = env.step(acts)
+                if term["__all__"] or trunc["__all__"]:
+                    break
+                assert obs, "a step with no live agent"
+            assert term["__all__"] and not trunc["__all__"]
