@@ -1,0 +1,59 @@
+"""The examples in examples/ run, at tiny sizes, with the clients they show (each skipped where
+its client is not installed: ``pip install -e ".[examples]"`` brings SB3 and TorchRL, which CI
+runs; ``[tianshou]`` and ``[rllib]`` (a venv of its own) the others)."""
+
+import importlib.util
+import warnings
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+def example(name: str):
+    spec = importlib.util.spec_from_file_location(f"example_{name}", EXAMPLES / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(autouse=True)
+def _quiet():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        yield
+
+
+def test_sb3_ppo_collector():
+    pytest.importorskip("stable_baselines3")
+    out = example("sb3_ppo_collector").main(["--timesteps", "256", "--n-envs", "2",
+                                             "--episodes", "2"])
+    assert sum(out["after"]["causes"].values()) == 2
+
+
+def test_torchrl_pettingzoo():
+    pytest.importorskip("torchrl")
+    out = example("torchrl_pettingzoo").main(["--steps", "120", "--intruders", "2"])
+    assert out["steps"] == 120 and out["episodes"] >= 2 and sum(out["causes"].values()) >= 2
+
+
+def test_sb3_intruder_swapped_into_the_study(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    out = example("sb3_intruder_study").main(["--timesteps", "64", "--tiny",
+                                              "--out", str(tmp_path)])
+    assert (tmp_path / "sb3_intruder.pt").exists() and (tmp_path / "study" / "study.csv").exists()
+    assert "| intruder_policy | learned |" in out["table"]
+    assert set(out["rollout"]) == {"random walk", "SB3 PPO"}
+
+
+def test_tianshou_multiagent():
+    pytest.importorskip("tianshou")
+    out = example("tianshou_multiagent").main(["--episodes", "4"])
+    assert out["episodes"] >= 4 and not out["buffer_has_nan"]
+
+
+def test_rllib_ppo():
+    pytest.importorskip("ray.rllib")
+    out = example("rllib_ppo").main(["--iterations", "2", "--batch", "200"])
+    assert len(out) == 2 and all(r["episodes"] for r in out)
