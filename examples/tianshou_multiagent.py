@@ -32,8 +32,8 @@ def make_env(intruders: int) -> PettingZooEnv:
 
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--episodes", type=int, default=20)
-    ap.add_argument("--envs", type=int, default=2)
+    ap.add_argument("--episodes", type=int, default=20, help="episodes to collect")
+    ap.add_argument("--envs", type=int, default=2, help="Tianshou's DummyVectorEnv size")
     ap.add_argument("--intruders", type=int, default=2)
     args = ap.parse_args(argv)
     env = make_env(args.intruders)
