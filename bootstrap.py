@@ -35,7 +35,7 @@ VENV = ROOT / ".venv"
 BIN = VENV / ("Scripts" if os.name == "nt" else "bin")
 PY = BIN / ("python.exe" if os.name == "nt" else "python")
 STAMP = VENV / ".uavswarm-install"
-EXTRAS = {"reproduce": "", "install": "dev,ray", "test": "dev,ray"}
+EXTRAS = {"reproduce": "", "install": "dev,ray,examples", "test": "dev,ray,examples"}
 """The extras each command installs: the main job needs none; the tests need the test tools and
 Ray (``uavswarm sweep``'s tests)."""
 
