@@ -5,6 +5,9 @@ Row ``b = k·E + e`` of the core plays episode e of task k.  The collectors play
 - stacked policy parameters (``agents.policy``; copy k on task k, collectors of one row sharing
   it: parameter sharing, decentralised execution), their actions sampled by
   ``agents.policy.sample_actions`` (Gumbel-max) or greedy, or
+- per-agent parameter groups ``{collector index: params}`` (each group its own stacked
+  parameters, read on its own collectors' observations only; all groups in the same batched
+  pass, sampling from the same generator in group order), or
 - any ``Policy`` object (``agents.protocol``: a scripted baseline of ``agents.baselines``, a
   checkpoint's ``TorchPolicy``): ``act(obs [B·C, D], rng)``, rows ``b·C + c``.
 
@@ -178,8 +181,11 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
     Args:
         cfg: the world.
         tasks: K tasks; ``params`` must hold K copies (or one, shared by all tasks).
-        params: stacked collector policy parameters (``agents.policy``; not modified), or a
-            ``Policy`` object that plays every collector of every task.
+        params: stacked collector policy parameters (``agents.policy``; not modified) shared
+            by every collector, ``{collector index: params}`` (per-agent groups: collectors
+            given the same object share it; every group plays in this one batched pass, on
+            its own collectors' observations), or a ``Policy`` object that plays every
+            collector of every task.
         episodes: E, episodes per task.
         seed: seeds everything random here (see the module docstring); a ``Generator`` is
             drawn from (so successive rollouts on one generator differ).
@@ -201,7 +207,7 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
     gen = torch.Generator().manual_seed(int(rng.integers(2 ** 62)))
     K, C, N = len(tasks), cfg.collectors, cfg.intruders
     B, M = K * E, E * C
-    act = _collector_actions(params, K, gen, greedy)
+    act = _collector_actions(params, K, C, gen, greedy)
     groups, learned = _intruder_players(intruders, intruder_params, N, K)
     own_actions = bool(groups or learned or record_intruders) and N > 0
     core, res = _reset(cfg, core, tasks, E, rng)
@@ -250,18 +256,52 @@ def _check_batch(tasks: Sequence[Task], episodes: int) -> tuple[list[Task], int]
     return tasks, int(episodes)
 
 
-def _collector_actions(params: Collector, K: int, gen: torch.Generator,
+def _collector_actions(params: Collector, K: int, C: int, gen: torch.Generator,
                        greedy: bool) -> CollectorActions:
     """``act(obs [K, M, D], rng) -> [K·M]`` actions for the core, from stacked parameters
-    (sampled from ``gen``) or a ``Policy`` (its ``act`` on ``[K·M, D]``, drawing from
+    (sampled from ``gen``), per-collector parameter groups (``{collector index: params}``,
+    see :func:`collector_groups`) or a ``Policy`` (its ``act`` on ``[K·M, D]``, drawing from
     ``rng``; what it returns goes to the core as it is, so the core checks it)."""
-    if isinstance(params, Mapping):
+    if isinstance(params, Mapping) and "w1" in params:
         p = _stacked(params, K, "params")
         return lambda o, rng: sample_actions(logits(p, o), gen, greedy).view(-1).numpy()
+    if isinstance(params, Mapping):
+        return partial(_grouped_actions, collector_groups(params, C, K), gen, greedy)
     if isinstance(params, Policy):
         return lambda o, rng: np.asarray(params.act(o.view(-1, o.shape[-1]).numpy(), rng))
     raise ConfigError(f"the collector must be stacked parameters or a Policy (act(obs, rng)), "
                       f"got {type(params).__name__}")
+
+
+def collector_groups(params: Mapping[int, Params], C: int, K: int
+                     ) -> list[tuple[Params, list[int]]]:
+    """``{collector index: params}`` grouped by parameter object (collectors given the same
+    object share it: one group, one batched policy pass), each stacked to K copies; every
+    collector 0..C−1 must be named exactly once."""
+    _check_indices(list(params), C, "collector")
+    missing = sorted(set(range(C)) - {int(c) for c in params})
+    if missing:
+        raise ConfigError(f"collectors {missing} have no parameters (give every collector "
+                          f"0..{C - 1} its group's)")
+    groups: dict[int, tuple[Params, list[int]]] = {}
+    for c, p in sorted(params.items()):
+        groups.setdefault(id(p), (_stacked(p, K, f"params[{c}]"), []))[1].append(int(c))
+    return list(groups.values())
+
+
+def _grouped_actions(groups: list[tuple[Params, list[int]]], gen: torch.Generator,
+                     greedy: bool, o: torch.Tensor, rng: np.random.Generator) -> np.ndarray:
+    """The actions of per-collector parameter groups: group g reads only its collectors'
+    observations ``o [K, E·C, D]`` (rows ``e·C + c``) and samples from ``gen`` in group order
+    (decentralised: no collector's action depends on another's observation)."""
+    K, M, D = o.shape
+    C = sum(len(idx) for _, idx in groups)
+    view = o.view(K, M // C, C, D)
+    a = torch.empty(K, M // C, C, dtype=torch.int64)
+    for p, idx in groups:
+        og = view[:, :, idx].reshape(K, -1, D)
+        a[:, :, idx] = sample_actions(logits(p, og), gen, greedy).view(K, M // C, len(idx))
+    return a.view(-1).numpy()
 
 
 def _intruder_players(intruders: IntruderPolicies, intruder_params: IntruderParams, N: int,
@@ -328,10 +368,10 @@ def _stacked(params: Params, K: int, what: str) -> Params:
     return p
 
 
-def _check_indices(idx, n: int) -> None:
+def _check_indices(idx, n: int, what: str = "intruder") -> None:
     bad = [i for i in idx if not (isinstance(i, (int, np.integer)) and 0 <= i < n)]
     if bad:
-        raise ConfigError(f"intruder indices {bad} out of range [0, {n})")
+        raise ConfigError(f"{what} indices {bad} out of range [0, {n})")
 
 
 def intruder_groups(intruders: IntruderPolicies, n: int) -> list[tuple[Policy, list[int]]]:

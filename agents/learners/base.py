@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import copy
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Generator, Mapping, Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -31,6 +31,36 @@ from ..policy import Params, PolicySpec, check_params, init_params, leaf, repeat
 from ..rollout import IntruderPolicies, Rollout, rollout
 
 STATE_FORMAT = "uavswarm-learner/1"
+
+Request = tuple[list[Task], Params]
+"""What a plan asks to play next: the tasks and the stacked parameters (K copies or one)."""
+Plan = Generator[Request, Rollout, dict[str, float]]
+"""One iteration of a learner as a generator: it yields a ``Request`` for every batch of
+experience it needs, is sent that batch (its own agents' experience only) and returns the
+iteration's metrics.  The plan never draws randomness itself: the one who plays it does
+(``drive``), so one plan or several side by side consume a generator alike."""
+
+
+def _advance(plan: Plan, batch: Rollout | None) -> tuple[Request | None, dict | None]:
+    """The plan's next request, or ``(None, its metrics)`` when it has ended."""
+    try:
+        return (next(plan) if batch is None else plan.send(batch)), None
+    except StopIteration as stop:
+        return None, stop.value
+
+
+def drive(plans: Sequence[Plan], play: Callable[[list[Request | None]], list[Rollout | None]]
+          ) -> list[dict[str, float]]:
+    """Run ``plans`` in lockstep and return their metrics: every round, ``play`` gets every
+    plan's request (``None`` for a plan that has ended) and returns each plan's experience
+    (one rollout for all of them: the several-group learners play every group's request in
+    the same batched pass).  One plan alone is one learner's iteration."""
+    state = [_advance(p, None) for p in plans]
+    while any(req is not None for req, _ in state):
+        batches = play([req for req, _ in state])
+        state = [(_advance(p, b) if req is not None else (None, done))
+                 for p, b, (req, done) in zip(plans, batches, state)]
+    return [done for _, done in state]
 
 
 def task_gradients(theta: Params, batch: Rollout, loss_cfg: LossConfig
@@ -166,12 +196,28 @@ class Learner(LearnerBase):
     """
 
     def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc: TrainConfig,
-                 intruders: IntruderPolicies = None) -> None:
+                 intruders: IntruderPolicies = None, *, spec: PolicySpec | None = None,
+                 init_seed: int | None = None) -> None:
         super().__init__(cfg, train_tasks, tc, intruders)
-        self.spec = PolicySpec.for_collector(cfg, tc.hidden)
-        self.phi: Params = init_params(self.spec, 1, seed=tc.seed)
+        self.spec = spec or PolicySpec.for_collector(self.cfg, tc.hidden)
+        self.phi: Params = init_params(self.spec, 1,
+                                       seed=tc.seed if init_seed is None else init_seed)
         self._cores: dict[int, Core] = {}
         self.optimiser = self._setup()
+
+    def draw_tasks(self, rng: np.random.Generator) -> list[Task]:
+        """The iteration's tasks, drawn before its first rollout: K sampled ones (vanilla DRL:
+        its own task)."""
+        return self.sample_tasks(rng)
+
+    def _plan(self, tasks: list[Task]) -> Plan:
+        """One iteration on ``tasks`` as a ``Plan`` (the algorithm's own module docstring)."""
+        raise NotImplementedError
+
+    def _step(self, rng: np.random.Generator) -> dict[str, float]:
+        tasks = self.draw_tasks(rng)
+        (metrics,) = drive([self._plan(tasks)], lambda reqs: [self.collect(*reqs[0], rng)])
+        return metrics
 
     def _setup(self) -> Optimiser | None:
         """Create the persistent optimiser (called once, after ``phi`` exists) and return it."""
@@ -266,10 +312,8 @@ class MetaLearner(Learner):
         self.meta = MetaStep(self.phi, self.tc.meta_optimizer, self.meta_lr())
         return self.meta
 
-    def _inner_loop_start(self, rng: np.random.Generator
-                          ) -> tuple[list[Task], Params, torch.optim.Adam]:
-        """The start of a first-order meta-iteration: K tasks drawn, θ_i = φ for every task
-        (stacked leaves [K, ...]) and a fresh Adam(α = ``inner_lr``) over them."""
-        tasks = self.sample_tasks(rng)
+    def _inner_loop_start(self, tasks: list[Task]) -> tuple[Params, torch.optim.Adam]:
+        """The start of a first-order meta-iteration on the K drawn tasks: θ_i = φ for every
+        task (stacked leaves [K, ...]) and a fresh Adam(α = ``inner_lr``) over them."""
         theta = leaf(repeat_params(self.phi, len(tasks)))
-        return tasks, theta, torch.optim.Adam(list(theta.values()), lr=self.tc.inner_lr)
+        return theta, torch.optim.Adam(list(theta.values()), lr=self.tc.inner_lr)

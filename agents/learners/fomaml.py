@@ -33,26 +33,27 @@ measurements and their commands are in ``docs/results/learners.md``.
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 
-from .base import MetaLearner, batch_metrics, descend, task_gradients
+from uavswarm.tasks import Task
+
+from .base import MetaLearner, Plan, batch_metrics, descend, task_gradients
 
 
 class FOMAML(MetaLearner):
-    def _step(self, rng: np.random.Generator) -> dict[str, float]:
+    def _plan(self, tasks: list[Task]) -> Plan:
         tc = self.tc
-        tasks, theta, inner = self._inner_loop_start(rng)  # lines 3-4
+        theta, inner = self._inner_loop_start(tasks)  # lines 3-4
         before = None
         mode = tc.meta_gradient
         acc = {n: torch.zeros_like(v) for n, v in theta.items()} if mode != "last" else None
         for j in range(tc.inner_updates - 1):  # lines 5-6
-            batch = self.collect(tasks, theta, rng)
+            batch = yield tasks, theta
             keep = mode == "all" or (mode == "first+last" and j == 0)
             entropy = descend(inner, theta, batch, self.loss_cfg,
                               grads_into=acc if keep else None)
             before = before or batch_metrics(batch, entropy, "before_")
-        batch = self.collect(tasks, theta, rng)  # line 7: D′ with θ_i
+        batch = yield tasks, theta  # line 7: D′ with θ_i
         grads, entropy = task_gradients(theta, batch, self.loss_cfg)  # line 8: g_i
         if mode == "all":
             grads = {n: (acc[n] + g) / tc.inner_updates for n, g in grads.items()}

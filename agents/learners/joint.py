@@ -23,6 +23,7 @@ policy learns.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -31,7 +32,7 @@ from uavswarm.config import WorldConfig
 from uavswarm.tasks import Task
 
 from ..rollout import IntruderPolicies
-from .base import Learner, TrainConfig, batch_metrics, descend
+from .base import Learner, Plan, TrainConfig, batch_metrics, descend
 
 
 class Joint(Learner):
@@ -40,16 +41,15 @@ class Joint(Learner):
         self.opt = self._optimise_phi(cls, self.tc.joint_lr)
         return self.opt
 
-    def _step(self, rng: np.random.Generator) -> dict[str, float]:
-        tasks = self.sample_tasks(rng)  # line 3
+    def _plan(self, tasks: list[Task]) -> Plan:  # line 3: the tasks drawn
         if self.tc.joint_mode == "batched":
-            batch = self.collect(tasks, self.phi, rng)  # line 5, all tasks at once
+            batch = yield tasks, self.phi  # line 5, all tasks at once
             entropy = torch.stack([descend(self.opt, self.phi, batch.subset(tasks=i),
                                            self.loss_cfg) for i in range(len(tasks))])
             return batch_metrics(batch, entropy)
         metrics, entropy = [], []
         for task in tasks:  # lines 4-6 literally
-            batch = self.collect([task], self.phi, rng)
+            batch = yield [task], self.phi
             entropy.append(descend(self.opt, self.phi, batch, self.loss_cfg))
             metrics.append(batch.summary())
         out = {k: float(np.mean([m[k] for m in metrics])) for k in metrics[0]}
@@ -62,5 +62,5 @@ class JointCenter(Joint):
     centre (``knows_center``), the paper's "joint learning knowing the cluster centre"."""
 
     def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc: TrainConfig,
-                 intruders: IntruderPolicies = None) -> None:
-        super().__init__(cfg.replace(knows_center=True), train_tasks, tc, intruders)
+                 intruders: IntruderPolicies = None, **group: Any) -> None:
+        super().__init__(cfg.replace(knows_center=True), train_tasks, tc, intruders, **group)

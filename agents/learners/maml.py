@@ -14,13 +14,14 @@ Memory and time grow linearly with I; keep I small.
 
 from __future__ import annotations
 
-import numpy as np
 import torch
+
+from uavswarm.tasks import Task
 
 from ..loss import LossConfig, reinforce_loss
 from ..policy import Params
 from ..rollout import Rollout
-from .base import MetaLearner, batch_metrics
+from .base import MetaLearner, Plan, batch_metrics
 
 
 def inner_sgd(theta: Params, batch: Rollout, lr: float, loss_cfg: LossConfig,
@@ -32,18 +33,17 @@ def inner_sgd(theta: Params, batch: Rollout, lr: float, loss_cfg: LossConfig,
 
 
 class MAML(MetaLearner):
-    def _step(self, rng: np.random.Generator) -> dict[str, float]:
+    def _plan(self, tasks: list[Task]) -> Plan:
         tc = self.tc
-        tasks = self.sample_tasks(rng)
         K = len(tasks)
         phi = {n: v.detach().clone().requires_grad_(True) for n, v in self.phi.items()}
         theta = {n: v.expand(K, *v.shape[1:]) for n, v in phi.items()}
         inner_batches = []
         for _ in range(tc.inner_updates - 1):
-            batch = self.collect(tasks, theta, rng)  # sampled with θ, treated as fixed data
+            batch = yield tasks, theta  # sampled with θ, treated as fixed data
             theta, _ = inner_sgd(theta, batch, tc.inner_lr, self.loss_cfg)
             inner_batches.append(batch)
-        batch = self.collect(tasks, theta, rng)
+        batch = yield tasks, theta
         loss, info = reinforce_loss(theta, batch, self.loss_cfg)
         grad = dict(zip(phi, torch.autograd.grad(loss.mean(), list(phi.values()))))
         self.meta(grad)

@@ -8,10 +8,11 @@
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 
-from .base import MetaLearner, batch_metrics, descend
+from uavswarm.tasks import Task
+
+from .base import MetaLearner, Plan, batch_metrics, descend
 
 
 class Reptile(MetaLearner):
@@ -19,11 +20,11 @@ class Reptile(MetaLearner):
         """ε (``reptile_lr``)."""
         return self.tc.reptile_lr
 
-    def _step(self, rng: np.random.Generator) -> dict[str, float]:
-        tasks, theta, inner = self._inner_loop_start(rng)
+    def _plan(self, tasks: list[Task]) -> Plan:
+        theta, inner = self._inner_loop_start(tasks)
         before = None
         for _ in range(self.tc.inner_updates):
-            batch = self.collect(tasks, theta, rng)
+            batch = yield tasks, theta
             entropy = descend(inner, theta, batch, self.loss_cfg)
             before = before or batch_metrics(batch, entropy, "before_")
         with torch.no_grad():

@@ -19,7 +19,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .base import Learner, batch_metrics, descend
+from uavswarm.tasks import Task
+
+from .base import Learner, Plan, batch_metrics, descend
 
 
 class Vanilla(Learner):
@@ -30,8 +32,12 @@ class Vanilla(Learner):
         self.opt = self._optimise_phi(torch.optim.Adam, self.tc.vanilla_lr)
         return self.opt
 
-    def _step(self, rng: np.random.Generator) -> dict[str, float]:
-        batch = self.collect(self.tasks, self.phi, rng)
+    def draw_tasks(self, rng: np.random.Generator) -> list[Task]:
+        """Its own task every iteration (nothing drawn)."""
+        return self.tasks
+
+    def _plan(self, tasks: list[Task]) -> Plan:
+        batch = yield tasks, self.phi
         entropy = descend(self.opt, self.phi, batch, self.loss_cfg)
         self._remember(batch=batch)
         return batch_metrics(batch, entropy)
