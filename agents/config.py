@@ -21,10 +21,13 @@ from uavswarm.config import (
     setting,
 )
 
-ALGOS = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile", "pursuit")
+ALGOS = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile", "pursuit", "agents")
 """What ``TrainConfig.algo`` (and ``uavswarm train --algo``) accepts: the learners of
-``agents.learners``, and 'pursuit' (a collector and the intruders learning side by side,
-``agents.multiagent``)."""
+``agents.learners``, 'pursuit' (a collector and the intruders learning side by side,
+``agents.multiagent``) and 'agents' (per-agent learners, one per group of the scenario's
+``[agents]`` table, ``agents.learners.groups``)."""
+GROUP_ALGOS = ("fomaml", "maml", "reptile", "joint", "joint-center", "vanilla")
+"""The learners that can drive a group of agents (``[agents]`` table, algo 'agents')."""
 OPTIMIZERS = ("sgd", "adam")
 MAX_WIDTH = 1024
 """Widest hidden layer: evaluation adapts one copy of the net per task, all at once (200 tasks
@@ -63,7 +66,7 @@ class TrainConfig(Settings):
     algo: str = setting("fomaml", choices=ALGOS)
     """One of ``ALGOS``: 'fomaml' (Algorithm 1), 'joint' (Algorithm 2), 'joint-center' (joint
     learning in a world whose observation holds the cluster centre), 'vanilla' (REINFORCE on
-    Task I), 'maml' (exact second-order MAML, SGD inner steps), 'reptile', 'pursuit'."""
+    Task I), 'maml' (exact second-order MAML, SGD inner steps), 'reptile', 'pursuit', 'agents'."""
     meta_batch: int = setting(20, ge=1, le=MAX_BATCH_TASKS, why=WHY_MEMORY)
     """K, tasks per meta-iteration (drawn without replacement from the training set, with
     replacement when the set is smaller than K), at most ``MAX_BATCH_TASKS`` (10 000).
@@ -122,5 +125,5 @@ def known_train_keys() -> tuple[str, ...]:
     return TrainConfig.known_keys()
 
 
-__all__ = ["ALGOS", "MAX_WIDTH", "LossConfig", "TrainConfig", "known_train_keys"]
+__all__ = ["ALGOS", "GROUP_ALGOS", "MAX_WIDTH", "LossConfig", "TrainConfig", "known_train_keys"]
 

@@ -17,6 +17,10 @@ top level              ``name`` (letters, digits, ``_.-``: it names the run fold
 ``[train.loss]``       the eq. (6) options of training (``agents.config.LossConfig``)
 ``[eval]``             the Table II protocol (:class:`EvalConfig`)
 ``[study]``            the collision study's sweep lists (:class:`StudyConfig`)
+``[agents]``           per-agent learners for ``--algo agents``: ``collector_<c>``,
+                       ``intruder_<i>``, ``collectors``, ``intruders`` (a learner each) and
+                       ``share`` (lists of agents sharing one φ); see
+                       :func:`scenarios.sections.parse_agents`
 ``[reproduce.NAME]``   a preset: tables of overrides that ``--preset NAME`` applies
 =====================  =========================================================================
 
@@ -48,7 +52,14 @@ from agents.config import ALGOS, LossConfig, TrainConfig
 from uavswarm.config import ConfigError, WorldConfig, check_keys, plain, read_toml
 from uavswarm.tasks import Task, TaskSampler
 
-from .sections import TASK_SETS, EvalConfig, RunConfig, StudyConfig, TasksConfig
+from .sections import (
+    TASK_SETS,
+    EvalConfig,
+    RunConfig,
+    StudyConfig,
+    TasksConfig,
+    parse_agents,
+)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -63,7 +74,7 @@ __all__ = ["PACKAGE_DIR", "TABLES", "TASK_SETS", "TRAIN_ALGOS", "EvalConfig", "R
 PACKAGE_DIR = Path(__file__).resolve().parent
 """Where the packaged scenario files are (package data beside this module; not read through
 ``importlib.resources``, which fails for a namespace-mapped editable install)."""
-TABLES = ("world", "tasks", "train", "eval", "study", "reproduce")
+TABLES = ("world", "tasks", "train", "eval", "study", "agents", "reproduce")
 TOP_KEYS = ("name", "description", "extends")
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")
 """What a scenario ``name`` may be: it becomes a folder of ``runs/`` (the default ``--out``), so
@@ -93,6 +104,7 @@ class Scenario:
         study: the collision study.
         presets: ``[reproduce.NAME]`` override tables, by name.
         preset: the preset applied, or ``None``.
+        agents: the ``[agents]`` table as written (checked; ``agent_groups()`` reads it).
     """
 
     name: str
@@ -106,6 +118,7 @@ class Scenario:
     study: StudyConfig
     presets: Mapping[str, Any]
     preset: str | None = None
+    agents: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     @classmethod
     def from_dict(cls, raw: Mapping[str, Any], source: str = "<dict>",
@@ -117,13 +130,15 @@ class Scenario:
         train, run = _in_table("train", lambda: _split_train(raw.get("train", {})))
         ev = _in_table("eval", lambda: EvalConfig.from_dict(raw.get("eval", {})))
         study = _in_table("study", lambda: StudyConfig.from_dict(raw.get("study", {})))
+        agents = dict(raw.get("agents", {}))
+        _in_table("agents", lambda: parse_agents(agents, world.collectors, world.intruders))
         presets = dict(raw.get("reproduce", {}))
         for pname, ptable in presets.items():
             _check_preset(pname, ptable)
         return cls(name=raw.get("name", _name_of(source)),
                    description=str(raw.get("description", "")), source=source, world=world,
                    tasks=tasks, train=train, run=run, eval=ev, study=study,
-                   presets=presets, preset=preset)
+                   presets=presets, preset=preset, agents=agents)
 
     def train_config(self, algo: str, seed: int | None = None, **changes: Any) -> TrainConfig:
         """The ``agents.config.TrainConfig`` of one run of ``algo``."""
@@ -141,6 +156,10 @@ class Scenario:
             return LossConfig()
         return self.train_config("fomaml").loss
 
+    def agent_groups(self) -> tuple[dict[str, Any], ...]:
+        """The groups of per-agent learners that ``[agents]`` gives (``()`` without one)."""
+        return parse_agents(self.agents, self.world.collectors, self.world.intruders)
+
     def replace(self, **changes: Any) -> Scenario:
         return dataclasses.replace(self, **changes)
 
@@ -148,9 +167,12 @@ class Scenario:
         """The resolved tables (no presets: the applied one is already in), loadable again."""
         world = {k: v for k, v in self.world.to_dict().items() if v is not None}
         train = {**plain(self.train), **self.run.to_dict()}
-        return {"name": self.name, "description": self.description, "world": world,
-                "tasks": self.tasks.to_dict(), "train": train, "eval": self.eval.to_dict(),
-                "study": self.study.to_dict()}
+        doc = {"name": self.name, "description": self.description, "world": world,
+               "tasks": self.tasks.to_dict(), "train": train, "eval": self.eval.to_dict(),
+               "study": self.study.to_dict()}
+        if self.agents:
+            doc["agents"] = plain(self.agents)
+        return doc
 
     def task_sets(self, world: WorldConfig | None = None) -> dict[str, list[Task]]:
         """The scenario's task sets (see :data:`TASK_SETS`), reproducible from ``[tasks] seed``.

@@ -1,13 +1,16 @@
 """The tables of a scenario file that are neither the world nor the learner: ``[tasks]``, the
 run's keys of ``[train]``, ``[eval]`` and ``[study]``, as frozen dataclasses validated field by
 field (``uavswarm.config.setting``) on construction; and :func:`check_options`, which holds the
-command-line options that stand for one of their keys to that key's rules."""
+command-line options that stand for one of their keys to that key's rules; and
+:func:`parse_agents`, the ``[agents]`` table (which learner drives which agent)."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from agents.config import GROUP_ALGOS
 from uavswarm.config import (
     COLLISION_CHECKS,
     FLOAT32_MAX,
@@ -158,3 +161,85 @@ def check_options(options: Any) -> None:
         value = getattr(options, attr, None)
         if value is not None:
             check_value("--" + attr.replace("_", "-"), value, section.rules(key))
+
+
+# ------------------------------------------------------------------------------ [agents]
+AGENT_ROLES = ("collector", "intruder")
+
+
+def parse_agents(table: Mapping[str, Any], collectors: int, intruders: int
+                 ) -> tuple[dict[str, Any], ...]:
+    """``[agents]``: which learner drives which agent, and which agents share parameters
+    (``uavswarm train --algo agents``; ``agents.learners.groups``).
+
+    Keys (every value a learner of ``agents.config.GROUP_ALGOS``):
+
+    - ``collector_<c>`` / ``intruder_<i>``: the learner of one agent (c < ``[world]
+      collectors``, i < ``[world] intruders``);
+    - ``collectors`` / ``intruders``: the learner of every collector / intruder not named
+      on its own;
+    - ``share``: a list of lists of agent names, e.g. ``[["collector_0", "collector_1"]]``:
+      each list is one group sharing one φ (agents of one role and one learner, two at
+      least, each in one list at most).
+
+    Every other agent is a group of its own (independent per-agent learning).  Every
+    collector needs a learner; an intruder with none walks randomly.  Returns the groups,
+    collectors first, each ``{"name", "algo", "role", "indices"}`` (a shared group is named
+    by its agents joined with '+'); an empty table gives ``()``.  Errors name the key and the
+    value."""
+    if not table:
+        return ()
+    algo = _agent_algos(table, {"collector": collectors, "intruder": intruders})
+    shared = _shared_groups(table.get("share", []), algo)
+    groups, placed = [], set()
+    for name in algo:
+        if name in placed:
+            continue
+        members = next((s for s in shared if name in s), [name])
+        placed.update(members)
+        groups.append({"name": "+".join(members), "algo": algo[name],
+                       "role": name.rsplit("_", 1)[0],
+                       "indices": [int(m.rsplit("_", 1)[1]) for m in members]})
+    return tuple(groups)
+
+
+def _agent_algos(table: Mapping[str, Any], counts: Mapping[str, int]) -> dict[str, str]:
+    """``{agent name: learner}`` for every agent the table gives one, collectors first."""
+    names = [f"{r}_{i}" for r in AGENT_ROLES for i in range(counts[r])]
+    for key, value in table.items():
+        if key == "share":
+            continue
+        if key not in names and key not in ("collectors", "intruders"):
+            raise ConfigError(f"unknown agent {key!r}; this world's agents: "
+                              f"{', '.join(names)} (and the keys collectors, intruders, share)")
+        if not isinstance(value, str) or value not in GROUP_ALGOS:
+            raise ConfigError(f"{key} = {value!r}: the learner must be one of "
+                              f"{', '.join(GROUP_ALGOS)}")
+    if "intruders" in table and not counts["intruder"]:
+        raise ConfigError(f"intruders = {table['intruders']!r}, but [world] intruders = 0")
+    out = {n: table.get(n, table.get(n.rsplit("_", 1)[0] + "s")) for n in names}
+    missing = [n for n in names if n.startswith("collector") and out[n] is None]
+    if missing:
+        raise ConfigError(f"{', '.join(missing)} has no learner: every collector needs one "
+                          f"(e.g. {missing[0]} = \"fomaml\", or collectors = \"fomaml\")")
+    return {n: a for n, a in out.items() if a is not None}
+
+
+def _shared_groups(share: Any, algo: Mapping[str, str]) -> list[list[str]]:
+    """The ``share`` lists, checked: known agents with a learner, one role and one learner
+    per list, two agents at least, no agent twice."""
+    if not isinstance(share, list) or not all(isinstance(s, list) for s in share):
+        raise ConfigError(f"share must be a list of lists of agent names, e.g. "
+                          f"[[\"collector_0\", \"collector_1\"]], got {share!r}")
+    seen: set[str] = set()
+    for s in share:
+        bad = [n for n in s if not isinstance(n, str) or n not in algo or n in seen]
+        if bad or len(s) < 2:
+            raise ConfigError(f"share {s!r}: {bad or 'two agents at least'} (an agent of this "
+                              f"world with a learner, in one share list at most)")
+        seen.update(s)
+        kinds = {(n.rsplit("_", 1)[0], algo[n]) for n in s}
+        if len(kinds) > 1:
+            raise ConfigError(f"share {s!r}: agents sharing parameters need one role and one "
+                              f"learner, got {sorted(kinds)}")
+    return share

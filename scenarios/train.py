@@ -287,6 +287,9 @@ def _check_request(scn: Scenario, algo: str, out: Path, iterations: int | None,
     ``_check_fresh``)."""
     if algo not in TRAIN_ALGOS:
         raise ConfigError(f"--algo must be one of {', '.join(TRAIN_ALGOS)}, got {algo!r}")
+    if algo == "agents" and not scn.agents:
+        raise ConfigError(f"--algo agents needs an [agents] table in scenario {scn.name!r} "
+                          "(e.g. collectors = \"fomaml\"; see docs/model.md §7)")
     total = scn.run.iterations_for(algo) if iterations is None else int(iterations)
     if total < 0:
         raise ConfigError(f"--iterations must be >= 0, got {total}")
@@ -328,7 +331,8 @@ def _start(scn: Scenario, algo: str, out: Path, total: int, seed: int | None, re
     rows = read_metrics(jsonl, log) if resume and jsonl.is_file() else []
     tc = scn.train_config(algo, seed=seed)
     sets = prepare_tasks(scn, out, check_existing=resume)
-    learner = make_learner(scn.world, sets[LEARNERS[algo].task_set], tc)
+    groups = {"groups": scn.agent_groups()} if algo == "agents" else {}
+    learner = make_learner(scn.world, sets[LEARNERS[algo].task_set], tc, **groups)
     prior_seconds = 0.0
     if resume:
         prior_seconds = _resume(learner, out / CHECKPOINT, scn, algo)

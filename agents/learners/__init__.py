@@ -10,6 +10,8 @@ vanilla        REINFORCE on Task I alone
 maml           exact second-order MAML through I − 1 inner SGD steps
 reptile        Reptile: φ moves towards the adapted parameters
 pursuit        the collector and the intruders learn side by side (``agents.multiagent``)
+agents         per-agent learners: any of the above but pursuit drives each group of agents
+               (``groups``; a scenario's ``[agents]`` table), all in one batched rollout
 =============  ==============================================================================
 
 ``make_learner(cfg, train_tasks, TrainConfig(algo=...))`` builds one; each has ``.phi`` (K = 1
@@ -21,9 +23,10 @@ saves is its class's business (``task_set``, ``n_tasks``, ``extra_policies``, se
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
-from uavswarm.config import WorldConfig
+from uavswarm.config import ConfigError, WorldConfig
 from uavswarm.tasks import Task
 
 from ..rollout import IntruderPolicies
@@ -39,6 +42,7 @@ from .base import (
 )
 from .decentralised import Pursuit
 from .fomaml import FOMAML
+from .groups import Group, GroupLearners
 from .joint import Joint, JointCenter
 from .maml import MAML, inner_sgd
 from .reptile import Reptile
@@ -46,17 +50,28 @@ from .vanilla import Vanilla
 
 LEARNERS: dict[str, type[LearnerBase]] = {
     "fomaml": FOMAML, "joint": Joint, "joint-center": JointCenter, "vanilla": Vanilla,
-    "maml": MAML, "reptile": Reptile, "pursuit": Pursuit}
+    "maml": MAML, "reptile": Reptile, "pursuit": Pursuit, "agents": GroupLearners}
 """The learner class of every algo in ``ALGOS``."""
 
 
 def make_learner(cfg: WorldConfig, train_tasks: list[Task] | Sequence[Task], tc: TrainConfig,
-                 intruders: IntruderPolicies = None) -> LearnerBase:
+                 intruders: IntruderPolicies = None, *,
+                 groups: Sequence[Group | Mapping[str, Any]] | None = None) -> LearnerBase:
     """The learner of ``tc.algo`` on ``cfg``'s world and ``train_tasks`` (of which it keeps
-    what its class says: vanilla DRL the first, Task I)."""
+    what its class says: vanilla DRL the first, Task I); 'agents' needs ``groups`` (the
+    scenario's ``[agents]`` table, ``scenarios.sections.parse_agents``), no other algo takes
+    them."""
+    if tc.algo == "agents":
+        if not groups:
+            raise ConfigError("--algo agents needs the agent groups: give the scenario an "
+                              "[agents] table (e.g. collector_0 = \"fomaml\")")
+        return GroupLearners(cfg, train_tasks, tc, intruders, groups=groups)
+    if groups:
+        raise ConfigError(f"agent groups are for --algo agents, not {tc.algo!r}")
     return LEARNERS[tc.algo](cfg, train_tasks, tc, intruders)
 
 
-__all__ = ["ALGOS", "FOMAML", "LEARNERS", "Joint", "JointCenter", "Learner", "LearnerBase",
+__all__ = ["ALGOS", "FOMAML", "Group", "GroupLearners", "LEARNERS", "Joint", "JointCenter",
+           "Learner", "LearnerBase",
            "MAML", "MetaLearner", "MetaStep", "Pursuit", "Reptile", "TrainConfig", "Vanilla",
            "inner_sgd", "known_train_keys", "make_learner", "task_gradients"]

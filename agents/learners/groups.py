@@ -1,0 +1,274 @@
+"""Per-agent learners: any learner of ``agents.learners`` drives any group of agents.
+
+A group is one agent or several agents sharing parameters (collectors, or intruders: one role
+per group, their observation layouts differ).  Each group has its own learner (``GROUP_ALGOS``:
+fomaml, maml, reptile, joint, joint-center, vanilla), hence its own φ, its own inner loop on
+its own agents' observations, actions and rewards, and its own optimiser state; no gradient
+passes between groups and no critic is shared.  One ``step()``:
+
+    draw the iteration's K tasks once (every group plays the same tasks);
+    run every group's iteration as a plan (``base.Plan``) in lockstep (``base.drive``): every
+    round, ONE batched rollout of K×E episodes in which each group plays the θ it asks for
+    (collectors through ``rollout(params={collector: θ})``, intruders through
+    ``intruder_params={intruder: θ}``), then each group is sent its own agents' rows only;
+    a group whose iteration needs fewer rollouts than another's (joint learning: one; FOMAML:
+    I) plays its updated φ, without learning, in the remaining rounds
+
+so N groups cost N policy passes per slot, not N rollouts.  Intruders in no group walk
+randomly (or play the ``intruders`` policies given).  With one group holding every collector
+the step is the single learner's own iteration: the same φ after any number of iterations for
+the same seed (tested).
+
+The groups come from a scenario's ``[agents]`` table (``scenarios.sections.parse_agents``):
+``{"name", "algo", "role", "indices"}`` per group.  Refused here: 'joint' with
+``joint_mode = "sequential"`` beside other groups (it plays one task per rollout), and
+'joint-center' for some collector groups but not all (it gives every collector's observation
+the cluster centre).  A vanilla group beside task-drawing groups does REINFORCE on the drawn
+tasks; when every group is vanilla they all play the first training task.
+
+Group j's φ_0 is drawn from seed ``tc.seed`` for j = 0 (so the one-group case is today's
+learner) and from a child of ``SeedSequence([tc.seed, j])`` otherwise.
+
+Not yet: the ``two_collectors``/``four_collectors`` scenarios and their report, intruders
+meta-learning against a new collector policy (study table), and benchmark rows for N groups
+(issue 10, items 3–5).
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from uavswarm.config import ConfigError, WorldConfig
+from uavswarm.core import Core
+from uavswarm.tasks import Task
+
+from ..config import GROUP_ALGOS
+from ..policy import Params, PolicySpec
+from ..rollout import IntruderPolicies, Rollout, rollout
+from .base import STATE_FORMAT, Learner, LearnerBase, Request, TrainConfig, drive
+from .fomaml import FOMAML
+from .joint import Joint, JointCenter
+from .maml import MAML
+from .reptile import Reptile
+from .vanilla import Vanilla
+
+MEMBERS: dict[str, type[Learner]] = {
+    "fomaml": FOMAML, "maml": MAML, "reptile": Reptile, "joint": Joint,
+    "joint-center": JointCenter, "vanilla": Vanilla}
+"""The learner class of every algo of ``GROUP_ALGOS``."""
+ROLES = ("collector", "intruder")
+INTRUDER_METRICS = ("reward", "entropy", "meta_grad_norm")
+"""The metrics an intruder group reports (those defined for an intruder)."""
+
+
+@dataclass(frozen=True)
+class Group:
+    """The agents one learner drives: ``role`` agents ``indices`` (collector or intruder
+    indices of the world), learning with ``algo``; ``name`` prefixes its metrics and names
+    its policy file."""
+
+    name: str
+    algo: str
+    role: str
+    indices: tuple[int, ...]
+
+    @classmethod
+    def of(cls, g: Group | Mapping[str, Any]) -> Group:
+        if isinstance(g, Group):
+            return g
+        return cls(str(g["name"]), str(g["algo"]), str(g["role"]),
+                   tuple(int(i) for i in g["indices"]))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "algo": self.algo, "role": self.role,
+                "indices": list(self.indices)}
+
+
+def check_groups(groups: Sequence[Group], cfg: WorldConfig, tc: TrainConfig) -> None:
+    """Raise a ``ConfigError`` naming the value unless the groups are a valid layout: known
+    algos and roles, unique names, indices in range and in one group at most, every collector
+    in a group, and the combinations the module docstring refuses."""
+    if not groups:
+        raise ConfigError("per-agent learning needs at least one group")
+    names = [g.name for g in groups]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"group names must be unique, got {names}")
+    seen: dict[str, set[int]] = {r: set() for r in ROLES}
+    for g in groups:
+        _check_group(g, cfg, seen)
+    missing = sorted(set(range(cfg.collectors)) - seen["collector"])
+    if missing:
+        raise ConfigError(f"collectors {missing} are in no group: every collector needs a "
+                          "learner")
+    algos = {g.algo for g in groups if g.role == "collector"}
+    if "joint-center" in algos and algos != {"joint-center"}:
+        raise ConfigError(f"'joint-center' gives every collector the cluster centre: use it "
+                          f"for every collector group or none, got {sorted(algos)}")
+    if len(groups) > 1 and tc.joint_mode == "sequential" and \
+            any(g.algo.startswith("joint") for g in groups):
+        raise ConfigError("joint_mode = 'sequential' plays one task per rollout and cannot "
+                          "share a rollout with other groups: use 'batched'")
+
+
+def _check_group(g: Group, cfg: WorldConfig, seen: dict[str, set[int]]) -> None:
+    if g.algo not in GROUP_ALGOS:
+        raise ConfigError(f"group {g.name!r}: algo must be one of {', '.join(GROUP_ALGOS)}, "
+                          f"got {g.algo!r}")
+    if g.role not in ROLES:
+        raise ConfigError(f"group {g.name!r}: role must be one of {ROLES}, got {g.role!r}")
+    n = cfg.collectors if g.role == "collector" else cfg.intruders
+    bad = [i for i in g.indices if not 0 <= i < n or i in seen[g.role]]
+    if bad or not g.indices:
+        raise ConfigError(f"group {g.name!r}: {g.role} indices {bad or list(g.indices)} out of "
+                          f"range [0, {n}), already in another group, or none")
+    seen[g.role].update(g.indices)
+
+
+def group_seed(seed: int, j: int) -> int:
+    """Group j's φ_0 seed: ``seed`` itself for the first group, else a child stream's."""
+    if j == 0:
+        return int(seed)
+    return int(np.random.SeedSequence([int(seed), j]).generate_state(1, np.uint64)[0] >> 1)
+
+
+class GroupLearners(LearnerBase):
+    """One learner per ``Group``, trained side by side in shared rollouts (module docstring).
+
+    Args:
+        cfg, train_tasks, tc, intruders: as every learner's (``tc.algo`` is 'agents'; every
+            group reads its hyperparameters from ``tc``).
+        groups: the layout (``Group`` or its dict), checked by ``check_groups``.
+
+    Attributes: ``groups``, ``members`` (``{group name: its Learner}``), ``spec``/``phi``
+    (the first collector group's, what a checkpoint's ``params`` hold), ``iteration``.
+    """
+
+    def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc: TrainConfig,
+                 intruders: IntruderPolicies = None, *,
+                 groups: Sequence[Group | Mapping[str, Any]] = ()) -> None:
+        self.groups = [Group.of(g) for g in groups]
+        check_groups(self.groups, cfg, tc)
+        if any(g.algo == "joint-center" for g in self.groups):
+            cfg = cfg.replace(knows_center=True)
+        super().__init__(cfg, train_tasks, tc, intruders)
+        self._draws = any(g.algo != "vanilla" for g in self.groups)
+        if not self._draws:
+            self.tasks = self.tasks[:1]
+        self.members: dict[str, Learner] = {}
+        for j, g in enumerate(self.groups):
+            spec = (PolicySpec.for_collector(self.cfg, tc.hidden) if g.role == "collector"
+                    else PolicySpec.for_intruder(self.cfg, tc.hidden))
+            self.members[g.name] = MEMBERS[g.algo](self.cfg, self.tasks, tc, intruders,
+                                                   spec=spec, init_seed=group_seed(tc.seed, j))
+        self.lead = next(g.name for g in self.groups if g.role == "collector")
+        self._cores: dict[int, Core] = {}
+
+    @property
+    def spec(self) -> PolicySpec:
+        return self.members[self.lead].spec
+
+    @property
+    def phi(self) -> Params:
+        return self.members[self.lead].phi
+
+    def collector_params(self) -> dict[int, Params]:
+        """``{collector index: its group's φ}`` (collectors of one group share the object):
+        what ``rollout`` and ``agents.adapt`` take for per-agent play and adaptation."""
+        return {c: self.members[g.name].phi for g in self.groups if g.role == "collector"
+                for c in g.indices}
+
+    def intruder_params(self) -> dict[int, Params]:
+        """``{intruder index: its group's φ}`` for the intruders in a group."""
+        return {i: self.members[g.name].phi for g in self.groups if g.role == "intruder"
+                for i in g.indices}
+
+    # ---------------------------------------------------------------- one iteration
+    def _step(self, rng: np.random.Generator) -> dict[str, float]:
+        tasks = self.sample_tasks(rng) if self._draws else self.tasks
+        plans = [self.members[g.name]._plan(tasks) for g in self.groups]
+        results = drive(plans, lambda reqs: self._play(tasks, reqs, rng))
+        out = self._last.summary()  # every collector of the last rollout
+        out["entropy"] = float(np.mean([m["entropy"] for g, m in zip(self.groups, results)
+                                        if g.role == "collector"]))
+        for g, m in zip(self.groups, results):
+            self.members[g.name].iteration = self.iteration + 1
+            if g.role == "intruder":  # an intruder's data, success and causes are not defined
+                m = {k: v for k, v in m.items() if k.endswith(INTRUDER_METRICS)}
+            out.update({f"{g.name}_{k}": v for k, v in m.items()})
+        return out
+
+    def _play(self, tasks: list[Task], reqs: list[Request | None],
+              rng: np.random.Generator) -> list[Rollout]:
+        """One batched rollout of every group's request (a finished group plays its φ);
+        each group's own experience."""
+        chosen: dict[str, dict[int, Params]] = {r: {} for r in ROLES}
+        for g, req in zip(self.groups, reqs):
+            if req is not None and req[0] is not tasks:
+                raise ConfigError(f"group {g.name!r} asked to play other tasks than the "
+                                  "iteration's")
+            p = self.members[g.name].phi if req is None else req[1]
+            chosen[g.role].update({i: p for i in g.indices})
+        col, intr = chosen["collector"], chosen["intruder"]
+        one = len({id(p) for p in col.values()}) == 1
+        B = len(tasks) * self.tc.episodes
+        if B not in self._cores:
+            self._cores[B] = Core(self.cfg, B)
+        self._last = rollout(self.cfg, tasks, col[0] if one else col, self.tc.episodes, rng,
+                             intruders=self._free_intruders(intr), intruder_params=intr or None,
+                             record_intruders=bool(intr), core=self._cores[B])
+        return [self.experience(self._last, g) for g in self.groups]
+
+    def _free_intruders(self, learned: Mapping[int, Params]) -> IntruderPolicies:
+        """The given intruder policies, restricted to the intruders in no group."""
+        pol = self.intruders
+        if pol is None or not learned:
+            return pol
+        if not isinstance(pol, Mapping):
+            pol = {i: pol for i in range(self.cfg.intruders)}
+        return {i: p for i, p in pol.items() if i not in learned} or None
+
+    def experience(self, batch: Rollout, g: Group) -> Rollout:
+        """Group ``g``'s agents' rows of ``batch`` (``[K, E·|g|, T, ...]``, episode-major)."""
+        n = self.cfg.collectors if g.role == "collector" else self.cfg.intruders
+        src = batch if g.role == "collector" else batch.intruders
+        if list(g.indices) == list(range(n)):
+            return src
+        E = src.obs.shape[1] // n
+        return src.subset(rows=[e * n + i for e in range(E) for i in g.indices])
+
+    # ---------------------------------------------------------------- saving
+    def extra_policies(self) -> dict[str, tuple[PolicySpec, Params, dict]]:
+        """Every group's φ but the first collector group's (which is the checkpoint's own):
+        ``agent_<group>.pt``, with the group's role, algo and indices."""
+        return {f"agent_{g.name}.pt": (self.members[g.name].spec, self.members[g.name].phi,
+                                       {**g.to_dict(), "group": g.name})
+                for g in self.groups if g.name != self.lead}
+
+    def state_dict(self) -> dict:
+        return {"format": STATE_FORMAT, "algo": "agents", "iteration": self.iteration,
+                "groups": [g.to_dict() for g in self.groups],
+                "members": {n: m.state_dict() for n, m in self.members.items()}}
+
+    def load_state_dict(self, d: Mapping[str, Any]) -> None:
+        """Restore every group's state, or (a mismatched layout, a refused group state) none."""
+        if not isinstance(d, Mapping) or d.get("format") != STATE_FORMAT \
+                or d.get("algo") != "agents":
+            raise ConfigError("not a per-agent learners' state (algo 'agents')")
+        layout = [g.to_dict() for g in self.groups]
+        if list(d["groups"]) != layout:
+            raise ConfigError(f"state has the agent groups {list(d['groups'])}, this run has "
+                              f"{layout}")
+        before = {n: m.state_dict() for n, m in self.members.items()}
+        try:
+            for n, m in self.members.items():
+                m.load_state_dict(d["members"][n])
+        except (ConfigError, ValueError, KeyError):
+            for n, m in self.members.items():
+                m.load_state_dict(copy.deepcopy(before[n]))
+            raise
+        self.iteration = int(d["iteration"])
