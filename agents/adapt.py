@@ -4,6 +4,14 @@
 task's fresh episodes, all tasks at once (stacked copies, one batched rollout per update, one
 Adam over the stacked tensors with the per-task losses summed: exactly K independent Adams).
 
+Decentralised adaptation: φ may also be per-agent, ``{collector index: params}`` (collectors
+given the same object form one group sharing it, e.g. ``GroupLearners.collector_params()``).
+Every group then adapts its own θ from its own collectors' rows of the shared rollout only
+(its own observations, actions and rewards: each group's loss touches its own parameters
+alone, so no gradient passes between agents); one φ for every collector is the one-group case.
+With several collectors, ``evaluate`` also reports every collector's own rows
+(``EvalResult.per_agent``: collector c's episodes, with the same 95 % intervals).
+
 ``evaluate`` is the Table II protocol: per unseen task, adapt ``updates`` updates ×
 ``episodes`` episodes from φ (``updates=0``: "no update", φ itself), then measure over
 ``eval_episodes`` fresh episodes — greedy by default (the most probable action, §III.E),
@@ -18,7 +26,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,7 +38,10 @@ from uavswarm.tasks import Task
 
 from .loss import LossConfig, reinforce_loss
 from .policy import Params, leaf, n_copies, repeat_params
-from .rollout import IntruderPolicies, Rollout, rollout
+from .rollout import IntruderPolicies, Rollout, collector_groups, rollout
+
+AgentParams = Params | Mapping[int, Params]
+"""One φ for every collector, or ``{collector index: φ}`` (per-agent groups)."""
 
 METRICS = ("data_collected", "success_rate", "reward")
 
@@ -40,7 +51,8 @@ class AdaptResult:
     """What ``adapt`` returns.
 
     Attributes:
-        params: the adapted parameters, K copies (copy k for task k), after ``updates`` updates.
+        params: the adapted parameters, K copies (copy k for task k), after ``updates`` updates
+            (per-agent φ: ``{collector index: its group's}``, a group's collectors sharing it).
         curve: [updates + 1, K] mean episode reward of each update's rollout (row j: the
             episodes of update j, played with the parameters after j updates; the last row is
             an extra rollout with the final parameters).
@@ -61,7 +73,7 @@ def _check_count(name: str, v, lo: int) -> int:
     return int(v)
 
 
-def adapt(cfg: WorldConfig, tasks: Sequence[Task], phi: Params, updates: int = 20,
+def adapt(cfg: WorldConfig, tasks: Sequence[Task], phi: AgentParams, updates: int = 20,
           episodes: int = 20, lr: float = 0.02, seed: int | np.random.Generator = 0,
           loss_cfg: LossConfig | None = None, intruders: IntruderPolicies = None, *,
           final_rollout: bool = True) -> AdaptResult:
@@ -79,11 +91,10 @@ def adapt(cfg: WorldConfig, tasks: Sequence[Task], phi: Params, updates: int = 2
         raise ConfigError(f"lr must be a finite number >= 0, got {lr!r}")
     loss_cfg = loss_cfg or LossConfig()
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    kp = n_copies(phi)
-    if kp not in (1, K):
-        raise ConfigError(f"phi holds {kp} copies for {K} tasks")
-    theta = leaf(repeat_params(phi, K) if kp == 1 else phi)
-    opt = torch.optim.Adam(list(theta.values()), lr=lr) if updates else None
+    groups = _agent_groups(phi, cfg.collectors, K)
+    play = groups[0][0] if len(groups) == 1 else {c: p for p, idx in groups for c in idx}
+    leaves = [v for p, _ in groups for v in p.values()]
+    opt = torch.optim.Adam(leaves, lr=lr) if updates else None
     rows: list[tuple] = []
     core = Core(cfg, K * episodes)
 
@@ -93,19 +104,47 @@ def adapt(cfg: WorldConfig, tasks: Sequence[Task], phi: Params, updates: int = 2
                      entropy.detach().numpy()))
 
     for _ in range(updates):
-        batch = rollout(cfg, tasks, theta, episodes, rng, intruders=intruders, core=core)
-        loss, info = reinforce_loss(theta, batch, loss_cfg)
+        batch = rollout(cfg, tasks, play, episodes, rng, intruders=intruders, core=core)
+        loss, entropy = _group_losses(groups, batch, cfg.collectors, loss_cfg)
         opt.zero_grad(set_to_none=True)
-        loss.sum().backward()
+        loss.backward()
         opt.step()
-        record(batch, info["entropy"])
+        record(batch, entropy)
     if final_rollout:
-        batch = rollout(cfg, tasks, theta, episodes, rng, intruders=intruders, core=core)
+        batch = rollout(cfg, tasks, play, episodes, rng, intruders=intruders, core=core)
         with torch.no_grad():
-            _, info = reinforce_loss(theta, batch, loss_cfg)
-        record(batch, info["entropy"])
+            _, entropy = _group_losses(groups, batch, cfg.collectors, loss_cfg)
+        record(batch, entropy)
     curves = [np.array([r[i] for r in rows]).reshape(len(rows), K) for i in range(4)]
-    return AdaptResult({n: v.detach() for n, v in theta.items()}, *curves)
+    done = [{n: v.detach() for n, v in p.items()} for p, _ in groups]
+    params = done[0] if len(groups) == 1 else {c: d for d, (_, idx) in zip(done, groups)
+                                                for c in idx}
+    return AdaptResult(params, *curves)
+
+
+def _agent_groups(phi: AgentParams, C: int, K: int) -> list[tuple[Params, list[int] | None]]:
+    """The adaptation's groups: ``(θ leaves [K, ...], collector indices)``; one φ is one group
+    of every collector (indices ``None``: the whole batch)."""
+    if "w1" in phi:
+        kp = n_copies(phi)
+        if kp not in (1, K):
+            raise ConfigError(f"phi holds {kp} copies for {K} tasks")
+        return [(leaf(repeat_params(phi, K) if kp == 1 else phi), None)]
+    return [(leaf(p), idx) for p, idx in collector_groups(phi, C, K)]
+
+
+def _group_losses(groups: list[tuple[Params, list[int] | None]], batch: Rollout, C: int,
+                  loss_cfg: LossConfig) -> tuple[torch.Tensor, torch.Tensor]:
+    """Σ over groups of each group's eq. (6) loss (summed over tasks) on its own collectors'
+    rows, and the entropy [K] (mean over groups)."""
+    total, entropies = 0, []
+    for theta, idx in groups:
+        mine = batch if idx is None else batch.subset(
+            rows=[e * C + c for e in range(batch.obs.shape[1] // C) for c in idx])
+        loss, info = reinforce_loss(theta, mine, loss_cfg)
+        total = total + loss.sum()
+        entropies.append(info["entropy"])
+    return total, entropies[0] if len(entropies) == 1 else torch.stack(entropies).mean(0)
 
 
 def t_quantile(p: float, dof: int) -> float:
@@ -148,11 +187,14 @@ class EvalResult:
             ``cause_collision``, ``cause_lost``, ``cause_deadline`` (episode counts).
         settings: the protocol's settings (updates, episodes, lr, eval_episodes, greedy, seed).
         adaptation: the adaptation curves (``None`` for ``updates=0``).
+        per_agent: with several collectors, ``{"collector_<c>": per_task-like metrics of
+            collector c's own episodes}`` (empty with one collector).
     """
 
     per_task: dict[str, np.ndarray]
     settings: dict = field(default_factory=dict)
     adaptation: AdaptResult | None = None
+    per_agent: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
 
     @property
     def n_tasks(self) -> int:
@@ -160,20 +202,25 @@ class EvalResult:
 
     def summary(self) -> dict[str, float]:
         """Means over tasks with 95 % CI half-widths (``*_ci``, Student's t), and the total
-        count of episodes ending in each way (``cause_*``)."""
+        count of episodes ending in each way (``cause_*``); the same for every agent of
+        ``per_agent``, prefixed ``collector_<c>_``."""
         out: dict[str, float] = {"n_tasks": self.n_tasks}
-        for m in METRICS:
-            v = self.per_task[m]
-            out[m] = float(np.mean(v))
-            out[m + "_ci"] = ci95(v)
-        for c in CAUSES[1:]:
-            out[f"cause_{c}"] = int(self.per_task[f"cause_{c}"].sum())
+        for prefix, rows in {"": self.per_task, **self.per_agent}.items():
+            prefix = prefix and prefix + "_"
+            for m in METRICS:
+                out[prefix + m] = float(np.mean(rows[m]))
+                out[prefix + m + "_ci"] = ci95(rows[m])
+            for c in CAUSES[1:]:
+                out[f"{prefix}cause_{c}"] = int(rows[f"cause_{c}"].sum())
         out["ci"] = "student-t 95%"
         return out
 
     def to_json(self) -> str:
         doc = {"summary": self.summary(), "settings": self.settings,
                "per_task": {k: [float(x) for x in v] for k, v in self.per_task.items()}}
+        if self.per_agent:
+            doc["per_agent"] = {a: {k: [float(x) for x in v] for k, v in rows.items()}
+                                for a, rows in self.per_agent.items()}
         return json.dumps(plain(doc, json=True), indent=2)
 
     def to_csv_rows(self) -> list[dict]:
@@ -183,7 +230,7 @@ class EvalResult:
                 for i in range(self.n_tasks)]
 
 
-def evaluate(cfg: WorldConfig, tasks: Sequence[Task], phi: Params, updates: int = 20,
+def evaluate(cfg: WorldConfig, tasks: Sequence[Task], phi: AgentParams, updates: int = 20,
              episodes: int = 20, lr: float = 0.02, eval_episodes: int = 20, seed: int = 0,
              greedy: bool = True, intruders: IntruderPolicies = None,
              loss_cfg: LossConfig | None = None) -> EvalResult:
@@ -201,9 +248,17 @@ def evaluate(cfg: WorldConfig, tasks: Sequence[Task], phi: Params, updates: int 
         params = adapted.params
     ev = rollout(cfg, tasks, params, eval_episodes, np.random.default_rng(measure_ss),
                  greedy=greedy, intruders=intruders)
+    C = cfg.collectors
+    per_agent = {f"collector_{c}": _table_ii(ev.subset(rows=slice(c, None, C)))
+                 for c in range(C)} if C > 1 else {}
+    settings = {"updates": updates, "episodes": episodes, "lr": lr,
+                "eval_episodes": eval_episodes, "greedy": greedy, "seed": seed}
+    return EvalResult(_table_ii(ev), settings, adapted, per_agent)
+
+
+def _table_ii(ev: Rollout) -> dict[str, np.ndarray]:
+    """The per-task metrics of ``EvalResult.per_task`` from the measured episodes."""
     means = ev.per_task()
     per_task = {m: means[m] for m in METRICS}
     per_task.update({f"cause_{c}": n for c, n in ev.cause_counts(per_task=True).items()})
-    settings = {"updates": updates, "episodes": episodes, "lr": lr,
-                "eval_episodes": eval_episodes, "greedy": greedy, "seed": seed}
-    return EvalResult(per_task, settings, adapted)
+    return per_task
