@@ -213,12 +213,15 @@ def validate(learner, tasks: Sequence[Task], scn: Scenario) -> dict[str, float]:
     actions, ``validation_episodes`` per update) on every validation task, then play
     ``validation_episodes`` greedy episodes: ``val_reward``, ``val_data_collected``,
     ``val_success_rate``; and φ itself, greedy, without update (how the paper plots joint
-    learning): the ``*_no_update`` keys.  Means over tasks."""
+    learning): the ``*_no_update`` keys.  Means over tasks.  Per-agent learners
+    (``--algo agents``) are validated decentralised: every collector plays and adapts its own
+    group's φ (``collector_params()``)."""
     from agents.adapt import evaluate
     run = scn.run
     out = {}
+    phi = learner.collector_params() if hasattr(learner, "collector_params") else learner.phi
     for suffix, updates in (("", run.validation_updates), ("_no_update", 0)):
-        res = evaluate(learner.cfg, tasks, learner.phi, updates=updates,
+        res = evaluate(learner.cfg, tasks, phi, updates=updates,
                        episodes=run.validation_episodes, lr=run.validation_lr,
                        eval_episodes=run.validation_episodes, seed=VALIDATION_SEED,
                        greedy=True, loss_cfg=scn.loss_config())

@@ -29,8 +29,7 @@ tasks; when every group is vanilla they all play the first training task.
 Group j's φ_0 is drawn from seed ``tc.seed`` for j = 0 (so the one-group case is today's
 learner) and from a child of ``SeedSequence([tc.seed, j])`` otherwise.
 
-Not yet: training's validation (``scenarios.train.validate``) adapts the first collector
-group's φ for every collector instead of ``collector_params()``; the CLI reports
+Not yet: the CLI reports
 (``uavswarm adapt``/``evaluate``/``reproduce``) do not yet load the ``agent_<group>.pt`` files
 or print ``EvalResult.per_agent``; collisions between collectors are not counted apart; the
 ``two_collectors``/``four_collectors`` scenarios and their report, intruders meta-learning
