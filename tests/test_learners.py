@@ -32,15 +32,25 @@ def world_for(algo):
     return CFG.replace(intruder_reward="pursue") if algo == "pursuit" else CFG
 
 
+def build(algo):
+    """The learner of ``algo`` on TINY ('agents': one fomaml group of every collector, whose
+    own tests are tests/test_groups.py)."""
+    groups = [{"name": "collectors", "algo": "fomaml", "role": "collector", "indices": [0]}]
+    return make_learner(world_for(algo), TASKS, TrainConfig(algo=algo, **TINY),
+                        **({"groups": groups} if algo == "agents" else {}))
+
+
 def test_make_learner_variants():
     for algo in ALGOS:
-        L = make_learner(world_for(algo), TASKS, TrainConfig(algo=algo, **TINY))
+        L = build(algo)
         assert isinstance(L, LEARNERS[algo])
         assert L.iteration == 0 and L.phi["w1"].shape[0] == 1
         assert L.cfg.knows_center == (algo == "joint-center")
         assert L.tasks == (TASKS[:1] if algo == "vanilla" else TASKS)
         assert LEARNERS[algo].task_set == ("figure" if algo == "vanilla" else "train")
         assert list(L.extra_policies()) == (["intruders.pt"] if algo == "pursuit" else [])
+    with pytest.raises(ConfigError, match="needs the agent groups"):
+        make_learner(CFG, TASKS, TrainConfig(algo="agents"))
     jc = make_learner(CFG, TASKS, TrainConfig(algo="joint-center"))
     assert jc.spec.obs_dim == make_learner(CFG, TASKS, TrainConfig(algo="joint")).spec.obs_dim + 2
 
@@ -59,7 +69,7 @@ def test_pursuit_needs_intruders_with_a_reward():
 
 @pytest.mark.parametrize("algo", list(LEARNERS))
 def test_every_learner_steps_and_logs(algo):
-    L = make_learner(world_for(algo), TASKS, TrainConfig(algo=algo, **TINY))
+    L = build(algo)
     phi0 = clone(L.phi)
     m = L.step()
     for key in ("reward", "data_collected", "success_rate", "entropy", "cause_goal",
