@@ -213,12 +213,15 @@ def validate(learner, tasks: Sequence[Task], scn: Scenario) -> dict[str, float]:
     actions, ``validation_episodes`` per update) on every validation task, then play
     ``validation_episodes`` greedy episodes: ``val_reward``, ``val_data_collected``,
     ``val_success_rate``; and φ itself, greedy, without update (how the paper plots joint
-    learning): the ``*_no_update`` keys.  Means over tasks."""
+    learning): the ``*_no_update`` keys.  Means over tasks.  Per-agent learners
+    (``--algo agents``) are validated decentralised: every collector plays and adapts its own
+    group's φ (``collector_params()``)."""
     from agents.adapt import evaluate
     run = scn.run
     out = {}
+    phi = learner.collector_params() if hasattr(learner, "collector_params") else learner.phi
     for suffix, updates in (("", run.validation_updates), ("_no_update", 0)):
-        res = evaluate(learner.cfg, tasks, learner.phi, updates=updates,
+        res = evaluate(learner.cfg, tasks, phi, updates=updates,
                        episodes=run.validation_episodes, lr=run.validation_lr,
                        eval_episodes=run.validation_episodes, seed=VALIDATION_SEED,
                        greedy=True, loss_cfg=scn.loss_config())
@@ -287,6 +290,9 @@ def _check_request(scn: Scenario, algo: str, out: Path, iterations: int | None,
     ``_check_fresh``)."""
     if algo not in TRAIN_ALGOS:
         raise ConfigError(f"--algo must be one of {', '.join(TRAIN_ALGOS)}, got {algo!r}")
+    if algo == "agents" and not scn.agents:
+        raise ConfigError(f"--algo agents needs an [agents] table in scenario {scn.name!r} "
+                          "(e.g. collectors = \"fomaml\"; see docs/model.md §7)")
     total = scn.run.iterations_for(algo) if iterations is None else int(iterations)
     if total < 0:
         raise ConfigError(f"--iterations must be >= 0, got {total}")
@@ -328,7 +334,8 @@ def _start(scn: Scenario, algo: str, out: Path, total: int, seed: int | None, re
     rows = read_metrics(jsonl, log) if resume and jsonl.is_file() else []
     tc = scn.train_config(algo, seed=seed)
     sets = prepare_tasks(scn, out, check_existing=resume)
-    learner = make_learner(scn.world, sets[LEARNERS[algo].task_set], tc)
+    groups = {"groups": scn.agent_groups()} if algo == "agents" else {}
+    learner = make_learner(scn.world, sets[LEARNERS[algo].task_set], tc, **groups)
     prior_seconds = 0.0
     if resume:
         prior_seconds = _resume(learner, out / CHECKPOINT, scn, algo)
