@@ -92,7 +92,7 @@ class StudyConfig(Settings):
     TABLE = "[study]"
     intruders: tuple[int, ...] = setting((0, 1, 3, 5, 8), ge=0)
     intruder_step: tuple[float, ...] = setting((2.5, 5.0, 10.0), gt=0)
-    sensing_range: tuple[float, ...] = setting((5.0, 10.0, 20.0), gt=0)
+    sensing_range: tuple[float, ...] = setting((5.0, 10.0, 20.0), ge=0)
     collision_check: tuple[str, ...] = setting(COLLISION_CHECKS, choices=COLLISION_CHECKS)
     intruder_policy: tuple[str, ...] = setting(("random_walk", "pursuer"),
                                                choices=INTRUDER_POLICIES)

@@ -41,7 +41,7 @@ def test_config_is_frozen():
 @pytest.mark.parametrize("field, value", [
     ("area_size", -80.0), ("area_size", 0.0), ("final_area_size", -1.0),
     ("collector_step", -10.0), ("intruder_step", -5.0), ("uav_radius", -0.5),
-    ("sensing_range", 0.0), ("gn_data", -1.0), ("tx_power", 0.0), ("noise_power", -1e-6),
+    ("sensing_range", -1.0), ("gn_data", -1.0), ("tx_power", 0.0), ("noise_power", -1e-6),
     ("altitude", -10.0), ("path_loss_exponent", 0.0), ("cluster_std", -5.0),
     ("horizon", 0), ("horizon", -3), ("horizon", 2.5), ("horizon", True), ("collectors", 0),
     ("n_actions", 0), ("intruders", -1), ("intruder_headings", 0), ("max_sensed", -1),

@@ -274,8 +274,9 @@ class WorldConfig(Settings):
     # --- sensing and collisions -----------------------------------------------------------
     uav_radius: float = setting(0.5, gt=0)
     """r_u, metres; two UAVs collide when closer than 2·r_u. Table I."""
-    sensing_range: float = setting(10.0, gt=0)
-    """r_A, metres: a UAV senses other UAVs within this distance. Table I."""
+    sensing_range: float = setting(10.0, ge=0)
+    """r_A, metres: a UAV senses other UAVs within this distance (0: blind, but for a UAV at
+    exactly its own point). Table I."""
     max_sensed: int = setting(2, ge=0)
     """How many of the nearest sensed UAVs enter an observation. §III.B."""
     collision_check: str = setting("swept", choices=COLLISION_CHECKS)
