@@ -7,6 +7,9 @@ int64) and are played by ``agents.rollout.rollout`` like any learned policy.
   largest turn allows; it reads only its own position and heading and avoids nothing, so its
   collision rate measures how often the traffic is in the way.
 - :class:`RandomCollector` (collector): a uniform turn every slot.
+- :class:`Avoider` (collector): flies like ``StraightToGoal`` but, reading only its own
+  observation (its position and heading, and the sensed UAVs' positions and velocities), turns
+  away from a move that could pass within ``margin`` metres of a sensed UAV during the slot.
 - :class:`NoTurn` (collector): the middle action every slot (no turn when ``n_actions`` is odd):
   from the start, the diagonal to the final area.
 - :class:`NearestGNOracle` (collector, *privileged*): reads every GN's position and remaining
@@ -22,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from uavswarm.config import ConfigError, WorldConfig
-from uavswarm.core import Core, random_walk_actions
+from uavswarm.core import BORDER_TOLERANCE, Core, random_walk_actions
 from uavswarm.layout import observation_layout
 
 from .protocol import Policy
@@ -59,6 +62,81 @@ class StraightToGoal(_Scripted):
         y = obs[:, lay.position.start + 1] * cfg.area_size
         gx, gy = cfg.final_area_center
         return _turn_towards(cfg, np.arctan2(gy - y, gx - x), obs[:, lay.heading.start] * np.pi)
+
+
+class Avoider(_Scripted):
+    """Collector baseline that avoids what it senses, from its own observation only.
+
+    Every slot it scores each allowed turn by its *clearance*: the least, over the sensed UAVs
+    and over the slot (``samples`` points s ∈ [0, 1] of the straight move), of the distance
+    between the collector at s and the sensed UAV's current point, minus the distance that UAV
+    can fly by s at the speed it last flew (``|v|·collector_step`` metres per slot, from its
+    observed velocity).  That is the closest approach to the disc the UAV can reach, whatever
+    heading it takes: the paper's intruders draw a fresh heading every slot, so their last
+    velocity tells their speed, not their next direction.  A UAV that is not sensed does not
+    count (clearance +inf); clearances above ``margin`` (metres) count as equal.  It takes the
+    turn of the largest clearance, ties broken by the turn closest to the final area's centre
+    (the one ``StraightToGoal`` takes, so without a sensed UAV within reach it flies exactly
+    like it).  A turn whose end point leaves the serving area is never taken, one after which
+    every turn would leave it (a corner trap) only when nothing else is left; a point inside
+    the final area is never a trap (the episode ends there).  Collision is closer than 2·r_u,
+    so a clearance below 2·r_u = 1 m means the UAV could hit it (docs/model.md §3).
+    """
+
+    def __init__(self, cfg: WorldConfig, margin: float = 4.0, samples: int = 21) -> None:
+        super().__init__(cfg)
+        if not margin > 0 or samples < 2:
+            raise ConfigError(f"Avoider needs margin > 0 and samples >= 2, got {margin!r}, "
+                              f"{samples!r}")
+        self.margin, self.samples = float(margin), int(samples)
+
+    def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        cfg, lay = self.cfg, observation_layout(self.cfg, "collector")
+        obs = np.asarray(obs, dtype=np.float64)
+        pos = obs[:, lay.position] * cfg.area_size  # [B, 2] metres
+        heading = obs[:, lay.heading.start] * np.pi
+        gx, gy = cfg.final_area_center
+        want = np.arctan2(gy - pos[:, 1], gx - pos[:, 0])
+        turns = np.asarray(cfg.turn_angles)
+        off_goal = np.abs(_wrap(want - heading)[:, None] - turns[None])  # as _turn_towards
+        new_heading = heading[:, None] + turns[None]  # [B, A]
+        move = cfg.collector_step * np.stack([np.cos(new_heading), np.sin(new_heading)], -1)
+        score = np.minimum(self._clearance(obs, pos, move), self.margin)
+        end = pos[:, None] + move  # [B, A, 2]
+        score = np.where(self._trapped(end, new_heading), -1e9, score)
+        score = np.where(self._leaves(end), -np.inf, score)
+        best = score.max(1, keepdims=True)
+        return np.where(score >= best - 1e-9, off_goal, np.inf).argmin(1).astype(np.int64)
+
+    def _clearance(self, obs: np.ndarray, pos: np.ndarray, move: np.ndarray) -> np.ndarray:
+        """[B, A] each turn's clearance (metres) from the sensed UAVs (see the class)."""
+        cfg, lay = self.cfg, observation_layout(self.cfg, "collector")
+        s = np.linspace(0.0, 1.0, self.samples)
+        path = pos[:, None, None] + s[None, None, :, None] * move[:, :, None]  # [B, A, S, 2]
+        clear = np.full(move.shape[:2], np.inf)
+        for k in range(cfg.max_sensed):
+            slot = lay.slot(k)
+            other = obs[:, [slot.x, slot.y]] * cfg.area_size
+            speed = np.hypot(obs[:, slot.vx], obs[:, slot.vy]) * cfg.collector_step
+            gap = np.linalg.norm(path - other[:, None, None], axis=-1) - s * speed[:, None, None]
+            sensed = obs[:, slot.present] > 0.5
+            clear = np.minimum(clear, np.where(sensed[:, None], gap.min(-1), np.inf))
+        return clear
+
+    def _leaves(self, end: np.ndarray) -> np.ndarray:
+        """[B, A] the end point ``end`` [B, A, 2] lies outside the serving area (would be lost:
+        beyond [0, L]² by more than the core's ``BORDER_TOLERANCE``)."""
+        L = self.cfg.area_size
+        return ((end < -BORDER_TOLERANCE) | (end > L + BORDER_TOLERANCE)).any(-1)
+
+    def _trapped(self, end: np.ndarray, new_heading: np.ndarray) -> np.ndarray:
+        """[B, A] every turn from ``end`` [B, A, 2] at ``new_heading`` [B, A] leaves the area,
+        and ``end`` is not inside the final area."""
+        cfg = self.cfg
+        h2 = new_heading[..., None] + np.asarray(cfg.turn_angles)
+        end2 = end[:, :, None] + cfg.collector_step * np.stack([np.cos(h2), np.sin(h2)], -1)
+        home = (end >= cfg.area_size - cfg.final_area_size).all(-1)
+        return self._leaves(end2).all(-1) & ~home
 
 
 class RandomCollector(_Scripted):
@@ -126,17 +204,23 @@ class Pursuer(_Scripted):
         return np.where(present, k, walk).astype(np.int64)
 
 
-BUILTIN_COLLECTORS = {"straight": StraightToGoal, "random": RandomCollector}
-"""The collectors ``[study] collector`` names."""
+BUILTIN_COLLECTORS = {"straight": StraightToGoal, "random": RandomCollector,
+                      "avoider": Avoider, "oracle": NearestGNOracle}
+"""The collectors ``[study] collector`` and ``[study] baselines`` name."""
 
 
-def baseline_collector(name: str, cfg: WorldConfig) -> Policy:
-    """The built-in collector ``name`` (``BUILTIN_COLLECTORS``) for world ``cfg``."""
+def baseline_collector(name: str, cfg: WorldConfig, core: Core | None = None) -> Policy:
+    """The built-in collector ``name`` (``BUILTIN_COLLECTORS``) for world ``cfg``; the
+    privileged ``oracle`` reads the state of ``core`` and must be played on it."""
     if name not in BUILTIN_COLLECTORS:
         raise ConfigError(f"unknown built-in collector {name!r}; known: "
                           + ", ".join(BUILTIN_COLLECTORS))
+    if name == "oracle":
+        if core is None:
+            raise ConfigError("the built-in collector 'oracle' needs the core it plays on")
+        return NearestGNOracle(cfg, core)
     return BUILTIN_COLLECTORS[name](cfg)
 
 
-__all__ = ["BUILTIN_COLLECTORS", "NearestGNOracle",
+__all__ = ["Avoider", "BUILTIN_COLLECTORS", "NearestGNOracle",
            "NoTurn", "Pursuer", "RandomCollector", "StraightToGoal", "baseline_collector"]

@@ -20,7 +20,10 @@ any intruder has its own policy) and the intruder ``Policy`` objects' ``act``.
 
 The result is padded tensors ``[K, M, T, ...]`` with ``M = E·C`` (episode-major, collector-minor)
 and a ``mask`` of the slots in which the collector was flying, plus per-episode metrics
-(``Rollout.per_task`` and ``Rollout.summary`` aggregate them).  With ``record_intruders=True``
+(``Rollout.per_task`` and ``Rollout.summary`` aggregate them), among them the *encounters*:
+the slots in which the agent flew while its observation showed another UAV (a sensing slot's
+``present`` flag set; :func:`count_encounters`), so that collisions can be counted per
+encounter.  With ``record_intruders=True``
 the intruders' experience comes back too, as a second ``Rollout`` ``[K, E·N, T, ...]``
 (episode-major, intruder-minor): an intruder is active in a slot while its row is not done, its
 reward is the core's intruder reward (``cfg.intruder_reward``).  A :class:`Trajectories`
@@ -38,13 +41,14 @@ import torch
 
 from uavswarm.config import ConfigError, WorldConfig
 from uavswarm.core import CAUSES, Core, intruder_obs_dim, random_walk_actions
+from uavswarm.layout import observation_layout
 from uavswarm.tasks import Task
 
 from .policy import Params, logits, n_copies, sample_actions
 from .protocol import Policy
 
 SUMMARY_KEYS = ("reward", "data_collected", "success_rate", "length",
-                *(f"cause_{c}" for c in CAUSES[1:]))
+                *(f"cause_{c}" for c in CAUSES[1:]), "encounters")
 """The metrics of ``Rollout.per_task`` and ``Rollout.summary``, in this order."""
 
 
@@ -60,6 +64,8 @@ class Rollout:
         data_collected, success, cause, episode_return, length: [K, M] numpy per-episode
             metrics (``cause`` indexes ``uavswarm.CAUSES``; for intruders data, success and
             cause are 0: an intruder's episode ends when its row does).
+        encounters: [K, M] int64 slots in which the agent flew while sensing another UAV
+            (:func:`count_encounters`); None when the batch was built without them.
         intruders: the intruders' experience ``[K, E·N, T, ...]`` when recorded, else None.
     """
 
@@ -72,6 +78,7 @@ class Rollout:
     cause: np.ndarray
     episode_return: np.ndarray
     length: np.ndarray
+    encounters: np.ndarray | None = None
     intruders: Rollout | None = None
 
     def _means(self, axis: int | None) -> dict[str, np.ndarray]:
@@ -85,13 +92,17 @@ class Rollout:
                "length": self.length.mean(axis)}
         out.update({f"cause_{c}": (self.cause == i).mean(axis)
                     for i, c in enumerate(CAUSES) if i})
+        enc = self.encounters
+        out["encounters"] = (np.full(self.cause.shape, np.nan) if enc is None else enc).mean(axis)
         return out
 
     def per_task(self) -> dict[str, np.ndarray]:
         """``{metric: [K] array}``: each task's means over its episodes of the reward, data
-        collected, success (a fraction), length (slots), and the fraction of its episodes
+        collected, success (a fraction), length (slots), the fraction of its episodes
         ending in each way (``cause_goal``, ``cause_collision``, ``cause_lost``,
-        ``cause_deadline``).  Every per-task number of the package comes from here."""
+        ``cause_deadline``) and the encounters per episode (``encounters``, slots; so
+        ``cause_collision / encounters`` is the task's collisions per encounter).  Every
+        per-task number of the package comes from here."""
         return self._means(1)
 
     def summary(self) -> dict[str, float]:
@@ -116,6 +127,8 @@ class Rollout:
         ten = {n: getattr(self, n)[t][:, r] for n in ("obs", "actions", "rewards", "mask")}
         arr = {n: getattr(self, n)[t][:, r] for n in ("data_collected", "success", "cause",
                                                      "episode_return", "length")}
+        if self.encounters is not None:
+            arr["encounters"] = self.encounters[t][:, r]
         return Rollout(**ten, **arr, intruders=None)
 
 
@@ -292,6 +305,21 @@ def _intruder_obs(res, K: int, M: int) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(res.intruder_obs)).view(K, M, -1)
 
 
+def count_encounters(obs: torch.Tensor | np.ndarray, mask: torch.Tensor | np.ndarray,
+                     cfg: WorldConfig, kind: str = "collector") -> np.ndarray:
+    """Encounters per agent-episode: ``[...]`` int64 counts of the slots ``t`` in which the
+    agent flew (``mask [..., T]``) and its observation ``obs [..., T, D]`` (the one it acted
+    on) had a sensing slot's ``present`` flag set, i.e. another UAV within ``sensing_range``
+    (``kind``: whose observation layout, ``uavswarm.layout.observation_layout``)."""
+    lay = observation_layout(cfg, kind)
+    obs, mask = torch.as_tensor(obs), torch.as_tensor(mask)
+    if lay.max_sensed == 0:
+        return np.zeros(mask.shape[:-1], np.int64)
+    cols = [lay.slot(k).present for k in range(lay.max_sensed)]
+    sensed = (obs[..., cols] > 0.5).any(-1)
+    return (sensed & mask.bool()).sum(-1).numpy().astype(np.int64)
+
+
 def _collector_rollout(steps: list[tuple], core: Core, K: int, M: int) -> Rollout:
     obs, act, rew, mask = (torch.stack(x, 2) for x in zip(*steps))
     mask = mask.view(K, M, -1)
@@ -299,7 +327,8 @@ def _collector_rollout(steps: list[tuple], core: Core, K: int, M: int) -> Rollou
                    data_collected=core.data_collected.reshape(K, M),
                    success=core.success.reshape(K, M), cause=core.cause.reshape(K, M),
                    episode_return=core.episode_return.reshape(K, M),
-                   length=mask.sum(-1).numpy())
+                   length=mask.sum(-1).numpy(),
+                   encounters=count_encounters(obs, mask, core.cfg))
 
 
 def _intruder_rollout(isteps, K, E, N, cfg, T) -> Rollout:
@@ -308,14 +337,16 @@ def _intruder_rollout(isteps, K, E, N, cfg, T) -> Rollout:
         z = np.zeros((K, 0))
         return Rollout(torch.zeros(K, 0, T, D), torch.zeros(K, 0, T, dtype=torch.int64),
                        torch.zeros(K, 0, T), torch.zeros(K, 0, T, dtype=torch.bool),
-                       z, z.astype(bool), z.astype(np.int8), z, z.astype(np.int64))
+                       z, z.astype(bool), z.astype(np.int8), z, z.astype(np.int64),
+                       z.astype(np.int64))
     obs, act, rew, mask = (torch.stack(x, 2) for x in zip(*isteps))
     rew, mask = rew.view(K, E * N, -1), mask.view(K, E * N, -1)
     ret = (rew.double() * mask).sum(-1).numpy()
     z = np.zeros((K, E * N))
     return Rollout(obs=obs, actions=act, rewards=rew * mask, mask=mask, data_collected=z,
                    success=z.astype(bool), cause=z.astype(np.int8), episode_return=ret,
-                   length=mask.sum(-1).numpy())
+                   length=mask.sum(-1).numpy(),
+                   encounters=count_encounters(obs, mask, cfg, "intruder"))
 
 
 def _stacked(params: Params, K: int, what: str) -> Params:

@@ -31,6 +31,7 @@ from uavswarm.config import ConfigError
 
 from .runfolder import hold
 from .scenario import TRAIN_ALGOS as ALGO_CHOICES  # the one list (no torch import)
+from .sections import COLLECTORS
 
 EPILOG = """\
 examples:
@@ -183,7 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("scenario", help="scenario name or .toml path")
     s.add_argument("--checkpoint", default=None,
                    help="collector checkpoint (default: the built-in [study] collector)")
-    s.add_argument("--collector", choices=("straight", "random"), default=None,
+    s.add_argument("--collector", choices=COLLECTORS, default=None,
                    help="built-in collector without --checkpoint (default [study] collector)")
     s.add_argument("--intruder-checkpoint", default=None,
                    help="a learned intruder policy for intruder_policy = 'learned'")

@@ -11,7 +11,7 @@ from uavswarm.config import COLLISION_CHECKS, ConfigError, Settings, setting
 TASK_SETS = ("train", "validation", "eval", "figure")
 """Task sets of a scenario, each drawn from its own child stream of ``[tasks] seed``; ``figure``
 holds Task I and Task II of Figs. 3–4."""
-COLLECTORS = ("straight", "random")
+COLLECTORS = ("straight", "random", "avoider", "oracle")
 INTRUDER_POLICIES = ("random_walk", "pursuer", "learned")
 ADAPT_LOSSES = ("train", "paper")
 
