@@ -144,26 +144,38 @@ def adaptation_figure(cfg: WorldConfig, task: Task, curves: Mapping[str, Sequenc
     return _save(fig, path)
 
 
+STUDY_PANELS = (("collision_rate", "collision rate"),
+                ("collisions_per_encounter", "collisions per encounter"))
+"""The study figure's rows: the metric of ``study.csv`` and its axis label."""
+
+
 def study_figure(rows: Sequence[Mapping], path: str | Path, title: str = "") -> Path:
-    """The collision study: per swept factor, collision rate and success rate (95 % CI bars)."""
+    """The collision study: per swept factor (columns), the collision rate (top) and the
+    collisions per encounter (bottom) of every collector (one colour each), mean ± 95 % CI."""
     factors = list(dict.fromkeys(r["factor"] for r in rows))
-    fig, axes = _figure(3.2 * max(len(factors), 1), 3.4, 1, max(len(factors), 1))
-    for ax, factor in zip(axes[0], factors):
+    names = list(dict.fromkeys(r.get("collector", "") for r in rows))
+    cols = max(len(factors), 1)
+    fig, axes = _figure(3.2 * cols, 5.6, len(STUDY_PANELS), cols, sharey="row")
+    colors = [f"C{i}" for i in range(len(names))]
+    for j, factor in enumerate(factors):
         sub = [r for r in rows if r["factor"] == factor]
-        labels = [str(r["value"]) for r in sub]
-        x = np.arange(len(sub))
-        for key, color, dx in (("collision_rate", "#d62728", -0.12),
-                               ("success_rate", "#1f77b4", 0.12)):
-            y = np.array([r[key] for r in sub], float)
-            e = np.nan_to_num(np.array([r[key + "_ci"] for r in sub], float))
-            ax.errorbar(x + dx, y, yerr=e, fmt="o", color=color, capsize=3,
-                        label=key.replace("_", " "))
-        ax.set_xticks(x, labels, fontsize=8)
-        ax.set_xlim(-0.5, len(sub) - 0.5)
-        ax.set_ylim(-0.05, 1.05)
-        ax.set_xlabel(factor)
-        ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("fraction of episodes")
+        labels = list(dict.fromkeys(str(r["value"]) for r in sub))
+        for i, (name, color) in enumerate(zip(names, colors)):
+            mine = [r for r in sub if r.get("collector", "") == name]
+            x = np.array([labels.index(str(r["value"])) for r in mine], float)
+            x += 0.15 * (i - (len(names) - 1) / 2)
+            for ax, (key, _) in zip(axes[:, j], STUDY_PANELS):
+                y = np.array([r[key] for r in mine], float)
+                e = np.nan_to_num(np.array([r[key + "_ci"] for r in mine], float))
+                ax.errorbar(x, y, yerr=e, fmt="o", color=color, capsize=3, label=name)
+        for ax in axes[:, j]:
+            ax.set_xticks(np.arange(len(labels)), labels, fontsize=8)
+            ax.set_xlim(-0.5, len(labels) - 0.5)
+            ax.grid(alpha=0.3)
+        axes[-1, j].set_xlabel(factor)
+    for ax, (_, label) in zip(axes[:, 0], STUDY_PANELS):
+        ax.set_ylabel(label)
+        ax.set_ylim(bottom=0)
     axes[0][0].legend(fontsize=7)
     if title:
         fig.suptitle(title, fontsize=10)

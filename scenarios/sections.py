@@ -104,7 +104,12 @@ class StudyConfig(Settings):
     """Episodes per task."""
     collector: str = setting("straight", choices=COLLECTORS)
     """Built-in collector used without ``--checkpoint``: 'straight' (turns towards the final
-    area, never avoids anything) or 'random' (uniform turns)."""
+    area, never avoids anything), 'random' (uniform turns), 'avoider' (straight, but turns
+    away from the UAVs it senses) or 'oracle' (privileged: flies to the nearest GN with
+    data, then home; avoids nothing)."""
+    baselines: tuple[str, ...] = setting((), kind="list", item="str", choices=COLLECTORS)
+    """Built-in collectors played in every cell beside the collector, one table row each
+    (the collector's own name is not repeated); [] for none."""
     intruder_checkpoint: str = setting("")
     """A learned intruder policy (an ``agents.checkpoint`` file); '' for none."""
 

@@ -1,23 +1,35 @@
 """The multi-agent collision study behind ``uavswarm study``.
 
 One factor at a time is swept around the scenario's world — the number of intruders, their
-step, the sensing range, the collision check (``swept``/``endpoint``) and the intruders'
-policy (the paper's random walk, the scripted :class:`~agents.baselines.Pursuer`, or a learned
-policy from ``--intruder-checkpoint``) — and every cell is played over every seed: ``tasks``
-tasks drawn from the seed, ``episodes`` episodes each, greedy collector.
+step, the sensing range (0 m: blind), the collision check (``swept``/``endpoint``) and the
+intruders' policy (the paper's random walk, the scripted :class:`~agents.baselines.Pursuer`, or
+a learned policy from ``--intruder-checkpoint``) — and every cell is played over every seed:
+``tasks`` tasks drawn from the seed, ``episodes`` episodes each, greedy collector.
 
 The collector is a checkpoint's φ played directly, without adaptation (``--checkpoint``), or a
-built-in baseline (``[study] collector``): ``straight`` flies straight at the final area and
-avoids nothing (its collision rate is the traffic's exposure), ``random`` turns at random.
+built-in collector (``[study] collector``): ``straight`` flies straight at the final area and
+avoids nothing (its collision rate is the traffic's exposure), ``random`` turns at random,
+``avoider`` flies straight but turns away from what it senses (``agents.baselines.Avoider``),
+``oracle`` is the privileged nearest-GN collector (``agents.baselines.NearestGNOracle``, played
+on the cell's core; it avoids nothing).  ``[study] baselines`` adds built-in collectors to
+every cell, one row each, on the same seeds: under the random walk every collector of a cell
+meets the same intruder starts and walks (the core draws them whatever the collector does).
 
 Every rate is a fraction of episodes; a cell's mean and 95 % CI are over its tasks × seeds
-(per-task means as the samples, Student's t).
+(per-task means as the samples, Student's t).  An *encounter* is a slot in which the
+collector flew while sensing another UAV (``agents.rollout.count_encounters``); a task's
+collisions per encounter are its collisions ÷ its encounters, averaged over the tasks that
+had an encounter (none has at 0 m: the column is then empty), so that avoiding what is sensed
+is told apart from meeting less traffic.
 """
 
 from __future__ import annotations
 
+import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +37,7 @@ import numpy as np
 
 from agents.protocol import Policy
 from uavswarm.config import ConfigError, WorldConfig
+from uavswarm.core import Core
 from uavswarm.tasks import TaskSampler
 
 from .evaluation import load_for, markdown_table, plus_minus, text_table, write_csv
@@ -33,27 +46,37 @@ from .scenario import Scenario, StudyConfig, dump_toml
 
 FACTORS = ("intruders", "intruder_step", "sensing_range", "collision_check", "intruder_policy")
 METRICS = ("collision_rate", "success_rate", "data_collected", "lost_rate", "deadline_rate",
-           "reward")
-COLUMNS = ("factor", "value", "n", *[m + s for m in METRICS for s in ("", "_ci")])
+           "reward", "encounters", "collisions_per_encounter")
+COLUMNS = ("factor", "value", "collector", "n",
+           *[m + s for m in METRICS for s in ("", "_ci")])
 PER_TASK = {"collision_rate": "cause_collision", "success_rate": "success_rate",
             "data_collected": "data_collected", "lost_rate": "cause_lost",
-            "deadline_rate": "cause_deadline", "reward": "reward"}
-"""Each study metric and the ``Rollout.per_task`` metric it is."""
-BASELINE_TEXT = {"straight": "built-in baseline 'straight': turns towards the final area, "
-                             "avoids nothing",
-                 "random": "built-in baseline 'random': a uniform turn every slot"}
-MD_COLUMNS = ("factor", "value", "n", "collision (%)", "success (%)", "data collected",
+            "deadline_rate": "cause_deadline", "reward": "reward", "encounters": "encounters"}
+"""Each study metric but collisions per encounter and the ``Rollout.per_task`` metric it is."""
+BASELINE_TEXT = {"straight": "built-in 'straight': turns towards the final area, avoids nothing",
+                 "random": "built-in 'random': a uniform turn every slot",
+                 "avoider": "built-in 'avoider': towards the final area, turning away from the "
+                            "UAVs it senses (own observation only)",
+                 "oracle": "built-in 'oracle' (privileged: reads the GNs from the core): nearest "
+                           "GN with data, then home; avoids nothing"}
+MD_COLUMNS = ("factor", "value", "collector", "n", "collision (%)",
+              "collisions per encounter (%)", "encounters", "success (%)", "data collected",
               "lost (%)", "reward")
+
+
+MakeCollector = Callable[[WorldConfig, Core], Policy]
+"""Builds a collector for a cell's world and the core it is played on."""
 
 
 @dataclass
 class Players:
-    """Who plays in the study: the collector, its world, a line describing it, and the
-    learned intruder policy (None without one)."""
+    """Who plays in the study: the world, the collectors (``{name: builder}``, the collector
+    first, then the baselines), a line describing each, and the learned intruder policy
+    (None without one)."""
 
     world: WorldConfig
-    collector: Policy
-    who: str
+    collectors: dict[str, MakeCollector]
+    who: dict[str, str]
     learned: Policy | None = None
 
 
@@ -74,34 +97,37 @@ def run_study(scn: Scenario, out: Path, *, checkpoint: str | None = None,
     rows = _sweep(st, players, seeds, progress)
     out.mkdir(parents=True, exist_ok=True)
     write_csv(out / "study.csv", rows, COLUMNS)
-    kind = "checkpoint" if checkpoint else st.collector
-    plots.study_figure(rows, out / "study.png",
-                       title=f"collision study on {scn.name!r} ({kind} collector)")
+    plots.study_figure(rows, out / "study.png", title=f"collision study on {scn.name!r} "
+                       f"({', '.join(players.collectors)})")
     md_rows = [_markdown_row(r) for r in rows]
     (out / "study.md").write_text(_markdown(scn, players, seeds, notes, md_rows,
                                             time.perf_counter() - t0))
     for n in notes:
         log(f"note: {n}")
-    log(f"collector: {players.who}")
+    for name, text in players.who.items():
+        log(f"collector {name}: {text}")
     log(text_table(md_rows, MD_COLUMNS))
     log(f"wrote {out / 'study.csv'}, {out / 'study.md'}, {out / 'study.png'}")
     return rows
 
 
 def _players(scn: Scenario, checkpoint: str | None, icp: str | None) -> Players:
-    """The collector (a checkpoint's φ played greedily, or the built-in baseline) and the
-    learned intruder policy of ``icp`` (sampled), refused unless it fits the world."""
+    """The collector (a checkpoint's φ played greedily, or the built-in one), the built-in
+    baselines, and the learned intruder policy of ``icp`` (sampled), refused unless it fits
+    the world."""
     from agents.baselines import baseline_collector
     from agents.policy import PolicySpec, TorchPolicy
     if checkpoint:
         ld = load_for(checkpoint, scn)
-        players = Players(ld.cfg, TorchPolicy(ld.phi, ld.spec, greedy=True),
-                          f"checkpoint {checkpoint} ({ld.label}), φ played directly (no "
-                          "adaptation), greedy")
+        phi = TorchPolicy(ld.phi, ld.spec, greedy=True)
+        players = Players(ld.cfg, {"checkpoint": lambda cfg, core: phi},
+                          {"checkpoint": f"{checkpoint} ({ld.label}), φ played directly (no "
+                                         "adaptation), greedy"})
     else:
-        collector = scn.study.collector
-        players = Players(scn.world, baseline_collector(collector, scn.world),
-                          BASELINE_TEXT[collector])
+        players = Players(scn.world, {}, {})
+    for name in (() if checkpoint else (scn.study.collector,)) + scn.study.baselines:
+        players.collectors.setdefault(name, partial(baseline_collector, name))
+        players.who.setdefault(name, BASELINE_TEXT[name])
     if icp:
         from agents.checkpoint import CheckpointError, load_checkpoint, policy_from_checkpoint
         load_checkpoint(icp)  # a missing or corrupt file keeps its own error
@@ -115,9 +141,9 @@ def _players(scn: Scenario, checkpoint: str | None, icp: str | None) -> Players:
 
 def _sweep(st: StudyConfig, players: Players, seeds: list[int],
            progress: bool) -> list[dict[str, Any]]:
-    """One row per (factor, value): the factor set in the base world (or the intruders'
-    policy chosen), played over every seed; cells with the same world and intruder policy
-    are played once."""
+    """One row per (factor, value, collector): the factor set in the base world (or the
+    intruders' policy chosen), played over every seed; cells with the same world and
+    intruder policy are played once."""
     from tqdm import tqdm
     cells = [(f, v) for f in FACTORS for v in getattr(st, f)
              if not (f == "intruder_policy" and v == "learned" and players.learned is None)]
@@ -126,33 +152,52 @@ def _sweep(st: StudyConfig, players: Players, seeds: list[int],
     for f, v in tqdm(cells, desc="study", unit="cell", leave=False, disable=not progress):
         cfg = players.world if f == "intruder_policy" else players.world.replace(**{f: v})
         policy = v if f == "intruder_policy" else "random_walk"
-        key = (repr(sorted(cfg.to_dict().items())), policy)
-        if key not in cache:
-            cache[key] = _cell(cfg, st, players, policy, seeds)
-        rows.append({"factor": f, "value": v, **cache[key]})
+        for name, make in players.collectors.items():
+            key = (repr(sorted(cfg.to_dict().items())), policy, name)
+            if key not in cache:
+                cache[key] = _cell(cfg, st, make, policy, players.learned, seeds)
+            rows.append({"factor": f, "value": v, "collector": name, **cache[key]})
     return rows
 
 
-def _cell(cfg: WorldConfig, st: StudyConfig, players: Players, policy: str,
-          seeds: list[int]) -> dict[str, float]:
+def _cell(cfg: WorldConfig, st: StudyConfig, make: MakeCollector, policy: str,
+          learned: Policy | None, seeds: list[int]) -> dict[str, float]:
     """Every seed's ``st.tasks`` tasks × ``st.episodes`` episodes in world ``cfg`` with the
-    intruders' ``policy``; the mean and 95 % CI of each metric over the per-task means."""
-    from agents.adapt import ci95
+    collector of ``make`` and the intruders' ``policy``; the mean and 95 % CI of each metric
+    over the per-task means."""
     from agents.baselines import Pursuer
     from agents.rollout import rollout
-    intruders = {"random_walk": None, "pursuer": Pursuer(cfg), "learned": players.learned}[policy]
+    intruders = {"random_walk": None, "pursuer": Pursuer(cfg), "learned": learned}[policy]
     per_task: dict[str, list[float]] = {m: [] for m in METRICS}
     for s in seeds:
         tasks = TaskSampler(cfg).sample(st.tasks, seed=s)
-        res = rollout(cfg, tasks, players.collector, st.episodes, np.random.default_rng([s, 1]),
-                      intruders=intruders).per_task()
+        core = Core(cfg, len(tasks) * st.episodes)
+        res = rollout(cfg, tasks, make(cfg, core), st.episodes, np.random.default_rng([s, 1]),
+                      intruders=intruders, core=core).per_task()
         for m, key in PER_TASK.items():
             per_task[m] += list(res[key])
+        per_task["collisions_per_encounter"] += list(per_encounter(res))
     cell: dict[str, float] = {"n": len(per_task["reward"])}
     for m, vals in per_task.items():
-        cell[m] = float(np.mean(vals))
-        cell[m + "_ci"] = ci95(np.asarray(vals))
+        cell[m], cell[m + "_ci"] = _mean_ci(vals)
     return cell
+
+
+def per_encounter(per_task: dict[str, np.ndarray]) -> np.ndarray:
+    """[K] each task's collisions per encounter (``Rollout.per_task`` metrics: the
+    collision fraction ÷ the encounters per episode); NaN for a task without encounters."""
+    enc = np.asarray(per_task["encounters"], dtype=np.float64)
+    coll = np.asarray(per_task["cause_collision"], dtype=np.float64)
+    return coll / np.where(enc > 0, enc, np.nan)
+
+
+def _mean_ci(values: list[float]) -> tuple[float, float]:
+    """The mean and 95 % CI half-width (``agents.adapt.ci95``) of the finite ``values``;
+    NaN for none."""
+    from agents.adapt import ci95
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    return (float(v.mean()) if v.size else math.nan), ci95(v)
 
 
 def _pm(r: dict, m: str, pct: bool = False) -> str:
@@ -161,8 +206,12 @@ def _pm(r: dict, m: str, pct: bool = False) -> str:
 
 
 def _markdown_row(r: dict) -> dict[str, Any]:
-    return {"factor": r["factor"], "value": r["value"], "n": r["n"],
-            "collision (%)": _pm(r, "collision_rate", True),
+    cpe = r["collisions_per_encounter"]
+    return {"factor": r["factor"], "value": r["value"], "collector": r["collector"],
+            "n": r["n"], "collision (%)": _pm(r, "collision_rate", True),
+            "collisions per encounter (%)": _pm(r, "collisions_per_encounter", True)
+            if math.isfinite(cpe) else "–",
+            "encounters": _pm(r, "encounters"),
             "success (%)": _pm(r, "success_rate", True),
             "data collected": _pm(r, "data_collected"),
             "lost (%)": _pm(r, "lost_rate", True), "reward": _pm(r, "reward")}
@@ -174,12 +223,15 @@ def _markdown(scn: Scenario, players: Players, seeds: list[int], notes: list[str
     st = scn.study
     base_keys = {k: getattr(players.world, k) for k in FACTORS[:-1]}
     text = [f"# Collision study: {scn.name}", "",
-            f"- collector: {players.who}",
+            *[f"- collector {name}: {who}" for name, who in players.who.items()],
             f"- base world: {base_keys}, intruders walk randomly unless the factor is "
             "intruder_policy",
             f"- each cell: seeds {seeds} x {st.tasks} tasks (drawn from the seed) x "
             f"{st.episodes} episodes; n = tasks x seeds; ± is the 95% CI over them "
-            "(Student's t)",
+            "(Student's t); every collector of a cell plays the same seeds",
+            "- encounters: slots per episode in which the collector flew while sensing another "
+            "UAV; collisions per encounter: a task's collisions ÷ its encounters, over the "
+            "tasks with an encounter (– where none had one)",
             *[f"- note: {n}" for n in notes], "",
             markdown_table(md_rows, MD_COLUMNS), "", "![study](study.png)", "",
             f"Wall time: {seconds:.1f} s.", "",

@@ -279,7 +279,7 @@ def test_study_baseline_and_checkpoints(tiny, trained, tmp_path, capsys):
     text = capsys.readouterr().out
     assert "straight" in text and "'learned' skipped" in text
     rows = _rows(out / "study.csv")
-    factors = [r["factor"] for r in rows]
+    factors = [r["factor"] for r in rows if r["collector"] == "straight"]
     assert factors.count("intruders") == 2 and factors.count("collision_check") == 2
     assert "learned" not in [r["value"] for r in rows]
     for r in rows:
