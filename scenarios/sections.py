@@ -31,7 +31,7 @@ from uavswarm.config import (
 TASK_SETS = ("train", "validation", "eval", "figure")
 """Task sets of a scenario, each drawn from its own child stream of ``[tasks] seed``; ``figure``
 holds Task I and Task II of Figs. 3–4."""
-COLLECTORS = ("straight", "random")
+COLLECTORS = ("straight", "random", "avoider", "oracle")
 INTRUDER_POLICIES = ("random_walk", "pursuer", "learned")
 ADAPT_LOSSES = ("train", "paper")
 
@@ -120,7 +120,7 @@ class StudyConfig(Settings):
     intruder_step: tuple[float, ...] = setting((2.5, 5.0, 10.0), gt=0,
                                                **LENGTH_BOUNDS)
     """Intruder steps, metres (each at most the world's area_size)."""
-    sensing_range: tuple[float, ...] = setting((5.0, 10.0, 20.0), gt=0,
+    sensing_range: tuple[float, ...] = setting((5.0, 10.0, 20.0), ge=0,
                                                **LENGTH_BOUNDS)
     """Sensing ranges, metres, each at most ``uavswarm.config.MAX_LENGTH`` (1e9)."""
     collision_check: tuple[str, ...] = setting(COLLISION_CHECKS, choices=COLLISION_CHECKS)
@@ -135,7 +135,12 @@ class StudyConfig(Settings):
     """Episodes per task, at most 1000."""
     collector: str = setting("straight", choices=COLLECTORS)
     """Built-in collector used without ``--checkpoint``: 'straight' (turns towards the final
-    area, never avoids anything) or 'random' (uniform turns)."""
+    area, never avoids anything), 'random' (uniform turns), 'avoider' (straight, but turns
+    away from the UAVs it senses) or 'oracle' (privileged: flies to the nearest GN with
+    data, then home; avoids nothing)."""
+    baselines: tuple[str, ...] = setting((), kind="list", item="str", choices=COLLECTORS)
+    """Built-in collectors played in every cell beside the collector, one table row each
+    (the collector's own name is not repeated); [] for none."""
     intruder_checkpoint: str = setting("")
     """A learned intruder policy (an ``agents.checkpoint`` file); '' for none."""
 

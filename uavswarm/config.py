@@ -403,8 +403,9 @@ class WorldConfig(Settings):
     # --- sensing and collisions -----------------------------------------------------------
     uav_radius: float = setting(0.5, gt=0, **LENGTH_BOUNDS)
     """r_u, metres (at most 1e9); two UAVs collide when closer than 2·r_u. Table I."""
-    sensing_range: float = setting(10.0, gt=0, **LENGTH_BOUNDS)
-    """r_A, metres (at most 1e9): a UAV senses other UAVs within this distance. Table I."""
+    sensing_range: float = setting(10.0, ge=0, **LENGTH_BOUNDS)
+    """r_A, metres (at most 1e9): a UAV senses other UAVs within this distance (0: blind, but
+    for a UAV at exactly its own point). Table I."""
     max_sensed: int = setting(2, ge=0, le=MAX_SENSED, why=WHY_MEMORY)
     """How many of the nearest sensed UAVs enter an observation, at most ``MAX_SENSED``
     (256). §III.B."""
