@@ -1,4 +1,4 @@
-"""The ``uavswarm`` command: train, adapt, evaluate, reproduce, study, render.
+"""The ``uavswarm`` command: train, adapt, evaluate, reproduce, study, render, sweep.
 
 Every subcommand takes a scenario (a packaged name such as ``paper`` or a ``.toml`` path; for
 the commands that take a checkpoint, ``--scenario`` defaults to the scenario the checkpoint
@@ -35,6 +35,7 @@ examples:
       --intruder-checkpoint runs/pursuing_intruders/pursuit/intruders.pt
   uavswarm render runs/paper/fomaml/checkpoint.pt --task II --updates 20 --gif
   uavswarm train paper --algo joint --set world.intruders=5 --set train.iterations=200
+  uavswarm sweep paper --preset quick --seeds 0-3 --out runs/sweep-quick   (needs .[ray])
 
 scenarios: a packaged name (dense_traffic, large_area, paper, paper_explore,
 pursuing_intruders, varying_channel) or a path to a .toml file; see scenarios/paper.toml for
@@ -189,6 +190,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--gif", action="store_true", help="write an animated GIF")
     d.add_argument("--sample", action="store_true", help="sample actions instead of greedy")
     d.set_defaults(func=cmd_render)
+    from .sweep import add_parser as add_sweep  # its Ray is imported when it runs
+    add_sweep(sub)
     return p
 
 

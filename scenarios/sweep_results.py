@@ -1,0 +1,292 @@
+"""The results of a sweep across seeds: ``sweep.md``, ``sweep.csv`` and their companions.
+
+Every number here is a mean over the sweep's seeds of each seed's own number (its mean over
+tasks), with the 95 % interval of that mean *across seeds* (Student's t with n_seeds - 1
+degrees of freedom, ``agents.adapt.ci95``; empty for one seed): the spread that another seed of
+the learners would show, which a single run's interval over tasks does not contain.
+
+==========================  ======================================================================
+``sweep.csv``               per grid point and method (Table II's rows for ``reproduce``, the
+                            algo for ``train``): n_seeds, seeds, then data collected, success
+                            rate (a fraction) and reward, each with ``_ci``
+``sweep_seeds.csv``         the same numbers per seed (one row per cell and method)
+``sweep_claims.csv``        ``reproduce``: per grid point, each claim of the report
+                            (:func:`scenarios.reproduce.claims`, tested in each seed on its
+                            per-task differences) and in how many seeds it holds (✓), the
+                            opposite holds (✗) or neither is distinguishable at 95 % (≈)
+``sweep_table2.png``        ``reproduce`` and ``train``: per method, every seed's value as a
+                            point and the mean across seeds with its interval
+``sweep_study.csv``         ``study``: per grid point and study cell (factor, value), each
+                            metric's mean and interval across seeds (each seed's study cell
+                            is the mean over its tasks)
+``sweep.md``                all of it as tables, and every cell's status, time and error
+==========================  ======================================================================
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .evaluation import markdown_table, write_csv
+
+METRICS = ("data_collected", "success_rate", "reward")
+LABELS = {"data_collected": "data collected", "success_rate": "success (%)", "reward": "reward"}
+SCALE = {"data_collected": (1.0, 2), "success_rate": (100.0, 1), "reward": (1.0, 1)}
+"""How each metric is printed: factor (a fraction as %) and decimals."""
+STUDY_METRICS = ("collision_rate", "success_rate", "data_collected", "lost_rate",
+                 "deadline_rate", "reward")
+MARKS = {"✓": "holds", "✗": "opposite", "≈": "undecided"}
+
+
+@dataclass
+class CellResult:
+    """One cell as the sweep ends: ``done``, ``failed`` (with its error) or ``unfinished``."""
+
+    id: str
+    seed: int
+    grid: str
+    algo: str | None
+    out: Path
+    status: str
+    seconds: float | None = None
+    error: str | None = None
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    """Its per-method numbers (``key``, ``method``, the metrics); empty unless done."""
+    claims: list[tuple[str, str, str]] = field(default_factory=list)
+    study: list[dict[str, Any]] = field(default_factory=list)
+
+
+# ------------------------------------------------------------------------------ reading
+def _table2(out: Path) -> list[dict[str, Any]]:
+    """The Table II rows of a reproduce cell (``report.json``, per-task values included)."""
+    return json.loads((out / "report.json").read_text())["table2"]
+
+
+def _evaluate_row(out: Path, algo: str | None) -> dict[str, Any]:
+    doc = json.loads((out / "evaluate" / "evaluate.json").read_text())
+    return {"key": algo or doc.get("method", "checkpoint"), "method": doc.get("method", algo),
+            **{m: doc["summary"][m] for m in METRICS}}
+
+
+def _study_rows(out: Path) -> list[dict[str, Any]]:
+    with open(out / "study.csv", newline="") as fh:
+        return [{"factor": r["factor"], "value": r["value"],
+                 **{m: float(r[m]) for m in STUDY_METRICS}} for r in csv.DictReader(fh)]
+
+
+def headline(command: str, out: Path) -> dict[str, float]:
+    """The numbers a finished cell reports to Tune (its CSV / TensorBoard logs):
+    ``<method>/<metric>`` for reproduce and train, the study cells' count for study."""
+    if command == "study":
+        return {"study_cells": float(len(_study_rows(out)))}
+    rows = _table2(out) if command == "reproduce" else [_evaluate_row(out, None)]
+    return {f"{r['key']}/{m}": float(r[m]) for r in rows for m in METRICS}
+
+
+def load_cell(command: str, res: CellResult) -> CellResult:
+    """Fill a done cell's numbers from its files."""
+    from .reproduce import claims
+    if command == "reproduce":
+        table = _table2(res.out)
+        res.rows = [{"key": r["key"], "method": r["method"], **{m: r[m] for m in METRICS}}
+                    for r in table]
+        res.claims = claims(table)
+    elif command == "train":
+        res.rows = [_evaluate_row(res.out, res.algo)]
+    else:
+        res.study = _study_rows(res.out)
+    return res
+
+
+# ------------------------------------------------------------------------------ across seeds
+def _grouped(results: Sequence[CellResult], rows_of: Callable[[CellResult], list[dict]],
+             key_of: Callable[[dict], tuple]) -> dict[tuple, list[tuple[int, dict]]]:
+    """``{(grid, *key_of(row)): [(seed, row), ...]}`` over the done cells, in first-seen order."""
+    groups: dict[tuple, list[tuple[int, dict]]] = {}
+    for res in results:
+        for row in rows_of(res):
+            groups.setdefault((res.grid, *key_of(row)), []).append((res.seed, row))
+    return groups
+
+
+def _summary(members: list[tuple[int, dict]], metrics: Sequence[str]) -> dict[str, Any]:
+    """n_seeds, the seeds, and each metric's mean and 95 % half-width across the seeds."""
+    from agents.adapt import ci95
+    out: dict[str, Any] = {"n_seeds": len(members),
+                           "seeds": " ".join(str(s) for s, _ in members)}
+    for m in metrics:
+        v = np.array([row[m] for _, row in members], dtype=np.float64)
+        out[m], out[m + "_ci"] = float(v.mean()), ci95(v)
+    return out
+
+
+def table_across(results: Sequence[CellResult]) -> list[dict[str, Any]]:
+    """One row per grid point and method: its Table II numbers across seeds."""
+    groups = _grouped(results, lambda r: r.rows, lambda row: (row["key"],))
+    return [{"grid": grid, "key": key, "method": members[0][1]["method"],
+             **_summary(members, METRICS)} for (grid, key), members in groups.items()]
+
+
+def claims_across(results: Sequence[CellResult]) -> list[dict[str, Any]]:
+    """Per grid point and claim: the seeds where it holds, its opposite holds, neither."""
+    groups = _grouped(results, lambda r: [{"claim": t, "mark": mk} for t, mk, _ in r.claims],
+                      lambda row: (row["claim"],))
+    rows = []
+    for (grid, claim), members in groups.items():
+        marks = [row["mark"] for _, row in members]
+        rows.append({"grid": grid, "claim": claim, "n_seeds": len(marks),
+                     **{name: marks.count(mk) for mk, name in MARKS.items()}})
+    return rows
+
+
+def study_across(results: Sequence[CellResult]) -> list[dict[str, Any]]:
+    """Per grid point and study cell (factor, value): each metric across seeds."""
+    groups = _grouped(results, lambda r: r.study, lambda row: (row["factor"], row["value"]))
+    return [{"grid": grid, "factor": f, "value": v, **_summary(members, STUDY_METRICS)}
+            for (grid, f, v), members in groups.items()]
+
+
+# ------------------------------------------------------------------------------ writing
+def _pm(mean: float, ci: float, metric: str) -> str:
+    scale, digits = SCALE.get(metric, (100.0, 1) if metric.endswith("_rate") else (1.0, 2))
+    half = "" if not math.isfinite(ci) else f" ± {ci * scale:.{digits}f}"
+    return f"{mean * scale:.{digits}f}{half}"
+
+
+def _md_rows(rows: Sequence[Mapping], first: Sequence[str], metrics: Sequence[str],
+             extra: Callable[[Mapping], dict] | None = None) -> list[dict[str, Any]]:
+    return [{**{c: r[c] for c in first},
+             **{LABELS.get(m, m): _pm(r[m], r[m + "_ci"], m) for m in metrics},
+             **(extra(r) if extra else {})} for r in rows]
+
+
+def _paper(row: Mapping) -> dict[str, str]:
+    from .reproduce import PAPER_TABLE2
+    p = PAPER_TABLE2.get(row["key"])
+    return {"paper (data, success %, reward)":
+            f"{p[0]:.2f}, {100 * p[1]:.2f}, {p[2]:.2f}" if p else "—"}
+
+
+def _by_grid(rows: Sequence[Mapping]) -> dict[str, list[Mapping]]:
+    out: dict[str, list[Mapping]] = {}
+    for r in rows:
+        out.setdefault(r["grid"], []).append(r)
+    return out
+
+
+def _cells_md(results: Sequence[CellResult]) -> str:
+    rows = [{"cell": r.id, "seed": r.seed, "grid": r.grid, "status": r.status,
+             "seconds": "" if r.seconds is None else f"{r.seconds:.1f}",
+             "error": (r.error or "").replace("|", "/")} for r in results]
+    return markdown_table(rows, ["cell", "seed", "grid", "status", "seconds", "error"])
+
+
+def write_results(out: Path, command: str, header: Sequence[str],
+                  results: Sequence[CellResult]) -> dict[str, Any]:
+    """Write every file of the module docstring that applies to ``command``; returns the rows
+    (``table``, ``claims``, ``study``)."""
+    done = [r for r in results if r.status == "done"]
+    table, claims_rows, study = table_across(done), claims_across(done), study_across(done)
+    lines = [*header, ""]
+    seed_cols = ["grid", "seed", "cell", "key", "method", *METRICS]
+    write_csv(out / "sweep_seeds.csv", [{"grid": r.grid, "seed": r.seed, "cell": r.id, **row}
+                                        for r in done for row in r.rows], seed_cols)
+    stat_cols = ["n_seeds", "seeds", *[m + s for m in METRICS for s in ("", "_ci")]]
+    write_csv(out / "sweep.csv", table, ["grid", "key", "method", *stat_cols])
+    if command == "study":
+        write_csv(out / "sweep_study.csv", study,
+                  ["grid", "factor", "value", "n_seeds", "seeds",
+                   *[m + s for m in STUDY_METRICS for s in ("", "_ci")]])
+        lines += _study_md(study)
+    else:
+        lines += _table_md(table, command)
+    if command == "reproduce":
+        write_csv(out / "sweep_claims.csv", claims_rows,
+                  ["grid", "claim", "n_seeds", *MARKS.values()])
+        lines += _claims_md(claims_rows)
+    if table:
+        table2_figure(done, table, out / "sweep_table2.png")
+        lines += ["## Figure", "", "Every seed's value (points) and the mean across seeds with "
+                  "its 95 % interval:", "", "![across seeds](sweep_table2.png)", ""]
+    lines += ["## Cells", "", _cells_md(results), ""]
+    (out / "sweep.md").write_text("\n".join(lines))
+    return {"table": table, "claims": claims_rows, "study": study}
+
+
+def _table_md(table: Sequence[Mapping], command: str) -> list[str]:
+    what = "Table II" if command == "reproduce" else "The Table II protocol (uavswarm evaluate)"
+    lines = [f"## {what} across seeds", "",
+             "Mean over seeds of each seed's mean over the unseen tasks; ± is the 95 % "
+             "interval across seeds (Student's t).", ""]
+    extra = _paper if command == "reproduce" else None
+    for grid, rows in _by_grid(table).items():
+        md = _md_rows(rows, ["method", "n_seeds"], METRICS, extra)
+        lines += [f"Grid point: {grid}", "", markdown_table(md, list(md[0])), ""]
+    return lines
+
+
+def _claims_md(rows: Sequence[Mapping]) -> list[str]:
+    lines = ["## The report's claims across seeds", "",
+             "Each seed tests each claim on its per-task differences (see its report.md): "
+             "holds (✓), the opposite holds (✗), not distinguishable at 95 % (≈).", ""]
+    for grid, group in _by_grid(rows).items():
+        lines += [f"Grid point: {grid}", ""]
+        lines += [f"- {r['claim']}: {r['holds']} of {r['n_seeds']} seeds"
+                  + (f" (opposite in {r['opposite']}, undecided in {r['undecided']})"
+                     if r["holds"] < r["n_seeds"] else "") for r in group]
+        lines.append("")
+    return lines
+
+
+def _study_md(study: Sequence[Mapping]) -> list[str]:
+    lines = ["## Collision study across seeds", "",
+             "Per study cell, the mean over seeds of each seed's mean over its tasks; ± is the "
+             "95 % interval across seeds (Student's t).", ""]
+    for grid, rows in _by_grid(study).items():
+        md = _md_rows(rows, ["factor", "value", "n_seeds"],
+                      ["collision_rate", "success_rate", "data_collected", "reward"])
+        lines += [f"Grid point: {grid}", "", markdown_table(md, list(md[0])), ""]
+    return lines
+
+
+def table2_figure(done: Sequence[CellResult], table: Sequence[Mapping], path: Path) -> Path:
+    """Three panels (data, success %, reward): per method, each grid point's seeds as points
+    and their mean with its 95 % interval across seeds."""
+    from .plots import _color, _figure, _save
+    keys = list(dict.fromkeys(r["key"] for r in table))
+    grids = list(dict.fromkeys(r["grid"] for r in table))
+    width = 0.8 / len(grids)
+    fig, axes = _figure(4.2 * len(METRICS), 3.8, 1, len(METRICS))
+    for ax, m in zip(axes[0], METRICS):
+        scale = SCALE[m][0]
+        for g, grid in enumerate(grids):
+            x0 = np.arange(len(keys)) - 0.4 + width * (g + 0.5)
+            color = f"C{g}" if len(grids) > 1 else None
+            for i, key in enumerate(keys):
+                vals = [row[m] for r in done if r.grid == grid for row in r.rows
+                        if row["key"] == key]
+                stat = next((r for r in table if r["grid"] == grid and r["key"] == key), None)
+                if stat is None:
+                    continue
+                c = color or _color(key) or "C0"
+                ax.scatter(np.full(len(vals), x0[i]), np.asarray(vals) * scale, s=12,
+                           alpha=0.45, color=c, linewidths=0)
+                ci = stat[m + "_ci"] * scale if math.isfinite(stat[m + "_ci"]) else 0.0
+                ax.errorbar(x0[i] + width * 0.25, stat[m] * scale, yerr=ci, fmt="D", ms=5,
+                            color=c, capsize=3, label=grid if i == 0 and color else None)
+        ax.set_xticks(np.arange(len(keys)), keys, rotation=30, ha="right", fontsize=8)
+        ax.set_title(LABELS[m])
+        ax.grid(alpha=0.3, axis="y")
+    if len(grids) > 1:
+        axes[0][0].legend(fontsize=7, title="grid point", title_fontsize=7)
+    fig.suptitle(f"across {max(r['n_seeds'] for r in table)} seeds: points per seed, "
+                 "diamond mean ± 95 % CI")
+    return _save(fig, path)

@@ -1,0 +1,469 @@
+"""``uavswarm sweep``: parsing, cells run without Ray, the results across seeds, and real Ray
+sweeps (local, killed and resumed, failing cells, a two-process cluster), all on 127.0.0.1.
+
+The Ray tests are skipped where ``ray.tune`` does not import (CI installs the ``ray`` extra).
+Every Ray process runs with ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``, which keeps it on the
+loopback interface; the local-sweep test checks that every socket they listen on is
+127.0.0.1, and every test that no Ray process of its own is left.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import importlib
+import json
+import math
+import os
+import re
+import secrets
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.adapt import ci95
+from scenarios import sweep
+from scenarios.cli import main
+from scenarios.sweep_results import CellResult, claims_across, table_across
+
+REPO = Path(__file__).resolve().parent.parent
+SMALL = ["--preset", "quick", *[f"--set={kv}" for kv in (
+    "train.iterations=10", "train.vanilla_iterations=10", "train.checkpoint_every=5",
+    "train.validate_every=5", "train.meta_batch=4", "train.episodes=5",
+    "train.validation_updates=2", "train.validation_episodes=5", "tasks.n_validation=3",
+    "tasks.n_eval=6", "eval.updates=2", "eval.episodes=5", "eval.eval_episodes=3")]]
+"""``paper --preset quick`` made smaller still: a cell takes about 5 s on one core."""
+GRID = ["--seeds", "0-1", "--grid", "world.intruders=1,3"]
+CELLS = ["s0_world.intruders=1", "s1_world.intruders=1", "s0_world.intruders=3",
+         "s1_world.intruders=3"]
+TINY = """\
+extends = "paper"
+name = "tiny"
+[world]
+horizon = 10
+[tasks]
+n_train = 3
+n_validation = 2
+n_eval = 3
+[train]
+meta_batch = 2
+inner_updates = 2
+episodes = 2
+iterations = 4
+vanilla_iterations = 3
+checkpoint_every = 2
+validate_every = 2
+validation_updates = 1
+validation_episodes = 2
+[eval]
+updates = 1
+episodes = 2
+eval_episodes = 2
+[study]
+intruders = [0, 2]
+intruder_step = [5.0]
+sensing_range = [10.0]
+collision_check = ["swept"]
+intruder_policy = ["random_walk"]
+tasks = 2
+episodes = 2
+"""
+
+
+def has_ray() -> bool:
+    try:
+        importlib.import_module("ray.tune")
+    except ImportError:
+        return False
+    return True
+
+
+needs_ray = pytest.mark.skipif(not has_ray(), reason="ray[tune] is not installed (.[ray])")
+
+
+# ------------------------------------------------------------------------------ parsing
+def test_seeds_and_grid_parse_like_the_help_says():
+    assert sweep.parse_seeds("0-3") == [0, 1, 2, 3]
+    assert sweep.parse_seeds("5,0,3,3") == [0, 3, 5]
+    assert sweep.parse_seeds("0-2,7") == [0, 1, 2, 7]
+    for bad in ("3-1", "a", "1,,2", "-1"):
+        with pytest.raises(sweep.SweepError, match="--seeds"):
+            sweep.parse_seeds(bad)
+    assert sweep.parse_grid("world.intruders=1, 3,5") == ("world.intruders", ["1", "3", "5"])
+    assert sweep.parse_grid('train.hidden=[50, 20],[64,32]') == (
+        "train.hidden", ["[50, 20]", "[64,32]"])
+    assert sweep.parse_grid('world.collision_check="swept",endpoint')[1] == ['"swept"',
+                                                                           "endpoint"]
+    for bad, what in (("world.intruders", "TABLE.KEY="), ("nope.x=1,2", "unknown table"),
+                      ("world.intruders=1,,2", "empty"), ("world.intruders=1,1", "repeats")):
+        with pytest.raises(sweep.ScenarioError, match=what):
+            sweep.parse_grid(bad)
+
+
+def _spec(tmp_path, *argv, scenario="paper"):
+    args = sweep.add_parser(argparse.ArgumentParser().add_subparsers()) \
+        .parse_args([scenario, "--out", str(tmp_path), *argv])
+    return sweep.spec_from_args(args)
+
+
+def test_cells_are_the_product_of_seeds_algos_and_grid(tmp_path):
+    spec = _spec(tmp_path, "--seeds", "0-2", "--command", "train", "--algo", "fomaml,joint",
+                 "--grid", "world.intruders=1,3", "--grid", "train.entropy_coef=0,0.5")
+    cells = spec.cells()
+    assert len(cells) == 3 * 2 * 2 * 2 == len({c.id for c in cells}) == len({c.out for c in cells})
+    c = next(c for c in cells if c.seed == 2 and c.algo == "joint" and
+             c.grid == ("world.intruders=3", "train.entropy_coef=0.5"))
+    assert c.id == "s2_joint_world.intruders=3,train.entropy_coef=0.5"
+    assert Path(c.out) == tmp_path.resolve() / "cells" / c.id
+    name = spec.experiment_name(1, 2, True)
+    assert name == _spec(tmp_path, "--seeds", "0-2", "--command", "train", "--algo",
+                         "fomaml,joint", "--grid", "world.intruders=1,3", "--grid",
+                         "train.entropy_coef=0,0.5").experiment_name(1, 2, True)
+    assert name != spec.experiment_name(2, 2, True)
+    for argv, what in ((["--seeds", "0", "--command", "train"], "needs --algo"),
+                       (["--seeds", "0", "--algo", "fomaml"], "train only"),
+                       (["--seeds", "0", "--command", "train", "--algo", "x"], "'x'"),
+                       (["--seeds", "0", "--grid", "world.intruders=1", "--grid",
+                         "world.intruders=2"], "twice")):
+        with pytest.raises(sweep.SweepError, match=what):
+            _spec(tmp_path, *argv)
+
+
+def test_a_cell_runs_the_direct_command_lines(tmp_path):
+    spec = _spec(tmp_path, "--seeds", "4", "--command", "train", "--algo", "vanilla", "--set",
+                 "world.intruders=2", "--preset", "quick", "--grid", "eval.lr=0.1",
+                 "--cell-args", "--iterations 3")
+    cell = spec.cells()[0]
+    cfg = sweep.cell_config(spec, cell, threads=1)
+    out = cell.out
+    first = ["train", "paper", "--seed", "4", "--algo", "vanilla", "--out", out, "--quiet",
+             "--preset=quick", "--set=world.intruders=2", "--set=eval.lr=0.1"]
+    evaluate = ["evaluate", f"{out}/checkpoint.pt", "--out", f"{out}/evaluate", "--quiet"]
+    assert sweep.cell_argvs(cfg) == [first + ["--iterations", "3"], evaluate]
+    Path(out).mkdir(parents=True)
+    Path(out, "checkpoint.pt").touch()
+    assert sweep.cell_argvs(cfg) == [first + ["--resume", "--iterations", "3"], evaluate]
+    study = _spec(tmp_path, "--seeds", "7", "--command", "study", "--cell-args",
+                  "--checkpoint runs/s{seed}/checkpoint.pt")
+    argv = sweep.cell_argvs(sweep.cell_config(study, study.cells()[0], 1))[0]
+    assert argv[:4] == ["study", "paper", "--seed", "7"]
+    assert argv[-2:] == ["--checkpoint", "runs/s7/checkpoint.pt"]
+
+
+def test_loopback_addresses():
+    for a in ("127.0.0.1:6379", "localhost:1", "ray://127.0.0.2:10001", "[::1]:6379"):
+        assert sweep.is_loopback(a), a
+    for a in ("10.0.0.5:6379", "head:6379", "auto"):
+        assert not sweep.is_loopback(a), a
+
+
+def test_without_ray_one_line_says_how_to_install(monkeypatch, capsys, tmp_path):
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+    monkeypatch.setitem(sys.modules, "ray.tune", None)
+    code = main(["sweep", "paper", "--seeds", "0", "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1
+    assert err.startswith("uavswarm sweep: error:") and 'pip install -e ".[ray]"' in err
+
+
+# ------------------------------------------------------------------------------ no Ray
+@pytest.fixture
+def tiny(tmp_path):
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY.replace('extends = "paper"', f'extends = "{REPO}/scenarios/paper.toml"'))
+    return path
+
+
+def test_train_and_study_cells_and_their_results_without_ray(tiny, tmp_path, monkeypatch):
+    """Cells executed here (what a trial does), then the files across seeds: train +
+    evaluate per algo, study per study cell; a bad value is a failed cell, not an error."""
+    import torch
+    monkeypatch.setattr(torch, "set_num_threads", lambda n: None)  # leave the test process be
+    for command, extra, rows_file in (("train", ["--algo", "vanilla"], "sweep.csv"),
+                                      ("study", [], "sweep_study.csv")):
+        out = tmp_path / command
+        spec = _spec(out, "--seeds", "0-1", "--command", command, *extra, scenario=str(tiny))
+        for c in spec.cells():
+            rec = sweep.execute_cell(sweep.cell_config(spec, c, 1))
+            assert rec["status"] == "done" and not rec["skipped"]
+            assert sweep.execute_cell(sweep.cell_config(spec, c, 1))["skipped"]
+        assert sweep._finish(spec, spec.cells(), {}, 1.0, None, [], lambda s: None) == 0
+        with open(out / rows_file) as fh:
+            rows = list(csv.DictReader(fh))
+        assert rows and all(r["n_seeds"] == "2" and r["seeds"] == "0 1" for r in rows)
+    per_seed = [json.loads((tmp_path / "train" / "cells" / f"s{s}_vanilla" / "evaluate" /
+                            "evaluate.json").read_text())["summary"]["reward"] for s in (0, 1)]
+    with open(tmp_path / "train" / "sweep.csv") as fh:
+        row = next(csv.DictReader(fh))
+    assert float(row["reward"]) == pytest.approx(np.mean(per_seed))
+    assert float(row["reward_ci"]) == pytest.approx(ci95(np.array(per_seed)))
+    bad = _spec(tmp_path / "bad", "--seeds", "0", "--grid", "world.intruders=-1",
+                scenario=str(tiny))
+    rec = sweep.execute_cell(sweep.cell_config(bad, bad.cells()[0], 1))
+    assert rec["status"] == "failed" and "intruders" in rec["error"]
+    assert sweep._finish(bad, bad.cells(), {}, 1.0, None, [], lambda s: None) == 1
+    assert "intruders" in (tmp_path / "bad" / "sweep.md").read_text()
+
+
+def test_table_and_claims_across_seeds():
+    def cell(seed, reward, mark):
+        return CellResult(f"s{seed}", seed, "(none)", None, Path("."), "done",
+                          rows=[{"key": "meta-DRL", "method": "meta-DRL", "reward": reward,
+                                 "data_collected": 1.0, "success_rate": 0.5}],
+                          claims=[("meta-DRL wins", mark, "")])
+    cells = [cell(0, 10.0, "✓"), cell(1, 14.0, "✓"), cell(2, 9.0, "≈")]
+    (row,) = table_across(cells)
+    assert row["n_seeds"] == 3 and row["seeds"] == "0 1 2"
+    assert row["reward"] == pytest.approx(11.0)
+    assert row["reward_ci"] == pytest.approx(ci95(np.array([10.0, 14.0, 9.0])))
+    assert row["data_collected_ci"] == 0.0
+    assert claims_across(cells) == [{"grid": "(none)", "claim": "meta-DRL wins", "n_seeds": 3,
+                                     "holds": 2, "opposite": 0, "undecided": 1}]
+    assert math.isnan(table_across(cells[:1])[0]["reward_ci"])
+
+
+# ------------------------------------------------------------------------------ with Ray
+def ray_env() -> dict[str, str]:
+    """The environment of every Ray process of these tests: loopback only, no statistics."""
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get(
+        "PYTHONPATH", "")]), "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
+        "RAY_USAGE_STATS_ENABLED": "0"}
+
+
+def sweep_cmd(out: Path, *argv: str) -> list[str]:
+    return [sys.executable, "-m", "scenarios.cli", "sweep", "paper", *SMALL, "--cpus", "2",
+            "--out", str(out), *argv]
+
+
+def run_sweep(out: Path, *argv: str, env=None) -> subprocess.CompletedProcess:
+    return subprocess.run(sweep_cmd(out, *argv), env=env or ray_env(), capture_output=True,
+                          text=True, timeout=240)
+
+
+def ray_processes(tmp: str) -> list[int]:
+    """Processes of this user that run in the Ray session whose temp folder is ``tmp``."""
+    return sweep._ours(tmp)
+
+
+def listeners(pids: set[int]) -> list[str]:
+    """The local addresses that processes ``pids`` listen on (TCP and UDP)."""
+    out = subprocess.run(["ss", "-H", "-ltunp"], capture_output=True, text=True).stdout
+    found = []
+    for line in out.splitlines():
+        if {int(p) for p in re.findall(r"pid=(\d+)", line)} & pids:
+            found.append(line.split()[4])
+    return found
+
+
+def session_tmp(out: Path, timeout: float = 60.0) -> str:
+    """The local Ray temp folder of the sweep running into ``out`` (its session record)."""
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        try:
+            return json.loads((out / sweep.SESSION).read_text())["tmp"]
+        except (OSError, ValueError):
+            time.sleep(0.1)
+    raise AssertionError("the sweep wrote no session record")
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory):
+    """The 2-seed x 2-grid-point sweep, watched: the addresses its processes listen on."""
+    if not has_ray():
+        pytest.skip("ray[tune] is not installed")
+    out = tmp_path_factory.mktemp("sweep")
+    proc = subprocess.Popen(sweep_cmd(out, *GRID), env=ray_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    seen: set[str] = set()
+    tmp = session_tmp(out)
+
+    def watch():
+        while proc.poll() is None:
+            seen.update(listeners({proc.pid, *ray_processes(tmp)}))
+            time.sleep(0.5)
+
+    watcher = threading.Thread(target=watch)
+    watcher.start()
+    log, _ = proc.communicate(timeout=240)
+    watcher.join()
+    return {"out": out, "code": proc.returncode, "log": log, "listen": seen, "tmp": tmp}
+
+
+@needs_ray
+def test_local_sweep_finishes_on_loopback_and_equals_the_direct_command(swept, tmp_path):
+    out = swept["out"]
+    assert swept["code"] == 0, swept["log"]
+    assert "4/4 done" in swept["log"]
+    assert sorted(p.name for p in (out / "cells").iterdir()) == sorted(CELLS)
+    # loopback only: every socket that Ray (and the driver) listened on
+    assert swept["listen"], "no listening socket seen"
+    assert all(a.rsplit(":", 1)[0] in ("127.0.0.1", "[::ffff:127.0.0.1]")
+               for a in swept["listen"]), swept["listen"]
+    # nothing left: no process of that Ray session, no temp folder
+    assert not ray_processes(swept["tmp"]) and not Path(swept["tmp"]).exists()
+    # the results across seeds
+    with open(out / "sweep.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {r["grid"] for r in rows} == {"world.intruders=1", "world.intruders=3"}
+    assert len(rows) == 2 * 6 and all(r["n_seeds"] == "2" for r in rows)
+    md = (out / "sweep.md").read_text()
+    assert "of 2 seeds" in md and "![across seeds](sweep_table2.png)" in md
+    assert (out / "sweep_table2.png").stat().st_size > 0
+    assert (out / "sweep_claims.csv").is_file()
+    # Tune's logs stay under the sweep folder
+    (exp,) = (out / "tune").iterdir()
+    assert sorted(p.name for p in exp.iterdir() if p.is_dir()) == sorted(CELLS)
+    assert all((exp / c / "progress.csv").is_file() for c in CELLS)
+    # a cell is the direct command: the same table2.csv, byte for byte
+    cell = json.loads((out / "cells" / CELLS[0] / "cell.json").read_text())
+    (argv,) = cell["argv"]
+    direct = tmp_path / "direct"
+    argv[argv.index("--out") + 1] = str(direct)
+    assert main(argv[1:]) == 0
+    assert (direct / "table2.csv").read_bytes() == (out / "cells" / CELLS[0] /
+                                                    "table2.csv").read_bytes()
+
+
+@needs_ray
+def test_killed_sweep_continues_without_recomputing_finished_cells(swept, tmp_path):
+    """SIGKILL the driver once a cell is done (nothing gets to clean up), SIGTERM the rerun
+    once an unfinished cell has saved a checkpoint (it stops gracefully: exit 143), then
+    run it to the end: the cells done before are not run again, the others continue from
+    their checkpoints, and every number equals the uninterrupted sweep's."""
+    out = tmp_path / "sw"
+    cells = out / "cells"
+
+    def done():
+        return {p.parent.name for p in cells.glob("*/cell.json")}
+
+    def start(until):
+        proc = subprocess.Popen(sweep_cmd(out, *GRID), env=ray_env(), stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+        tmp = session_tmp(out)
+        while not until() and proc.poll() is None:
+            time.sleep(0.1)
+        return proc, tmp
+
+    proc, tmp = start(lambda: done())
+    proc.kill()
+    assert proc.wait(timeout=60) == -signal.SIGKILL
+    first = done()
+    t0 = time.time()
+    proc, _ = start(lambda: any(p.stat().st_mtime > t0 for p in cells.glob("*/*/checkpoint.pt")
+                                if p.parent.parent.name not in first))
+    proc.send_signal(signal.SIGTERM)
+    log, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 143, log
+    assert "run the same command again to continue" in log
+    marks = {c: (cells / c / "cell.json").read_bytes() for c in done()}
+    starts = {c: (cells / c / "cell.log").read_text().count("$ uavswarm") for c in marks}
+    assert first <= set(marks) and len(marks) < 4
+    res = run_sweep(out, *GRID)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert f"({len(marks)} from before)" in res.stdout
+    assert not ray_processes(tmp) and not Path(tmp).exists()  # the killed run's leftovers
+    for c in CELLS:
+        if c in marks:  # finished before the last run: not run again
+            assert (cells / c / "cell.json").read_bytes() == marks[c]
+            assert (cells / c / "cell.log").read_text().count("$ uavswarm") == starts[c]
+        assert (cells / c / "table2.csv").read_bytes() == (
+            swept["out"] / "cells" / c / "table2.csv").read_bytes()
+    assert "resuming fomaml" in "".join((cells / c / "cell.log").read_text() for c in CELLS)
+    assert (out / "sweep.csv").read_bytes() == (swept["out"] / "sweep.csv").read_bytes()
+
+
+@needs_ray
+def test_failing_cells_are_reported_and_the_others_finish(tmp_path):
+    """One cell rejects its grid value (not retried); another loses its worker (killed: a
+    Tune error, with --max-failures 0 not retried); the third finishes."""
+    out = tmp_path / "sw"
+    argv = ["--seeds", "0", "--grid", "world.intruders=-1,1,3", "--max-failures", "0"]
+    proc = subprocess.Popen(sweep_cmd(out, *argv), env=ray_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    tmp = session_tmp(out)
+    victim = out / "cells" / "s0_world.intruders=3"
+    while not (victim / "fomaml" / "checkpoint.pt").is_file() and proc.poll() is None:
+        time.sleep(0.1)
+    workers = [p for p in ray_processes(tmp) if str(victim).encode() in _open_files(p)]
+    assert workers, "no worker runs the victim cell"
+    os.kill(workers[0], signal.SIGKILL)
+    log, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 1, log
+    assert "cell s0_world.intruders=-1 failed:" in log and "intruders" in log
+    assert "cell s0_world.intruders=3 failed:" in log
+    md = (out / "sweep.md").read_text()
+    assert "| s0_world.intruders=1 | 0 | world.intruders=1 | done |" in md
+    assert "| s0_world.intruders=-1 | 0 | world.intruders=-1 | failed |" in md
+    assert not ray_processes(tmp)
+
+
+def _open_files(pid: int) -> bytes:
+    """The targets of a process's open files, joined (which cell folder it writes in)."""
+    names = []
+    try:
+        for fd in Path(f"/proc/{pid}/fd").iterdir():
+            names.append(os.readlink(fd).encode())
+    except OSError:  # it ended meanwhile
+        pass
+    return b"\n".join(names)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@needs_ray
+def test_two_process_cluster_on_loopback(tmp_path):
+    """``ray start --head`` on a free loopback port in a temp folder, a sweep that joins it
+    with --address 127.0.0.1:PORT, then that head stopped: its processes only (found by
+    their RAY_TMPDIR), not every Ray process of the user as ``ray stop`` would."""
+    head = Path(f"/tmp/uavswarm-test-head-{secrets.token_hex(4)}")  # short: Ray's sockets
+    head.mkdir()
+    token = head / "auth_token"
+    token.write_text(secrets.token_hex(32))
+    env = {**ray_env(), "RAY_TMPDIR": str(head), "RAY_AUTH_TOKEN_PATH": str(token)}
+    port = free_port()
+    try:
+        subprocess.run([sys.executable, "-m", "ray.scripts.scripts", "start", "--head",
+                        f"--port={port}", f"--temp-dir={head}", "--num-cpus=2",
+                        "--include-dashboard=false", "--disable-usage-stats"],
+                       env=env, check=True, capture_output=True, timeout=120)
+        pids = set(ray_processes(str(head)))
+        assert pids and all(a.rsplit(":", 1)[0] in ("127.0.0.1", "[::ffff:127.0.0.1]")
+                            for a in listeners(pids))
+        out = tmp_path / "sw"
+        cmd = sweep_cmd(out, "--seeds", "0-1", "--address", f"127.0.0.1:{port}")
+        del cmd[cmd.index("--cpus"):cmd.index("--cpus") + 2]
+        res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240)
+        assert res.returncode == 0, res.stdout + res.stderr
+        assert f"on the Ray cluster at 127.0.0.1:{port}" in res.stdout
+        assert all(json.loads((out / "cells" / f"s{s}" / "cell.json").read_text())["status"]
+                   == "done" for s in (0, 1))
+    finally:
+        _stop_head(str(head))
+    assert not ray_processes(str(head))
+
+
+def _stop_head(head: str) -> None:
+    """Stop the test head's processes (SIGTERM, then SIGKILL what remains) and its folder."""
+    import shutil
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        for pid in ray_processes(head):
+            try:
+                os.kill(pid, sig)
+            except OSError:
+                pass
+        t_end = time.monotonic() + 10
+        while ray_processes(head) and time.monotonic() < t_end:
+            time.sleep(0.2)
+    shutil.rmtree(head, ignore_errors=True)
