@@ -19,7 +19,7 @@ so a cell's files are those of the direct command (its stdout and stderr go to
 (``status: done``): the mark that it is finished.
 
 Resumption has two layers.  Tune's: the experiment lives in ``OUT/tune/<command>-<hash>/`` (the
-hash names the sweep's cells), and the same sweep command restores it (``Tuner.restore`` with
+hash names the sweep's cells and the options Tune stores), and the same sweep command restores it (``Tuner.restore`` with
 ``resume_errored``), so finished trials are not started again and interrupted or failed ones are.
 The project's: a restarted cell skips itself when its ``cell.json`` says done, and otherwise
 continues from its checkpoints (``reproduce`` resumes every method that has one, ``train`` gets
@@ -28,9 +28,10 @@ A cell whose command rejects its input (exit code 2: a bad grid value) is report
 without retries; any other exception (a crash, a killed worker, a lost node) is retried by Tune
 ``--max-failures`` times and then reported.  The other cells go on either way.
 
-The Ray machinery (``ray.init``, the Tuner, the progress line) is in :mod:`scenarios.sweep_tune`,
-imported only once the environment that keeps a local Ray on the loopback interface is set; the
-tables across seeds are :mod:`scenarios.sweep_results`.
+Here: the parsing, the cells, the environment that keeps a local Ray on the loopback interface
+(set before Ray is imported), ``ray.init``/``ray.shutdown`` and the cleanup.  The Tuner and the
+progress line are :mod:`scenarios.sweep_tune` (it imports Ray), the tables across seeds
+:mod:`scenarios.sweep_results`.
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ DONE = "cell.json"
 """A cell's mark of completion (and its record: argv, seconds, threads, host, status)."""
 LOG = "cell.log"
 INSTALL_HINT = ('uavswarm sweep needs Ray Tune, an optional dependency: pip install -e ".[ray]" '
-                '(or pip install "ray[tune]>=2.9")')
+                '(or pip install "ray[tune]>=2.50")')
 EXIT_FAILED_CELLS = 1
 """Exit code of a sweep that finished with failed cells (0: every cell done)."""
 
@@ -77,7 +78,9 @@ OUT/sweep_table2.png; for study OUT/sweep_study.csv. Tune's logs (CSV, TensorBoa
 tensorboardX is installed) go to OUT/tune/.
 
 Running the same command again continues the sweep: finished cells are kept, interrupted ones
-continue from their checkpoints, failed ones are tried again.
+continue from their checkpoints, crashed ones are tried again (a cell whose command rejects
+its input stays failed). Exit code 0: every cell done; 1: some failed; 130/143: stopped by
+Ctrl-C/SIGTERM (the state is saved).
 
 local (default): starts Ray on this machine (ray.init(), all usable cores or --cpus, nothing
   to start by hand) with RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0, which keeps every Ray process on
@@ -96,7 +99,7 @@ examples:
   uavswarm sweep paper --command train --algo fomaml,joint --seeds 0-4 --out runs/sw-train
   uavswarm sweep dense_traffic --command study --seeds 0-9 \\
       --cell-args "--checkpoint runs/sw-train/cells/s{seed}_fomaml/checkpoint.pt"
-  uavswarm sweep paper --seeds 0-9 --address 127.0.0.1:6379 --out /shared/sweep
+  uavswarm sweep paper --seeds 0-9 --address HEAD:6379 --out /shared/sweep   (a cluster)
 """
 
 
@@ -447,18 +450,19 @@ def _sigterm_stops_tune():
     """SIGTERM becomes Ctrl-C while Tune runs, which stops the trials, saves the experiment's
     state and returns; yields the list the signal's number is appended to."""
     received: list[int] = []
+    if threading.current_thread() is not threading.main_thread():  # no signals there
+        yield received
+        return
 
     def on_term(signum, frame):
         received.append(signum)
         signal.raise_signal(signal.SIGINT)
 
-    main = threading.current_thread() is threading.main_thread()
-    old = signal.signal(signal.SIGTERM, on_term) if main else None
+    previous = signal.signal(signal.SIGTERM, on_term)
     try:
         yield received
     finally:
-        if main:
-            signal.signal(signal.SIGTERM, old)
+        signal.signal(signal.SIGTERM, previous)
 
 
 def collect(spec: SweepSpec, cells: list[Cell], errors: dict[str, str]) -> list:
@@ -629,6 +633,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     address = args.address or os.environ.get("RAY_ADDRESS") or None
     if address and args.cpus is not None:
         raise SweepError("--cpus applies to a local Ray only (a cluster has its own cores)")
+    if not address and args.cpus_per_trial > (args.cpus or usable_cores()):
+        raise SweepError(f"--cpus-per-trial {args.cpus_per_trial} is more than the local "
+                         f"Ray's {args.cpus or usable_cores()} cores: no cell could start")
     return run_sweep(spec, address=address, cpus=args.cpus, cpus_per_trial=args.cpus_per_trial,
                      max_failures=args.max_failures, progress=not args.quiet,
                      argv=getattr(args, "argv", None))

@@ -205,9 +205,15 @@ def write_results(out: Path, command: str, header: Sequence[str],
         write_csv(out / "sweep_study.csv", study,
                   ["grid", "factor", "value", "n_seeds", "seeds",
                    *[m + s for m in STUDY_METRICS for s in ("", "_ci")]])
-        lines += _study_md(study)
+        lines += _stats_md("Collision study across seeds", "Per study cell, the mean over "
+                           "seeds of each seed's mean over its tasks", study,
+                           ["factor", "value", "n_seeds"],
+                           ["collision_rate", "success_rate", "data_collected", "reward"])
     else:
-        lines += _table_md(table, command)
+        lines += _stats_md(f"{'Table II' if command == 'reproduce' else 'uavswarm evaluate'} "
+                           "across seeds", "Mean over seeds of each seed's mean over the "
+                           "unseen tasks", table, ["method", "n_seeds"], METRICS,
+                           _paper if command == "reproduce" else None)
     if command == "reproduce":
         write_csv(out / "sweep_claims.csv", claims_rows,
                   ["grid", "claim", "n_seeds", *MARKS.values()])
@@ -221,14 +227,14 @@ def write_results(out: Path, command: str, header: Sequence[str],
     return {"table": table, "claims": claims_rows, "study": study}
 
 
-def _table_md(table: Sequence[Mapping], command: str) -> list[str]:
-    what = "Table II" if command == "reproduce" else "The Table II protocol (uavswarm evaluate)"
-    lines = [f"## {what} across seeds", "",
-             "Mean over seeds of each seed's mean over the unseen tasks; ± is the 95 % "
-             "interval across seeds (Student's t).", ""]
-    extra = _paper if command == "reproduce" else None
-    for grid, rows in _by_grid(table).items():
-        md = _md_rows(rows, ["method", "n_seeds"], METRICS, extra)
+def _stats_md(title: str, what: str, rows: Sequence[Mapping], first: Sequence[str],
+              metrics: Sequence[str], extra: Callable[[Mapping], dict] | None = None
+              ) -> list[str]:
+    """A section of ``sweep.md``: one table per grid point of the rows' means ± intervals."""
+    lines = [f"## {title}", "", f"{what}; ± is the 95 % interval across seeds (Student's t).",
+             ""]
+    for grid, group in _by_grid(rows).items():
+        md = _md_rows(group, first, metrics, extra)
         lines += [f"Grid point: {grid}", "", markdown_table(md, list(md[0])), ""]
     return lines
 
@@ -243,17 +249,6 @@ def _claims_md(rows: Sequence[Mapping]) -> list[str]:
                   + (f" (opposite in {r['opposite']}, undecided in {r['undecided']})"
                      if r["holds"] < r["n_seeds"] else "") for r in group]
         lines.append("")
-    return lines
-
-
-def _study_md(study: Sequence[Mapping]) -> list[str]:
-    lines = ["## Collision study across seeds", "",
-             "Per study cell, the mean over seeds of each seed's mean over its tasks; ± is the "
-             "95 % interval across seeds (Student's t).", ""]
-    for grid, rows in _by_grid(study).items():
-        md = _md_rows(rows, ["factor", "value", "n_seeds"],
-                      ["collision_rate", "success_rate", "data_collected", "reward"])
-        lines += [f"Grid point: {grid}", "", markdown_table(md, list(md[0])), ""]
     return lines
 
 
