@@ -19,8 +19,9 @@ so a cell's files are those of the direct command (its stdout and stderr go to
 (``status: done``): the mark that it is finished.
 
 Resumption has two layers.  Tune's: the experiment lives in ``OUT/tune/<command>-<hash>/`` (the
-hash names the sweep's cells and the options Tune stores), and the same sweep command restores it (``Tuner.restore`` with
-``resume_errored``), so finished trials are not started again and interrupted or failed ones are.
+hash names the sweep's cells and the options Tune stores), and the same sweep command restores
+it (``Tuner.restore`` with ``resume_errored``), so finished trials are not started again and
+interrupted or failed ones are.
 The project's: a restarted cell skips itself when its ``cell.json`` says done, and otherwise
 continues from its checkpoints (``reproduce`` resumes every method that has one, ``train`` gets
 ``--resume``), bit-exactly; so a cell loses at most ``[train] checkpoint_every`` iterations.
@@ -95,7 +96,7 @@ EPILOG = """\
 examples:
   uavswarm sweep paper --preset quick --seeds 0-3 --out runs/sweep-quick
   uavswarm sweep paper_adapt --seeds 0-9 --out runs/sweep_paper_adapt
-  uavswarm sweep paper --preset quick --seeds 0-4 --grid train.entropy_coef=0,0.01,0.05
+  uavswarm sweep paper --preset quick --seeds 0-4 --grid world.intruders=1,3,5
   uavswarm sweep paper --command train --algo fomaml,joint --seeds 0-4 --out runs/sw-train
   uavswarm sweep dense_traffic --command study --seeds 0-9 \\
       --cell-args "--checkpoint runs/sw-train/cells/s{seed}_fomaml/checkpoint.pt"
@@ -146,7 +147,7 @@ def split_values(text: str) -> list[str]:
 
 
 def parse_grid(text: str) -> tuple[str, list[str]]:
-    """``"train.entropy_coef=0,0.01"`` → ``("train.entropy_coef", ["0", "0.01"])``; the key
+    """``"world.intruders=1,3"`` → ``("world.intruders", ["1", "3"])``; the key
     is checked as ``--set`` checks it (a known table), the values are checked by the cells."""
     if "=" not in text:
         raise SweepError(f"--grid {text!r}: expected TABLE.KEY=V1,V2,..., e.g. "

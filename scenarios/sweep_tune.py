@@ -27,7 +27,7 @@ from .sweep import SweepSpec, run_cell
 
 
 def trial_name(trial) -> str:
-    """A trial's name and folder: its cell id (``s3_train.entropy_coef=0.01``)."""
+    """A trial's name and folder: its cell id (``s3_world.intruders=5``)."""
     return trial.config["cell"]["id"]
 
 

@@ -334,10 +334,10 @@ def test_local_sweep_finishes_on_loopback_and_equals_the_direct_command(swept, t
 
 @needs_ray
 def test_killed_sweep_continues_without_recomputing_finished_cells(swept, tmp_path):
-    """SIGKILL the driver once a cell is done (nothing gets to clean up), SIGTERM the rerun
-    once an unfinished cell has saved a checkpoint (it stops gracefully: exit 143), then
-    run it to the end: the cells done before are not run again, the others continue from
-    their checkpoints, and every number equals the uninterrupted sweep's."""
+    """SIGTERM the driver once a cell is done (it stops gracefully: exit 143, state saved),
+    SIGKILL the rerun once an unfinished cell has saved a checkpoint (nothing gets to clean
+    up), then run it to the end: the cells done before are not run again, the others
+    continue from their checkpoints, and every number equals the uninterrupted sweep's."""
     out = tmp_path / "sw"
     cells = out / "cells"
 
@@ -352,23 +352,23 @@ def test_killed_sweep_continues_without_recomputing_finished_cells(swept, tmp_pa
             time.sleep(0.1)
         return proc, tmp
 
-    proc, tmp = start(lambda: done())
-    proc.kill()
-    assert proc.wait(timeout=60) == -signal.SIGKILL
-    first = done()
-    t0 = time.time()
-    proc, _ = start(lambda: any(p.stat().st_mtime > t0 for p in cells.glob("*/*/checkpoint.pt")
-                                if p.parent.parent.name not in first))
-    proc.send_signal(signal.SIGTERM)
+    proc, _ = start(lambda: done())
+    proc.send_signal(signal.SIGTERM)  # at most 2 of the 4 cells run: one at least is left
     log, _ = proc.communicate(timeout=120)
     assert proc.returncode == 143, log
     assert "run the same command again to continue" in log
+    first, t0 = done(), time.time()
+    proc, tmp = start(lambda: any(p.stat().st_mtime > t0 for p in cells.glob("*/*/checkpoint.pt")
+                                  if p.parent.parent.name not in first))
+    proc.kill()
+    assert proc.wait(timeout=60) == -signal.SIGKILL
     marks = {c: (cells / c / "cell.json").read_bytes() for c in done()}
     starts = {c: (cells / c / "cell.log").read_text().count("$ uavswarm") for c in marks}
     assert first <= set(marks) and len(marks) < 4
     res = run_sweep(out, *GRID)
     assert res.returncode == 0, res.stdout + res.stderr
-    assert f"({len(marks)} from before)" in res.stdout
+    progress = [ln for ln in res.stdout.splitlines() if re.match(r"sweep \d+:\d\d: ", ln)]
+    assert f"4/4 done ({len(marks)} from before)" in progress[-1]
     assert not ray_processes(tmp) and not Path(tmp).exists()  # the killed run's leftovers
     for c in CELLS:
         if c in marks:  # finished before the last run: not run again
