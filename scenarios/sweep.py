@@ -72,10 +72,10 @@ EXIT_FAILED_CELLS = 1
 DESCRIPTION = """\
 Run one command (reproduce, train + evaluate, study) over the product of --seeds, --algo
 (train) and every --grid, each cell a Ray Tune trial with its own folder OUT/cells/<cell>/,
-then write the results across seeds: OUT/sweep.md, OUT/sweep.csv (mean and 95 % interval
-across seeds per method and grid point), OUT/sweep_seeds.csv, and for reproduce
-OUT/sweep_claims.csv (in how many seeds each of the report's claims holds) and
-OUT/sweep_table2.png; for study OUT/sweep_study.csv. Tune's logs (CSV, TensorBoard when
+then write the results across seeds: OUT/sweep.md; for reproduce and train OUT/sweep.csv
+(mean and 95 % interval across seeds per method and grid point), OUT/sweep_seeds.csv and
+OUT/sweep_table2.png, for reproduce also OUT/sweep_claims.csv (in how many seeds each of the
+report's claims holds); for study OUT/sweep_study.csv. Tune's logs (CSV, TensorBoard when
 tensorboardX is installed) go to OUT/tune/.
 
 Running the same command again continues the sweep: finished cells are kept, interrupted ones

@@ -38,7 +38,8 @@ import numpy as np
 from .evaluation import markdown_table, write_csv
 
 METRICS = ("data_collected", "success_rate", "reward")
-LABELS = {"data_collected": "data collected", "success_rate": "success (%)", "reward": "reward"}
+LABELS = {"data_collected": "data collected", "success_rate": "success (%)", "reward": "reward",
+          "collision_rate": "collision (%)"}
 SCALE = {"data_collected": (1.0, 2), "success_rate": (100.0, 1), "reward": (1.0, 1)}
 """How each metric is printed: factor (a fraction as %) and decimals."""
 STUDY_METRICS = ("collision_rate", "success_rate", "data_collected", "lost_rate",
@@ -196,11 +197,12 @@ def write_results(out: Path, command: str, header: Sequence[str],
     done = [r for r in results if r.status == "done"]
     table, claims_rows, study = table_across(done), claims_across(done), study_across(done)
     lines = [*header, ""]
-    seed_cols = ["grid", "seed", "cell", "key", "method", *METRICS]
-    write_csv(out / "sweep_seeds.csv", [{"grid": r.grid, "seed": r.seed, "cell": r.id, **row}
-                                        for r in done for row in r.rows], seed_cols)
-    stat_cols = ["n_seeds", "seeds", *[m + s for m in METRICS for s in ("", "_ci")]]
-    write_csv(out / "sweep.csv", table, ["grid", "key", "method", *stat_cols])
+    if command != "study":
+        write_csv(out / "sweep_seeds.csv", [{"grid": r.grid, "seed": r.seed, "cell": r.id, **row}
+                                            for r in done for row in r.rows],
+                  ["grid", "seed", "cell", "key", "method", *METRICS])
+        write_csv(out / "sweep.csv", table, ["grid", "key", "method", "n_seeds", "seeds",
+                                             *[m + s for m in METRICS for s in ("", "_ci")]])
     if command == "study":
         write_csv(out / "sweep_study.csv", study,
                   ["grid", "factor", "value", "n_seeds", "seeds",
