@@ -8,7 +8,7 @@ Needs nothing but Python ≥ 3.10.  The steps, for people who keep their own env
 
     python3 -m venv .venv && . .venv/bin/activate
     pip install torch==2.13.0            # CPU torch first (see TORCH below)
-    pip install -e ".[dev,ray]"          # the package, its test tools and the optional Ray extra
+    pip install -e ".[dev,ray,examples]" # the package, its test tools, Ray and the RL clients
     uavswarm reproduce paper --preset quick --out runs/quick
     ruff check . && python -m pytest -p no:cacheprovider
 
