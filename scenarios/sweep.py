@@ -497,13 +497,30 @@ def _ours(tmp: str) -> list[int]:
     return [p for p in pids if p != os.getpid()]
 
 
-def _end_session(tmp: str) -> None:
-    """Stop what is left of a local Ray session (nothing after ``ray.shutdown``; after a
-    killed sweep, Ray's agents for up to about a minute) and remove its temp folder."""
-    for pid in _ours(tmp):
+def _running(pid: int) -> bool:
+    """Whether a process exists and is not a zombie (one that exited writes nothing more)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+def _end_session(tmp: str, wait: float = 10.0) -> None:
+    """Stop what is left of a local Ray session (after ``ray.shutdown``, processes still
+    exiting; after a killed sweep, Ray's agents for up to about a minute), wait until they
+    have ended, then remove its temp folder (again while they were still writing to it)."""
+    pids = _ours(tmp)
+    for pid in pids:
         with contextlib.suppress(OSError):
             os.kill(pid, signal.SIGKILL)
-    shutil.rmtree(tmp, ignore_errors=True)
+    t_end = time.monotonic() + wait
+    while any(_running(p) for p in pids) and time.monotonic() < t_end:
+        time.sleep(0.05)
+    for _ in range(20):
+        shutil.rmtree(tmp, ignore_errors=True)
+        if not os.path.exists(tmp):
+            break
+        time.sleep(0.1)
 
 
 @contextlib.contextmanager

@@ -352,11 +352,12 @@ def test_killed_sweep_continues_without_recomputing_finished_cells(swept, tmp_pa
             time.sleep(0.1)
         return proc, tmp
 
-    proc, _ = start(lambda: done())
+    proc, tmp = start(lambda: done())
     proc.send_signal(signal.SIGTERM)  # at most 2 of the 4 cells run: one at least is left
     log, _ = proc.communicate(timeout=120)
     assert proc.returncode == 143, log
     assert "run the same command again to continue" in log
+    assert not ray_processes(tmp) and not Path(tmp).exists()
     first, t0 = done(), time.time()
     proc, tmp = start(lambda: any(p.stat().st_mtime > t0 for p in cells.glob("*/*/checkpoint.pt")
                                   if p.parent.parent.name not in first))
@@ -402,7 +403,7 @@ def test_failing_cells_are_reported_and_the_others_finish(tmp_path):
     md = (out / "sweep.md").read_text()
     assert "| s0_world.intruders=1 | 0 | world.intruders=1 | done |" in md
     assert "| s0_world.intruders=-1 | 0 | world.intruders=-1 | failed |" in md
-    assert not ray_processes(tmp)
+    assert not ray_processes(tmp) and not Path(tmp).exists()
 
 
 def _open_files(pid: int) -> bytes:
