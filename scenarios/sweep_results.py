@@ -16,9 +16,9 @@ the learners would show, which a single run's interval over tasks does not conta
                             opposite holds (✗) or neither is distinguishable at 95 % (≈)
 ``sweep_table2.png``        ``reproduce`` and ``train``: per method, every seed's value as a
                             point and the mean across seeds with its interval
-``sweep_study.csv``         ``study``: per grid point and study cell (factor, value), each
-                            metric's mean and interval across seeds (each seed's study cell
-                            is the mean over its tasks)
+``sweep_study.csv``         ``study``: per grid point and study cell (the columns naming it in
+                            ``study.csv``: factor, value, ...), each metric's mean and interval
+                            across seeds (each seed's study cell is the mean over its tasks)
 ``sweep.md``                all of it as tables, and every cell's status, time and error
 ==========================  ======================================================================
 """
@@ -42,8 +42,8 @@ LABELS = {"data_collected": "data collected", "success_rate": "success (%)", "re
           "collision_rate": "collision (%)"}
 SCALE = {"data_collected": (1.0, 2), "success_rate": (100.0, 1), "reward": (1.0, 1)}
 """How each metric is printed: factor (a fraction as %) and decimals."""
-STUDY_METRICS = ("collision_rate", "success_rate", "data_collected", "lost_rate",
-                 "deadline_rate", "reward")
+STUDY_SHOWN = ("collision_rate", "success_rate", "data_collected", "reward")
+"""The study metrics in ``sweep.md`` (``sweep_study.csv`` has every metric of ``study.csv``)."""
 MARKS = {"✓": "holds", "✗": "opposite", "≈": "undecided"}
 
 
@@ -78,9 +78,16 @@ def _evaluate_row(out: Path, algo: str | None) -> dict[str, Any]:
 
 
 def _study_rows(out: Path) -> list[dict[str, Any]]:
+    """The rows of a study cell's ``study.csv``: ``id``, the columns that name the study cell
+    (factor, value, and whichever others it has, e.g. the collector), then every metric (a
+    column with a ``_ci`` beside it) as a float (NaN where empty)."""
     with open(out / "study.csv", newline="") as fh:
-        return [{"collector": r.get("collector", ""), "factor": r["factor"], "value": r["value"],
-                 **{m: float(r[m]) for m in STUDY_METRICS}} for r in csv.DictReader(fh)]
+        reader = csv.DictReader(fh)
+        cols = list(reader.fieldnames or [])
+        metrics = [c for c in cols if c + "_ci" in cols]
+        ids = [c for c in cols if c not in metrics and not c.endswith("_ci") and c != "n"]
+        return [{"id": {c: r[c] for c in ids},
+                 **{m: float(r[m]) if r[m] else math.nan for m in metrics}} for r in reader]
 
 
 def headline(command: str, out: Path) -> dict[str, float]:
@@ -123,9 +130,10 @@ def _summary(members: list[tuple[int, dict]], metrics: Sequence[str]) -> dict[st
     from agents.adapt import ci95
     out: dict[str, Any] = {"n_seeds": len(members),
                            "seeds": " ".join(str(s) for s, _ in members)}
-    for m in metrics:
+    for m in metrics:  # over the seeds where the metric is defined (a rate of no events isn't)
         v = np.array([row[m] for _, row in members], dtype=np.float64)
-        out[m], out[m + "_ci"] = float(v.mean()), ci95(v)
+        v = v[np.isfinite(v)]
+        out[m], out[m + "_ci"] = (float(v.mean()) if v.size else math.nan), ci95(v)
     return out
 
 
@@ -149,13 +157,12 @@ def claims_across(results: Sequence[CellResult]) -> list[dict[str, Any]]:
 
 
 def study_across(results: Sequence[CellResult]) -> list[dict[str, Any]]:
-    """Per grid point, collector (the study's own and its baselines) and study cell (factor,
-    value): each metric across seeds."""
-    groups = _grouped(results, lambda r: r.study,
-                      lambda row: (row["collector"], row["factor"], row["value"]))
-    return [{"grid": grid, "collector": c, "factor": f, "value": v,
-             **_summary(members, STUDY_METRICS)}
-            for (grid, c, f, v), members in groups.items()]
+    """Per grid point and study cell (its ``id`` columns: factor, value and the collector,
+    the study's own or one of its baselines): each metric across seeds."""
+    groups = _grouped(results, lambda r: r.study, lambda row: tuple(row["id"].items()))
+    return [{"grid": grid, **dict(ids), **_summary(members, [k for k in members[0][1]
+                                                              if k != "id"])}
+            for (grid, *ids), members in groups.items()]
 
 
 # ------------------------------------------------------------------------------ writing
@@ -200,25 +207,10 @@ def write_results(out: Path, command: str, header: Sequence[str],
     done = [r for r in results if r.status == "done"]
     table, claims_rows, study = table_across(done), claims_across(done), study_across(done)
     lines = [*header, ""]
-    if command != "study":
-        write_csv(out / "sweep_seeds.csv", [{"grid": r.grid, "seed": r.seed, "cell": r.id, **row}
-                                            for r in done for row in r.rows],
-                  ["grid", "seed", "cell", "key", "method", *METRICS])
-        write_csv(out / "sweep.csv", table, ["grid", "key", "method", "n_seeds", "seeds",
-                                             *[m + s for m in METRICS for s in ("", "_ci")]])
     if command == "study":
-        write_csv(out / "sweep_study.csv", study,
-                  ["grid", "collector", "factor", "value", "n_seeds", "seeds",
-                   *[m + s for m in STUDY_METRICS for s in ("", "_ci")]])
-        lines += _stats_md("Collision study across seeds", "Per study cell, the mean over "
-                           "seeds of each seed's mean over its tasks", study,
-                           ["collector", "factor", "value", "n_seeds"],
-                           ["collision_rate", "success_rate", "data_collected", "reward"])
+        lines += _write_study(out, study)
     else:
-        lines += _stats_md(f"{'Table II' if command == 'reproduce' else 'uavswarm evaluate'} "
-                           "across seeds", "Mean over seeds of each seed's mean over the "
-                           "unseen tasks", table, ["method", "n_seeds"], METRICS,
-                           _paper if command == "reproduce" else None)
+        lines += _write_table(out, command, done, table)
     if command == "reproduce":
         write_csv(out / "sweep_claims.csv", claims_rows,
                   ["grid", "claim", "n_seeds", *MARKS.values()])
@@ -230,6 +222,32 @@ def write_results(out: Path, command: str, header: Sequence[str],
     lines += ["## Cells", "", _cells_md(results), ""]
     (out / "sweep.md").write_text("\n".join(lines))
     return {"table": table, "claims": claims_rows, "study": study}
+
+
+def _write_table(out: Path, command: str, done: Sequence[CellResult],
+                 table: Sequence[Mapping]) -> list[str]:
+    """``sweep_seeds.csv``, ``sweep.csv`` and their section of ``sweep.md``."""
+    write_csv(out / "sweep_seeds.csv", [{"grid": r.grid, "seed": r.seed, "cell": r.id, **row}
+                                        for r in done for row in r.rows],
+              ["grid", "seed", "cell", "key", "method", *METRICS])
+    write_csv(out / "sweep.csv", table, ["grid", "key", "method", "n_seeds", "seeds",
+                                         *[m + s for m in METRICS for s in ("", "_ci")]])
+    return _stats_md(f"{'Table II' if command == 'reproduce' else 'uavswarm evaluate'} across "
+                     "seeds", "Mean over seeds of each seed's mean over the unseen tasks", table,
+                     ["method", "n_seeds"], METRICS, _paper if command == "reproduce" else None)
+
+
+def _write_study(out: Path, study: Sequence[Mapping]) -> list[str]:
+    """``sweep_study.csv`` (the columns of the cells' ``study.csv``) and its section."""
+    first = study[0] if study else {}
+    metrics = [c for c in first if c + "_ci" in first]
+    ids = [c for c in first if c not in ("grid", "n_seeds", "seeds", *metrics)
+           and not c.endswith("_ci")]
+    write_csv(out / "sweep_study.csv", study, ["grid", *ids, "n_seeds", "seeds",
+                                               *[m + s for m in metrics for s in ("", "_ci")]])
+    return _stats_md("Collision study across seeds", "Per study cell, the mean over seeds of "
+                     "each seed's mean over its tasks", study, [*ids, "n_seeds"],
+                     [m for m in STUDY_SHOWN if m in metrics])
 
 
 def _stats_md(title: str, what: str, rows: Sequence[Mapping], first: Sequence[str],

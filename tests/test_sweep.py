@@ -31,7 +31,7 @@ import pytest
 from agents.adapt import ci95
 from scenarios import sweep
 from scenarios.cli import main
-from scenarios.sweep_results import CellResult, claims_across, table_across
+from scenarios.sweep_results import CellResult, claims_across, study_across, table_across
 
 REPO = Path(__file__).resolve().parent.parent
 SMALL = ["--preset", "quick", *[f"--set={kv}" for kv in (
@@ -228,6 +228,21 @@ def test_table_and_claims_across_seeds():
     assert claims_across(cells) == [{"grid": "(none)", "claim": "meta-DRL wins", "n_seeds": 3,
                                      "holds": 2, "opposite": 0, "undecided": 1}]
     assert math.isnan(table_across(cells[:1])[0]["reward_ci"])
+
+
+def test_study_across_seeds_keeps_every_naming_column():
+    """Study rows are grouped by all the columns that name them (a collector column too),
+    and a metric undefined in one seed (NaN) is averaged over the others."""
+    def cell(seed, rewards, per_encounter):
+        return CellResult(f"s{seed}", seed, "(none)", None, Path("."), "done", study=[
+            {"id": {"factor": "intruders", "value": "3", "collector": who}, "reward": r,
+             "per_encounter": pe} for who, r, pe in zip(("straight", "avoider"), rewards,
+                                                        per_encounter)])
+    rows = study_across([cell(0, (1.0, 5.0), (0.5, math.nan)), cell(1, (3.0, 7.0), (0.7, 0.2))])
+    assert [(r["collector"], r["n_seeds"], r["reward"]) for r in rows] == [
+        ("straight", 2, 2.0), ("avoider", 2, 6.0)]
+    assert rows[0]["per_encounter"] == pytest.approx(0.6)
+    assert rows[1]["per_encounter"] == 0.2 and math.isnan(rows[1]["per_encounter_ci"])
 
 
 # ------------------------------------------------------------------------------ with Ray
