@@ -37,10 +37,24 @@ from pathlib import Path
 from uavswarm.config import ConfigError
 
 LOCK_NAME = ".uavswarm.lock"
+BUSY = "is in use by another uavswarm process"
+"""The words of every :class:`RunFolderBusy` message (how ``uavswarm sweep`` recognises one in
+a cell's log, where the command line printed it)."""
 
 
 class RunFolderBusy(ConfigError):
-    """Another process holds the folder's lock."""
+    """Another process holds the folder's lock: ``folder`` (a Path) and ``holder`` ('pid N',
+    and the host when not this one) say which and whose.  A ``ConfigError`` to the command line
+    (exit code 2, like every refused input); ``uavswarm sweep`` tells it apart (a cell whose
+    folder is busy waits and is retried, it is not a bad input)."""
+
+    def __init__(self, folder: Path, holder: str, lock_path: Path) -> None:
+        super().__init__(f"{folder} {BUSY} ({holder}, see "
+                         f"{lock_path}); wait for it to finish or choose another --out")
+        self.folder, self.holder, self.lock_path = folder, holder, lock_path
+
+    def __reduce__(self):  # picklable (Ray sends a trial's exception to the driver)
+        return type(self), (self.folder, self.holder, self.lock_path)
 
 
 _held: dict[tuple[int, int], list] = {}  # (st_dev, st_ino) of a held folder -> [fd, depth]
@@ -77,9 +91,7 @@ def _lock(folder: Path) -> int:
         os.close(fd)
         if e.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
             raise
-        raise RunFolderBusy(f"{folder} is in use by another uavswarm process "
-                            f"({_holder(lock_path)}, see {lock_path}); wait for it to finish "
-                            "or choose another --out") from None
+        raise RunFolderBusy(folder, _holder(lock_path), lock_path) from None
     os.ftruncate(fd, 0)
     os.write(fd, f"{os.getpid()} {socket.gethostname()}\n".encode())
     return fd

@@ -27,7 +27,10 @@ continues from its checkpoints (``reproduce`` resumes every method that has one,
 ``--resume``), bit-exactly; so a cell loses at most ``[train] checkpoint_every`` iterations.
 A cell whose command rejects its input (exit code 2: a bad grid value) is reported as failed
 without retries; any other exception (a crash, a killed worker, a lost node) is retried by Tune
-``--max-failures`` times and then reported.  The other cells go on either way.
+``--max-failures`` times and then reported.  A cell whose folder another uavswarm process holds
+(``scenarios.runfolder``: a worker of a killed run still ending) is not a bad input: it waits
+for the folder up to :data:`BUSY_WAIT` seconds, then fails as :class:`CellBusy`, which Tune
+retries.  The other cells go on either way.
 
 Here: the parsing, the cells, the environment that keeps a local Ray on the loopback interface
 (set before Ray is imported), ``ray.init``/``ray.shutdown`` and the cleanup.  The Tuner and the
@@ -68,8 +71,12 @@ INSTALL_HINT = ('uavswarm sweep needs Ray Tune, an optional dependency: pip inst
                 '(or pip install "ray[tune]>=2.50")')
 EXIT_FAILED_CELLS = 1
 """Exit code of a sweep that finished with failed cells (0: every cell done)."""
+BUSY_WAIT = 60.0
+"""Seconds a cell waits for its folder while another process holds it (polling every second)
+before it fails as :class:`CellBusy`: about as long as a killed sweep's Ray workers take to
+end."""
 
-DESCRIPTION = """\
+DESCRIPTION = f"""\
 Run one command (reproduce, train + evaluate, study) over the product of --seeds, --algo
 (train) and every --grid, each cell a Ray Tune trial with its own folder OUT/cells/<cell>/,
 then write the results across seeds: OUT/sweep.md; for reproduce and train OUT/sweep.csv
@@ -80,8 +87,9 @@ tensorboardX is installed) go to OUT/tune/.
 
 Running the same command again continues the sweep: finished cells are kept, interrupted ones
 continue from their checkpoints, crashed ones are tried again (a cell whose command rejects
-its input stays failed). Exit code 0: every cell done; 1: some failed; 130/143: stopped by
-Ctrl-C/SIGTERM (the state is saved).
+its input stays failed; one whose folder another uavswarm process holds waits for it up to
+{BUSY_WAIT:g} s, then is retried). Exit code 0: every cell done; 1: some failed; 130/143:
+stopped by Ctrl-C/SIGTERM (the state is saved).
 
 local (default): starts Ray on this machine (ray.init(), all usable cores or --cpus, nothing
   to start by hand) with RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0, which keeps every Ray process on
@@ -305,6 +313,13 @@ class CellFailed(RuntimeError):
     """A cell's command exited with an error code (the message is its last error line)."""
 
 
+class CellBusy(CellFailed):
+    """A cell's folder (or one its command writes) is held by another uavswarm process (a
+    :class:`scenarios.runfolder.RunFolderBusy`: a worker of a killed or lost run still ending,
+    a command started by hand).  Not a bad input: its trial errors, so Tune retries it
+    (``--max-failures``) and a rerun of the sweep tries it again."""
+
+
 def _last_error(log: Path, command: str) -> str:
     lines = [ln.strip() for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
     errors = [ln for ln in lines if ln.startswith(f"uavswarm {command}: ")]
@@ -323,38 +338,85 @@ def _write_record(out: Path, cfg: dict, argvs: list[list[str]], status: str, sec
     return doc
 
 
+def _hold_cell(out: Path, cell_id: str, wait: float) -> contextlib.ExitStack:
+    """``out`` held by this process (``scenarios.runfolder.hold``, re-entrant: the cell's
+    commands hold it again inside), waiting up to ``wait`` seconds while another process holds
+    it; then :class:`CellBusy`, naming the folder and the holder's pid.  Returns the stack
+    that releases it."""
+    from .runfolder import RunFolderBusy, hold
+    t_end, said = time.monotonic() + wait, False
+    while True:
+        stack = contextlib.ExitStack()
+        try:
+            stack.enter_context(hold(out))
+            return stack
+        except RunFolderBusy as e:
+            if time.monotonic() >= t_end:
+                raise CellBusy(f"cell {cell_id}: its folder {e.folder} is held by another "
+                               f"uavswarm process ({e.holder}) after {wait:g} s of waiting; "
+                               "retried, or run the same sweep again once it has ended") from None
+            if not said:
+                print(f"waiting up to {wait:g} s for {e.folder}, held by another uavswarm "
+                      f"process ({e.holder})", flush=True)
+                said = True
+            time.sleep(min(1.0, wait))
+
+
+def _run_lines(argvs: list[list[str]]) -> tuple[int, str]:
+    """Run a cell's command lines in order, stopping at the first that fails; returns the
+    last exit code and that command's name."""
+    from .cli import main
+    code, name = 0, argvs[0][0]
+    for argv in argvs:
+        name = argv[0]
+        print(f"$ uavswarm {shlex.join(argv)}", flush=True)
+        code = main(argv)
+        if code != 0:
+            break
+    return code, name
+
+
 def execute_cell(cfg: dict[str, Any]) -> dict[str, Any]:
-    """Run one cell here and now (no Ray needed): skip it when done, else run its command
-    lines with torch on ``cfg["threads"]`` threads, output to ``cell.log``.  Returns its
-    record; a rejected input (exit code 2) is a ``failed`` record, any other error raises."""
+    """Run one cell here and now (no Ray needed): skip it when done, else hold its folder
+    (:func:`_hold_cell`) and run its command lines with torch on ``cfg["threads"]`` threads,
+    output to ``cell.log``.  Returns its record; a rejected input (exit code 2) is a
+    ``failed`` record, a busy folder a :class:`CellBusy`, any other error raises
+    :class:`CellFailed`."""
     out = Path(cfg["out"])
     done = read_done(out)
     if done is not None:
         return {**done, "skipped": True}
     import torch
-
-    from .cli import main
     torch.set_num_threads(int(cfg["threads"]))
     if os.path.isdir(cfg["cwd"]):  # relative paths in --set / --cell-args mean the driver's
         os.chdir(cfg["cwd"])
     out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    argvs = cell_argvs(cfg)
-    code = 0
     with open(out / LOG, "a") as log, contextlib.redirect_stdout(log), \
-            contextlib.redirect_stderr(log):
-        for argv in argvs:
-            print(f"$ uavswarm {shlex.join(argv)}", flush=True)
-            code = main(argv)
-            if code != 0:
-                break
-    seconds = time.perf_counter() - t0
-    if code == 0:
-        return {**_write_record(out, cfg, argvs, "done", seconds), "skipped": False}
-    message = _last_error(out / LOG, argv[0])
-    if code == 2:
+            contextlib.redirect_stderr(log), _hold_cell(out, cfg["id"], BUSY_WAIT):
+        done = read_done(out)  # finished meanwhile by the process that held the folder
+        if done is not None:
+            return {**done, "skipped": True}
+        t0 = time.perf_counter()
+        argvs = cell_argvs(cfg)
+        code, name = _run_lines(argvs)
+        seconds = time.perf_counter() - t0
+        log.flush()
+        if code == 0:
+            return {**_write_record(out, cfg, argvs, "done", seconds), "skipped": False}
+        message = _last_error(out / LOG, name)
+        return _failed(out, cfg, argvs, seconds, code, name, message)
+
+
+def _failed(out: Path, cfg: dict, argvs: list[list[str]], seconds: float, code: int,
+            name: str, message: str) -> dict[str, Any]:
+    """A cell whose command ``name`` exited with ``code``: a rejected input (2) is recorded as
+    failed; a busy folder (2, :data:`scenarios.runfolder.BUSY` in its message) raises
+    :class:`CellBusy`, anything else :class:`CellFailed` (both retried by Tune)."""
+    from .runfolder import BUSY
+    if code == 2 and BUSY not in message:
         return {**_write_record(out, cfg, argvs, "failed", seconds, message), "skipped": False}
-    raise CellFailed(f"cell {cfg['id']}: uavswarm {argv[0]} exited with {code}: {message}")
+    error = CellBusy if code == 2 else CellFailed
+    raise error(f"cell {cfg['id']}: uavswarm {name} exited with {code}: {message}")
 
 
 def run_cell(config: dict[str, Any]) -> None:

@@ -133,6 +133,7 @@ def _one_line(error: BaseException) -> str:
     """The last line of a trial's error that says what went wrong (Ray wraps the cell's
     exception with its traceback)."""
     lines = [ln.strip() for ln in str(error).splitlines() if ln.strip()]
-    named = [ln for ln in lines if "CellFailed" in ln or "Error" in ln.split(":")[0]]
+    named = [ln for ln in lines if "CellFailed" in ln or "CellBusy" in ln
+             or "Error" in ln.split(":")[0]]
     return (named or lines or [type(error).__name__])[-1]
 

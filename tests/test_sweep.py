@@ -213,6 +213,69 @@ def test_train_and_study_cells_and_their_results_without_ray(tiny, tmp_path, mon
     assert "intruders" in (tmp_path / "bad" / "sweep.md").read_text()
 
 
+HOLDER = """\
+import json, sys, time
+from pathlib import Path
+from scenarios.runfolder import hold
+with hold(sys.argv[1]):
+    print("held", flush=True)
+    time.sleep(float(sys.argv[2]))
+    if len(sys.argv) > 3:  # the holder finishes the cell before it lets go
+        Path(sys.argv[1], "cell.json").write_text(json.dumps({"status": "done", "id": "x"}))
+"""
+
+
+def _holder(folder: Path, seconds: float, *extra: str) -> subprocess.Popen:
+    """Another process holding ``folder`` (``scenarios.runfolder.hold``) for ``seconds``."""
+    proc = subprocess.Popen([sys.executable, "-c", HOLDER, str(folder), str(seconds), *extra],
+                            env=ray_env(), stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_a_busy_cell_folder_waits_then_is_a_retryable_error(tiny, tmp_path, monkeypatch):
+    """A cell whose folder another process holds is not a bad input (no failed record): it
+    waits for the folder, runs (here: finds it done) once the holder lets go, and after
+    ``BUSY_WAIT`` raises ``CellBusy`` (a trial error, which Tune retries) naming the folder
+    and the holder's pid; so does a busy folder inside the cell (``evaluate/``)."""
+    import pickle
+
+    import torch
+
+    from scenarios.runfolder import RunFolderBusy
+    monkeypatch.setattr(torch, "set_num_threads", lambda n: None)
+    spec = _spec(tmp_path / "sw", "--seeds", "0", "--command", "train", "--algo", "vanilla",
+                 scenario=str(tiny))
+    cfg = sweep.cell_config(spec, spec.cells()[0], 1)
+    out = Path(cfg["out"])
+    out.mkdir(parents=True)
+    holder = _holder(out, 30)
+    monkeypatch.setattr(sweep, "BUSY_WAIT", 0.5)
+    with pytest.raises(sweep.CellBusy, match=f"held by another uavswarm process "
+                                             f"\\(pid {holder.pid}\\)") as err:
+        sweep.execute_cell(cfg)
+    holder.kill()
+    holder.wait()
+    assert str(out) in str(err.value) and isinstance(err.value, RuntimeError)
+    assert "waiting for" in (out / "cell.log").read_text()
+    assert not (out / "cell.json").exists()  # not recorded as failed: retried, not given up
+    holder = _holder(out, 1.0, "finish")
+    monkeypatch.setattr(sweep, "BUSY_WAIT", 30.0)
+    t0 = time.monotonic()
+    assert sweep.execute_cell(cfg)["skipped"]  # waited, then found it done by the holder
+    assert time.monotonic() - t0 < 20 and holder.wait() == 0
+    (out / "cell.json").unlink()
+    holder = _holder(out / "evaluate", 60)  # the train runs, its evaluate finds a busy folder
+    with pytest.raises(sweep.CellBusy, match=f"evaluate exited with 2: .*pid {holder.pid}"):
+        sweep.execute_cell(cfg)
+    holder.kill()
+    holder.wait()
+    assert (out / "checkpoint.pt").is_file() and not (out / "cell.json").exists()
+    assert sweep.execute_cell(cfg)["status"] == "done"  # the retry: free now
+    busy = pickle.loads(pickle.dumps(RunFolderBusy(out, "pid 7", out / ".uavswarm.lock")))
+    assert busy.holder == "pid 7" and str(busy).startswith(f"{out} is in use")
+
+
 def test_table_and_claims_across_seeds():
     def cell(seed, reward, mark):
         return CellResult(f"s{seed}", seed, "(none)", None, Path("."), "done",
