@@ -274,6 +274,38 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
                      cell_args=shlex.split(args.cell_args or ""))
 
 
+def check_spec(spec: SweepSpec) -> None:
+    """Refuse, before Ray starts, a sweep of which no cell could run: each grid point's
+    scenario is loaded as its cells load it (``spec.scenario``, ``--preset``, the common
+    ``--set`` then the point's); when none loads (an unknown key, e.g. ``train.entropy_coef``
+    for ``train.loss.entropy_coef``), the first error is a ``SweepError``.  A point that fails
+    alone stays a failed cell (reported, the others run).  The first cell's command lines are
+    parsed by ``uavswarm``'s own parser, so a bad ``--cell-args`` is refused too."""
+    import io
+
+    from uavswarm.config import ConfigError
+
+    from .cli import build_parser
+    from .scenario import load_scenario
+    errors = []
+    for point in spec.grid_points():
+        try:
+            load_scenario(spec.scenario, [*spec.sets, *point], spec.preset)
+        except ConfigError as e:
+            errors.append(f"{e}" + (f" (grid point {', '.join(point)})" if point else ""))
+    if len(errors) == len(spec.grid_points()):
+        raise SweepError(f"no cell of this sweep can run: {errors[0]}")
+    for argv in cell_argvs(cell_config(spec, spec.cells()[0], 1)):
+        err = io.StringIO()
+        try:
+            with contextlib.redirect_stderr(err):
+                build_parser().parse_args(argv)
+        except SystemExit:
+            last = (err.getvalue().strip().splitlines() or ["(no message)"])[-1]
+            raise SweepError(f"a cell's command line `uavswarm {shlex.join(argv)}` does not "
+                             f"parse: {last}") from None
+
+
 def cell_config(spec: SweepSpec, cell: Cell, threads: int) -> dict[str, Any]:
     """What a trial receives (Tune's ``config["cell"]``): everything ``run_cell`` needs, plain
     JSON, so that it reaches a worker on another node and lands in Tune's ``params.json``."""
@@ -706,6 +738,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     spec = spec_from_args(args)
+    check_spec(spec)
     if args.cpus_per_trial < 1 or (args.cpus is not None and args.cpus < 1):
         raise SweepError("--cpus and --cpus-per-trial must be >= 1")
     if args.max_failures < 0:

@@ -115,17 +115,17 @@ def _spec(tmp_path, *argv, scenario="paper"):
 
 def test_cells_are_the_product_of_seeds_algos_and_grid(tmp_path):
     spec = _spec(tmp_path, "--seeds", "0-2", "--command", "train", "--algo", "fomaml,joint",
-                 "--grid", "world.intruders=1,3", "--grid", "train.entropy_coef=0,0.5")
+                 "--grid", "world.intruders=1,3", "--grid", "train.loss.entropy_coef=0,0.5")
     cells = spec.cells()
     assert len(cells) == 3 * 2 * 2 * 2 == len({c.id for c in cells}) == len({c.out for c in cells})
     c = next(c for c in cells if c.seed == 2 and c.algo == "joint" and
-             c.grid == ("world.intruders=3", "train.entropy_coef=0.5"))
-    assert c.id == "s2_joint_world.intruders=3,train.entropy_coef=0.5"
+             c.grid == ("world.intruders=3", "train.loss.entropy_coef=0.5"))
+    assert c.id == "s2_joint_world.intruders=3,train.loss.entropy_coef=0.5"
     assert Path(c.out) == tmp_path.resolve() / "cells" / c.id
     name = spec.experiment_name(1, 2, True)
     assert name == _spec(tmp_path, "--seeds", "0-2", "--command", "train", "--algo",
                          "fomaml,joint", "--grid", "world.intruders=1,3", "--grid",
-                         "train.entropy_coef=0,0.5").experiment_name(1, 2, True)
+                         "train.loss.entropy_coef=0,0.5").experiment_name(1, 2, True)
     assert name != spec.experiment_name(2, 2, True)
     for argv, what in ((["--seeds", "0", "--command", "train"], "needs --algo"),
                        (["--seeds", "0", "--algo", "fomaml"], "train only"),
