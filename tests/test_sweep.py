@@ -257,7 +257,7 @@ def test_a_busy_cell_folder_waits_then_is_a_retryable_error(tiny, tmp_path, monk
     holder.kill()
     holder.wait()
     assert str(out) in str(err.value) and isinstance(err.value, RuntimeError)
-    assert "waiting for" in (out / "cell.log").read_text()
+    assert f"waiting up to 0.5 s for {out}, held by" in (out / "cell.log").read_text()
     assert not (out / "cell.json").exists()  # not recorded as failed: retried, not given up
     holder = _holder(out, 1.0, "finish")
     monkeypatch.setattr(sweep, "BUSY_WAIT", 30.0)
