@@ -19,8 +19,13 @@ the learners would show, which a single run's interval over tasks does not conta
 ``sweep_study.csv``         ``study``: per grid point and study cell (the columns naming it in
                             ``study.csv``: factor, value, ...), each metric's mean and interval
                             across seeds (each seed's study cell is the mean over its tasks)
-``sweep.md``                all of it as tables, and every cell's status, time and error
+``sweep.md``                all of it as tables, and every cell's status, time and error; a
+                            ``reproduce`` sweep's starts with Table II across seeds beside the
+                            paper's values (:func:`table2_md`, the layout of ``report.md``)
 ==========================  ======================================================================
+
+``python -m scenarios.sweep_results OUT`` prints that Table II again from ``OUT/sweep.csv``
+(``--grid POINT`` for one grid point), as markdown to paste (the README's headline table).
 """
 
 from __future__ import annotations
@@ -172,18 +177,55 @@ def _pm(mean: float, ci: float, metric: str) -> str:
     return f"{mean * scale:.{digits}f}{half}"
 
 
-def _md_rows(rows: Sequence[Mapping], first: Sequence[str], metrics: Sequence[str],
-             extra: Callable[[Mapping], dict] | None = None) -> list[dict[str, Any]]:
+def _md_rows(rows: Sequence[Mapping], first: Sequence[str], metrics: Sequence[str]
+             ) -> list[dict[str, Any]]:
     return [{**{c: r[c] for c in first},
-             **{LABELS.get(m, m): _pm(r[m], r[m + "_ci"], m) for m in metrics},
-             **(extra(r) if extra else {})} for r in rows]
+             **{LABELS.get(m, m): _pm(r[m], r[m + "_ci"], m) for m in metrics}} for r in rows]
 
 
-def _paper(row: Mapping) -> dict[str, str]:
+def table2_md(rows: Sequence[Mapping]) -> str:
+    """Table II across seeds beside the paper's, in the layout of a reproduction's
+    ``report.md``: per method (the rows of one grid point of ``sweep.csv``, or of
+    :func:`table_across`), the seeds it is over, then for data, success (%) and reward our
+    mean ± its 95 % interval across seeds and the paper's value
+    (``scenarios.reproduce.PAPER_TABLE2``; "—" for a method the paper does not have)."""
+    from .evaluation import fmt_row
     from .reproduce import PAPER_TABLE2
-    p = PAPER_TABLE2.get(row["key"])
-    return {"paper (data, success %, reward)":
-            f"{p[0]:.2f}, {100 * p[1]:.2f}, {p[2]:.2f}" if p else "—"}
+    md = []
+    for r in rows:
+        p, pm = PAPER_TABLE2.get(r["key"]), fmt_row(r)
+        md.append({"method": r["method"], "seeds": r["n_seeds"],
+                   "data (ours)": pm["data collected"],
+                   "data (paper)": f"{p[0]:.2f}" if p else "—",
+                   "success % (ours)": pm["success (%)"],
+                   "success % (paper)": f"{100 * p[1]:.2f}" if p else "—",
+                   "reward (ours)": pm["reward"], "reward (paper)": f"{p[2]:.2f}" if p else "—"})
+    return markdown_table(md, list(md[0]) if md else ["method"])
+
+
+def _table2_section(table: Sequence[Mapping]) -> list[str]:
+    """``sweep.md``'s first section (reproduce): :func:`table2_md` per grid point."""
+    n = max((r["n_seeds"] for r in table), default=0)
+    lines = [f"## Table II across seeds ({n} seeds)", "",
+             "Per method, the mean over seeds of each seed's mean over the unseen tasks, ± the "
+             "95 % interval across seeds (Student's t); the paper's numbers from its Table II.",
+             ""]
+    groups = _by_grid(table)
+    for grid, group in groups.items():
+        lines += [*([f"Grid point: {grid}", ""] if len(groups) > 1 or grid != "(none)" else []),
+                  table2_md(group), ""]
+    return lines
+
+
+def read_table(path: Path) -> list[dict[str, Any]]:
+    """The rows of a sweep's ``sweep.csv`` (``path`` the file or the sweep's folder), metrics
+    and ``n_seeds`` as numbers (NaN where empty): what :func:`table2_md` takes."""
+    path = path / "sweep.csv" if path.is_dir() else path
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    nums = [m + s for m in METRICS for s in ("", "_ci")]
+    return [{**r, "n_seeds": int(r["n_seeds"]),
+             **{c: float(r[c]) if r[c] else math.nan for c in nums}} for r in rows]
 
 
 def _by_grid(rows: Sequence[Mapping]) -> dict[str, list[Mapping]]:
@@ -206,7 +248,10 @@ def write_results(out: Path, command: str, header: Sequence[str],
     (``table``, ``claims``, ``study``)."""
     done = [r for r in results if r.status == "done"]
     table, claims_rows, study = table_across(done), claims_across(done), study_across(done)
-    lines = [*header, ""]
+    lines = [*header[:1], ""]
+    if command == "reproduce":  # sweep.md starts with the table the README shows
+        lines += _table2_section(table)
+    lines += ["## This sweep", *header[1:], ""]
     if command == "study":
         lines += _write_study(out, study)
     else:
@@ -232,9 +277,10 @@ def _write_table(out: Path, command: str, done: Sequence[CellResult],
               ["grid", "seed", "cell", "key", "method", *METRICS])
     write_csv(out / "sweep.csv", table, ["grid", "key", "method", "n_seeds", "seeds",
                                          *[m + s for m in METRICS for s in ("", "_ci")]])
-    return _stats_md(f"{'Table II' if command == 'reproduce' else 'uavswarm evaluate'} across "
-                     "seeds", "Mean over seeds of each seed's mean over the unseen tasks", table,
-                     ["method", "n_seeds"], METRICS, _paper if command == "reproduce" else None)
+    if command == "reproduce":  # its table is the first section (_table2_section)
+        return []
+    return _stats_md("uavswarm evaluate across seeds", "Mean over seeds of each seed's mean "
+                     "over the unseen tasks", table, ["method", "n_seeds"], METRICS)
 
 
 def _write_study(out: Path, study: Sequence[Mapping]) -> list[str]:
@@ -251,13 +297,12 @@ def _write_study(out: Path, study: Sequence[Mapping]) -> list[str]:
 
 
 def _stats_md(title: str, what: str, rows: Sequence[Mapping], first: Sequence[str],
-              metrics: Sequence[str], extra: Callable[[Mapping], dict] | None = None
-              ) -> list[str]:
+              metrics: Sequence[str]) -> list[str]:
     """A section of ``sweep.md``: one table per grid point of the rows' means ± intervals."""
     lines = [f"## {title}", "", f"{what}; ± is the 95 % interval across seeds (Student's t).",
              ""]
     for grid, group in _by_grid(rows).items():
-        md = _md_rows(group, first, metrics, extra)
+        md = _md_rows(group, first, metrics)
         lines += [f"Grid point: {grid}", "", markdown_table(md, list(md[0])), ""]
     return lines
 
@@ -308,3 +353,32 @@ def table2_figure(done: Sequence[CellResult], table: Sequence[Mapping], path: Pa
     fig.suptitle(f"across {max(r['n_seeds'] for r in table)} seeds: points per seed, "
                  "diamond mean ± 95 % CI")
     return _save(fig, path)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m scenarios.sweep_results OUT [--grid POINT]``: print a reproduce sweep's
+    Table II across seeds beside the paper's, as markdown (:func:`table2_md` of
+    ``OUT/sweep.csv``, one table per grid point), e.g. for the README."""
+    import argparse
+    p = argparse.ArgumentParser(prog="python -m scenarios.sweep_results",
+                                description=main.__doc__.split(": ", 1)[1])
+    p.add_argument("out", type=Path, help="the sweep's folder (or its sweep.csv)")
+    p.add_argument("--grid", default=None, metavar="POINT",
+                   help="only this grid point (as in sweep.csv, e.g. world.intruders=3)")
+    args = p.parse_args(argv)
+    try:
+        rows = read_table(args.out)
+    except (OSError, KeyError, ValueError) as e:
+        p.error(f"{args.out}: not a reproduce sweep's sweep.csv ({e})")
+    groups = _by_grid(r for r in rows if args.grid in (None, r["grid"]))
+    if not groups:
+        p.error(f"--grid {args.grid!r}: not in {args.out}; there: "
+                f"{', '.join(dict.fromkeys(r['grid'] for r in rows))}")
+    for grid, group in groups.items():
+        print(*([f"Grid point: {grid}", ""] if len(groups) > 1 else []), table2_md(group),
+              "", sep="\n")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

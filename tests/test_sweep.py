@@ -293,6 +293,39 @@ def test_table_and_claims_across_seeds():
     assert math.isnan(table_across(cells[:1])[0]["reward_ci"])
 
 
+def test_table2_across_seeds_beside_the_papers_values(tmp_path, capsys):
+    """``sweep.md`` of a reproduce sweep starts with Table II across seeds, ours beside the
+    paper's (``PAPER_TABLE2``) as in ``report.md``; ``python -m scenarios.sweep_results OUT``
+    prints the same table from ``sweep.csv``."""
+    from scenarios import sweep_results
+    from scenarios.reproduce import PAPER_TABLE2
+
+    def cell(seed, reward):
+        return CellResult(f"s{seed}", seed, "(none)", None, Path("."), "done", seconds=1.0,
+                          rows=[{"key": k, "method": f"{k} (m)", "reward": reward + i,
+                                 "data_collected": 2.0, "success_rate": 0.5}
+                                for i, k in enumerate(("meta-DRL", "vanilla", "scratch"))],
+                          claims=[("meta-DRL wins", "✓", "")])
+    done = [cell(0, 100.0), cell(1, 110.0)]
+    sweep_results.write_results(tmp_path, "reproduce", ["# Sweep: title", "", "- seeds: 0 1"],
+                                done)
+    md = (tmp_path / "sweep.md").read_text()
+    half = ci95(np.array([100.0, 110.0]))
+    first = md.split("\n## ")[1]  # the first section after the title
+    assert first.startswith("Table II across seeds (2 seeds)")
+    assert (f"| meta-DRL (m) | 2 | 2.00 ± 0.00 | {PAPER_TABLE2['meta-DRL'][0]:.2f} | "
+            f"50.0 ± 0.0 | 83.60 | 105.0 ± {half:.1f} | 173.36 |") in first
+    assert "| scratch (m) | 2 | 2.00 ± 0.00 | — | 50.0 ± 0.0 | — | 107.0 ±" in first
+    assert md.index("## This sweep") > md.index("## Table II") and "- seeds: 0 1" in md
+    assert sweep_results.main([str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    assert printed.strip() == sweep_results.table2_md(sweep_results.read_table(tmp_path))
+    assert printed.strip() in first
+    with pytest.raises(SystemExit):
+        sweep_results.main([str(tmp_path), "--grid", "world.intruders=9"])
+    assert "not in" in capsys.readouterr().err
+
+
 def test_study_across_seeds_keeps_every_naming_column():
     """Study rows are grouped by all the columns that name them (a collector column too),
     and a metric undefined in one seed (NaN) is averaged over the others."""
@@ -394,6 +427,11 @@ def test_local_sweep_finishes_on_loopback_and_equals_the_direct_command(swept, t
     assert len(rows) == 2 * 6 and all(r["n_seeds"] == "2" for r in rows)
     md = (out / "sweep.md").read_text()
     assert "of 2 seeds" in md and "![across seeds](sweep_table2.png)" in md
+    first = md.split("\n## ")[1]  # Table II across seeds beside the paper's comes first
+    assert first.startswith("Table II across seeds (2 seeds)") and "| 173.36 |" in first
+    assert first.count("Grid point: world.intruders=") == 2
+    from scenarios.sweep_results import read_table, table2_md
+    assert table2_md([r for r in read_table(out) if r["grid"] == "world.intruders=3"]) in first
     assert (out / "sweep_table2.png").stat().st_size > 0
     assert (out / "sweep_claims.csv").is_file()
     # Tune's logs stay under the sweep folder
