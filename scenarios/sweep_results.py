@@ -16,11 +16,16 @@ the learners would show, which a single run's interval over tasks does not conta
                             opposite holds (✗) or neither is distinguishable at 95 % (≈)
 ``sweep_table2.png``        ``reproduce`` and ``train``: per method, every seed's value as a
                             point and the mean across seeds with its interval
-``sweep_study.csv``         ``study``: per grid point and study cell (factor, value), each
-                            metric's mean and interval across seeds (each seed's study cell
-                            is the mean over its tasks)
-``sweep.md``                all of it as tables, and every cell's status, time and error
+``sweep_study.csv``         ``study``: per grid point and study cell (the columns naming it in
+                            ``study.csv``: factor, value, ...), each metric's mean and interval
+                            across seeds (each seed's study cell is the mean over its tasks)
+``sweep.md``                all of it as tables, and every cell's status, time and error; a
+                            ``reproduce`` sweep's starts with Table II across seeds beside the
+                            paper's values (:func:`table2_md`, the layout of ``report.md``)
 ==========================  ======================================================================
+
+``python -m scenarios.sweep_results OUT`` prints that Table II again from ``OUT/sweep.csv``
+(``--grid POINT`` for one grid point), as markdown to paste (the README's headline table).
 """
 
 from __future__ import annotations
@@ -42,8 +47,8 @@ LABELS = {"data_collected": "data collected", "success_rate": "success (%)", "re
           "collision_rate": "collision (%)"}
 SCALE = {"data_collected": (1.0, 2), "success_rate": (100.0, 1), "reward": (1.0, 1)}
 """How each metric is printed: factor (a fraction as %) and decimals."""
-STUDY_METRICS = ("collision_rate", "success_rate", "data_collected", "lost_rate",
-                 "deadline_rate", "reward")
+STUDY_SHOWN = ("collision_rate", "success_rate", "data_collected", "reward")
+"""The study metrics in ``sweep.md`` (``sweep_study.csv`` has every metric of ``study.csv``)."""
 MARKS = {"✓": "holds", "✗": "opposite", "≈": "undecided"}
 
 
@@ -78,9 +83,16 @@ def _evaluate_row(out: Path, algo: str | None) -> dict[str, Any]:
 
 
 def _study_rows(out: Path) -> list[dict[str, Any]]:
+    """The rows of a study cell's ``study.csv``: ``id``, the columns that name the study cell
+    (factor, value, and whichever others it has, e.g. the collector), then every metric (a
+    column with a ``_ci`` beside it) as a float (NaN where empty)."""
     with open(out / "study.csv", newline="") as fh:
-        return [{"collector": r.get("collector", ""), "factor": r["factor"], "value": r["value"],
-                 **{m: float(r[m]) for m in STUDY_METRICS}} for r in csv.DictReader(fh)]
+        reader = csv.DictReader(fh)
+        cols = list(reader.fieldnames or [])
+        metrics = [c for c in cols if c + "_ci" in cols]
+        ids = [c for c in cols if c not in metrics and not c.endswith("_ci") and c != "n"]
+        return [{"id": {c: r[c] for c in ids},
+                 **{m: float(r[m]) if r[m] else math.nan for m in metrics}} for r in reader]
 
 
 def headline(command: str, out: Path) -> dict[str, float]:
@@ -123,9 +135,10 @@ def _summary(members: list[tuple[int, dict]], metrics: Sequence[str]) -> dict[st
     from agents.adapt import ci95
     out: dict[str, Any] = {"n_seeds": len(members),
                            "seeds": " ".join(str(s) for s, _ in members)}
-    for m in metrics:
+    for m in metrics:  # over the seeds where the metric is defined (a rate of no events isn't)
         v = np.array([row[m] for _, row in members], dtype=np.float64)
-        out[m], out[m + "_ci"] = float(v.mean()), ci95(v)
+        v = v[np.isfinite(v)]
+        out[m], out[m + "_ci"] = (float(v.mean()) if v.size else math.nan), ci95(v)
     return out
 
 
@@ -149,13 +162,12 @@ def claims_across(results: Sequence[CellResult]) -> list[dict[str, Any]]:
 
 
 def study_across(results: Sequence[CellResult]) -> list[dict[str, Any]]:
-    """Per grid point, collector (the study's own and its baselines) and study cell (factor,
-    value): each metric across seeds."""
-    groups = _grouped(results, lambda r: r.study,
-                      lambda row: (row["collector"], row["factor"], row["value"]))
-    return [{"grid": grid, "collector": c, "factor": f, "value": v,
-             **_summary(members, STUDY_METRICS)}
-            for (grid, c, f, v), members in groups.items()]
+    """Per grid point and study cell (its ``id`` columns: factor, value and the collector,
+    the study's own or one of its baselines): each metric across seeds."""
+    groups = _grouped(results, lambda r: r.study, lambda row: tuple(row["id"].items()))
+    return [{"grid": grid, **dict(ids), **_summary(members, [k for k in members[0][1]
+                                                              if k != "id"])}
+            for (grid, *ids), members in groups.items()]
 
 
 # ------------------------------------------------------------------------------ writing
@@ -165,18 +177,55 @@ def _pm(mean: float, ci: float, metric: str) -> str:
     return f"{mean * scale:.{digits}f}{half}"
 
 
-def _md_rows(rows: Sequence[Mapping], first: Sequence[str], metrics: Sequence[str],
-             extra: Callable[[Mapping], dict] | None = None) -> list[dict[str, Any]]:
+def _md_rows(rows: Sequence[Mapping], first: Sequence[str], metrics: Sequence[str]
+             ) -> list[dict[str, Any]]:
     return [{**{c: r[c] for c in first},
-             **{LABELS.get(m, m): _pm(r[m], r[m + "_ci"], m) for m in metrics},
-             **(extra(r) if extra else {})} for r in rows]
+             **{LABELS.get(m, m): _pm(r[m], r[m + "_ci"], m) for m in metrics}} for r in rows]
 
 
-def _paper(row: Mapping) -> dict[str, str]:
+def table2_md(rows: Sequence[Mapping]) -> str:
+    """Table II across seeds beside the paper's, in the layout of a reproduction's
+    ``report.md``: per method (the rows of one grid point of ``sweep.csv``, or of
+    :func:`table_across`), the seeds it is over, then for data, success (%) and reward our
+    mean ± its 95 % interval across seeds and the paper's value
+    (``scenarios.reproduce.PAPER_TABLE2``; "—" for a method the paper does not have)."""
+    from .evaluation import fmt_row
     from .reproduce import PAPER_TABLE2
-    p = PAPER_TABLE2.get(row["key"])
-    return {"paper (data, success %, reward)":
-            f"{p[0]:.2f}, {100 * p[1]:.2f}, {p[2]:.2f}" if p else "—"}
+    md = []
+    for r in rows:
+        p, pm = PAPER_TABLE2.get(r["key"]), fmt_row(r)
+        md.append({"method": r["method"], "seeds": r["n_seeds"],
+                   "data (ours)": pm["data collected"],
+                   "data (paper)": f"{p[0]:.2f}" if p else "—",
+                   "success % (ours)": pm["success (%)"],
+                   "success % (paper)": f"{100 * p[1]:.2f}" if p else "—",
+                   "reward (ours)": pm["reward"], "reward (paper)": f"{p[2]:.2f}" if p else "—"})
+    return markdown_table(md, list(md[0]) if md else ["method"])
+
+
+def _table2_section(table: Sequence[Mapping]) -> list[str]:
+    """``sweep.md``'s first section (reproduce): :func:`table2_md` per grid point."""
+    n = max((r["n_seeds"] for r in table), default=0)
+    lines = [f"## Table II across seeds ({n} seeds)", "",
+             "Per method, the mean over seeds of each seed's mean over the unseen tasks, ± the "
+             "95 % interval across seeds (Student's t); the paper's numbers from its Table II.",
+             ""]
+    groups = _by_grid(table)
+    for grid, group in groups.items():
+        lines += [*([f"Grid point: {grid}", ""] if len(groups) > 1 or grid != "(none)" else []),
+                  table2_md(group), ""]
+    return lines
+
+
+def read_table(path: Path) -> list[dict[str, Any]]:
+    """The rows of a sweep's ``sweep.csv`` (``path`` the file or the sweep's folder), metrics
+    and ``n_seeds`` as numbers (NaN where empty): what :func:`table2_md` takes."""
+    path = path / "sweep.csv" if path.is_dir() else path
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    nums = [m + s for m in METRICS for s in ("", "_ci")]
+    return [{**r, "n_seeds": int(r["n_seeds"]),
+             **{c: float(r[c]) if r[c] else math.nan for c in nums}} for r in rows]
 
 
 def _by_grid(rows: Sequence[Mapping]) -> dict[str, list[Mapping]]:
@@ -199,26 +248,14 @@ def write_results(out: Path, command: str, header: Sequence[str],
     (``table``, ``claims``, ``study``)."""
     done = [r for r in results if r.status == "done"]
     table, claims_rows, study = table_across(done), claims_across(done), study_across(done)
-    lines = [*header, ""]
-    if command != "study":
-        write_csv(out / "sweep_seeds.csv", [{"grid": r.grid, "seed": r.seed, "cell": r.id, **row}
-                                            for r in done for row in r.rows],
-                  ["grid", "seed", "cell", "key", "method", *METRICS])
-        write_csv(out / "sweep.csv", table, ["grid", "key", "method", "n_seeds", "seeds",
-                                             *[m + s for m in METRICS for s in ("", "_ci")]])
+    lines = [*header[:1], ""]
+    if command == "reproduce":  # sweep.md starts with the table the README shows
+        lines += _table2_section(table)
+    lines += ["## This sweep", *header[1:], ""]
     if command == "study":
-        write_csv(out / "sweep_study.csv", study,
-                  ["grid", "collector", "factor", "value", "n_seeds", "seeds",
-                   *[m + s for m in STUDY_METRICS for s in ("", "_ci")]])
-        lines += _stats_md("Collision study across seeds", "Per study cell, the mean over "
-                           "seeds of each seed's mean over its tasks", study,
-                           ["collector", "factor", "value", "n_seeds"],
-                           ["collision_rate", "success_rate", "data_collected", "reward"])
+        lines += _write_study(out, study)
     else:
-        lines += _stats_md(f"{'Table II' if command == 'reproduce' else 'uavswarm evaluate'} "
-                           "across seeds", "Mean over seeds of each seed's mean over the "
-                           "unseen tasks", table, ["method", "n_seeds"], METRICS,
-                           _paper if command == "reproduce" else None)
+        lines += _write_table(out, command, done, table)
     if command == "reproduce":
         write_csv(out / "sweep_claims.csv", claims_rows,
                   ["grid", "claim", "n_seeds", *MARKS.values()])
@@ -232,14 +269,40 @@ def write_results(out: Path, command: str, header: Sequence[str],
     return {"table": table, "claims": claims_rows, "study": study}
 
 
+def _write_table(out: Path, command: str, done: Sequence[CellResult],
+                 table: Sequence[Mapping]) -> list[str]:
+    """``sweep_seeds.csv``, ``sweep.csv`` and their section of ``sweep.md``."""
+    write_csv(out / "sweep_seeds.csv", [{"grid": r.grid, "seed": r.seed, "cell": r.id, **row}
+                                        for r in done for row in r.rows],
+              ["grid", "seed", "cell", "key", "method", *METRICS])
+    write_csv(out / "sweep.csv", table, ["grid", "key", "method", "n_seeds", "seeds",
+                                         *[m + s for m in METRICS for s in ("", "_ci")]])
+    if command == "reproduce":  # its table is the first section (_table2_section)
+        return []
+    return _stats_md("uavswarm evaluate across seeds", "Mean over seeds of each seed's mean "
+                     "over the unseen tasks", table, ["method", "n_seeds"], METRICS)
+
+
+def _write_study(out: Path, study: Sequence[Mapping]) -> list[str]:
+    """``sweep_study.csv`` (the columns of the cells' ``study.csv``) and its section."""
+    first = study[0] if study else {}
+    metrics = [c for c in first if c + "_ci" in first]
+    ids = [c for c in first if c not in ("grid", "n_seeds", "seeds", *metrics)
+           and not c.endswith("_ci")]
+    write_csv(out / "sweep_study.csv", study, ["grid", *ids, "n_seeds", "seeds",
+                                               *[m + s for m in metrics for s in ("", "_ci")]])
+    return _stats_md("Collision study across seeds", "Per study cell, the mean over seeds of "
+                     "each seed's mean over its tasks", study, [*ids, "n_seeds"],
+                     [m for m in STUDY_SHOWN if m in metrics])
+
+
 def _stats_md(title: str, what: str, rows: Sequence[Mapping], first: Sequence[str],
-              metrics: Sequence[str], extra: Callable[[Mapping], dict] | None = None
-              ) -> list[str]:
+              metrics: Sequence[str]) -> list[str]:
     """A section of ``sweep.md``: one table per grid point of the rows' means ± intervals."""
     lines = [f"## {title}", "", f"{what}; ± is the 95 % interval across seeds (Student's t).",
              ""]
     for grid, group in _by_grid(rows).items():
-        md = _md_rows(group, first, metrics, extra)
+        md = _md_rows(group, first, metrics)
         lines += [f"Grid point: {grid}", "", markdown_table(md, list(md[0])), ""]
     return lines
 
@@ -290,3 +353,32 @@ def table2_figure(done: Sequence[CellResult], table: Sequence[Mapping], path: Pa
     fig.suptitle(f"across {max(r['n_seeds'] for r in table)} seeds: points per seed, "
                  "diamond mean ± 95 % CI")
     return _save(fig, path)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m scenarios.sweep_results OUT [--grid POINT]``: print a reproduce sweep's
+    Table II across seeds beside the paper's, as markdown (:func:`table2_md` of
+    ``OUT/sweep.csv``, one table per grid point), e.g. for the README."""
+    import argparse
+    p = argparse.ArgumentParser(prog="python -m scenarios.sweep_results",
+                                description=main.__doc__.split(": ", 1)[1])
+    p.add_argument("out", type=Path, help="the sweep's folder (or its sweep.csv)")
+    p.add_argument("--grid", default=None, metavar="POINT",
+                   help="only this grid point (as in sweep.csv, e.g. world.intruders=3)")
+    args = p.parse_args(argv)
+    try:
+        rows = read_table(args.out)
+    except (OSError, KeyError, ValueError) as e:
+        p.error(f"{args.out}: not a reproduce sweep's sweep.csv ({e})")
+    groups = _by_grid(r for r in rows if args.grid in (None, r["grid"]))
+    if not groups:
+        p.error(f"--grid {args.grid!r}: not in {args.out}; there: "
+                f"{', '.join(dict.fromkeys(r['grid'] for r in rows))}")
+    for grid, group in groups.items():
+        print(*([f"Grid point: {grid}", ""] if len(groups) > 1 else []), table2_md(group),
+              "", sep="\n")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

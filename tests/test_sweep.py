@@ -31,7 +31,7 @@ import pytest
 from agents.adapt import ci95
 from scenarios import sweep
 from scenarios.cli import main
-from scenarios.sweep_results import CellResult, claims_across, table_across
+from scenarios.sweep_results import CellResult, claims_across, study_across, table_across
 
 REPO = Path(__file__).resolve().parent.parent
 SMALL = ["--preset", "quick", *[f"--set={kv}" for kv in (
@@ -115,17 +115,17 @@ def _spec(tmp_path, *argv, scenario="paper"):
 
 def test_cells_are_the_product_of_seeds_algos_and_grid(tmp_path):
     spec = _spec(tmp_path, "--seeds", "0-2", "--command", "train", "--algo", "fomaml,joint",
-                 "--grid", "world.intruders=1,3", "--grid", "train.entropy_coef=0,0.5")
+                 "--grid", "world.intruders=1,3", "--grid", "train.loss.entropy_coef=0,0.5")
     cells = spec.cells()
     assert len(cells) == 3 * 2 * 2 * 2 == len({c.id for c in cells}) == len({c.out for c in cells})
     c = next(c for c in cells if c.seed == 2 and c.algo == "joint" and
-             c.grid == ("world.intruders=3", "train.entropy_coef=0.5"))
-    assert c.id == "s2_joint_world.intruders=3,train.entropy_coef=0.5"
+             c.grid == ("world.intruders=3", "train.loss.entropy_coef=0.5"))
+    assert c.id == "s2_joint_world.intruders=3,train.loss.entropy_coef=0.5"
     assert Path(c.out) == tmp_path.resolve() / "cells" / c.id
     name = spec.experiment_name(1, 2, True)
     assert name == _spec(tmp_path, "--seeds", "0-2", "--command", "train", "--algo",
                          "fomaml,joint", "--grid", "world.intruders=1,3", "--grid",
-                         "train.entropy_coef=0,0.5").experiment_name(1, 2, True)
+                         "train.loss.entropy_coef=0,0.5").experiment_name(1, 2, True)
     assert name != spec.experiment_name(2, 2, True)
     for argv, what in ((["--seeds", "0", "--command", "train"], "needs --algo"),
                        (["--seeds", "0", "--algo", "fomaml"], "train only"),
@@ -213,6 +213,69 @@ def test_train_and_study_cells_and_their_results_without_ray(tiny, tmp_path, mon
     assert "intruders" in (tmp_path / "bad" / "sweep.md").read_text()
 
 
+HOLDER = """\
+import json, sys, time
+from pathlib import Path
+from scenarios.runfolder import hold
+with hold(sys.argv[1]):
+    print("held", flush=True)
+    time.sleep(float(sys.argv[2]))
+    if len(sys.argv) > 3:  # the holder finishes the cell before it lets go
+        Path(sys.argv[1], "cell.json").write_text(json.dumps({"status": "done", "id": "x"}))
+"""
+
+
+def _holder(folder: Path, seconds: float, *extra: str) -> subprocess.Popen:
+    """Another process holding ``folder`` (``scenarios.runfolder.hold``) for ``seconds``."""
+    proc = subprocess.Popen([sys.executable, "-c", HOLDER, str(folder), str(seconds), *extra],
+                            env=ray_env(), stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_a_busy_cell_folder_waits_then_is_a_retryable_error(tiny, tmp_path, monkeypatch):
+    """A cell whose folder another process holds is not a bad input (no failed record): it
+    waits for the folder, runs (here: finds it done) once the holder lets go, and after
+    ``BUSY_WAIT`` raises ``CellBusy`` (a trial error, which Tune retries) naming the folder
+    and the holder's pid; so does a busy folder inside the cell (``evaluate/``)."""
+    import pickle
+
+    import torch
+
+    from scenarios.runfolder import RunFolderBusy
+    monkeypatch.setattr(torch, "set_num_threads", lambda n: None)
+    spec = _spec(tmp_path / "sw", "--seeds", "0", "--command", "train", "--algo", "vanilla",
+                 scenario=str(tiny))
+    cfg = sweep.cell_config(spec, spec.cells()[0], 1)
+    out = Path(cfg["out"])
+    out.mkdir(parents=True)
+    holder = _holder(out, 30)
+    monkeypatch.setattr(sweep, "BUSY_WAIT", 0.5)
+    with pytest.raises(sweep.CellBusy, match=f"held by another uavswarm process "
+                                             f"\\(pid {holder.pid}\\)") as err:
+        sweep.execute_cell(cfg)
+    holder.kill()
+    holder.wait()
+    assert str(out) in str(err.value) and isinstance(err.value, RuntimeError)
+    assert f"waiting up to 0.5 s for {out}, held by" in (out / "cell.log").read_text()
+    assert not (out / "cell.json").exists()  # not recorded as failed: retried, not given up
+    holder = _holder(out, 1.0, "finish")
+    monkeypatch.setattr(sweep, "BUSY_WAIT", 30.0)
+    t0 = time.monotonic()
+    assert sweep.execute_cell(cfg)["skipped"]  # waited, then found it done by the holder
+    assert time.monotonic() - t0 < 20 and holder.wait() == 0
+    (out / "cell.json").unlink()
+    holder = _holder(out / "evaluate", 60)  # the train runs, its evaluate finds a busy folder
+    with pytest.raises(sweep.CellBusy, match=f"evaluate exited with 2: .*pid {holder.pid}"):
+        sweep.execute_cell(cfg)
+    holder.kill()
+    holder.wait()
+    assert (out / "checkpoint.pt").is_file() and not (out / "cell.json").exists()
+    assert sweep.execute_cell(cfg)["status"] == "done"  # the retry: free now
+    busy = pickle.loads(pickle.dumps(RunFolderBusy(out, "pid 7", out / ".uavswarm.lock")))
+    assert busy.holder == "pid 7" and str(busy).startswith(f"{out} is in use")
+
+
 def test_table_and_claims_across_seeds():
     def cell(seed, reward, mark):
         return CellResult(f"s{seed}", seed, "(none)", None, Path("."), "done",
@@ -228,6 +291,54 @@ def test_table_and_claims_across_seeds():
     assert claims_across(cells) == [{"grid": "(none)", "claim": "meta-DRL wins", "n_seeds": 3,
                                      "holds": 2, "opposite": 0, "undecided": 1}]
     assert math.isnan(table_across(cells[:1])[0]["reward_ci"])
+
+
+def test_table2_across_seeds_beside_the_papers_values(tmp_path, capsys):
+    """``sweep.md`` of a reproduce sweep starts with Table II across seeds, ours beside the
+    paper's (``PAPER_TABLE2``) as in ``report.md``; ``python -m scenarios.sweep_results OUT``
+    prints the same table from ``sweep.csv``."""
+    from scenarios import sweep_results
+    from scenarios.reproduce import PAPER_TABLE2
+
+    def cell(seed, reward):
+        return CellResult(f"s{seed}", seed, "(none)", None, Path("."), "done", seconds=1.0,
+                          rows=[{"key": k, "method": f"{k} (m)", "reward": reward + i,
+                                 "data_collected": 2.0, "success_rate": 0.5}
+                                for i, k in enumerate(("meta-DRL", "vanilla", "scratch"))],
+                          claims=[("meta-DRL wins", "✓", "")])
+    done = [cell(0, 100.0), cell(1, 110.0)]
+    sweep_results.write_results(tmp_path, "reproduce", ["# Sweep: title", "", "- seeds: 0 1"],
+                                done)
+    md = (tmp_path / "sweep.md").read_text()
+    half = ci95(np.array([100.0, 110.0]))
+    first = md.split("\n## ")[1]  # the first section after the title
+    assert first.startswith("Table II across seeds (2 seeds)")
+    assert (f"| meta-DRL (m) | 2 | 2.00 ± 0.00 | {PAPER_TABLE2['meta-DRL'][0]:.2f} | "
+            f"50.0 ± 0.0 | 83.60 | 105.0 ± {half:.1f} | 173.36 |") in first
+    assert "| scratch (m) | 2 | 2.00 ± 0.00 | — | 50.0 ± 0.0 | — | 107.0 ±" in first
+    assert md.index("## This sweep") > md.index("## Table II") and "- seeds: 0 1" in md
+    assert sweep_results.main([str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    assert printed.strip() == sweep_results.table2_md(sweep_results.read_table(tmp_path))
+    assert printed.strip() in first
+    with pytest.raises(SystemExit):
+        sweep_results.main([str(tmp_path), "--grid", "world.intruders=9"])
+    assert "not in" in capsys.readouterr().err
+
+
+def test_study_across_seeds_keeps_every_naming_column():
+    """Study rows are grouped by all the columns that name them (a collector column too),
+    and a metric undefined in one seed (NaN) is averaged over the others."""
+    def cell(seed, rewards, per_encounter):
+        return CellResult(f"s{seed}", seed, "(none)", None, Path("."), "done", study=[
+            {"id": {"factor": "intruders", "value": "3", "collector": who}, "reward": r,
+             "per_encounter": pe} for who, r, pe in zip(("straight", "avoider"), rewards,
+                                                        per_encounter)])
+    rows = study_across([cell(0, (1.0, 5.0), (0.5, math.nan)), cell(1, (3.0, 7.0), (0.7, 0.2))])
+    assert [(r["collector"], r["n_seeds"], r["reward"]) for r in rows] == [
+        ("straight", 2, 2.0), ("avoider", 2, 6.0)]
+    assert rows[0]["per_encounter"] == pytest.approx(0.6)
+    assert rows[1]["per_encounter"] == 0.2 and math.isnan(rows[1]["per_encounter_ci"])
 
 
 # ------------------------------------------------------------------------------ with Ray
@@ -316,6 +427,11 @@ def test_local_sweep_finishes_on_loopback_and_equals_the_direct_command(swept, t
     assert len(rows) == 2 * 6 and all(r["n_seeds"] == "2" for r in rows)
     md = (out / "sweep.md").read_text()
     assert "of 2 seeds" in md and "![across seeds](sweep_table2.png)" in md
+    first = md.split("\n## ")[1]  # Table II across seeds beside the paper's comes first
+    assert first.startswith("Table II across seeds (2 seeds)") and "| 173.36 |" in first
+    assert first.count("Grid point: world.intruders=") == 2
+    from scenarios.sweep_results import read_table, table2_md
+    assert table2_md([r for r in read_table(out) if r["grid"] == "world.intruders=3"]) in first
     assert (out / "sweep_table2.png").stat().st_size > 0
     assert (out / "sweep_claims.csv").is_file()
     # Tune's logs stay under the sweep folder
@@ -352,11 +468,12 @@ def test_killed_sweep_continues_without_recomputing_finished_cells(swept, tmp_pa
             time.sleep(0.1)
         return proc, tmp
 
-    proc, _ = start(lambda: done())
+    proc, tmp = start(lambda: done())
     proc.send_signal(signal.SIGTERM)  # at most 2 of the 4 cells run: one at least is left
     log, _ = proc.communicate(timeout=120)
     assert proc.returncode == 143, log
     assert "run the same command again to continue" in log
+    assert not ray_processes(tmp) and not Path(tmp).exists()
     first, t0 = done(), time.time()
     proc, tmp = start(lambda: any(p.stat().st_mtime > t0 for p in cells.glob("*/*/checkpoint.pt")
                                   if p.parent.parent.name not in first))
@@ -402,7 +519,7 @@ def test_failing_cells_are_reported_and_the_others_finish(tmp_path):
     md = (out / "sweep.md").read_text()
     assert "| s0_world.intruders=1 | 0 | world.intruders=1 | done |" in md
     assert "| s0_world.intruders=-1 | 0 | world.intruders=-1 | failed |" in md
-    assert not ray_processes(tmp)
+    assert not ray_processes(tmp) and not Path(tmp).exists()
 
 
 def _open_files(pid: int) -> bytes:
