@@ -302,11 +302,11 @@ def _end(got, data, live, ok, collided, lost, x, y, t, ret, ended, success, caus
 @njit(**_opts)
 def settle(rate, ok, live, collided, lost, ihit, conn, rem, gx, gy, data, ret, t, x, y, ended,
            success, cause, present, k, k64, horizon, intruder_reward, got_out, r_out, term_out,
-           ir_out, done_out):
+           ir_out, active_out, done_out):
     """Phases 4–6 and the end of the slot: collect, reconnect, goal, deadline, reward,
     endings, intruder rewards; then the done rows' intruders leave.  Writes the step's
     ``[B, ·]`` results (``got_out``, ``r_out`` float64, ``term_out``, ``ir_out``,
-    ``done_out``)."""
+    ``active_out`` = ``live``, ``done_out``); returns the number of done rows."""
     C, B = live.shape
     N = ihit.shape[0]
     got = np.empty((C, B), data.dtype)
@@ -318,6 +318,7 @@ def settle(rate, ok, live, collided, lost, ihit, conn, rem, gx, gy, data, ret, t
     for c in range(C):
         for b in range(B):
             got_out[b, c] = got[c, b]
+            active_out[b, c] = live[c, b]
             present[c, b] = not ended[c, b]
             done_out[b] &= ended[c, b]
     for n in range(N):
@@ -325,6 +326,37 @@ def settle(rate, ok, live, collided, lost, ihit, conn, rem, gx, gy, data, ret, t
             hit = 1.0 if ihit[n, b] else 0.0
             ir_out[b, n] = k64[K64_IR] * hit if intruder_reward else 0.0
             present[C + n, b] = not done_out[b]
+    return done_out.sum()
+
+
+@njit(**_opts)
+def restart(done, ipx, ipy, ihd, start_x, start_hd, conn_start, x, y, hd, vx, vy, data, ret,
+            cause, t, present, ended, success, rem, ginit, conn):
+    """Autoreset: the rows ``done`` [B] start a new episode of their task, the i-th of them
+    with intruders at ``ipx[i], ipy[i]`` [n, N] metres (float64, rounded to the state's dtype)
+    and headings ``ihd`` [n, N]; collectors at their start points (``start_x`` [C], y = 0,
+    ``start_hd``) connected to ``conn_start`` [C, B]; every counter zeroed, each GN full."""
+    U, B = x.shape
+    C = conn.shape[0]
+    i = 0
+    for b in range(B):
+        if not done[b]:
+            continue
+        for u in range(U):
+            if u < C:
+                x[u, b], y[u, b], hd[u, b] = start_x[u], 0, start_hd
+            else:
+                x[u, b], y[u, b], hd[u, b] = ipx[i, u - C], ipy[i, u - C], ihd[i, u - C]
+            vx[u, b], vy[u, b] = 0, 0
+            present[u, b] = True
+        for c in range(C):
+            data[c, b], ret[c, b], cause[c, b] = 0, 0, 0
+            ended[c, b], success[c, b] = False, False
+            conn[c, b] = conn_start[c, b]
+        for g in range(rem.shape[0]):
+            rem[g, b] = ginit[g, b]
+        t[b] = 0
+        i += 1
 
 
 @njit(**_opts)

@@ -453,26 +453,27 @@ class Core:
         rate = channel.rate_at(tmp.d2g, self._rk, self._h2, self._e)  # eq. (4), [C, B]
         got, r = np.empty((B, C)), np.empty((B, C))
         term, ir, done = np.empty((B, C), bool), np.empty((B, N)), np.empty(B, bool)
-        active = live.T.copy()
-        _kernels.settle(rate, tmp.ok, live, tmp.collided, tmp.lost, tmp.ihit,
-                        self._conn, self._grem, self._gx, self._gy, self._data, self._ret,
-                        self._t, self._x, self._y, self._ended, self._success, self._cause,
-                        self._present, self._k, self._k64, self.cfg.horizon,
-                        self.cfg.intruder_reward != "none", got, r, term, ir,
-                        done)  # phases 4-6, the done rows closed
-        if autoreset and done.any():
-            self._reset_rows_inplace(done)
+        active = np.empty((B, C), bool)
+        n_done = _kernels.settle(rate, tmp.ok, live, tmp.collided, tmp.lost, tmp.ihit,
+                                 self._conn, self._grem, self._gx, self._gy, self._data,
+                                 self._ret, self._t, self._x, self._y, self._ended,
+                                 self._success, self._cause, self._present, self._k, self._k64,
+                                 self.cfg.horizon, self.cfg.intruder_reward != "none", got, r,
+                                 term, ir, active, done)  # phases 4-6, the done rows closed
+        if autoreset and n_done:
+            self._restart(done, n_done)
         co, io = self.observe()
         return StepResult(co, io, r, ir, got, term, active, done)
 
-    def _reset_rows_inplace(self, m: np.ndarray) -> None:
-        """Reset of rows ``m`` [B] for autoreset (same tasks, fresh intruders), with the start
-        GN of each row precomputed by ``set_tasks``."""
-        rows = np.flatnonzero(m)
-        ip, ih = self._draw_start(self.rng, rows.size)
-        self._start_rows(rows, self._start_x[:, None], 0, self._start_hd,
-                         ip[..., 0].T, ip[..., 1].T, self._intruder_hd[ih.T])
-        self._conn[:, rows] = self._conn_start[:, rows]
+    def _restart(self, done: np.ndarray, n: int) -> None:
+        """Autoreset of the ``n`` rows ``done`` [B] (same tasks, fresh intruders from the core's
+        generator, drawn as ``_draw_start`` draws them), with the start GN of each row
+        precomputed by ``set_tasks`` (``uavswarm._kernels.restart``)."""
+        ip, ih = self._draw_start(self.rng, n)
+        _kernels.restart(done, ip[..., 0], ip[..., 1], self._intruder_hd[ih], self._start_x,
+                         self._start_hd, self._conn_start, self._x, self._y, self._hd, self._vx,
+                         self._vy, self._data, self._ret, self._cause, self._t, self._present,
+                         self._ended, self._success, self._grem, self._ginit, self._conn)
 
     # ------------------------------------------------------------------ observations
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
