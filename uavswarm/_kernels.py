@@ -122,22 +122,23 @@ def _pair_d2(x, y, nx, ny, c, u, b, swept, zero, one):
 @njit(**_opts)
 def _collide(x, y, nx, ny, present, live, k, swept, collided, ihit):
     """Phase 3: ``collided`` [C, B] live collectors that came closer than 2·r_u to a present
-    UAV; ``ihit`` [N, B] intruders that a collector hit."""
+    UAV; ``ihit`` [N, B] intruders that a collector hit.  One pass over the rows per pair
+    (c, u), the rows innermost (contiguous, vectorised)."""
     C, B = live.shape
     U = x.shape[0]
     r2, zero, one = k[K_COL2], k[K_ZERO], k[K_ONE]
     ihit[:] = False
+    collided[:] = False
     for c in range(C):
-        for b in range(B):
-            hit = False
-            for u in range(U):
-                if u == c or not present[u, b] or not live[c, b]:
-                    continue
-                if _pair_d2(x, y, nx, ny, c, u, b, swept, zero, one) < r2:
-                    hit = True
-                    if u >= C:
-                        ihit[u - C, b] = True
-            collided[c, b] = hit
+        for u in range(U):
+            if u == c:
+                continue
+            for b in range(B):
+                d2 = _pair_d2(x, y, nx, ny, c, u, b, swept, zero, one)
+                hit = live[c, b] and present[u, b] and d2 < r2
+                collided[c, b] |= hit
+                if u >= C:
+                    ihit[u - C, b] |= hit
 
 
 @njit(**_opts)
@@ -363,28 +364,30 @@ def restart(done, ipx, ipy, ihd, start_x, start_hd, conn_start, x, y, hd, vx, vy
 def _sense(x, y, vx, vy, present, ko, n_slots, out, first, start):
     """Sensing for UAVs ``first…first+len(out[0])-1``, written from column ``start`` of
     ``out`` [B, n, D]: per UAV the nearest other UAVs present within sensing range, nearest
-    first (lowest index on a tie), as (1, x/L, y/L, v_x, v_y); empty slots stay zero."""
+    first (lowest index on a tie), as (1, x/L, y/L, v_x, v_y); empty slots stay zero.  Each
+    pass runs over the rows innermost (``d2`` [U, B]: squared distances, ∞ when not sensed)."""
     U, B = x.shape
     inv_l, r2 = ko[KO_INV_L], ko[KO_R2]
-    d2 = np.empty(U, np.float32)
-    for b in range(B):
-        for i in range(out.shape[1]):
-            u = first + i
-            for j in range(U):
-                lo, hi = min(u, j), max(u, j)
+    d2 = np.empty((U, B), np.float32)
+    for i in range(out.shape[1]):
+        u = first + i
+        for j in range(U):
+            lo, hi = min(u, j), max(u, j)
+            for b in range(B):
                 ex = np.float32(x[lo, b]) - np.float32(x[hi, b])
                 ey = np.float32(y[lo, b]) - np.float32(y[hi, b])
                 e2 = ex * ex + ey * ey
-                d2[j] = e2 if (j != u and present[j, b] and not e2 > r2) else np.inf
-            for s in range(n_slots):
-                best = -1
+                d2[j, b] = e2 if (j != u and present[j, b] and not e2 > r2) else np.inf
+        for s in range(n_slots):
+            o = start + 5 * s
+            for b in range(B):
+                best, m = -1, np.float32(np.inf)
                 for j in range(U):
-                    if d2[j] < np.inf and (best < 0 or d2[j] < d2[best]):
-                        best = j
+                    if d2[j, b] < np.inf and (best < 0 or d2[j, b] < m):
+                        best, m = j, d2[j, b]
                 if best < 0:
-                    break
-                d2[best] = np.inf
-                o = start + 5 * s
+                    continue
+                d2[best, b] = np.inf
                 out[b, i, o] = 1
                 out[b, i, o + 1] = np.float32(x[best, b]) * inv_l
                 out[b, i, o + 2] = np.float32(y[best, b]) * inv_l
@@ -401,7 +404,8 @@ def _own_fields(x, y, hd, t, k, ko, horizon, lay, out, first):
     for b in range(B):
         for i in range(n):
             u = first + i
-            out[b, i, lay[-1]:] = 0
+            for j in range(lay[-1], D):
+                out[b, i, j] = 0
             out[b, i, lay[0]] = np.float32(x[u, b]) / L
             out[b, i, lay[0] + 1] = np.float32(y[u, b]) / L
             out[b, i, lay[1]] = np.float32(t[b] / horizon)
