@@ -120,10 +120,33 @@ class TrainConfig(Settings):
                               f"got {self.hidden!r}")
 
 
+THREADS_ENV = "UAVSWARM_THREADS"
+"""The environment variable that sets ``ThreadsConfig.threads`` where ``--threads`` is not given."""
+MAX_THREADS = 1024
+
+
+@dataclass(frozen=True)
+class ThreadsConfig(Settings):
+    """How many threads torch uses in a ``uavswarm`` command (training, adaptation,
+    evaluation): ``uavswarm ... --threads N``, else the environment variable
+    ``UAVSWARM_THREADS``, else 1.
+
+    The default 1 is the measured best on the project's 2-core machine (benchmarks/README.md:
+    the policy's matmuls are [400, 19] x [19, 50], too small to split, while a second torch
+    thread competes with the core's step for the other core).  It changes no number: the
+    quick reproductions write the same tables on 1 and 2 threads.  The core's compiled kernels
+    are single-threaded (``uavswarm._kernels``), so torch's is the only thread count."""
+
+    TABLE = "threads"
+    threads: int = setting(1, ge=1, le=MAX_THREADS, why="more threads than any machine has")
+    """torch's intra-op threads (``torch.set_num_threads``)."""
+
+
 def known_train_keys() -> tuple[str, ...]:
     """The ``TrainConfig`` fields (the keys of ``TrainConfig.from_dict``)."""
     return TrainConfig.known_keys()
 
 
-__all__ = ["ALGOS", "GROUP_ALGOS", "MAX_WIDTH", "LossConfig", "TrainConfig", "known_train_keys"]
+__all__ = ["ALGOS", "GROUP_ALGOS", "MAX_THREADS", "MAX_WIDTH", "THREADS_ENV", "LossConfig",
+           "ThreadsConfig", "TrainConfig", "known_train_keys"]
 

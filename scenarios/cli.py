@@ -99,6 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--preset", default=None, metavar="NAME",
                    help="apply the scenario's [reproduce.NAME] overrides, e.g. quick")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
+    g.add_argument("--threads", type=_nonneg_int, default=None, metavar="N",
+                   help="torch threads (default: the environment variable UAVSWARM_THREADS, "
+                        "else 1, the measured best on 2 cores; see agents.config.ThreadsConfig)")
 
     p = argparse.ArgumentParser(
         prog="uavswarm", formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG,
@@ -207,6 +210,28 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # ------------------------------------------------------------------------------ helpers
+def apply_threads(option: int | None) -> int:
+    """Set torch's threads from ``--threads`` (``option``), else ``UAVSWARM_THREADS``, else
+    ``ThreadsConfig``'s default, checked by its rules (an error names the option or the
+    variable and the value); returns the count set."""
+    from agents.config import THREADS_ENV, ThreadsConfig
+    from uavswarm.config import check_value
+
+    name, value = "--threads", option
+    if value is None and os.environ.get(THREADS_ENV, "").strip():
+        name, value = THREADS_ENV, os.environ[THREADS_ENV].strip()
+        try:
+            value = int(value)
+        except ValueError:
+            raise ConfigError(f"{THREADS_ENV} must be an integer, got {value!r}") from None
+    n = ThreadsConfig().threads if value is None else \
+        check_value(name, value, ThreadsConfig.rules("threads"))
+    import torch
+
+    torch.set_num_threads(n)
+    return n
+
+
 def _scenario(ref, args):
     from .scenario import load_scenario
     return load_scenario(ref, args.overrides, args.preset)
@@ -332,6 +357,8 @@ def main(argv: list[str] | None = None) -> int:
     from .train import TrainingInterrupted
     try:
         check_options(args)  # --seed, --episodes, ...: their scenario keys' bounds, up front
+        if args.command != "sweep":  # a sweep's cells get their threads from --cpus
+            apply_threads(getattr(args, "threads", None))
         return args.func(args)
     except TrainingInterrupted as e:
         print(f"\nuavswarm {args.command}: {e}; continue with the same command and --resume"

@@ -335,6 +335,7 @@ def execute_cell(cfg: dict[str, Any]) -> dict[str, Any]:
 
     from .cli import main
     torch.set_num_threads(int(cfg["threads"]))
+    os.environ["UAVSWARM_THREADS"] = str(cfg["threads"])  # what main() below sets again
     if os.path.isdir(cfg["cwd"]):  # relative paths in --set / --cell-args mean the driver's
         os.chdir(cfg["cwd"])
     out.mkdir(parents=True, exist_ok=True)

@@ -84,16 +84,17 @@ def _walk(x, y, hd, ia, k, step_dx, step_dy, refl_hd, row_live, nx, ny):
     C = U - ia.shape[1]
     L, zero = k[K_L], k[K_ZERO]
     for u in range(C, U):
+        xu, yu, hu, nxu, nyu = x[u], y[u], hd[u], nx[u], ny[u]
         for b in range(B):
             if not row_live[b]:
-                nx[u, b], ny[u, b] = x[u, b], y[u, b]
+                nxu[b], nyu[b] = xu[b], yu[b]
                 continue
             j = ia[b, u - C]
-            rx, ry = x[u, b] + step_dx[j], y[u, b] + step_dy[j]
+            rx, ry = xu[b] + step_dx[j], yu[b] + step_dy[j]
             flip = 4 * j + 2 * ((rx < zero) | (rx > L)) + ((ry < zero) | (ry > L))
-            nx[u, b] = L - abs(L - abs(rx))
-            ny[u, b] = L - abs(L - abs(ry))
-            hd[u, b] = refl_hd[flip]
+            nxu[b] = L - abs(L - abs(rx))
+            nyu[b] = L - abs(L - abs(ry))
+            hu[b] = refl_hd[flip]
 
 
 @njit(**_opts)
@@ -108,35 +109,32 @@ def _closest(px, py, vx, vy, zero, one):
 
 
 @njit(**_opts)
-def _pair_d2(x, y, nx, ny, c, u, b, swept, zero, one):
-    """Squared distance of collector c and UAV u of row b that decides a collision: closest
-    approach of the two moves (``swept``) or of the end points."""
-    if swept:
-        return _closest(x[c, b] - x[u, b], y[c, b] - y[u, b],
-                        (nx[c, b] - x[c, b]) - (nx[u, b] - x[u, b]),
-                        (ny[c, b] - y[c, b]) - (ny[u, b] - y[u, b]), zero, one)
-    qx, qy = nx[c, b] - nx[u, b], ny[c, b] - ny[u, b]
-    return qx * qx + qy * qy
-
-
-@njit(**_opts)
 def _collide(x, y, nx, ny, present, live, k, swept, collided, ihit):
     """Phase 3: ``collided`` [C, B] live collectors that came closer than 2·r_u to a present
     UAV; ``ihit`` [N, B] intruders that a collector hit.  One pass over the rows per pair
-    (c, u), the rows innermost (contiguous, vectorised)."""
+    (c, u), on 1-D row views (measured 3× faster than indexing the [U, B] arrays by two
+    indices).  The deciding squared distance is the closest approach of the two moves
+    (``swept``) or that of the end points."""
     C, B = live.shape
-    U = x.shape[0]
     r2, zero, one = k[K_COL2], k[K_ZERO], k[K_ONE]
     ihit[:] = False
     collided[:] = False
     for c in range(C):
-        for u in range(U):
+        xc, yc, nxc, nyc, lc, hc = x[c], y[c], nx[c], ny[c], live[c], collided[c]
+        for u in range(x.shape[0]):
             if u == c:
                 continue
+            xu, yu, nxu, nyu, pu = x[u], y[u], nx[u], ny[u], present[u]
             for b in range(B):
-                d2 = _pair_d2(x, y, nx, ny, c, u, b, swept, zero, one)
-                hit = live[c, b] and present[u, b] and d2 < r2
-                collided[c, b] |= hit
+                if swept:
+                    d2 = _closest(xc[b] - xu[b], yc[b] - yu[b],
+                                  (nxc[b] - xc[b]) - (nxu[b] - xu[b]),
+                                  (nyc[b] - yc[b]) - (nyu[b] - yu[b]), zero, one)
+                else:
+                    qx, qy = nxc[b] - nxu[b], nyc[b] - nyu[b]
+                    d2 = qx * qx + qy * qy
+                hit = lc[b] and pu[b] and d2 < r2
+                hc[b] |= hit
                 if u >= C:
                     ihit[u - C, b] |= hit
 
@@ -286,17 +284,19 @@ def _end(got, data, live, ok, collided, lost, x, y, t, ret, ended, success, caus
     t += _rows_live(live)
     fa = k[K_FA]
     for c in range(C):
+        okc, lc, xc, yc, gc, dc = ok[c], live[c], x[c], y[c], got[c], data[c]
+        cc, sc, ec, rc, colc, lstc = cause[c], success[c], ended[c], ret[c], collided[c], lost[c]
         for b in range(B):
-            col, lst = collided[c, b], lost[c, b]
-            goal = ok[c, b] and x[c, b] >= fa and y[c, b] >= fa
-            deadline = ok[c, b] and not goal and t[b] >= horizon
-            r = _reward(got[c, b], data[c, b], live[c, b], col, lst, goal, deadline, k, k64)
-            ret[c, b] += r
+            col, lst = colc[b], lstc[b]
+            goal = okc[b] and xc[b] >= fa and yc[b] >= fa
+            deadline = okc[b] and not goal and t[b] >= horizon
+            r = _reward(gc[b], dc[b], lc[b], col, lst, goal, deadline, k, k64)
+            rc[b] += r
             r_out[b, c] = r
-            term = live[c, b] and (col or lst or goal or deadline)
-            cause[c, b] += 2 * col + 3 * (lst and not col) + 1 * goal + 4 * deadline
-            success[c, b] |= goal
-            ended[c, b] |= term
+            term = lc[b] and (col or lst or goal or deadline)
+            cc[b] += 2 * col + 3 * (lst and not col) + 1 * goal + 4 * deadline
+            sc[b] |= goal
+            ec[b] |= term
             term_out[b, c] = term
 
 
@@ -337,27 +337,27 @@ def restart(done, ipx, ipy, ihd, start_x, start_hd, conn_start, x, y, hd, vx, vy
     with intruders at ``ipx[i], ipy[i]`` [n, N] metres (float64, rounded to the state's dtype)
     and headings ``ihd`` [n, N]; collectors at their start points (``start_x`` [C], y = 0,
     ``start_hd``) connected to ``conn_start`` [C, B]; every counter zeroed, each GN full."""
-    U, B = x.shape
     C = conn.shape[0]
-    i = 0
-    for b in range(B):
-        if not done[b]:
-            continue
-        for u in range(U):
+    rows = np.flatnonzero(done)  # array row by array row over the done rows (1-D views):
+    for u in range(x.shape[0]):  # measured 2.3x faster than all arrays per done row
+        xu, yu, hu, vxu, vyu, pu = x[u], y[u], hd[u], vx[u], vy[u], present[u]
+        for i, b in enumerate(rows):
             if u < C:
-                x[u, b], y[u, b], hd[u, b] = start_x[u], 0, start_hd
+                xu[b], yu[b], hu[b] = start_x[u], 0, start_hd
             else:
-                x[u, b], y[u, b], hd[u, b] = ipx[i, u - C], ipy[i, u - C], ihd[i, u - C]
-            vx[u, b], vy[u, b] = 0, 0
-            present[u, b] = True
-        for c in range(C):
-            data[c, b], ret[c, b], cause[c, b] = 0, 0, 0
-            ended[c, b], success[c, b] = False, False
-            conn[c, b] = conn_start[c, b]
-        for g in range(rem.shape[0]):
-            rem[g, b] = ginit[g, b]
+                xu[b], yu[b], hu[b] = ipx[i, u - C], ipy[i, u - C], ihd[i, u - C]
+            vxu[b], vyu[b], pu[b] = 0, 0, True
+    for c in range(C):
+        dc, rc, cc, ec, sc, nc, n0 = data[c], ret[c], cause[c], ended[c], success[c], conn[c], \
+            conn_start[c]
+        for b in rows:
+            dc[b], rc[b], cc[b], ec[b], sc[b], nc[b] = 0, 0, 0, False, False, n0[b]
+    for g in range(rem.shape[0]):
+        rg, ig = rem[g], ginit[g]
+        for b in rows:
+            rg[b] = ig[b]
+    for b in rows:
         t[b] = 0
-        i += 1
 
 
 @njit(**_opts)
@@ -373,11 +373,12 @@ def _sense(x, y, vx, vy, present, ko, n_slots, out, first, start):
         u = first + i
         for j in range(U):
             lo, hi = min(u, j), max(u, j)
+            xl, yl, xh, yh, pj, dj = x[lo], y[lo], x[hi], y[hi], present[j], d2[j]
             for b in range(B):
-                ex = np.float32(x[lo, b]) - np.float32(x[hi, b])
-                ey = np.float32(y[lo, b]) - np.float32(y[hi, b])
+                ex = np.float32(xl[b]) - np.float32(xh[b])
+                ey = np.float32(yl[b]) - np.float32(yh[b])
                 e2 = ex * ex + ey * ey
-                d2[j, b] = e2 if (j != u and present[j, b] and not e2 > r2) else np.inf
+                dj[b] = e2 if (j != u and pj[b] and not e2 > r2) else np.inf
         for s in range(n_slots):
             o = start + 5 * s
             for b in range(B):
@@ -400,16 +401,16 @@ def _own_fields(x, y, hd, t, k, ko, horizon, lay, out, first):
     """The fields every agent has, for UAVs ``first…``: position, time and heading at the
     offsets ``lay`` (position, time, heading, …); zeros from ``lay[-1]`` (sensed) on."""
     B, n, D = out.shape
-    L = ko[KO_L]
-    for b in range(B):
-        for i in range(n):
-            u = first + i
+    L, pi = ko[KO_L], k[K_PI]
+    for i in range(n):
+        xu, yu, hu = x[first + i], y[first + i], hd[first + i]
+        for b in range(B):
             for j in range(lay[-1], D):
                 out[b, i, j] = 0
-            out[b, i, lay[0]] = np.float32(x[u, b]) / L
-            out[b, i, lay[0] + 1] = np.float32(y[u, b]) / L
+            out[b, i, lay[0]] = np.float32(xu[b]) / L
+            out[b, i, lay[0] + 1] = np.float32(yu[b]) / L
             out[b, i, lay[1]] = np.float32(t[b] / horizon)
-            out[b, i, lay[2]] = np.float32(hd[u, b] / k[K_PI])
+            out[b, i, lay[2]] = np.float32(hu[b] / pi)
 
 
 @njit(**_opts)

@@ -1,0 +1,53 @@
+"""The threads setting: ``uavswarm --threads N``, else ``UAVSWARM_THREADS``, else 1
+(``agents.config.ThreadsConfig``), checked by the one validator."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from agents.config import MAX_THREADS, THREADS_ENV, ThreadsConfig
+from scenarios.cli import apply_threads, main
+from uavswarm.config import ConfigError
+
+
+@pytest.fixture(autouse=True)
+def _one_thread_after(monkeypatch):
+    monkeypatch.delenv(THREADS_ENV, raising=False)
+    yield
+    torch.set_num_threads(1)  # what the other test files run on
+
+
+def test_default_is_one_thread():
+    torch.set_num_threads(2)
+    assert ThreadsConfig().threads == 1
+    assert apply_threads(None) == 1 and torch.get_num_threads() == 1
+
+
+def test_option_beats_the_environment(monkeypatch):
+    monkeypatch.setenv(THREADS_ENV, "2")
+    assert apply_threads(None) == 2 and torch.get_num_threads() == 2
+    assert apply_threads(1) == 1 and torch.get_num_threads() == 1
+    monkeypatch.setenv(THREADS_ENV, " ")  # blank: as if unset
+    torch.set_num_threads(2)
+    assert apply_threads(None) == 1
+
+
+@pytest.mark.parametrize("value, message", [
+    ("two", f"{THREADS_ENV} must be an integer, got 'two'"),
+    ("0", f"{THREADS_ENV} must be >= 1"),
+    (str(MAX_THREADS + 1), f"{THREADS_ENV} must be <= {MAX_THREADS}"),
+])
+def test_a_bad_environment_value_is_named(monkeypatch, value, message):
+    monkeypatch.setenv(THREADS_ENV, value)
+    with pytest.raises(ConfigError, match=message.replace("(", r"\(")):
+        apply_threads(None)
+
+
+def test_a_bad_option_is_an_error_naming_it(capsys):
+    with pytest.raises(ConfigError, match="--threads must be >= 1"):
+        apply_threads(0)
+    with pytest.raises(ConfigError):
+        ThreadsConfig(threads=0)
+    assert main(["evaluate", "no_such.pt", "--threads", "0"]) == 2
+    assert "--threads must be >= 1" in capsys.readouterr().err
