@@ -19,7 +19,9 @@ step; intruders random-walk as in the paper), restarts finished episodes (``rese
 ParallelEnv has no agents left; ``autoreset=True`` for the core) and builds every agent's
 observation at every step.  Each measurement is split into 5 chunks after a warm-up, the
 chunks of all rows interleaved (so a change of load hits every row alike); the table gives the
-median chunk rate (the machines are shared and noisy) and the best one.
+median chunk rate (the machines are shared and noisy) and the best one, and the median rate
+per second of CPU time of the benchmark's thread (``time.thread_time``), which another job's
+load on the shared machine changes far less than the wall-time rates.
 """
 
 from __future__ import annotations
@@ -44,9 +46,11 @@ CHUNKS = 5
 
 
 def measure(steps: dict[str, Callable[[], int]], seconds: float, warmup: float
-            ) -> dict[str, tuple[float, float]]:
+            ) -> dict[str, tuple[float, float, float]]:
     """Call each ``step`` (which returns how many env-steps it made) for about ``seconds`` in
-    all, after ``warmup`` seconds; returns ``{name: (median, best)}`` env-steps per second.
+    all, after ``warmup`` seconds; returns ``{name: (median, best, median per CPU-second)}``
+    env-steps per second of wall time, and per second of this thread's CPU time
+    (``time.thread_time``: what the step cost, whatever else the shared machine runs).
 
     The chunks are interleaved (chunk 1 of every row, then chunk 2, ...) so that a change of
     load on a shared machine hits every row alike and the ratios stay meaningful."""
@@ -55,9 +59,10 @@ def measure(steps: dict[str, Callable[[], int]], seconds: float, warmup: float
         while time.perf_counter() < end:
             step()
     rates: dict[str, list[float]] = {name: [] for name in steps}
+    cpu: dict[str, list[float]] = {name: [] for name in steps}
     for _ in range(CHUNKS):
         for name, step in steps.items():
-            n, t0 = 0, time.perf_counter()
+            n, t0, c0 = 0, time.perf_counter(), time.thread_time()
             end = t0 + seconds / CHUNKS
             while True:
                 n += step()
@@ -65,7 +70,9 @@ def measure(steps: dict[str, Callable[[], int]], seconds: float, warmup: float
                 if t >= end:
                     break
             rates[name].append(n / (t - t0))
-    return {name: (statistics.median(r), max(r)) for name, r in rates.items()}
+            cpu[name].append(n / max(time.thread_time() - c0, 1e-9))
+    return {name: (statistics.median(r), max(r), statistics.median(cpu[name]))
+            for name, r in rates.items()}
 
 
 class ParallelLoop:
@@ -197,20 +204,22 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(("vmas simple_spread", str(B), VmasLoop(B), ""))
     got = measure({f"{name} [{batch}]": step for name, batch, step, _ in rows if step},
                   seconds, warmup)
-    rate = {f"{name} [{batch}]": got.get(f"{name} [{batch}]", (float("nan"),) * 2)
+    rate = {f"{name} [{batch}]": got.get(f"{name} [{batch}]", (float("nan"),) * 3)
             for name, batch, _, _ in rows}
 
     w = max(len(r[0]) for r in rows)
     print(f"\n| {'what':<{w}} | {'B':>5} | {'env-steps/s':>13} | {'best chunk':>13} | "
-          f"{'µs per call':>11} |")
-    print(f"|{'-' * (w + 2)}|{'-' * 7}|{'-' * 15}|{'-' * 15}|{'-' * 13}|")
+          f"{'µs per call':>11} | {'per CPU-second':>14} | {'CPU µs/call':>11} |")
+    print(f"|{'-' * (w + 2)}|{'-' * 7}|{'-' * 15}|{'-' * 15}|{'-' * 13}|{'-' * 16}|{'-' * 13}|")
     for name, batch, step, note in rows:
         if step is None:
-            print(f"| {name:<{w}} | {batch:>5} | {'n/a':>13} | {'':>13} | {'':>11} | {note}")
+            print(f"| {name:<{w}} | {batch:>5} | {'n/a':>13} | {'':>13} | {'':>11} | "
+                  f"{'':>14} | {'':>11} | {note}")
             continue
-        med, best = rate[f"{name} [{batch}]"]
-        us = 1e6 * int(batch) / med
-        print(f"| {name:<{w}} | {batch:>5} | {med:>13,.0f} | {best:>13,.0f} | {us:>11,.1f} |")
+        med, best, cpu = rate[f"{name} [{batch}]"]
+        print(f"| {name:<{w}} | {batch:>5} | {med:>13,.0f} | {best:>13,.0f} | "
+              f"{1e6 * int(batch) / med:>11,.1f} | {cpu:>14,.0f} | "
+              f"{1e6 * int(batch) / cpu:>11,.1f} |")
     print()
     for line in ratios(rate, args.batch):
         print(line)
@@ -219,15 +228,18 @@ def main(argv: list[str] | None = None) -> int:
 
 def ratios(rate: dict, batches: list[int]) -> list[str]:
     """The ratios the issue's targets name: our PettingZoo loop over MPE2's, and the core
-    over VMAS at each batch size."""
-    ours = rate["uavswarm.parallel_env() loop [1]"][0]
-    out = [f"uavswarm.parallel_env() loop / {k[:-4]}: {ours / v[0]:.2f}×"
-           for k, v in rate.items() if k.startswith("mpe2 ")]
+    over VMAS at each batch size; of the wall-time rates (median chunks) and, in brackets, of
+    the CPU-time rates."""
+    def both(a: str, b: str) -> str:
+        return f"{rate[a][0] / rate[b][0]:.2f}× (CPU time: {rate[a][2] / rate[b][2]:.2f}×)"
+
+    ours = "uavswarm.parallel_env() loop [1]"
+    out = [f"uavswarm.parallel_env() loop / {k[:-4]}: {both(ours, k)}"
+           for k in rate if k.startswith("mpe2 ")]
     for B in batches:
-        if f"vmas simple_spread [{B}]" in rate:
-            core = rate[f"uavswarm Core.step, autoreset [{B}]"][0]
-            out.append(f"Core.step / vmas simple_spread at B = {B}: "
-                       f"{core / rate[f'vmas simple_spread [{B}]'][0]:.1f}×")
+        core, vmas = f"uavswarm Core.step, autoreset [{B}]", f"vmas simple_spread [{B}]"
+        if vmas in rate:
+            out.append(f"Core.step / vmas simple_spread at B = {B}: {both(core, vmas)}")
     return out
 
 

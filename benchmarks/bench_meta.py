@@ -2,7 +2,8 @@
 otherwise write.
 
     python benchmarks/bench_meta.py               # ~1-2 min on 2 CPU cores
-    python benchmarks/bench_meta.py --quick       # fewer repetitions, ~30 s
+    python benchmarks/bench_meta.py --quick       # fewer repetitions, ~1 min
+    python benchmarks/bench_meta.py --checkpoint none   # without the trained-φ row
 
 Paper scale (Table I): K = 20 tasks, I = 20 inner updates (19 Adam updates + the meta-gradient),
 E = 20 episodes per update, T = 50 slots, 3 random-walk intruders: 8,000 episodes per
@@ -21,9 +22,14 @@ tasks (the tasks are independent, so that is what K of them cost in sequence); t
 itself is negligible in both.
 
 Both play the same φ, so their episodes have the same length distribution (shown: the cost
-per meta-iteration grows with it).  Two rows: a fresh φ_0 (episodes end within a few slots)
-and φ after ``--warmup`` meta-iterations (longer episodes: the policy has learned to fly to
-the final area).  torch runs on ``--threads`` thread(s) for both.
+per meta-iteration grows with it).  Rows: a fresh φ_0 (episodes end within a few slots), φ
+after ``--warmup`` meta-iterations, and the trained φ of ``--checkpoint`` (default
+``benchmarks/data/paper_adapt_fomaml_s0.pt``: FOMAML of ``paper_adapt``, seed 0, after its
+1000 iterations at full size; its episodes run as long as they do late in that training,
+≈ 15 slots).  With a checkpoint, every row times the learner of the checkpoint's own training
+configuration (``meta["train_config"]``: paper_adapt's per-task meta-steps, first+last
+meta-gradient, entropy bonus), i.e. a meta-iteration of that training; without one, the
+paper's ``TrainConfig()``.  torch runs on ``--threads`` thread(s) for both loops.
 """
 
 from __future__ import annotations
@@ -45,6 +51,7 @@ import torch  # noqa: E402
 from torch import nn  # noqa: E402
 
 import uavswarm  # noqa: E402
+from agents.checkpoint import load_checkpoint  # noqa: E402
 from agents.learners import TrainConfig, make_learner  # noqa: E402
 from uavswarm import TaskSampler, WorldConfig  # noqa: E402
 
@@ -128,21 +135,36 @@ def batched(learner, phi, reps: int) -> dict:
             "slot_seconds": float(np.sum(secs) / np.sum(lengths))}
 
 
+TRAINED = os.path.join(ROOT, "benchmarks", "data", "paper_adapt_fomaml_s0.pt")
+
+
+def trained(path: str):
+    """``(world, training configuration, φ)`` of a FOMAML checkpoint (``agents.checkpoint``)."""
+    ck = load_checkpoint(path)
+    tc = TrainConfig.from_dict(ck.meta["train_config"]) if "train_config" in ck.meta \
+        else TrainConfig()
+    return ck.cfg, tc, {n: v.clone() for n, v in ck.params.items()}
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--reps", type=int, default=5, help="timed batched meta-iterations per row")
-    ap.add_argument("--naive-tasks", type=int, default=2, help="tasks the naive loop times")
+    ap.add_argument("--naive-tasks", type=int, default=2,
+                    help="tasks the naive loop times (0: no naive loop)")
     ap.add_argument("--warmup", type=int, default=20,
                     help="meta-iterations that make the second row's φ (0: one row only)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (both loops)")
+    ap.add_argument("--checkpoint", default=TRAINED,
+                    help="a trained FOMAML checkpoint for the last row ('none': no such row)")
     ap.add_argument("--quick", action="store_true", help="--reps 2 --warmup 10")
     args = ap.parse_args(argv)
     if args.quick:
         args.reps, args.warmup = 2, 10
     torch.set_num_threads(args.threads)
-    cfg = WorldConfig()
-    tc = TrainConfig()  # the paper's K, I, E, α, β, γ
-    tasks = TaskSampler(cfg).sample(100, seed=0)
+    cfg, tc = WorldConfig(), TrainConfig()  # the paper's K, I, E, α, β, γ
+    if args.checkpoint != "none":
+        cfg, tc, phi_trained = trained(args.checkpoint)
+    tasks = TaskSampler(cfg).sample(100, seed=0)  # as [tasks] n_train = 100, seed = 0
     learner = make_learner(cfg, tasks, tc)
     learner.step()  # warm caches and allocator
     phis = [("phi_0 (fresh)", {n: v.clone() for n, v in make_learner(cfg, tasks, tc).phi.items()})]
@@ -152,17 +174,27 @@ def main(argv=None) -> None:
             trainer.step()
         phis.append((f"phi after {args.warmup} meta-its",
                      {n: v.clone() for n, v in trainer.phi.items()}))
+    if args.checkpoint != "none":
+        phis.append((f"trained ({os.path.basename(args.checkpoint)[:10]})", phi_trained))
     print(f"FOMAML meta-iteration, K={tc.meta_batch} I={tc.inner_updates} E={tc.episodes} "
           f"T={cfg.horizon}, {cfg.intruders} intruders; torch {torch.__version__}, "
           f"{args.threads} thread(s), {os.cpu_count()} CPU(s), {platform.processor() or '?'}")
+    source = "TrainConfig()" if args.checkpoint == "none" else "the checkpoint's"
+    print(f"training configuration: {source} (meta_steps={tc.meta_steps}, "
+          f"meta_gradient={tc.meta_gradient}, "
+          f"entropy_coef={tc.loss.entropy_coef:g})")
     print(f"naive: {args.naive_tasks} task(s)' inner loop timed, extrapolated x"
-          f"{tc.meta_batch // args.naive_tasks} to {tc.meta_batch} tasks\n")
+          f"{tc.meta_batch // max(args.naive_tasks, 1)} to {tc.meta_batch} tasks\n")
     head = (f"{'policy':<24}{'batched s/it':>13}{'(best)':>8}{'naive s/it':>12}{'ratio':>7}"
             f"{'ep. length b/n':>16}{'ratio/slot':>12}")
     print(head)
     print("-" * len(head))
     for name, phi in phis:
         b = batched(learner, phi, args.reps)
+        if not args.naive_tasks:  # --naive-tasks 0: the batched learner alone
+            print(f"{name:<24}{b['seconds']:>13.3f}{b['best']:>8.3f}{'-':>12}{'-':>7}"
+                  f"{b['length']:>8.1f} /  -  {'-':>11}")
+            continue
         runs = [naive_task(cfg, tasks[i], phi, tc, seed=1000 * i)
                 for i in range(args.naive_tasks)]
         per_task = sum(r["seconds"] for r in runs) / len(runs)
