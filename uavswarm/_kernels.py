@@ -317,16 +317,18 @@ def settle(rate, ok, live, collided, lost, ihit, conn, rem, gx, gy, data, ret, t
          horizon, r_out, term_out)
     done_out[:] = True
     for c in range(C):
+        gc, lc, pc, ec = got[c], live[c], present[c], ended[c]
         for b in range(B):
-            got_out[b, c] = got[c, b]
-            active_out[b, c] = live[c, b]
-            present[c, b] = not ended[c, b]
-            done_out[b] &= ended[c, b]
+            got_out[b, c] = gc[b]
+            active_out[b, c] = lc[b]
+            pc[b] = not ec[b]
+            done_out[b] &= ec[b]
     for n in range(N):
+        hn, pn = ihit[n], present[C + n]
         for b in range(B):
-            hit = 1.0 if ihit[n, b] else 0.0
+            hit = 1.0 if hn[b] else 0.0
             ir_out[b, n] = k64[K64_IR] * hit if intruder_reward else 0.0
-            present[C + n, b] = not done_out[b]
+            pn[b] = not done_out[b]
     return done_out.sum()
 
 
@@ -418,15 +420,16 @@ def _collector_fields(x, y, conn, rem, ginit, center, id_tab, k, ko, lay, co):
     """A collector's fields beyond ``_own_fields``: goal distance, GN data, GN id, and the
     cluster centre when ``lay[6] >= 0``."""
     B, C, D = co.shape
-    for b in range(B):
-        for c in range(C):
-            ex, ey = np.float32(x[c, b]) - ko[KO_FX], np.float32(y[c, b]) - ko[KO_FY]
+    for c in range(C):
+        xc, yc, nc = x[c], y[c], conn[c]
+        for b in range(B):
+            ex, ey = np.float32(xc[b]) - ko[KO_FX], np.float32(yc[b]) - ko[KO_FY]
             co[b, c, lay[3]] = np.sqrt(ex * ex + ey * ey) / ko[KO_GD]
-            g = max(conn[c, b], 0)
-            has = rem[g, b] if conn[c, b] >= 0 else rem[g, b] * k[K_ZERO]
+            g = max(nc[b], 0)
+            has = rem[g, b] if nc[b] >= 0 else rem[g, b] * k[K_ZERO]
             co[b, c, lay[4]] = np.float32(has / max(ginit[g, b], k[K_TINY]))
             for i in range(id_tab.shape[0]):
-                co[b, c, lay[5] + i] = id_tab[i, conn[c, b] + 1]
+                co[b, c, lay[5] + i] = id_tab[i, nc[b] + 1]
             if lay[6] >= 0:
                 co[b, c, lay[6]] = np.float32(center[0, b] / ko[KO_L])
                 co[b, c, lay[6] + 1] = np.float32(center[1, b] / ko[KO_L])
