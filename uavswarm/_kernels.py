@@ -1,6 +1,7 @@
 """The core's compiled phases (numba): one pass over the batch per phase, no temporaries.
 
-``Core.step`` is four calls here with three numpy calls between them: the transcendental
+``Core.step`` is four calls here (five with an autoreset: ``restart``) with three numpy calls
+between them: the transcendental
 functions (``cos``, ``sin`` of the new headings, and eqs. (3)–(4) through
 ``uavswarm.channel.rate_at``) stay numpy's, on the same contiguous ``[C, B]`` arrays as
 before, because numba's ``sinf``/``powf``/``log2f`` round differently from numpy's SIMD loops
@@ -13,7 +14,13 @@ place; ``k`` holds the world's constants in the state's dtype (indices ``K_*``),
 float64 ones of the reward.  Each kernel calls one function per phase, which loops over the
 rows (every row is independent); the phases are documented in ``uavswarm.core``.  Helpers are
 called once per phase, not once per row: a compiled call that takes arrays costs ~80 ns
-(reference counts), as much as a row's whole phase.
+(reference counts), as much as a row's whole phase (measured again: one loop over the rows
+calling every phase per row, inlined or not, made the step 3× slower at B = 400 and 8192).
+Inside a phase, the loops run over the rows innermost on 1-D row views (``xc = x[c]``, then
+``xc[b]``): measured 2–3× faster than indexing the 2-D arrays as ``x[c, b]`` (collisions,
+restart).  The kernels are single-threaded: a ``prange`` over the rows measured slower with 2
+threads than with 1 on the project's 2-core machine, which always has other work (torch, the
+next job) on the second core.
 """
 
 from __future__ import annotations

@@ -11,7 +11,8 @@ largest task of the batch).
 
 One slot of the world (docs/model.md §2–3), in this order.  ``Core.step`` runs the phases as
 compiled kernels of ``uavswarm._kernels`` (``turn``: 1a; ``move``: 1–3 and the commit of the
-moves; ``settle``: 4–6 and the closing of done rows; ``observe``), named after the phases below;
+moves; ``settle``: 4–6 and the closing of done rows; ``restart``: autoreset; ``observe``), named
+after the phases below;
 they are the only implementation of the dynamics, and leave the transcendental functions to
 numpy so that trajectories are bit-identical to the numpy core they replaced:
 
