@@ -18,9 +18,10 @@ called once per phase, not once per row: a compiled call that takes arrays costs
 calling every phase per row, inlined or not, made the step 3× slower at B = 400 and 8192).
 Inside a phase, the loops run over the rows innermost on 1-D row views (``xc = x[c]``, then
 ``xc[b]``): measured 2–3× faster than indexing the 2-D arrays as ``x[c, b]`` (collisions,
-restart).  The kernels are single-threaded: a ``prange`` over the rows measured slower with 2
-threads than with 1 on the project's 2-core machine, which always has other work (torch, the
-next job) on the second core.
+restart).  The kernels are single-threaded: on the project's 2-core machine, which always has
+other work (torch, other jobs) on the second core, a numba ``prange`` loop over 32,768 rows
+measured 1.7× slower on 2 threads than on 1 (and 14× slower for a light loop: the threads'
+start and join), so a threaded step was not pursued.
 """
 
 from __future__ import annotations
