@@ -112,7 +112,7 @@ def naive_task(cfg: WorldConfig, task, phi, tc: TrainConfig, seed: int) -> dict:
 
 def batched(learner, phi, reps: int) -> dict:
     """``reps`` meta-iterations from φ (restored before each); median seconds."""
-    secs, lengths = [], []
+    secs, cpus, lengths = [], [], []
     collect = type(learner).collect
 
     def counting(self, tasks, params, rng):  # the episode lengths of every rollout
@@ -125,12 +125,14 @@ def batched(learner, phi, reps: int) -> dict:
         with torch.no_grad():
             for n, v in learner.phi.items():
                 v.copy_(phi[n])
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         learner.step()
         secs.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
     del learner.collect
     episodes = reps * learner.tc.meta_batch * learner.tc.inner_updates * learner.tc.episodes
     return {"seconds": statistics.median(secs), "best": min(secs),
+            "cpu": statistics.median(cpus),
             "length": float(np.sum(lengths)) / episodes,
             "slot_seconds": float(np.sum(secs) / np.sum(lengths))}
 
@@ -175,7 +177,7 @@ def main(argv=None) -> None:
         phis.append((f"phi after {args.warmup} meta-its",
                      {n: v.clone() for n, v in trainer.phi.items()}))
     if args.checkpoint != "none":
-        phis.append((f"trained ({os.path.basename(args.checkpoint)[:10]})", phi_trained))
+        phis.append(("phi trained (checkpoint)", phi_trained))
     print(f"FOMAML meta-iteration, K={tc.meta_batch} I={tc.inner_updates} E={tc.episodes} "
           f"T={cfg.horizon}, {cfg.intruders} intruders; torch {torch.__version__}, "
           f"{args.threads} thread(s), {os.cpu_count()} CPU(s), {platform.processor() or '?'}")
@@ -185,14 +187,14 @@ def main(argv=None) -> None:
           f"entropy_coef={tc.loss.entropy_coef:g})")
     print(f"naive: {args.naive_tasks} task(s)' inner loop timed, extrapolated x"
           f"{tc.meta_batch // max(args.naive_tasks, 1)} to {tc.meta_batch} tasks\n")
-    head = (f"{'policy':<24}{'batched s/it':>13}{'(best)':>8}{'naive s/it':>12}{'ratio':>7}"
-            f"{'ep. length b/n':>16}{'ratio/slot':>12}")
+    head = (f"{'policy':<24}{'batched s/it':>13}{'(best)':>8}{'CPU s/it':>9}{'naive s/it':>12}"
+            f"{'ratio':>7}{'ep. length b/n':>16}{'ratio/slot':>12}")
     print(head)
     print("-" * len(head))
     for name, phi in phis:
         b = batched(learner, phi, args.reps)
         if not args.naive_tasks:  # --naive-tasks 0: the batched learner alone
-            print(f"{name:<24}{b['seconds']:>13.3f}{b['best']:>8.3f}{'-':>12}{'-':>7}"
+            print(f"{name:<24}{b['seconds']:>13.3f}{b['best']:>8.3f}{b['cpu']:>9.3f}{'-':>12}{'-':>7}"
                   f"{b['length']:>8.1f} /  -  {'-':>11}")
             continue
         runs = [naive_task(cfg, tasks[i], phi, tc, seed=1000 * i)
@@ -202,9 +204,11 @@ def main(argv=None) -> None:
         nsteps = sum(r["steps"] for r in runs)
         nlen = nsteps / sum(r["episodes"] for r in runs)
         per_slot = sum(r["seconds"] for r in runs) / nsteps / b["slot_seconds"]
-        print(f"{name:<24}{b['seconds']:>13.3f}{b['best']:>8.3f}{naive:>11.1f}*"
+        print(f"{name:<24}{b['seconds']:>13.3f}{b['best']:>8.3f}{b['cpu']:>9.3f}{naive:>11.1f}*"
               f"{naive / b['seconds']:>6.0f}x{b['length']:>8.1f} /{nlen:>5.1f}{per_slot:>11.0f}x")
-    print("\n* extrapolated from the timed task(s).  ratio = naive / batched (median) per "
+    print("\n* extrapolated from the timed task(s).  CPU s/it: the process's CPU seconds (all "
+          "its threads) per\n  batched meta-iteration (median), which other jobs on a shared "
+          "machine change less than the wall time.\n  ratio = naive / batched (median) per "
           "meta-iteration;\n  ep. length: mean slots per episode, batched (every rollout of the "
           "timed meta-iterations) / naive;\n  ratio/slot: the same ratio per episode-slot played, "
           "which corrects for the two playing episodes of different mean length.")
