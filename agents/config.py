@@ -129,17 +129,19 @@ MAX_THREADS = 1024
 class ThreadsConfig(Settings):
     """How many threads torch uses in a ``uavswarm`` command (training, adaptation,
     evaluation): ``uavswarm ... --threads N``, else the environment variable
-    ``UAVSWARM_THREADS``, else 1.
+    ``UAVSWARM_THREADS``, else 0: torch's own default (one thread per core), as before the
+    setting existed.
 
-    The default 1 is the measured best on the project's 2-core machine (benchmarks/README.md:
-    the policy's matmuls are [400, 19] x [19, 50], too small to split, while a second torch
-    thread competes with the core's step for the other core).  It changes no number: the
-    quick reproductions write the same tables on 1 and 2 threads.  The core's compiled kernels
-    are single-threaded (``uavswarm._kernels``), so torch's is the only thread count."""
+    On the project's 2-core machine neither 1 nor 2 threads measured faster in every run
+    (benchmarks/README.md, Threads: the quick reproductions and the meta-iteration, 1 and 2
+    threads alternated under a changing load), so the default stays torch's.  The thread count
+    changes no number: the quick reproductions write the same tables on 1 and 2 threads.  The
+    core's compiled kernels are single-threaded (``uavswarm._kernels``), so torch's is the only
+    thread count."""
 
     TABLE = "threads"
-    threads: int = setting(1, ge=1, le=MAX_THREADS, why="more threads than any machine has")
-    """torch's intra-op threads (``torch.set_num_threads``)."""
+    threads: int = setting(0, ge=0, le=MAX_THREADS, why="more threads than any machine has")
+    """torch's intra-op threads (``torch.set_num_threads``); 0 leaves torch's count as it is."""
 
 
 def known_train_keys() -> tuple[str, ...]:

@@ -101,7 +101,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.add_argument("--threads", type=_nonneg_int, default=None, metavar="N",
                    help="torch threads (default: the environment variable UAVSWARM_THREADS, "
-                        "else 1, the measured best on 2 cores; see agents.config.ThreadsConfig)")
+                        "else 0: torch's default, one per core; agents.config.ThreadsConfig)")
 
     p = argparse.ArgumentParser(
         prog="uavswarm", formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG,
@@ -213,7 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
 def apply_threads(option: int | None) -> int:
     """Set torch's threads from ``--threads`` (``option``), else ``UAVSWARM_THREADS``, else
     ``ThreadsConfig``'s default, checked by its rules (an error names the option or the
-    variable and the value); returns the count set."""
+    variable and the value); 0 leaves torch's count as it is.  Returns torch's thread count."""
     from agents.config import THREADS_ENV, ThreadsConfig
     from uavswarm.config import check_value
 
@@ -228,8 +228,9 @@ def apply_threads(option: int | None) -> int:
         check_value(name, value, ThreadsConfig.rules("threads"))
     import torch
 
-    torch.set_num_threads(n)
-    return n
+    if n:
+        torch.set_num_threads(n)
+    return torch.get_num_threads()
 
 
 def _scenario(ref, args):

@@ -1,5 +1,5 @@
-"""The threads setting: ``uavswarm --threads N``, else ``UAVSWARM_THREADS``, else 1
-(``agents.config.ThreadsConfig``), checked by the one validator."""
+"""The threads setting: ``uavswarm --threads N``, else ``UAVSWARM_THREADS``, else 0, torch's
+own count (``agents.config.ThreadsConfig``), checked by the one validator."""
 
 from __future__ import annotations
 
@@ -18,10 +18,12 @@ def _one_thread_after(monkeypatch):
     torch.set_num_threads(1)  # what the other test files run on
 
 
-def test_default_is_one_thread():
-    torch.set_num_threads(2)
-    assert ThreadsConfig().threads == 1
-    assert apply_threads(None) == 1 and torch.get_num_threads() == 1
+def test_default_leaves_torch_as_it_is():
+    assert ThreadsConfig().threads == 0
+    for n in (2, 1):
+        torch.set_num_threads(n)
+        assert apply_threads(None) == n and torch.get_num_threads() == n
+        assert apply_threads(0) == n
 
 
 def test_option_beats_the_environment(monkeypatch):
@@ -30,12 +32,12 @@ def test_option_beats_the_environment(monkeypatch):
     assert apply_threads(1) == 1 and torch.get_num_threads() == 1
     monkeypatch.setenv(THREADS_ENV, " ")  # blank: as if unset
     torch.set_num_threads(2)
-    assert apply_threads(None) == 1
+    assert apply_threads(None) == 2
 
 
 @pytest.mark.parametrize("value, message", [
     ("two", f"{THREADS_ENV} must be an integer, got 'two'"),
-    ("0", f"{THREADS_ENV} must be >= 1"),
+    ("-1", f"{THREADS_ENV} must be >= 0"),
     (str(MAX_THREADS + 1), f"{THREADS_ENV} must be <= {MAX_THREADS}"),
 ])
 def test_a_bad_environment_value_is_named(monkeypatch, value, message):
@@ -45,9 +47,11 @@ def test_a_bad_environment_value_is_named(monkeypatch, value, message):
 
 
 def test_a_bad_option_is_an_error_naming_it(capsys):
-    with pytest.raises(ConfigError, match="--threads must be >= 1"):
-        apply_threads(0)
+    with pytest.raises(ConfigError, match="--threads must be >= 0"):
+        apply_threads(-1)
+    with pytest.raises(ConfigError, match="--threads must be <= "):
+        apply_threads(MAX_THREADS + 1)
     with pytest.raises(ConfigError):
-        ThreadsConfig(threads=0)
-    assert main(["evaluate", "no_such.pt", "--threads", "0"]) == 2
-    assert "--threads must be >= 1" in capsys.readouterr().err
+        ThreadsConfig(threads=-1)
+    assert main(["evaluate", "no_such.pt", "--threads", str(MAX_THREADS + 1)]) == 2
+    assert f"--threads must be <= {MAX_THREADS}" in capsys.readouterr().err
