@@ -120,10 +120,35 @@ class TrainConfig(Settings):
                               f"got {self.hidden!r}")
 
 
+THREADS_ENV = "UAVSWARM_THREADS"
+"""The environment variable that sets ``ThreadsConfig.threads`` where ``--threads`` is not given."""
+MAX_THREADS = 1024
+
+
+@dataclass(frozen=True)
+class ThreadsConfig(Settings):
+    """How many threads torch uses in a ``uavswarm`` command (training, adaptation,
+    evaluation): ``uavswarm ... --threads N``, else the environment variable
+    ``UAVSWARM_THREADS``, else 0: torch's own default (one thread per core), as before the
+    setting existed.
+
+    On the project's 2-core machine neither 1 nor 2 threads measured faster in every run
+    (benchmarks/README.md, Threads: the quick reproductions and the meta-iteration, 1 and 2
+    threads alternated under a changing load), so the default stays torch's.  The thread count
+    changes no number: the quick reproductions write the same tables on 1 and 2 threads.  The
+    core's compiled kernels are single-threaded (``uavswarm._kernels``), so torch's is the only
+    thread count."""
+
+    TABLE = "threads"
+    threads: int = setting(0, ge=0, le=MAX_THREADS, why="more threads than any machine has")
+    """torch's intra-op threads (``torch.set_num_threads``); 0 leaves torch's count as it is."""
+
+
 def known_train_keys() -> tuple[str, ...]:
     """The ``TrainConfig`` fields (the keys of ``TrainConfig.from_dict``)."""
     return TrainConfig.known_keys()
 
 
-__all__ = ["ALGOS", "GROUP_ALGOS", "MAX_WIDTH", "LossConfig", "TrainConfig", "known_train_keys"]
+__all__ = ["ALGOS", "GROUP_ALGOS", "MAX_THREADS", "MAX_WIDTH", "THREADS_ENV", "LossConfig",
+           "ThreadsConfig", "TrainConfig", "known_train_keys"]
 

@@ -2,7 +2,8 @@
 otherwise write.
 
     python benchmarks/bench_meta.py               # ~1-2 min on 2 CPU cores
-    python benchmarks/bench_meta.py --quick       # fewer repetitions, ~30 s
+    python benchmarks/bench_meta.py --quick       # fewer repetitions, ~1 min
+    python benchmarks/bench_meta.py --checkpoint none   # without the trained-φ row
 
 Paper scale (Table I): K = 20 tasks, I = 20 inner updates (19 Adam updates + the meta-gradient),
 E = 20 episodes per update, T = 50 slots, 3 random-walk intruders: 8,000 episodes per
@@ -21,9 +22,14 @@ tasks (the tasks are independent, so that is what K of them cost in sequence); t
 itself is negligible in both.
 
 Both play the same φ, so their episodes have the same length distribution (shown: the cost
-per meta-iteration grows with it).  Two rows: a fresh φ_0 (episodes end within a few slots)
-and φ after ``--warmup`` meta-iterations (longer episodes: the policy has learned to fly to
-the final area).  torch runs on ``--threads`` thread(s) for both.
+per meta-iteration grows with it).  Rows: a fresh φ_0 (episodes end within a few slots), φ
+after ``--warmup`` meta-iterations, and the trained φ of ``--checkpoint`` (default
+``benchmarks/data/paper_adapt_fomaml_s0.pt``: FOMAML of ``paper_adapt``, seed 0, after its
+1000 iterations at full size; its episodes run as long as they do late in that training,
+≈ 15 slots).  With a checkpoint, every row times the learner of the checkpoint's own training
+configuration (``meta["train_config"]``: paper_adapt's per-task meta-steps, first+last
+meta-gradient, entropy bonus), i.e. a meta-iteration of that training; without one, the
+paper's ``TrainConfig()``.  torch runs on ``--threads`` thread(s) for both loops.
 """
 
 from __future__ import annotations
@@ -45,6 +51,7 @@ import torch  # noqa: E402
 from torch import nn  # noqa: E402
 
 import uavswarm  # noqa: E402
+from agents.checkpoint import load_checkpoint  # noqa: E402
 from agents.learners import TrainConfig, make_learner  # noqa: E402
 from uavswarm import TaskSampler, WorldConfig  # noqa: E402
 
@@ -105,7 +112,7 @@ def naive_task(cfg: WorldConfig, task, phi, tc: TrainConfig, seed: int) -> dict:
 
 def batched(learner, phi, reps: int) -> dict:
     """``reps`` meta-iterations from φ (restored before each); median seconds."""
-    secs, lengths = [], []
+    secs, cpus, lengths = [], [], []
     collect = type(learner).collect
 
     def counting(self, tasks, params, rng):  # the episode lengths of every rollout
@@ -118,31 +125,48 @@ def batched(learner, phi, reps: int) -> dict:
         with torch.no_grad():
             for n, v in learner.phi.items():
                 v.copy_(phi[n])
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         learner.step()
         secs.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
     del learner.collect
     episodes = reps * learner.tc.meta_batch * learner.tc.inner_updates * learner.tc.episodes
     return {"seconds": statistics.median(secs), "best": min(secs),
+            "cpu": statistics.median(cpus),
             "length": float(np.sum(lengths)) / episodes,
             "slot_seconds": float(np.sum(secs) / np.sum(lengths))}
+
+
+TRAINED = os.path.join(ROOT, "benchmarks", "data", "paper_adapt_fomaml_s0.pt")
+
+
+def trained(path: str):
+    """``(world, training configuration, φ)`` of a FOMAML checkpoint (``agents.checkpoint``)."""
+    ck = load_checkpoint(path)
+    tc = TrainConfig.from_dict(ck.meta["train_config"]) if "train_config" in ck.meta \
+        else TrainConfig()
+    return ck.cfg, tc, {n: v.clone() for n, v in ck.params.items()}
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--reps", type=int, default=5, help="timed batched meta-iterations per row")
-    ap.add_argument("--naive-tasks", type=int, default=2, help="tasks the naive loop times")
+    ap.add_argument("--naive-tasks", type=int, default=2,
+                    help="tasks the naive loop times (0: no naive loop)")
     ap.add_argument("--warmup", type=int, default=20,
                     help="meta-iterations that make the second row's φ (0: one row only)")
     ap.add_argument("--threads", type=int, default=1, help="torch threads (both loops)")
+    ap.add_argument("--checkpoint", default=TRAINED,
+                    help="a trained FOMAML checkpoint for the last row ('none': no such row)")
     ap.add_argument("--quick", action="store_true", help="--reps 2 --warmup 10")
     args = ap.parse_args(argv)
     if args.quick:
         args.reps, args.warmup = 2, 10
     torch.set_num_threads(args.threads)
-    cfg = WorldConfig()
-    tc = TrainConfig()  # the paper's K, I, E, α, β, γ
-    tasks = TaskSampler(cfg).sample(100, seed=0)
+    cfg, tc = WorldConfig(), TrainConfig()  # the paper's K, I, E, α, β, γ
+    if args.checkpoint != "none":
+        cfg, tc, phi_trained = trained(args.checkpoint)
+    tasks = TaskSampler(cfg).sample(100, seed=0)  # as [tasks] n_train = 100, seed = 0
     learner = make_learner(cfg, tasks, tc)
     learner.step()  # warm caches and allocator
     phis = [("phi_0 (fresh)", {n: v.clone() for n, v in make_learner(cfg, tasks, tc).phi.items()})]
@@ -152,17 +176,27 @@ def main(argv=None) -> None:
             trainer.step()
         phis.append((f"phi after {args.warmup} meta-its",
                      {n: v.clone() for n, v in trainer.phi.items()}))
+    if args.checkpoint != "none":
+        phis.append(("phi trained (checkpoint)", phi_trained))
     print(f"FOMAML meta-iteration, K={tc.meta_batch} I={tc.inner_updates} E={tc.episodes} "
           f"T={cfg.horizon}, {cfg.intruders} intruders; torch {torch.__version__}, "
           f"{args.threads} thread(s), {os.cpu_count()} CPU(s), {platform.processor() or '?'}")
+    source = "TrainConfig()" if args.checkpoint == "none" else "the checkpoint's"
+    print(f"training configuration: {source} (meta_steps={tc.meta_steps}, "
+          f"meta_gradient={tc.meta_gradient}, "
+          f"entropy_coef={tc.loss.entropy_coef:g})")
     print(f"naive: {args.naive_tasks} task(s)' inner loop timed, extrapolated x"
-          f"{tc.meta_batch // args.naive_tasks} to {tc.meta_batch} tasks\n")
-    head = (f"{'policy':<24}{'batched s/it':>13}{'(best)':>8}{'naive s/it':>12}{'ratio':>7}"
-            f"{'ep. length b/n':>16}{'ratio/slot':>12}")
+          f"{tc.meta_batch // max(args.naive_tasks, 1)} to {tc.meta_batch} tasks\n")
+    head = (f"{'policy':<24}{'batched s/it':>13}{'(best)':>8}{'CPU s/it':>9}{'naive s/it':>12}"
+            f"{'ratio':>7}{'ep. length b/n':>16}{'ratio/slot':>12}")
     print(head)
     print("-" * len(head))
     for name, phi in phis:
         b = batched(learner, phi, args.reps)
+        if not args.naive_tasks:  # --naive-tasks 0: the batched learner alone
+            print(f"{name:<24}{b['seconds']:>13.3f}{b['best']:>8.3f}{b['cpu']:>9.3f}{'-':>12}{'-':>7}"
+                  f"{b['length']:>8.1f} /  -  {'-':>11}")
+            continue
         runs = [naive_task(cfg, tasks[i], phi, tc, seed=1000 * i)
                 for i in range(args.naive_tasks)]
         per_task = sum(r["seconds"] for r in runs) / len(runs)
@@ -170,9 +204,11 @@ def main(argv=None) -> None:
         nsteps = sum(r["steps"] for r in runs)
         nlen = nsteps / sum(r["episodes"] for r in runs)
         per_slot = sum(r["seconds"] for r in runs) / nsteps / b["slot_seconds"]
-        print(f"{name:<24}{b['seconds']:>13.3f}{b['best']:>8.3f}{naive:>11.1f}*"
+        print(f"{name:<24}{b['seconds']:>13.3f}{b['best']:>8.3f}{b['cpu']:>9.3f}{naive:>11.1f}*"
               f"{naive / b['seconds']:>6.0f}x{b['length']:>8.1f} /{nlen:>5.1f}{per_slot:>11.0f}x")
-    print("\n* extrapolated from the timed task(s).  ratio = naive / batched (median) per "
+    print("\n* extrapolated from the timed task(s).  CPU s/it: the process's CPU seconds (all "
+          "its threads) per\n  batched meta-iteration (median), which other jobs on a shared "
+          "machine change less than the wall time.\n  ratio = naive / batched (median) per "
           "meta-iteration;\n  ep. length: mean slots per episode, batched (every rollout of the "
           "timed meta-iterations) / naive;\n  ratio/slot: the same ratio per episode-slot played, "
           "which corrects for the two playing episodes of different mean length.")

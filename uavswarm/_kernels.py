@@ -1,6 +1,7 @@
 """The core's compiled phases (numba): one pass over the batch per phase, no temporaries.
 
-``Core.step`` is four calls here with three numpy calls between them: the transcendental
+``Core.step`` is four calls here (five with an autoreset: ``restart``) with three numpy calls
+between them: the transcendental
 functions (``cos``, ``sin`` of the new headings, and eqs. (3)–(4) through
 ``uavswarm.channel.rate_at``) stay numpy's, on the same contiguous ``[C, B]`` arrays as
 before, because numba's ``sinf``/``powf``/``log2f`` round differently from numpy's SIMD loops
@@ -13,7 +14,14 @@ place; ``k`` holds the world's constants in the state's dtype (indices ``K_*``),
 float64 ones of the reward.  Each kernel calls one function per phase, which loops over the
 rows (every row is independent); the phases are documented in ``uavswarm.core``.  Helpers are
 called once per phase, not once per row: a compiled call that takes arrays costs ~80 ns
-(reference counts), as much as a row's whole phase.
+(reference counts), as much as a row's whole phase (measured again: one loop over the rows
+calling every phase per row, inlined or not, made the step 3× slower at B = 400 and 8192).
+Inside a phase, the loops run over the rows innermost on 1-D row views (``xc = x[c]``, then
+``xc[b]``): measured 2–3× faster than indexing the 2-D arrays as ``x[c, b]`` (collisions,
+restart).  The kernels are single-threaded: on the project's 2-core machine, which always has
+other work (torch, other jobs) on the second core, a numba ``prange`` loop over 32,768 rows
+measured 1.7× slower on 2 threads than on 1 (and 14× slower for a light loop: the threads'
+start and join), so a threaded step was not pursued.
 """
 
 from __future__ import annotations
@@ -84,16 +92,17 @@ def _walk(x, y, hd, ia, k, step_dx, step_dy, refl_hd, row_live, nx, ny):
     C = U - ia.shape[1]
     L, zero = k[K_L], k[K_ZERO]
     for u in range(C, U):
+        xu, yu, hu, nxu, nyu = x[u], y[u], hd[u], nx[u], ny[u]
         for b in range(B):
             if not row_live[b]:
-                nx[u, b], ny[u, b] = x[u, b], y[u, b]
+                nxu[b], nyu[b] = xu[b], yu[b]
                 continue
             j = ia[b, u - C]
-            rx, ry = x[u, b] + step_dx[j], y[u, b] + step_dy[j]
+            rx, ry = xu[b] + step_dx[j], yu[b] + step_dy[j]
             flip = 4 * j + 2 * ((rx < zero) | (rx > L)) + ((ry < zero) | (ry > L))
-            nx[u, b] = L - abs(L - abs(rx))
-            ny[u, b] = L - abs(L - abs(ry))
-            hd[u, b] = refl_hd[flip]
+            nxu[b] = L - abs(L - abs(rx))
+            nyu[b] = L - abs(L - abs(ry))
+            hu[b] = refl_hd[flip]
 
 
 @njit(**_opts)
@@ -108,36 +117,34 @@ def _closest(px, py, vx, vy, zero, one):
 
 
 @njit(**_opts)
-def _pair_d2(x, y, nx, ny, c, u, b, swept, zero, one):
-    """Squared distance of collector c and UAV u of row b that decides a collision: closest
-    approach of the two moves (``swept``) or of the end points."""
-    if swept:
-        return _closest(x[c, b] - x[u, b], y[c, b] - y[u, b],
-                        (nx[c, b] - x[c, b]) - (nx[u, b] - x[u, b]),
-                        (ny[c, b] - y[c, b]) - (ny[u, b] - y[u, b]), zero, one)
-    qx, qy = nx[c, b] - nx[u, b], ny[c, b] - ny[u, b]
-    return qx * qx + qy * qy
-
-
-@njit(**_opts)
 def _collide(x, y, nx, ny, present, live, k, swept, collided, ihit):
     """Phase 3: ``collided`` [C, B] live collectors that came closer than 2·r_u to a present
-    UAV; ``ihit`` [N, B] intruders that a collector hit."""
+    UAV; ``ihit`` [N, B] intruders that a collector hit.  One pass over the rows per pair
+    (c, u), on 1-D row views (measured 3× faster than indexing the [U, B] arrays by two
+    indices).  The deciding squared distance is the closest approach of the two moves
+    (``swept``) or that of the end points."""
     C, B = live.shape
-    U = x.shape[0]
     r2, zero, one = k[K_COL2], k[K_ZERO], k[K_ONE]
     ihit[:] = False
+    collided[:] = False
     for c in range(C):
-        for b in range(B):
-            hit = False
-            for u in range(U):
-                if u == c or not present[u, b] or not live[c, b]:
-                    continue
-                if _pair_d2(x, y, nx, ny, c, u, b, swept, zero, one) < r2:
-                    hit = True
-                    if u >= C:
-                        ihit[u - C, b] = True
-            collided[c, b] = hit
+        xc, yc, nxc, nyc, lc, hc = x[c], y[c], nx[c], ny[c], live[c], collided[c]
+        for u in range(x.shape[0]):
+            if u == c:
+                continue
+            xu, yu, nxu, nyu, pu = x[u], y[u], nx[u], ny[u], present[u]
+            for b in range(B):
+                if swept:
+                    d2 = _closest(xc[b] - xu[b], yc[b] - yu[b],
+                                  (nxc[b] - xc[b]) - (nxu[b] - xu[b]),
+                                  (nyc[b] - yc[b]) - (nyu[b] - yu[b]), zero, one)
+                else:
+                    qx, qy = nxc[b] - nxu[b], nyc[b] - nyu[b]
+                    d2 = qx * qx + qy * qy
+                hit = lc[b] and pu[b] and d2 < r2
+                hc[b] |= hit
+                if u >= C:
+                    ihit[u - C, b] |= hit
 
 
 @njit(**_opts)
@@ -285,28 +292,30 @@ def _end(got, data, live, ok, collided, lost, x, y, t, ret, ended, success, caus
     t += _rows_live(live)
     fa = k[K_FA]
     for c in range(C):
+        okc, lc, xc, yc, gc, dc = ok[c], live[c], x[c], y[c], got[c], data[c]
+        cc, sc, ec, rc, colc, lstc = cause[c], success[c], ended[c], ret[c], collided[c], lost[c]
         for b in range(B):
-            col, lst = collided[c, b], lost[c, b]
-            goal = ok[c, b] and x[c, b] >= fa and y[c, b] >= fa
-            deadline = ok[c, b] and not goal and t[b] >= horizon
-            r = _reward(got[c, b], data[c, b], live[c, b], col, lst, goal, deadline, k, k64)
-            ret[c, b] += r
+            col, lst = colc[b], lstc[b]
+            goal = okc[b] and xc[b] >= fa and yc[b] >= fa
+            deadline = okc[b] and not goal and t[b] >= horizon
+            r = _reward(gc[b], dc[b], lc[b], col, lst, goal, deadline, k, k64)
+            rc[b] += r
             r_out[b, c] = r
-            term = live[c, b] and (col or lst or goal or deadline)
-            cause[c, b] += 2 * col + 3 * (lst and not col) + 1 * goal + 4 * deadline
-            success[c, b] |= goal
-            ended[c, b] |= term
+            term = lc[b] and (col or lst or goal or deadline)
+            cc[b] += 2 * col + 3 * (lst and not col) + 1 * goal + 4 * deadline
+            sc[b] |= goal
+            ec[b] |= term
             term_out[b, c] = term
 
 
 @njit(**_opts)
 def settle(rate, ok, live, collided, lost, ihit, conn, rem, gx, gy, data, ret, t, x, y, ended,
            success, cause, present, k, k64, horizon, intruder_reward, got_out, r_out, term_out,
-           ir_out, done_out):
+           ir_out, active_out, done_out):
     """Phases 4–6 and the end of the slot: collect, reconnect, goal, deadline, reward,
     endings, intruder rewards; then the done rows' intruders leave.  Writes the step's
     ``[B, ·]`` results (``got_out``, ``r_out`` float64, ``term_out``, ``ir_out``,
-    ``done_out``)."""
+    ``active_out`` = ``live``, ``done_out``); returns the number of done rows."""
     C, B = live.shape
     N = ihit.shape[0]
     got = np.empty((C, B), data.dtype)
@@ -316,43 +325,80 @@ def settle(rate, ok, live, collided, lost, ihit, conn, rem, gx, gy, data, ret, t
          horizon, r_out, term_out)
     done_out[:] = True
     for c in range(C):
+        gc, lc, pc, ec = got[c], live[c], present[c], ended[c]
         for b in range(B):
-            got_out[b, c] = got[c, b]
-            present[c, b] = not ended[c, b]
-            done_out[b] &= ended[c, b]
+            got_out[b, c] = gc[b]
+            active_out[b, c] = lc[b]
+            pc[b] = not ec[b]
+            done_out[b] &= ec[b]
     for n in range(N):
+        hn, pn = ihit[n], present[C + n]
         for b in range(B):
-            hit = 1.0 if ihit[n, b] else 0.0
+            hit = 1.0 if hn[b] else 0.0
             ir_out[b, n] = k64[K64_IR] * hit if intruder_reward else 0.0
-            present[C + n, b] = not done_out[b]
+            pn[b] = not done_out[b]
+    return done_out.sum()
+
+
+@njit(**_opts)
+def restart(done, ipx, ipy, ihd, start_x, start_hd, conn_start, x, y, hd, vx, vy, data, ret,
+            cause, t, present, ended, success, rem, ginit, conn):
+    """Autoreset: the rows ``done`` [B] start a new episode of their task, the i-th of them
+    with intruders at ``ipx[i], ipy[i]`` [n, N] metres (float64, rounded to the state's dtype)
+    and headings ``ihd`` [n, N]; collectors at their start points (``start_x`` [C], y = 0,
+    ``start_hd``) connected to ``conn_start`` [C, B]; every counter zeroed, each GN full."""
+    C = conn.shape[0]
+    rows = np.flatnonzero(done)  # array row by array row over the done rows (1-D views):
+    for u in range(x.shape[0]):  # measured 2.3x faster than all arrays per done row
+        xu, yu, hu, vxu, vyu, pu = x[u], y[u], hd[u], vx[u], vy[u], present[u]
+        for i, b in enumerate(rows):
+            if u < C:
+                xu[b], yu[b], hu[b] = start_x[u], 0, start_hd
+            else:
+                xu[b], yu[b], hu[b] = ipx[i, u - C], ipy[i, u - C], ihd[i, u - C]
+            vxu[b], vyu[b], pu[b] = 0, 0, True
+    for c in range(C):
+        dc, rc, cc, ec, sc, nc, n0 = data[c], ret[c], cause[c], ended[c], success[c], conn[c], \
+            conn_start[c]
+        for b in rows:
+            dc[b], rc[b], cc[b], ec[b], sc[b], nc[b] = 0, 0, 0, False, False, n0[b]
+    for g in range(rem.shape[0]):
+        rg, ig = rem[g], ginit[g]
+        for b in rows:
+            rg[b] = ig[b]
+    for b in rows:
+        t[b] = 0
 
 
 @njit(**_opts)
 def _sense(x, y, vx, vy, present, ko, n_slots, out, first, start):
     """Sensing for UAVs ``first…first+len(out[0])-1``, written from column ``start`` of
     ``out`` [B, n, D]: per UAV the nearest other UAVs present within sensing range, nearest
-    first (lowest index on a tie), as (1, x/L, y/L, v_x, v_y); empty slots stay zero."""
+    first (lowest index on a tie), as (1, x/L, y/L, v_x, v_y); empty slots stay zero.  Each
+    pass runs over the rows innermost (``d2`` [U, B]: squared distances, ∞ when not sensed)."""
     U, B = x.shape
     inv_l, r2 = ko[KO_INV_L], ko[KO_R2]
-    d2 = np.empty(U, np.float32)
-    for b in range(B):
-        for i in range(out.shape[1]):
-            u = first + i
-            for j in range(U):
-                lo, hi = min(u, j), max(u, j)
-                ex = np.float32(x[lo, b]) - np.float32(x[hi, b])
-                ey = np.float32(y[lo, b]) - np.float32(y[hi, b])
+    d2 = np.empty((U, B), np.float32)
+    for i in range(out.shape[1]):
+        u = first + i
+        for j in range(U):
+            lo, hi = min(u, j), max(u, j)
+            xl, yl, xh, yh, pj, dj = x[lo], y[lo], x[hi], y[hi], present[j], d2[j]
+            for b in range(B):
+                ex = np.float32(xl[b]) - np.float32(xh[b])
+                ey = np.float32(yl[b]) - np.float32(yh[b])
                 e2 = ex * ex + ey * ey
-                d2[j] = e2 if (j != u and present[j, b] and not e2 > r2) else np.inf
-            for s in range(n_slots):
-                best = -1
+                dj[b] = e2 if (j != u and pj[b] and not e2 > r2) else np.inf
+        for s in range(n_slots):
+            o = start + 5 * s
+            for b in range(B):
+                best, m = -1, np.float32(np.inf)
                 for j in range(U):
-                    if d2[j] < np.inf and (best < 0 or d2[j] < d2[best]):
-                        best = j
+                    if d2[j, b] < np.inf and (best < 0 or d2[j, b] < m):
+                        best, m = j, d2[j, b]
                 if best < 0:
-                    break
-                d2[best] = np.inf
-                o = start + 5 * s
+                    continue
+                d2[best, b] = np.inf
                 out[b, i, o] = 1
                 out[b, i, o + 1] = np.float32(x[best, b]) * inv_l
                 out[b, i, o + 2] = np.float32(y[best, b]) * inv_l
@@ -365,15 +411,16 @@ def _own_fields(x, y, hd, t, k, ko, horizon, lay, out, first):
     """The fields every agent has, for UAVs ``first…``: position, time and heading at the
     offsets ``lay`` (position, time, heading, …); zeros from ``lay[-1]`` (sensed) on."""
     B, n, D = out.shape
-    L = ko[KO_L]
-    for b in range(B):
-        for i in range(n):
-            u = first + i
-            out[b, i, lay[-1]:] = 0
-            out[b, i, lay[0]] = np.float32(x[u, b]) / L
-            out[b, i, lay[0] + 1] = np.float32(y[u, b]) / L
+    L, pi = ko[KO_L], k[K_PI]
+    for i in range(n):
+        xu, yu, hu = x[first + i], y[first + i], hd[first + i]
+        for b in range(B):
+            for j in range(lay[-1], D):
+                out[b, i, j] = 0
+            out[b, i, lay[0]] = np.float32(xu[b]) / L
+            out[b, i, lay[0] + 1] = np.float32(yu[b]) / L
             out[b, i, lay[1]] = np.float32(t[b] / horizon)
-            out[b, i, lay[2]] = np.float32(hd[u, b] / k[K_PI])
+            out[b, i, lay[2]] = np.float32(hu[b] / pi)
 
 
 @njit(**_opts)
@@ -381,15 +428,16 @@ def _collector_fields(x, y, conn, rem, ginit, center, id_tab, k, ko, lay, co):
     """A collector's fields beyond ``_own_fields``: goal distance, GN data, GN id, and the
     cluster centre when ``lay[6] >= 0``."""
     B, C, D = co.shape
-    for b in range(B):
-        for c in range(C):
-            ex, ey = np.float32(x[c, b]) - ko[KO_FX], np.float32(y[c, b]) - ko[KO_FY]
+    for c in range(C):
+        xc, yc, nc = x[c], y[c], conn[c]
+        for b in range(B):
+            ex, ey = np.float32(xc[b]) - ko[KO_FX], np.float32(yc[b]) - ko[KO_FY]
             co[b, c, lay[3]] = np.sqrt(ex * ex + ey * ey) / ko[KO_GD]
-            g = max(conn[c, b], 0)
-            has = rem[g, b] if conn[c, b] >= 0 else rem[g, b] * k[K_ZERO]
+            g = max(nc[b], 0)
+            has = rem[g, b] if nc[b] >= 0 else rem[g, b] * k[K_ZERO]
             co[b, c, lay[4]] = np.float32(has / max(ginit[g, b], k[K_TINY]))
             for i in range(id_tab.shape[0]):
-                co[b, c, lay[5] + i] = id_tab[i, conn[c, b] + 1]
+                co[b, c, lay[5] + i] = id_tab[i, nc[b] + 1]
             if lay[6] >= 0:
                 co[b, c, lay[6]] = np.float32(center[0, b] / ko[KO_L])
                 co[b, c, lay[6] + 1] = np.float32(center[1, b] / ko[KO_L])
