@@ -13,6 +13,7 @@ from uavswarm.config import (
     FLOAT32_MAX,
     MAX_BATCH_TASKS,
     MAX_EPISODES,
+    MAX_INTRUDERS,
     SEED_BOUNDS,
     WHY_FLOAT32,
     WHY_MEMORY,
@@ -54,6 +55,27 @@ class LossConfig(Settings):
     entropy_coef: float = setting(0.0, ge=0, le=FLOAT32_MAX, why=WHY_FLOAT32)
     """Weight of the entropy bonus (0: the paper's loss, at most the largest float32); counters
     REINFORCE's early collapse."""
+    value_baseline: str = setting("none", choices=("none", "linear"))
+    """'linear': subtract a per-task state-value estimate V(s_t), fitted on the batch itself by
+    ridge regression of the reward-to-go returns on (s, s², t/T, (t/T)², (t/T)³, 1) (the
+    linear feature baseline of MAML's and ProMP's code); needs ``reward_to_go``, excludes
+    ``baseline``. 'none': the paper's (no state-dependent baseline)."""
+    gae_lambda: float = setting(1.0, ge=0, le=1)
+    """λ of generalised advantage estimation on the linear V: the weight of slot t is
+    Σ_l (γλ)^l δ_{t+l}, δ_t = r_t + γV(s_{t+1}) − V(s_t) (V = 0 after the last slot: every
+    ending is a termination). 1: the reward-to-go minus V; below 1 needs
+    ``value_baseline = "linear"``."""
+
+    def check(self) -> None:
+        if self.value_baseline != "none" and not self.reward_to_go:
+            raise ConfigError(f"value_baseline = {self.value_baseline!r} needs reward_to_go = "
+                              f"true (a state value is a return from the current slot)")
+        if self.value_baseline != "none" and self.baseline:
+            raise ConfigError(f"value_baseline = {self.value_baseline!r} replaces the per-slot "
+                              f"baseline: set baseline = false")
+        if self.gae_lambda < 1 and self.value_baseline == "none":
+            raise ConfigError(f"gae_lambda = {self.gae_lambda!r} needs a value estimate: set "
+                              f"value_baseline = \"linear\"")
 
 
 @dataclass(frozen=True)
@@ -113,8 +135,16 @@ class TrainConfig(Settings):
     seed: int = setting(0, **SEED_BOUNDS)
     """Seeds φ_0 and every iteration's randomness; at most ``uavswarm.config.MAX_SEED``
     (2^63 − 1)."""
+    train_intruders: int = setting(-1, ge=-1, le=MAX_INTRUDERS, why=WHY_MEMORY)
+    """Intruders in the world the learner trains in (−1: the scenario's ``[world] intruders``;
+    validation, adaptation and evaluation always play the scenario's world): a curriculum of
+    denser traffic, so that collisions, and what avoids them, come up more often in training.
+    Not for 'pursuit' and 'agents' (their agents are the world's)."""
 
     def check(self) -> None:
+        if self.train_intruders >= 0 and self.algo in ("pursuit", "agents"):
+            raise ConfigError(f"train_intruders = {self.train_intruders} is not for algo "
+                              f"{self.algo!r}: its agents are the world's (use -1)")
         if len(self.hidden) != 2:
             raise ConfigError(f"hidden must be two positive integers (the paper's net), "
                               f"got {self.hidden!r}")

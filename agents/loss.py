@@ -14,7 +14,12 @@ gradient's scale no longer follows the returns' (O(100) here), so an entropy wei
 step means the same thing early and late in training.  An optional entropy bonus
 (``entropy_coef``, off by default) subtracts ``entropy_coef ×`` the mean policy entropy over
 the flying slots: a counter to REINFORCE's early collapse into a deterministic policy (see
-``agents.learners``).  The options are ``agents.config.LossConfig`` (re-exported here).
+``agents.learners``).  A state-dependent baseline (``value_baseline="linear"``, off by
+default, with ``reward_to_go``) subtracts V(s_t) fitted per task on the batch by ridge
+regression on (s, s², t/T, (t/T)², (t/T)³, 1) (:func:`linear_value`), and ``gae_lambda`` < 1
+weights each slot by the generalised advantage on that V (:func:`gae`, Schulman et al. 2016):
+the credit of a collision then falls on the slots just before it rather than on the whole
+episode.  The options are ``agents.config.LossConfig`` (re-exported here).
 
 Returns one loss per task, ``[K]``: summing them and calling ``backward`` gives each stacked
 copy θ_k exactly its own task's gradient.
@@ -48,6 +53,66 @@ def returns(rewards: torch.Tensor, mask: torch.Tensor, gamma: float,
     return torch.flip(torch.cumsum(torch.flip(r * disc, [-1]), -1), [-1]) * mask
 
 
+def linear_value(obs: torch.Tensor, g: torch.Tensor, mask: torch.Tensor,
+                 reg: float = 1e-5) -> torch.Tensor:
+    """V(s_t) ``[K, M, T]``: per task, the ridge regression of the returns ``g`` ``[K, M, T]``
+    on the features (s, s², τ, τ², τ³, 1) of every flying slot (τ = t/T, s = ``obs``
+    ``[K, M, T, D]``), fitted on the batch itself (the linear feature baseline of Duan et al.
+    2016, as MAML's and ProMP's code use it); 0 on padding.  Solved in float64 with ``reg``
+    times the features' mean square added to the diagonal (numerically safe when a feature
+    is constant, e.g. an empty sensing slot)."""
+    K, M, T, _ = obs.shape
+    x = obs.detach().double()
+    tau = (torch.arange(T, dtype=x.dtype) / T).view(1, 1, T, 1).expand(K, M, T, 1)
+    feats = torch.cat([x, x ** 2, tau, tau ** 2, tau ** 3, torch.ones_like(tau)], -1)
+    w = mask.double().unsqueeze(-1)
+    X = (feats * w).reshape(K, M * T, -1)
+    y = (g.detach().double() * mask).reshape(K, M * T, 1)
+    A = X.transpose(1, 2) @ X
+    scale = A.diagonal(dim1=1, dim2=2).mean(-1).clamp(min=1e-12)
+    A = A + reg * scale.view(K, 1, 1) * torch.eye(A.shape[-1], dtype=A.dtype)
+    beta = torch.linalg.solve(A, X.transpose(1, 2) @ y)
+    return ((feats @ beta.unsqueeze(1)).squeeze(-1) * mask).to(g.dtype)
+
+
+def gae(rewards: torch.Tensor, values: torch.Tensor, mask: torch.Tensor, gamma: float,
+        lam: float) -> torch.Tensor:
+    """Generalised advantages ``[..., T]``: A_t = Σ_l (γλ)^l δ_{t+l} over the episode's flying
+    slots, δ_t = r_t + γ·V_{t+1} − V_t with V = 0 after the last flying slot (every ending of
+    this world is a termination)."""
+    r, v = rewards * mask, values * mask
+    nxt = torch.cat([v[..., 1:], torch.zeros_like(v[..., :1])], -1) * torch.cat(
+        [mask[..., 1:], torch.zeros_like(mask[..., :1])], -1)
+    delta = (r + gamma * nxt - v) * mask
+    adv = torch.zeros_like(delta)
+    acc = torch.zeros_like(delta[..., 0])
+    for t in range(delta.shape[-1] - 1, -1, -1):
+        acc = delta[..., t] + gamma * lam * acc * mask[..., t]
+        adv[..., t] = acc
+    return adv * mask
+
+
+def weights(batch: Rollout, cfg: LossConfig) -> torch.Tensor:
+    """The detached weight of each log-probability, ``[K, M, T]``: eq. (6)'s returns, less the
+    chosen baseline (per-slot mean or linear V, or GAE on V), standardised if asked."""
+    mask = batch.mask.to(batch.rewards.dtype)
+    g = returns(batch.rewards, mask, cfg.gamma, cfg.reward_to_go).detach()
+    if cfg.value_baseline == "linear":
+        v = linear_value(batch.obs, g, mask)
+        g = (g - v) * mask if cfg.gae_lambda == 1 else gae(batch.rewards, v, mask, cfg.gamma,
+                                                            cfg.gae_lambda)
+    if cfg.baseline:
+        n = mask.sum(1, keepdim=True).clamp(min=1)
+        g = (g - (g * mask).sum(1, keepdim=True) / n) * mask
+    if cfg.normalize:
+        n = mask.sum((1, 2), keepdim=True).clamp(min=1)
+        if not (cfg.baseline or cfg.value_baseline != "none"):
+            g = (g - (g * mask).sum((1, 2), keepdim=True) / n) * mask
+        sd = ((g ** 2 * mask).sum((1, 2), keepdim=True) / n).sqrt()
+        g = g / (sd + 1e-8)
+    return g
+
+
 def reinforce_loss(params: Params, batch: Rollout, cfg: LossConfig = PAPER_LOSS
                    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Eq. (6) for every task: ``(loss [K], {"entropy": [K]})``.
@@ -57,16 +122,7 @@ def reinforce_loss(params: Params, batch: Rollout, cfg: LossConfig = PAPER_LOSS
     """
     K, M, T, D = batch.obs.shape
     mask = batch.mask.to(batch.rewards.dtype)
-    g = returns(batch.rewards, mask, cfg.gamma, cfg.reward_to_go).detach()
-    if cfg.baseline:
-        n = mask.sum(1, keepdim=True).clamp(min=1)
-        g = (g - (g * mask).sum(1, keepdim=True) / n) * mask
-    if cfg.normalize:
-        n = mask.sum((1, 2), keepdim=True).clamp(min=1)
-        if not cfg.baseline:
-            g = (g - (g * mask).sum((1, 2), keepdim=True) / n) * mask
-        sd = ((g ** 2 * mask).sum((1, 2), keepdim=True) / n).sqrt()
-        g = g / (sd + 1e-8)
+    g = weights(batch, cfg)
     p = params
     if p["w1"].shape[0] == 1 and K > 1:
         p = {k: v.expand(K, *v.shape[1:]) for k, v in p.items()}

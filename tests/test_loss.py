@@ -160,3 +160,89 @@ def test_bad_loss_config():
         LossConfig(gamma=1.5)
     with pytest.raises(ValueError, match="entropy_coef"):
         LossConfig(entropy_coef=-1)
+
+
+def test_linear_value_fits_returns_that_are_linear_in_the_features():
+    """Returns that are an exact linear function of (s, s², τ, …) are V itself: the weights of
+    ``value_baseline="linear"`` are then 0 (up to the ridge term), and 0 stays on padding."""
+    from agents.loss import linear_value
+    batch = tiny_batch()
+    mask = batch.mask.float()
+    s = batch.obs[0]
+    g = (2.0 * s[..., 0] - 0.5 * s[..., 1] ** 2 + 3.0).unsqueeze(0) * mask
+    v = linear_value(batch.obs, g, mask)
+    np.testing.assert_allclose(v.numpy(), g.numpy(), atol=1e-3)
+    assert v[0, 1, 2].item() == 0.0
+
+
+def test_linear_value_baseline_by_hand():
+    """Weights = reward-to-go − V, V the least-squares fit on the batch (checked with numpy's
+    lstsq on the same features; 5 flying slots, 8 features: the fit is exact, weights 0)."""
+    from agents.loss import linear_value, weights
+    batch = tiny_batch()
+    cfg = LossConfig(gamma=0.5, reward_to_go=True, value_baseline="linear")
+    w = weights(batch, cfg)
+    mask = batch.mask.float()
+    v = linear_value(batch.obs, torch.tensor([TO_GO]), mask)
+    np.testing.assert_allclose(w.numpy(), (torch.tensor([TO_GO]) - v).numpy() * mask.numpy(),
+                               atol=1e-6)
+    np.testing.assert_allclose(w.numpy(), 0.0, atol=1e-3)  # 8 features ≥ 5 points: exact fit
+    # with fewer features than points the residual is numpy's least-squares residual
+    big = Rollout(**{**vars(batch), "obs": torch.zeros_like(batch.obs)})  # 4 features, 5 points
+    tau = np.arange(3) / 3
+    X = np.stack([tau, tau ** 2, tau ** 3, np.ones(3)], -1)  # s = s² = 0 drop out
+    rows = [(e, t) for e in range(2) for t in range(3) if MASK[e][t]]
+    A = np.array([X[t] for _, t in rows])
+    y = np.array([TO_GO[e][t] for e, t in rows])
+    beta = np.linalg.lstsq(A, y, rcond=None)[0]
+    want = [[(TO_GO[e][t] - X[t] @ beta) if MASK[e][t] else 0.0 for t in range(3)]
+            for e in range(2)]
+    np.testing.assert_allclose(weights(big, cfg).numpy()[0], want, atol=1e-3)
+
+
+def test_gae_by_hand():
+    """λ = 0: the TD errors r_t + γV_{t+1} − V_t (V = 0 after the last flying slot); λ = 1:
+    the reward-to-go minus V."""
+    from agents.loss import gae
+    r = torch.tensor(REWARDS)
+    m = torch.tensor(MASK, dtype=torch.float32)
+    v = torch.tensor([[1.0, 2.0, 4.0], [3.0, 0.5, 9.0]])  # 9 sits on padding: ignored
+    td = [[1 + 0.5 * 2 - 1, 2 + 0.5 * 4 - 2, 3 - 4], [4 + 0.5 * 0.5 - 3, 5 - 0.5, 0.0]]
+    np.testing.assert_allclose(gae(r, v, m, 0.5, 0.0).numpy(), td, rtol=1e-6)
+    to_go_minus_v = [[TO_GO[e][t] - v[e, t].item() if MASK[e][t] else 0.0 for t in range(3)]
+                     for e in range(2)]
+    np.testing.assert_allclose(gae(r, v, m, 0.5, 1.0).numpy(), to_go_minus_v, rtol=1e-6)
+    half = [[td[0][0] + 0.25 * td[0][1] + 0.0625 * td[0][2], td[0][1] + 0.25 * td[0][2],
+             td[0][2]], [td[1][0] + 0.25 * td[1][1], td[1][1], 0.0]]
+    np.testing.assert_allclose(gae(r, v, m, 0.5, 0.5).numpy(), half, rtol=1e-6)
+
+
+def test_gae_weights_use_the_linear_value():
+    from agents.loss import gae, linear_value, weights
+    batch = tiny_batch()
+    big = Rollout(**{**vars(batch), "obs": torch.zeros_like(batch.obs)})
+    cfg = LossConfig(gamma=0.5, reward_to_go=True, value_baseline="linear", gae_lambda=0.5)
+    m = batch.mask.float()
+    v = linear_value(big.obs, torch.tensor([TO_GO]), m)
+    np.testing.assert_allclose(weights(big, cfg).numpy(),
+                               gae(big.rewards, v, m, 0.5, 0.5).numpy(), rtol=1e-6)
+
+
+def test_default_weights_are_the_papers():
+    """The new options default off: the weights are eq. (6)'s returns exactly."""
+    from agents.loss import weights
+    np.testing.assert_allclose(weights(tiny_batch(), LossConfig(gamma=0.5)).numpy()[0], PAPER,
+                               rtol=1e-6)
+    assert LossConfig().value_baseline == "none" and LossConfig().gae_lambda == 1.0
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"value_baseline": "linear"}, "needs reward_to_go"),
+    ({"value_baseline": "linear", "reward_to_go": True, "baseline": True}, "baseline = false"),
+    ({"gae_lambda": 0.9}, "gae_lambda = 0.9 needs a value estimate"),
+    ({"value_baseline": "quadratic"}, "value_baseline must be one of"),
+    ({"gae_lambda": 1.5}, "gae_lambda"),
+])
+def test_bad_value_options(kw, match):
+    with pytest.raises(ValueError, match=match):
+        LossConfig(**kw)

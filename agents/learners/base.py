@@ -129,6 +129,8 @@ class LearnerBase:
 
     def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc: TrainConfig,
                  intruders: IntruderPolicies = None) -> None:
+        if tc.train_intruders >= 0:  # the curriculum's denser world (TrainConfig)
+            cfg = cfg.replace(intruders=tc.train_intruders)
         self.cfg, self.tc, self.intruders = cfg, tc, intruders
         self.tasks = list(train_tasks)[:self.n_tasks]
         if not self.tasks:

@@ -1,0 +1,84 @@
+"""Learned avoidance (issue 9): the training-world curriculum option and a tiny, seeded
+training in which a collector learns to leave the diagonal where an intruder hovers."""
+
+import numpy as np
+import pytest
+import torch
+
+from agents.config import LossConfig, TrainConfig
+from agents.learners import make_learner
+from agents.rollout import rollout
+from uavswarm import CAUSES, Core, TaskSampler, WorldConfig
+from uavswarm.config import ConfigError
+
+torch.set_num_threads(1)
+
+COLLISION = CAUSES.index("collision")
+# one intruder on the straight flight's path, barely moving (0.01 m per slot); a large final
+# area and equal penalties for a collision and for leaving the area, so that flying round the
+# intruder pays and flying off does not
+WORLD = WorldConfig(intruders=1, intruder_step=0.01, horizon=20, final_area_size=40.0,
+                    collision_penalty=-150.0, lost_penalty=-150.0)
+BLOCK = (35.0, 35.0)  # on the diagonal, passed in slot 5 of the straight flight
+
+
+class PinnedCore(Core):
+    """A core whose intruder always starts at ``BLOCK`` (hand-built situation)."""
+
+    def reset(self, tasks=None, seed=None, **kw):
+        kw.setdefault("intruder_positions", np.tile(np.array(BLOCK), (self.B, 1, 1)))
+        return super().reset(tasks, seed, **kw)
+
+
+def _collisions(cfg, task, params, greedy, episodes=20):
+    res = rollout(cfg, [task], params, episodes, 7, greedy=greedy,
+                  core=PinnedCore(cfg, episodes))
+    return float((res.cause == COLLISION).mean()), res
+
+
+def test_the_straight_flight_hits_the_pinned_intruder():
+    from agents.baselines import NoTurn
+    task = TaskSampler(WORLD).sample(1, seed=0)[0]
+    rate, _ = _collisions(WORLD, task, NoTurn(WORLD), greedy=True)
+    assert rate == 1.0
+
+
+def test_short_training_learns_to_deviate():
+    """Vanilla REINFORCE (the paper_adapt loss) on one task with the intruder on the diagonal,
+    from a policy that mostly flies straight: it collides in about a third of its episodes at
+    first; after 60 updates (fixed seed) it hardly collides, and the greedy flight leaves the
+    diagonal and passes the intruder."""
+    task = TaskSampler(WORLD).sample(1, seed=0)[0]
+    tc = TrainConfig(algo="vanilla", episodes=20, vanilla_lr=0.01, seed=0, hidden=(16, 8),
+                     loss=LossConfig(gamma=0.99, reward_to_go=True, baseline=True))
+    learner = make_learner(WORLD, [task], tc)
+    learner._cores[tc.episodes] = PinnedCore(WORLD, tc.episodes)
+    with torch.no_grad():  # start near the straight flight: the no-turn action favoured
+        learner.phi["b3"][..., WORLD.n_actions // 2] += 3.0
+    rate, _ = _collisions(WORLD, task, learner.phi, greedy=True, episodes=1)
+    assert rate == 1.0  # greedy, it flies straight into the intruder
+    hits = [learner.step()["cause_collision"] for _ in range(60)]
+    assert np.mean(hits[:20]) > 0.3
+    assert np.mean(hits[-20:]) < 0.1
+    rate, res = _collisions(WORLD, task, learner.phi, greedy=True, episodes=1)
+    assert rate == 0.0 and res.length[0, 0] > 5  # past slot 5, where the straight flight hit
+
+
+def test_train_intruders_changes_only_the_training_world():
+    tasks = TaskSampler(WorldConfig()).sample(4, seed=1)
+    tc = TrainConfig(algo="fomaml", meta_batch=2, inner_updates=2, episodes=2, train_intruders=8)
+    learner = make_learner(WorldConfig(), tasks, tc)
+    assert learner.cfg.intruders == 8
+    assert make_learner(WorldConfig(), tasks, tc.replace(train_intruders=-1)).cfg.intruders == 3
+    assert learner.step()["encounters"] >= 0  # it trains in the denser world
+
+
+@pytest.mark.parametrize("algo", ["pursuit", "agents"])
+def test_train_intruders_refused_where_agents_are_the_worlds(algo):
+    with pytest.raises(ConfigError, match=f"train_intruders = 5 is not for algo '{algo}'"):
+        TrainConfig(algo=algo, train_intruders=5)
+
+
+def test_train_intruders_bounds():
+    with pytest.raises(ConfigError, match="train_intruders must be >= -1"):
+        TrainConfig(train_intruders=-2)
