@@ -10,6 +10,7 @@ int64) and are played by ``agents.rollout.rollout`` like any learned policy.
 - :class:`Avoider` (collector): flies like ``StraightToGoal`` but, reading only its own
   observation (its position and heading, and the sensed UAVs' positions and velocities), turns
   away from a move that could pass within ``margin`` metres of a sensed UAV during the slot.
+  It and the ``Pursuer`` read the sensed positions in either ``sensed_frame``.
 - :class:`NoTurn` (collector): the middle action every slot (no turn when ``n_actions`` is odd):
   from the start, the diagonal to the final area.
 - :class:`NearestGNOracle` (collector, *privileged*): reads every GN's position and remaining
@@ -117,6 +118,8 @@ class Avoider(_Scripted):
         for k in range(cfg.max_sensed):
             slot = lay.slot(k)
             other = obs[:, [slot.x, slot.y]] * cfg.area_size
+            if lay.relative:  # sensed_frame = "relative": Δ from own position
+                other = other + pos
             speed = np.hypot(obs[:, slot.vx], obs[:, slot.vy]) * cfg.collector_step
             gap = np.linalg.norm(path - other[:, None, None], axis=-1) - s * speed[:, None, None]
             sensed = obs[:, slot.present] > 0.5
@@ -198,8 +201,8 @@ class Pursuer(_Scripted):
             return walk.astype(np.int64)
         near = lay.slot(0)  # the nearest sensed UAV
         present = obs[:, near.present] > 0.5
-        dx = (obs[:, near.x] - obs[:, lay.position.start]) * cfg.area_size
-        dy = (obs[:, near.y] - obs[:, lay.position.start + 1]) * cfg.area_size
+        own = 0.0 if lay.relative else obs[:, lay.position]  # relative: x, y are Δ already
+        dx, dy = ((obs[:, [near.x, near.y]] - own) * cfg.area_size).T
         k = np.round(np.arctan2(dy, dx) / (2 * np.pi / n)).astype(np.int64) % n
         return np.where(present, k, walk).astype(np.int64)
 

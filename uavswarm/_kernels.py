@@ -410,6 +410,25 @@ def observe(x, y, hd, vx, vy, present, t, conn, rem, ginit, center, id_tab, k, k
     _sense(x, y, vx, vy, present, ko, n_slots, io, C, lay_i[-1])
 
 @njit(**_opts)
+def relative_sensed(x, y, ko, n_slots, start, out, first):
+    """``sensed_frame = "relative"``, after ``observe``: in ``out`` [B, n, D] (UAVs
+    ``first…``, sensing slots from column ``start``) each present slot's x/L, y/L becomes
+    x/L − x_own/L, y/L − y_own/L (both products with the same float32 1/L, so a UAV at the
+    observer's point reads exactly 0); empty slots stay zero, velocities are unchanged."""
+    B, n, D = out.shape
+    inv_l = ko[KO_INV_L]
+    for b in range(B):
+        for i in range(n):
+            ox = np.float32(x[first + i, b]) * inv_l
+            oy = np.float32(y[first + i, b]) * inv_l
+            for s in range(n_slots):
+                o = start + 5 * s
+                if out[b, i, o] != 0:
+                    out[b, i, o + 1] -= ox
+                    out[b, i, o + 2] -= oy
+
+
+@njit(**_opts)
 def connect(px, py, gx, gy, rem, big, out):
     """``out`` [C, n]: ``nearest_gn`` of every collector at ``px, py`` [C, n] (resets)."""
     C, n = px.shape

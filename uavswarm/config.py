@@ -37,6 +37,7 @@ else:  # pragma: no cover
 
 COLLISION_CHECKS = ("swept", "endpoint")
 INTRUDER_REWARDS = ("none", "avoid", "pursue")
+SENSED_FRAMES = ("absolute", "relative")
 
 
 class ConfigError(ValueError):
@@ -409,6 +410,10 @@ class WorldConfig(Settings):
     max_sensed: int = setting(2, ge=0, le=MAX_SENSED, why=WHY_MEMORY)
     """How many of the nearest sensed UAVs enter an observation, at most ``MAX_SENSED``
     (256). §III.B."""
+    sensed_frame: str = setting("absolute", choices=SENSED_FRAMES)
+    """Frame of the sensed UAVs' positions in every observation: 'absolute' (x/L, y/L, the
+    paper's layout) or 'relative' (Δx/L, Δy/L = the sensed UAV's position minus the observer's,
+    in [−1, 1]); velocities stay the world frame's in both.  Beyond the paper, docs/model.md §4."""
     collision_check: str = setting("swept", choices=COLLISION_CHECKS)
     """'swept': closest approach along the slot's straight-line moves (decision, docs/model.md §3);
     'endpoint': distance at the end of the slot only."""

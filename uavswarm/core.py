@@ -43,7 +43,9 @@ reset.
 Observations are built for every agent at every step (``observe``), field by field through
 :func:`uavswarm.layout.observation_layout`, which also documents them (with the defaults a
 collector sees 19 values, an intruder 14).  Sensing: the ``max_sensed`` nearest other UAVs
-present in the slot within ``sensing_range`` (``≤``), every UAV alike.
+present in the slot within ``sensing_range`` (``≤``), every UAV alike; with
+``sensed_frame = "relative"`` their positions are given minus the observer's
+(``_kernels.relative_sensed``, after ``observe``).
 """
 
 from __future__ import annotations
@@ -205,6 +207,7 @@ class Core:
         self._lay_i = np.array([li.position.start, li.time.start, li.heading.start,
                                 li.sensed.start])
         self._n_slots = max(min(cfg.max_sensed, self.U - 1), 0)
+        self._relative = cfg.sensed_frame == "relative"
         C, N, B = self.C, self.N, self.B
         # the step's scratch (not state: overwritten by every step before it is read)
         self._tmp = _Scratch(*(np.empty((C, B), f) for _ in range(4)),
@@ -485,6 +488,11 @@ class Core:
                          self._t, self._conn, self._grem, self._ginit, self._center,
                          self._id_tab, self._k, self._ko, self.cfg.horizon, self._n_slots,
                          self._lay_c, self._lay_i, co, io)
+        if self._relative:  # sensed positions relative to the observer (docs/model.md §4)
+            _kernels.relative_sensed(self._x, self._y, self._ko, self._n_slots,
+                                     int(self._lay_c[-1]), co, 0)
+            _kernels.relative_sensed(self._x, self._y, self._ko, self._n_slots,
+                                     int(self._lay_i[-1]), io, self.C)
         return co, io
 
     # ------------------------------------------------------------------ views

@@ -9,6 +9,9 @@ the env's docstring show (tests check that they agree with it).
 
 Sensing slots: the field ``sensed`` holds ``max_sensed`` slots of ``SENSED_WIDTH`` values each,
 ``SENSED_FIELDS`` in this order; :meth:`ObservationLayout.slot` gives the indices of slot k.
+A slot's x, y are the sensed UAV's position ÷ L (``sensed_frame = "absolute"``, the paper's) or
+its position minus the observer's, ÷ L (``"relative"``, :attr:`ObservationLayout.relative`);
+v_x, v_y are its world-frame velocity in both (docs/model.md §4).
 """
 
 from __future__ import annotations
@@ -20,7 +23,8 @@ from typing import NamedTuple
 from .config import WorldConfig
 
 SENSED_FIELDS = ("present", "x", "y", "vx", "vy")
-"""The values of one sensing slot: present (1/0), x/L, y/L, v_x, v_y."""
+"""The values of one sensing slot: present (1/0), x/L, y/L (relative frame: Δx/L, Δy/L), v_x,
+v_y."""
 SENSED_WIDTH = len(SENSED_FIELDS)
 KINDS = ("collector", "intruder")
 
@@ -60,12 +64,19 @@ class ObservationLayout:
 
     Each field's slice is an attribute: ``lay.position``, ``lay.time``, ``lay.heading``,
     ``lay.sensed`` for both kinds; ``lay.goal_distance``, ``lay.gn_data``, ``lay.gn_id`` and,
-    with ``knows_center``, ``lay.center`` for collectors.  ``dim`` is the vector's length.
+    with ``knows_center``, ``lay.center`` for collectors.  ``dim`` is the vector's length;
+    ``sensed_frame`` the frame of the sensed positions (``WorldConfig.sensed_frame``).
     """
 
     kind: str
     fields: tuple[Field, ...]
     max_sensed: int
+    sensed_frame: str = "absolute"
+
+    @property
+    def relative(self) -> bool:
+        """The sensed slots' x, y are relative to the observer (Δ = sensed − own, ÷ L)."""
+        return self.sensed_frame == "relative"
 
     @property
     def dim(self) -> int:
@@ -114,6 +125,9 @@ def _indices(s: slice) -> str:
 
 def _sensed_doc(cfg: WorldConfig) -> tuple[str, str]:
     vmax = max(1.0, cfg.intruder_step / cfg.collector_step)
+    if cfg.sensed_frame == "relative":
+        return (f"K = {cfg.max_sensed} × (present, Δx/L, Δy/L, v_x, v_y), nearest first; "
+                "Δ = sensed − own position", f"[−1, 1] (±(1 + step/L) when lost); v: ±{vmax:g}")
     return (f"K = {cfg.max_sensed} × (present, x/L, y/L, v_x, v_y), nearest first",
             f"[0, 1]; v: ±{vmax:g}")
 
@@ -154,7 +168,7 @@ def observation_layout(cfg: WorldConfig, kind: str) -> ObservationLayout:
     for name, width, meaning, rng in specs:
         fields.append(Field(name, slice(start, start + width), meaning, rng))
         start += width
-    return ObservationLayout(kind, tuple(fields), cfg.max_sensed)
+    return ObservationLayout(kind, tuple(fields), cfg.max_sensed, cfg.sensed_frame)
 
 
 def collector_obs_dim(cfg: WorldConfig) -> int:

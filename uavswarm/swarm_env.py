@@ -116,20 +116,23 @@ def observation_bounds(cfg: WorldConfig, kind: str) -> tuple[np.ndarray, np.ndar
 
     Every bound is one the core's values really respect (tested over random episodes):
     positions leave [0, 1] only on a collector's *lost* slot, by at most one step; sensed UAVs
-    are always inside the area (lost collectors are no longer sensed); a sensed velocity is at
-    most ``max(collector_step, intruder_step) / collector_step`` per axis.  Fields not set
-    below lie in [0, 1].
+    are always inside the area (lost collectors are no longer sensed), so a relative sensed
+    position (``sensed_frame = "relative"``) lies in [−1, 1], or one step more for a collector
+    on its lost slot; a sensed velocity is at most ``max(collector_step, intruder_step) /
+    collector_step`` per axis.  Fields not set below lie in [0, 1].
     """
     lay = observation_layout(cfg, kind)
     L, s, T = cfg.area_size, cfg.collector_step, cfg.horizon
     low, high = np.zeros(lay.dim), np.ones(lay.dim)
     low[lay.heading] = -1.0
     vmax = max(1.0, cfg.intruder_step / s) + _PAD
+    out = s / L + _PAD if kind == "collector" else _PAD  # beyond [0, 1]: own position
     for k in range(cfg.max_sensed):
         v = lay.slot(k)
         low[[v.vx, v.vy]], high[[v.vx, v.vy]] = -vmax, vmax
+        if lay.relative:
+            low[[v.x, v.y]], high[[v.x, v.y]] = -1 - out, 1 + out
     if kind == "collector":
-        out = s / L + _PAD
         low[lay.position], high[lay.position] = -out, 1 + out
         fx, fy = cfg.final_area_center
         d_max = max(math.hypot(px - fx, py - fy) for px in (-s, L + s) for py in (-s, L + s))
@@ -251,9 +254,11 @@ class UAVSwarmEnv(ParallelEnv):
     | 4 … 13 | `sensed` | K = 2 × (present, x/L, y/L, v_x, v_y), nearest first | [0, 1]; v: ±1 |
 
     Sensing slot k holds the k-th nearest other UAV present within ``sensing_range`` (every UAV
-    alike: an intruder senses the collectors too): present (1/0), its x/L, y/L, and v_x, v_y,
-    its last slot's displacement ÷ collector_step (at most max(1, intruder_step/collector_step)
-    per axis).  An empty slot is all zeros (present = 0), so it cannot read as a UAV at (0, 0).
+    alike: an intruder senses the collectors too): present (1/0), its x/L, y/L (with
+    ``sensed_frame="relative"``: its position minus the observer's, ÷ L, in [−1, 1]), and v_x,
+    v_y, its last slot's displacement ÷ collector_step (at most
+    max(1, intruder_step/collector_step) per axis).  An empty slot is all zeros (present = 0),
+    so it cannot read as a UAV at (0, 0).
     A collector's position leaves [0, 1] only on the slot it gets lost, by at most one step.
 
     ## Rewards
