@@ -140,6 +140,10 @@ class TrainConfig(Settings):
     validation, adaptation and evaluation always play the scenario's world): a curriculum of
     denser traffic, so that collisions, and what avoids them, come up more often in training.
     Not for 'pursuit' and 'agents' (their agents are the world's)."""
+    train_collision_scale: float = setting(1.0, ge=0, le=1000)
+    """Factor on ``[world] collision_penalty`` in the world the learner trains in (1: the
+    scenario's; validation, adaptation and evaluation always play the scenario's world): a
+    louder collision signal in training only."""
 
     def check(self) -> None:
         if self.train_intruders >= 0 and self.algo in ("pursuit", "agents"):

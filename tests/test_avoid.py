@@ -82,3 +82,14 @@ def test_train_intruders_refused_where_agents_are_the_worlds(algo):
 def test_train_intruders_bounds():
     with pytest.raises(ConfigError, match="train_intruders must be >= -1"):
         TrainConfig(train_intruders=-2)
+
+
+def test_train_collision_scale_changes_only_the_training_world():
+    from agents.learners.base import training_world
+    cfg = WorldConfig()
+    assert training_world(cfg, TrainConfig()) is cfg  # defaults: the scenario's world itself
+    w = training_world(cfg, TrainConfig(train_collision_scale=4.0, train_intruders=5))
+    assert (w.collision_penalty, w.intruders) == (-200.0, 5)
+    assert w.replace(collision_penalty=-50.0, intruders=3) == cfg
+    with pytest.raises(ConfigError, match="train_collision_scale must be <= 1000"):
+        TrainConfig(train_collision_scale=2000.0)

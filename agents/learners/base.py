@@ -63,6 +63,17 @@ def drive(plans: Sequence[Plan], play: Callable[[list[Request | None]], list[Rol
     return [done for _, done in state]
 
 
+def training_world(cfg: WorldConfig, tc: TrainConfig) -> WorldConfig:
+    """The world a learner trains in: ``cfg`` with ``tc``'s curriculum applied (denser traffic,
+    ``train_intruders``; a louder collision penalty, ``train_collision_scale``)."""
+    changes: dict[str, Any] = {}
+    if tc.train_intruders >= 0:
+        changes["intruders"] = tc.train_intruders
+    if tc.train_collision_scale != 1:
+        changes["collision_penalty"] = cfg.collision_penalty * tc.train_collision_scale
+    return cfg.replace(**changes) if changes else cfg
+
+
 def task_gradients(theta: Params, batch: Rollout, loss_cfg: LossConfig
                    ) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
     """∇_θk L_Tk(θ_k) for every stacked copy k, ``{name: [K, ...]}``, and the entropy [K].
@@ -129,8 +140,7 @@ class LearnerBase:
 
     def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc: TrainConfig,
                  intruders: IntruderPolicies = None) -> None:
-        if tc.train_intruders >= 0:  # the curriculum's denser world (TrainConfig)
-            cfg = cfg.replace(intruders=tc.train_intruders)
+        cfg = training_world(cfg, tc)
         self.cfg, self.tc, self.intruders = cfg, tc, intruders
         self.tasks = list(train_tasks)[:self.n_tasks]
         if not self.tasks:
