@@ -93,3 +93,15 @@ def test_train_collision_scale_changes_only_the_training_world():
     assert w.replace(collision_penalty=-50.0, intruders=3) == cfg
     with pytest.raises(ConfigError, match="train_collision_scale must be <= 1000"):
         TrainConfig(train_collision_scale=2000.0)
+
+
+def test_paper_avoid_is_paper_adapt_with_the_levers():
+    """paper_avoid differs from paper_adapt in the sensed frame and the training world only:
+    same tasks, losses, protocol, and the evaluation world keeps the paper's 3 intruders."""
+    from scenarios.scenario import load_scenario
+    pv, pa = load_scenario("paper_avoid"), load_scenario("paper_adapt")
+    assert pv.world == pa.world.replace(sensed_frame="relative")
+    assert pv.world.intruders == 3 and pv.tasks == pa.tasks and pv.eval == pa.eval
+    tc, ta = pv.train_config("fomaml"), pa.train_config("fomaml")
+    assert tc == ta.replace(train_intruders=8)
+    assert pv.loss_config() == pa.loss_config()
