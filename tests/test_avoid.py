@@ -91,7 +91,8 @@ def test_train_collision_scale_changes_only_the_training_world():
     w = training_world(cfg, TrainConfig(train_collision_scale=4.0, train_intruders=5))
     assert (w.collision_penalty, w.intruders) == (-200.0, 5)
     assert w.replace(collision_penalty=-50.0, intruders=3) == cfg
-    with pytest.raises(ConfigError, match="train_collision_scale must be <= 1000"):
+    with pytest.raises(ConfigError,
+                       match=r"train_collision_scale must be in \[0, 1000\], got 2000.0"):
         TrainConfig(train_collision_scale=2000.0)
 
 
