@@ -18,8 +18,10 @@ parameters (``intruder_params``, sampled like the collector's, for multi-agent l
 Randomness, all from ``seed`` and always in this order: one draw seeds the torch generator of
 every sampled action, one draws the core's reset (intruder starts, and the core's own random
 walk when no intruder action is given); then, every slot, a collector ``Policy``'s ``act``, the
-intruders' random walk (``uavswarm.core.random_walk_actions``, drawn for every intruder when
-any intruder has its own policy) and the intruder ``Policy`` objects' ``act``.
+intruders' random walk (``uavswarm.core.random_walk_actions`` through ``Core.intruder_walk``,
+drawn for every intruder when any intruder has its own policy; with
+``intruder_paths = "per_task"`` the tasks' own walks, nothing drawn) and the intruder
+``Policy`` objects' ``act``.
 
 The result is padded tensors ``[K, M, T, ...]`` with ``M = E·C`` (episode-major, collector-minor)
 and a ``mask`` of the slots in which the collector was flying, plus per-episode metrics
@@ -235,7 +237,7 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
             o = torch.from_numpy(np.ascontiguousarray(res.collector_obs)).view(K, M, -1)
             a = act(o, rng).reshape(B, C)
             ia = intruder_actions(groups, res.intruder_obs, rng, cfg, B, N, learned=learned,
-                                   sample=sample, always=own_actions)
+                                   sample=sample, always=own_actions, walk=core.intruder_walk)
             io = _intruder_obs(res, K, E * N) if record_intruders and N else None
             res = core.step(a, ia)
             steps.append((o, torch.from_numpy(np.array(a, np.int64)).view(K, M),
@@ -420,13 +422,16 @@ def intruder_groups(intruders: IntruderPolicies, n: int) -> list[tuple[Policy, l
 
 
 def intruder_actions(groups, obs: np.ndarray, rng: np.random.Generator, cfg: WorldConfig,
-                      B: int, N: int, *, learned=(), sample=None, always: bool = False):
-    """[B, N] intruder actions: the random walk (from ``rng``) where no policy is assigned,
-    ``Policy`` groups, then learned groups (``sample(logits)``); ``None`` (the core plays the
-    random walk itself) when nothing is assigned and ``always`` is False."""
+                      B: int, N: int, *, learned=(), sample=None, always: bool = False,
+                      walk=None):
+    """[B, N] intruder actions: the random walk (``walk(rng)``, default
+    ``random_walk_actions`` from ``rng``; the rollout passes ``Core.intruder_walk``, which is
+    that draw or, under ``intruder_paths = "per_task"``, the tasks' walks) where no policy is
+    assigned, ``Policy`` groups, then learned groups (``sample(logits)``); ``None`` (the core
+    plays the random walk itself) when nothing is assigned and ``always`` is False."""
     if not (groups or learned or always) or N == 0:
         return None
-    ia = random_walk_actions(rng, (B, N), cfg)
+    ia = random_walk_actions(rng, (B, N), cfg) if walk is None else walk(rng)
     for pol, idx in groups:
         o = np.ascontiguousarray(obs[:, idx]).reshape(B * len(idx), -1)
         ia[:, idx] = np.asarray(pol.act(o, rng)).reshape(B, len(idx))

@@ -28,7 +28,7 @@ from uavswarm import ConfigError, WorldConfig
 def test_packaged_scenarios_all_load():
     names = packaged_scenarios()
     assert {"paper", "dense_traffic", "large_area", "varying_channel",
-            "pursuing_intruders"} <= set(names)
+            "pursuing_intruders", "paper_fixed_intruders"} <= set(names)
     for n in names:
         s = load_scenario(n)
         assert s.name == n
@@ -52,6 +52,9 @@ def test_variants_differ_where_they_say():
     assert dense.intruders > paper.intruders and dense.intruder_step > paper.intruder_step
     assert load_scenario("large_area").world.area_size > paper.area_size
     assert load_scenario("pursuing_intruders").world.intruder_reward == "pursue"
+    fixed, adapt = load_scenario("paper_fixed_intruders"), load_scenario("paper_adapt")
+    assert fixed.world.intruder_paths == "per_task" and adapt.world.intruder_paths == "per_episode"
+    assert fixed.world.replace(intruder_paths="per_episode") == adapt.world
     vc = load_scenario("varying_channel")
     assert vc.world.tx_power_range and vc.world.noise_power_range
     assert vc.world.path_loss_exponent_range and vc.world.altitude_range

@@ -37,6 +37,7 @@ else:  # pragma: no cover
 
 COLLISION_CHECKS = ("swept", "endpoint")
 INTRUDER_REWARDS = ("none", "avoid", "pursue")
+INTRUDER_PATHS = ("per_episode", "per_task")
 SENSED_FRAMES = ("absolute", "relative")
 
 
@@ -401,6 +402,11 @@ class WorldConfig(Settings):
     intruder_reward: str = setting("none", choices=INTRUDER_REWARDS)
     """Intruder reward preset: 'none' (always 0); 'avoid' (collision_penalty when it hits a
     collector); 'pursue' (−collision_penalty, i.e. +50, when it hits a collector)."""
+    intruder_paths: str = setting("per_episode", choices=INTRUDER_PATHS)
+    """Where the random-walk intruders' starts and walks come from: 'per_episode' (fresh in
+    every episode, from the core's generator: the default) or 'per_task' (drawn once from the
+    task's seed ``Task.seed``, the same in every episode of that task; intruder actions given
+    to a step still override the walk).  Decision, docs/model.md §7."""
     # --- sensing and collisions -----------------------------------------------------------
     uav_radius: float = setting(0.5, gt=0, **LENGTH_BOUNDS)
     """r_u, metres (at most 1e9); two UAVs collide when closer than 2·r_u. Table I."""

@@ -19,7 +19,9 @@ numpy so that trajectories are bit-identical to the numpy core they replaced:
    action's angle (``cfg.turn_angles``) and flies ``collector_step`` metres; every intruder
    flies ``intruder_step`` metres along its action's heading ``2πk/intruder_headings`` and is
    reflected at the border (it never leaves the area; the swept check uses the straight
-   segment from its old to its new point);
+   segment from its old to its new point); without given intruder actions the intruders
+   random-walk, freshly in every episode or, with ``intruder_paths = "per_task"``, on the
+   starts and walk that ``task_paths`` draws from the task's seed (docs/model.md §7);
 2. *lost* (``_fly``): a collector whose new point is outside [0, L]² is lost (P_lost);
 3. *collision* (``_collide``): a collector whose move comes closer than 2·r_u to another UAV
    present in the slot (closest approach of the two straight-line moves, or the end points only
@@ -59,11 +61,11 @@ from . import _kernels, channel
 from ._malloc import keep_freed_memory
 from .config import ConfigError, WorldConfig
 from .layout import SENSED_WIDTH, collector_obs_dim, intruder_obs_dim, observation_layout
-from .seeding import WALK_STREAM, check_seed
+from .seeding import PATH_STREAM, WALK_STREAM, check_seed, stream
 from .tasks import Task
 
-__all__ = ["CAUSES", "Core", "SENSED_WIDTH", "StepResult", "collector_obs_dim",
-           "intruder_obs_dim", "random_walk_actions"]
+__all__ = ["CAUSES", "Core", "SENSED_WIDTH", "StepResult", "TaskPaths", "collector_obs_dim",
+           "draw_intruder_starts", "intruder_obs_dim", "random_walk_actions", "task_paths"]
 
 CAUSES = ("none", "goal", "collision", "lost", "deadline")
 """Cause-of-ending codes: ``CAUSES[core.cause[b, c]]``."""
@@ -78,6 +80,33 @@ def random_walk_actions(rng: np.random.Generator, shape, cfg: WorldConfig) -> np
     ``None`` for one action.  The one implementation of the random walk: the core plays it
     when ``step`` gets no intruder actions, ``wrappers.RandomWalk`` is it as a policy."""
     return rng.integers(0, cfg.intruder_headings, size=shape)
+
+
+def draw_intruder_starts(rng: np.random.Generator, n: int, cfg: WorldConfig):
+    """Random intruder starts for ``n`` episodes: ``([n, N, 2] uniform points in the area,
+    metres; [n, N] uniform heading actions)``.  The one implementation: ``Core`` draws every
+    per-episode start with it and :func:`task_paths` a task's fixed start."""
+    ip = rng.uniform(0.0, cfg.area_size, size=(n, cfg.intruders, 2))
+    ih = rng.integers(0, cfg.intruder_headings, size=(n, cfg.intruders))
+    return ip, ih
+
+
+class TaskPaths(NamedTuple):
+    """A task's intruder paths under ``intruder_paths = "per_task"`` (:func:`task_paths`)."""
+
+    positions: np.ndarray  # [N, 2] start points, metres
+    headings: np.ndarray  # [N] start heading actions
+    walk: np.ndarray  # [T, N] the random walk's action in each slot t = 0 … T−1
+
+
+def task_paths(task: Task, cfg: WorldConfig) -> TaskPaths:
+    """The intruders' starts and walk of ``task`` (docs/model.md §7): drawn, in that order, by
+    :func:`draw_intruder_starts` and :func:`random_walk_actions` from the child stream
+    ``PATH_STREAM`` of ``task.seed``, so every episode of the task, in any row, core or env,
+    meets the same intruders on the same walk."""
+    rng = stream(task.seed, PATH_STREAM)
+    ip, ih = draw_intruder_starts(rng, 1, cfg)
+    return TaskPaths(ip[0], ih[0], random_walk_actions(rng, (cfg.horizon, cfg.intruders), cfg))
 
 
 class StepResult(NamedTuple):
@@ -208,6 +237,7 @@ class Core:
                                 li.sensed.start])
         self._n_slots = max(min(cfg.max_sensed, self.U - 1), 0)
         self._relative = cfg.sensed_frame == "relative"
+        self._per_task = cfg.intruder_paths == "per_task"
         C, N, B = self.C, self.N, self.B
         # the step's scratch (not state: overwritten by every step before it is read)
         self._tmp = _Scratch(*(np.empty((C, B), f) for _ in range(4)),
@@ -265,6 +295,8 @@ class Core:
             uniq.setdefault(id(task), b)
         self.tasks, self.G = tasks, G
         self._reset_called = False  # stale episodes: step() refuses until reset()
+        if self._per_task:
+            self._set_paths(tasks, uniq)
         self._gx, self._gy, self._ginit = gx, gy, gi
         self._grem = gi.copy()
         # the GN each collector connects to at its start point: what an autoreset needs
@@ -277,6 +309,17 @@ class Core:
         H = np.array([t.altitude for t in tasks])
         # eqs. (3)–(4) as Rate = log2(1 + k·(d² + h2)^e), one (k, h2, e) per row
         self._rk, self._h2, self._e = (v.astype(f) for v in channel.snr_terms(P, s2, gam, H))
+
+    def _set_paths(self, tasks: list[Task], uniq: dict[int, int]) -> None:
+        """``intruder_paths = "per_task"``: every row's fixed intruder starts ([B, N, 2],
+        [B, N]) and the index of its task's walk in ``_walk_tab`` [K, T, N] (int16: headings are
+        at most ``MAX_ACTIONS`` = 4096), one :func:`task_paths` per distinct task."""
+        first = {key: k for k, key in enumerate(uniq)}
+        paths = [task_paths(tasks[b], self.cfg) for b in uniq.values()]
+        self._row_path = np.array([first[id(t)] for t in tasks], np.int64)
+        self._path_ip = np.stack([p.positions for p in paths])[self._row_path]
+        self._path_ih = np.stack([p.headings for p in paths])[self._row_path]
+        self._walk_tab = np.stack([p.walk for p in paths]).astype(np.int16)
 
     def reset(self, tasks: Task | Sequence[Task] | None = None, seed: int | None = None, *,
               seeds: Sequence[int] | None = None, rows=None, intruder_positions=None,
@@ -292,6 +335,8 @@ class Core:
                 draws it (so a batch row equals a ParallelEnv episode with that seed); unless
                 ``seed`` is given, the core's generator is then reseeded from all of ``seeds``
                 (child stream ``WALK_STREAM``, independent of every row's start stream).
+                With ``intruder_paths = "per_task"`` neither seed changes the intruders: every
+                row starts them, and walks them, on its task's paths (``task_paths``).
             rows: [B] bool: reset only these rows; the others are left untouched.
             intruder_positions: [B, N, 2] metres instead of random starts (hand-built cases).
             intruder_actions: [B, N] initial intruder headings as actions (default random).
@@ -355,20 +400,26 @@ class Core:
         return _Starts(cp, ch, intruder_positions, intruder_actions)
 
     def _draw_starts(self, seed: int | None, seeds: list[int] | None, m: np.ndarray):
-        """Random intruder starts ``([B, N, 2] metres, [B, N] heading actions)``; reseeds the
-        core's generator from ``seed`` or, failing that, from ``seeds`` (see ``reset``)."""
+        """Intruder starts ``([B, N, 2] metres, [B, N] heading actions)``: random, or each
+        row's task's own with ``intruder_paths = "per_task"``; reseeds the core's generator
+        from ``seed`` or, failing that, from ``seeds`` (see ``reset``)."""
         if seed is not None:
             self.rng = np.random.default_rng(seed)
-        if seeds is None:
+        if self._per_task:
+            drawn = self._path_ip, self._path_ih
+        elif seeds is None:
             return self._draw_start(self.rng, self.B)
-        ip, ih = np.zeros((self.B, self.N, 2)), np.zeros((self.B, self.N), np.int64)
-        for b in np.flatnonzero(m):  # reset only; a step never loops over rows
-            ip[b], ih[b] = self._draw_start(np.random.default_rng(seeds[b]), 1)
-        if seed is None:  # the random walk and autoreset's starts are seeded too, from a child
-            # stream: default_rng(seeds) itself is row 0's start stream when B = 1
+        else:
+            ip, ih = np.zeros((self.B, self.N, 2)), np.zeros((self.B, self.N), np.int64)
+            for b in np.flatnonzero(m):  # reset only; a step never loops over rows
+                ip[b], ih[b] = self._draw_start(np.random.default_rng(seeds[b]), 1)
+            drawn = ip, ih
+        if seeds is not None and seed is None:  # the random walk and autoreset's starts are
+            # seeded too, from a child stream: default_rng(seeds) itself is row 0's start
+            # stream when B = 1
             self.rng = np.random.default_rng(
                 np.random.SeedSequence(seeds, spawn_key=(WALK_STREAM,)))
-        return ip, ih
+        return drawn
 
     def _apply_reset(self, m: np.ndarray, drawn, starts: _Starts) -> None:
         """Rows ``m`` start their episodes: intruders from ``drawn`` (random starts) unless
@@ -408,9 +459,7 @@ class Core:
 
     def _draw_start(self, rng: np.random.Generator, n: int):
         """Intruder starts: uniform points in the area, uniform headings."""
-        ip = rng.uniform(0.0, self.cfg.area_size, size=(n, self.N, 2))
-        ih = rng.integers(0, self.cfg.intruder_headings, size=(n, self.N))
-        return ip, ih
+        return draw_intruder_starts(rng, n, self.cfg)
 
     # ------------------------------------------------------------------ step
     def check_actions(self, collector_actions, intruder_actions=None):
@@ -424,6 +473,18 @@ class Core:
                                                cfg.intruder_headings, "intruder")
         return a, intruder_actions
 
+    def intruder_walk(self, rng: np.random.Generator | None = None) -> np.ndarray:
+        """[B, N] int64: the random-walk intruders' actions of the next step, what ``step``
+        plays when it gets no intruder actions.  ``intruder_paths = "per_episode"``: a fresh
+        ``random_walk_actions`` draw from ``rng`` (default: the core's generator);
+        ``"per_task"``: each row's task's walk at the row's slot t (``task_paths``; ``rng`` is
+        not drawn from).  Callers that play some intruders by policies and the others by the
+        walk start from this (``agents.rollout``, ``CollectorVectorEnv``)."""
+        if self._per_task:
+            t = np.minimum(self._t, self.cfg.horizon - 1)  # a done row's t may be T
+            return self._walk_tab[self._row_path, t].astype(np.int64)
+        return random_walk_actions(self.rng if rng is None else rng, (self.B, self.N), self.cfg)
+
     def step(self, collector_actions, intruder_actions=None, autoreset: bool = False
              ) -> StepResult:
         """Advance every row by one slot (see the module docstring for the order of events).
@@ -431,9 +492,11 @@ class Core:
         Args:
             collector_actions: [B, C] ints in ``[0, n_actions)`` (ignored for ended collectors).
             intruder_actions: [B, N] ints in ``[0, intruder_headings)``; ``None`` plays the
-                paper's random walk (``random_walk_actions``) from the core's generator.
+                paper's random walk (``intruder_walk``: from the core's generator, or each
+                row's task's walk with ``intruder_paths = "per_task"``).
             autoreset: rows that are done after this slot start a new episode of the same task
-                at once (intruder starts from the core's generator); the returned observations
+                at once (intruder starts from the core's generator, or the task's own with
+                ``intruder_paths = "per_task"``); the returned observations
                 of those rows are then the new episode's first ones, while rewards, ``terminated``
                 and ``done`` describe the slot that ended the old one.
         """
@@ -441,7 +504,7 @@ class Core:
             raise RuntimeError("step() called before reset()")
         a, ia = self.check_actions(collector_actions, intruder_actions)
         if ia is None:
-            ia = random_walk_actions(self.rng, (self.B, self.N), self.cfg)
+            ia = self.intruder_walk()
         a, ia = (np.ascontiguousarray(v, dtype=np.int64) for v in (a, ia))
         B, C, N, tmp = self.B, self.C, self.N, self._tmp
         live = tmp.live
@@ -469,10 +532,13 @@ class Core:
         return StepResult(co, io, r, ir, got, term, active, done)
 
     def _reset_rows_inplace(self, m: np.ndarray) -> None:
-        """Reset of rows ``m`` [B] for autoreset (same tasks, fresh intruders), with the start
-        GN of each row precomputed by ``set_tasks``."""
+        """Reset of rows ``m`` [B] for autoreset (same tasks, fresh intruders or, ``per_task``,
+        the task's own), with the start GN of each row precomputed by ``set_tasks``."""
         rows = np.flatnonzero(m)
-        ip, ih = self._draw_start(self.rng, rows.size)
+        if self._per_task:  # each row's task's own start
+            ip, ih = self._path_ip[rows], self._path_ih[rows]
+        else:
+            ip, ih = self._draw_start(self.rng, rows.size)
         self._start_rows(rows, self._start_x[:, None], 0, self._start_hd,
                          ip[..., 0].T, ip[..., 1].T, self._intruder_hd[ih.T])
         self._conn[:, rows] = self._conn_start[:, rows]

@@ -23,6 +23,9 @@ SCRIPT_STREAM = 3
 WALK_STREAM = 4
 """Child stream of ``Core.reset(seeds=...)`` that reseeds the core's own generator (random walk,
 autoreset starts)."""
+PATH_STREAM = 5
+"""Child stream of a task's seed (``Task.seed``) that draws its intruders' starts and walks when
+``intruder_paths = "per_task"`` (``uavswarm.core.task_paths``)."""
 
 
 def check_seed(value, name: str = "seed", allow_none: bool = True) -> int | None:

@@ -222,7 +222,10 @@ class UAVSwarmEnv(ParallelEnv):
     A *missing* action of a live agent is not an error (PettingZoo envs differ here): a
     ``UserWarning`` is issued and the collector flies straight on (the action of the smallest
     turn) while an intruder random-walks (the paper's intruder) from the episode's
-    ``ACTION_STREAM``.  An unknown agent name raises :class:`UnknownAgentError`; an action
+    ``ACTION_STREAM``.  With ``intruder_paths="per_task"`` a missing intruder action plays the
+    task's own walk instead, without a warning: leave the intruders' actions out to meet the
+    task's fixed intruders (an action given overrides the walk; the starts stay the task's).
+    An unknown agent name raises :class:`UnknownAgentError`; an action
     outside its space raises ``ValueError`` naming the agent and value; actions given for agents
     that already ended are ignored.  The env is unchanged after any such error.
 
@@ -270,8 +273,10 @@ class UAVSwarmEnv(ParallelEnv):
     ## Starting State
 
     Collectors at (0, 0) (or ``options["collector_positions"]``) with heading
-    ``start_heading``; intruders at uniform points with uniform headings; each collector
-    connected to its nearest GN.  Every random draw of an episode follows from its episode seed
+    ``start_heading``; intruders at uniform points with uniform headings (with
+    ``intruder_paths="per_task"``: the task's own starts, ``uavswarm.core.task_paths``, the
+    same in every episode of the task); each collector connected to its nearest GN.  Every
+    random draw of an episode follows from its episode seed
     ``e`` (``env.unwrapped.episode_seed``): the core draws the intruder starts with
     ``core.reset(task, seeds=[e])``, the task (unless ``options["task"]``) comes from
     :meth:`task_for_seed` (child stream ``TASK_STREAM`` of ``e``).  ``reset(seed=s)`` plays
@@ -377,6 +382,7 @@ class UAVSwarmEnv(ParallelEnv):
         self.state_space = spaces.Box(low, high, dtype=np.float32)
         """The global state's space (see :meth:`state`)."""
         self._straight = int(np.argmin(np.abs(cfg.turn_angles)))
+        self._per_task = cfg.intruder_paths == "per_task"
         self._intruder_return = np.zeros(cfg.intruders)
         self.agents: list[str] = []
         self.task: Task | None = None
@@ -492,8 +498,13 @@ class UAVSwarmEnv(ParallelEnv):
                           "call reset()", stacklevel=2)
             return {}, {}, {}, {}, {}
         if missing:
-            warnings.warn(f"step(): no action for {missing}; a collector flies straight on, an "
-                          "intruder random-walks", stacklevel=2)
+            if self._per_task:  # missing intruders play the task's walk: that is expected
+                noted = [x for x in missing if self._index[x] < self.cfg.collectors]
+            else:
+                noted = missing
+            if noted:
+                warnings.warn(f"step(): no action for {noted}; a collector flies straight "
+                              "on, an intruder random-walks", stacklevel=2)
             self._play_missing(missing, a, ia)
         res = self.core.step(a, ia)
         row = self.core.row_info(0)
@@ -528,10 +539,14 @@ class UAVSwarmEnv(ParallelEnv):
     def _play_missing(self, missing: list[str], a: np.ndarray, ia: np.ndarray) -> None:
         """Actions for agents whose action is missing: a collector flies straight on, an
         intruder random-walks from the episode's ``ACTION_STREAM`` (one draw per intruder, in
-        agent order)."""
+        agent order) or, with ``intruder_paths = "per_task"``, plays its task's walk."""
+        walk = self.core.intruder_walk()[0] if self._per_task else None
+        C = self.cfg.collectors
         for agent in missing:
-            if self._index[agent] < self.cfg.collectors:
+            if self._index[agent] < C:
                 v = self._straight
+            elif walk is not None:
+                v = int(walk[self._index[agent] - C])
             else:
                 v = random_walk_actions(self._action_rng, None, self.cfg)
             self._put_action(agent, v, a, ia)

@@ -2,8 +2,11 @@
 
 A *task* is data: where the ground nodes (GNs) are, how much data each holds, the cluster centre
 they were drawn around, and the channel constants (P, σ², Γ, H_v).  The intruders' starting
-points are *not* part of a task: they are drawn at every episode's reset, so two episodes of one
-task see different intruder trajectories (the paper: "different trajectories of other UAVs").
+points are *not* part of a task's data: by default they are drawn at every episode's reset, so
+two episodes of one task see different intruder trajectories (the paper: "different
+trajectories of other UAVs").  With ``intruder_paths = "per_task"`` they follow from the task
+instead: ``Task.seed``, a digest of the task's data, seeds its intruders' starts and walks
+(docs/model.md §7).
 
 Tasks are reproducible from a seed (``TaskSampler(cfg).sample(n, seed)``) and serialisable to
 JSON (``save_tasks`` / ``load_tasks``), so a task set can be saved and shared.
@@ -11,6 +14,7 @@ JSON (``save_tasks`` / ``load_tasks``), so a task set can be saved and shared.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import numbers
@@ -18,6 +22,7 @@ import os
 import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -100,6 +105,15 @@ class Task:
         object.__setattr__(self, "gn_positions", pos)
         object.__setattr__(self, "gn_data", data)
         object.__setattr__(self, "cluster_center", centre)
+
+    @cached_property
+    def seed(self) -> int:
+        """The task's own seed, in [0, 2^63): the first 8 bytes of the SHA-256 of its JSON
+        (``to_dict``, keys sorted), so equal tasks have equal seeds in every process and any
+        change of a GN, of the data or of the channel gives another seed.  It seeds the
+        intruders' paths under ``intruder_paths = "per_task"``."""
+        text = json.dumps(self.to_dict(), sort_keys=True).encode("utf-8")
+        return int.from_bytes(hashlib.sha256(text).digest()[:8], "little") >> 1
 
     @property
     def n_gns(self) -> int:

@@ -25,7 +25,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .config import ConfigError, known_keys
-from .core import Core, random_walk_actions
+from .core import Core
 from .seeding import SCRIPT_STREAM, SEED_STREAM, check_seed, stream
 from .swarm_env import ENV_KEYS, INFO_KEYS, UAVSwarmEnv, UnknownAgentError, check_arguments
 
@@ -35,7 +35,8 @@ class CollectorVectorEnv(VectorEnv):
 
     Each sub-env is what :class:`~uavswarm.wrappers.CollectorGymEnv` is for one episode: the
     collector ``agent`` acts, every other agent is played — intruders by the paper's random
-    walk (the core's own generator) unless ``policies`` gives them a policy, other collectors
+    walk (``Core.intruder_walk``: the core's own generator, or the task's walk with
+    ``intruder_paths="per_task"``) unless ``policies`` gives them a policy, other collectors
     (``collectors > 1``) by the policy ``policies`` must give them.  Agents that share one policy
     object are batched into one ``act(obs [N·n, D], rng)`` call.  A sub-env's episode ends when
     its collector ends (``terminated``; it never truncates).
@@ -167,7 +168,7 @@ class CollectorVectorEnv(VectorEnv):
             ca[:, idx] = _play(policy, co[:, idx], self._rng)
         if not self._groups_i:
             return ca, None
-        ia = random_walk_actions(self._rng, (n, cfg.intruders), cfg)
+        ia = self.core.intruder_walk(self._rng)  # random_walk_actions, or the tasks' walks
         for policy, idx in self._groups_i:
             ia[:, idx] = _play(policy, io[:, idx], self._rng)
         return ca, ia

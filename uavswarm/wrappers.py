@@ -30,7 +30,9 @@ class RandomWalk:
     """The paper's intruder as a policy: a fresh uniform heading every slot.
 
     ``act(obs [n, D], rng)`` is ``random_walk_actions(rng, (n,), cfg)``: [n] int64 heading
-    actions; the observations are not read."""
+    actions; the observations are not read.  In a world with ``intruder_paths="per_task"``,
+    :class:`ScriptedAgents` does not call it: it leaves those agents' actions out, and the env
+    plays the task's own walk for them (docs/model.md §7)."""
 
     def __init__(self, cfg: WorldConfig | None = None) -> None:
         self.cfg = cfg or WorldConfig()
@@ -80,8 +82,12 @@ class ScriptedAgents(BaseParallelWrapper):
         self._rng = None if seed is None else np.random.default_rng(seed)
         self._obs: dict[str, np.ndarray] = {}
         groups: dict[int, list[str]] = {}
+        # in a per_task world the env itself plays the task's walk for an action left out
+        per_task = getattr(env.unwrapped, "cfg", None) is not None \
+            and env.unwrapped.cfg.intruder_paths == "per_task"
         for agent in env.possible_agents:
-            if agent in self.policies:
+            if agent in self.policies and not (
+                    per_task and isinstance(self.policies[agent], RandomWalk)):
                 groups.setdefault(id(self.policies[agent]), []).append(agent)
         self._groups = list(groups.values())
 
