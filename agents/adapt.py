@@ -44,6 +44,8 @@ AgentParams = Params | Mapping[int, Params]
 """One φ for every collector, or ``{collector index: φ}`` (per-agent groups)."""
 
 METRICS = ("data_collected", "success_rate", "reward")
+SPLIT = ("collision_collector", "collision_intruder")
+"""The collision causes counted apart with several collectors (``collision_split``)."""
 
 
 @dataclass
@@ -210,8 +212,9 @@ class EvalResult:
             for m in METRICS:
                 out[prefix + m] = float(np.mean(rows[m]))
                 out[prefix + m + "_ci"] = ci95(rows[m])
-            for c in CAUSES[1:]:
-                out[f"{prefix}cause_{c}"] = int(rows[f"cause_{c}"].sum())
+            for c in (*CAUSES[1:], *SPLIT):
+                if f"cause_{c}" in rows:
+                    out[f"{prefix}cause_{c}"] = int(rows[f"cause_{c}"].sum())
         out["ci"] = "student-t 95%"
         return out
 
@@ -249,16 +252,30 @@ def evaluate(cfg: WorldConfig, tasks: Sequence[Task], phi: AgentParams, updates:
     ev = rollout(cfg, tasks, params, eval_episodes, np.random.default_rng(measure_ss),
                  greedy=greedy, intruders=intruders)
     C = cfg.collectors
-    per_agent = {f"collector_{c}": _table_ii(ev.subset(rows=slice(c, None, C)))
+    per_agent = {f"collector_{c}": _table_ii(ev.subset(rows=slice(c, None, C)), True)
                  for c in range(C)} if C > 1 else {}
     settings = {"updates": updates, "episodes": episodes, "lr": lr,
                 "eval_episodes": eval_episodes, "greedy": greedy, "seed": seed}
-    return EvalResult(_table_ii(ev), settings, adapted, per_agent)
+    return EvalResult(_table_ii(ev, C > 1), settings, adapted, per_agent)
 
 
-def _table_ii(ev: Rollout) -> dict[str, np.ndarray]:
-    """The per-task metrics of ``EvalResult.per_task`` from the measured episodes."""
+def _table_ii(ev: Rollout, split: bool = False) -> dict[str, np.ndarray]:
+    """The per-task metrics of ``EvalResult.per_task`` from the measured episodes; ``split``
+    (several collectors) adds the collisions with another collector (``cause_collision_
+    collector``) and with intruders only (``cause_collision_intruder``), per task."""
     means = ev.per_task()
     per_task = {m: means[m] for m in METRICS}
     per_task.update({f"cause_{c}": n for c, n in ev.cause_counts(per_task=True).items()})
+    if split:
+        per_task.update(collision_split(ev))
     return per_task
+
+
+def collision_split(ev: Rollout) -> dict[str, np.ndarray]:
+    """``{"cause_collision_collector", "cause_collision_intruder"}``: [K] counts of the
+    episodes ending in a collision with another collector among the partners, and with
+    intruders only (they sum to ``cause_collision``)."""
+    hit = ev.cause == CAUSES.index("collision")
+    cc = hit & (ev.collector_collision if ev.collector_collision is not None
+                 else np.zeros_like(hit))
+    return {"cause_collision_collector": cc.sum(1), "cause_collision_intruder": (hit & ~cc).sum(1)}

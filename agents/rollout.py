@@ -69,6 +69,9 @@ class Rollout:
             cause are 0: an intruder's episode ends when its row does).
         encounters: [K, M] int64 slots in which the agent flew while sensing another UAV
             (:func:`count_encounters`); None when the batch was built without them.
+        collector_collision: [K, M] bool, the episode ended in a collision with another
+            collector among its partners (``Core.collided_with_collector``; a collision with
+            cause 'collision' and this False was with intruders only); None when not built.
         intruders: the intruders' experience ``[K, E·N, T, ...]`` when recorded, else None.
     """
 
@@ -83,6 +86,7 @@ class Rollout:
     length: np.ndarray
     encounters: np.ndarray | None = None
     intruders: Rollout | None = None
+    collector_collision: np.ndarray | None = None
 
     def _means(self, axis: int | None) -> dict[str, np.ndarray]:
         """``SUMMARY_KEYS`` as means over ``axis`` (None: every episode; 1: per task)."""
@@ -130,8 +134,9 @@ class Rollout:
         ten = {n: getattr(self, n)[t][:, r] for n in ("obs", "actions", "rewards", "mask")}
         arr = {n: getattr(self, n)[t][:, r] for n in ("data_collected", "success", "cause",
                                                      "episode_return", "length")}
-        if self.encounters is not None:
-            arr["encounters"] = self.encounters[t][:, r]
+        for n in ("encounters", "collector_collision"):
+            if getattr(self, n) is not None:
+                arr[n] = getattr(self, n)[t][:, r]
         return Rollout(**ten, **arr, intruders=None)
 
 
@@ -368,7 +373,8 @@ def _collector_rollout(steps: list[tuple], core: Core, K: int, M: int) -> Rollou
                    success=core.success.reshape(K, M), cause=core.cause.reshape(K, M),
                    episode_return=core.episode_return.reshape(K, M),
                    length=mask.sum(-1).numpy(),
-                   encounters=count_encounters(obs, mask, core.cfg))
+                   encounters=count_encounters(obs, mask, core.cfg),
+                   collector_collision=core.collided_with_collector.reshape(K, M))
 
 
 def _intruder_rollout(isteps, K, E, N, cfg, T) -> Rollout:

@@ -27,18 +27,30 @@ from .scenario import Scenario
 
 @dataclass
 class Loaded:
-    """A checkpoint ready to play on a scenario's world."""
+    """A checkpoint ready to play on a scenario's world.
+
+    ``phi`` is the checkpoint's own policy (a per-agent run's first collector group);
+    ``agents`` is ``{collector index: its group's φ}`` for a per-agent run (``--algo agents``)
+    with several collector groups, read from the ``agent_<group>.pt`` files beside the
+    checkpoint, else ``None``; ``groups`` are those collector groups (``{"name", "algo",
+    "role", "indices"}``).  ``play`` is what to adapt and evaluate: ``agents`` or ``phi``."""
 
     path: Path
     cfg: WorldConfig
     spec: Any
     phi: dict
     meta: dict
+    agents: dict | None = None
+    groups: tuple = ()
 
     @property
     def label(self) -> str:
         algo = self.meta.get("algo", "?")
         return f"{algo} @ {self.meta.get('iteration', '?')} it"
+
+    @property
+    def play(self) -> Any:
+        return self.agents if self.agents is not None else self.phi
 
 
 def load_for(path: str | Path, scn: Scenario) -> Loaded:
@@ -56,7 +68,40 @@ def load_for(path: str | Path, scn: Scenario) -> Loaded:
                           f"{scn.name!r} gives {want.layout!r} ({want.obs_dim} inputs, "
                           f"{want.n_actions} actions)")
     phi = ck.params if n_copies(ck.params) == 1 else select(ck.params, 0)
-    return Loaded(Path(path), cfg, ck.spec, phi, dict(ck.meta or {}))
+    groups = _collector_groups(ck, path, cfg)
+    agents = _group_params(path, groups, phi, ck.spec.layout) if len(groups) > 1 else None
+    return Loaded(Path(path), cfg, ck.spec, phi, dict(ck.meta or {}), agents, groups)
+
+
+def _collector_groups(ck: Any, path: str | Path, cfg: WorldConfig) -> tuple[dict, ...]:
+    """A per-agent checkpoint's collector groups (``()`` for any other), checked against the
+    world it is to be played in: every collector in one group."""
+    state = ck.learner_state or {}
+    if state.get("algo") != "agents":
+        return ()
+    groups = tuple(dict(g) for g in state.get("groups", ()) if g.get("role") == "collector")
+    named = sorted(int(i) for g in groups for i in g["indices"])
+    if named != list(range(cfg.collectors)):
+        raise ConfigError(f"{path} holds per-agent groups for collectors {named}; the "
+                          f"scenario's world has {cfg.collectors} collector(s)")
+    return groups
+
+
+def _group_params(path: str | Path, groups: Sequence[dict], lead: dict, layout: str
+                  ) -> dict[int, dict]:
+    """``{collector index: φ}``: the first group's is the checkpoint's own, every other
+    group's is ``agent_<group>.pt`` beside it (its layout checked like the checkpoint's)."""
+    from agents.checkpoint import load_checkpoint
+    from agents.policy import n_copies, select
+    out: dict[int, dict] = {}
+    for j, g in enumerate(groups):
+        if j == 0:
+            p = lead
+        else:
+            ck = load_checkpoint(Path(path).parent / f"agent_{g['name']}.pt", layout)
+            p = ck.params if n_copies(ck.params) == 1 else select(ck.params, 0)
+        out.update({int(i): p for i in g["indices"]})
+    return out
 
 
 def choose_tasks(scn: Scenario, n: int | None = None, task_seed: int | None = None,
@@ -132,6 +177,8 @@ def write_csv(path: Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[s
 
 
 EVALUATE_FILES = ("evaluate.json", "evaluate.csv", "evaluate_tasks.csv")
+SPLIT_COLUMNS = ("cause_collision_collector", "cause_collision_intruder")
+"""With several collectors: the collisions with another collector and with intruders only."""
 ADAPT_FILES = ("adapt_curve.csv", "adapt.json", "adapt.png", "adapted.pt")
 SUMMARY_COLUMNS = ("method", "n_tasks", "data_collected", "data_collected_ci", "success_rate",
                    "success_rate_ci", "reward", "reward_ci", "cause_goal", "cause_collision",
@@ -157,19 +204,22 @@ def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: 
                 "seed": ev.seed if seed is None else seed}
     tasks = choose_tasks(scn, n_tasks if n_tasks is not None else scn.tasks.n_eval, task_seed,
                          world=ld.cfg)
-    res = evaluate(ld.cfg, tasks, ld.phi, **settings, loss_cfg=scn.loss_config())
+    res = evaluate(ld.cfg, tasks, ld.play, **settings, loss_cfg=scn.loss_config())
     summary = res.summary()
     method = (f"{ld.meta.get('algo', 'checkpoint')} "
               + ("(no update)" if settings["updates"] == 0 else
                  f"(adapt {settings['updates']}, lr {settings['lr']:g})"))
     row = {"method": method, **summary, "updates": settings["updates"], "lr": settings["lr"]}
     out.mkdir(parents=True, exist_ok=True)
-    doc = {"summary": summary, "settings": res.settings,
-           "per_task": {k: [float(x) for x in v] for k, v in res.per_task.items()}}
+    doc = json.loads(res.to_json())
     doc.update({"checkpoint": str(path), "scenario": scn.name, "method": method,
                 "checkpoint_meta": {k: ld.meta.get(k) for k in ("algo", "iteration")}})
+    if ld.groups:
+        doc["groups"] = list(ld.groups)
     write_json(out / "evaluate.json", doc)
-    write_csv(out / "evaluate.csv", [row], SUMMARY_COLUMNS)
+    rows = [row, *agent_rows(summary, res.per_agent, row)]
+    write_csv(out / "evaluate.csv", rows,
+              SUMMARY_COLUMNS + (SPLIT_COLUMNS if res.per_agent else ()))
     per_task = res.to_csv_rows()
     write_csv(out / "evaluate_tasks.csv", per_task, list(per_task[0]))
     greedy_s = "greedy" if settings["greedy"] else "sampled"
@@ -178,12 +228,25 @@ def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: 
            f"adapt {settings['updates']} updates x {settings['episodes']} episodes "
            f"(lr {settings['lr']:g})")
         + f", then {settings['eval_episodes']} {greedy_s} episodes per task (95% CI over tasks)")
-    log(text_table([{"method": method, **fmt_row(summary)}],
+    log(text_table([{"method": r["method"], **fmt_row(r)} for r in rows],
                    ["method", "data collected", "success (%)", "reward"]))
     log("endings: " + ", ".join(f"{c} {summary[f'cause_{c}']}"
-                                for c in ("goal", "collision", "lost", "deadline")))
+                                for c in ("goal", "collision", "lost", "deadline"))
+        + (f" (with collectors {summary['cause_collision_collector']}, with intruders "
+           f"{summary['cause_collision_intruder']})" if res.per_agent else ""))
     log(f"wrote {out / 'evaluate.csv'}, {out / 'evaluate.json'}, {out / 'evaluate_tasks.csv'}")
     return row
+
+
+def agent_rows(summary: Mapping[str, Any], per_agent: Mapping[str, Any],
+               base: Mapping[str, Any]) -> list[dict]:
+    """One row per collector of ``EvalResult.summary()``'s ``collector_<c>_*`` keys, like
+    ``base`` (the total row) with the method ``"<base method>: collector_<c>"``."""
+    out = []
+    for a in per_agent:
+        mine = {k[len(a) + 1:]: v for k, v in summary.items() if k.startswith(a + "_")}
+        out.append({**base, **mine, "method": f"{base['method']}: {a}"})
+    return out
 
 
 # ------------------------------------------------------------------------------ adapt
@@ -210,7 +273,7 @@ def adapt_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: int
     else:
         tasks = choose_tasks(scn, n_tasks, task_seed, world=ld.cfg)
         names = [f"task {i}" for i in range(len(tasks))]
-    res = adapt(ld.cfg, tasks, ld.phi, updates=updates, episodes=episodes, lr=lr, seed=seed,
+    res = adapt(ld.cfg, tasks, ld.play, updates=updates, episodes=episodes, lr=lr, seed=seed,
                 loss_cfg=scn.loss_config())
     out.mkdir(parents=True, exist_ok=True)
     rows = [{"update": j, "task": names[k], "reward": float(res.curve[j, k]),
@@ -230,10 +293,10 @@ def adapt_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: int
                                                  "lr": lr, "seed": seed},
                                     "summary": summary, "tasks": [t.to_dict() for t in tasks],
                                     "curve": res.curve.tolist()})
-    save_checkpoint(out / "adapted.pt", spec=ld.spec, cfg=ld.cfg, params=res.params,
-                    meta={**ld.meta, "adapted": {"updates": updates, "lr": lr,
-                                                 "episodes": episodes, "seed": seed,
-                                                 "tasks": names}})
+    meta = {**ld.meta, "adapted": {"updates": updates, "lr": lr, "episodes": episodes,
+                                   "seed": seed, "tasks": names}}
+    for name, params in adapted_files(ld, res.params).items():
+        save_checkpoint(out / name, spec=ld.spec, cfg=ld.cfg, params=params, meta=meta)
     if len(tasks) <= 8:
         curves = {n: res.curve[:, k] for k, n in enumerate(names)}
     else:
@@ -259,6 +322,16 @@ def adapt_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: int
 
 
 # ------------------------------------------------------------------------------ render
+def adapted_files(ld: Loaded, params: Any) -> dict[str, dict]:
+    """Where ``adapt_checkpoint`` saves the adapted parameters: ``adapted.pt`` (the
+    checkpoint's own policy, or a per-agent run's first collector group), and
+    ``adapted_agent_<group>.pt`` for every other collector group."""
+    if ld.agents is None:
+        return {"adapted.pt": params}
+    return {("adapted.pt" if j == 0 else f"adapted_agent_{g['name']}.pt"):
+            params[int(g["indices"][0])] for j, g in enumerate(ld.groups)}
+
+
 def render_checkpoint(path: str | Path, scn: Scenario, out: Path, *, task_seed: int | None,
                       task: str, updates: int, lr: float | None, episodes: int | None,
                       seed: int | None, gif: bool, greedy: bool = True, log=print) -> Path:
@@ -281,7 +354,7 @@ def render_checkpoint(path: str | Path, scn: Scenario, out: Path, *, task_seed: 
         if task not in ("I", "II"):
             raise ConfigError(f"--task must be I or II, got {task!r}")
         the_task, name = figs[0 if task == "I" else 1], f"task{task}"
-    phi = ld.phi
+    phi = ld.play
     if updates:
         phi = adapt(ld.cfg, [the_task], phi, updates=updates,
                     episodes=ev.episodes if episodes is None else episodes,

@@ -16,6 +16,8 @@ from uavswarm.tasks import Task
 COLORS = {"meta-DRL": "#1f77b4", "joint": "#ff7f0e", "joint-center": "#2ca02c",
           "vanilla": "#9467bd", "scratch": "#7f7f7f"}
 """Method colours, shared by every figure (keys are matched as prefixes of a label)."""
+AGENT_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2")
+"""Collector c's colour in a figure of several collectors (``collector_colors``)."""
 
 
 def _figure(w: float, h: float, rows: int = 1, cols: int = 1, **kw):
@@ -93,18 +95,23 @@ def draw_task(ax, cfg: WorldConfig, task: Task) -> None:
 
 
 def draw_episode(ax, positions: np.ndarray, present: np.ndarray, collectors: int,
-                 color: str = "#1f77b4") -> None:  # uavswarm.render.COLLECTOR_COLOR
+                 color: str = "#1f77b4",  # uavswarm.render.COLLECTOR_COLOR
+                 collector_colors: Sequence[str] | None = None) -> None:
     """One episode's paths: ``positions`` [T+1, U, 2], ``present`` [T+1, U] (collectors first);
-    intruders in red, faint."""
+    collectors in ``color`` or collector c in ``collector_colors[c]`` (cycled), intruders in
+    red, faint; a collector never present (padding) is not drawn."""
     positions = np.asarray(positions)
     T1, U = positions.shape[:2]
     for u in range(U):
         live = np.flatnonzero(present[:, u])
         n = (live[-1] + 2) if len(live) else 1  # through the slot in which it ended
         p = positions[:min(n, T1), u]
-        if u < collectors:
-            ax.plot(p[:, 0], p[:, 1], "-o", color=color, lw=1.5, ms=2.5, zorder=3)
-            ax.plot(p[-1, 0], p[-1, 1], "*", color=color, ms=9, zorder=4)
+        if u < collectors and len(live):
+            cu = collector_colors[u % len(collector_colors)] if collector_colors else color
+            ax.plot(p[:, 0], p[:, 1], "-o", color=cu, lw=1.5, ms=2.5, zorder=3)
+            ax.plot(p[-1, 0], p[-1, 1], "*", color=cu, ms=9, zorder=4)
+        elif u < collectors:
+            continue
         else:
             ax.plot(p[:, 0], p[:, 1], "-", color="#d62728", lw=0.7, alpha=0.5)
             ax.plot(p[-1, 0], p[-1, 1], "^", color="#d62728", ms=4, alpha=0.7)
@@ -112,12 +119,13 @@ def draw_episode(ax, positions: np.ndarray, present: np.ndarray, collectors: int
 
 def adaptation_figure(cfg: WorldConfig, task: Task, curves: Mapping[str, Sequence[float]],
                       trajectories: Mapping[str, tuple], path: str | Path,
-                      title: str = "") -> Path:
+                      title: str = "", collector_colors: Sequence[str] | None = None) -> Path:
     """Figs. 3–4: (a) reward per episode batch during the adaptation updates, one line per
     method; (b…) each method's trajectory after adaptation.
 
     ``curves``: ``{label: [updates+1] rewards}``; ``trajectories``: ``{label: (positions
-    [T+1, U, 2], present [T+1, U], caption)}``."""
+    [T+1, U, 2], present [T+1, U], caption)}``; ``collector_colors``: one colour per
+    collector (several collectors) instead of the method's."""
     n = 1 + len(trajectories)
     cols = min(n, 3)
     rows = (n + cols - 1) // cols
@@ -135,7 +143,8 @@ def adaptation_figure(cfg: WorldConfig, task: Task, curves: Mapping[str, Sequenc
     for i, (label, (pos, pres, caption)) in enumerate(trajectories.items(), start=1):
         ax = flat[i]
         draw_task(ax, cfg, task)
-        draw_episode(ax, pos, pres, cfg.collectors, color=_color(label) or "#1f77b4")
+        draw_episode(ax, pos, pres, cfg.collectors, color=_color(label) or "#1f77b4",
+                     collector_colors=collector_colors)
         ax.set_title(f"({chr(ord('a') + i)}) {label}\n{caption}", fontsize=8)
     for ax in flat[n:]:
         ax.axis("off")

@@ -13,6 +13,9 @@
    beside the paper's numbers, plus the row the paper lacks: a randomly initialised policy
    adapted with the same updates ("from scratch").
 
+With several collectors (``[world] collectors`` > 1: ``two_collectors``, ``four_collectors``)
+``reproduce`` writes the comparison of ``scenarios.collectors`` instead.
+
 Decision (docs/model.md §5): every Table II row without "no update" adapts with the Table II
 protocol, vanilla DRL included (the paper does not say; its Figs. 3–4 adapt it too).
 """
@@ -72,6 +75,11 @@ def machine_info() -> dict[str, str]:
 
 def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bool = True,
               argv: list[str] | None = None, log=print) -> dict:
+    """The paper's §V on ``scn`` (module docstring); with several collectors the comparison of
+    ``scenarios.collectors`` (per-agent, shared and joint learning against one collector)."""
+    if scn.world.collectors > 1:
+        from .collectors import reproduce_collectors
+        return reproduce_collectors(scn, out, seed=seed, progress=progress, argv=argv, log=log)
     from agents.adapt import adapt, evaluate
     from agents.policy import PolicySpec, init_params
     from agents.rollout import Trajectories, rollout

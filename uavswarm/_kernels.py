@@ -141,6 +141,24 @@ def _collide(x, y, nx, ny, present, live, k, swept, collided, ihit):
 
 
 @njit(**_opts)
+def collector_partner(x0, y0, x, y, present, collided, k, swept, out):
+    """After ``move``: ``out`` [C, B] |= collectors whose collision this slot (``collided``)
+    had another collector among its partners, by the check ``_collide`` made (``x0, y0`` [C, B]
+    the collectors' points before the move, ``x, y`` [U, B] after it).  Only the rows that
+    collided are looked at; the core calls it only with several collectors."""
+    C, B = collided.shape
+    r2, zero, one = k[K_COL2], k[K_ZERO], k[K_ONE]
+    for c in range(C):
+        for b in range(B):
+            if not collided[c, b]:
+                continue
+            for u in range(C):
+                if u != c and present[u, b] and \
+                        _pair_d2(x0, y0, x, y, c, u, b, swept, zero, one) < r2:
+                    out[c, b] = True
+
+
+@njit(**_opts)
 def _commit(x, y, vx, vy, nx, ny, row_live, k):
     """The new points become the state; velocities are the moves ÷ collector_step, except
     that a done row keeps its last velocities (it is frozen)."""

@@ -24,7 +24,9 @@ numpy so that trajectories are bit-identical to the numpy core they replaced:
 3. *collision* (``_collide``): a collector whose move comes closer than 2·r_u to another UAV
    present in the slot (closest approach of the two straight-line moves, or the end points only
    with ``collision_check="endpoint"``) collides (P_col).  Intruder–intruder encounters are not
-   checked: they do not end anything;
+   checked: they do not end anything.  With several collectors, ``collided_with_collector``
+   records whether another collector was among the partners (``_kernels.collector_partner``);
+   the cause stays 'collision' either way;
 4. *collect* (``_collect``, then ``_reconnect``): collectors that neither collided nor got lost
    collect ``c = min(Rate(d at the new point), remaining data of the connected GN)`` (eqs. 3–4
    through ``uavswarm.channel``; several collectors on one GN share what is left in proportion
@@ -176,6 +178,7 @@ class Core:
         self._ended = np.ones((C, B), bool)
         self._success = np.zeros((C, B), bool)
         self._cause = np.zeros((C, B), np.int8)
+        self._ccol = np.zeros((C, B), bool)  # the collision was with another collector
         self._data = np.zeros((C, B), f)
         self._ret = np.zeros((C, B), np.float64)
         self._conn = np.full((C, B), -1, np.int64)
@@ -223,6 +226,11 @@ class Core:
     ended = property(lambda s: s._ended.T.copy(), doc="[B, C] collectors whose episode ended.")
     success = property(lambda s: s._success.T.copy(), doc="[B, C] reached the final area.")
     cause = property(lambda s: s._cause.T.copy(), doc="[B, C] codes into ``CAUSES``.")
+    collided_with_collector = property(
+        lambda s: s._ccol.T.copy(),
+        doc="[B, C] the collector's collision (cause 'collision') had another collector among "
+            "its partners (False otherwise, and always with one collector): collisions "
+            "between collectors counted apart from those with intruders.")
     data_collected = property(lambda s: s._data.T.astype(np.float64),
                               doc="[B, C] data collected this episode, Σ_t c_t.")
     episode_return = property(lambda s: s._ret.T.copy(), doc="[B, C] Σ_t r_t this episode.")
@@ -395,7 +403,7 @@ class Core:
         C = self.C
         self._x[:C, cols], self._y[:C, cols], self._hd[:C, cols] = cx, cy, chd
         self._x[C:, cols], self._y[C:, cols], self._hd[C:, cols] = ix, iy, ihd
-        for arr in (self._vx, self._vy, self._data, self._ret, self._cause):
+        for arr in (self._vx, self._vy, self._data, self._ret, self._cause, self._ccol):
             arr[:, cols] = 0  # _cause: NONE
         self._t[cols] = 0
         self._present[:, cols] = True
@@ -445,11 +453,17 @@ class Core:
         _kernels.turn(self._hd, self._ended, a, self._turn, self._k, tmp.hc, live)  # phase 1a
         np.cos(tmp.hc, out=tmp.cos)  # numpy's transcendental functions: see _kernels
         np.sin(tmp.hc, out=tmp.sin)
+        if C > 1:  # the collectors' points before the move, for the collision partner
+            x0, y0 = self._x[:C].copy(), self._y[:C].copy()
         _kernels.move(self._x, self._y, self._hd, self._vx, self._vy, self._present, live,
                       tmp.cos, tmp.sin, ia, self._k, self._step_dx, self._step_dy,
                       self._reflected_hd, self.cfg.collision_check == "swept", self._conn,
                       self._gx, self._gy, tmp.collided, tmp.lost, tmp.ok, tmp.ihit,
                       tmp.d2g)  # phases 1-3, the moves committed
+        if C > 1 and tmp.collided.any():
+            _kernels.collector_partner(x0, y0, self._x, self._y, self._present, tmp.collided,
+                                       self._k, self.cfg.collision_check == "swept",
+                                       self._ccol)
         rate = channel.rate_at(tmp.d2g, self._rk, self._h2, self._e)  # eq. (4), [C, B]
         got, r = np.empty((B, C)), np.empty((B, C))
         term, ir, done = np.empty((B, C), bool), np.empty((B, N)), np.empty(B, bool)
