@@ -173,7 +173,9 @@ def build_parser() -> argparse.ArgumentParser:
             "vanilla DRL (on Task I) into OUT/<algo>/ (resuming what is there), then write "
             "Fig. 2, Figs. 3-4, Table II beside the paper's numbers (OUT/report.md, "
             "OUT/table2.csv). --preset quick runs in about 20 s with tiny sizes; the default "
-            "uses the paper's sizes.")
+            "uses the paper's sizes. With several collectors (two_collectors, "
+            "four_collectors) it compares per-agent FOMAML, shared FOMAML, joint learning and "
+            "one collector instead (OUT/report.md, OUT/table.csv, OUT/fig_trajectories.png).")
     r.add_argument("scenario", help="scenario name or .toml path")
     r.set_defaults(func=cmd_reproduce)
 

@@ -14,7 +14,8 @@ from uavswarm.config import WorldConfig
 from uavswarm.tasks import Task
 
 COLORS = {"meta-DRL": "#1f77b4", "joint": "#ff7f0e", "joint-center": "#2ca02c",
-          "vanilla": "#9467bd", "scratch": "#7f7f7f"}
+          "vanilla": "#9467bd", "scratch": "#7f7f7f", "per-agent": "#1f77b4",
+          "shared": "#2ca02c", "one collector": "#7f7f7f"}
 """Method colours, shared by every figure (keys are matched as prefixes of a label)."""
 AGENT_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2")
 """Collector c's colour in a figure of several collectors (``collector_colors``)."""

@@ -29,12 +29,12 @@ tasks; when every group is vanilla they all play the first training task.
 Group j's φ_0 is drawn from seed ``tc.seed`` for j = 0 (so the one-group case is today's
 learner) and from a child of ``SeedSequence([tc.seed, j])`` otherwise.
 
-Not yet: the CLI reports
-(``uavswarm adapt``/``evaluate``/``reproduce``) do not yet load the ``agent_<group>.pt`` files
-or print ``EvalResult.per_agent``; collisions between collectors are not counted apart; the
-``two_collectors``/``four_collectors`` scenarios and their report, intruders meta-learning
-against a new collector policy (study table), and benchmark rows for N groups (issue 10,
-items 3–5) are not started.
+Reading a run back: ``uavswarm evaluate``/``adapt``/``render`` load every collector group's
+``agent_<group>.pt`` beside the checkpoint (``scenarios.evaluation.load_for``) and report a row
+per collector; ``uavswarm reproduce`` with several collectors compares per-agent, shared and
+joint learning with one collector (``scenarios.collectors``); ``benchmarks/bench_groups.py``
+times N groups against one.  Not yet: intruders meta-learning against a new collector policy
+(issue 10, item 4); learned intruder groups walk randomly when a run is evaluated.
 """
 
 from __future__ import annotations
