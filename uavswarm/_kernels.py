@@ -117,6 +117,18 @@ def _closest(px, py, vx, vy, zero, one):
 
 
 @njit(**_opts)
+def _pair_d2(xc, yc, nxc, nyc, xu, yu, nxu, nyu, swept, zero, one):
+    """Squared distance that decides a collision of two UAVs moving from ``(xc, yc)`` to
+    ``(nxc, nyc)`` and from ``(xu, yu)`` to ``(nxu, nyu)``: the closest approach of the two
+    moves (``swept``) or the distance of their end points."""
+    if swept:
+        return _closest(xc - xu, yc - yu, (nxc - xc) - (nxu - xu), (nyc - yc) - (nyu - yu),
+                        zero, one)
+    qx, qy = nxc - nxu, nyc - nyu
+    return qx * qx + qy * qy
+
+
+@njit(**_opts)
 def _collide(x, y, nx, ny, present, live, k, swept, collided, ihit):
     """Phase 3: ``collided`` [C, B] live collectors that came closer than 2·r_u to a present
     UAV; ``ihit`` [N, B] intruders that a collector hit.  One pass over the rows per pair
@@ -134,13 +146,8 @@ def _collide(x, y, nx, ny, present, live, k, swept, collided, ihit):
                 continue
             xu, yu, nxu, nyu, pu = x[u], y[u], nx[u], ny[u], present[u]
             for b in range(B):
-                if swept:
-                    d2 = _closest(xc[b] - xu[b], yc[b] - yu[b],
-                                  (nxc[b] - xc[b]) - (nxu[b] - xu[b]),
-                                  (nyc[b] - yc[b]) - (nyu[b] - yu[b]), zero, one)
-                else:
-                    qx, qy = nxc[b] - nxu[b], nyc[b] - nyu[b]
-                    d2 = qx * qx + qy * qy
+                d2 = _pair_d2(xc[b], yc[b], nxc[b], nyc[b], xu[b], yu[b], nxu[b], nyu[b],
+                              swept, zero, one)
                 hit = lc[b] and pu[b] and d2 < r2
                 hc[b] |= hit
                 if u >= C:
@@ -161,7 +168,8 @@ def collector_partner(x0, y0, x, y, present, collided, k, swept, out):
                 continue
             for u in range(C):
                 if u != c and present[u, b] and \
-                        _pair_d2(x0, y0, x, y, c, u, b, swept, zero, one) < r2:
+                        _pair_d2(x0[c, b], y0[c, b], x[c, b], y[c, b], x0[u, b], y0[u, b],
+                                 x[u, b], y[u, b], swept, zero, one) < r2:
                     out[c, b] = True
 
 
