@@ -25,12 +25,14 @@ import argparse
 import copy
 import os
 import sys
+import textwrap
 from pathlib import Path
 
 from uavswarm.config import ConfigError
 
 from .runfolder import hold
 from .scenario import TRAIN_ALGOS as ALGO_CHOICES  # the one list (no torch import)
+from .scenario import packaged_scenarios
 from .sections import COLLECTORS
 
 EPILOG = """\
@@ -48,9 +50,8 @@ examples:
   uavswarm train paper --algo joint --set world.intruders=5 --set train.iterations=200
   uavswarm sweep paper --preset quick --seeds 0-3 --out runs/sweep-quick   (needs .[ray])
 
-scenarios: a packaged name (dense_traffic, large_area, paper, paper_explore,
-pursuing_intruders, varying_channel) or a path to a .toml file; see scenarios/paper.toml for
-every key.
+scenarios: a path to a .toml file (scenarios/paper.toml comments every key) or a packaged name:
+{names}
 """
 
 
@@ -104,7 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "else 0: torch's default, one per core; agents.config.ThreadsConfig)")
 
     p = argparse.ArgumentParser(
-        prog="uavswarm", formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EPILOG,
+        prog="uavswarm", formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=EPILOG.format(names=textwrap.fill(", ".join(packaged_scenarios()), 88,
+                                                  initial_indent="  ", subsequent_indent="  ")),
         description="UAV trajectory design with meta-reinforcement learning: train the "
                     "paper's learners on a scenario, adapt and evaluate checkpoints on unseen "
                     "tasks (Table II), reproduce the paper's figures and table, study "
