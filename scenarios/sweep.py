@@ -582,14 +582,25 @@ SESSION = ".ray-session.json"
 
 
 def _ours(tmp: str) -> list[int]:
-    """The processes (of this user) that run with ``RAY_TMPDIR=tmp`` in their environment:
-    the Ray processes of the local sweep whose temp folder that is, and no other."""
-    tag, pids = f"RAY_TMPDIR={tmp}".encode(), []
-    for env in Path("/proc").glob("[0-9]*/environ"):
+    """The processes (of this user) that run with ``RAY_TMPDIR=tmp`` in their environment or
+    hold a file open under ``tmp``: the Ray processes of the session whose temp folder that is,
+    and no other (the raylet starts Ray's dashboard and runtime-env agents without
+    ``RAY_TMPDIR``; they are found by their logs, which they keep open there)."""
+    tag, root, pids = f"RAY_TMPDIR={tmp}".encode(), tmp.rstrip("/") + "/", []
+    for proc in Path("/proc").glob("[0-9]*"):
         with contextlib.suppress(OSError):
-            if tag in env.read_bytes().split(b"\0"):
-                pids.append(int(env.parent.name))
+            if tag in (proc / "environ").read_bytes().split(b"\0") or _holds(proc, root):
+                pids.append(int(proc.name))
     return [p for p in pids if p != os.getpid()]
+
+
+def _holds(proc: Path, root: str) -> bool:
+    """Whether process ``proc`` (a ``/proc/<pid>`` folder) has a file open under ``root``."""
+    for fd in (proc / "fd").iterdir():
+        with contextlib.suppress(OSError):
+            if os.readlink(fd).startswith(root):
+                return True
+    return False
 
 
 def _running(pid: int) -> bool:
