@@ -18,46 +18,14 @@ import torch
 from agents.checkpoint import load_checkpoint, save_checkpoint
 from agents.policy import PolicySpec, init_params
 from scenarios.cli import main
+from tests._tiny import tiny_scenario
 from uavswarm import WorldConfig
 
-TINY = """\
-extends = "paper"
-name = "tiny"
-
-[world]
-horizon = 10
-
-[tasks]
-n_train = 3
-n_validation = 2
-n_eval = 3
-
-[train]
-meta_batch = 2
-inner_updates = 2
-episodes = 2
-iterations = 4
-vanilla_iterations = 3
-checkpoint_every = 2
-validate_every = 2
-validation_updates = 1
-validation_episodes = 2
-
-[eval]
-updates = 1
-episodes = 2
-eval_episodes = 2
-
-[study]
-intruders = [0, 2]
-intruder_step = [5.0]
-sensing_range = [10.0]
+TINY = tiny_scenario("""
 collision_check = ["swept", "endpoint"]
 intruder_policy = ["random_walk", "pursuer", "learned"]
 seeds = [0, 1]
-tasks = 2
-episodes = 2
-"""
+""")
 UAVSWARM = Path(sys.executable).with_name("uavswarm")
 
 

@@ -32,6 +32,7 @@ from agents.adapt import ci95
 from scenarios import sweep
 from scenarios.cli import main
 from scenarios.sweep_results import CellResult, claims_across, study_across, table_across
+from tests._tiny import tiny_scenario
 
 REPO = Path(__file__).resolve().parent.parent
 SMALL = ["--preset", "quick", *[f"--set={kv}" for kv in (
@@ -43,38 +44,10 @@ SMALL = ["--preset", "quick", *[f"--set={kv}" for kv in (
 GRID = ["--seeds", "0-1", "--grid", "world.intruders=1,3"]
 CELLS = ["s0_world.intruders=1", "s1_world.intruders=1", "s0_world.intruders=3",
          "s1_world.intruders=3"]
-TINY = """\
-extends = "paper"
-name = "tiny"
-[world]
-horizon = 10
-[tasks]
-n_train = 3
-n_validation = 2
-n_eval = 3
-[train]
-meta_batch = 2
-inner_updates = 2
-episodes = 2
-iterations = 4
-vanilla_iterations = 3
-checkpoint_every = 2
-validate_every = 2
-validation_updates = 1
-validation_episodes = 2
-[eval]
-updates = 1
-episodes = 2
-eval_episodes = 2
-[study]
-intruders = [0, 2]
-intruder_step = [5.0]
-sensing_range = [10.0]
+TINY = tiny_scenario("""
 collision_check = ["swept"]
 intruder_policy = ["random_walk"]
-tasks = 2
-episodes = 2
-"""
+""")
 
 
 def has_ray() -> bool:
