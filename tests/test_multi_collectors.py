@@ -61,6 +61,17 @@ def test_the_flag_is_reset_with_the_row_and_endpoint_checks_alike():
     assert not core.collided_with_collector.any()
 
 
+def test_the_flag_is_cleared_by_an_autoreset():
+    cfg = WorldConfig(collectors=2, intruders=0, collision_check="endpoint")
+    core = Core(cfg, 2)
+    core.reset(TaskSampler(cfg).sample(2, seed=0), seed=0,
+               collector_positions=np.array([[[10, 40], [30, 40]], [[10, 40], [30, 70]]], float),
+               collector_headings=np.array([[0, np.pi], [0, np.pi]]))
+    res = core.step(np.full((2, 2), STRAIGHT), autoreset=True)
+    assert list(res.done) == [True, False]  # row 0's collectors collided and start again
+    assert not core.collided_with_collector.any() and (core.cause == 0).all()
+
+
 def test_evaluate_splits_the_collisions_per_collector():
     cfg = WorldConfig(collectors=2, intruders=3, collector_spacing=0.5, horizon=10)
     tasks = TaskSampler(cfg).sample(3, seed=0)

@@ -559,6 +559,7 @@ class Core:
                          self._start_hd, self._conn_start, self._x, self._y, self._hd, self._vx,
                          self._vy, self._data, self._ret, self._cause, self._t, self._present,
                          self._ended, self._success, self._grem, self._ginit, self._conn)
+        self._ccol[:, done] = False  # the new episode has had no collision yet
 
     # ------------------------------------------------------------------ observations
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
