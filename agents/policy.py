@@ -61,13 +61,20 @@ class PolicySpec:
                    str(d.get("layout", "")))
 
 
+def _frame(cfg: WorldConfig) -> str:
+    """The layout strings' mark of a sensed frame other than the paper's absolute one, so that
+    a policy trained on relative offsets is refused in an absolute world and back (checkpoints
+    of the absolute frame keep their strings)."""
+    return "" if cfg.sensed_frame == "absolute" else f",frame={cfg.sensed_frame}"
+
+
 def collector_layout(cfg: WorldConfig) -> str:
     return (f"collector/v1:id_bits={cfg.id_bits},sensed={cfg.max_sensed}x{SENSED_WIDTH},"
-            f"center={int(cfg.knows_center)}")
+            f"center={int(cfg.knows_center)}{_frame(cfg)}")
 
 
 def intruder_layout(cfg: WorldConfig) -> str:
-    return f"intruder/v1:sensed={cfg.max_sensed}x{SENSED_WIDTH}"
+    return f"intruder/v1:sensed={cfg.max_sensed}x{SENSED_WIDTH}{_frame(cfg)}"
 
 
 def init_params(spec: PolicySpec, k: int = 1, seed: int | None = None,

@@ -348,6 +348,16 @@ def _start(scn: Scenario, algo: str, out: Path, total: int, seed: int | None, re
                 saved_at=learner.iteration if resume else None)
 
 
+def _with_defaults(kind, table):
+    """A stored table read back through its settings class: keys that a run made before an
+    option existed lacks take the option's default (which is the behaviour it ran with), so
+    such runs still resume; an unreadable table is returned as it is (and then differs)."""
+    try:
+        return kind.from_dict(table).to_dict()
+    except (ConfigError, TypeError, AttributeError):
+        return table
+
+
 def _resume(learner, ckpt_path: Path, scn: Scenario, algo: str) -> float:
     """Restore ``learner`` from the checkpoint of the run being resumed, after checking that it
     is a run of the same algo, [train] configuration, [world] and [tasks]; returns the training
@@ -357,11 +367,14 @@ def _resume(learner, ckpt_path: Path, scn: Scenario, algo: str) -> float:
     meta = ck.meta or {}
     if meta.get("algo") != algo:
         raise ConfigError(f"{ckpt_path} is a run of --algo {meta.get('algo')}, not {algo}")
-    if meta.get("train_config") != learner.tc.to_dict():
+    if _with_defaults(type(learner.tc), meta.get("train_config")) != learner.tc.to_dict():
         raise ConfigError(f"{ckpt_path} was trained with another [train] configuration; "
                           "resume with the scenario and --seed the run was started with")
     stored, now = ck.scenario or {}, scn.to_dict()
-    for table in ("world", "tasks"):
+    for table, kind in (("world", type(scn.world)), ("tasks", type(scn.tasks))):
+        if stored.get(table) is not None:
+            stored = {**stored, table: {k: v for k, v in _with_defaults(kind, stored[table])
+                                        .items() if v is not None or k in stored[table]}}
         if stored.get(table) is not None and stored[table] != now[table]:
             changed = sorted(k for k in set(stored[table]) | set(now[table])
                              if stored[table].get(k) != now[table].get(k))

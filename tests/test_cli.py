@@ -119,6 +119,23 @@ def test_resume_is_bit_exact(tiny, trained, tmp_path, capsys):
     assert "no checkpoint" in _error_line(capsys)
 
 
+def test_a_run_made_before_an_option_existed_resumes(tiny, tmp_path):
+    """A checkpoint whose stored [world]/[tasks]/[train] tables lack a key (an option added
+    after the run started) resumes: the missing key is its default, the behaviour it ran with."""
+    out = tmp_path / "old"
+    base = ["train", str(tiny), "--algo", "fomaml", "--out", str(out), "--quiet"]
+    assert main(base + ["--iterations", "2"]) == 0
+    ck = load_checkpoint(out / "checkpoint.pt")
+    world = {k: v for k, v in ck.scenario["world"].items() if k != "intruder_paths"}
+    train = {k: v for k, v in ck.meta["train_config"].items() if k != "train_collision_scale"}
+    save_checkpoint(out / "checkpoint.pt", spec=ck.spec, cfg=ck.cfg, params=ck.params,
+                    learner_state=ck.learner_state, scenario={**ck.scenario, "world": world},
+                    meta={**ck.meta, "train_config": train})
+    assert main(base + ["--resume"]) == 0
+    assert load_checkpoint(out / "checkpoint.pt").meta["iteration"] == 4
+    assert main(base + ["--resume", "--set", "world.intruder_paths='per_task'"]) == 2
+
+
 def test_ctrl_c_saves_and_resumes(tiny, trained, tmp_path, monkeypatch, capsys):
     import agents.learners
 

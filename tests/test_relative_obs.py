@@ -157,6 +157,20 @@ def test_env_spaces_bound_relative_positions_and_pass_the_api_tests():
     assert seen_negative  # a relative position to the west or south occurred
 
 
+def test_a_policy_of_one_frame_is_refused_in_the_other(tmp_path):
+    from agents.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+    from agents.policy import PolicySpec, init_params
+    rel, ab = WorldConfig(sensed_frame="relative"), WorldConfig()
+    assert PolicySpec.for_collector(ab, (8, 6)).layout.endswith("center=0")  # as before
+    spec = PolicySpec.for_collector(rel, (8, 6))
+    assert spec.layout.endswith(",frame=relative")
+    assert PolicySpec.for_intruder(rel, (8, 6)).layout.endswith(",frame=relative")
+    save_checkpoint(tmp_path / "rel.pt", spec=spec, cfg=rel, params=init_params(spec, 1, 0))
+    with pytest.raises(CheckpointError, match="frame=relative"):
+        load_checkpoint(tmp_path / "rel.pt", PolicySpec.for_collector(ab, (8, 6)))
+    assert load_checkpoint(tmp_path / "rel.pt", spec).spec == spec
+
+
 def test_the_scripted_policies_read_both_frames():
     tasks = TaskSampler(WorldConfig()).sample(4, 2)
     runs = {}
