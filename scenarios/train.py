@@ -215,13 +215,16 @@ def validate(learner, tasks: Sequence[Task], scn: Scenario) -> dict[str, float]:
     ``val_success_rate``; and φ itself, greedy, without update (how the paper plots joint
     learning): the ``*_no_update`` keys.  Means over tasks.  Per-agent learners
     (``--algo agents``) are validated decentralised: every collector plays and adapts its own
-    group's φ (``collector_params()``)."""
+    group's φ (``collector_params()``).  Validation plays the scenario's world (with the
+    learner's ``knows_center``), as evaluation does, not the learner's training world
+    (``train_intruders``, ``train_collision_scale`` change only what it trains in)."""
     from agents.adapt import evaluate
     run = scn.run
     out = {}
     phi = learner.collector_params() if hasattr(learner, "collector_params") else learner.phi
+    world = scn.world.replace(knows_center=learner.cfg.knows_center)  # not the training world
     for suffix, updates in (("", run.validation_updates), ("_no_update", 0)):
-        res = evaluate(learner.cfg, tasks, phi, updates=updates,
+        res = evaluate(world, tasks, phi, updates=updates,
                        episodes=run.validation_episodes, lr=run.validation_lr,
                        eval_episodes=run.validation_episodes, seed=VALIDATION_SEED,
                        greedy=True, loss_cfg=scn.loss_config())
