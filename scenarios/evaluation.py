@@ -69,7 +69,7 @@ def load_for(path: str | Path, scn: Scenario) -> Loaded:
                           f"{want.n_actions} actions)")
     phi = ck.params if n_copies(ck.params) == 1 else select(ck.params, 0)
     groups = _collector_groups(ck, path, cfg)
-    agents = _group_params(path, groups, phi, ck.spec.layout) if len(groups) > 1 else None
+    agents = _group_params(path, groups, phi, ck) if len(groups) > 1 else None
     return Loaded(Path(path), cfg, ck.spec, phi, dict(ck.meta or {}), agents, groups)
 
 
@@ -77,9 +77,13 @@ def _collector_groups(ck: Any, path: str | Path, cfg: WorldConfig) -> tuple[dict
     """A per-agent checkpoint's collector groups (``()`` for any other), checked against the
     world it is to be played in: every collector in one group."""
     state = ck.learner_state or {}
-    if state.get("algo") != "agents":
+    if state.get("algo") == "agents":
+        stored = state.get("groups", ())
+    else:  # an adapted per-agent file (``adapt_checkpoint``) keeps its groups in the meta
+        stored = (ck.meta or {}).get("groups", ())
+    groups = tuple(dict(g) for g in stored if g.get("role") == "collector")
+    if not groups:
         return ()
-    groups = tuple(dict(g) for g in state.get("groups", ()) if g.get("role") == "collector")
     named = sorted(int(i) for g in groups for i in g["indices"])
     if named != list(range(cfg.collectors)):
         raise ConfigError(f"{path} holds per-agent groups for collectors {named}; the "
@@ -87,18 +91,33 @@ def _collector_groups(ck: Any, path: str | Path, cfg: WorldConfig) -> tuple[dict
     return groups
 
 
-def _group_params(path: str | Path, groups: Sequence[dict], lead: dict, layout: str
+def group_file(path: str | Path, group: str) -> Path:
+    """The file of collector group ``group`` beside a per-agent checkpoint: ``agent_<group>.pt``
+    beside ``checkpoint.pt``, ``<stem>_agent_<group>.pt`` beside any other (``adapted.pt``)."""
+    path = Path(path)
+    prefix = "" if path.stem == "checkpoint" else f"{path.stem}_"
+    return path.with_name(f"{prefix}agent_{group}.pt")
+
+
+def _group_params(path: str | Path, groups: Sequence[dict], lead: dict, lead_ck: Any
                   ) -> dict[int, dict]:
     """``{collector index: φ}``: the first group's is the checkpoint's own, every other
-    group's is ``agent_<group>.pt`` beside it (its layout checked like the checkpoint's)."""
+    group's is its ``group_file`` (its layout checked like the checkpoint's, and its
+    iteration: a run killed between the two saves leaves files of two iterations)."""
     from agents.checkpoint import load_checkpoint
     from agents.policy import n_copies, select
     out: dict[int, dict] = {}
+    want = (lead_ck.meta or {}).get("iteration")
     for j, g in enumerate(groups):
         if j == 0:
             p = lead
         else:
-            ck = load_checkpoint(Path(path).parent / f"agent_{g['name']}.pt", layout)
+            f = group_file(path, g["name"])
+            ck = load_checkpoint(f, lead_ck.spec.layout)
+            got = (ck.meta or {}).get("iteration")
+            if got != want:
+                raise ConfigError(f"{f} is of iteration {got}, {path} of iteration {want}: "
+                                  "resume the run (or adapt again) so that they match")
             p = ck.params if n_copies(ck.params) == 1 else select(ck.params, 0)
         out.update({int(i): p for i in g["indices"]})
     return out
@@ -263,6 +282,9 @@ def adapt_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: int
     from . import plots
     check_outputs(out, ADAPT_FILES, inputs=[path])
     ld = load_for(path, scn)
+    if ld.agents is not None:  # the other groups' adapted files may not be inputs either
+        check_outputs(out, tuple(adapted_files(ld, ld.agents)), inputs=[path, *(
+            group_file(path, g["name"]) for g in ld.groups[1:])])
     ev = scn.eval
     updates = ev.updates if updates is None else updates
     episodes = ev.episodes if episodes is None else episodes
@@ -295,6 +317,8 @@ def adapt_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: int
                                     "curve": res.curve.tolist()})
     meta = {**ld.meta, "adapted": {"updates": updates, "lr": lr, "episodes": episodes,
                                    "seed": seed, "tasks": names}}
+    if ld.agents is not None:  # read back by ``load_for``: every group plays its own files
+        meta["groups"] = [dict(g) for g in ld.groups]
     for name, params in adapted_files(ld, res.params).items():
         save_checkpoint(out / name, spec=ld.spec, cfg=ld.cfg, params=params, meta=meta)
     if len(tasks) <= 8:
@@ -328,7 +352,7 @@ def adapted_files(ld: Loaded, params: Any) -> dict[str, dict]:
     ``adapted_agent_<group>.pt`` for every other collector group."""
     if ld.agents is None:
         return {"adapted.pt": params}
-    return {("adapted.pt" if j == 0 else f"adapted_agent_{g['name']}.pt"):
+    return {("adapted.pt" if j == 0 else group_file("adapted.pt", g["name"]).name):
             params[int(g["indices"][0])] for j, g in enumerate(ld.groups)}
 
 

@@ -131,6 +131,28 @@ def test_evaluate_and_adapt_load_every_groups_checkpoint(agents_run, tmp_path):
                      episodes=2, seed=0, log=lambda *a: None)
     assert (tmp_path / "a" / "adapted.pt").is_file()
     assert (tmp_path / "a" / "adapted_agent_collector_1.pt").is_file()
+    # the adapted files are read back as a per-agent run: each collector its own adapted φ
+    back = load_for(tmp_path / "a" / "adapted.pt", scn)
+    mine = load_checkpoint(tmp_path / "a" / "adapted_agent_collector_1.pt").params
+    assert len(back.groups) == 2 and all(torch.equal(back.agents[1][n], mine[n][:1])
+                                         for n in mine)
+    assert not all(torch.equal(back.agents[1][n], other[n]) for n in other)
+
+
+def test_group_files_of_another_iteration_are_refused(agents_run, tmp_path):
+    import shutil
+
+    from agents.checkpoint import load_checkpoint, save_checkpoint
+    scn, out = agents_run
+    run = tmp_path / "run"
+    shutil.copytree(out, run)
+    f = run / "agent_collector_1.pt"
+    ck = load_checkpoint(f)
+    save_checkpoint(f, spec=ck.spec, cfg=ck.cfg, params=ck.params, learner_state=ck.learner_state,
+                    scenario=ck.scenario, meta={**ck.meta, "iteration": 1})
+    with pytest.raises(ConfigError, match=r"agent_collector_1.pt is of iteration 1, .*"
+                                          r"checkpoint.pt of iteration 2"):
+        load_for(run / "checkpoint.pt", scn)
 
 
 def test_a_groups_checkpoint_is_refused_in_a_world_of_other_collectors(agents_run):
