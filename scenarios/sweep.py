@@ -61,6 +61,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from uavswarm.config import MAX_SEED
+
 from .scenario import TRAIN_ALGOS, ScenarioError, parse_override
 
 COMMANDS = ("reproduce", "train", "study")
@@ -117,6 +119,10 @@ class SweepError(ScenarioError):
 
 
 # ------------------------------------------------------------------------------ parsing
+MAX_SEEDS = 10_000
+"""The most seeds one ``--seeds`` gives (a sweep of more cells is a typo, not a plan)."""
+
+
 def parse_seeds(text: str) -> list[int]:
     """``"0-9"``, ``"0,3,5"``, ``"0-2,7"`` → the sorted distinct seeds."""
     seeds: set[int] = set()
@@ -128,6 +134,11 @@ def parse_seeds(text: str) -> list[int]:
         lo, hi = int(m[1]), int(m[2] if m[2] is not None else m[1])
         if hi < lo:
             raise SweepError(f"--seeds {text!r}: the range {lo}-{hi} goes down")
+        if hi > MAX_SEED:
+            raise SweepError(f"--seeds {text!r}: seed {hi} is above {MAX_SEED} (a seed is a "
+                             "signed 64-bit integer)")
+        if hi - lo + 1 > MAX_SEEDS - len(seeds):
+            raise SweepError(f"--seeds {text!r}: more than {MAX_SEEDS} seeds")
         seeds.update(range(lo, hi + 1))
     return sorted(seeds)
 
@@ -225,6 +236,12 @@ class SweepSpec:
                     cid = "_".join([f"s{seed}", *([algo] if algo else []),
                                     *([_slug(",".join(point))] if point else [])])
                     cells.append(Cell(cid, seed, point, str(self.out / "cells" / cid), algo))
+        seen: dict[str, Cell] = {}
+        for c in cells:  # distinct grid values whose folder names would be one (a vs "a")
+            if c.id in seen:
+                raise SweepError(f"grid points {seen[c.id].grid_label!r} and {c.grid_label!r} "
+                                 f"give the same cell folder {c.id!r}; write the values alike")
+            seen[c.id] = c
         return cells
 
     def experiment_name(self, *tune_args: Any) -> str:
@@ -611,6 +628,15 @@ def _running(pid: int) -> bool:
         return False
 
 
+def _is_session_folder(path: str) -> bool:
+    """Is ``path`` a temp folder that ``local_session`` makes (``uavswarm-ray-*`` directly in
+    the temp directory)?  A record naming anything else (copied, edited, stale) is ignored, so
+    that cleaning up never kills processes or removes files outside such a folder."""
+    p = Path(path)
+    return (p.name.startswith("uavswarm-ray-") and p.parent == Path(tempfile.gettempdir())
+            and p.is_dir() and not p.is_symlink())
+
+
 def _end_session(tmp: str, wait: float = 10.0) -> None:
     """Stop what is left of a local Ray session (after ``ray.shutdown``, processes still
     exiting; after a killed sweep, Ray's agents for up to about a minute), wait until they
@@ -643,8 +669,10 @@ def local_session(out: Path, local: bool):
         raise SweepError(f"another sweep is running into {out}") from None
     record, tmp = out / SESSION, None
     try:
-        with contextlib.suppress(OSError, ValueError, KeyError):
-            _end_session(json.loads(record.read_text())["tmp"])
+        with contextlib.suppress(OSError, ValueError, KeyError, TypeError):
+            left = json.loads(record.read_text())["tmp"]
+            if _is_session_folder(left):  # never act on a record pointing anywhere else
+                _end_session(left)
         if local:
             tmp = tempfile.mkdtemp(prefix="uavswarm-ray-")
             record.write_text(json.dumps({"tmp": tmp, "pid": os.getpid()}) + "\n")

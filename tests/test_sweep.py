@@ -66,9 +66,11 @@ def test_seeds_and_grid_parse_like_the_help_says():
     assert sweep.parse_seeds("0-3") == [0, 1, 2, 3]
     assert sweep.parse_seeds("5,0,3,3") == [0, 3, 5]
     assert sweep.parse_seeds("0-2,7") == [0, 1, 2, 7]
-    for bad in ("3-1", "a", "1,,2", "-1"):
+    for bad in ("3-1", "a", "1,,2", "-1", "0-99999999999", str(2 ** 63)):
         with pytest.raises(sweep.SweepError, match="--seeds"):
             sweep.parse_seeds(bad)
+    assert sweep.parse_seeds(f"{2 ** 63 - 1}") == [2 ** 63 - 1]
+    assert len(sweep.parse_seeds(f"0-{sweep.MAX_SEEDS - 1}")) == sweep.MAX_SEEDS
     assert sweep.parse_grid("world.intruders=1, 3,5") == ("world.intruders", ["1", "3", "5"])
     assert sweep.parse_grid('train.hidden=[50, 20],[64,32]') == (
         "train.hidden", ["[50, 20]", "[64,32]"])
@@ -84,6 +86,30 @@ def _spec(tmp_path, *argv, scenario="paper"):
     args = sweep.add_parser(argparse.ArgumentParser().add_subparsers()) \
         .parse_args([scenario, "--out", str(tmp_path), *argv])
     return sweep.spec_from_args(args)
+
+
+def test_grid_values_that_would_share_a_cell_folder_are_refused(tmp_path):
+    spec = _spec(tmp_path, "--seeds", "0", "--grid", "world.collision_check='swept',\"swept\"")
+    with pytest.raises(sweep.SweepError, match="same cell folder 's0_world.collision_check="):
+        spec.cells()
+
+
+def test_only_a_session_folder_is_ever_cleaned_up(tmp_path):
+    import tempfile
+    real = tempfile.mkdtemp(prefix="uavswarm-ray-")
+    try:
+        assert sweep._is_session_folder(real)
+    finally:
+        os.rmdir(real)
+    for other in (tempfile.gettempdir(), str(tmp_path), "/", str(tmp_path / "uavswarm-ray-x")):
+        assert not sweep._is_session_folder(other)
+    (tmp_path / ".sweep.lock").touch()
+    victim = tmp_path / "keep"
+    victim.mkdir()
+    (tmp_path / sweep.SESSION).write_text(json.dumps({"tmp": str(victim), "pid": 1}))
+    with sweep.local_session(tmp_path, False):
+        pass
+    assert victim.is_dir()  # a record pointing elsewhere is ignored, not removed
 
 
 def test_cells_are_the_product_of_seeds_algos_and_grid(tmp_path):
