@@ -238,7 +238,8 @@ def _shared_groups(share: Any, algo: Mapping[str, str]) -> list[list[str]]:
                           f"[[\"collector_0\", \"collector_1\"]], got {share!r}")
     seen: set[str] = set()
     for s in share:
-        bad = [n for n in s if not isinstance(n, str) or n not in algo or n in seen]
+        bad = [n for k, n in enumerate(s)
+               if not isinstance(n, str) or n not in algo or n in seen or n in s[:k]]
         if bad or len(s) < 2:
             raise ConfigError(f"share {s!r}: {bad or 'two agents at least'} (an agent of this "
                               f"world with a learner, in one share list at most)")

@@ -193,6 +193,7 @@ def test_agents_table_gives_the_groups():
      "share must be a list of lists"),
     ({"collectors": "fomaml", "share": [["collector_0"]]}, "two agents at least"),
     ({"collectors": "fomaml", "share": [["collector_0", "collector_9"]]}, "collector_9"),
+    ({"collectors": "fomaml", "share": [["collector_0", "collector_0"]]}, "collector_0"),
     ({"collectors": "fomaml", "share": [["collector_0", "collector_1"],
                                         ["collector_1", "collector_0"]]}, "collector_1"),
     ({"collector_0": "fomaml", "collector_1": "joint",
@@ -232,6 +233,21 @@ def test_learner_level_errors():
         agents([group("a", "fomaml", "collector", 0), group("a", "fomaml", "collector", 1)])
     with pytest.raises(ConfigError, match="algo must be one of"):
         agents([group("a", "pursuit", "collector", 0, 1)])
+    with pytest.raises(ConfigError, match=r"group 'a': collector indices \[0\]"):
+        agents([group("a", "fomaml", "collector", 0, 0, 1)])  # an agent twice in one group
+    with pytest.raises(ConfigError, match="group 'i': 'joint-center' is for collectors"):
+        agents([group("a", "fomaml", "collector", 0, 1), group("i", "joint-center", "intruder",
+                                                               0)])
+    with pytest.raises(ConfigError, match="group 'intruders': intruders learn from their "
+                                          "reward, and \\[world\\] intruder_reward = 'none'"):
+        make_learner(CFG.replace(intruder_reward="none"), TASKS,
+                     TrainConfig(algo="agents", **TINY), groups=TWO)
+
+
+def test_members_apply_the_training_world_once():
+    L = agents(train_collision_scale=10.0)
+    assert L.cfg.collision_penalty == 10 * CFG.collision_penalty
+    assert all(m.cfg == L.cfg for m in L.members.values())
 
 
 # ------------------------------------------------------------------------------ adaptation

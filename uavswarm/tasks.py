@@ -109,8 +109,9 @@ class Task:
     @cached_property
     def seed(self) -> int:
         """The task's own seed, in [0, 2^63): the first 8 bytes of the SHA-256 of its JSON
-        (``to_dict``, keys sorted), little-endian, shifted right by one bit, so equal tasks have equal seeds in every process and any
-        change of a GN, of the data or of the channel gives another seed.  It seeds the
+        (``to_dict``, keys sorted), little-endian, shifted right by one bit, so equal tasks
+        have equal seeds in every process and any change of a GN, of the data or of the
+        channel gives another seed.  It seeds the
         intruders' paths under ``intruder_paths = "per_task"``."""
         text = json.dumps(self.to_dict(), sort_keys=True).encode("utf-8")
         return int.from_bytes(hashlib.sha256(text).digest()[:8], "little") >> 1

@@ -124,11 +124,19 @@ def _check_group(g: Group, cfg: WorldConfig, seen: dict[str, set[int]]) -> None:
                           f"got {g.algo!r}")
     if g.role not in ROLES:
         raise ConfigError(f"group {g.name!r}: role must be one of {ROLES}, got {g.role!r}")
+    if g.role == "intruder" and g.algo == "joint-center":
+        raise ConfigError(f"group {g.name!r}: 'joint-center' is for collectors (an intruder's "
+                          "observation has no cluster centre)")
+    if g.role == "intruder" and cfg.intruder_reward == "none":
+        raise ConfigError(f"group {g.name!r}: intruders learn from their reward, and [world] "
+                          "intruder_reward = 'none' gives them 0 in every slot: set it to "
+                          "'avoid' or 'pursue'")
     n = cfg.collectors if g.role == "collector" else cfg.intruders
-    bad = [i for i in g.indices if not 0 <= i < n or i in seen[g.role]]
+    bad = [i for k, i in enumerate(g.indices)
+           if not 0 <= i < n or i in seen[g.role] or i in g.indices[:k]]
     if bad or not g.indices:
         raise ConfigError(f"group {g.name!r}: {g.role} indices {bad or list(g.indices)} out of "
-                          f"range [0, {n}), already in another group, or none")
+                          f"range [0, {n}), already in a group, or none")
     seen[g.role].update(g.indices)
 
 
@@ -158,6 +166,7 @@ class GroupLearners(LearnerBase):
         check_groups(self.groups, cfg, tc)
         if any(g.algo == "joint-center" for g in self.groups):
             cfg = cfg.replace(knows_center=True)
+        world = cfg  # the members apply tc's training-world changes themselves, once
         super().__init__(cfg, train_tasks, tc, intruders)
         self._draws = any(g.algo != "vanilla" for g in self.groups)
         if not self._draws:
@@ -166,7 +175,7 @@ class GroupLearners(LearnerBase):
         for j, g in enumerate(self.groups):
             spec = (PolicySpec.for_collector(self.cfg, tc.hidden) if g.role == "collector"
                     else PolicySpec.for_intruder(self.cfg, tc.hidden))
-            self.members[g.name] = MEMBERS[g.algo](self.cfg, self.tasks, tc, intruders,
+            self.members[g.name] = MEMBERS[g.algo](world, self.tasks, tc, intruders,
                                                    spec=spec, init_seed=group_seed(tc.seed, j))
         self.lead = next(g.name for g in self.groups if g.role == "collector")
         self._cores: dict[int, Core] = {}
