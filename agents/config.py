@@ -29,6 +29,9 @@ ALGOS = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile", "pursu
 ``[agents]`` table, ``agents.learners.groups``)."""
 GROUP_ALGOS = ("fomaml", "maml", "reptile", "joint", "joint-center", "vanilla")
 """The learners that can drive a group of agents (``[agents]`` table, algo 'agents')."""
+META_ALGOS = ("fomaml", "maml", "reptile")
+"""The learners of intruders that meta-learn against a pool of collector policies (``[agents]
+opponents``, ``agents.learners.intruders``): an initialisation adapted per opponent."""
 OPTIMIZERS = ("sgd", "adam")
 MAX_WIDTH = 1024
 """Widest hidden layer: evaluation adapts one copy of the net per task, all at once (200 tasks
@@ -183,6 +186,6 @@ def known_train_keys() -> tuple[str, ...]:
     return TrainConfig.known_keys()
 
 
-__all__ = ["ALGOS", "GROUP_ALGOS", "MAX_THREADS", "MAX_WIDTH", "THREADS_ENV", "LossConfig",
-           "ThreadsConfig", "TrainConfig", "known_train_keys"]
+__all__ = ["ALGOS", "GROUP_ALGOS", "META_ALGOS", "MAX_THREADS", "MAX_WIDTH", "THREADS_ENV",
+           "LossConfig", "ThreadsConfig", "TrainConfig", "known_train_keys"]
 

@@ -10,7 +10,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from agents.config import GROUP_ALGOS
+from agents.config import GROUP_ALGOS, META_ALGOS
 from uavswarm.config import (
     COLLISION_CHECKS,
     FLOAT32_MAX,
@@ -170,6 +170,7 @@ def check_options(options: Any) -> None:
 
 # ------------------------------------------------------------------------------ [agents]
 AGENT_ROLES = ("collector", "intruder")
+OPPONENT_KEYS = ("opponents", "test_opponents")
 
 
 def parse_agents(table: Mapping[str, Any], collectors: int, intruders: int
@@ -187,14 +188,25 @@ def parse_agents(table: Mapping[str, Any], collectors: int, intruders: int
       each list is one group sharing one φ (agents of one role and one learner, two at
       least, each in one list at most).
 
+    - ``opponents``: a list of collector policies (a built-in collector of ``[study]
+      collector``'s list, or a collector checkpoint's path: absolute, else from the working
+      folder, else from the repository root) that the intruders meta-learn against
+      (``agents.learners.intruders``): each training task is flown by one of them; then the
+      collectors have no learner, and every intruder group learns with one of
+      ``agents.config.META_ALGOS``; ``uavswarm reproduce`` runs such a scenario
+      (``scenarios.intruder_meta``);
+    - ``test_opponents``: the held-out collector policies of that meta-test (at least one,
+      none of them in ``opponents``).
+
     Every other agent is a group of its own (independent per-agent learning).  Every
-    collector needs a learner; an intruder with none walks randomly.  Returns the groups,
-    collectors first, each ``{"name", "algo", "role", "indices"}`` (a shared group is named
-    by its agents joined with '+'); an empty table gives ``()``.  Errors name the key and the
-    value."""
+    collector needs a learner (unless ``opponents`` plays them); an intruder with none walks
+    randomly.  Returns the groups, collectors first, each ``{"name", "algo", "role",
+    "indices"}`` (a shared group is named by its agents joined with '+'); an empty table
+    gives ``()``.  Errors name the key and the value."""
     if not table:
         return ()
-    algo = _agent_algos(table, {"collector": collectors, "intruder": intruders})
+    fixed = bool(parse_opponents(table)[0])
+    algo = _agent_algos(table, {"collector": collectors, "intruder": intruders}, fixed)
     shared = _shared_groups(table.get("share", []), algo)
     groups, placed = [], set()
     for name in algo:
@@ -208,11 +220,42 @@ def parse_agents(table: Mapping[str, Any], collectors: int, intruders: int
     return tuple(groups)
 
 
-def _agent_algos(table: Mapping[str, Any], counts: Mapping[str, int]) -> dict[str, str]:
-    """``{agent name: learner}`` for every agent the table gives one, collectors first."""
+def parse_opponents(table: Mapping[str, Any]) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """``[agents]`` ``opponents`` and ``test_opponents`` (see :func:`parse_agents`), checked:
+    lists of distinct built-in collector names or ``.pt`` paths, the held-out ones disjoint
+    from the training pool, given together or not at all; ``((), ())`` without them."""
+    out = []
+    for key in OPPONENT_KEYS:
+        v = table.get(key, [])
+        if not isinstance(v, list) or not all(isinstance(e, str) for e in v):
+            raise ConfigError(f"{key} must be a list of collector policies (names or .pt "
+                              f"paths), got {v!r}")
+        bad = [e for e in v if e not in COLLECTORS and not e.endswith(".pt")]
+        if bad or len(set(v)) != len(v):
+            raise ConfigError(f"{key} = {v!r}: each entry once, a built-in collector "
+                              f"({', '.join(COLLECTORS)}) or a checkpoint path ending in .pt"
+                              + (f"; not {bad}" if bad else ""))
+        out.append(tuple(v))
+    train, test = out
+    if bool(train) != bool(test):
+        raise ConfigError(f"opponents = {list(train)!r} and test_opponents = {list(test)!r}: "
+                          "intruders meta-learning need both (a training pool and a held-out "
+                          "collector)")
+    seen = sorted(set(train) & set(test))
+    if seen:
+        raise ConfigError(f"test_opponents {seen} are in opponents too: the meta-test's "
+                          "collectors must be unseen in training")
+    return train, test
+
+
+def _agent_algos(table: Mapping[str, Any], counts: Mapping[str, int], fixed: bool = False
+                 ) -> dict[str, str]:
+    """``{agent name: learner}`` for every agent the table gives one, collectors first;
+    ``fixed``: opponents play the collectors (none may have a learner, intruders
+    meta-learn)."""
     names = [f"{r}_{i}" for r in AGENT_ROLES for i in range(counts[r])]
     for key, value in table.items():
-        if key == "share":
+        if key in ("share", *OPPONENT_KEYS):
             continue
         if key not in names and key not in ("collectors", "intruders"):
             raise ConfigError(f"unknown agent {key!r}; this world's agents: "
@@ -223,11 +266,29 @@ def _agent_algos(table: Mapping[str, Any], counts: Mapping[str, int]) -> dict[st
     if "intruders" in table and not counts["intruder"]:
         raise ConfigError(f"intruders = {table['intruders']!r}, but [world] intruders = 0")
     out = {n: table.get(n, table.get(n.rsplit("_", 1)[0] + "s")) for n in names}
+    if fixed:
+        return _meta_intruders(out)
     missing = [n for n in names if n.startswith("collector") and out[n] is None]
     if missing:
         raise ConfigError(f"{', '.join(missing)} has no learner: every collector needs one "
                           f"(e.g. {missing[0]} = \"fomaml\", or collectors = \"fomaml\")")
     return {n: a for n, a in out.items() if a is not None}
+
+
+def _meta_intruders(algo: Mapping[str, str | None]) -> dict[str, str]:
+    """The learners of a table with ``opponents``: none for a collector, one of
+    ``META_ALGOS`` for every intruder that has one, at least one such intruder."""
+    given = {n: a for n, a in algo.items() if a is not None}
+    taken = [n for n in given if n.startswith("collector")]
+    if taken:
+        raise ConfigError(f"{', '.join(taken)} = {given[taken[0]]!r}: with opponents the "
+                          "collectors are the opponents' policies and have no learner")
+    bad = {n: a for n, a in given.items() if a not in META_ALGOS}
+    if bad or not given:
+        raise ConfigError(f"intruders meta-learning against opponents need a learner of "
+                          f"{', '.join(META_ALGOS)} (e.g. intruders = \"fomaml\"), got "
+                          f"{bad or 'none'}")
+    return given
 
 
 def _shared_groups(share: Any, algo: Mapping[str, str]) -> list[list[str]]:

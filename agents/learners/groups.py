@@ -92,10 +92,12 @@ class Group:
                 "indices": list(self.indices)}
 
 
-def check_groups(groups: Sequence[Group], cfg: WorldConfig, tc: TrainConfig) -> None:
+def check_groups(groups: Sequence[Group], cfg: WorldConfig, tc: TrainConfig,
+                 collectors_learn: bool = True) -> None:
     """Raise a ``ConfigError`` naming the value unless the groups are a valid layout: known
     algos and roles, unique names, indices in range and in one group at most, every collector
-    in a group, and the combinations the module docstring refuses."""
+    in a group (``collectors_learn``; else none: fixed opponents play them,
+    ``agents.learners.intruders``), and the combinations the module docstring refuses."""
     if not groups:
         raise ConfigError("per-agent learning needs at least one group")
     names = [g.name for g in groups]
@@ -105,9 +107,14 @@ def check_groups(groups: Sequence[Group], cfg: WorldConfig, tc: TrainConfig) -> 
     for g in groups:
         _check_group(g, cfg, seen)
     missing = sorted(set(range(cfg.collectors)) - seen["collector"])
-    if missing:
+    if not collectors_learn:
+        if seen["collector"]:
+            raise ConfigError(f"collectors {sorted(seen['collector'])} have a learner, but "
+                              "the opponents pool plays every collector: give them none")
+    elif missing:
         raise ConfigError(f"collectors {missing} are in no group: every collector needs a "
-                          "learner")
+                          "learner (a scenario whose [agents] table names opponents is run by "
+                          "`uavswarm reproduce`, agents.learners.intruders)")
     algos = {g.algo for g in groups if g.role == "collector"}
     if "joint-center" in algos and algos != {"joint-center"}:
         raise ConfigError(f"'joint-center' gives every collector the cluster centre: use it "
@@ -132,6 +139,15 @@ def _check_group(g: Group, cfg: WorldConfig, seen: dict[str, set[int]]) -> None:
     seen[g.role].update(g.indices)
 
 
+def agent_rows(src: Rollout, n: int, indices: Sequence[int]) -> Rollout:
+    """The rows of agents ``indices`` in ``src`` (one role's experience ``[K, E·n, T, ...]``,
+    episode-major, agent-minor): ``[K, E·len(indices), T, ...]``."""
+    if list(indices) == list(range(n)):
+        return src
+    E = src.obs.shape[1] // n
+    return src.subset(rows=[e * n + i for e in range(E) for i in indices])
+
+
 def group_seed(seed: int, j: int) -> int:
     """Group j's φ_0 seed: ``seed`` itself for the first group, else a child stream's."""
     if j == 0:
@@ -148,14 +164,18 @@ class GroupLearners(LearnerBase):
         groups: the layout (``Group`` or its dict), checked by ``check_groups``.
 
     Attributes: ``groups``, ``members`` (``{group name: its Learner}``), ``spec``/``phi``
-    (the first collector group's, what a checkpoint's ``params`` hold), ``iteration``.
+    (the first collector group's, what a checkpoint's ``params`` hold; without collector
+    groups the first group's), ``iteration``.
     """
+
+    collectors_learn = True
+    """Every collector is in a group (False: a subclass plays them, ``collectors_play``)."""
 
     def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc: TrainConfig,
                  intruders: IntruderPolicies = None, *,
                  groups: Sequence[Group | Mapping[str, Any]] = ()) -> None:
         self.groups = [Group.of(g) for g in groups]
-        check_groups(self.groups, cfg, tc)
+        check_groups(self.groups, cfg, tc, self.collectors_learn)
         if any(g.algo == "joint-center" for g in self.groups):
             cfg = cfg.replace(knows_center=True)
         super().__init__(cfg, train_tasks, tc, intruders)
@@ -168,7 +188,8 @@ class GroupLearners(LearnerBase):
                     else PolicySpec.for_intruder(self.cfg, tc.hidden))
             self.members[g.name] = MEMBERS[g.algo](self.cfg, self.tasks, tc, intruders,
                                                    spec=spec, init_seed=group_seed(tc.seed, j))
-        self.lead = next(g.name for g in self.groups if g.role == "collector")
+        self.lead = next((g.name for g in self.groups if g.role == "collector"),
+                         self.groups[0].name)
         self._cores: dict[int, Core] = {}
 
     @property
@@ -191,13 +212,18 @@ class GroupLearners(LearnerBase):
                 for i in g.indices}
 
     # ---------------------------------------------------------------- one iteration
+    def draw(self, rng: np.random.Generator) -> list[Task]:
+        """The iteration's tasks, drawn before its first rollout (every group plays them)."""
+        return self.sample_tasks(rng) if self._draws else self.tasks
+
     def _step(self, rng: np.random.Generator) -> dict[str, float]:
-        tasks = self.sample_tasks(rng) if self._draws else self.tasks
+        tasks = self.draw(rng)
         plans = [self.members[g.name]._plan(tasks) for g in self.groups]
         results = drive(plans, lambda reqs: self._play(tasks, reqs, rng))
         out = self._last.summary()  # every collector of the last rollout
+        role = next(g.role for g in self.groups if g.name == self.lead)
         out["entropy"] = float(np.mean([m["entropy"] for g, m in zip(self.groups, results)
-                                        if g.role == "collector"]))
+                                        if g.role == role]))
         for g, m in zip(self.groups, results):
             self.members[g.name].iteration = self.iteration + 1
             if g.role == "intruder":  # an intruder's data, success and causes are not defined
@@ -217,14 +243,20 @@ class GroupLearners(LearnerBase):
             p = self.members[g.name].phi if req is None else req[1]
             chosen[g.role].update({i: p for i in g.indices})
         col, intr = chosen["collector"], chosen["intruder"]
-        one = len({id(p) for p in col.values()}) == 1
         B = len(tasks) * self.tc.episodes
         if B not in self._cores:
             self._cores[B] = Core(self.cfg, B)
-        self._last = rollout(self.cfg, tasks, col[0] if one else col, self.tc.episodes, rng,
-                             intruders=self._free_intruders(intr), intruder_params=intr or None,
-                             record_intruders=bool(intr), core=self._cores[B])
+        self._last = rollout(self.cfg, tasks, self.collectors_play(col, self._cores[B]),
+                             self.tc.episodes, rng, intruders=self._free_intruders(intr),
+                             intruder_params=intr or None, record_intruders=bool(intr),
+                             core=self._cores[B])
         return [self.experience(self._last, g) for g in self.groups]
+
+    def collectors_play(self, chosen: Mapping[int, Params], core: Core) -> Any:
+        """What the collectors play in a rollout on ``core``, from ``{collector index: the θ
+        its group asks for}``: one parameter set when all share it, else the mapping."""
+        one = len({id(p) for p in chosen.values()}) == 1
+        return chosen[0] if one else chosen
 
     def _free_intruders(self, learned: Mapping[int, Params]) -> IntruderPolicies:
         """The given intruder policies, restricted to the intruders in no group."""
@@ -238,11 +270,7 @@ class GroupLearners(LearnerBase):
     def experience(self, batch: Rollout, g: Group) -> Rollout:
         """Group ``g``'s agents' rows of ``batch`` (``[K, E·|g|, T, ...]``, episode-major)."""
         n = self.cfg.collectors if g.role == "collector" else self.cfg.intruders
-        src = batch if g.role == "collector" else batch.intruders
-        if list(g.indices) == list(range(n)):
-            return src
-        E = src.obs.shape[1] // n
-        return src.subset(rows=[e * n + i for e in range(E) for i in g.indices])
+        return agent_rows(batch if g.role == "collector" else batch.intruders, n, g.indices)
 
     # ---------------------------------------------------------------- saving
     def extra_policies(self) -> dict[str, tuple[PolicySpec, Params, dict]]:
