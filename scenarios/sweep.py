@@ -278,9 +278,11 @@ def check_spec(spec: SweepSpec) -> None:
     """Refuse, before Ray starts, a sweep of which no cell could run: each grid point's
     scenario is loaded as its cells load it (``spec.scenario``, ``--preset``, the common
     ``--set`` then the point's); when none loads (an unknown key, e.g. ``train.entropy_coef``
-    for ``train.loss.entropy_coef``), the first error is a ``SweepError``.  A point that fails
-    alone stays a failed cell (reported, the others run).  The first cell's command lines are
-    parsed by ``uavswarm``'s own parser, so a bad ``--cell-args`` is refused too."""
+    for ``train.loss.entropy_coef``), the first error is a ``SweepError``, and so is a
+    reproduce of a scenario whose results it cannot gather (``[agents] opponents``).  A
+    point that fails alone stays a failed cell (reported, the others run).  The first cell's
+    command lines are parsed by ``uavswarm``'s own parser, so a bad ``--cell-args`` is
+    refused too."""
     import io
 
     from uavswarm.config import ConfigError
@@ -290,9 +292,14 @@ def check_spec(spec: SweepSpec) -> None:
     errors = []
     for point in spec.grid_points():
         try:
-            load_scenario(spec.scenario, [*spec.sets, *point], spec.preset)
+            scn = load_scenario(spec.scenario, [*spec.sets, *point], spec.preset)
         except ConfigError as e:
             errors.append(f"{e}" + (f" (grid point {', '.join(point)})" if point else ""))
+            continue
+        if spec.command == "reproduce" and scn.agents.get("opponents"):
+            raise SweepError(f"scenario {scn.name!r} ([agents] opponents: intruders that "
+                             "meta-learn) writes a study table that a sweep does not gather "
+                             "across seeds; run `uavswarm reproduce` per seed")
     if len(errors) == len(spec.grid_points()):
         raise SweepError(f"no cell of this sweep can run: {errors[0]}")
     for argv in cell_argvs(cell_config(spec, spec.cells()[0], 1)):

@@ -6,12 +6,13 @@ degrees of freedom, ``agents.adapt.ci95``; empty for one seed): the spread that 
 the learners would show, which a single run's interval over tasks does not contain.
 
 ==========================  ======================================================================
-``sweep.csv``               per grid point and method (Table II's rows for ``reproduce``, the
-                            algo for ``train``): n_seeds, seeds, then data collected, success
-                            rate (a fraction) and reward, each with ``_ci``
+``sweep.csv``               per grid point and method (Table II's rows for ``reproduce``, with
+                            several collectors the team and per-collector rows of its
+                            ``table.csv``; the algo for ``train``): n_seeds, seeds, then data
+                            collected, success rate (a fraction) and reward, each with ``_ci``
 ``sweep_seeds.csv``         the same numbers per seed (one row per cell and method)
-``sweep_claims.csv``        ``reproduce``: per grid point, each claim of the report
-                            (:func:`scenarios.reproduce.claims`, tested in each seed on its
+``sweep_claims.csv``        ``reproduce`` of one collector: per grid point, each claim of the
+                            report (:func:`scenarios.reproduce.claims`, tested in each seed on its
                             per-task differences) and in how many seeds it holds (✓), the
                             opposite holds (✗) or neither is distinguishable at 95 % (≈)
 ``sweep_table2.png``        ``reproduce`` and ``train``: per method, every seed's value as a
@@ -68,12 +69,32 @@ class CellResult:
     """Its per-method numbers (``key``, ``method``, the metrics); empty unless done."""
     claims: list[tuple[str, str, str]] = field(default_factory=list)
     study: list[dict[str, Any]] = field(default_factory=list)
+    table2: bool = True
+    """A reproduce cell's rows are Table II's (False: a several-collector table's, no
+    claims)."""
 
 
 # ------------------------------------------------------------------------------ reading
 def _table2(out: Path) -> list[dict[str, Any]]:
-    """The Table II rows of a reproduce cell (``report.json``, per-task values included)."""
-    return json.loads((out / "report.json").read_text())["table2"]
+    """The rows of a reproduce cell (``report.json``): Table II's (per-task values included),
+    or with several collectors (``scenarios.collectors``) every row of its ``table.csv``, a
+    team row and a row per collector for every method, keyed ``<method key>/<agent>``
+    (e.g. ``agents/team``, ``fomaml/collector_1``) and named ``<method>: <agent>``."""
+    doc = json.loads((out / "report.json").read_text())
+    if "table2" in doc:
+        return doc["table2"]
+    if "table" not in doc:
+        raise KeyError(f"{out / 'report.json'} holds neither Table II ('table2') nor a "
+                       "several-collector table ('table')")
+    from .collectors import METHODS
+    keys = {label: key for key, label in METHODS.items()}
+    return [{**r, "key": f"{keys.get(r['method'], r['method'])}/{r['agent']}",
+             "method": f"{r['method']}: {r['agent']}"} for r in doc["table"]]
+
+
+def is_table2(rows: Sequence[Mapping[str, Any]]) -> bool:
+    """Rows read by :func:`_table2` are Table II's (not a several-collector table's)."""
+    return not any("agent" in r for r in rows)
 
 
 def _evaluate_row(out: Path, algo: str | None) -> dict[str, Any]:
@@ -111,7 +132,8 @@ def load_cell(command: str, res: CellResult) -> CellResult:
         table = _table2(res.out)
         res.rows = [{"key": r["key"], "method": r["method"], **{m: r[m] for m in METRICS}}
                     for r in table]
-        res.claims = claims(table)
+        res.table2 = is_table2(table)
+        res.claims = claims(table) if res.table2 else []
     elif command == "train":
         res.rows = [_evaluate_row(res.out, res.algo)]
     else:
@@ -249,14 +271,15 @@ def write_results(out: Path, command: str, header: Sequence[str],
     done = [r for r in results if r.status == "done"]
     table, claims_rows, study = table_across(done), claims_across(done), study_across(done)
     lines = [*header[:1], ""]
-    if command == "reproduce":  # sweep.md starts with the table the README shows
+    paper = command == "reproduce" and all(r.table2 for r in done)
+    if paper:  # sweep.md starts with the table the README shows
         lines += _table2_section(table)
     lines += ["## This sweep", *header[1:], ""]
     if command == "study":
         lines += _write_study(out, study)
     else:
-        lines += _write_table(out, command, done, table)
-    if command == "reproduce":
+        lines += _write_table(out, command, done, table, paper)
+    if paper:
         write_csv(out / "sweep_claims.csv", claims_rows,
                   ["grid", "claim", "n_seeds", *MARKS.values()])
         lines += _claims_md(claims_rows)
@@ -270,17 +293,20 @@ def write_results(out: Path, command: str, header: Sequence[str],
 
 
 def _write_table(out: Path, command: str, done: Sequence[CellResult],
-                 table: Sequence[Mapping]) -> list[str]:
-    """``sweep_seeds.csv``, ``sweep.csv`` and their section of ``sweep.md``."""
+                 table: Sequence[Mapping], paper: bool = False) -> list[str]:
+    """``sweep_seeds.csv``, ``sweep.csv`` and their section of ``sweep.md`` (none for Table
+    II, ``paper``: it is the first section)."""
     write_csv(out / "sweep_seeds.csv", [{"grid": r.grid, "seed": r.seed, "cell": r.id, **row}
                                         for r in done for row in r.rows],
               ["grid", "seed", "cell", "key", "method", *METRICS])
     write_csv(out / "sweep.csv", table, ["grid", "key", "method", "n_seeds", "seeds",
                                          *[m + s for m in METRICS for s in ("", "_ci")]])
-    if command == "reproduce":  # its table is the first section (_table2_section)
+    if paper:  # its table is the first section (_table2_section)
         return []
-    return _stats_md("uavswarm evaluate across seeds", "Mean over seeds of each seed's mean "
-                     "over the unseen tasks", table, ["method", "n_seeds"], METRICS)
+    title = ("Several collectors across seeds (team and per-collector rows)"
+             if command == "reproduce" else "uavswarm evaluate across seeds")
+    return _stats_md(title, "Mean over seeds of each seed's mean over the unseen tasks",
+                     table, ["method", "n_seeds"], METRICS)
 
 
 def _write_study(out: Path, study: Sequence[Mapping]) -> list[str]:

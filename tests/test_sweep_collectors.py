@@ -1,0 +1,73 @@
+"""``uavswarm sweep`` of a several-collector scenario (``two_collectors``): its cells'
+``table.csv`` rows (a team row and a row per collector for every method) gathered across seeds,
+without Ray (the cells executed here, as a trial runs them); and the sweep that cannot gather
+its cells' results (``pursuing_intruders_meta``) refused up front, naming the scenario."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from agents.adapt import ci95
+from scenarios import sweep
+from scenarios.sweep_results import _table2
+
+TINY = [f"--set={kv}" for kv in (
+    "train.iterations=2", "train.checkpoint_every=2", "train.validate_every=2",
+    "train.meta_batch=2", "train.inner_updates=2", "train.episodes=2",
+    "train.validation_updates=1", "train.validation_episodes=2", "tasks.n_train=4",
+    "tasks.n_validation=2", "tasks.n_eval=3", "eval.updates=1", "eval.episodes=2",
+    "eval.eval_episodes=2", "world.horizon=12")]
+"""``two_collectors --preset quick`` made tiny: a cell takes a few seconds."""
+
+
+def _spec(out, scenario, *argv):
+    args = sweep.add_parser(argparse.ArgumentParser().add_subparsers()) \
+        .parse_args([scenario, "--out", str(out), *argv])
+    return sweep.spec_from_args(args)
+
+
+def test_a_two_collector_sweep_gathers_its_table_across_seeds(tmp_path, monkeypatch):
+    import torch
+    monkeypatch.setattr(torch, "set_num_threads", lambda n: None)  # leave the test process be
+    spec = _spec(tmp_path, "two_collectors", "--seeds", "0-1", "--preset", "quick", *TINY)
+    sweep.check_spec(spec)
+    for c in spec.cells():
+        assert sweep.execute_cell(sweep.cell_config(spec, c, 1))["status"] == "done"
+    assert sweep._finish(spec, spec.cells(), {}, 1.0, None, [], lambda s: None) == 0
+    with open(tmp_path / "sweep.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    keys = [r["key"] for r in rows]
+    assert keys == [f"{m}/{a}" for m in ("agents", "fomaml", "joint", "single")
+                    for a in ("team", "collector_0", "collector_1")[:2 if m == "single" else 3]]
+    assert all(r["n_seeds"] == "2" and r["seeds"] == "0 1" for r in rows)
+    per_seed = [next(r for r in _table2(tmp_path / "cells" / c.id) if r["key"] ==
+                     "agents/team") for c in spec.cells()]
+    team = rows[0]
+    assert team["method"].endswith(": team")
+    for m in ("data_collected", "reward"):
+        vals = np.array([r[m] for r in per_seed])
+        assert float(team[m]) == pytest.approx(vals.mean())
+        assert float(team[m + "_ci"]) == pytest.approx(ci95(vals))
+    table = [r for r in csv.DictReader(open(tmp_path / "cells" / "s0" / "table.csv"))]
+    assert float(per_seed[0]["data_collected"]) == pytest.approx(
+        float(table[0]["data_collected"]))  # the cell's own table.csv row
+    md = (tmp_path / "sweep.md").read_text()
+    assert "Several collectors across seeds" in md and "Table II across seeds" not in md
+    assert not (tmp_path / "sweep_claims.csv").exists()
+    assert (tmp_path / "sweep_table2.png").stat().st_size > 0
+    doc = json.loads((tmp_path / "cells" / "s0" / "report.json").read_text())
+    assert "table" in doc and "table2" not in doc
+
+
+def test_a_sweep_that_cannot_gather_is_refused_naming_the_scenario(tmp_path):
+    spec = _spec(tmp_path, "pursuing_intruders_meta", "--seeds", "0-1")
+    with pytest.raises(sweep.SweepError, match="'pursuing_intruders_meta'.*per seed"):
+        sweep.check_spec(spec)
+    (tmp_path / "report.json").write_text(json.dumps({"scenario": "x"}))
+    with pytest.raises(KeyError, match="neither Table II"):
+        _table2(tmp_path)
