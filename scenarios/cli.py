@@ -173,6 +173,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="measured episodes per task (default [eval] eval_episodes)")
     e.add_argument("--sample", action="store_true",
                    help="sample actions in the measured episodes instead of greedy")
+    e.add_argument("--intruder-checkpoint", default=None,
+                   help="a learned intruder policy (e.g. a pursuit or pursuing_intruders_meta "
+                        "run's intruders.pt) for every intruder instead of the random walk")
 
     r = add("reproduce", "train every method and write Figs. 2-4 and Table II",
             "Train meta-DRL, joint learning, joint learning knowing the cluster centre and "
@@ -312,7 +315,8 @@ def cmd_adapt(args) -> int:
 def cmd_evaluate(args) -> int:
     from .evaluation import evaluate_checkpoint
     return _on_tasks(args, evaluate_checkpoint, eval_episodes=args.eval_episodes,
-                     greedy=False if args.sample else None)
+                     greedy=False if args.sample else None,
+                     intruder_checkpoint=args.intruder_checkpoint)
 
 
 def cmd_reproduce(args) -> int:

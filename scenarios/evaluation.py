@@ -188,13 +188,19 @@ SUMMARY_COLUMNS = ("method", "n_tasks", "data_collected", "data_collected_ci", "
 def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: int | None,
                         n_tasks: int | None, lr: float | None, episodes: int | None,
                         eval_episodes: int | None, seed: int | None, greedy: bool | None,
-                        task_seed: int | None = None, log=print) -> dict:
+                        task_seed: int | None = None, intruder_checkpoint: str | None = None,
+                        log=print) -> dict:
     """The Table II protocol for one checkpoint (``uavswarm evaluate``); writes
     ``evaluate.json``, ``evaluate.csv`` (the summary row) and ``evaluate_tasks.csv`` (per
-    task), after checking them (``runfolder.check_outputs``)."""
+    task), after checking them (``runfolder.check_outputs``).  ``intruder_checkpoint``: a
+    learned intruder policy (``scenarios.study.intruder_policy``) plays every intruder, in
+    the adaptation and the measured episodes, instead of the random walk."""
     from agents.adapt import evaluate
-    check_outputs(out, EVALUATE_FILES, inputs=[path])
+
+    from .study import intruder_policy
+    check_outputs(out, EVALUATE_FILES, inputs=[path, intruder_checkpoint])
     ld = load_for(path, scn)
+    intruders = intruder_policy(intruder_checkpoint, ld.cfg) if intruder_checkpoint else None
     ev = scn.eval
     settings = {"updates": ev.updates if updates is None else updates,
                 "episodes": ev.episodes if episodes is None else episodes,
@@ -204,7 +210,8 @@ def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: 
                 "seed": ev.seed if seed is None else seed}
     tasks = choose_tasks(scn, n_tasks if n_tasks is not None else scn.tasks.n_eval, task_seed,
                          world=ld.cfg)
-    res = evaluate(ld.cfg, tasks, ld.play, **settings, loss_cfg=scn.loss_config())
+    res = evaluate(ld.cfg, tasks, ld.play, **settings, loss_cfg=scn.loss_config(),
+                   intruders=intruders)
     summary = res.summary()
     method = (f"{ld.meta.get('algo', 'checkpoint')} "
               + ("(no update)" if settings["updates"] == 0 else
@@ -213,7 +220,8 @@ def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: 
     out.mkdir(parents=True, exist_ok=True)
     doc = json.loads(res.to_json())
     doc.update({"checkpoint": str(path), "scenario": scn.name, "method": method,
-                "checkpoint_meta": {k: ld.meta.get(k) for k in ("algo", "iteration")}})
+                "checkpoint_meta": {k: ld.meta.get(k) for k in ("algo", "iteration")},
+                "intruders": str(intruder_checkpoint) if intruder_checkpoint else "random walk"})
     if ld.groups:
         doc["groups"] = list(ld.groups)
     write_json(out / "evaluate.json", doc)
@@ -227,7 +235,8 @@ def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: 
         + ("no update" if settings["updates"] == 0 else
            f"adapt {settings['updates']} updates x {settings['episodes']} episodes "
            f"(lr {settings['lr']:g})")
-        + f", then {settings['eval_episodes']} {greedy_s} episodes per task (95% CI over tasks)")
+        + f", then {settings['eval_episodes']} {greedy_s} episodes per task (95% CI over tasks)"
+        + (f"; intruders: {intruder_checkpoint}" if intruder_checkpoint else ""))
     log(text_table([{"method": r["method"], **fmt_row(r)} for r in rows],
                    ["method", "data collected", "success (%)", "reward"]))
     log("endings: " + ", ".join(f"{c} {summary[f'cause_{c}']}"

@@ -116,7 +116,7 @@ def _players(scn: Scenario, checkpoint: str | None, icp: str | None) -> Players:
     baselines, and the learned intruder policy of ``icp`` (sampled), refused unless it fits
     the world."""
     from agents.baselines import baseline_collector
-    from agents.policy import PolicySpec, TorchPolicy
+    from agents.policy import TorchPolicy
     if checkpoint:
         ld = load_for(checkpoint, scn)
         phi = TorchPolicy(ld.phi, ld.spec, greedy=True)
@@ -129,14 +129,23 @@ def _players(scn: Scenario, checkpoint: str | None, icp: str | None) -> Players:
         players.collectors.setdefault(name, partial(baseline_collector, name))
         players.who.setdefault(name, BASELINE_TEXT[name])
     if icp:
-        from agents.checkpoint import CheckpointError, load_checkpoint, policy_from_checkpoint
-        load_checkpoint(icp)  # a missing or corrupt file keeps its own error
-        try:
-            players.learned = policy_from_checkpoint(
-                icp, greedy=False, expect_layout=PolicySpec.for_intruder(players.world))
-        except CheckpointError as e:
-            raise ConfigError(f"{icp} is not an intruder policy for this world: {e}") from None
+        players.learned = intruder_policy(icp, players.world)
     return players
+
+
+def intruder_policy(path: str | Path, world: WorldConfig) -> Policy:
+    """The learned intruder policy of checkpoint ``path`` (``--intruder-checkpoint``: a
+    ``--algo pursuit`` run's ``intruders.pt``, a meta-learned one of
+    ``scenarios.intruder_meta``), sampling its actions; a missing or corrupt file keeps its
+    own error, one for another observation layout than ``world``'s intruders' is refused."""
+    from agents.checkpoint import CheckpointError, load_checkpoint, policy_from_checkpoint
+    from agents.policy import PolicySpec
+    load_checkpoint(path)
+    try:
+        return policy_from_checkpoint(path, greedy=False,
+                                      expect_layout=PolicySpec.for_intruder(world))
+    except CheckpointError as e:
+        raise ConfigError(f"{path} is not an intruder policy for this world: {e}") from None
 
 
 def _sweep(st: StudyConfig, players: Players, seeds: list[int],

@@ -4,6 +4,7 @@ collector, the inner loop reads its own intruders' rows only), the per-task oppo
 intruder checkpoint (resumes bit-exact, refuses another layout, plays in ``uavswarm study``),
 the meta-test, and every configuration error."""
 
+import json
 from functools import partial
 
 import numpy as np
@@ -243,3 +244,14 @@ def test_reproduce_writes_the_table_and_study_plays_the_checkpoint(tmp_path, cap
                  "--set", "study.episodes=2", "--set", "study.baselines=[]"]) == 0
     study = list(csv.DictReader(open(tmp_path / "study" / "study.csv")))
     assert any(r["factor"] == "intruder_policy" and r["value"] == "learned" for r in study)
+    ev = tmp_path / "evaluate"
+    assert main(["evaluate", "docs/results/paper_adapt/fomaml/checkpoint.pt", "--scenario",
+                 "pursuing_intruders", "--intruder-checkpoint", str(out / "intruders.pt"),
+                 "--tasks", "2", "--updates", "1", "--episodes", "2", "--eval-episodes", "2",
+                 "--out", str(ev), "--quiet"]) == 0
+    assert json.loads((ev / "evaluate.json").read_text())["intruders"].endswith("intruders.pt")
+    assert main(["evaluate", "docs/results/paper_adapt/fomaml/checkpoint.pt", "--scenario",
+                 "pursuing_intruders", "--intruder-checkpoint",
+                 "docs/results/paper_adapt/fomaml/checkpoint.pt", "--tasks", "2",
+                 "--out", str(ev), "--quiet"]) == 2
+    assert "is not an intruder policy for this world" in capsys.readouterr().err

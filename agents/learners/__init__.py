@@ -14,6 +14,10 @@ agents         per-agent learners: any of the above but pursuit drives each grou
                (``groups``; a scenario's ``[agents]`` table), all in one batched rollout
 =============  ==============================================================================
 
+Intruder groups that meta-learn against a pool of fixed collector policies (``[agents]
+opponents``) are ``intruders.IntruderMeta``, a 'agents' learner without collector groups, run by
+``uavswarm reproduce pursuing_intruders_meta`` (``scenarios.intruder_meta``).
+
 ``make_learner(cfg, train_tasks, TrainConfig(algo=...))`` builds one; each has ``.phi`` (K = 1
 parameters: the collector's), ``.spec``, ``.cfg``, ``.iteration``, ``.step() -> metrics`` and
 ``state_dict`` / ``load_state_dict`` for bit-exact resumption.  What a learner trains on and
@@ -43,6 +47,7 @@ from .base import (
 from .decentralised import Pursuit
 from .fomaml import FOMAML
 from .groups import Group, GroupLearners
+from .intruders import IntruderMeta
 from .joint import Joint, JointCenter
 from .maml import MAML, inner_sgd
 from .reptile import Reptile
@@ -71,7 +76,7 @@ def make_learner(cfg: WorldConfig, train_tasks: list[Task] | Sequence[Task], tc:
     return LEARNERS[tc.algo](cfg, train_tasks, tc, intruders)
 
 
-__all__ = ["ALGOS", "FOMAML", "Group", "GroupLearners", "LEARNERS", "Joint", "JointCenter",
-           "Learner", "LearnerBase",
+__all__ = ["ALGOS", "FOMAML", "Group", "GroupLearners", "IntruderMeta", "LEARNERS", "Joint",
+           "JointCenter", "Learner", "LearnerBase",
            "MAML", "MetaLearner", "MetaStep", "Pursuit", "Reptile", "TrainConfig", "Vanilla",
            "inner_sgd", "known_train_keys", "make_learner", "task_gradients"]
