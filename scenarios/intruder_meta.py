@@ -156,7 +156,8 @@ def measure(scn: Scenario, tasks: list, make, *, seed: int, intruders=None,
 
 def study_table(scn: Scenario, learner, log) -> tuple[list[dict], list[dict], dict]:
     """Step 2 of the module docstring: the table's rows, the adaptation curves' rows and
-    ``{collector: (mean, ci) of adapted − φ collision rate}``."""
+    ``{collector: {"adapted − φ": (mean, ci), "φ − random walk": (mean, ci)}}``, the paired
+    differences of the collision rate over the tasks."""
     from agents.baselines import Pursuer
     from agents.learners.intruders import adapt_intruders
 
@@ -181,8 +182,9 @@ def study_table(scn: Scenario, learner, log) -> tuple[list[dict], list[dict], di
             for m, key in (*METRICS.items(), ("collisions_per_encounter",) * 2):
                 row[m], row[m + "_ci"] = _mean_ci(list(res[key]))
             rows.append(row)
-        gain[name] = _mean_ci(list(per[KINDS[3]]["cause_collision"]
-                                   - per[KINDS[2]]["cause_collision"]))
+        hit = {k: per[k]["cause_collision"] for k in KINDS}
+        gain[name] = {"adapted − φ": _mean_ci(list(hit[KINDS[3]] - hit[KINDS[2]])),
+                      "φ − random walk": _mean_ci(list(hit[KINDS[2]] - hit[KINDS[0]]))}
         log(f"{name}: " + ", ".join(f"{k} {100 * r['collision_rate']:.1f} %"
                                     for k, r in zip(per, rows[-4:])))
     return rows, curve, gain
@@ -247,9 +249,12 @@ def report_markdown(scn: Scenario, learner, rows: list[dict], curve: list[dict],
              "experience. Learned intruders sample their actions. Mean ± 95 % CI over the "
              "tasks (Student's t).", "",
              markdown_table(md, list(md[0])), ""]
-    for name, (m, ci) in gain.items():
-        lines.append(f"- {name}: adapted − φ collision rate, paired over tasks: "
-                     f"{plus_minus(m, ci, 100, 1)} points")
+    lines.append("Paired differences of the collision rate over the same tasks (points, "
+                 "mean ± 95 % CI):")
+    lines.append("")
+    for name, diffs in gain.items():
+        lines.append(f"- {name}: " + "; ".join(f"{d} {plus_minus(m, ci, 100, 1)}"
+                                               for d, (m, ci) in diffs.items()))
     lines += ["", "Collision rate of the collector during the adaptation updates (mean over "
               "tasks):", "",
               markdown_table([{"collector": c["collector"], "update": c["update"],

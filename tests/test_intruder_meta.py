@@ -233,7 +233,7 @@ def test_reproduce_writes_the_table_and_study_plays_the_checkpoint(tmp_path, cap
     assert all(r["n_tasks"] == "3" for r in rows)
     assert rows[3]["updates"] == "2" and rows[2]["updates"] == "0"
     text = (out / "report.md").read_text()
-    assert "adapted − φ collision rate" in text and "paper_adapt/joint" in text
+    assert "- avoider: adapted − φ " in text and "paper_adapt/joint" in text
     ck = load_checkpoint(out / "intruders.pt")
     assert ck.meta["iteration"] == 2 and ck.meta["role"] == "intruder"
     capsys.readouterr()
