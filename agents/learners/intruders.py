@@ -24,7 +24,8 @@ The meta-test (:func:`adapt_intruders`): from φ, ``updates`` Adam(α) updates o
 task's θ_k on E episodes against one held-out opponent, from the intruders' own experience
 only.  ``scenarios.intruder_meta`` (``uavswarm reproduce pursuing_intruders_meta``) trains,
 adapts and writes the study table; the intruder checkpoint it saves plays in ``uavswarm study
---intruder-checkpoint`` like any learned intruder policy.
+--intruder-checkpoint`` and ``uavswarm evaluate --intruder-checkpoint`` like any learned
+intruder policy.
 """
 
 from __future__ import annotations
