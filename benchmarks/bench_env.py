@@ -17,9 +17,11 @@ An *env-step* is one slot of one episode for every agent in it: a ``ParallelEnv.
 a ``Core.step`` at batch size B is B.  Every measurement plays random actions (a fresh draw per
 step; intruders random-walk as in the paper), restarts finished episodes (``reset()`` when the
 ParallelEnv has no agents left; ``autoreset=True`` for the core) and builds every agent's
-observation at every step.  Each measurement is split into 5 chunks after a warm-up, the
-chunks of all rows interleaved (so a change of load hits every row alike); the table gives the
-median chunk rate (the machines are shared and noisy) and the best one, and the median rate
+observation at every step (the rows "no intruder obs": the collectors' only,
+``Core.step(..., intruder_obs=False)``, all that a rollout whose intruders random-walk reads).
+Each measurement is split into 5 chunks after a warm-up, the chunks of all rows interleaved
+(so a change of load hits every row alike); the table gives the median chunk rate (the
+machines are shared and noisy) and the best one, and the median rate
 per second of CPU time of the benchmark's thread (``time.thread_time``), which another job's
 load on the shared machine changes far less than the wall-time rates.
 """
@@ -101,16 +103,21 @@ class ParallelLoop:
 
 
 class CoreLoop:
-    """The batched core at batch size B, random collector actions, ``autoreset=True``."""
+    """The batched core at batch size B, random collector actions, ``autoreset=True``;
+    ``intruder_obs=False`` builds the collectors' observations only (what a rollout with
+    random-walk intruders reads)."""
 
-    def __init__(self, cfg: WorldConfig, B: int, seed: int = 0) -> None:
+    def __init__(self, cfg: WorldConfig, B: int, seed: int = 0, intruder_obs: bool = True
+                 ) -> None:
         self.core = Core(cfg, batch_size=B)
         self.core.reset(TaskSampler(cfg).sample(B, seed=seed), seed=seed)
         self.rng = np.random.default_rng(seed + 1)
         self.shape, self.n, self.B = (B, cfg.collectors), cfg.n_actions, B
+        self.intruder_obs = intruder_obs
 
     def __call__(self) -> int:
-        self.core.step(self.rng.integers(0, self.n, self.shape), autoreset=True)
+        self.core.step(self.rng.integers(0, self.n, self.shape), autoreset=True,
+                       intruder_obs=self.intruder_obs)
         return self.B
 
 
@@ -196,6 +203,9 @@ def main(argv: list[str] | None = None) -> int:
                  why or ""))
     for B in args.batch:
         rows.append(("uavswarm Core.step, autoreset", str(B), CoreLoop(cfg, B), ""))
+    for B in args.batch:
+        rows.append(("uavswarm Core.step, no intruder obs", str(B),
+                     CoreLoop(cfg, B, intruder_obs=False), ""))
     if "mpe2" in compare:
         env, name = mpe2_simple_spread()
         rows.append((f"mpe2 {name} loop", "1", ParallelLoop(env), ""))

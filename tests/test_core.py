@@ -793,3 +793,35 @@ def test_an_out_of_range_action_is_reported_as_given(action, shown):
     core = core_at([(40.0, 40.0)], [0.0])
     with pytest.raises(ValueError, match=rf"collector action {re.escape(shown)} is outside"):
         core.step(np.array([[action]]), np.zeros((1, 0), np.int64))
+
+
+@pytest.mark.parametrize("frame", ["absolute", "relative"])
+def test_skipping_intruder_observations_changes_nothing_else(frame):
+    """``step(..., intruder_obs=False)``: the intruders' observations are None, everything
+    else (collectors' observations with their sensing of intruders, rewards, state, the
+    random walk) is what a full step gives, for the same seeds."""
+    cfg = WorldConfig(sensing_range=30.0, sensed_frame=frame)
+    tasks = TaskSampler(cfg).sample(64, seed=2)
+    full, lean = Core(cfg, 64), Core(cfg, 64)
+    full.reset(tasks, seed=4), lean.reset(tasks, seed=4)
+    rng = np.random.default_rng(0)
+    sensed = 0
+    for _ in range(2 * cfg.horizon):
+        a = rng.integers(0, cfg.n_actions, (64, 1))
+        r0, r1 = full.step(a, autoreset=True), lean.step(a, autoreset=True, intruder_obs=False)
+        assert r1.intruder_obs is None and r0.intruder_obs.shape == (64, 3, 14)
+        for name in r0._fields:
+            if name != "intruder_obs":
+                np.testing.assert_array_equal(getattr(r0, name), getattr(r1, name), name)
+        sensed += int(r0.collector_obs[:, 0, full.collector_obs_layout.sensed].any(-1).sum())
+        np.testing.assert_array_equal(full.pos, lean.pos)
+    assert sensed > 0  # the collectors did sense intruders
+    assert lean.observe(intruders=False)[1] is None
+    np.testing.assert_array_equal(lean.observe()[1], full.observe()[1])
+
+
+def test_intruder_obs_must_be_a_bool():
+    core = Core(WorldConfig(), 2)
+    core.reset(TaskSampler(WorldConfig()).sample(2, seed=0), seed=0)
+    with pytest.raises(TypeError, match="intruder_obs must be True or False, got 'no'"):
+        core.step(np.full((2, 1), STRAIGHT), intruder_obs="no")

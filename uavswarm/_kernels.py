@@ -21,7 +21,10 @@ Inside a phase, the loops run over the rows innermost on 1-D row views (``xc = x
 restart).  The kernels are single-threaded: on the project's 2-core machine, which always has
 other work (torch, other jobs) on the second core, a numba ``prange`` loop over 32,768 rows
 measured 1.7× slower on 2 threads than on 1 (and 14× slower for a light loop: the threads'
-start and join), so a threaded step was not pursued.
+start and join), so a threaded step was not pursued.  ``error_model="numpy"``: a float
+division is the IEEE one, without numba's check for a zero divisor that raises
+``ZeroDivisionError`` (no kernel divides by zero: every divisor is a positive constant or
+guarded), which let LLVM vectorise the loops that divide (``_collide`` measured 4× faster).
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ K64_CP, K64_LP, K64_TP, K64_IR = range(4)
 # indices into the float32 observation constants ``ko``
 KO_L, KO_INV_L, KO_FX, KO_FY, KO_GD, KO_R2 = range(6)
 
-_opts = {"cache": True, "nogil": True}
+_opts = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 
 @njit(**_opts)
@@ -397,34 +400,52 @@ def restart(done, ipx, ipy, ihd, start_x, start_hd, conn_start, x, y, hd, vx, vy
 
 
 @njit(**_opts)
+def _sensing_rows(x, y, present, ko, u, d2):
+    """The rows in which UAV ``u`` senses some other UAV; ``d2`` [U, B] the squared distances
+    at which it senses each UAV, ∞ when it does not (itself, absent, out of range).  One
+    vectorised pass over the rows per other UAV, so that ``_sense`` picks the nearest only in
+    these rows (with the paper's 10 m range in an 80 m area, about one in eight)."""
+    U, B = x.shape
+    r2 = ko[KO_R2]
+    near = np.zeros(B, np.bool_)
+    d2[u] = np.inf
+    for j in range(U):
+        if j == u:
+            continue
+        lo, hi = min(u, j), max(u, j)
+        xl, yl, xh, yh, pj, dj = x[lo], y[lo], x[hi], y[hi], present[j], d2[j]
+        for b in range(B):
+            ex = np.float32(xl[b]) - np.float32(xh[b])
+            ey = np.float32(yl[b]) - np.float32(yh[b])
+            e2 = ex * ex + ey * ey
+            sensed = pj[b] & (not e2 > r2)
+            dj[b] = e2 if sensed else np.inf
+            near[b] |= sensed
+    return np.flatnonzero(near)
+
+
+@njit(**_opts)
 def _sense(x, y, vx, vy, present, ko, n_slots, out, first, start):
     """Sensing for UAVs ``first…first+len(out[0])-1``, written from column ``start`` of
     ``out`` [B, n, D]: per UAV the nearest other UAVs present within sensing range, nearest
-    first (lowest index on a tie), as (1, x/L, y/L, v_x, v_y); empty slots stay zero.  Each
-    pass runs over the rows innermost (``d2`` [U, B]: squared distances, ∞ when not sensed)."""
+    first (lowest index on a tie), as (1, x/L, y/L, v_x, v_y); empty slots stay zero (as
+    ``_own_fields`` wrote them).  The nearest are picked only in the rows in which the UAV
+    senses someone (``_sensing_rows``)."""
     U, B = x.shape
-    inv_l, r2 = ko[KO_INV_L], ko[KO_R2]
+    inv_l = ko[KO_INV_L]
     d2 = np.empty((U, B), np.float32)
-    for i in range(out.shape[1]):
-        u = first + i
-        for j in range(U):
-            lo, hi = min(u, j), max(u, j)
-            xl, yl, xh, yh, pj, dj = x[lo], y[lo], x[hi], y[hi], present[j], d2[j]
-            for b in range(B):
-                ex = np.float32(xl[b]) - np.float32(xh[b])
-                ey = np.float32(yl[b]) - np.float32(yh[b])
-                e2 = ex * ex + ey * ey
-                dj[b] = e2 if (j != u and pj[b] and not e2 > r2) else np.inf
-        for s in range(n_slots):
-            o = start + 5 * s
-            for b in range(B):
+    for i in range(out.shape[1] if n_slots > 0 else 0):
+        for b in _sensing_rows(x, y, present, ko, first + i, d2):
+            for s in range(n_slots):
                 best, m = -1, np.float32(np.inf)
-                for j in range(U):
-                    if d2[j, b] < np.inf and (best < 0 or d2[j, b] < m):
-                        best, m = j, d2[j, b]
+                for j in range(U):  # the first of the nearest (∞: not sensed)
+                    d = d2[j, b]
+                    best = j if d < m else best
+                    m = d if d < m else m
                 if best < 0:
-                    continue
+                    break
                 d2[best, b] = np.inf
+                o = start + 5 * s
                 out[b, i, o] = 1
                 out[b, i, o + 1] = np.float32(x[best, b]) * inv_l
                 out[b, i, o + 2] = np.float32(y[best, b]) * inv_l
@@ -433,20 +454,26 @@ def _sense(x, y, vx, vy, present, ko, n_slots, out, first, start):
 
 
 @njit(**_opts)
-def _own_fields(x, y, hd, t, k, ko, horizon, lay, out, first):
-    """The fields every agent has, for UAVs ``first…``: position, time and heading at the
-    offsets ``lay`` (position, time, heading, …); zeros from ``lay[-1]`` (sensed) on."""
+def _own_fields(x, y, hd, tn, k, ko, lay, out, first, sx, sy, sh):
+    """The fields every agent has, for UAVs ``first…``: position, time ``tn`` [B] (t/T) and
+    heading at the offsets ``lay`` (position, time, heading, …), every other entry of
+    ``out`` [B, n, D] zeroed first.  The zeros go in as one contiguous fill (measured 1.8×
+    faster than zeroing the sensed slots of each agent), the divisions over contiguous rows
+    into ``sx, sy, sh`` [B] (vectorised), then the values are written."""
     B, n, D = out.shape
     L, pi = ko[KO_L], k[K_PI]
+    out.reshape(-1)[:] = 0
     for i in range(n):
         xu, yu, hu = x[first + i], y[first + i], hd[first + i]
         for b in range(B):
-            for j in range(lay[-1], D):
-                out[b, i, j] = 0
-            out[b, i, lay[0]] = np.float32(xu[b]) / L
-            out[b, i, lay[0] + 1] = np.float32(yu[b]) / L
-            out[b, i, lay[1]] = np.float32(t[b] / horizon)
-            out[b, i, lay[2]] = np.float32(hu[b] / pi)
+            sx[b] = np.float32(xu[b]) / L
+            sy[b] = np.float32(yu[b]) / L
+            sh[b] = np.float32(hu[b] / pi)
+        for b in range(B):
+            out[b, i, lay[0]] = sx[b]
+            out[b, i, lay[0] + 1] = sy[b]
+            out[b, i, lay[1]] = tn[b]
+            out[b, i, lay[2]] = sh[b]
 
 
 @njit(**_opts)
@@ -475,13 +502,19 @@ def observe(x, y, hd, vx, vy, present, t, conn, rem, ginit, center, id_tab, k, k
     """Every agent's observation: ``co`` [B, C, D_c] and ``io`` [B, N, D_i] float32, field by
     field at the offsets ``lay_c`` (position, time, heading, goal_distance, gn_data, gn_id,
     center or −1, sensed) and ``lay_i`` (position, time, heading, sensed) of
-    ``uavswarm.layout``; sensing slots past ``n_slots`` are zeros."""
-    C = co.shape[1]
-    _own_fields(x, y, hd, t, k, ko, horizon, lay_c, co, 0)
+    ``uavswarm.layout``; sensing slots past ``n_slots`` are zeros.  An ``io`` of shape
+    [B, 0, D_i] skips the intruders' observations (nobody reads them)."""
+    B, C = co.shape[0], co.shape[1]
+    tn = np.empty(B, np.float32)
+    for b in range(B):
+        tn[b] = np.float32(t[b] / horizon)
+    s1, s2, s3 = np.empty(B, np.float32), np.empty(B, np.float32), np.empty(B, np.float32)
+    _own_fields(x, y, hd, tn, k, ko, lay_c, co, 0, s1, s2, s3)
     _collector_fields(x, y, conn, rem, ginit, center, id_tab, k, ko, lay_c, co)
     _sense(x, y, vx, vy, present, ko, n_slots, co, 0, lay_c[-1])
-    _own_fields(x, y, hd, t, k, ko, horizon, lay_i, io, C)
+    _own_fields(x, y, hd, tn, k, ko, lay_i, io, C, s1, s2, s3)
     _sense(x, y, vx, vy, present, ko, n_slots, io, C, lay_i[-1])
+
 
 @njit(**_opts)
 def relative_sensed(x, y, ko, n_slots, start, out, first):

@@ -45,7 +45,8 @@ When every collector of a row has ended, the row is *done* (``settle``): its
 intruders are truncated and the row is frozen (later steps leave it unchanged) until it is
 reset.
 
-Observations are built for every agent at every step (``observe``), field by field through
+Observations are built for every agent at every step (``observe``; the intruders' only when
+asked, ``step(..., intruder_obs=False)`` skips them), field by field through
 :func:`uavswarm.layout.observation_layout`, which also documents them (with the defaults a
 collector sees 19 values, an intruder 14).  Sensing: the ``max_sensed`` nearest other UAVs
 present in the slot within ``sensing_range`` (``≤``), every UAV alike; with
@@ -494,8 +495,8 @@ class Core:
             return self._walk_tab[self._row_path, t].astype(np.int64)
         return random_walk_actions(self.rng if rng is None else rng, (self.B, self.N), self.cfg)
 
-    def step(self, collector_actions, intruder_actions=None, autoreset: bool = False
-             ) -> StepResult:
+    def step(self, collector_actions, intruder_actions=None, autoreset: bool = False, *,
+             intruder_obs: bool = True) -> StepResult:
         """Advance every row by one slot (see the module docstring for the order of events).
 
         Args:
@@ -508,9 +509,16 @@ class Core:
                 ``intruder_paths = "per_task"``); the returned observations
                 of those rows are then the new episode's first ones, while rewards, ``terminated``
                 and ``done`` describe the slot that ended the old one.
+            intruder_obs: ``False`` skips building the intruders' observations, and the
+                result's ``intruder_obs`` is ``None``: for callers that read none (the
+                intruders random-walk or follow their task's paths, e.g. a rollout with no
+                intruder policy); at B = 8192 they are about a third of the step's time
+                (benchmarks/README.md).  Nothing else changes.
         """
         if not self._reset_called:
             raise RuntimeError("step() called before reset()")
+        if not isinstance(intruder_obs, (bool, np.bool_)):
+            raise TypeError(f"intruder_obs must be True or False, got {intruder_obs!r}")
         a, ia = self.check_actions(collector_actions, intruder_actions)
         if ia is None:
             ia = self.intruder_walk()
@@ -543,7 +551,7 @@ class Core:
                                  term, ir, active, done)  # phases 4-6, the done rows closed
         if autoreset and n_done:
             self._restart(done, n_done)
-        co, io = self.observe()
+        co, io = self.observe(intruders=bool(intruder_obs))
         return StepResult(co, io, r, ir, got, term, active, done)
 
     def _restart(self, done: np.ndarray, n: int) -> None:
@@ -561,12 +569,14 @@ class Core:
                          self._ended, self._success, self._grem, self._ginit, self._conn)
 
     # ------------------------------------------------------------------ observations
-    def observe(self) -> tuple[np.ndarray, np.ndarray]:
+    def observe(self, intruders: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Every agent's sensing-limited observation: ``([B, C, D_c], [B, N, D_i])`` float32,
         written field by field at the offsets of ``collector_obs_layout`` /
-        ``intruder_obs_layout`` (``uavswarm._kernels.observe``)."""
+        ``intruder_obs_layout`` (``uavswarm._kernels.observe``); ``intruders=False``: the
+        collectors' only, and ``None`` for the intruders'."""
         co = np.empty((self.B, self.C, self.collector_obs_layout.dim), np.float32)
-        io = np.empty((self.B, self.N, self.intruder_obs_layout.dim), np.float32)
+        io = np.empty((self.B, self.N if intruders else 0, self.intruder_obs_layout.dim),
+                      np.float32)
         _kernels.observe(self._x, self._y, self._hd, self._vx, self._vy, self._present,
                          self._t, self._conn, self._grem, self._ginit, self._center,
                          self._id_tab, self._k, self._ko, self.cfg.horizon, self._n_slots,
@@ -576,7 +586,7 @@ class Core:
                                      int(self._lay_c[-1]), co, 0)
             _kernels.relative_sensed(self._x, self._y, self._ko, self._n_slots,
                                      int(self._lay_i[-1]), io, self.C)
-        return co, io
+        return co, (io if intruders else None)
 
     # ------------------------------------------------------------------ views
     def row_info(self, b: int) -> dict:
