@@ -400,14 +400,15 @@ def restart(done, ipx, ipy, ihd, start_x, start_hd, conn_start, x, y, hd, vx, vy
 
 
 @njit(**_opts)
-def _sensing_rows(x, y, present, ko, u, d2):
-    """The rows in which UAV ``u`` senses some other UAV; ``d2`` [U, B] the squared distances
-    at which it senses each UAV, ∞ when it does not (itself, absent, out of range).  One
-    vectorised pass over the rows per other UAV, so that ``_sense`` picks the nearest only in
-    these rows (with the paper's 10 m range in an 80 m area, about one in eight)."""
+def _sensing_rows(x, y, present, ko, u, d2, near, rows):
+    """The rows in which UAV ``u`` senses some other UAV, written to the start of ``rows``
+    [B] (returns how many); ``d2`` [U, B] the squared distances at which it senses each UAV,
+    ∞ when it does not (itself, absent, out of range); ``near`` [B] scratch.  One vectorised
+    pass over the rows per other UAV, so that ``_sense`` picks the nearest only in these rows
+    (with the paper's 10 m range in an 80 m area, about one in eight)."""
     U, B = x.shape
     r2 = ko[KO_R2]
-    near = np.zeros(B, np.bool_)
+    near[:] = False
     d2[u] = np.inf
     for j in range(U):
         if j == u:
@@ -421,7 +422,11 @@ def _sensing_rows(x, y, present, ko, u, d2):
             sensed = pj[b] & (not e2 > r2)
             dj[b] = e2 if sensed else np.inf
             near[b] |= sensed
-    return np.flatnonzero(near)
+    n = 0
+    for b in range(B):
+        rows[n] = b
+        n += near[b]
+    return n
 
 
 @njit(**_opts)
@@ -434,8 +439,9 @@ def _sense(x, y, vx, vy, present, ko, n_slots, out, first, start):
     U, B = x.shape
     inv_l = ko[KO_INV_L]
     d2 = np.empty((U, B), np.float32)
+    near, rows = np.empty(B, np.bool_), np.empty(B, np.int64)
     for i in range(out.shape[1] if n_slots > 0 else 0):
-        for b in _sensing_rows(x, y, present, ko, first + i, d2):
+        for b in rows[:_sensing_rows(x, y, present, ko, first + i, d2, near, rows)]:
             for s in range(n_slots):
                 best, m = -1, np.float32(np.inf)
                 for j in range(U):  # the first of the nearest (∞: not sensed)
@@ -505,10 +511,9 @@ def observe(x, y, hd, vx, vy, present, t, conn, rem, ginit, center, id_tab, k, k
     ``uavswarm.layout``; sensing slots past ``n_slots`` are zeros.  An ``io`` of shape
     [B, 0, D_i] skips the intruders' observations (nobody reads them)."""
     B, C = co.shape[0], co.shape[1]
-    tn = np.empty(B, np.float32)
+    tn, s1, s2, s3 = np.empty((4, B), np.float32)  # t/T, and _own_fields' scratch
     for b in range(B):
         tn[b] = np.float32(t[b] / horizon)
-    s1, s2, s3 = np.empty(B, np.float32), np.empty(B, np.float32), np.empty(B, np.float32)
     _own_fields(x, y, hd, tn, k, ko, lay_c, co, 0, s1, s2, s3)
     _collector_fields(x, y, conn, rem, ginit, center, id_tab, k, ko, lay_c, co)
     _sense(x, y, vx, vy, present, ko, n_slots, co, 0, lay_c[-1])
