@@ -27,7 +27,7 @@ import numpy as np
 
 from uavswarm.config import ConfigError, WorldConfig
 from uavswarm.core import BORDER_TOLERANCE, Core, random_walk_actions
-from uavswarm.layout import observation_layout
+from uavswarm.layout import observation_layout, sensed_offset
 
 from .protocol import Policy
 
@@ -120,6 +120,8 @@ class Avoider(_Scripted):
             other = obs[:, [slot.x, slot.y]] * cfg.area_size
             if lay.relative:  # sensed_frame = "relative": Δ from own position
                 other = other + pos
+            elif lay.ego:  # "ego": the offset in the own heading frame, rotated back
+                other = pos + np.stack(sensed_offset(cfg, lay, obs, k)[:2], -1)
             speed = np.hypot(obs[:, slot.vx], obs[:, slot.vy]) * cfg.collector_step
             gap = np.linalg.norm(path - other[:, None, None], axis=-1) - s * speed[:, None, None]
             sensed = obs[:, slot.present] > 0.5
@@ -201,8 +203,7 @@ class Pursuer(_Scripted):
             return walk.astype(np.int64)
         near = lay.slot(0)  # the nearest sensed UAV
         present = obs[:, near.present] > 0.5
-        own = 0.0 if lay.relative else obs[:, lay.position]  # relative: x, y are Δ already
-        dx, dy = ((obs[:, [near.x, near.y]] - own) * cfg.area_size).T
+        dx, dy = sensed_offset(cfg, lay, obs, 0)[:2]  # in any sensed_frame
         k = np.round(np.arctan2(dy, dx) / (2 * np.pi / n)).astype(np.int64) % n
         return np.where(present, k, walk).astype(np.int64)
 

@@ -144,6 +144,10 @@ class TrainConfig(Settings):
     """Factor on ``[world] collision_penalty`` in the world the learner trains in (1: the
     scenario's; validation, adaptation and evaluation always play the scenario's world): a
     louder collision signal in training only."""
+    train_proximity_penalty: float = setting(0.0, ge=0, le=1e6)
+    """``[world] proximity_penalty`` in the world the learner trains in (0: the scenario's):
+    a dense penalty for flying within ``[world] proximity_margin`` of another UAV, in training
+    only (validation, adaptation and evaluation keep the scenario's reward)."""
 
     def check(self) -> None:
         if self.train_intruders >= 0 and self.algo in ("pursuit", "agents"):

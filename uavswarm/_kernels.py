@@ -503,6 +503,61 @@ def relative_sensed(x, y, ko, n_slots, start, out, first):
 
 
 @njit(**_opts)
+def ego_sensed(x, y, hd, ko, scale, n_slots, start, out, first):
+    """``sensed_frame = "ego"``, after ``observe``: in ``out`` [B, n, D] (UAVs ``first…``,
+    sensing slots from column ``start``) each present slot's (x/L, y/L, v_x, v_y) becomes the
+    offset Δ = sensed − own position and the sensed UAV's velocity in the observer's heading
+    frame: (forward, lateral) = (Δx·cos Φ + Δy·sin Φ, −Δx·sin Φ + Δy·cos Φ), lateral > 0 to
+    the observer's left; the offset is divided by the sensing range r_A (``scale`` = L / r_A,
+    float32, on the slot's Δ/L, so |Δ| ≤ r_A reads as [−1, 1]), the velocity keeps its unit
+    (a collector step per slot).  Empty slots stay zero."""
+    B, n, D = out.shape
+    inv_l = ko[KO_INV_L]
+    for i in range(n):
+        xu, yu, hu = x[first + i], y[first + i], hd[first + i]
+        for b in range(B):
+            ox = np.float32(xu[b]) * inv_l
+            oy = np.float32(yu[b]) * inv_l
+            cs = np.float32(np.cos(np.float64(hu[b])))
+            sn = np.float32(np.sin(np.float64(hu[b])))
+            for s in range(n_slots):
+                o = start + 5 * s
+                if out[b, i, o] == 0:
+                    continue
+                dx = (out[b, i, o + 1] - ox) * scale
+                dy = (out[b, i, o + 2] - oy) * scale
+                vx, vy = out[b, i, o + 3], out[b, i, o + 4]
+                out[b, i, o + 1] = dx * cs + dy * sn
+                out[b, i, o + 2] = dy * cs - dx * sn
+                out[b, i, o + 3] = vx * cs + vy * sn
+                out[b, i, o + 4] = vy * cs - vx * sn
+
+
+@njit(**_opts)
+def proximity_penalty(x, y, present, active, term, penalty, margin, r, ret):
+    """``proximity_penalty > 0`` (a training shaping, docs/model.md §5), after ``settle``: every
+    collector c that flew this slot and did not end in it (``active`` and not ``term``,
+    [B, C]) loses ``penalty·(1 − d/margin)`` from its reward ``r`` [B, C] and its episode
+    return ``ret`` [C, B] when d, its distance at the slot's end to the nearest other UAV
+    present (float64 metres), is below ``margin``."""
+    B, C = r.shape
+    U = x.shape[0]
+    for c in range(C):
+        for b in range(B):
+            if not active[b, c] or term[b, c]:
+                continue
+            d2 = margin * margin
+            for j in range(U):
+                if j != c and present[j, b]:
+                    ex = np.float64(x[j, b]) - np.float64(x[c, b])
+                    ey = np.float64(y[j, b]) - np.float64(y[c, b])
+                    d2 = min(d2, ex * ex + ey * ey)
+            p = penalty * (1.0 - np.sqrt(d2) / margin)
+            r[b, c] -= p
+            ret[c, b] -= p
+
+
+@njit(**_opts)
 def connect(px, py, gx, gy, rem, big, out):
     """``out`` [C, n]: ``nearest_gn`` of every collector at ``px, py`` [C, n] (resets)."""
     C, n = px.shape

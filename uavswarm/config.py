@@ -38,7 +38,7 @@ else:  # pragma: no cover
 COLLISION_CHECKS = ("swept", "endpoint")
 INTRUDER_REWARDS = ("none", "avoid", "pursue")
 INTRUDER_PATHS = ("per_episode", "per_task")
-SENSED_FRAMES = ("absolute", "relative")
+SENSED_FRAMES = ("absolute", "relative", "ego")
 
 
 class ConfigError(ValueError):
@@ -419,7 +419,9 @@ class WorldConfig(Settings):
     sensed_frame: str = setting("absolute", choices=SENSED_FRAMES)
     """Frame of the sensed UAVs' positions in every observation: 'absolute' (x/L, y/L, the
     paper's layout) or 'relative' (Δx/L, Δy/L = the sensed UAV's position minus the observer's,
-    in [−1, 1]); velocities stay the world frame's in both.  Beyond the paper, docs/model.md §4."""
+    in [−1, 1]); velocities stay the world frame's in both; or 'ego' (the observer's heading
+    frame: offset (forward, lateral) ÷ r_A, in [−1, 1], and the sensed UAV's velocity rotated
+    into that frame).  Beyond the paper, docs/model.md §4."""
     collision_check: str = setting("swept", choices=COLLISION_CHECKS)
     """'swept': closest approach along the slot's straight-line moves (decision, docs/model.md §3);
     'endpoint': distance at the end of the slot only."""
@@ -469,6 +471,13 @@ class WorldConfig(Settings):
     """P_time (deadline missed). §III.D."""
     step_cost: float = setting(1.0, **REWARD_BOUNDS)
     """Subtracted from every slot's reward (the '−1' of eq. 5)."""
+    proximity_penalty: float = setting(0.0, ge=0, le=MAX_REWARD, why=_REWARD)
+    """A dense shaping beyond eq. (5), 0 (off: the paper's reward) by default: a collector that
+    flies on after a slot loses ``proximity_penalty·(1 − d/proximity_margin)`` when the nearest
+    other UAV is d < ``proximity_margin`` metres away at the slot's end.  Meant for training
+    only (``[train] train_proximity_penalty`` sets it in the training world); docs/model.md §5."""
+    proximity_margin: float = setting(5.0, gt=0, **LENGTH_BOUNDS)
+    """The distance, metres, below which ``proximity_penalty`` applies (at most 1e9)."""
     # --- observation ----------------------------------------------------------------------
     knows_center: bool = setting(False)
     """Append the cluster centre (c_x/L, c_y/L) to the collector's observation (the paper's

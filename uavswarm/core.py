@@ -39,7 +39,10 @@ numpy so that trajectories are bit-identical to the numpy core they replaced:
    R_goal = ε·Σc (its episode's data); *deadline*: a collector that has used T slots outside the
    final area ends with P_time;
 6. *reward* (``_reward``, eq. 5) ``r = ε·c + P_col + P_lost + P_time + R_goal − step_cost``;
-   then the endings and the intruders' rewards (``_end``, ``settle``).
+   then the endings and the intruders' rewards (``_end``, ``settle``); with
+   ``proximity_penalty > 0`` (a training shaping, off by default) a collector still flying
+   loses ``proximity_penalty·(1 − d/proximity_margin)`` when the nearest other UAV is
+   d < ``proximity_margin`` metres away (``_kernels.proximity_penalty``).
 
 When every collector of a row has ended, the row is *done* (``settle``): its
 intruders are truncated and the row is frozen (later steps leave it unchanged) until it is
@@ -50,7 +53,8 @@ Observations are built for every agent at every step (``observe``), field by fie
 collector sees 19 values, an intruder 14).  Sensing: the ``max_sensed`` nearest other UAVs
 present in the slot within ``sensing_range`` (``≤``), every UAV alike; with
 ``sensed_frame = "relative"`` their positions are given minus the observer's
-(``_kernels.relative_sensed``, after ``observe``).
+(``_kernels.relative_sensed``, after ``observe``); with ``"ego"`` their offsets ÷ r_A and
+velocities in the observer's heading frame (``_kernels.ego_sensed``).
 """
 
 from __future__ import annotations
@@ -241,7 +245,10 @@ class Core:
                                 li.sensed.start])
         self._n_slots = max(min(cfg.max_sensed, self.U - 1), 0)
         self._relative = cfg.sensed_frame == "relative"
+        self._ego = (np.float32(cfg.area_size / cfg.sensing_range if cfg.sensing_range > 0
+                                else 0.0) if cfg.sensed_frame == "ego" else None)
         self._per_task = cfg.intruder_paths == "per_task"
+        self._proximity = cfg.proximity_penalty > 0  # a training shaping (docs/model.md §5)
         C, N, B = self.C, self.N, self.B
         # the step's scratch (not state: overwritten by every step before it is read)
         self._tmp = _Scratch(*(np.empty((C, B), f) for _ in range(4)),
@@ -541,6 +548,10 @@ class Core:
                                  self._success, self._cause, self._present, self._k, self._k64,
                                  self.cfg.horizon, self.cfg.intruder_reward != "none", got, r,
                                  term, ir, active, done)  # phases 4-6, the done rows closed
+        if self._proximity:
+            _kernels.proximity_penalty(self._x, self._y, self._present, active, term,
+                                       self.cfg.proximity_penalty, self.cfg.proximity_margin,
+                                       r, self._ret)
         if autoreset and n_done:
             self._restart(done, n_done)
         co, io = self.observe()
@@ -576,6 +587,10 @@ class Core:
                                      int(self._lay_c[-1]), co, 0)
             _kernels.relative_sensed(self._x, self._y, self._ko, self._n_slots,
                                      int(self._lay_i[-1]), io, self.C)
+        elif self._ego is not None:  # offsets ÷ r_A in the observer's heading frame (§4)
+            for out, lay, first in ((co, self._lay_c, 0), (io, self._lay_i, self.C)):
+                _kernels.ego_sensed(self._x, self._y, self._hd, self._ko, self._ego,
+                                    self._n_slots, int(lay[-1]), out, first)
         return co, io
 
     # ------------------------------------------------------------------ views

@@ -11,7 +11,10 @@ Sensing slots: the field ``sensed`` holds ``max_sensed`` slots of ``SENSED_WIDTH
 ``SENSED_FIELDS`` in this order; :meth:`ObservationLayout.slot` gives the indices of slot k.
 A slot's x, y are the sensed UAV's position ÷ L (``sensed_frame = "absolute"``, the paper's) or
 its position minus the observer's, ÷ L (``"relative"``, :attr:`ObservationLayout.relative`);
-v_x, v_y are its world-frame velocity in both (docs/model.md §4).
+v_x, v_y are its world-frame velocity in both (docs/model.md §4).  With ``"ego"``
+(:attr:`ObservationLayout.ego`) the four are the offset (forward, lateral) ÷ r_A and the
+velocity (forward, lateral) in the observer's heading frame; :func:`sensed_offset` turns a slot
+of any frame back into the world frame (the scripted policies read it).
 """
 
 from __future__ import annotations
@@ -19,6 +22,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import NamedTuple
+
+import numpy as np
 
 from .config import WorldConfig
 
@@ -79,6 +84,11 @@ class ObservationLayout:
         return self.sensed_frame == "relative"
 
     @property
+    def ego(self) -> bool:
+        """The sensed slots are in the observer's heading frame (offset ÷ r_A, velocity)."""
+        return self.sensed_frame == "ego"
+
+    @property
     def dim(self) -> int:
         return self.fields[-1].slice.stop if self.fields else 0
 
@@ -125,6 +135,10 @@ def _indices(s: slice) -> str:
 
 def _sensed_doc(cfg: WorldConfig) -> tuple[str, str]:
     vmax = max(1.0, cfg.intruder_step / cfg.collector_step)
+    if cfg.sensed_frame == "ego":
+        return (f"K = {cfg.max_sensed} × (present, Δf/r_A, Δl/r_A, v_f, v_l), nearest first; "
+                "Δ = sensed − own position, f/l = forward/left of the own heading",
+                f"[−1, 1]; v: ±{vmax:g}")
     if cfg.sensed_frame == "relative":
         return (f"K = {cfg.max_sensed} × (present, Δx/L, Δy/L, v_x, v_y), nearest first; "
                 "Δ = sensed − own position", f"[−1, 1] (±(1 + step/L) when lost); v: ±{vmax:g}")
@@ -179,3 +193,21 @@ def collector_obs_dim(cfg: WorldConfig) -> int:
 def intruder_obs_dim(cfg: WorldConfig) -> int:
     """Length of an intruder's observation vector."""
     return observation_layout(cfg, "intruder").dim
+
+
+def sensed_offset(cfg: WorldConfig, lay: ObservationLayout, obs, k: int):
+    """Slot ``k`` of the observations ``obs`` [B, D] (float64 array) in the world frame, in
+    any ``sensed_frame``: ``(dx, dy, vx, vy)``, each [B]: the sensed UAV's offset from the
+    observer in metres and its velocity (collector steps per slot).  Empty slots give
+    garbage: mask them with the slot's ``present``."""
+    v = lay.slot(k)
+    a, b, c, d = (obs[:, j] for j in (v.x, v.y, v.vx, v.vy))
+    if lay.ego:  # rotate back by the own heading Φ = obs[heading]·π, offset × r_A
+        h = obs[:, lay.heading.start] * np.pi
+        cs, sn = np.cos(h), np.sin(h)
+        r = cfg.sensing_range
+        return ((a * cs - b * sn) * r, (a * sn + b * cs) * r, c * cs - d * sn, c * sn + d * cs)
+    L = cfg.area_size
+    if lay.relative:
+        return a * L, b * L, c, d
+    return (a - obs[:, lay.position.start]) * L, (b - obs[:, lay.position.start + 1]) * L, c, d

@@ -130,7 +130,7 @@ def observation_bounds(cfg: WorldConfig, kind: str) -> tuple[np.ndarray, np.ndar
     for k in range(cfg.max_sensed):
         v = lay.slot(k)
         low[[v.vx, v.vy]], high[[v.vx, v.vy]] = -vmax, vmax
-        if lay.relative:
+        if lay.relative or lay.ego:  # ego: |Δ| ≤ r_A, so within [−1, 1] + _PAD
             low[[v.x, v.y]], high[[v.x, v.y]] = -1 - out, 1 + out
     if kind == "collector":
         low[lay.position], high[lay.position] = -out, 1 + out
