@@ -535,7 +535,7 @@ def ego_sensed(x, y, hd, ko, scale, n_slots, start, out, first):
 
 @njit(**_opts)
 def proximity_penalty(x, y, present, active, term, penalty, margin, r, ret):
-    """``proximity_penalty > 0`` (a training shaping, docs/model.md §5), after ``settle``: every
+    """``proximity_penalty > 0`` (a training shaping, docs/model.md §3), after ``settle``: every
     collector c that flew this slot and did not end in it (``active`` and not ``term``,
     [B, C]) loses ``penalty·(1 − d/margin)`` from its reward ``r`` [B, C] and its episode
     return ``ret`` [C, B] when d, its distance at the slot's end to the nearest other UAV

@@ -475,7 +475,8 @@ class WorldConfig(Settings):
     """A dense shaping beyond eq. (5), 0 (off: the paper's reward) by default: a collector that
     flies on after a slot loses ``proximity_penalty·(1 − d/proximity_margin)`` when the nearest
     other UAV is d < ``proximity_margin`` metres away at the slot's end.  Meant for training
-    only (``[train] train_proximity_penalty`` sets it in the training world); docs/model.md §5."""
+    only (``[train] train_proximity_penalty`` sets it in the training world); docs/model.md
+    §3, §5."""
     proximity_margin: float = setting(5.0, gt=0, **LENGTH_BOUNDS)
     """The distance, metres, below which ``proximity_penalty`` applies (at most 1e9)."""
     # --- observation ----------------------------------------------------------------------

@@ -248,7 +248,7 @@ class Core:
         self._ego = (np.float32(cfg.area_size / cfg.sensing_range if cfg.sensing_range > 0
                                 else 0.0) if cfg.sensed_frame == "ego" else None)
         self._per_task = cfg.intruder_paths == "per_task"
-        self._proximity = cfg.proximity_penalty > 0  # a training shaping (docs/model.md §5)
+        self._proximity = cfg.proximity_penalty > 0  # a training shaping (docs/model.md §3)
         C, N, B = self.C, self.N, self.B
         # the step's scratch (not state: overwritten by every step before it is read)
         self._tmp = _Scratch(*(np.empty((C, B), f) for _ in range(4)),

@@ -118,7 +118,8 @@ def observation_bounds(cfg: WorldConfig, kind: str) -> tuple[np.ndarray, np.ndar
     positions leave [0, 1] only on a collector's *lost* slot, by at most one step; sensed UAVs
     are always inside the area (lost collectors are no longer sensed), so a relative sensed
     position (``sensed_frame = "relative"``) lies in [−1, 1], or one step more for a collector
-    on its lost slot; a sensed velocity is at most ``max(collector_step, intruder_step) /
+    on its lost slot (``"ego"``: offsets ÷ r_A, in [−1, 1], bounded the same); a sensed
+    velocity, in either frame's axes, is at most ``max(collector_step, intruder_step) /
     collector_step`` per axis.  Fields not set below lie in [0, 1].
     """
     lay = observation_layout(cfg, kind)
