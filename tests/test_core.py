@@ -795,7 +795,7 @@ def test_an_out_of_range_action_is_reported_as_given(action, shown):
         core.step(np.array([[action]]), np.zeros((1, 0), np.int64))
 
 
-@pytest.mark.parametrize("frame", ["absolute", "relative"])
+@pytest.mark.parametrize("frame", ["absolute", "relative", "ego"])
 def test_skipping_intruder_observations_changes_nothing_else(frame):
     """``step(..., intruder_obs=False)``: the intruders' observations are None, everything
     else (collectors' observations with their sensing of intruders, rewards, state, the

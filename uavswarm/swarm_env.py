@@ -118,7 +118,8 @@ def observation_bounds(cfg: WorldConfig, kind: str) -> tuple[np.ndarray, np.ndar
     positions leave [0, 1] only on a collector's *lost* slot, by at most one step; sensed UAVs
     are always inside the area (lost collectors are no longer sensed), so a relative sensed
     position (``sensed_frame = "relative"``) lies in [−1, 1], or one step more for a collector
-    on its lost slot; a sensed velocity is at most ``max(collector_step, intruder_step) /
+    on its lost slot (``"ego"``: offsets ÷ r_A, in [−1, 1], bounded the same); a sensed
+    velocity, in either frame's axes, is at most ``max(collector_step, intruder_step) /
     collector_step`` per axis.  Fields not set below lie in [0, 1].
     """
     lay = observation_layout(cfg, kind)
@@ -130,7 +131,7 @@ def observation_bounds(cfg: WorldConfig, kind: str) -> tuple[np.ndarray, np.ndar
     for k in range(cfg.max_sensed):
         v = lay.slot(k)
         low[[v.vx, v.vy]], high[[v.vx, v.vy]] = -vmax, vmax
-        if lay.relative:
+        if lay.relative or lay.ego:  # ego: |Δ| ≤ r_A, so within [−1, 1] + _PAD
             low[[v.x, v.y]], high[[v.x, v.y]] = -1 - out, 1 + out
     if kind == "collector":
         low[lay.position], high[lay.position] = -out, 1 + out
