@@ -95,16 +95,59 @@ def logits(params: Params, obs: torch.Tensor) -> torch.Tensor:
 
 
 def sample_actions(lg: torch.Tensor, generator: torch.Generator | None,
-                   greedy: bool = False) -> torch.Tensor:
+                   greedy: bool = False, noise: torch.Tensor | None = None) -> torch.Tensor:
     """One action per row of the logits ``lg [..., A]``: the most probable one (``greedy``,
     the paper's evaluation, §III.E) or a draw from ``softmax(lg)`` by the Gumbel-max trick,
     ``argmax(lg + G)`` with ``G = −log(−log U)``, ``U ~ U(0, 1)`` from ``generator`` (one
     uniform per logit, clamped to [1e-12, 1] so that the logarithms stay finite).  Every
-    sampled action of the package (the rollout, ``TorchPolicy``) is drawn here."""
+    sampled action of the package (the rollout, ``TorchPolicy``) is drawn here.
+
+    ``noise``: a float32 buffer shaped like ``lg`` to draw U into and overwrite (the rollout's
+    :class:`Actor` reuses one every slot); the actions are the same with or without it."""
     if greedy:
         return lg.argmax(-1)
-    u = torch.rand(lg.shape, generator=generator).clamp_(1e-12, 1.0)
-    return (lg - torch.log(-torch.log(u))).argmax(-1)
+    if noise is None:
+        u = torch.rand(lg.shape, generator=generator)
+    else:
+        u = torch.rand(lg.shape, generator=generator, out=noise)
+    u.clamp_(1e-12, 1.0).log_().neg_().log_()  # log(−log U), in place: the same values
+    return torch.sub(lg, u, out=u).argmax(-1)
+
+
+class Actor:
+    """The rollout's actions from stacked parameters: ``actor(obs [K, M, D]) -> [K, M]``, the
+    same as ``sample_actions(logits(params, obs), generator, greedy)`` bit for bit (the same
+    ``torch.baddbmm`` calls and elementwise steps), computed without autograd into buffers
+    allocated once per observation shape: the rollout calls it every slot, and there the
+    allocations cost as much as the small matmuls themselves.
+
+    Args:
+        params: stacked parameters (K copies, detached, e.g. expanded from one).
+        generator: the torch generator of the samples (``sample_actions``).
+        greedy: the most probable action instead of a sample.
+    """
+
+    def __init__(self, params: Params, generator: torch.Generator | None,
+                 greedy: bool = False) -> None:
+        self.params, self.generator, self.greedy = params, generator, greedy
+        self._buffers: dict[tuple[int, ...], tuple[torch.Tensor, ...]] = {}
+
+    def _buffers_for(self, shape: tuple[int, ...]) -> tuple[torch.Tensor, ...]:
+        bufs = self._buffers.get(shape)
+        if bufs is None:
+            p, (K, M) = self.params, shape[:2]
+            bufs = tuple(torch.empty(K, M, p[f"w{i}"].shape[-1]) for i in (1, 2, 3, 3))
+            self._buffers[shape] = bufs
+        return bufs
+
+    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
+        p = self.params
+        h1, h2, lg, noise = self._buffers_for(tuple(obs.shape))
+        with torch.inference_mode():
+            torch.baddbmm(p["b1"], obs, p["w1"], out=h1).relu_()
+            torch.baddbmm(p["b2"], h1, p["w2"], out=h2).relu_()
+            torch.baddbmm(p["b3"], h2, p["w3"], out=lg)
+            return sample_actions(lg, self.generator, self.greedy, noise)
 
 
 def n_copies(params: Params) -> int:

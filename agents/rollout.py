@@ -3,8 +3,8 @@
 Row ``b = k·E + e`` of the core plays episode e of task k.  The collectors play either
 
 - stacked policy parameters (``agents.policy``; copy k on task k, collectors of one row sharing
-  it: parameter sharing, decentralised execution), their actions sampled by
-  ``agents.policy.sample_actions`` (Gumbel-max) or greedy, or
+  it: parameter sharing, decentralised execution), their actions sampled by an
+  ``agents.policy.Actor`` (``sample_actions``' Gumbel-max, without autograd) or greedy, or
 - per-agent parameter groups ``{collector index: params}`` (each group its own stacked
   parameters, read on its own collectors' observations only; all groups in the same batched
   pass, sampling from the same generator in group order), or
@@ -37,7 +37,8 @@ recorder keeps every UAV's position in every slot and render snapshots (the figu
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import partial
 
@@ -49,7 +50,7 @@ from uavswarm.core import CAUSES, Core, intruder_obs_dim, random_walk_actions
 from uavswarm.layout import observation_layout
 from uavswarm.tasks import Task
 
-from .policy import Params, logits, n_copies, sample_actions
+from .policy import Actor, Params, n_copies
 from .protocol import Policy
 
 SUMMARY_KEYS = ("reward", "data_collected", "success_rate", "length",
@@ -228,31 +229,25 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
     K, C, N = len(tasks), cfg.collectors, cfg.intruders
     B, M = K * E, E * C
     act = _collector_actions(params, K, C, gen, greedy)
-    groups, learned = _intruder_players(intruders, intruder_params, N, K)
+    groups, learned = _intruder_players(intruders, intruder_params, N, K, gen, greedy)
     own_actions = bool(groups or learned or record_intruders) and N > 0
     core, res = _reset(cfg, core, tasks, E, rng)
     if recorder is not None:
         recorder.start(core)
-    sample = partial(sample_actions, generator=gen, greedy=greedy)
-    steps: list[tuple] = []
-    isteps: list[tuple] = []
+    slots = _Slots(B * C, cfg.horizon, res.collector_obs)
+    islots = _Slots(B * N, cfg.horizon, res.intruder_obs) if record_intruders and N else None
     row_done = np.zeros(B, bool)
-    with torch.no_grad():
+    with torch.inference_mode(), _one_thread():  # only the actors' numbers are torch tensors
         for _ in range(cfg.horizon):
-            o = torch.from_numpy(np.ascontiguousarray(res.collector_obs)).view(K, M, -1)
-            a = act(o, rng).reshape(B, C)
-            ia = intruder_actions(groups, res.intruder_obs, rng, cfg, B, N, learned=learned,
-                                   sample=sample, always=own_actions, walk=core.intruder_walk)
-            io = _intruder_obs(res, K, E * N) if record_intruders and N else None
+            obs, iobs = res.collector_obs, res.intruder_obs
+            a = act(torch.from_numpy(np.ascontiguousarray(obs)).view(K, M, -1), rng)
+            a = a.reshape(B, C)
+            ia = intruder_actions(groups, iobs, rng, cfg, B, N, learned=learned,
+                                   always=own_actions, walk=core.intruder_walk)
             res = core.step(a, ia)
-            steps.append((o, torch.from_numpy(np.array(a, np.int64)).view(K, M),
-                          torch.from_numpy(res.collector_reward.astype(np.float32)),
-                          torch.from_numpy(res.active)))
-            if io is not None:
-                active = np.broadcast_to(~row_done[:, None], (B, N))
-                isteps.append((io, torch.from_numpy(ia).view(K, E * N),
-                               torch.from_numpy(res.intruder_reward.astype(np.float32)),
-                               torch.from_numpy(np.ascontiguousarray(active))))
+            slots.add(obs, a, res.collector_reward, res.active)
+            if islots is not None:
+                islots.add(iobs, ia, res.intruder_reward, np.repeat(~row_done, N))
             if recorder is not None:
                 recorder.step(core)
             row_done = res.done
@@ -260,10 +255,59 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
                 break
     if recorder is not None:
         recorder.finish(K, E)
-    out = _collector_rollout(steps, core, K, M)
+    out = _collector_rollout(slots, core, K, M)
     if record_intruders:
-        out.intruders = _intruder_rollout(isteps, K, E, N, cfg, out.obs.shape[2])
+        out.intruders = _intruder_rollout(islots, K, E, N, cfg, out.obs.shape[2])
     return out
+
+
+@contextmanager
+def _one_thread() -> Iterator[None]:
+    """torch on one thread for the episode loop, its former count restored after.  A slot's
+    torch work is a few small matmuls and elementwise steps on ``[K, M, ·]`` tensors: on a
+    second thread they only add the threads' start and join, and when another job keeps the
+    second core busy every parallel step waits for it (measured with a normal-priority busy
+    loop beside it: 13.7 ms per paper-scale rollout on one thread against 33 ms on two;
+    ``benchmarks/README.md``).  The numbers are the same on any thread count (each task's
+    matmul is one thread's work)."""
+    n = torch.get_num_threads()
+    if n > 1:
+        torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        if n > 1:
+            torch.set_num_threads(n)
+
+
+class _Slots:
+    """Every slot's experience of ``n`` agent rows (the core's rows × agents, row-major),
+    written slot by slot into ``[n, horizon, ...]`` buffers: one strided copy per field and
+    slot, where stacking the slots' tensors at the end (along the slot axis) cost more than
+    the copies.  ``tensors(K)`` gives them as ``[K, n/K, T, ...]`` tensors of the T slots
+    played (obs float as the core's, actions int64, rewards float32, mask bool)."""
+
+    def __init__(self, n: int, horizon: int, obs: np.ndarray) -> None:
+        self.n, self.t = n, 0
+        self.obs = np.empty((n, horizon, obs.shape[-1]), obs.dtype)
+        self.actions = np.empty((n, horizon), np.int64)
+        self.rewards = np.empty((n, horizon), np.float32)
+        self.mask = np.empty((n, horizon), bool)
+
+    def add(self, obs: np.ndarray, actions, rewards: np.ndarray, mask: np.ndarray) -> None:
+        """Record one slot: what each row observed and did, its reward and whether it flew."""
+        t, n = self.t, self.n
+        self.obs[:, t] = obs.reshape(n, -1)
+        self.actions[:, t] = np.asarray(actions).reshape(n)
+        self.rewards[:, t] = rewards.reshape(n)
+        self.mask[:, t] = mask.reshape(n)
+        self.t = t + 1
+
+    def tensors(self, K: int) -> tuple[torch.Tensor, ...]:
+        """``(obs [K, M, T, D], actions, rewards, mask [K, M, T])`` of the slots recorded."""
+        T = self.t
+        return tuple(torch.from_numpy(np.ascontiguousarray(a[:, :T])).view(K, -1, T, *a.shape[2:])
+                     for a in (self.obs, self.actions, self.rewards, self.mask))
 
 
 def _check_batch(tasks: Sequence[Task], episodes: int) -> tuple[list[Task], int]:
@@ -283,10 +327,11 @@ def _collector_actions(params: Collector, K: int, C: int, gen: torch.Generator,
     see :func:`collector_groups`) or a ``Policy`` (its ``act`` on ``[K·M, D]``, drawing from
     ``rng``; what it returns goes to the core as it is, so the core checks it)."""
     if isinstance(params, Mapping) and "w1" in params:
-        p = _stacked(params, K, "params")
-        return lambda o, rng: sample_actions(logits(p, o), gen, greedy).view(-1).numpy()
+        actor = Actor(_stacked(params, K, "params"), gen, greedy)
+        return lambda o, rng: actor(o).view(-1).numpy()
     if isinstance(params, Mapping):
-        return partial(_grouped_actions, collector_groups(params, C, K), gen, greedy)
+        return partial(_grouped_actions, [(Actor(p, gen, greedy), idx)
+                                          for p, idx in collector_groups(params, C, K)])
     if isinstance(params, Policy):
         return lambda o, rng: np.asarray(params.act(o.view(-1, o.shape[-1]).numpy(), rng))
     raise ConfigError(f"the collector must be stacked parameters or a Policy (act(obs, rng)), "
@@ -309,8 +354,8 @@ def collector_groups(params: Mapping[int, Params], C: int, K: int
     return list(groups.values())
 
 
-def _grouped_actions(groups: list[tuple[Params, list[int]]], gen: torch.Generator,
-                     greedy: bool, o: torch.Tensor, rng: np.random.Generator) -> np.ndarray:
+def _grouped_actions(groups: list[tuple[Actor, list[int]]], o: torch.Tensor,
+                     rng: np.random.Generator) -> np.ndarray:
     """The actions of per-collector parameter groups: group g reads only its collectors'
     observations ``o [K, E·C, D]`` (rows ``e·C + c``) and samples from ``gen`` in group order
     (decentralised: no collector's action depends on another's observation)."""
@@ -318,22 +363,23 @@ def _grouped_actions(groups: list[tuple[Params, list[int]]], gen: torch.Generato
     C = sum(len(idx) for _, idx in groups)
     view = o.view(K, M // C, C, D)
     a = torch.empty(K, M // C, C, dtype=torch.int64)
-    for p, idx in groups:
+    for actor, idx in groups:
         og = view[:, :, idx].reshape(K, -1, D)
-        a[:, :, idx] = sample_actions(logits(p, og), gen, greedy).view(K, M // C, len(idx))
+        a[:, :, idx] = actor(og).view(K, M // C, len(idx))
     return a.view(-1).numpy()
 
 
 def _intruder_players(intruders: IntruderPolicies, intruder_params: IntruderParams, N: int,
-                      K: int) -> tuple[list, list]:
-    """The intruders' ``Policy`` groups and learned groups, refusing an index in both."""
+                      K: int, gen: torch.Generator, greedy: bool) -> tuple[list, list]:
+    """The intruders' ``Policy`` groups and learned groups (as ``Actor``s sampling from
+    ``gen``), refusing an index in both."""
     groups = intruder_groups(intruders, N)
     learned = _learned_groups(intruder_params, N, K)
     taken = [i for _, idx in groups for i in idx]
     clash = sorted({i for _, idx in learned for i in idx} & set(taken))
     if clash:
         raise ConfigError(f"intruders {clash} are given both a Policy and learned params")
-    return groups, learned
+    return groups, [(Actor(p, gen, greedy), idx) for p, idx in learned]
 
 
 def _reset(cfg: WorldConfig, core: Core | None, tasks: list[Task], E: int,
@@ -348,10 +394,6 @@ def _reset(cfg: WorldConfig, core: Core | None, tasks: list[Task], E: int,
     return core, core.reset(None if same else row_tasks, seed=int(rng.integers(2 ** 62)))
 
 
-def _intruder_obs(res, K: int, M: int) -> torch.Tensor:
-    return torch.from_numpy(np.ascontiguousarray(res.intruder_obs)).view(K, M, -1)
-
-
 def count_encounters(obs: torch.Tensor | np.ndarray, mask: torch.Tensor | np.ndarray,
                      cfg: WorldConfig, kind: str = "collector") -> np.ndarray:
     """Encounters per agent-episode: ``[...]`` int64 counts of the slots ``t`` in which the
@@ -362,15 +404,15 @@ def count_encounters(obs: torch.Tensor | np.ndarray, mask: torch.Tensor | np.nda
     obs, mask = torch.as_tensor(obs), torch.as_tensor(mask)
     if lay.max_sensed == 0:
         return np.zeros(mask.shape[:-1], np.int64)
-    cols = [lay.slot(k).present for k in range(lay.max_sensed)]
-    sensed = (obs[..., cols] > 0.5).any(-1)
+    sensed = obs[..., lay.slot(0).present] > 0.5
+    for k in range(1, lay.max_sensed):  # column views: no copy of the observations
+        sensed |= obs[..., lay.slot(k).present] > 0.5
     return (sensed & mask.bool()).sum(-1).numpy().astype(np.int64)
 
 
-def _collector_rollout(steps: list[tuple], core: Core, K: int, M: int) -> Rollout:
-    obs, act, rew, mask = (torch.stack(x, 2) for x in zip(*steps))
-    mask = mask.view(K, M, -1)
-    return Rollout(obs=obs, actions=act, rewards=rew.view(K, M, -1), mask=mask,
+def _collector_rollout(slots: _Slots, core: Core, K: int, M: int) -> Rollout:
+    obs, act, rew, mask = slots.tensors(K)
+    return Rollout(obs=obs, actions=act, rewards=rew, mask=mask,
                    data_collected=core.data_collected.reshape(K, M),
                    success=core.success.reshape(K, M), cause=core.cause.reshape(K, M),
                    episode_return=core.episode_return.reshape(K, M),
@@ -379,16 +421,15 @@ def _collector_rollout(steps: list[tuple], core: Core, K: int, M: int) -> Rollou
                    collector_collision=core.collided_with_collector.reshape(K, M))
 
 
-def _intruder_rollout(isteps, K, E, N, cfg, T) -> Rollout:
-    if not isteps:  # no intruders in this world
+def _intruder_rollout(islots: _Slots | None, K, E, N, cfg, T) -> Rollout:
+    if islots is None:  # no intruders in this world
         D = intruder_obs_dim(cfg)
         z = np.zeros((K, 0))
         return Rollout(torch.zeros(K, 0, T, D), torch.zeros(K, 0, T, dtype=torch.int64),
                        torch.zeros(K, 0, T), torch.zeros(K, 0, T, dtype=torch.bool),
                        z, z.astype(bool), z.astype(np.int8), z, z.astype(np.int64),
                        z.astype(np.int64))
-    obs, act, rew, mask = (torch.stack(x, 2) for x in zip(*isteps))
-    rew, mask = rew.view(K, E * N, -1), mask.view(K, E * N, -1)
+    obs, act, rew, mask = islots.tensors(K)
     ret = (rew.double() * mask).sum(-1).numpy()
     z = np.zeros((K, E * N))
     return Rollout(obs=obs, actions=act, rewards=rew * mask, mask=mask, data_collected=z,
@@ -428,12 +469,11 @@ def intruder_groups(intruders: IntruderPolicies, n: int) -> list[tuple[Policy, l
 
 
 def intruder_actions(groups, obs: np.ndarray, rng: np.random.Generator, cfg: WorldConfig,
-                      B: int, N: int, *, learned=(), sample=None, always: bool = False,
-                      walk=None):
+                      B: int, N: int, *, learned=(), always: bool = False, walk=None):
     """[B, N] intruder actions: the random walk (``walk(rng)``, default
     ``random_walk_actions`` from ``rng``; the rollout passes ``Core.intruder_walk``, which is
     that draw or, under ``intruder_paths = "per_task"``, the tasks' walks) where no policy is
-    assigned, ``Policy`` groups, then learned groups (``sample(logits)``); ``None`` (the core
+    assigned, ``Policy`` groups, then learned groups (``(Actor, indices)``); ``None`` (the core
     plays the random walk itself) when nothing is assigned and ``always`` is False."""
     if not (groups or learned or always) or N == 0:
         return None
@@ -441,10 +481,10 @@ def intruder_actions(groups, obs: np.ndarray, rng: np.random.Generator, cfg: Wor
     for pol, idx in groups:
         o = np.ascontiguousarray(obs[:, idx]).reshape(B * len(idx), -1)
         ia[:, idx] = np.asarray(pol.act(o, rng)).reshape(B, len(idx))
-    for params, idx in learned:
-        K = params["w1"].shape[0]
+    for actor, idx in learned:
+        K = actor.params["w1"].shape[0]
         o = torch.from_numpy(np.ascontiguousarray(obs[:, idx])).view(K, B // K * len(idx), -1)
-        ia[:, idx] = sample(logits(params, o)).view(B, len(idx)).numpy()
+        ia[:, idx] = actor(o).view(B, len(idx)).numpy()
     return ia
 
 
