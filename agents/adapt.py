@@ -96,7 +96,7 @@ def adapt(cfg: WorldConfig, tasks: Sequence[Task], phi: AgentParams, updates: in
     groups = _agent_groups(phi, cfg.collectors, K)
     play = groups[0][0] if len(groups) == 1 else {c: p for p, idx in groups for c in idx}
     leaves = [v for p, _ in groups for v in p.values()]
-    opt = torch.optim.Adam(leaves, lr=lr) if updates else None
+    opt = torch.optim.Adam(leaves, lr=lr, foreach=True) if updates else None  # same numbers
     rows: list[tuple] = []
     core = Core(cfg, K * episodes)
 

@@ -326,6 +326,8 @@ class MetaLearner(Learner):
 
     def _inner_loop_start(self, tasks: list[Task]) -> tuple[Params, torch.optim.Adam]:
         """The start of a first-order meta-iteration on the K drawn tasks: θ_i = φ for every
-        task (stacked leaves [K, ...]) and a fresh Adam(α = ``inner_lr``) over them."""
+        task (stacked leaves [K, ...]) and a fresh Adam(α = ``inner_lr``) over them (its
+        ``foreach`` form: the same arithmetic on all six tensors per call, fewer dispatches;
+        never saved, so no state format changes)."""
         theta = leaf(repeat_params(self.phi, len(tasks)))
-        return theta, torch.optim.Adam(list(theta.values()), lr=self.tc.inner_lr)
+        return theta, torch.optim.Adam(list(theta.values()), lr=self.tc.inner_lr, foreach=True)
