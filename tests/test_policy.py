@@ -8,6 +8,7 @@ import torch
 from torch import nn
 
 from agents.policy import (
+    Actor,
     PolicySpec,
     TorchPolicy,
     check_params,
@@ -124,6 +125,28 @@ def test_one_sampling_function_draws_from_the_softmax():
     np.testing.assert_array_equal(got, want.numpy())
 
 
+def test_actor_is_sample_actions_of_logits_bit_for_bit():
+    """The rollout's ``Actor`` (buffers reused across calls, in-place steps) draws exactly
+    what the textbook Gumbel-max ``argmax(lg − log(−log U))`` on ``logits`` draws, for K
+    stacked copies and for one copy expanded to K, greedy or sampled."""
+    obs = [torch.randn(K, 9, 7) for _ in range(4)]
+    stacked = init_params(SPEC, K, seed=1)
+    expanded = {n: v.expand(K, *v.shape[1:]) for n, v in init_params(SPEC, 1, seed=2).items()}
+    for p in (stacked, expanded):
+        for greedy in (False, True):
+            actor, ref = Actor(p, torch.Generator().manual_seed(4), greedy), \
+                torch.Generator().manual_seed(4)
+            for o in obs + obs:  # the second pass reuses the buffers
+                lg = logits(p, o)
+                u = torch.rand(lg.shape, generator=ref).clamp(1e-12, 1.0)
+                want = lg.argmax(-1) if greedy else (lg - torch.log(-torch.log(u))).argmax(-1)
+                assert torch.equal(actor(o), want)
+                if not greedy:
+                    assert torch.equal(sample_actions(lg, torch.Generator().manual_seed(9)),
+                                       sample_actions(lg, torch.Generator().manual_seed(9),
+                                                      noise=torch.empty(lg.shape)))
+
+
 # ------------------------------------------------------------------------------ rollout
 CFG = WorldConfig(horizon=12)
 TASKS = TaskSampler(CFG).sample(3, seed=0)
@@ -232,3 +255,30 @@ def test_rollout_on_a_reused_core_is_the_same():
     for a, b in zip(fresh, reused):
         assert torch.equal(a.obs, b.obs) and torch.equal(a.rewards, b.rewards)
     assert torch.equal(other.obs, rollout(CFG, TASKS[::-1], p, 2, seed=3).obs)
+
+
+def test_rollout_plays_on_one_thread_and_restores_the_count():
+    """The episode loop runs torch on one thread and gives the caller its count back, also
+    when a policy raises inside it."""
+    seen = []
+
+    class Probe:
+        def __init__(self, fail: bool) -> None:
+            self.fail = fail
+
+        def act(self, obs, rng):
+            seen.append(torch.get_num_threads())
+            if self.fail:
+                raise RuntimeError("probe")
+            return np.zeros(len(obs), np.int64)
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        rollout(CFG, TASKS[:1], Probe(False), 2, seed=0)
+        assert set(seen) == {1} and torch.get_num_threads() == 2
+        with pytest.raises(RuntimeError, match="probe"):
+            rollout(CFG, TASKS[:1], Probe(True), 2, seed=0)
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
