@@ -37,8 +37,7 @@ recorder keeps every UAV's position in every slot and render snapshots (the figu
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import partial
 
@@ -237,7 +236,7 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
     slots = _Slots(B * C, cfg.horizon, res.collector_obs)
     islots = _Slots(B * N, cfg.horizon, res.intruder_obs) if record_intruders and N else None
     row_done = np.zeros(B, bool)
-    with torch.inference_mode(), _one_thread():  # only the actors' numbers are torch tensors
+    with torch.inference_mode():  # only the actors' numbers are torch tensors here
         for _ in range(cfg.horizon):
             obs, iobs = res.collector_obs, res.intruder_obs
             a = act(torch.from_numpy(np.ascontiguousarray(obs)).view(K, M, -1), rng)
@@ -259,25 +258,6 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
     if record_intruders:
         out.intruders = _intruder_rollout(islots, K, E, N, cfg, out.obs.shape[2])
     return out
-
-
-@contextmanager
-def _one_thread() -> Iterator[None]:
-    """torch on one thread for the episode loop, its former count restored after.  A slot's
-    torch work is a few small matmuls and elementwise steps on ``[K, M, ·]`` tensors: on a
-    second thread they only add the threads' start and join, and when another job keeps the
-    second core busy every parallel step waits for it (measured with a normal-priority busy
-    loop beside it: 13.7 ms per paper-scale rollout on one thread against 33 ms on two;
-    ``benchmarks/README.md``).  The numbers are the same on any thread count (each task's
-    matmul is one thread's work)."""
-    n = torch.get_num_threads()
-    if n > 1:
-        torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        if n > 1:
-            torch.set_num_threads(n)
 
 
 class _Slots:

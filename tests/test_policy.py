@@ -255,30 +255,3 @@ def test_rollout_on_a_reused_core_is_the_same():
     for a, b in zip(fresh, reused):
         assert torch.equal(a.obs, b.obs) and torch.equal(a.rewards, b.rewards)
     assert torch.equal(other.obs, rollout(CFG, TASKS[::-1], p, 2, seed=3).obs)
-
-
-def test_rollout_plays_on_one_thread_and_restores_the_count():
-    """The episode loop runs torch on one thread and gives the caller its count back, also
-    when a policy raises inside it."""
-    seen = []
-
-    class Probe:
-        def __init__(self, fail: bool) -> None:
-            self.fail = fail
-
-        def act(self, obs, rng):
-            seen.append(torch.get_num_threads())
-            if self.fail:
-                raise RuntimeError("probe")
-            return np.zeros(len(obs), np.int64)
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(2)
-    try:
-        rollout(CFG, TASKS[:1], Probe(False), 2, seed=0)
-        assert set(seen) == {1} and torch.get_num_threads() == 2
-        with pytest.raises(RuntimeError, match="probe"):
-            rollout(CFG, TASKS[:1], Probe(True), 2, seed=0)
-        assert torch.get_num_threads() == 2
-    finally:
-        torch.set_num_threads(before)
