@@ -8,6 +8,7 @@ import torch
 from torch import nn
 
 from agents.policy import (
+    Actor,
     PolicySpec,
     TorchPolicy,
     check_params,
@@ -122,6 +123,28 @@ def test_one_sampling_function_draws_from_the_softmax():
                           torch.Generator().manual_seed(seed))
     got = TorchPolicy(p, SPEC, greedy=False).act(obs, np.random.default_rng(5))
     np.testing.assert_array_equal(got, want.numpy())
+
+
+def test_actor_is_sample_actions_of_logits_bit_for_bit():
+    """The rollout's ``Actor`` (buffers reused across calls, in-place steps) draws exactly
+    what the textbook Gumbel-max ``argmax(lg − log(−log U))`` on ``logits`` draws, for K
+    stacked copies and for one copy expanded to K, greedy or sampled."""
+    obs = [torch.randn(K, 9, 7) for _ in range(4)]
+    stacked = init_params(SPEC, K, seed=1)
+    expanded = {n: v.expand(K, *v.shape[1:]) for n, v in init_params(SPEC, 1, seed=2).items()}
+    for p in (stacked, expanded):
+        for greedy in (False, True):
+            actor, ref = Actor(p, torch.Generator().manual_seed(4), greedy), \
+                torch.Generator().manual_seed(4)
+            for o in obs + obs:  # the second pass reuses the buffers
+                lg = logits(p, o)
+                u = torch.rand(lg.shape, generator=ref).clamp(1e-12, 1.0)
+                want = lg.argmax(-1) if greedy else (lg - torch.log(-torch.log(u))).argmax(-1)
+                assert torch.equal(actor(o), want)
+                if not greedy:
+                    assert torch.equal(sample_actions(lg, torch.Generator().manual_seed(9)),
+                                       sample_actions(lg, torch.Generator().manual_seed(9),
+                                                      noise=torch.empty(lg.shape)))
 
 
 # ------------------------------------------------------------------------------ rollout
