@@ -243,7 +243,7 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
             a = a.reshape(B, C)
             ia = intruder_actions(groups, iobs, rng, cfg, B, N, learned=learned,
                                    always=own_actions, walk=core.intruder_walk)
-            res = core.step(a, ia)
+            res = core.step(a, ia, intruder_obs=own_actions)  # read only by own actions
             slots.add(obs, a, res.collector_reward, res.active)
             if islots is not None:
                 islots.add(iobs, ia, res.intruder_reward, np.repeat(~row_done, N))
