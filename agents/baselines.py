@@ -10,7 +10,9 @@ int64) and are played by ``agents.rollout.rollout`` like any learned policy.
 - :class:`Avoider` (collector): flies like ``StraightToGoal`` but, reading only its own
   observation (its position and heading, and the sensed UAVs' positions and velocities), turns
   away from a move that could pass within ``margin`` metres of a sensed UAV during the slot.
-  It and the ``Pursuer`` read the sensed positions in either ``sensed_frame``.
+  It and the ``Pursuer`` read the sensed positions in every ``sensed_frame``; in ``"ego_cpa"``,
+  which holds the closest approach instead of the velocity, the Avoider takes the speed that
+  ``uavswarm.layout.sensed_offset`` recovers from it (the own speed for a receding UAV).
 - :class:`NoTurn` (collector): the middle action every slot (no turn when ``n_actions`` is odd):
   from the start, the diagonal to the final area.
 - :class:`NearestGNOracle` (collector, *privileged*): reads every GN's position and remaining
@@ -120,9 +122,11 @@ class Avoider(_Scripted):
             other = obs[:, [slot.x, slot.y]] * cfg.area_size
             if lay.relative:  # sensed_frame = "relative": Δ from own position
                 other = other + pos
-            elif lay.ego:  # "ego": the offset in the own heading frame, rotated back
+            elif lay.ego or lay.cpa:  # the offset in the own heading frame, rotated back
                 other = pos + np.stack(sensed_offset(cfg, lay, obs, k)[:2], -1)
-            speed = np.hypot(obs[:, slot.vx], obs[:, slot.vy]) * cfg.collector_step
+            v = sensed_offset(cfg, lay, obs, k)[2:] if lay.cpa else (obs[:, slot.vx],
+                                                                      obs[:, slot.vy])
+            speed = np.hypot(*v) * cfg.collector_step  # ego_cpa: recovered from the approach
             gap = np.linalg.norm(path - other[:, None, None], axis=-1) - s * speed[:, None, None]
             sensed = obs[:, slot.present] > 0.5
             clear = np.minimum(clear, np.where(sensed[:, None], gap.min(-1), np.inf))

@@ -572,6 +572,38 @@ def ego_sensed(x, y, hd, ko, scale, n_slots, start, out, first):
 
 
 @njit(**_opts)
+def cpa_sensed(x, y, hd, ko, scale, q, speed, horizon, n_slots, start, out, first):
+    """``sensed_frame = "ego_cpa"``, after ``observe``: in ``out`` [B, n, D] (UAVs
+    ``first…``, sensing slots from column ``start``) each present slot's (x/L, y/L, v_x, v_y)
+    becomes (Δf/r_A, Δl/r_A, t*/H, μ/r_A): ``ego_sensed`` turns it into the heading-frame
+    offset p = (Δf, Δl)/r_A and velocity (v_f, v_l), then the closest approach if both fly
+    straight on replaces the velocity.  The relative velocity, in r_A per slot, is
+    w = q·(v_f − ``speed``, v_l) (``q`` = collector_step / r_A, float32; the observer's own
+    straight move is ``speed`` collector steps a slot along its heading, the sensed UAV's
+    velocity is its last move); t* = −p·w / |w|² slots, clipped to [0, ``horizon``] (t* = 0
+    when |w|² ≤ 1e-12), and μ = ±|p + w·t*|, + when p × w = p_f·w_l − p_l·w_f ≥ 0 (the
+    sensed UAV's bearing turns counter-clockwise: a UAV ahead coming head-on passes on the
+    left), − otherwise.  |μ| ≤ |p| ≤ 1.  Empty slots stay zero (docs/model.md §4)."""
+    ego_sensed(x, y, hd, ko, scale, n_slots, start, out, first)
+    B, n, D = out.shape
+    for b in range(B):
+        for i in range(n):
+            for s in range(n_slots):
+                o = start + 5 * s
+                if out[b, i, o] == 0:
+                    continue
+                pf, pl = out[b, i, o + 1], out[b, i, o + 2]
+                wf = (out[b, i, o + 3] - speed) * q
+                wl = out[b, i, o + 4] * q
+                w2 = wf * wf + wl * wl
+                t = min(max(-(pf * wf + pl * wl) / w2, 0.0), horizon) if w2 > 1e-12 else 0.0
+                mf, ml = pf + wf * t, pl + wl * t
+                miss = np.sqrt(mf * mf + ml * ml)
+                out[b, i, o + 3] = np.float32(t / horizon)
+                out[b, i, o + 4] = miss if pf * wl - pl * wf >= 0 else -miss
+
+
+@njit(**_opts)
 def proximity_penalty(x, y, present, active, term, penalty, margin, r, ret):
     """``proximity_penalty > 0`` (a training shaping, docs/model.md §3), after ``settle``: every
     collector c that flew this slot and did not end in it (``active`` and not ``term``,

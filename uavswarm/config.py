@@ -38,7 +38,7 @@ else:  # pragma: no cover
 COLLISION_CHECKS = ("swept", "endpoint")
 INTRUDER_REWARDS = ("none", "avoid", "pursue")
 INTRUDER_PATHS = ("per_episode", "per_task")
-SENSED_FRAMES = ("absolute", "relative", "ego")
+SENSED_FRAMES = ("absolute", "relative", "ego", "ego_cpa")
 
 
 class ConfigError(ValueError):
@@ -421,7 +421,9 @@ class WorldConfig(Settings):
     paper's layout) or 'relative' (Δx/L, Δy/L = the sensed UAV's position minus the observer's,
     in [−1, 1]); velocities stay the world frame's in both; or 'ego' (the observer's heading
     frame: offset (forward, lateral) ÷ r_A, in [−1, 1], and the sensed UAV's velocity rotated
-    into that frame).  Beyond the paper, docs/model.md §4."""
+    into that frame); or 'ego_cpa' (the same offset, then, instead of the velocity, the
+    time ÷ 2 slots and the signed distance ÷ r_A of the closest approach if both fly straight
+    on).  Beyond the paper, docs/model.md §4."""
     collision_check: str = setting("swept", choices=COLLISION_CHECKS)
     """'swept': closest approach along the slot's straight-line moves (decision, docs/model.md §3);
     'endpoint': distance at the end of the slot only."""

@@ -55,7 +55,9 @@ collector sees 19 values, an intruder 14).  Sensing: the ``max_sensed`` nearest 
 present in the slot within ``sensing_range`` (``≤``), every UAV alike; with
 ``sensed_frame = "relative"`` their positions are given minus the observer's
 (``_kernels.relative_sensed``, after ``observe``); with ``"ego"`` their offsets ÷ r_A and
-velocities in the observer's heading frame (``_kernels.ego_sensed``).
+velocities in the observer's heading frame (``_kernels.ego_sensed``); with ``"ego_cpa"`` the
+same offsets and, instead of the velocity, the time and signed distance of the closest approach
+if both fly straight on (``_kernels.cpa_sensed``).
 """
 
 from __future__ import annotations
@@ -68,7 +70,13 @@ import numpy as np
 from . import _kernels, channel
 from ._malloc import keep_freed_memory
 from .config import ConfigError, WorldConfig
-from .layout import SENSED_WIDTH, collector_obs_dim, intruder_obs_dim, observation_layout
+from .layout import (
+    CPA_HORIZON,
+    SENSED_WIDTH,
+    collector_obs_dim,
+    intruder_obs_dim,
+    observation_layout,
+)
 from .seeding import PATH_STREAM, WALK_STREAM, check_seed, stream
 from .tasks import Task
 
@@ -247,7 +255,8 @@ class Core:
         self._n_slots = max(min(cfg.max_sensed, self.U - 1), 0)
         self._relative = cfg.sensed_frame == "relative"
         self._ego = (np.float32(cfg.area_size / cfg.sensing_range if cfg.sensing_range > 0
-                                else 0.0) if cfg.sensed_frame == "ego" else None)
+                                else 0.0) if cfg.sensed_frame in ("ego", "ego_cpa") else None)
+        self._cpa = cfg.sensed_frame == "ego_cpa"  # + the closest approach (_kernels.cpa_sensed)
         self._per_task = cfg.intruder_paths == "per_task"
         self._proximity = cfg.proximity_penalty > 0  # a training shaping (docs/model.md §3)
         C, N, B = self.C, self.N, self.B
@@ -598,11 +607,27 @@ class Core:
                                      int(self._lay_c[-1]), co, 0)
             _kernels.relative_sensed(self._x, self._y, self._ko, self._n_slots,
                                      int(self._lay_i[-1]), io, self.C)
+        elif self._cpa:  # heading frame + closest approach under straight flight (§4)
+            self._observe_cpa(co, io)
         elif self._ego is not None:  # offsets ÷ r_A in the observer's heading frame (§4)
             for out, lay, first in ((co, self._lay_c, 0), (io, self._lay_i, self.C)):
                 _kernels.ego_sensed(self._x, self._y, self._hd, self._ko, self._ego,
                                     self._n_slots, int(lay[-1]), out, first)
         return co, (io if intruders else None)
+
+    def _observe_cpa(self, co: np.ndarray, io: np.ndarray) -> None:
+        """``sensed_frame = "ego_cpa"``: the sensed slots of ``co`` and ``io`` rewritten by
+        ``_kernels.cpa_sensed``; the observer flies straight on at its own step (a collector
+        1, an intruder intruder_step/collector_step collector steps a slot), the horizon is
+        ``uavswarm.layout.CPA_HORIZON`` slots."""
+        cfg = self.cfg
+        q = np.float32(cfg.collector_step / cfg.sensing_range if cfg.sensing_range > 0 else 0.0)
+        for out, lay, first, speed in ((co, self._lay_c, 0, 1.0),
+                                       (io, self._lay_i, self.C,
+                                        cfg.intruder_step / cfg.collector_step)):
+            _kernels.cpa_sensed(self._x, self._y, self._hd, self._ko, self._ego, q,
+                                np.float32(speed), CPA_HORIZON, self._n_slots, int(lay[-1]),
+                                out, first)
 
     # ------------------------------------------------------------------ views
     def row_info(self, b: int) -> dict:

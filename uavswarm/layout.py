@@ -13,8 +13,11 @@ A slot's x, y are the sensed UAV's position ÷ L (``sensed_frame = "absolute"``,
 its position minus the observer's, ÷ L (``"relative"``, :attr:`ObservationLayout.relative`);
 v_x, v_y are its world-frame velocity in both (docs/model.md §4).  With ``"ego"``
 (:attr:`ObservationLayout.ego`) the four are the offset (forward, lateral) ÷ r_A and the
-velocity (forward, lateral) in the observer's heading frame; :func:`sensed_offset` turns a slot
-of any frame back into the world frame (the scripted policies read it).
+velocity (forward, lateral) in the observer's heading frame; with ``"ego_cpa"``
+(:attr:`ObservationLayout.cpa`) the same offset, then, in the v_x, v_y places, the time of the
+closest approach if both fly straight on ÷ ``CPA_HORIZON`` and the signed miss distance ÷ r_A;
+:func:`sensed_offset` turns a slot of any frame back into the world frame (the scripted
+policies read it).
 """
 
 from __future__ import annotations
@@ -31,6 +34,10 @@ SENSED_FIELDS = ("present", "x", "y", "vx", "vy")
 """The values of one sensing slot: present (1/0), x/L, y/L (relative frame: Δx/L, Δy/L), v_x,
 v_y."""
 SENSED_WIDTH = len(SENSED_FIELDS)
+CPA_HORIZON = 2.0
+"""``sensed_frame = "ego_cpa"``: the time to the closest approach is clipped to [0, H], H = 2
+slots (with the paper's r_A = collector_step = 10 m, the time the collector takes to cross
+the sensing disc), and given ÷ H."""
 KINDS = ("collector", "intruder")
 
 
@@ -89,6 +96,12 @@ class ObservationLayout:
         return self.sensed_frame == "ego"
 
     @property
+    def cpa(self) -> bool:
+        """The sensed slots hold (present, Δf/r_A, Δl/r_A, t*/H, μ/r_A): the heading-frame
+        offset and the closest approach under straight flight (``sensed_frame = "ego_cpa"``)."""
+        return self.sensed_frame == "ego_cpa"
+
+    @property
     def dim(self) -> int:
         return self.fields[-1].slice.stop if self.fields else 0
 
@@ -135,6 +148,11 @@ def _indices(s: slice) -> str:
 
 def _sensed_doc(cfg: WorldConfig) -> tuple[str, str]:
     vmax = max(1.0, cfg.intruder_step / cfg.collector_step)
+    if cfg.sensed_frame == "ego_cpa":
+        return (f"K = {cfg.max_sensed} × (present, Δf/r_A, Δl/r_A, t*/H, μ/r_A), nearest first; "
+                "Δ = sensed − own position, f/l = forward/left of the own heading; closest "
+                f"approach if both fly straight on: at t* ∈ [0, H = {CPA_HORIZON:g}] slots, "
+                "miss μ (+: bearing turns left)", "[−1, 1]; t*/H: [0, 1]")
     if cfg.sensed_frame == "ego":
         return (f"K = {cfg.max_sensed} × (present, Δf/r_A, Δl/r_A, v_f, v_l), nearest first; "
                 "Δ = sensed − own position, f/l = forward/left of the own heading",
@@ -199,10 +217,13 @@ def sensed_offset(cfg: WorldConfig, lay: ObservationLayout, obs, k: int):
     """Slot ``k`` of the observations ``obs`` [B, D] (float64 array) in the world frame, in
     any ``sensed_frame``: ``(dx, dy, vx, vy)``, each [B]: the sensed UAV's offset from the
     observer in metres and its velocity (collector steps per slot).  Empty slots give
-    garbage: mask them with the slot's ``present``."""
+    garbage: mask them with the slot's ``present``.  ``"ego_cpa"`` holds no velocity: it is
+    recovered from the closest approach (:func:`_cpa_velocity`)."""
     v = lay.slot(k)
     a, b, c, d = (obs[:, j] for j in (v.x, v.y, v.vx, v.vy))
-    if lay.ego:  # rotate back by the own heading Φ = obs[heading]·π, offset × r_A
+    if lay.cpa:
+        c, d = _cpa_velocity(cfg, lay, a, b, c, d)
+    if lay.ego or lay.cpa:  # rotate back by the own heading Φ = obs[heading]·π, offset × r_A
         h = obs[:, lay.heading.start] * np.pi
         cs, sn = np.cos(h), np.sin(h)
         r = cfg.sensing_range
@@ -211,3 +232,26 @@ def sensed_offset(cfg: WorldConfig, lay: ObservationLayout, obs, k: int):
     if lay.relative:
         return a * L, b * L, c, d
     return (a - obs[:, lay.position.start]) * L, (b - obs[:, lay.position.start + 1]) * L, c, d
+
+
+def _cpa_velocity(cfg: WorldConfig, lay: ObservationLayout, pf, pl, tn, mu):
+    """The sensed UAV's velocity (v_f, v_l) in the observer's heading frame, collector steps
+    a slot, from an ``"ego_cpa"`` slot (p = (pf, pl), t*/H = ``tn``, μ = ``mu``, each [B]).
+
+    With ρ = |p| and τ = t* > 0 the closest point m = p + w·τ is perpendicular to the relative
+    velocity w, so |w| = √(ρ² − μ²)/τ and, in the basis (p̂, p̂ rotated +90°),
+    w = (−(ρ² − μ²), μ·√(ρ² − μ²)) / (τ·ρ) r_A a slot; then v = w·r_A/collector_step + (s, 0),
+    s the observer's own speed (collector 1, intruder intruder_step/collector_step).  Exact
+    for 0 < t* < H, approximate where t* was clipped at H; at t* = 0 (receding, or no relative
+    motion) w is unknown and taken as 0, i.e. v = the observer's own velocity."""
+    s = 1.0 if lay.kind == "collector" else cfg.intruder_step / cfg.collector_step
+    tau = tn * CPA_HORIZON
+    rho2 = pf * pf + pl * pl
+    rho = np.sqrt(rho2)
+    root = np.sqrt(np.maximum(rho2 - mu * mu, 0.0))
+    ok = (tau > 0) & (rho > 0)
+    den = np.where(ok, tau * rho * rho, 1.0)  # the components of w along p and p⊥, ÷ ρ
+    a, b = np.where(ok, -root * root / den, 0.0), np.where(ok, mu * root / den, 0.0)
+    wf, wl = a * pf - b * pl, a * pl + b * pf
+    scale = cfg.sensing_range / cfg.collector_step
+    return wf * scale + s, wl * scale

@@ -120,7 +120,9 @@ def observation_bounds(cfg: WorldConfig, kind: str) -> tuple[np.ndarray, np.ndar
     position (``sensed_frame = "relative"``) lies in [−1, 1], or one step more for a collector
     on its lost slot (``"ego"``: offsets ÷ r_A, in [−1, 1], bounded the same); a sensed
     velocity, in either frame's axes, is at most ``max(collector_step, intruder_step) /
-    collector_step`` per axis.  Fields not set below lie in [0, 1].
+    collector_step`` per axis.  ``"ego_cpa"``: the offsets as ``"ego"``, the closest
+    approach's time t*/H in [0, 1] and miss μ/r_A in [−1, 1] (|μ| ≤ |Δ| ≤ r_A).  Fields not
+    set below lie in [0, 1].
     """
     lay = observation_layout(cfg, kind)
     L, s, T = cfg.area_size, cfg.collector_step, cfg.horizon
@@ -131,8 +133,10 @@ def observation_bounds(cfg: WorldConfig, kind: str) -> tuple[np.ndarray, np.ndar
     for k in range(cfg.max_sensed):
         v = lay.slot(k)
         low[[v.vx, v.vy]], high[[v.vx, v.vy]] = -vmax, vmax
-        if lay.relative or lay.ego:  # ego: |Δ| ≤ r_A, so within [−1, 1] + _PAD
+        if lay.relative or lay.ego or lay.cpa:  # ego: |Δ| ≤ r_A, so within [−1, 1] + _PAD
             low[[v.x, v.y]], high[[v.x, v.y]] = -1 - out, 1 + out
+        if lay.cpa:  # t*/H ∈ [0, 1], μ/r_A ∈ [−1, 1]
+            low[[v.vx, v.vy]], high[[v.vx, v.vy]] = (-_PAD, -1 - _PAD), (1 + _PAD, 1 + _PAD)
     if kind == "collector":
         low[lay.position], high[lay.position] = -out, 1 + out
         fx, fy = cfg.final_area_center
