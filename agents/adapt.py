@@ -233,6 +233,15 @@ class EvalResult:
                 for i in range(self.n_tasks)]
 
 
+def protocol_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """The Table II protocol's two generators from one seed (docs/model.md §5 step 4): the
+    adaptation's and the measurement's, two child streams of ``SeedSequence(seed)``, so that
+    the measured episodes never replay an adaptation episode's intruders.  ``evaluate`` and
+    the figures' adapted episodes (Figs. 3-4) draw from them alike."""
+    adapt_ss, measure_ss = np.random.SeedSequence(seed).spawn(2)
+    return np.random.default_rng(adapt_ss), np.random.default_rng(measure_ss)
+
+
 def evaluate(cfg: WorldConfig, tasks: Sequence[Task], phi: AgentParams, updates: int = 20,
              episodes: int = 20, lr: float = 0.02, eval_episodes: int = 20, seed: int = 0,
              greedy: bool = True, intruders: IntruderPolicies = None,
@@ -242,14 +251,14 @@ def evaluate(cfg: WorldConfig, tasks: Sequence[Task], phi: AgentParams, updates:
     # adaptation and measurement draw from two child streams of the seed, so every
     # initialisation evaluated with one seed is measured on the same episodes (the same
     # intruder starts and walks): the comparisons between Table II rows are paired
-    adapt_ss, measure_ss = np.random.SeedSequence(seed).spawn(2)
+    adapt_rng, measure_rng = protocol_streams(seed)
     adapted = None
     params = phi
     if _check_count("updates", updates, 0):
-        adapted = adapt(cfg, tasks, phi, updates, episodes, lr, np.random.default_rng(adapt_ss),
+        adapted = adapt(cfg, tasks, phi, updates, episodes, lr, adapt_rng,
                         loss_cfg, intruders, final_rollout=False)
         params = adapted.params
-    ev = rollout(cfg, tasks, params, eval_episodes, np.random.default_rng(measure_ss),
+    ev = rollout(cfg, tasks, params, eval_episodes, measure_rng,
                  greedy=greedy, intruders=intruders)
     C = cfg.collectors
     per_agent = {f"collector_{c}": _table_ii(ev.subset(rows=slice(c, None, C)), True)

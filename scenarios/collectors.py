@@ -142,7 +142,7 @@ def trajectory_figure(scn: Scenario, loaded: dict, task, path: Path) -> dict[str
     """Every method adapted to ``task`` (``[eval]`` updates), then one greedy episode: the
     reward during adaptation and each method's collectors (one colour each) in one figure.
     Returns each method's caption (every collector's ending and data)."""
-    from agents.adapt import adapt
+    from agents.adapt import adapt, protocol_streams
     from agents.rollout import Trajectories, rollout
 
     from . import plots
@@ -152,7 +152,8 @@ def trajectory_figure(scn: Scenario, loaded: dict, task, path: Path) -> dict[str
         res = adapt(ld.cfg, [task], ld.play, updates=ev.updates, episodes=ev.episodes,
                     lr=ev.lr, seed=ev.seed, loss_cfg=scn.loss_config())
         rec = Trajectories()
-        p = rollout(ld.cfg, [task], res.params, 1, ev.seed, greedy=True, recorder=rec)
+        p = rollout(ld.cfg, [task], res.params, 1, protocol_streams(ev.seed)[1], greedy=True,
+                    recorder=rec)  # the measurement's stream, as evaluate's
         captions[key] = "; ".join(f"{CAUSES[int(p.cause[0, c])]} {p.data_collected[0, c]:.2f}"
                                   for c in range(ld.cfg.collectors))
         curves[METHODS[key]] = res.curve[:, 0]

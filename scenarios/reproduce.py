@@ -87,7 +87,7 @@ def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bo
     if scn.world.collectors > 1:
         from .collectors import reproduce_collectors
         return reproduce_collectors(scn, out, seed=seed, progress=progress, argv=argv, log=log)
-    from agents.adapt import adapt, evaluate
+    from agents.adapt import adapt, evaluate, protocol_streams
     from agents.policy import PolicySpec, init_params
     from agents.rollout import Trajectories, rollout
 
@@ -138,7 +138,8 @@ def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bo
                         lr=m_lr, seed=ev.seed, loss_cfg=loss_cfg)
             curves[label] = res.curve[:, 0]
             rec = Trajectories()
-            p = rollout(c.cfg, [task], res.params, 1, ev.seed, greedy=True, recorder=rec)
+            p = rollout(c.cfg, [task], res.params, 1, protocol_streams(ev.seed)[1], greedy=True,
+                        recorder=rec)  # not an adaptation episode's intruders again
             cause = CAUSES[int(p.cause[0, 0])]
             caption = (f"{cause}, data {p.data_collected[0, 0]:.2f}, "
                        f"reward {p.episode_return[0, 0]:.0f}")

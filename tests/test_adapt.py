@@ -107,3 +107,20 @@ def test_every_initialisation_is_measured_on_the_same_episodes():
     assert 0 < a.per_task["cause_collision"].sum() < 32  # the intruders matter here
     for k in ("reward", "cause_collision", "cause_goal"):
         np.testing.assert_array_equal(a.per_task[k], b.per_task[k])
+
+
+def test_protocol_streams_are_evaluates_adaptation_and_measurement():
+    """``evaluate`` = adapt on ``protocol_streams(seed)[0]`` then the measured episodes on
+    ``[1]`` (the figures' greedy episode draws from ``[1]`` too); the two streams differ."""
+    from agents.adapt import protocol_streams
+    from agents.rollout import rollout
+    cfg = WorldConfig(horizon=12)
+    tasks = TaskSampler(cfg).sample(2, seed=3)
+    phi = init_params(PolicySpec.for_collector(cfg, (8, 6)), 1, seed=0)
+    a, m = protocol_streams(7)
+    assert a.integers(2 ** 62) != m.integers(2 ** 62)
+    res = evaluate(cfg, tasks, phi, updates=2, episodes=3, lr=0.02, eval_episodes=4, seed=7)
+    a, m = protocol_streams(7)
+    ad = adapt(cfg, tasks, phi, 2, 3, 0.02, a, final_rollout=False)
+    ev = rollout(cfg, tasks, ad.params, 4, m, greedy=True)
+    np.testing.assert_array_equal(res.per_task["data_collected"], ev.data_collected.mean(1))
