@@ -94,15 +94,19 @@ def init_params(spec: PolicySpec, k: int = 1, seed: int | None = None,
     return p
 
 
-def logits(params: Params, obs: torch.Tensor) -> torch.Tensor:
+def logits(params: Params, obs: torch.Tensor,
+           out: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
     """``obs [K, M, D]`` → action logits ``[K, M, A]``; copy k reads ``obs[k]``.
 
     The ReLUs run in place on the matmuls' fresh outputs (autograd keeps what it needs: a
     ReLU's own output), which spares two allocations of the loss's largest tensors
-    (``[K, M·T, 50]`` there): a REINFORCE update measured 6-9 % faster, same numbers."""
-    h = torch.baddbmm(params["b1"], obs, params["w1"]).relu_()
-    h = torch.baddbmm(params["b2"], h, params["w2"]).relu_()
-    return torch.baddbmm(params["b3"], h, params["w3"])
+    (``[K, M·T, 50]`` there): a REINFORCE update measured 6-9 % faster, same numbers.
+    ``out``: three buffers (the two hidden layers' and the logits') to write into, without
+    autograd (the rollout's :class:`Actor`); the values are the same."""
+    h1, h2, lg = out if out is not None else (None, None, None)
+    h = torch.baddbmm(params["b1"], obs, params["w1"], out=h1).relu_()
+    h = torch.baddbmm(params["b2"], h, params["w2"], out=h2).relu_()
+    return torch.baddbmm(params["b3"], h, params["w3"], out=lg)
 
 
 def sample_actions(lg: torch.Tensor, generator: torch.Generator | None,
@@ -127,8 +131,8 @@ def sample_actions(lg: torch.Tensor, generator: torch.Generator | None,
 
 class Actor:
     """The rollout's actions from stacked parameters: ``actor(obs [K, M, D]) -> [K, M]``, the
-    same as ``sample_actions(logits(params, obs), generator, greedy)`` bit for bit (the same
-    ``torch.baddbmm`` calls and elementwise steps), computed without autograd into buffers
+    same as ``sample_actions(logits(params, obs), generator, greedy)`` bit for bit (``logits``
+    itself with its ``out`` buffers), computed without autograd into buffers
     allocated once per observation shape: the rollout calls it every slot, and there the
     allocations cost as much as the small matmuls themselves.
 
@@ -152,12 +156,9 @@ class Actor:
         return bufs
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
-        p = self.params
-        h1, h2, lg, noise = self._buffers_for(tuple(obs.shape))
+        *layers, noise = self._buffers_for(tuple(obs.shape))
         with torch.inference_mode():
-            torch.baddbmm(p["b1"], obs, p["w1"], out=h1).relu_()
-            torch.baddbmm(p["b2"], h1, p["w2"], out=h2).relu_()
-            torch.baddbmm(p["b3"], h2, p["w3"], out=lg)
+            lg = logits(self.params, obs, out=tuple(layers))
             return sample_actions(lg, self.generator, self.greedy, noise)
 
 

@@ -528,8 +528,8 @@ class Core:
             intruder_obs: ``False`` skips building the intruders' observations, and the
                 result's ``intruder_obs`` is ``None``: for callers that read none (the
                 intruders random-walk or follow their task's paths, e.g. a rollout with no
-                intruder policy); at B = 8192 they are about a third of the step's time
-                (benchmarks/README.md).  Nothing else changes.
+                intruder policy); at B = 8192 they were about a fifth of the step's time
+                (1,120 against 892 µs per call, benchmarks/README.md).  Nothing else changes.
         """
         if not self._reset_called:
             raise RuntimeError("step() called before reset()")
