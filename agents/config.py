@@ -68,6 +68,13 @@ class LossConfig(Settings):
     Σ_l (γλ)^l δ_{t+l}, δ_t = r_t + γV(s_{t+1}) − V(s_t) (V = 0 after the last slot: every
     ending is a termination). 1: the reward-to-go minus V; below 1 needs
     ``value_baseline = "linear"``."""
+    collision_coef: float = setting(0.0, ge=0, le=FLOAT32_MAX, why=WHY_FLOAT32)
+    """Weight of the collision head's supervised term, ``collision_coef ×`` the binary
+    cross-entropy of the taken action's collision logit against "this slot ended the episode
+    in a collision", over the flown slots (``agents.loss.collision_loss``, docs/model.md §5).
+    0: no such term (the paper's loss); above 0 needs ``[train] collision_hidden`` > 0.
+    The head's only training signal; REINFORCE never reaches the head.  Its scale matters for
+    SGD steps only (Adam's steps are scale-free, and the head gets no other gradient)."""
 
     def check(self) -> None:
         if self.value_baseline != "none" and not self.reward_to_go:
@@ -151,14 +158,37 @@ class TrainConfig(Settings):
     """``[world] proximity_penalty`` in the world the learner trains in (0: the scenario's):
     a dense penalty for flying within ``[world] proximity_margin`` of another UAV, in training
     only (validation, adaptation and evaluation keep the scenario's reward)."""
+    collision_hidden: int = setting(0, ge=0, le=MAX_WIDTH, why=WHY_MEMORY)
+    """Hidden units of the collector policy's collision head (0: none, the paper's net): a
+    learned safety layer, ``obs → collision_hidden → n_actions`` collision logits c that
+    lower the action logits to ``h − collision_beta·softplus(c)`` (``agents.policy``,
+    docs/model.md §5), trained by ``[train.loss] collision_coef`` only.  Not for 'pursuit'
+    and 'agents'."""
+    collision_beta: float = setting(1.0, ge=0, le=1e6)
+    """β of the collision head: how far an action predicted to collide is pushed down
+    (β·softplus(c) = −β·log(1 − P(collision)) off its logit).  Read only with
+    ``collision_hidden`` > 0; kept in the policy's spec and checkpoint."""
 
     def check(self) -> None:
         if self.train_intruders >= 0 and self.algo in ("pursuit", "agents"):
             raise ConfigError(f"train_intruders = {self.train_intruders} is not for algo "
                               f"{self.algo!r}: its agents are the world's (use -1)")
+        self._check_collision_head()
         if len(self.hidden) != 2:
             raise ConfigError(f"hidden must be two positive integers (the paper's net), "
                               f"got {self.hidden!r}")
+
+    def _check_collision_head(self) -> None:
+        coef = self.loss.collision_coef
+        if self.collision_hidden and self.algo in ("pursuit", "agents"):
+            raise ConfigError(f"collision_hidden = {self.collision_hidden} is not for algo "
+                              f"{self.algo!r} (a head of the single collector policy)")
+        if coef > 0 and not self.collision_hidden:
+            raise ConfigError(f"loss.collision_coef = {coef!r} needs a collision head: set "
+                              f"collision_hidden > 0")
+        if self.collision_hidden and coef == 0:
+            raise ConfigError(f"collision_hidden = {self.collision_hidden} needs "
+                              f"loss.collision_coef > 0 (the head's only training signal)")
 
 
 THREADS_ENV = "UAVSWARM_THREADS"

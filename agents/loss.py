@@ -19,7 +19,9 @@ default, with ``reward_to_go``) subtracts V(s_t) fitted per task on the batch by
 regression on (s, s², t/T, (t/T)², (t/T)³, 1) (:func:`linear_value`), and ``gae_lambda`` < 1
 weights each slot by the generalised advantage on that V (:func:`gae`, Schulman et al. 2016):
 the credit of a collision then falls on the slots just before it rather than on the whole
-episode.  The options are ``agents.config.LossConfig`` (re-exported here).
+episode.  With a collision head in ``params`` (``agents.policy``) the head's supervised term
+:func:`collision_loss` is added to each task's loss (``collision_coef``).
+The options are ``agents.config.LossConfig`` (re-exported here).
 
 Returns one loss per task, ``[K]``: summing them and calling ``backward`` gives each stacked
 copy θ_k exactly its own task's gradient.
@@ -29,8 +31,10 @@ from __future__ import annotations
 
 import torch
 
+from uavswarm.core import COLLISION
+
 from .config import LossConfig
-from .policy import Params, logits
+from .policy import Params, collision_logits, logits
 from .rollout import Rollout
 
 PAPER_LOSS = LossConfig()
@@ -136,4 +140,36 @@ def reinforce_loss(params: Params, batch: Rollout, cfg: LossConfig = PAPER_LOSS
     entropy = (ent * mask).sum((-1, -2)) / mask.sum((-1, -2)).clamp(min=1)
     if cfg.entropy_coef:
         loss = loss - cfg.entropy_coef * entropy
+    if "c1" in p:  # the collision head's supervised term (its only gradient)
+        loss = loss + collision_loss(p, batch, cfg.collision_coef)
     return loss, {"entropy": entropy.detach()}
+
+
+def collision_labels(batch: Rollout) -> torch.Tensor:
+    """``[K, M, T]`` float targets of the collision head: 1 in the last flown slot of each
+    episode that ended with cause 'collision' (its action's move met a UAV), 0 elsewhere."""
+    mask = batch.mask
+    last = (mask.sum(-1) - 1).clamp(min=0)  # the last flown slot of each episode
+    hit = torch.as_tensor(batch.cause == COLLISION) & mask.any(-1)
+    y = torch.zeros(mask.shape, dtype=torch.float32)
+    y.scatter_(-1, last.unsqueeze(-1), hit.unsqueeze(-1).to(y.dtype))
+    return y
+
+
+def collision_loss(params: Params, batch: Rollout, coef: float) -> torch.Tensor:
+    """The collision head's term ``[K]``: ``coef ×`` the mean over task k's flown slots of
+    BCE(c_{a_t}(o_t), y_t), the taken action's collision logit against
+    :func:`collision_labels` (every flown slot, not only those with a sensed UAV: the head
+    also learns that an empty sky is safe).  The term reaches only the head's parameters
+    (the action logits read the head detached, the head reads the observations), and β
+    (``cbeta``) is in it with weight 0: an exactly zero gradient, so that a gradient over
+    every parameter exists and no optimiser moves β.  With ``coef`` 0 the term is 0 and so
+    are the head's gradients: adaptation with eq. (6) as written leaves the head fixed."""
+    K, M, T, D = batch.obs.shape
+    c = collision_logits(params, batch.obs.reshape(K, M * T, D)).view(K, M, T, -1)
+    ca = c.gather(-1, batch.actions.unsqueeze(-1)).squeeze(-1)
+    bce = torch.nn.functional.binary_cross_entropy_with_logits(
+        ca, collision_labels(batch), reduction="none")
+    mask = batch.mask.to(bce.dtype)
+    per_task = (bce * mask).sum((1, 2)) / mask.sum((1, 2)).clamp(min=1)
+    return coef * per_task + 0.0 * params["cbeta"].sum((1, 2))

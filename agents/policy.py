@@ -11,6 +11,21 @@ exactly K independent Adams (tested).
 Parameters are functional (a dict in, logits out), which is what MAML's differentiable inner
 updates and Reptile's parameter arithmetic need; ``TorchPolicy`` adapts one copy to the
 ``Policy`` protocol of ``agents.protocol``.
+
+An optional *collision head* (``PolicySpec.collision_hidden`` > 0, off by default: the paper's
+net; docs/model.md §5, "The collision head"), a learned safety layer after Dalal et al. 2018:
+a second small net on the same observation, ``obs_dim → collision_hidden → n_actions`` (ReLU),
+its own parameters ``c1 [K, D, H]``, ``cb1 [K, 1, H]``, ``c2 [K, H, A]``, ``cb2 [K, 1, A]``,
+gives collision logits ``c(o) ∈ R^A``, σ(c_a) the probability that action a ends the episode in
+a collision in this slot.  The action logits become ``h_a(o) − β·softplus(c_a(o))`` with c
+detached (softplus(c) = −log(1 − σ(c)): the log-probability of *not* colliding, so β = 1 is
+π(a) ∝ π_h(a)·(1 − P(collision | o, a)) and β > 1 sharpens it): the policy turns away from
+actions predicted to collide while REINFORCE never trains the head; the head learns only from
+the supervised term of ``agents.loss.collision_loss``.  The head's output layer starts at
+zero (c = 0 for every action), so the initial policy is the paper's net's.  β travels with
+the parameters as a fifth key ``cbeta [K, 1, 1]`` (every learner, adaptation and checkpoint
+carries it like the weights; it receives an exactly zero gradient, so no optimiser moves it).
+A uniform collision logit shifts every action alike and changes no probability.
 """
 
 from __future__ import annotations
@@ -25,6 +40,8 @@ from uavswarm.config import WorldConfig
 from uavswarm.core import SENSED_WIDTH, collector_obs_dim, intruder_obs_dim
 
 PARAM_NAMES = ("w1", "b1", "w2", "b2", "w3", "b3")
+HEAD_NAMES = ("c1", "cb1", "c2", "cb2", "cbeta")
+"""The collision head's parameters (present only with ``PolicySpec.collision_hidden`` > 0)."""
 Params = dict[str, torch.Tensor]
 
 
@@ -34,16 +51,23 @@ class PolicySpec:
 
     ``layout`` names the observation layout (role, its dimensions and options), so a checkpoint
     made for another layout is refused with a clear error instead of silently misreading inputs.
+    ``collision_hidden``: the collision head's hidden units (0: no head, the paper's net);
+    ``collision_beta``: its β in the action logits ``h − β·softplus(c)`` (module docstring).
+    A spec without the head writes the same dict as before the head existed.
     """
 
     obs_dim: int
     n_actions: int
     hidden: tuple[int, ...] = (50, 20)
     layout: str = ""
+    collision_hidden: int = 0
+    collision_beta: float = 0.0
 
     @classmethod
-    def for_collector(cls, cfg: WorldConfig, hidden=(50, 20)) -> PolicySpec:
-        return cls(collector_obs_dim(cfg), cfg.n_actions, tuple(hidden), collector_layout(cfg))
+    def for_collector(cls, cfg: WorldConfig, hidden=(50, 20), collision_hidden: int = 0,
+                      collision_beta: float = 0.0) -> PolicySpec:
+        return cls(collector_obs_dim(cfg), cfg.n_actions, tuple(hidden), collector_layout(cfg),
+                   int(collision_hidden), float(collision_beta) if collision_hidden else 0.0)
 
     @classmethod
     def for_intruder(cls, cfg: WorldConfig, hidden=(50, 20)) -> PolicySpec:
@@ -53,12 +77,15 @@ class PolicySpec:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["hidden"] = list(self.hidden)
+        if not self.collision_hidden:  # the paper's net: the dict of checkpoints before the head
+            del d["collision_hidden"], d["collision_beta"]
         return d
 
     @classmethod
     def from_dict(cls, d: dict) -> PolicySpec:
         return cls(int(d["obs_dim"]), int(d["n_actions"]), tuple(int(h) for h in d["hidden"]),
-                   str(d.get("layout", "")))
+                   str(d.get("layout", "")), int(d.get("collision_hidden", 0)),
+                   float(d.get("collision_beta", 0.0)))
 
 
 def _frame(cfg: WorldConfig) -> str:
@@ -80,7 +107,12 @@ def intruder_layout(cfg: WorldConfig) -> str:
 def init_params(spec: PolicySpec, k: int = 1, seed: int | None = None,
                 generator: torch.Generator | None = None) -> Params:
     """K independent initialisations, as ``torch.nn.Linear`` draws them
-    (U(−1/√fan_in, 1/√fan_in) for weights and biases)."""
+    (U(−1/√fan_in, 1/√fan_in) for weights and biases).  The collision head, if the spec has
+    one, has its hidden layer drawn the same way *after* the policy's layers (so those are the
+    same draws with and without the head) and its output layer at zero: c = 0 for every action,
+    a uniform penalty that leaves the initial policy exactly as it is (a random output layer
+    gave β = 50 a deterministic policy steered by the head's noise, lost in 98 % of the
+    training episodes, docs/results/paper_avoid/levers.md); ``cbeta`` is β."""
     g = generator if generator is not None else torch.Generator().manual_seed(
         0 if seed is None else int(seed))
     sizes = (spec.obs_dim, *spec.hidden, spec.n_actions)
@@ -91,7 +123,21 @@ def init_params(spec: PolicySpec, k: int = 1, seed: int | None = None,
         bound = 1.0 / math.sqrt(fi)
         p[f"w{i}"] = (torch.rand(k, fi, fo, generator=g) * 2 - 1) * bound
         p[f"b{i}"] = (torch.rand(k, 1, fo, generator=g) * 2 - 1) * bound
+    if spec.collision_hidden:
+        D, H, A = spec.obs_dim, spec.collision_hidden, spec.n_actions
+        bound = 1.0 / math.sqrt(D)
+        p["c1"] = (torch.rand(k, D, H, generator=g) * 2 - 1) * bound
+        p["cb1"] = (torch.rand(k, 1, H, generator=g) * 2 - 1) * bound
+        p["c2"], p["cb2"] = torch.zeros(k, H, A), torch.zeros(k, 1, A)
+        p["cbeta"] = torch.full((k, 1, 1), float(spec.collision_beta))
     return p
+
+
+def collision_logits(params: Params, obs: torch.Tensor) -> torch.Tensor:
+    """The collision head: ``obs [K, M, D]`` → collision logits ``c [K, M, A]`` (σ(c_a): the
+    predicted probability that action a collides in this slot), with autograd."""
+    h = torch.baddbmm(params["cb1"], obs, params["c1"]).relu_()
+    return torch.baddbmm(params["cb2"], h, params["c2"])
 
 
 def logits(params: Params, obs: torch.Tensor,
@@ -102,11 +148,19 @@ def logits(params: Params, obs: torch.Tensor,
     ReLU's own output), which spares two allocations of the loss's largest tensors
     (``[K, M·T, 50]`` there): a REINFORCE update measured 6-9 % faster, same numbers.
     ``out``: three buffers (the two hidden layers' and the logits') to write into, without
-    autograd (the rollout's :class:`Actor`); the values are the same."""
+    autograd (the rollout's :class:`Actor`); the values are the same.
+    With a collision head (``c1`` in ``params``) the logits are ``h − β·softplus(c)``, c
+    detached (module docstring); without one they are the paper's net's, the same operations
+    as before the head existed."""
     h1, h2, lg = out if out is not None else (None, None, None)
     h = torch.baddbmm(params["b1"], obs, params["w1"], out=h1).relu_()
     h = torch.baddbmm(params["b2"], h, params["w2"], out=h2).relu_()
-    return torch.baddbmm(params["b3"], h, params["w3"], out=lg)
+    lg = torch.baddbmm(params["b3"], h, params["w3"], out=lg)
+    if "c1" not in params:
+        return lg
+    with torch.no_grad():
+        pen = torch.nn.functional.softplus(collision_logits(params, obs)).mul_(params["cbeta"])
+    return lg.sub_(pen) if out is not None else lg - pen
 
 
 def sample_actions(lg: torch.Tensor, generator: torch.Generator | None,
@@ -184,15 +238,29 @@ def leaf(params: Params) -> Params:
 
 
 def check_params(params: Params, spec: PolicySpec) -> None:
-    """Raise a clear error if ``params`` do not fit ``spec``."""
-    sizes = (spec.obs_dim, *spec.hidden, spec.n_actions)
+    """Raise a clear error if ``params`` do not fit ``spec``: a missing or misshapen tensor, a
+    tensor the spec does not have (e.g. a collision head for a spec without one), or a stored
+    β other than the spec's."""
+    D, A, H = spec.obs_dim, spec.n_actions, spec.collision_hidden
+    sizes = (D, *spec.hidden, A)
+    want = {}
     for i, (fi, fo) in enumerate(zip(sizes[:-1], sizes[1:]), start=1):
-        for name, shape in ((f"w{i}", (fi, fo)), (f"b{i}", (1, fo))):
-            if name not in params:
-                raise ValueError(f"parameter {name!r} missing")
-            if tuple(params[name].shape[1:]) != shape:
-                raise ValueError(f"parameter {name} has shape {tuple(params[name].shape[1:])}, "
-                                 f"expected {shape} for {spec}")
+        want.update({f"w{i}": (fi, fo), f"b{i}": (1, fo)})
+    if H:
+        want.update(c1=(D, H), cb1=(1, H), c2=(H, A), cb2=(1, A), cbeta=(1, 1))
+    for name, shape in want.items():
+        if name not in params:
+            raise ValueError(f"parameter {name!r} missing")
+        if tuple(params[name].shape[1:]) != shape:
+            raise ValueError(f"parameter {name} has shape {tuple(params[name].shape[1:])}, "
+                             f"expected {shape} for {spec}")
+    extra = sorted(set(params) - set(want))
+    if extra:
+        raise ValueError(f"parameters {extra} are not in {spec} (collision_hidden = {H})")
+    if H and not bool((params["cbeta"] == torch.tensor(spec.collision_beta,
+                                                       dtype=params["cbeta"].dtype)).all()):
+        raise ValueError(f"parameter cbeta holds {params['cbeta'].flatten()[:3].tolist()}, "
+                         f"expected the spec's collision_beta = {spec.collision_beta}")
 
 
 class TorchPolicy:

@@ -214,7 +214,8 @@ class Learner(LearnerBase):
                  intruders: IntruderPolicies = None, *, spec: PolicySpec | None = None,
                  init_seed: int | None = None) -> None:
         super().__init__(cfg, train_tasks, tc, intruders)
-        self.spec = spec or PolicySpec.for_collector(self.cfg, tc.hidden)
+        self.spec = spec or PolicySpec.for_collector(self.cfg, tc.hidden, tc.collision_hidden,
+                                                     tc.collision_beta)
         self.phi: Params = init_params(self.spec, 1,
                                        seed=tc.seed if init_seed is None else init_seed)
         self._cores: dict[int, Core] = {}
