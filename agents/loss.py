@@ -27,6 +27,7 @@ copy θ_k exactly its own task's gradient.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from .config import LossConfig
@@ -42,13 +43,16 @@ def returns(rewards: torch.Tensor, mask: torch.Tensor, gamma: float,
     """``[..., T]`` rewards → the weight of each log-probability in eq. (6), ``[..., T]``."""
     r = rewards * mask
     T = r.shape[-1]
-    if reward_to_go:
-        g = torch.zeros_like(r)
-        acc = torch.zeros_like(r[..., 0])
+    if reward_to_go:  # Σ_{i≥t} γ^(i−t) r_i backwards over the slots, in numpy: the loop's
+        # per-slot cost is a fifth of torch's (0.08 against 0.37 ms a batch), same float32 values
+        rn = r.detach().numpy()
+        g = np.empty_like(rn)
+        acc = np.zeros_like(rn[..., 0])
+        gam = rn.dtype.type(gamma)  # γ in the rewards' precision, as torch rounds it
         for t in range(T - 1, -1, -1):
-            acc = r[..., t] + gamma * acc
+            acc = rn[..., t] + gam * acc
             g[..., t] = acc
-        return g * mask
+        return torch.from_numpy(g) * mask
     disc = gamma ** torch.arange(1, T + 1, dtype=r.dtype)  # γ^i, i = 1..H
     return torch.flip(torch.cumsum(torch.flip(r * disc, [-1]), -1), [-1]) * mask
 
@@ -113,27 +117,46 @@ def weights(batch: Rollout, cfg: LossConfig) -> torch.Tensor:
     return g
 
 
+def flown_rows(mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Where each task's flown slots are: ``mask [K, M, T]`` → ``(idx [K, N], valid [K, N])``,
+    the flat indices m·T + t of task k's flown slots in order, padded with 0 to N, the largest
+    count of any task (``valid`` False on the padding).
+
+    A batch is padded to its longest episode (a trained collector's: about 47 slots against a
+    mean of 15), so the loss gathers these rows instead of running the network over the
+    padding (a third of the rows, see benchmarks/README.md)."""
+    K = mask.shape[0]
+    flat = mask.reshape(K, -1)
+    n = flat.sum(-1)
+    N = max(int(n.max()), 1) if n.numel() else 1
+    idx = torch.argsort((~flat).to(torch.uint8), dim=1, stable=True)[:, :N]
+    valid = torch.arange(N) < n.unsqueeze(-1)
+    return idx.masked_fill_(~valid, 0), valid
+
+
 def reinforce_loss(params: Params, batch: Rollout, cfg: LossConfig = PAPER_LOSS
                    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Eq. (6) for every task: ``(loss [K], {"entropy": [K]})``.
 
     ``params`` holds K copies (copy k is scored on task k's experience) or one copy shared by
-    every task.
+    every task.  The network runs on the flown slots only (:func:`flown_rows`); each slot's
+    term is its weight ÷ its episode's H, summed over the task's slots and divided by M (the
+    mean over episodes of eq. (6)'s per-episode means).
     """
     K, M, T, D = batch.obs.shape
     mask = batch.mask.to(batch.rewards.dtype)
-    g = weights(batch, cfg)
+    idx, valid = flown_rows(batch.mask)
+    h = mask.sum(-1, keepdim=True).clamp(min=1)  # H of each episode
+    w = (weights(batch, cfg) / h).reshape(K, M * T).gather(1, idx) * valid
     p = params
     if p["w1"].shape[0] == 1 and K > 1:
         p = {k: v.expand(K, *v.shape[1:]) for k, v in p.items()}
-    lg = logits(p, batch.obs.reshape(K, M * T, D)).view(K, M, T, -1)
-    logp_all = torch.log_softmax(lg, -1)
-    logp = logp_all.gather(-1, batch.actions.unsqueeze(-1)).squeeze(-1)
-    h = mask.sum(-1).clamp(min=1)  # H of each episode
-    per_episode = -(g * logp * mask).sum(-1) / h
-    loss = per_episode.mean(-1)
+    obs = batch.obs.reshape(K, M * T, D).gather(1, idx.unsqueeze(-1).expand(-1, -1, D))
+    logp_all = torch.log_softmax(logits(p, obs), -1)
+    logp = logp_all.gather(-1, batch.actions.reshape(K, M * T).gather(1, idx).unsqueeze(-1))
+    loss = -(w * logp.squeeze(-1)).sum(-1) / M
     ent = -(logp_all.exp() * logp_all).sum(-1)
-    entropy = (ent * mask).sum((-1, -2)) / mask.sum((-1, -2)).clamp(min=1)
+    entropy = (ent * valid).sum(-1) / valid.sum(-1).clamp(min=1)
     if cfg.entropy_coef:
         loss = loss - cfg.entropy_coef * entropy
     return loss, {"entropy": entropy.detach()}

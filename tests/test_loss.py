@@ -246,3 +246,61 @@ def test_default_weights_are_the_papers():
 def test_bad_value_options(kw, match):
     with pytest.raises(ValueError, match=match):
         LossConfig(**kw)
+
+
+def test_flown_rows_by_hand():
+    """Each task's flown slots (flat m·T + t) in order, padded to the largest count."""
+    from agents.loss import flown_rows
+    mask = torch.tensor([[[True, True, False], [True, False, False]],
+                         [[True, True, True], [True, True, False]]])
+    idx, valid = flown_rows(mask)
+    assert idx.shape == (2, 5)
+    assert idx[0, :3].tolist() == [0, 1, 3] and valid[0].tolist() == [True] * 3 + [False] * 2
+    assert idx[1].tolist() == [0, 1, 2, 3, 4] and valid[1].all()
+
+
+def test_padding_never_reaches_the_loss():
+    """The loss runs the network on the flown slots only: NaN in the padding's
+    observations and actions changes neither the loss nor its gradient, and tasks with
+    different numbers of flown slots get each its own loss (as scored alone)."""
+    g = torch.Generator().manual_seed(5)
+    K, M, T = 3, 4, 6
+    mask = torch.arange(T) < torch.randint(1, T + 1, (K, M), generator=g).unsqueeze(-1)
+    obs = torch.randn(K, M, T, 2, generator=g)
+    z = np.zeros((K, M))
+    batch = Rollout(obs=obs, actions=torch.randint(0, 3, (K, M, T), generator=g),
+                    rewards=torch.randn(K, M, T, generator=g) * mask, mask=mask,
+                    data_collected=z, success=z.astype(bool), cause=z.astype(np.int8),
+                    episode_return=z, length=mask.sum(-1).numpy())
+    dirty = batch.subset()
+    dirty.obs = torch.where(mask.unsqueeze(-1), obs, torch.full_like(obs, float("nan")))
+    dirty.actions = torch.where(mask, batch.actions, torch.full_like(batch.actions, 2))
+    cfg = LossConfig(gamma=0.9, reward_to_go=True, baseline=True, entropy_coef=0.5)
+    params = init_params(SPEC, K, seed=4)
+    out = []
+    for b in (batch, dirty):
+        p = {n: v.clone().requires_grad_(True) for n, v in params.items()}
+        loss, info = reinforce_loss(p, b, cfg)
+        loss.sum().backward()
+        out.append((loss.detach(), info["entropy"], [v.grad for v in p.values()]))
+    assert torch.equal(out[0][0], out[1][0]) and torch.equal(out[0][1], out[1][1])
+    assert all(torch.equal(a, b) for a, b in zip(out[0][2], out[1][2]))
+    for k in range(K):
+        alone, _ = reinforce_loss(select(params, k), batch.subset(tasks=[k]), cfg)
+        assert alone.item() == pytest.approx(out[0][0][k].item(), rel=1e-6)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("gamma", [0.0, 0.5, 0.99, 1.0])
+def test_reward_to_go_matches_the_torch_loop(dtype, gamma):
+    """The numpy reward-to-go is the torch loop it replaced, bit for bit."""
+    g = torch.Generator().manual_seed(7)
+    r = torch.randn(4, 5, 9, generator=g, dtype=dtype) * 50
+    mask = (torch.rand(4, 5, 9, generator=g) < 0.7).to(dtype)
+    x = r * mask
+    ref, acc = torch.zeros_like(x), torch.zeros_like(x[..., 0])
+    for t in range(x.shape[-1] - 1, -1, -1):
+        acc = x[..., t] + gamma * acc
+        ref[..., t] = acc
+    got = returns(r, mask, gamma, reward_to_go=True)
+    assert got.dtype == dtype and torch.equal(got, ref * mask)

@@ -306,7 +306,7 @@ class Core:
         tasks = list(tasks)
         if len(tasks) != self.B:
             raise ConfigError(f"need {self.B} tasks (one per row), got {len(tasks)}")
-        for task in tasks:
+        for task in {id(t): t for t in tasks}.values():  # each distinct task once (B = K·E rows)
             if not isinstance(task, Task):
                 raise ConfigError(f"expected a Task, got {type(task).__name__}")
             task.check_fits(self.cfg)
