@@ -189,10 +189,11 @@ def collision_loss(params: Params, batch: Rollout, coef: float) -> torch.Tensor:
     every parameter exists and no optimiser moves β.  With ``coef`` 0 the term is 0 and so
     are the head's gradients: adaptation with eq. (6) as written leaves the head fixed."""
     K, M, T, D = batch.obs.shape
-    c = collision_logits(params, batch.obs.reshape(K, M * T, D)).view(K, M, T, -1)
-    ca = c.gather(-1, batch.actions.unsqueeze(-1)).squeeze(-1)
-    bce = torch.nn.functional.binary_cross_entropy_with_logits(
-        ca, collision_labels(batch), reduction="none")
-    mask = batch.mask.to(bce.dtype)
-    per_task = (bce * mask).sum((1, 2)) / mask.sum((1, 2)).clamp(min=1)
+    idx, valid = flown_rows(batch.mask)  # the head runs on the flown slots only, as the policy
+    obs = batch.obs.reshape(K, M * T, D).gather(1, idx.unsqueeze(-1).expand(-1, -1, D))
+    act = batch.actions.reshape(K, M * T).gather(1, idx)
+    ca = collision_logits(params, obs).gather(-1, act.unsqueeze(-1)).squeeze(-1)
+    y = collision_labels(batch).reshape(K, M * T).gather(1, idx)
+    bce = torch.nn.functional.binary_cross_entropy_with_logits(ca, y, reduction="none")
+    per_task = (bce * valid).sum(-1) / valid.sum(-1).clamp(min=1)
     return coef * per_task + 0.0 * params["cbeta"].sum((1, 2))
