@@ -7,11 +7,11 @@ import math
 
 import numpy as np
 import pytest
-from pettingzoo.test import parallel_api_test
 
 import uavswarm
 from agents.baselines import Avoider, Pursuer, StraightToGoal
 from agents.rollout import rollout
+from tests._frames import check_env_of_frame
 from uavswarm import ConfigError, Core, Task, TaskSampler, WorldConfig
 from uavswarm.layout import CPA_HORIZON, observation_layout, sensed_offset
 from uavswarm.swarm_env import observation_bounds
@@ -133,14 +133,7 @@ def test_env_bounds_hold_and_api_tests_pass():
     s = observation_layout(WorldConfig(**kw), "collector").slot(0)
     assert low[s.x] <= -1 and high[s.y] >= 1 and low[s.vx] < 0 < 1 <= high[s.vx] < 1.01
     assert -1.01 < low[s.vy] <= -1 and 1 <= high[s.vy] < 1.01
-    parallel_api_test(uavswarm.parallel_env(**kw), num_cycles=60)
-    env = uavswarm.parallel_env(**kw)
-    for seed in range(3):
-        obs, _ = env.reset(seed=seed)
-        while env.agents:
-            for agent, o in obs.items():
-                assert env.observation_space(agent).contains(o), (agent, o)
-            obs, *_ = env.step({a: env.action_space(a).sample() for a in env.agents})
+    check_env_of_frame(kw)
 
 
 def test_the_avoider_reads_the_cpa_frame():

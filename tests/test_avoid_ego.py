@@ -6,13 +6,10 @@ import math
 
 import numpy as np
 import pytest
-from pettingzoo.test import parallel_api_test
 
-import uavswarm
-from agents.baselines import Avoider, Pursuer
 from agents.config import TrainConfig
 from agents.learners.base import training_world
-from agents.rollout import rollout
+from tests._frames import avoider_runs, check_env_of_frame
 from uavswarm import ConfigError, Core, Task, TaskSampler, WorldConfig
 from uavswarm.layout import observation_layout, sensed_offset
 from uavswarm.swarm_env import observation_bounds
@@ -127,22 +124,11 @@ def test_env_bounds_hold_and_api_tests_pass():
     low, high = observation_bounds(WorldConfig(**kw), "collector")
     s = observation_layout(WorldConfig(**kw), "collector").slot(0)
     assert low[s.x] <= -1 and high[s.y] >= 1
-    parallel_api_test(uavswarm.parallel_env(**kw), num_cycles=60)
-    env = uavswarm.parallel_env(**kw)
-    for seed in range(3):
-        obs, _ = env.reset(seed=seed)
-        while env.agents:
-            for agent, o in obs.items():
-                assert env.observation_space(agent).contains(o), (agent, o)
-            obs, *_ = env.step({a: env.action_space(a).sample() for a in env.agents})
+    check_env_of_frame(kw)
 
 
 def test_the_scripted_policies_read_the_ego_frame():
-    tasks = TaskSampler(WorldConfig()).sample(4, 2)
-    runs = {}
-    for frame in ("absolute", "ego"):
-        cfg = WorldConfig(sensed_frame=frame, intruders=6, sensing_range=20.0)
-        runs[frame] = rollout(cfg, tasks, Avoider(cfg), 5, 7, intruders=Pursuer(cfg))
+    runs = avoider_runs(("absolute", "ego"))
     a, e = runs["absolute"], runs["ego"]
     assert a.encounters.sum() > 0
     # float32 rounding of the rotation may flip a near-tie, so most, not all, actions agree

@@ -9,8 +9,7 @@ import pytest
 from pettingzoo.test import api_test, parallel_api_test
 
 import uavswarm
-from agents.baselines import Avoider, Pursuer
-from agents.rollout import rollout
+from tests._frames import avoider_runs
 from uavswarm import ConfigError, Core, Task, TaskSampler, WorldConfig
 from uavswarm.layout import observation_layout
 from uavswarm.swarm_env import observation_bounds
@@ -172,11 +171,7 @@ def test_a_policy_of_one_frame_is_refused_in_the_other(tmp_path):
 
 
 def test_the_scripted_policies_read_both_frames():
-    tasks = TaskSampler(WorldConfig()).sample(4, 2)
-    runs = {}
-    for frame in ("absolute", "relative"):
-        cfg = WorldConfig(sensed_frame=frame, intruders=6, sensing_range=20.0)
-        runs[frame] = rollout(cfg, tasks, Avoider(cfg), 5, 7, intruders=Pursuer(cfg))
+    runs = avoider_runs(("absolute", "relative"))
     a, r = runs["absolute"], runs["relative"]
     assert a.actions.equal(r.actions)
     np.testing.assert_array_equal(a.episode_return, r.episode_return)
