@@ -124,7 +124,7 @@ def flown_rows(mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
     A batch is padded to its longest episode (a trained collector's: about 47 slots against a
     mean of 15), so the loss gathers these rows instead of running the network over the
-    padding (a third of the rows, see benchmarks/README.md)."""
+    padding (about two thirds of the rows, see benchmarks/README.md)."""
     K = mask.shape[0]
     flat = mask.reshape(K, -1)
     n = flat.sum(-1)
