@@ -370,7 +370,7 @@ def render_checkpoint(path: str | Path, scn: Scenario, out: Path, *, task_seed: 
                       seed: int | None, gif: bool, greedy: bool = True, log=print) -> Path:
     """One episode of a checkpoint on a task (after ``updates`` adaptation updates), as a PNG
     (the last frame, the whole trajectory) or an animated GIF (``uavswarm.render`` frames)."""
-    from agents.adapt import adapt
+    from agents.adapt import adapt, protocol_streams
     from agents.rollout import Trajectories, rollout
     from uavswarm.render import Renderer
 
@@ -394,7 +394,9 @@ def render_checkpoint(path: str | Path, scn: Scenario, out: Path, *, task_seed: 
                     lr=ev.lr if lr is None else lr, seed=seed, loss_cfg=scn.loss_config(),
                     final_rollout=False).params
     rec = Trajectories(snapshot_rows=[0])
-    played = rollout(ld.cfg, [the_task], phi, 1, seed, greedy=greedy, recorder=rec)
+    # after adaptation, the measurement's stream (as Figs. 3-4): not adaptation episode 0 again
+    shown = protocol_streams(seed)[1] if updates else seed
+    played = rollout(ld.cfg, [the_task], phi, 1, shown, greedy=greedy, recorder=rec)
     snaps = rec.snapshots[0]
     traj = rec.positions[0, 0, :, :ld.cfg.collectors]
     out.mkdir(parents=True, exist_ok=True)

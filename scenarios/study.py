@@ -119,6 +119,10 @@ def _players(scn: Scenario, checkpoint: str | None, icp: str | None) -> Players:
     from agents.policy import TorchPolicy
     if checkpoint:
         ld = load_for(checkpoint, scn)
+        if ld.agents is not None:  # the study plays one policy for every collector
+            raise ConfigError(f"{checkpoint} is a per-agent run with {len(ld.groups)} collector "
+                              "groups; the study plays one policy for every collector: use "
+                              "`uavswarm evaluate`, which plays each group's φ")
         phi = TorchPolicy(ld.phi, ld.spec, greedy=True)
         players = Players(ld.cfg, {"checkpoint": lambda cfg, core: phi},
                           {"checkpoint": f"{checkpoint} ({ld.label}), φ played directly (no "

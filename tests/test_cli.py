@@ -373,3 +373,25 @@ def test_console_script_bad_value(tmp_path):
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "Traceback" not in r.stderr
     assert "intruders must be an integer, got 'five'" in r.stderr
+
+
+def test_render_shows_an_episode_of_the_measurement_stream(trained, tmp_path, monkeypatch):
+    """After adaptation, render's shown episode draws from the measurement's stream
+    (``protocol_streams(seed)[1]``, as Figs. 3-4), not adaptation episode 0's seed again."""
+    import copy
+
+    import agents.rollout
+    from agents.adapt import protocol_streams
+    from scenarios.scenario import EvalConfig
+    seen, real = [], agents.rollout.rollout
+
+    def spy(*args, **kw):
+        seen.append(copy.deepcopy(args[4]))
+        return real(*args, **kw)
+
+    monkeypatch.setattr(agents.rollout, "rollout", spy)
+    ckpt = str(trained / "checkpoint.pt")
+    assert main(["render", ckpt, "--out", str(tmp_path), "--task-seed", "3", "--updates", "1",
+                 "--episodes", "2"]) == 0
+    want = protocol_streams(EvalConfig().seed)[1]
+    assert len(seen) == 1 and seen[0].integers(2 ** 62) == want.integers(2 ** 62)

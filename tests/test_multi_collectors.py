@@ -191,3 +191,14 @@ def test_reproduce_with_several_collectors_writes_the_comparison(tmp_path):
                                                               for r in team[1:]))
     md = (tmp_path / "report.md").read_text()
     assert "hit collector" in md and (tmp_path / "fig_trajectories.png").stat().st_size > 1000
+
+
+def test_the_study_refuses_a_per_agent_run(agents_run, tmp_path):
+    """The study plays one policy for every collector: a run whose collectors have their own
+    φ is refused by name instead of playing its first group's φ for all of them."""
+    from scenarios.study import run_study
+    scn, out = agents_run
+    with pytest.raises(ConfigError, match=r"checkpoint.pt is a per-agent run with 2 collector "
+                                          r"groups; .*uavswarm evaluate"):
+        run_study(scn, tmp_path / "s", checkpoint=str(out / "checkpoint.pt"), log=lambda *a: None)
+    assert not (tmp_path / "s" / "study.csv").exists()

@@ -77,6 +77,18 @@ def training_world(cfg: WorldConfig, tc: TrainConfig) -> WorldConfig:
     return cfg.replace(**changes) if changes else cfg
 
 
+def free_intruders(intruders: IntruderPolicies, learned: Mapping[int, Any],
+                   n: int) -> IntruderPolicies:
+    """The given intruder policies (one ``Policy`` for every intruder, or ``{index: Policy}``)
+    restricted to the ``n`` intruders that no group learns (``learned``'s indices), so that
+    a learner's groups and its fixed intruder policies never name one intruder twice."""
+    if intruders is None or not learned:
+        return intruders
+    if not isinstance(intruders, Mapping):
+        intruders = {i: intruders for i in range(n)}
+    return {i: p for i, p in intruders.items() if i not in learned} or None
+
+
 def task_gradients(theta: Params, batch: Rollout, loss_cfg: LossConfig
                    ) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
     """∇_θk L_Tk(θ_k) for every stacked copy k, ``{name: [K, ...]}``, and the entropy [K].

@@ -38,7 +38,7 @@ from uavswarm.tasks import Task
 
 from ..policy import Params, PolicySpec, check_params, init_params
 from ..rollout import IntruderPolicies, Rollout, rollout
-from .base import STATE_FORMAT, LearnerBase, TrainConfig, batch_metrics, descend
+from .base import STATE_FORMAT, LearnerBase, TrainConfig, batch_metrics, descend, free_intruders
 
 ROLES = ("collector", "intruder")
 INTRUDER_CHECKPOINT = "intruders.pt"
@@ -150,7 +150,8 @@ class DecentralisedLearners(LearnerBase):
         learned = {i: self.params[name] for name, idx in self._intruder_idx.items()
                    for i in idx}
         batch = rollout(self.cfg, tasks, self.phi, self.tc.episodes, rng,
-                        intruders=self.intruders, intruder_params=learned or None,
+                        intruders=free_intruders(self.intruders, learned, self.cfg.intruders),
+                        intruder_params=learned or None,
                         record_intruders=bool(self._intruder_idx))
         out: dict[str, float] = {}
         for g in self.groups:

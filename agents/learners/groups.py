@@ -56,7 +56,7 @@ from uavswarm.tasks import Task
 from ..config import GROUP_ALGOS
 from ..policy import Params, PolicySpec
 from ..rollout import IntruderPolicies, Rollout, rollout
-from .base import STATE_FORMAT, Learner, LearnerBase, Request, TrainConfig, drive
+from .base import STATE_FORMAT, Learner, LearnerBase, Request, TrainConfig, drive, free_intruders
 from .fomaml import FOMAML
 from .joint import Joint, JointCenter
 from .maml import MAML
@@ -258,8 +258,9 @@ class GroupLearners(LearnerBase):
         B = len(tasks) * self.tc.episodes
         if B not in self._cores:
             self._cores[B] = Core(self.cfg, B)
+        free = free_intruders(self.intruders, intr, self.cfg.intruders)
         self._last = rollout(self.cfg, tasks, self.collectors_play(col, self._cores[B]),
-                             self.tc.episodes, rng, intruders=self._free_intruders(intr),
+                             self.tc.episodes, rng, intruders=free,
                              intruder_params=intr or None, record_intruders=bool(intr),
                              core=self._cores[B])
         return [self.experience(self._last, g) for g in self.groups]
@@ -269,15 +270,6 @@ class GroupLearners(LearnerBase):
         its group asks for}``: one parameter set when all share it, else the mapping."""
         one = len({id(p) for p in chosen.values()}) == 1
         return chosen[0] if one else chosen
-
-    def _free_intruders(self, learned: Mapping[int, Params]) -> IntruderPolicies:
-        """The given intruder policies, restricted to the intruders in no group."""
-        pol = self.intruders
-        if pol is None or not learned:
-            return pol
-        if not isinstance(pol, Mapping):
-            pol = {i: pol for i in range(self.cfg.intruders)}
-        return {i: p for i, p in pol.items() if i not in learned} or None
 
     def experience(self, batch: Rollout, g: Group) -> Rollout:
         """Group ``g``'s agents' rows of ``batch`` (``[K, E·|g|, T, ...]``, episode-major)."""
