@@ -35,7 +35,7 @@ import numpy as np
 from uavswarm.core import CAUSES
 
 from .evaluation import load_for, markdown_table, plus_minus, write_csv, write_json
-from .runfolder import ensure_folder
+from .runfolder import ensure_folder, write_text
 from .scenario import Scenario, dump_toml
 from .train import CHECKPOINT, train
 
@@ -131,7 +131,7 @@ def reproduce_collectors(scn: Scenario, out: Path, *, seed: int | None = None,
     doc = {"scenario": scn.name, "preset": scn.preset, "timings": timings, "table": table,
            "figure": {"task": task.to_dict(), "after": captions}}
     write_json(out / "report.json", doc)
-    (out / "report.md").write_text(report_markdown(scn, table, captions, timings, argv,
+    write_text(out / "report.md", report_markdown(scn, table, captions, timings, argv,
                                                    len(tasks)))
     log(f"wall time {timings['total']:.1f} s; wrote {out / 'report.md'}, {out / 'table.csv'}, "
         "fig_trajectories.png")

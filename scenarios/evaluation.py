@@ -21,7 +21,7 @@ import numpy as np
 from uavswarm.config import ConfigError, WorldConfig, plain
 from uavswarm.tasks import Task, TaskSampler
 
-from .runfolder import check_outputs
+from .runfolder import check_outputs, replacing, write_text
 from .scenario import Scenario
 
 
@@ -179,15 +179,17 @@ def markdown_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) ->
 
 
 def write_json(path: Path, doc: Any) -> Path:
-    """``doc`` as indented JSON, NaN and ±inf written as null (``uavswarm.config.plain``)."""
-    path.write_text(json.dumps(plain(doc, json=True), indent=2) + "\n")
+    """``doc`` as indented JSON, NaN and ±inf written as null (``uavswarm.config.plain``),
+    replacing ``path`` atomically (``runfolder.replacing``: a killed writer leaves the old
+    file or the new one, never a torn one)."""
+    write_text(path, json.dumps(plain(doc, json=True), indent=2) + "\n")
     return path
 
 
 def write_csv(path: Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> Path:
     """``rows`` as CSV with the header ``columns`` (other keys left out), cleaned by
-    :func:`_clean` (a NaN is an empty cell)."""
-    with open(path, "w", newline="") as fh:
+    :func:`_clean` (a NaN is an empty cell); atomically, as :func:`write_json`."""
+    with replacing(path) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.DictWriter(fh, list(columns), extrasaction="ignore")
         w.writeheader()
         for r in rows:

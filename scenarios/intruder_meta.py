@@ -41,7 +41,7 @@ import numpy as np
 from uavswarm.config import ConfigError, plain
 
 from .evaluation import load_for, markdown_table, plus_minus, write_csv
-from .runfolder import check_outputs, ensure_folder
+from .runfolder import check_outputs, ensure_folder, write_text
 from .scenario import Scenario, dump_toml
 from .sections import parse_opponents
 
@@ -207,7 +207,7 @@ def reproduce_intruder_meta(scn: Scenario, out: Path, *, seed: int | None = None
                                          "collision_rate_ci"))
     if metrics:
         write_csv(out / "metrics.csv", metrics, sorted({k for r in metrics for k in r}))
-    (out / "report.md").write_text(report_markdown(scn, learner, rows, curve, gain, timings,
+    write_text(out / "report.md", report_markdown(scn, learner, rows, curve, gain, timings,
                                                    argv))
     log(f"wall time {timings['total']:.1f} s; wrote {out / 'report.md'}, {out / 'table.csv'}, "
         f"{out / INTRUDER_FILE}")

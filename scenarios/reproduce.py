@@ -38,7 +38,7 @@ from uavswarm.core import CAUSES
 from uavswarm.tasks import Task
 
 from .evaluation import fmt_row, load_for, markdown_table, text_table, write_csv, write_json
-from .runfolder import ensure_folder
+from .runfolder import ensure_folder, write_text
 from .scenario import Scenario, dump_toml
 from .train import CHECKPOINT, read_metrics, train
 
@@ -192,7 +192,7 @@ def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bo
            "figures": figs_doc, "fig2": {k: {"iterations": v[0], "reward": v[1]}
                                          for k, v in fig2.items()}}
     write_json(out / "report.json", doc)
-    (out / "report.md").write_text(report_markdown(scn, table, fig2, timings, info, argv,
+    write_text(out / "report.md", report_markdown(scn, table, fig2, timings, info, argv,
                                                    len(tasks)))
     log("")
     log(text_table([{"method": r["method"], **fmt_row(r)} for r in table],

@@ -41,7 +41,7 @@ from uavswarm.core import Core
 from uavswarm.tasks import TaskSampler
 
 from .evaluation import load_for, markdown_table, plus_minus, text_table, write_csv
-from .runfolder import check_outputs
+from .runfolder import check_outputs, write_text
 from .scenario import Scenario, StudyConfig, dump_toml
 
 FACTORS = ("intruders", "intruder_step", "sensing_range", "collision_check", "intruder_policy")
@@ -100,7 +100,7 @@ def run_study(scn: Scenario, out: Path, *, checkpoint: str | None = None,
     plots.study_figure(rows, out / "study.png", title=f"collision study on {scn.name!r} "
                        f"({', '.join(players.collectors)})")
     md_rows = [_markdown_row(r) for r in rows]
-    (out / "study.md").write_text(_markdown(scn, players, seeds, notes, md_rows,
+    write_text(out / "study.md", _markdown(scn, players, seeds, notes, md_rows,
                                             time.perf_counter() - t0))
     for n in notes:
         log(f"note: {n}")

@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from .evaluation import markdown_table, write_csv
+from .runfolder import write_text
 
 METRICS = ("data_collected", "success_rate", "reward")
 LABELS = {"data_collected": "data collected", "success_rate": "success (%)", "reward": "reward",
@@ -288,7 +289,7 @@ def write_results(out: Path, command: str, header: Sequence[str],
         lines += ["## Figure", "", "Every seed's value (points) and the mean across seeds with "
                   "its 95 % interval:", "", "![across seeds](sweep_table2.png)", ""]
     lines += ["## Cells", "", _cells_md(results), ""]
-    (out / "sweep.md").write_text("\n".join(lines))
+    write_text(out / "sweep.md", "\n".join(lines))
     return {"table": table, "claims": claims_rows, "study": study}
 
 

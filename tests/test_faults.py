@@ -14,6 +14,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Mapping
 from pathlib import Path
 
 import pytest
@@ -360,3 +361,29 @@ def test_non_finite_checkpoint_is_refused(reference, tmp_path, capsys):
         load_checkpoint(bad)
     assert main(["evaluate", str(bad), "--out", str(tmp_path / "ev")]) == 2
     assert "non-finite parameters (b1)" in _error_line(capsys)
+
+
+def test_result_tables_are_replaced_atomically(tmp_path):
+    """A writer that fails half way through a table leaves the old file whole and no
+    temporary file behind (evaluate, adapt, study, reproduce write through these)."""
+    from scenarios.evaluation import write_csv, write_json
+
+    class Boom(Mapping):  # a row that fails when the writer reads it
+        def __getitem__(self, key):
+            raise RuntimeError("killed mid-write")
+
+        def __iter__(self):
+            return iter(("a", "b"))
+
+        def __len__(self):
+            return 2
+
+    path = tmp_path / "table.csv"
+    write_csv(path, [{"a": 1, "b": 2}], ("a", "b"))
+    before = path.read_bytes()
+    with pytest.raises(RuntimeError, match="killed mid-write"):
+        write_csv(path, [{"a": 3, "b": 4}, Boom()], ("a", "b"))
+    assert path.read_bytes() == before == b"a,b\r\n1,2\r\n"
+    write_json(tmp_path / "doc.json", {"x": float("nan")})
+    assert (tmp_path / "doc.json").read_text() == '{\n  "x": null\n}\n'
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["doc.json", "table.csv"]
