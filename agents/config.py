@@ -113,7 +113,8 @@ class TrainConfig(Settings):
     """FOMAML's task gradient: 'last' (the paper's g_i = ∇L(θ_i) on D′ after the I − 1 inner
     steps) or 'all' (the first-order multi-step loss of MAML++, Antoniou et al. 2019: the mean
     of the I gradients taken along the inner loop, at φ = θ_i^0, θ_i^1, …, θ_i^(I−1)) or
-    'first+last' (g_i + the gradient at φ on the first inner batch: L(φ) + L(θ_i), first order)."""
+    'first+last' (g_i + the gradient at φ on the first inner batch: L(φ) + L(θ_i), first order).
+    With ``inner_updates`` = 1 there is no inner batch (θ_i = φ): all three are then 'last'."""
     meta_steps: str = setting("mean", choices=("mean", "per_task"))
     """FOMAML's meta-step: 'mean' (one step on the mean of the K task gradients, Algorithm 1) or
     'per_task' (K successive steps of the meta-optimiser, one per task gradient)."""

@@ -144,6 +144,9 @@ def reinforce_loss(params: Params, batch: Rollout, cfg: LossConfig = PAPER_LOSS
     mean over episodes of eq. (6)'s per-episode means).
     """
     K, M, T, D = batch.obs.shape
+    if not (K and M and T):
+        raise ValueError(f"reinforce_loss needs tasks, episodes and slots, got a batch of "
+                         f"observations {tuple(batch.obs.shape)} [K, M, T, D]")
     mask = batch.mask.to(batch.rewards.dtype)
     idx, valid = flown_rows(batch.mask)
     h = mask.sum(-1, keepdim=True).clamp(min=1)  # H of each episode

@@ -218,3 +218,12 @@ def test_a_bounds_reason_is_in_its_error_and_bounds_read_short():
         check_value("--n", 11, Sizes.rules("n"))
     with pytest.raises(ConfigError, match=r"max_turn must be in \[0, 3.141592653589793\]"):
         WorldConfig(max_turn=4.0)
+
+
+def test_a_nested_tables_bad_value_names_the_nested_table():
+    """A bad value in ``[train.loss]`` is reported there, not as ``[train]``'s."""
+    from agents.config import TrainConfig
+    with pytest.raises(ConfigError, match=r"^\[train\.loss\] gae_lambda must be a finite number"):
+        TrainConfig(loss={"gae_lambda": float("nan")})
+    with pytest.raises(ConfigError, match=r"^unknown key\(s\) \['nope'\] in train\.loss;"):
+        TrainConfig(loss={"nope": 1})

@@ -304,3 +304,12 @@ def test_reward_to_go_matches_the_torch_loop(dtype, gamma):
         ref[..., t] = acc
     got = returns(r, mask, gamma, reward_to_go=True)
     assert got.dtype == dtype and torch.equal(got, ref * mask)
+
+
+def test_an_empty_batch_is_refused_by_shape():
+    """No episodes (e.g. the intruders' experience of a world without intruders) or no slots:
+    a clear error naming the shape, not NaN losses."""
+    batch = tiny_batch(2)
+    empty = batch.subset(rows=slice(0, 0))
+    with pytest.raises(ValueError, match=r"got a batch of observations \(2, 0, 3, 2\)"):
+        reinforce_loss(init_params(SPEC, 2, seed=1), empty)

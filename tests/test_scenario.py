@@ -96,7 +96,7 @@ def test_override_values_are_toml_literals(text, value):
     (["nope.x=1"], ["[nope]", "world, tasks"]),
     (["world.intruders=five"], ["[world]", "intruders", "'five'"]),
     (["world.intruders=-1"], ["intruders", "-1"]),
-    (["train.loss.gamma=2.0"], ["[train]", "gamma", "2.0"]),
+    (["train.loss.gamma=2.0"], ["[train.loss]", "gamma", "2.0"]),
     (["train.loss.gama=0.5"], ["gama", "gamma", "entropy_coef"]),
     (["train.loss=0.5"], ["loss", "table", "0.5"]),
     (["train.gamma=0.5"], ["gamma", "[train.loss]", "train.loss.gamma", "0.5"]),

@@ -216,7 +216,13 @@ def _as_table(name: str, v: Any, rules: Mapping[str, Any]) -> Settings:
     cls = rules["cls"]
     if isinstance(v, cls):
         return v
-    return cls.from_dict(v, f"{rules['parent']}.{name}" if rules["parent"] else name)
+    where = f"{rules['parent']}.{name}" if rules["parent"] else name
+    try:
+        return cls.from_dict(v, where)
+    except ConfigError as e:  # name the nested table, e.g. [train.loss], not its parent's
+        msg = str(e)
+        named = msg.startswith("[") or f" in {where};" in msg  # check_keys names it already
+        raise ConfigError(msg if named else f"[{where}] {msg}") from None
 
 
 _KINDS: dict[str, Callable[[str, Any, Mapping[str, Any]], Any]] = {
