@@ -128,7 +128,7 @@ def flown_rows(mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
     A batch is padded to its longest episode (a trained collector's: about 47 slots against a
     mean of 15), so the loss gathers these rows instead of running the network over the
-    padding (a third of the rows, see benchmarks/README.md)."""
+    padding (about two thirds of the rows, see benchmarks/README.md)."""
     K = mask.shape[0]
     flat = mask.reshape(K, -1)
     n = flat.sum(-1)
@@ -148,6 +148,9 @@ def reinforce_loss(params: Params, batch: Rollout, cfg: LossConfig = PAPER_LOSS
     mean over episodes of eq. (6)'s per-episode means).
     """
     K, M, T, D = batch.obs.shape
+    if not (K and M and T):
+        raise ValueError(f"reinforce_loss needs tasks, episodes and slots, got a batch of "
+                         f"observations {tuple(batch.obs.shape)} [K, M, T, D]")
     mask = batch.mask.to(batch.rewards.dtype)
     idx, valid = flown_rows(batch.mask)
     h = mask.sum(-1, keepdim=True).clamp(min=1)  # H of each episode

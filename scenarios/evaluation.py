@@ -21,7 +21,7 @@ import numpy as np
 from uavswarm.config import ConfigError, WorldConfig, plain
 from uavswarm.tasks import Task, TaskSampler
 
-from .runfolder import check_outputs
+from .runfolder import check_outputs, replacing, write_text
 from .scenario import Scenario
 
 
@@ -179,15 +179,17 @@ def markdown_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) ->
 
 
 def write_json(path: Path, doc: Any) -> Path:
-    """``doc`` as indented JSON, NaN and ±inf written as null (``uavswarm.config.plain``)."""
-    path.write_text(json.dumps(plain(doc, json=True), indent=2) + "\n")
+    """``doc`` as indented JSON, NaN and ±inf written as null (``uavswarm.config.plain``),
+    replacing ``path`` atomically (``runfolder.replacing``: a killed writer leaves the old
+    file or the new one, never a torn one)."""
+    write_text(path, json.dumps(plain(doc, json=True), indent=2) + "\n")
     return path
 
 
 def write_csv(path: Path, rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> Path:
     """``rows`` as CSV with the header ``columns`` (other keys left out), cleaned by
-    :func:`_clean` (a NaN is an empty cell)."""
-    with open(path, "w", newline="") as fh:
+    :func:`_clean` (a NaN is an empty cell); atomically, as :func:`write_json`."""
+    with replacing(path) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.DictWriter(fh, list(columns), extrasaction="ignore")
         w.writeheader()
         for r in rows:
@@ -370,7 +372,7 @@ def render_checkpoint(path: str | Path, scn: Scenario, out: Path, *, task_seed: 
                       seed: int | None, gif: bool, greedy: bool = True, log=print) -> Path:
     """One episode of a checkpoint on a task (after ``updates`` adaptation updates), as a PNG
     (the last frame, the whole trajectory) or an animated GIF (``uavswarm.render`` frames)."""
-    from agents.adapt import adapt
+    from agents.adapt import adapt, protocol_streams
     from agents.rollout import Trajectories, rollout
     from uavswarm.render import Renderer
 
@@ -394,7 +396,9 @@ def render_checkpoint(path: str | Path, scn: Scenario, out: Path, *, task_seed: 
                     lr=ev.lr if lr is None else lr, seed=seed, loss_cfg=scn.loss_config(),
                     final_rollout=False).params
     rec = Trajectories(snapshot_rows=[0])
-    played = rollout(ld.cfg, [the_task], phi, 1, seed, greedy=greedy, recorder=rec)
+    # after adaptation, the measurement's stream (as Figs. 3-4): not adaptation episode 0 again
+    shown = protocol_streams(seed)[1] if updates else seed
+    played = rollout(ld.cfg, [the_task], phi, 1, shown, greedy=greedy, recorder=rec)
     snaps = rec.snapshots[0]
     traj = rec.positions[0, 0, :, :ld.cfg.collectors]
     out.mkdir(parents=True, exist_ok=True)
