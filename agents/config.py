@@ -75,6 +75,10 @@ class LossConfig(Settings):
     0: no such term (the paper's loss); above 0 needs ``[train] collision_hidden`` > 0.
     The head's only training signal; REINFORCE never reaches the head.  Its scale matters for
     SGD steps only (Adam's steps are scale-free, and the head gets no other gradient)."""
+    collision_slots: str = setting("flown", choices=("flown", "encounter"))
+    """The slots the collision head's term averages over: 'flown' (every flown slot: the head
+    also learns that an empty sky is safe) or 'encounter' (only those whose observation shows
+    another UAV)."""
 
     def check(self) -> None:
         if self.value_baseline != "none" and not self.reward_to_go:

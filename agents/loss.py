@@ -167,7 +167,7 @@ def reinforce_loss(params: Params, batch: Rollout, cfg: LossConfig = PAPER_LOSS
     if cfg.entropy_coef:
         loss = loss - cfg.entropy_coef * entropy
     if "c1" in p:  # the collision head's supervised term (its only gradient)
-        loss = loss + collision_loss(p, batch, cfg.collision_coef)
+        loss = loss + collision_loss(p, batch, cfg.collision_coef, cfg.collision_slots)
     return loss, {"entropy": entropy.detach()}
 
 
@@ -182,11 +182,13 @@ def collision_labels(batch: Rollout) -> torch.Tensor:
     return y
 
 
-def collision_loss(params: Params, batch: Rollout, coef: float) -> torch.Tensor:
+def collision_loss(params: Params, batch: Rollout, coef: float, slots: str = "flown"
+                   ) -> torch.Tensor:
     """The collision head's term ``[K]``: ``coef ×`` the mean over task k's flown slots of
     BCE(c_{a_t}(o_t), y_t), the taken action's collision logit against
-    :func:`collision_labels` (every flown slot, not only those with a sensed UAV: the head
-    also learns that an empty sky is safe).  The term reaches only the head's parameters
+    :func:`collision_labels`.  ``slots``: 'flown', every flown slot (the head also learns that
+    an empty sky is safe), or 'encounter', only the flown slots whose observation showed
+    another UAV (``batch.sensed``).  The term reaches only the head's parameters
     (the action logits read the head detached, the head reads the observations), and β
     (``cbeta``) is in it with weight 0: an exactly zero gradient, so that a gradient over
     every parameter exists and no optimiser moves β.  With ``coef`` 0 the term is 0 and so
@@ -198,5 +200,10 @@ def collision_loss(params: Params, batch: Rollout, coef: float) -> torch.Tensor:
     ca = collision_logits(params, obs).gather(-1, act.unsqueeze(-1)).squeeze(-1)
     y = collision_labels(batch).reshape(K, M * T).gather(1, idx)
     bce = torch.nn.functional.binary_cross_entropy_with_logits(ca, y, reduction="none")
+    if slots == "encounter":
+        if batch.sensed is None:
+            raise ValueError("collision_slots = 'encounter' needs a batch with its encounter "
+                             "slots (Rollout.sensed)")
+        valid = valid & batch.sensed.reshape(K, M * T).gather(1, idx)
     per_task = (bce * valid).sum(-1) / valid.sum(-1).clamp(min=1)
     return coef * per_task + 0.0 * params["cbeta"].sum((1, 2))

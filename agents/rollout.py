@@ -75,6 +75,8 @@ class Rollout:
             collector among its partners (``Core.collided_with_collector``; a collision with
             cause 'collision' and this False was with intruders only); None when not built.
         intruders: the intruders' experience ``[K, E·N, T, ...]`` when recorded, else None.
+        sensed: [K, M, T] bool, the encounter slots (:func:`encounter_slots`; the collision
+            head's ``collision_slots = "encounter"``); None when not built (intruders).
     """
 
     obs: torch.Tensor
@@ -89,6 +91,7 @@ class Rollout:
     encounters: np.ndarray | None = None
     intruders: Rollout | None = None
     collector_collision: np.ndarray | None = None
+    sensed: torch.Tensor | None = None
 
     def _means(self, axis: int | None) -> dict[str, np.ndarray]:
         """``SUMMARY_KEYS`` as means over ``axis`` (None: every episode; 1: per task)."""
@@ -136,7 +139,7 @@ class Rollout:
         ten = {n: getattr(self, n)[t][:, r] for n in ("obs", "actions", "rewards", "mask")}
         arr = {n: getattr(self, n)[t][:, r] for n in ("data_collected", "success", "cause",
                                                      "episode_return", "length")}
-        for n in ("encounters", "collector_collision"):
+        for n in ("encounters", "collector_collision", "sensed"):
             if getattr(self, n) is not None:
                 arr[n] = getattr(self, n)[t][:, r]
         return Rollout(**ten, **arr, intruders=None)
@@ -374,31 +377,39 @@ def _reset(cfg: WorldConfig, core: Core | None, tasks: list[Task], E: int,
     return core, core.reset(None if same else row_tasks, seed=int(rng.integers(2 ** 62)))
 
 
-def count_encounters(obs: torch.Tensor | np.ndarray, mask: torch.Tensor | np.ndarray,
-                     cfg: WorldConfig, kind: str = "collector") -> np.ndarray:
-    """Encounters per agent-episode: ``[...]`` int64 counts of the slots ``t`` in which the
-    agent flew (``mask [..., T]``) and its observation ``obs [..., T, D]`` (the one it acted
-    on) had a sensing slot's ``present`` flag set, i.e. another UAV within ``sensing_range``
-    (``kind``: whose observation layout, ``uavswarm.layout.observation_layout``)."""
+def encounter_slots(obs: torch.Tensor | np.ndarray, mask: torch.Tensor | np.ndarray,
+                    cfg: WorldConfig, kind: str = "collector") -> torch.Tensor:
+    """``[..., T]`` bool: the slots ``t`` in which the agent flew (``mask [..., T]``) and its
+    observation ``obs [..., T, D]`` (the one it acted on) had a sensing slot's ``present``
+    flag set, i.e. another UAV within ``sensing_range`` (``kind``: whose observation layout,
+    ``uavswarm.layout.observation_layout``)."""
     lay = observation_layout(cfg, kind)
     obs, mask = torch.as_tensor(obs), torch.as_tensor(mask)
     if lay.max_sensed == 0:
-        return np.zeros(mask.shape[:-1], np.int64)
+        return torch.zeros(mask.shape, dtype=torch.bool)
     sensed = obs[..., lay.slot(0).present] > 0.5
     for k in range(1, lay.max_sensed):  # column views: no copy of the observations
         sensed |= obs[..., lay.slot(k).present] > 0.5
-    return (sensed & mask.bool()).sum(-1).numpy().astype(np.int64)
+    return sensed & mask.bool()
+
+
+def count_encounters(obs: torch.Tensor | np.ndarray, mask: torch.Tensor | np.ndarray,
+                     cfg: WorldConfig, kind: str = "collector") -> np.ndarray:
+    """Encounters per agent-episode: ``[...]`` int64 counts of :func:`encounter_slots`."""
+    return encounter_slots(obs, mask, cfg, kind).sum(-1).numpy().astype(np.int64)
 
 
 def _collector_rollout(slots: _Slots, core: Core, K: int, M: int) -> Rollout:
     obs, act, rew, mask = slots.tensors(K)
+    sensed = encounter_slots(obs, mask, core.cfg)
     return Rollout(obs=obs, actions=act, rewards=rew, mask=mask,
                    data_collected=core.data_collected.reshape(K, M),
                    success=core.success.reshape(K, M), cause=core.cause.reshape(K, M),
                    episode_return=core.episode_return.reshape(K, M),
                    length=mask.sum(-1).numpy(),
-                   encounters=count_encounters(obs, mask, core.cfg),
-                   collector_collision=core.collided_with_collector.reshape(K, M))
+                   encounters=sensed.sum(-1).numpy().astype(np.int64),
+                   collector_collision=core.collided_with_collector.reshape(K, M),
+                   sensed=sensed)
 
 
 def _intruder_rollout(islots: _Slots | None, K, E, N, cfg, T) -> Rollout:

@@ -22,7 +22,7 @@ from agents.policy import (
     init_params,
     logits,
 )
-from agents.rollout import Rollout
+from agents.rollout import Rollout, rollout
 from uavswarm import ConfigError, TaskSampler, WorldConfig
 from uavswarm.core import COLLISION, GOAL, LOST
 
@@ -89,6 +89,17 @@ def test_labels_mark_a_collision_episodes_last_flown_slot():
     assert y.tolist() == [[[0, 0, 1, 0], [0, 0, 0, 0], [0, 0, 0, 0]]]
 
 
+def test_rollout_keeps_the_encounter_slots():
+    tasks = TaskSampler(CFG).sample(2, seed=1)
+    cfg = CFG.replace(intruders=6)
+    batch = rollout(cfg, tasks, init_params(PolicySpec.for_collector(cfg), 2, seed=0), 5, 3)
+    assert batch.sensed.shape == batch.mask.shape and batch.sensed.any()
+    assert not (batch.sensed & ~batch.mask).any()
+    np.testing.assert_array_equal(batch.sensed.sum(-1).numpy(), batch.encounters)
+    sub = batch.subset(tasks=1, rows=slice(1, 3))
+    assert torch.equal(sub.sensed, batch.sensed[1:2, 1:3])
+
+
 def test_the_supervised_term_trains_only_the_head_and_never_beta():
     spec = PolicySpec(3, 5, (6, 4), "", 7, 3.0)
     p = init_params(spec, 1, seed=1)
@@ -112,6 +123,15 @@ def test_the_supervised_term_trains_only_the_head_and_never_beta():
     y = collision_labels(batch)[batch.mask]
     bce = -(y * torch.log(torch.sigmoid(ca)) + (1 - y) * torch.log(1 - torch.sigmoid(ca)))
     assert torch.allclose(collision_loss(p, batch, 2.0), 2.0 * bce.mean(), atol=1e-6)
+    # collision_slots = "encounter": only the flown slots that sensed a UAV
+    with pytest.raises(ValueError, match="'encounter' needs a batch with its encounter slots"):
+        collision_loss(p, batch, 2.0, "encounter")
+    batch.sensed = torch.tensor([[[0, 1, 1, 0], [1, 0, 0, 0], [0, 0, 0, 0]]], dtype=torch.bool)
+    enc = batch.sensed[batch.mask]
+    assert torch.allclose(collision_loss(p, batch, 2.0, "encounter"), 2.0 * bce[enc].mean(),
+                          atol=1e-6)
+    with pytest.raises(ConfigError, match=r"collision_slots must be one of .*got 'all'"):
+        LossConfig(collision_slots="all")
 
 
 def test_checkpoint_round_trip_and_refusal(tmp_path):
