@@ -247,7 +247,8 @@ class SweepSpec:
     def experiment_name(self, *tune_args: Any) -> str:
         """``<command>-<hash>``: the same sweep (the same cells, arguments and ``tune_args``,
         the options that Tune stores with the experiment) restores the same Tune experiment;
-        another sweep into the same OUT starts its own (and still skips the cells done)."""
+        another sweep into the same OUT starts its own (and still skips the cells done with
+        the same command lines; :func:`check_not_stale` refuses those of others)."""
         what = {**{k: v for k, v in asdict(self).items() if k != "out"}, "tune": tune_args}
         digest = hashlib.sha1(json.dumps(what, sort_keys=True, default=str).encode())
         return f"{self.command}-{digest.hexdigest()[:10]}"
@@ -365,6 +366,28 @@ def read_done(out: Path) -> dict[str, Any] | None:
     return doc if doc.get("status") == "done" else None
 
 
+def _commands(argvs: list[list[str]]) -> list[list[str]]:
+    """Command lines without ``--resume`` (a cell's train line gets it when it restarts)."""
+    return [[a for a in line if a != "--resume"] for line in argvs]
+
+
+def check_not_stale(cfg: dict[str, Any]) -> None:
+    """Refuse a cell folder that holds a *finished* cell of other command lines (another
+    scenario, ``--preset``, ``--set`` or ``--cell-args`` into the same OUT: the cell ids name
+    only seed, algo and grid point), which the sweep would otherwise skip and report as its
+    own; a :class:`SweepError` naming the folder and both commands."""
+    done = read_done(Path(cfg["out"]))
+    if done is None or not done.get("argv"):
+        return
+    recorded = _commands([line[1:] for line in done["argv"]])
+    wanted = _commands(cell_argvs(cfg))
+    if recorded != wanted:
+        shown = [" ; ".join("uavswarm " + shlex.join(a) for a in c) for c in (recorded, wanted)]
+        raise SweepError(f"cell folder {cfg['out']} holds a finished cell of other settings "
+                         f"(`{shown[0]}`), not this sweep's (`{shown[1]}`): give this sweep "
+                         "another --out, or remove that folder")
+
+
 class CellFailed(RuntimeError):
     """A cell's command exited with an error code (the message is its last error line)."""
 
@@ -439,6 +462,7 @@ def execute_cell(cfg: dict[str, Any]) -> dict[str, Any]:
     ``failed`` record, a busy folder a :class:`CellBusy`, any other error raises
     :class:`CellFailed`."""
     out = Path(cfg["out"])
+    check_not_stale(cfg)
     done = read_done(out)
     if done is not None:
         return {**done, "skipped": True}
@@ -698,6 +722,8 @@ def run_sweep(spec: SweepSpec, *, address: str | None = None, cpus: int | None =
     done, 1 some failed, 130 (Ctrl-C) or 143 (SIGTERM) stopped with cells unfinished."""
     cells = spec.cells()
     configs = [cell_config(spec, c, cpus_per_trial) for c in cells]
+    for cfg in configs:  # before Ray starts: a done cell of other settings is refused
+        check_not_stale(cfg)
     spec.out.mkdir(parents=True, exist_ok=True)
     where = f"the Ray cluster at {address}" if address else "a local Ray"
     log(f"sweep: {len(cells)} cells of `{spec.describe()}` on {where}, into {spec.out}")

@@ -204,6 +204,14 @@ def test_train_and_study_cells_and_their_results_without_ray(tiny, tmp_path, mon
         row = next(csv.DictReader(fh))
     assert float(row["reward"]) == pytest.approx(np.mean(per_seed))
     assert float(row["reward_ci"]) == pytest.approx(ci95(np.array(per_seed)))
+    # the same OUT with other settings: its done cells are refused, not reported as this run's
+    other = _spec(tmp_path / "train", "--seeds", "0-1", "--command", "train", "--algo", "vanilla",
+                  "--set", "world.intruders=8", scenario=str(tiny))
+    with pytest.raises(sweep.SweepError, match=r"cells/s0_vanilla holds a finished cell of other "
+                                         r"settings .*world.intruders=8"):
+        sweep.execute_cell(sweep.cell_config(other, other.cells()[0], 1))
+    with pytest.raises(sweep.SweepError, match=r"holds a finished cell of other settings"):
+        sweep.run_sweep(other, progress=False, log=lambda s: None)  # before any Ray starts
     bad = _spec(tmp_path / "bad", "--seeds", "0", "--grid", "world.intruders=-1",
                 scenario=str(tiny))
     rec = sweep.execute_cell(sweep.cell_config(bad, bad.cells()[0], 1))
