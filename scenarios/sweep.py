@@ -797,7 +797,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="the sweep's folder (default runs/<scenario>/sweep)")
     p.add_argument("--address", default=None, metavar="HOST:PORT",
                    help="join this running Ray cluster (default: $RAY_ADDRESS, else a local "
-                        "Ray started for this sweep)")
+                        "Ray started for this sweep, on 127.0.0.1; 'local' is that too)")
     p.add_argument("--cpus", type=int, default=None,
                    help="local Ray only: the cores it may use (default all usable)")
     p.add_argument("--cpus-per-trial", type=int, default=1, metavar="N",
@@ -809,6 +809,15 @@ def add_parser(sub) -> argparse.ArgumentParser:
     return p
 
 
+def ray_address(given: str | None) -> str | None:
+    """The cluster to join: ``--address``, else ``$RAY_ADDRESS``, else None (a local Ray
+    started for this sweep, on 127.0.0.1).  Ray's own ``local`` ("start a new local cluster")
+    is that local Ray too: passed on, Ray would start one on the machine's network address,
+    outside the loopback rule of :func:`ray_environment`."""
+    address = given or os.environ.get("RAY_ADDRESS") or None
+    return None if address is not None and address.strip().lower() == "local" else address
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     spec = spec_from_args(args)
     check_spec(spec)
@@ -816,7 +825,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise SweepError("--cpus and --cpus-per-trial must be >= 1")
     if args.max_failures < 0:
         raise SweepError(f"--max-failures must be >= 0, got {args.max_failures}")
-    address = args.address or os.environ.get("RAY_ADDRESS") or None
+    address = ray_address(args.address)
     if address and args.cpus is not None:
         raise SweepError("--cpus applies to a local Ray only (a cluster has its own cores)")
     if not address and args.cpus_per_trial > (args.cpus or usable_cores()):

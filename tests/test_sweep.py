@@ -591,3 +591,16 @@ def _stop_head(head: str) -> None:
         while ray_processes(head) and time.monotonic() < t_end:
             time.sleep(0.2)
     shutil.rmtree(head, ignore_errors=True)
+
+
+def test_ray_address_local_is_the_loopback_local_ray(monkeypatch):
+    """``--address local`` (Ray's "start a new cluster") and ``RAY_ADDRESS=local`` mean the
+    sweep's own local Ray on 127.0.0.1, not a Ray started on the network address."""
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    assert sweep.ray_address(None) is None and sweep.ray_address("local") is None
+    assert sweep.ray_address("127.0.0.1:6379") == "127.0.0.1:6379"
+    monkeypatch.setenv("RAY_ADDRESS", "local")
+    assert sweep.ray_address(None) is None
+    monkeypatch.setenv("RAY_ADDRESS", "10.0.0.5:6379")
+    assert sweep.ray_address(None) == "10.0.0.5:6379"
+    assert sweep.ray_address("LOCAL") is None
