@@ -295,7 +295,8 @@ def resolve(ref: str | Path, relative_to: Path | None = None) -> Path:
 
 def read_raw(ref: str | Path, _seen: tuple[Path, ...] = (), _rel: Path | None = None) -> dict:
     """The tables of a scenario file, with ``extends`` resolved (a parent's tables merged under
-    the child's, key by key)."""
+    the child's, key by key).  The parent's ``name`` is not inherited: a child that gives none
+    is named after its own file (its runs must not go to, or resume, the parent's folders)."""
     path = resolve(ref, _rel)
     real = path.resolve()
     if real in _seen:
@@ -311,6 +312,7 @@ def read_raw(ref: str | Path, _seen: tuple[Path, ...] = (), _rel: Path | None = 
     if not isinstance(parent, str):
         raise ScenarioError(f"{path}: extends must be a scenario name or path, got {parent!r}")
     base = read_raw(parent, (*_seen, real), path.parent)
+    base.pop("name", None)
     return merge(base, raw)
 
 

@@ -133,6 +133,7 @@ def test_files_extends_unknown_tables_bad_toml(tmp_path):
     grand.write_text('extends = "child.toml"\n[tasks]\nn_train = 7\n')
     s = load_scenario(str(grand))
     assert s.world.intruders == 4 and s.tasks.n_train == 7
+    assert s.name == "grand"  # its own file's name, not the parent's "child"
     (tmp_path / "a.toml").write_text('extends = "b.toml"\n')
     (tmp_path / "b.toml").write_text('extends = "a.toml"\n')
     with pytest.raises(ScenarioError, match="cycle"):
