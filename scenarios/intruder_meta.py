@@ -109,7 +109,7 @@ def train_intruders(scn: Scenario, out: Path, seed: int | None, progress: bool, 
     reused) and the seconds spent."""
     from tqdm import tqdm
 
-    from agents.checkpoint import load_checkpoint, save_checkpoint
+    from agents.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
     from agents.learners.intruders import IntruderMeta
     t0 = time.perf_counter()
     pool, _ = parse_opponents(scn.agents)
@@ -120,8 +120,12 @@ def train_intruders(scn: Scenario, out: Path, seed: int | None, progress: bool, 
     run = json.dumps(plain({"scenario": scn.to_dict(), "train": tc.to_dict()}, json=True),
                      sort_keys=True)  # what the checkpoint must have been trained with
     if path.is_file():
-        ck = load_checkpoint(path, learner.spec)
-        if ck.meta.get("run") == run:
+        try:  # another observation layout (e.g. --set world.sensed_frame=...) is refused here
+            ck = load_checkpoint(path, learner.spec)
+        except CheckpointError as e:
+            log(f"not reusing {path}: {e}; training afresh")
+            ck = None
+        if ck is not None and ck.meta.get("run") == run:
             learner.load_state_dict(ck.learner_state)
             log(f"reusing {path} ({learner.iteration} meta-iterations)")
             return learner, [], 0.0

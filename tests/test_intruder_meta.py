@@ -238,6 +238,9 @@ def test_reproduce_writes_the_table_and_study_plays_the_checkpoint(tmp_path, cap
     assert ck.meta["iteration"] == 2 and ck.meta["role"] == "intruder"
     capsys.readouterr()
     assert main(args) == 0 and "reusing" in capsys.readouterr().out  # same run: not retrained
+    (out / "intruders.pt").write_bytes(b"not a checkpoint")  # unreadable: trained afresh
+    assert main(args) == 0 and "training afresh" in capsys.readouterr().out
+    assert load_checkpoint(out / "intruders.pt").meta["iteration"] == 2
     assert main(["study", "pursuing_intruders", "--preset", "quick", "--intruder-checkpoint",
                  str(out / "intruders.pt"), "--out", str(tmp_path / "study"), "--quiet",
                  "--set", "study.seeds=[0]", "--set", "study.tasks=2",
