@@ -45,7 +45,7 @@ numpy so that trajectories are bit-identical to the numpy core they replaced:
    d < ``proximity_margin`` metres away (``_kernels.proximity_penalty``).
 
 When every collector of a row has ended, the row is *done* (``settle``): its
-intruders are truncated and the row is frozen (later steps leave it unchanged) until it is
+intruders are terminated and the row is frozen (later steps leave it unchanged) until it is
 reset.
 
 Observations are built for every agent at every step (``observe``; the intruders' only when
