@@ -532,6 +532,38 @@ def test_partial_reset_via_rows():
         core.reset(core.tasks, rows=[True, False, True])
 
 
+def test_reset_rows_must_be_a_bool_mask():
+    cfg = WorldConfig()
+    core = Core(cfg, batch_size=3)
+    core.reset(TaskSampler(cfg).sample(3, seed=0), seed=0)
+    for _ in range(3):
+        core.step(np.full((3, 1), 3))
+    # integer indices were read as a mask: row 0 (index 0 -> False) was not reset
+    with pytest.raises(ConfigError, match=r"rows must have shape \[3\] and dtype bool.*int"):
+        core.reset(rows=[0, 1, 2])
+    assert core.t.tolist() == [3, 3, 3]  # the refused reset changed nothing
+
+
+def test_partial_reset_after_set_tasks_is_refused():
+    cfg = WorldConfig(intruders=0)
+    big = Task(gn_positions=[[10 * (g + 1)] * 2 for g in range(6)], gn_data=[1] * 6,
+               cluster_center=[35, 35])
+    small = Task(gn_positions=[[5, 5]], gn_data=[1], cluster_center=[5, 5])
+    core = Core(cfg, batch_size=2)
+    core.reset([big, big], seed=0)
+    for _ in range(6):  # the collectors move on to later GNs (indices beyond the small G)
+        core.step(np.array([[2], [2]]))
+    core.set_tasks([small, small])
+    # row 1 would keep its old GN index, out of bounds of the new G = 1 in the kernels
+    with pytest.raises(ConfigError, match="rows must be all True.*set_tasks"):
+        core.reset(rows=np.array([True, False]))
+    core.reset(rows=np.array([True, True]))  # a full reset (by rows) clears the flag
+    assert (core.connected < core.G).all()
+    core.step(np.array([[2], [2]]))
+    core.reset(rows=np.array([True, False]))  # partial resets allowed again
+    assert core.t.tolist() == [0, 1]
+
+
 def test_per_row_seeds_equal_single_resets():
     cfg = WorldConfig(intruders=4)
     tasks = TaskSampler(cfg).sample(3, seed=0)

@@ -320,7 +320,8 @@ class Core:
             gi[:n, b] = task.gn_data
             uniq.setdefault(id(task), b)
         self.tasks, self.G = tasks, G
-        self._reset_called = False  # stale episodes: step() refuses until reset()
+        # stale episodes: step() refuses, and reset(rows=...) needs every row, until reset()
+        self._reset_called = False
         if self._per_task:
             self._set_paths(tasks, uniq)
         self._gx, self._gy, self._ginit = gx, gy, gi
@@ -363,7 +364,8 @@ class Core:
                 (child stream ``WALK_STREAM``, independent of every row's start stream).
                 With ``intruder_paths = "per_task"`` neither seed changes the intruders: every
                 row starts them, and walks them, on its task's paths (``task_paths``).
-            rows: [B] bool: reset only these rows; the others are left untouched.
+            rows: [B] bool: reset only these rows; the others are left untouched.  After
+                ``set_tasks`` (or on a new core) every row must be reset first.
             intruder_positions: [B, N, 2] metres instead of random starts (hand-built cases).
             intruder_actions: [B, N] initial intruder headings as actions (default random).
             collector_positions: [B, C, 2] metres in the area instead of the start points
@@ -393,9 +395,14 @@ class Core:
             raise ConfigError("reset: give either new tasks or rows, not both")
         if tasks is None and not self.tasks:
             raise ConfigError("reset: no tasks yet; pass tasks on the first reset")
-        m = np.ones(B, bool) if rows is None else np.asarray(rows, bool)
-        if m.shape != (B,):
-            raise ConfigError(f"rows must have shape [{B}], got {m.shape}")
+        m = np.ones(B, bool) if rows is None else np.asarray(rows)
+        if m.dtype != bool or m.shape != (B,):  # integer indices would be read as a mask
+            raise ConfigError(f"rows must have shape [{B}] and dtype bool, got shape {m.shape}, "
+                              f"dtype {m.dtype}")
+        if not self._reset_called and not m.all():
+            # the rows left out would keep the old tasks' state (their GN indices may exceed G)
+            raise ConfigError("reset: rows must be all True until a full reset follows new "
+                              "tasks (set_tasks) or a new core")
         seed = check_seed(seed, "seed")
         if seeds is not None:
             seeds = list(seeds)
