@@ -155,3 +155,20 @@ def test_bad_arguments_and_actions():
     with pytest.raises(ConfigError, match="seeds"):
         env.reset(seed=[1, 2, 3])
     env.reset(seed=[4, 9])
+
+
+def test_per_task_random_walk_intruder_is_left_to_the_task_walk():
+    # per_task: ScriptedAgents (and so CollectorGymEnv) leave a RandomWalk intruder to its
+    # task's walk; each sub-env must be that CollectorGymEnv
+    from uavswarm.wrappers import CollectorGymEnv, RandomWalk
+
+    cfg = uavswarm.WorldConfig(intruder_paths="per_task")
+    plain = CollectorVectorEnv(2, intruder_paths="per_task")
+    walked = CollectorVectorEnv(2, intruder_paths="per_task",
+                                policies={"intruder_0": RandomWalk(cfg)})
+    gym = CollectorGymEnv(intruder_paths="per_task", policies={"intruder_0": RandomWalk(cfg)})
+    plain.reset(seed=1), walked.reset(seed=1), gym.reset(seed=1)
+    for _ in range(3):
+        plain.step(np.array([2, 2])), walked.step(np.array([2, 2])), gym.step(2)
+    np.testing.assert_array_equal(walked.core.pos, plain.core.pos)
+    np.testing.assert_array_equal(walked.core.pos[0], gym.world.core.pos[0])

@@ -28,6 +28,7 @@ from .config import ConfigError, known_keys
 from .core import Core
 from .seeding import SCRIPT_STREAM, SEED_STREAM, check_seed, stream
 from .swarm_env import ENV_KEYS, INFO_KEYS, UAVSwarmEnv, UnknownAgentError, check_arguments
+from .wrappers import RandomWalk
 
 
 class CollectorVectorEnv(VectorEnv):
@@ -233,11 +234,14 @@ def _policy_groups(world: UAVSwarmEnv, policies: dict[str, Any], agent: str):
     for other in world.collectors:
         if other != agent and other not in policies:
             raise ConfigError(f"{other} needs a policy: pass policies={{{other!r}: ...}}")
+    # in a per_task world a RandomWalk intruder is left to its task's walk, as ScriptedAgents
+    # (and so CollectorGymEnv) leaves it: a fresh random walk would not be that sub-env
+    per_task = world.cfg.intruder_paths == "per_task"
     groups = []
     for names in (world.collectors, world.intruders):
         by_id: dict[int, tuple[Any, list[int]]] = {}
         for i, name in enumerate(names):
-            if name in policies:
+            if name in policies and not (per_task and isinstance(policies[name], RandomWalk)):
                 by_id.setdefault(id(policies[name]), (policies[name], []))[1].append(i)
         groups.append(list(by_id.values()))
     return groups[0], groups[1]
