@@ -157,6 +157,15 @@ def test_bad_arguments_and_actions():
     env.reset(seed=[4, 9])
 
 
+def test_a_scalar_seed_is_checked_as_the_parallel_env_checks_it():
+    env = make(2)
+    with pytest.raises(ConfigError) as ours:
+        env.reset(seed=1.5)  # was TypeError: 'float' object is not iterable
+    with pytest.raises(ConfigError) as theirs:
+        uavswarm.parallel_env().reset(seed=1.5)
+    assert str(ours.value) == str(theirs.value) and "1.5" in str(ours.value)
+
+
 def test_per_task_random_walk_intruder_is_left_to_the_task_walk():
     # per_task: ScriptedAgents (and so CollectorGymEnv) leave a RandomWalk intruder to its
     # task's walk; each sub-env must be that CollectorGymEnv

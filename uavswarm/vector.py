@@ -126,8 +126,8 @@ class CollectorVectorEnv(VectorEnv):
             if self._rng is None:
                 self._rng = stream(seeds[0], SCRIPT_STREAM)
             return seeds
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
-            first = check_seed(seed)
+        if not isinstance(seed, (list, tuple, np.ndarray)):  # a scalar: checked as the
+            first = check_seed(seed)  # ParallelEnv checks it (a float is refused, not iterated)
             seeds = [first + b for b in range(n)]
         else:
             seeds = [check_seed(s, f"seed[{b}]", allow_none=False) for b, s in enumerate(seed)]
