@@ -132,6 +132,27 @@ def test_renderer_redraws_new_task_and_is_reusable():
     r.close()
 
 
+def test_renderer_cache_follows_the_task_object_not_its_id(monkeypatch):
+    # a freed task's id can be reused by a new task: make every id equal to force that case
+    import uavswarm.render as render
+
+    monkeypatch.setattr(render, "id", lambda obj: 0, raising=False)
+    cfg = WorldConfig()
+    big = Task(gn_positions=[[10.0 * (g + 1)] * 2 for g in range(6)], gn_data=[1.0] * 6,
+               cluster_center=[35, 35])
+    small = Task(gn_positions=[[70, 10]], gn_data=[1.0], cluster_center=[70, 10])
+    core = Core(cfg)
+    core.reset(big, seeds=[0])
+    r = Renderer(size=(200, 160))
+    r.draw(cfg, big, Snapshot.from_core(core), None)
+    core.reset(small, seeds=[0])
+    snap = Snapshot.from_core(core)
+    frame = r.draw(cfg, small, snap, None)  # stale artists: 6 GN patches for 1 GN (IndexError)
+    fresh = Renderer(size=(200, 160))
+    np.testing.assert_array_equal(frame, fresh.draw(cfg, small, snap, None))
+    r.close(), fresh.close()
+
+
 def test_registry_and_module_entry_points():
     assert isinstance(uavswarm.uavswarm_v0.raw_env(), pettingzoo.AECEnv)
     if not hasattr(pettingzoo, "make"):  # pettingzoo < 1.27 has no registry: import still works

@@ -103,7 +103,7 @@ class Renderer:
         self.size, self.human, self.fps = size, human, fps
         self._fig = self._ax = None
         self._can_show = False
-        self._key = None
+        self._key = self._task = None  # the cfg and task the cached background shows
 
     def _figure(self):
         if self._fig is not None:
@@ -158,7 +158,8 @@ class Renderer:
         self._intr = ax.plot([], [], "^", color=_INTRUDER, ms=5)[0]
         self._intr_heads = ax.add_collection(LineCollection([], colors=_INTRUDER, linewidths=1))
         self._title = ax.set_title("", fontsize=9)
-        self._key = (cfg, id(task))
+        # the task itself, not id(task): a freed task's id may be reused by a new one
+        self._key, self._task = cfg, task
         # blitting: the axes, ticks and fixed patches are drawn once per episode into a
         # background; a frame restores it and draws only the artists that move (measured
         # ~35 ms -> a few ms per frame, the tick labels being the costly part)
@@ -172,7 +173,7 @@ class Renderer:
     def draw(self, cfg: WorldConfig, task: Task, snap: Snapshot,
              trajectory: np.ndarray | Sequence | None = None) -> np.ndarray:
         """Draw a frame; returns it as an [H, W, 3] uint8 array."""
-        if self._key != (cfg, id(task)) or self._fig is None:
+        if self._fig is None or task is not self._task or self._key != cfg:
             self._setup(cfg, task)
         C = cfg.collectors
         init = np.asarray(task.gn_data, float)
@@ -229,7 +230,7 @@ class Renderer:
             import matplotlib.pyplot as plt
 
             plt.close(self._fig)
-        self._fig = self._ax = self._key = None
+        self._fig = self._ax = self._key = self._task = None
 
 
 def render_frame(cfg: WorldConfig, task: Task, snap: Snapshot,
