@@ -37,7 +37,8 @@ class CollectorVectorEnv(VectorEnv):
     Each sub-env is what :class:`~uavswarm.wrappers.CollectorGymEnv` is for one episode: the
     collector ``agent`` acts, every other agent is played — intruders by the paper's random
     walk (``Core.intruder_walk``: the core's own generator, or the task's walk with
-    ``intruder_paths="per_task"``) unless ``policies`` gives them a policy, other collectors
+    ``intruder_paths="per_task"``, where a ``RandomWalk`` policy also means the task's walk)
+    unless ``policies`` gives them a policy, other collectors
     (``collectors > 1``) by the policy ``policies`` must give them.  Agents that share one policy
     object are batched into one ``act(obs [N·n, D], rng)`` call.  A sub-env's episode ends when
     its collector ends (``terminated``; it never truncates).
