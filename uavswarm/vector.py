@@ -28,6 +28,7 @@ from .config import ConfigError, known_keys
 from .core import Core
 from .seeding import SCRIPT_STREAM, SEED_STREAM, check_seed, stream
 from .swarm_env import ENV_KEYS, INFO_KEYS, UAVSwarmEnv, UnknownAgentError, check_arguments
+from .wrappers import RandomWalk
 
 
 class CollectorVectorEnv(VectorEnv):
@@ -36,7 +37,8 @@ class CollectorVectorEnv(VectorEnv):
     Each sub-env is what :class:`~uavswarm.wrappers.CollectorGymEnv` is for one episode: the
     collector ``agent`` acts, every other agent is played — intruders by the paper's random
     walk (``Core.intruder_walk``: the core's own generator, or the task's walk with
-    ``intruder_paths="per_task"``) unless ``policies`` gives them a policy, other collectors
+    ``intruder_paths="per_task"``, where a ``RandomWalk`` policy also means the task's walk)
+    unless ``policies`` gives them a policy, other collectors
     (``collectors > 1``) by the policy ``policies`` must give them.  Agents that share one policy
     object are batched into one ``act(obs [N·n, D], rng)`` call.  A sub-env's episode ends when
     its collector ends (``terminated``; it never truncates).
@@ -125,8 +127,8 @@ class CollectorVectorEnv(VectorEnv):
             if self._rng is None:
                 self._rng = stream(seeds[0], SCRIPT_STREAM)
             return seeds
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
-            first = check_seed(seed)
+        if not isinstance(seed, (list, tuple, np.ndarray)):  # a scalar: checked as the
+            first = check_seed(seed)  # ParallelEnv checks it (a float is refused, not iterated)
             seeds = [first + b for b in range(n)]
         else:
             seeds = [check_seed(s, f"seed[{b}]", allow_none=False) for b, s in enumerate(seed)]
@@ -233,11 +235,14 @@ def _policy_groups(world: UAVSwarmEnv, policies: dict[str, Any], agent: str):
     for other in world.collectors:
         if other != agent and other not in policies:
             raise ConfigError(f"{other} needs a policy: pass policies={{{other!r}: ...}}")
+    # in a per_task world a RandomWalk intruder is left to its task's walk, as ScriptedAgents
+    # (and so CollectorGymEnv) leaves it: a fresh random walk would not be that sub-env
+    per_task = world.cfg.intruder_paths == "per_task"
     groups = []
     for names in (world.collectors, world.intruders):
         by_id: dict[int, tuple[Any, list[int]]] = {}
         for i, name in enumerate(names):
-            if name in policies:
+            if name in policies and not (per_task and isinstance(policies[name], RandomWalk)):
                 by_id.setdefault(id(policies[name]), (policies[name], []))[1].append(i)
         groups.append(list(by_id.values()))
     return groups[0], groups[1]
