@@ -47,8 +47,8 @@ def returns(rewards: torch.Tensor, mask: torch.Tensor, gamma: float,
     """``[..., T]`` rewards → the weight of each log-probability in eq. (6), ``[..., T]``."""
     r = rewards * mask
     T = r.shape[-1]
-    if reward_to_go:  # Σ_{i≥t} γ^(i−t) r_i backwards over the slots, in numpy: the loop's
-        # per-slot cost is a fifth of torch's (0.08 against 0.37 ms a batch), same float32 values
+    if reward_to_go:  # Σ_{i≥t} γ^(i−t) r_i backwards over the slots, in numpy: the per-slot
+        # steps cost less than torch's (a [20, 20, 47] batch measured 0.56 → 0.13 ms), same values
         rn = r.detach().numpy()
         g = np.empty_like(rn)
         acc = np.zeros_like(rn[..., 0])
@@ -138,6 +138,15 @@ def flown_rows(mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return idx.masked_fill_(~valid, 0), valid
 
 
+def flown_batch(batch: Rollout) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(idx, valid [K, N], obs [K, N, D], actions [K, N])``: :func:`flown_rows` and the
+    observations and actions of those rows, gathered once for every term of the loss."""
+    K, M, T, D = batch.obs.shape
+    idx, valid = flown_rows(batch.mask)
+    obs = batch.obs.reshape(K, M * T, D).gather(1, idx.unsqueeze(-1).expand(-1, -1, D))
+    return idx, valid, obs, batch.actions.reshape(K, M * T).gather(1, idx)
+
+
 def reinforce_loss(params: Params, batch: Rollout, cfg: LossConfig = PAPER_LOSS
                    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Eq. (6) for every task: ``(loss [K], {"entropy": [K]})``.
@@ -152,22 +161,23 @@ def reinforce_loss(params: Params, batch: Rollout, cfg: LossConfig = PAPER_LOSS
         raise ValueError(f"reinforce_loss needs tasks, episodes and slots, got a batch of "
                          f"observations {tuple(batch.obs.shape)} [K, M, T, D]")
     mask = batch.mask.to(batch.rewards.dtype)
-    idx, valid = flown_rows(batch.mask)
+    rows = flown_batch(batch)
+    idx, valid, obs, act = rows
     h = mask.sum(-1, keepdim=True).clamp(min=1)  # H of each episode
     w = (weights(batch, cfg) / h).reshape(K, M * T).gather(1, idx) * valid
     p = params
     if p["w1"].shape[0] == 1 and K > 1:
         p = {k: v.expand(K, *v.shape[1:]) for k, v in p.items()}
-    obs = batch.obs.reshape(K, M * T, D).gather(1, idx.unsqueeze(-1).expand(-1, -1, D))
     logp_all = torch.log_softmax(logits(p, obs), -1)
-    logp = logp_all.gather(-1, batch.actions.reshape(K, M * T).gather(1, idx).unsqueeze(-1))
+    logp = logp_all.gather(-1, act.unsqueeze(-1))
     loss = -(w * logp.squeeze(-1)).sum(-1) / M
     ent = -(logp_all.exp() * logp_all).sum(-1)
     entropy = (ent * valid).sum(-1) / valid.sum(-1).clamp(min=1)
     if cfg.entropy_coef:
         loss = loss - cfg.entropy_coef * entropy
     if "c1" in p:  # the collision head's supervised term (its only gradient)
-        loss = loss + collision_loss(p, batch, cfg.collision_coef, cfg.collision_slots)
+        loss = loss + collision_loss(p, batch, cfg.collision_coef, cfg.collision_slots,
+                                     rows)
     return loss, {"entropy": entropy.detach()}
 
 
@@ -182,8 +192,8 @@ def collision_labels(batch: Rollout) -> torch.Tensor:
     return y
 
 
-def collision_loss(params: Params, batch: Rollout, coef: float, slots: str = "flown"
-                   ) -> torch.Tensor:
+def collision_loss(params: Params, batch: Rollout, coef: float, slots: str = "flown",
+                   rows: tuple[torch.Tensor, ...] | None = None) -> torch.Tensor:
     """The collision head's term ``[K]``: ``coef ×`` the mean over task k's flown slots of
     BCE(c_{a_t}(o_t), y_t), the taken action's collision logit against
     :func:`collision_labels`.  ``slots``: 'flown', every flown slot (the head also learns that
@@ -192,11 +202,11 @@ def collision_loss(params: Params, batch: Rollout, coef: float, slots: str = "fl
     (the action logits read the head detached, the head reads the observations), and β
     (``cbeta``) is in it with weight 0: an exactly zero gradient, so that a gradient over
     every parameter exists and no optimiser moves β.  With ``coef`` 0 the term is 0 and so
-    are the head's gradients: adaptation with eq. (6) as written leaves the head fixed."""
-    K, M, T, D = batch.obs.shape
-    idx, valid = flown_rows(batch.mask)  # the head runs on the flown slots only, as the policy
-    obs = batch.obs.reshape(K, M * T, D).gather(1, idx.unsqueeze(-1).expand(-1, -1, D))
-    act = batch.actions.reshape(K, M * T).gather(1, idx)
+    are the head's gradients: adaptation with eq. (6) as written leaves the head fixed.
+    ``rows``: :func:`flown_batch` of ``batch`` when the caller has it (the head runs on the
+    flown slots only, as the policy)."""
+    K, M, T, _ = batch.obs.shape
+    idx, valid, obs, act = flown_batch(batch) if rows is None else rows
     ca = collision_logits(params, obs).gather(-1, act.unsqueeze(-1)).squeeze(-1)
     y = collision_labels(batch).reshape(K, M * T).gather(1, idx)
     bce = torch.nn.functional.binary_cross_entropy_with_logits(ca, y, reduction="none")

@@ -530,18 +530,10 @@ def test_partial_reset_via_rows():
         core.reset(rows=[True, False])
     with pytest.raises(ConfigError, match="not both"):
         core.reset(core.tasks, rows=[True, False, True])
-
-
-def test_reset_rows_must_be_a_bool_mask():
-    cfg = WorldConfig()
-    core = Core(cfg, batch_size=3)
-    core.reset(TaskSampler(cfg).sample(3, seed=0), seed=0)
-    for _ in range(3):
-        core.step(np.full((3, 1), 3))
-    # integer indices were read as a mask: row 0 (index 0 -> False) was not reset
+    # integer indices were read as a mask (index 0 -> False: row 0 not reset): now refused
     with pytest.raises(ConfigError, match=r"rows must have shape \[3\] and dtype bool.*int"):
         core.reset(rows=[0, 1, 2])
-    assert core.t.tolist() == [3, 3, 3]  # the refused reset changed nothing
+    assert core.t.tolist() == [3, 0, 3]  # the refused reset changed nothing
 
 
 def test_partial_reset_after_set_tasks_is_refused():
