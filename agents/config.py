@@ -7,6 +7,9 @@ This module imports no torch, so that reading a scenario (``scenarios.scenario``
 
 from __future__ import annotations
 
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 from uavswarm.config import (
@@ -19,6 +22,7 @@ from uavswarm.config import (
     WHY_MEMORY,
     ConfigError,
     Settings,
+    check_value,
     setting,
 )
 
@@ -205,19 +209,47 @@ MAX_THREADS = 1024
 class ThreadsConfig(Settings):
     """How many threads torch uses in a ``uavswarm`` command (training, adaptation,
     evaluation): ``uavswarm ... --threads N``, else the environment variable
-    ``UAVSWARM_THREADS``, else 0: torch's own default (one thread per core), as before the
-    setting existed.
+    ``UAVSWARM_THREADS``, else 0: torch's own default (one thread per core).
 
-    On the project's 2-core machine neither 1 nor 2 threads measured faster in every run
-    (benchmarks/README.md, Threads: the quick reproductions and the meta-iteration, 1 and 2
-    threads alternated under a changing load), so the default stays torch's.  The thread count
-    changes no number: the quick reproductions write the same tables on 1 and 2 threads.  The
-    core's compiled kernels are single-threaded (``uavswarm._kernels``), so torch's is the only
-    thread count."""
+    The thread count is part of a run: torch splits its sums per thread, so one and two
+    threads train to different last bits, and at the paper's sizes the difference grows over
+    the iterations.  A training run records its count in its checkpoint and ``--resume``
+    continues on it (``scenarios.train``); a resume asked for on another count is refused.
+    The core's compiled kernels are single-threaded (``uavswarm._kernels``), so torch's is
+    the only thread count."""
 
     TABLE = "threads"
     threads: int = setting(0, ge=0, le=MAX_THREADS, why="more threads than any machine has")
     """torch's intra-op threads (``torch.set_num_threads``); 0 leaves torch's count as it is."""
+
+
+def requested_threads(option: int | None) -> tuple[str, int] | None:
+    """The thread count asked for, and where: ``("--threads", n)`` from ``option``, else
+    ``(THREADS_ENV, n)`` from the environment variable; None when neither asks (or asks 0:
+    torch's own count).  A bad value is a ``ConfigError`` naming the option or the variable."""
+    name, value = "--threads", option
+    if value is None and os.environ.get(THREADS_ENV, "").strip():
+        name, value = THREADS_ENV, os.environ[THREADS_ENV].strip()
+        try:
+            value = int(value)
+        except ValueError:
+            raise ConfigError(f"{THREADS_ENV} must be an integer, got {value!r}") from None
+    if value is None:
+        return None
+    n = check_value(name, value, ThreadsConfig.rules("threads"))
+    return (name, n) if n else None
+
+
+@contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """torch on ``n`` threads inside, its previous count restored after."""
+    import torch
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def known_train_keys() -> tuple[str, ...]:
@@ -226,5 +258,6 @@ def known_train_keys() -> tuple[str, ...]:
 
 
 __all__ = ["ALGOS", "GROUP_ALGOS", "META_ALGOS", "MAX_THREADS", "MAX_WIDTH", "THREADS_ENV",
-           "LossConfig", "ThreadsConfig", "TrainConfig", "known_train_keys"]
+           "LossConfig", "ThreadsConfig", "TrainConfig", "known_train_keys",
+           "requested_threads", "torch_threads"]
 

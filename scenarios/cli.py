@@ -23,11 +23,13 @@ from __future__ import annotations
 
 import argparse
 import copy
+import errno
 import os
 import sys
 import textwrap
 from pathlib import Path
 
+from agents.config import requested_threads
 from uavswarm.config import ConfigError
 
 from .runfolder import hold
@@ -222,22 +224,11 @@ def apply_threads(option: int | None) -> int:
     """Set torch's threads from ``--threads`` (``option``), else ``UAVSWARM_THREADS``, else
     ``ThreadsConfig``'s default, checked by its rules (an error names the option or the
     variable and the value); 0 leaves torch's count as it is.  Returns torch's thread count."""
-    from agents.config import THREADS_ENV, ThreadsConfig
-    from uavswarm.config import check_value
-
-    name, value = "--threads", option
-    if value is None and os.environ.get(THREADS_ENV, "").strip():
-        name, value = THREADS_ENV, os.environ[THREADS_ENV].strip()
-        try:
-            value = int(value)
-        except ValueError:
-            raise ConfigError(f"{THREADS_ENV} must be an integer, got {value!r}") from None
-    n = ThreadsConfig().threads if value is None else \
-        check_value(name, value, ThreadsConfig.rules("threads"))
+    asked = requested_threads(option)
     import torch
 
-    if n:
-        torch.set_num_threads(n)
+    if asked is not None:
+        torch.set_num_threads(asked[1])
     return torch.get_num_threads()
 
 
@@ -284,9 +275,15 @@ def cmd_train(args) -> int:
     out = _default_out(args, scn.name, args.algo)
     with hold(out):
         res = train(scn, args.algo, out, iterations=args.iterations, seed=args.seed,
-                    resume=args.resume, progress=not args.quiet, log=print)
-        plots.training_figure(read_metrics(out / "metrics.jsonl"), out / "training.png",
-                              title=f"{args.algo} on {scn.name}")
+                    resume=args.resume, progress=not args.quiet, log=print,
+                    threads=requested_threads(args.threads))
+        try:
+            plots.training_figure(read_metrics(out / "metrics.jsonl"), out / "training.png",
+                                  title=f"{args.algo} on {scn.name}")
+        except OSError as e:
+            raise ConfigError(f"{os_error(e)}; the training itself is complete "
+                              f"({out / 'checkpoint.pt'}, {out / 'metrics.jsonl'}): rerun "
+                              "the command with --resume to draw the figure") from None
     last = res.validation[-1] if res.validation else {}
     val = (f"; last validation (iteration {last['iteration']}): reward "
            f"{last['val_reward']:.1f} adapted, {last['val_reward_no_update']:.1f} without "
@@ -324,7 +321,8 @@ def cmd_reproduce(args) -> int:
     scn = _scenario(args.scenario, args)
     out = _default_out(args, scn.name, "reproduce" + (f"-{args.preset}" if args.preset else ""))
     with hold(out):
-        reproduce(scn, out, seed=args.seed, progress=not args.quiet, argv=args.argv)
+        reproduce(scn, out, seed=args.seed, progress=not args.quiet, argv=args.argv,
+                  threads=requested_threads(args.threads))
     return 0
 
 
@@ -353,6 +351,14 @@ def cmd_render(args) -> int:
 
 
 # ------------------------------------------------------------------------------ main
+def os_error(e: OSError) -> str:
+    """An ``OSError`` in one line that names its file, with a hint for a full disk."""
+    where = f"{e.filename}: " if e.filename else ""
+    full = e.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
+    return (f"{where}{e.strerror or e}"
+            + (" (the disk is full, or a file-size or quota limit is reached)" if full else ""))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code (0 ok, 2 bad input, 130 interrupted by
     Ctrl-C, 143 stopped by SIGTERM)."""
@@ -385,7 +391,8 @@ def main(argv: list[str] | None = None) -> int:
                                                 and "allocate" in str(e))
         if os.environ.get("UAVSWARM_DEBUG") or (isinstance(e, RuntimeError) and not memory):
             raise
-        msg = " ".join(str(e).split()) or type(e).__name__
+        msg = os_error(e) if isinstance(e, OSError) else " ".join(str(e).split())
+        msg = msg or type(e).__name__
         if memory or isinstance(e, OverflowError):
             msg = (f"{type(e).__name__} ({msg[:200]}): " + (
                 "out of memory; lower the sizes played at once (tasks x episodes, intruders, "

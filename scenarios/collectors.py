@@ -92,7 +92,7 @@ def summarise(label: str, res, episodes: int) -> list[dict]:
 
 def reproduce_collectors(scn: Scenario, out: Path, *, seed: int | None = None,
                          progress: bool = True, argv: list[str] | None = None,
-                         log=print) -> dict:
+                         log=print, threads=None) -> dict:
     """Train, compare and report the ``METHODS`` on ``scn`` into ``out`` (module docstring)."""
     from agents.adapt import evaluate
     t_all = time.perf_counter()
@@ -103,7 +103,7 @@ def reproduce_collectors(scn: Scenario, out: Path, *, seed: int | None = None,
         d = out / key
         t0 = time.perf_counter()
         res = train(s, algo, d, seed=seed, resume=(d / CHECKPOINT).is_file(),
-                    progress=progress, log=log)
+                    progress=progress, log=log, threads=threads)
         timings[f"train {key}"] = time.perf_counter() - t0
         log(f"{key}: {res.iterations} iterations, {res.seconds:.1f} s of training in all")
         loaded[key] = load_for(d / CHECKPOINT, s)
@@ -128,7 +128,8 @@ def reproduce_collectors(scn: Scenario, out: Path, *, seed: int | None = None,
     timings["figure"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     write_csv(out / "table.csv", table, TABLE_COLUMNS)
-    doc = {"scenario": scn.name, "preset": scn.preset, "timings": timings, "table": table,
+    write_json(out / "timings.json", {"timings": timings})
+    doc = {"scenario": scn.name, "preset": scn.preset, "table": table,
            "figure": {"task": task.to_dict(), "after": captions}}
     write_json(out / "report.json", doc)
     write_text(out / "report.md", report_markdown(scn, table, captions, timings, argv,

@@ -413,7 +413,8 @@ def render_checkpoint(path: str | Path, scn: Scenario, out: Path, *, task_seed: 
             frame = renderer.draw(ld.cfg, the_task, snaps[-1], traj[:len(snaps)])
             from PIL import Image
             target = out / f"{stem}.png"
-            Image.fromarray(frame).save(target)
+            with replacing(target) as tmp:
+                Image.fromarray(frame).save(tmp, format="PNG")
     finally:
         renderer.close()
     from uavswarm.core import CAUSES

@@ -13,6 +13,8 @@ import numpy as np
 from uavswarm.config import WorldConfig
 from uavswarm.tasks import Task
 
+from .runfolder import replacing
+
 COLORS = {"meta-DRL": "#1f77b4", "joint": "#ff7f0e", "joint-center": "#2ca02c",
           "vanilla": "#9467bd", "scratch": "#7f7f7f", "per-agent": "#1f77b4",
           "shared": "#2ca02c", "one collector": "#7f7f7f"}
@@ -38,9 +40,11 @@ def _color(label: str) -> str | None:
 
 
 def _save(fig, path: str | Path) -> Path:
+    """``fig`` into ``path`` (its format from the suffix), atomically (``runfolder.replacing``)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
+    with replacing(path) as tmp:
+        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png")
     return path
 
 
@@ -200,5 +204,7 @@ def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float = 4) -> 
     images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
     durations = [int(1000 / fps)] * len(images)
     durations[-1] = 1500
-    images[0].save(path, save_all=True, append_images=images[1:], duration=durations, loop=0)
+    with replacing(path) as tmp:
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
+                       duration=durations, loop=0)
     return path

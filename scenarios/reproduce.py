@@ -9,9 +9,12 @@
 3. Figs. 3–4 (``fig3_task1.png``, ``fig4_task2.png``): in Task I and Task II, the mean episode
    reward during the ``[eval] updates`` adaptation updates of meta-DRL (lr α), joint learning
    (lr 0 and lr α) and vanilla DRL (lr α), and each one's greedy trajectory after adaptation.
-4. Table II (``table2.csv``, ``table2.json``, ``report.md``) on the ``n_eval`` unseen tasks,
+4. Table II (``table2.csv``, ``report.json``, ``report.md``) on the ``n_eval`` unseen tasks,
    beside the paper's numbers, plus the row the paper lacks: a randomly initialised policy
    adapted with the same updates ("from scratch").
+
+The clock readings (seconds per phase) go to ``timings.json``, and ``report.md`` shows them
+with the date: every other file the command writes is the same bytes in identical runs.
 
 With several collectors (``[world] collectors`` > 1: ``two_collectors``, ``four_collectors``)
 ``reproduce`` writes the comparison of ``scenarios.collectors`` instead; with ``[agents]
@@ -76,17 +79,20 @@ def machine_info() -> dict[str, str]:
 
 
 def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bool = True,
-              argv: list[str] | None = None, log=print) -> dict:
+              argv: list[str] | None = None, log=print, threads=None) -> dict:
     """The paper's §V on ``scn`` (module docstring); with several collectors the comparison of
     ``scenarios.collectors`` (per-agent, shared and joint learning against one collector);
-    with ``[agents] opponents`` the meta-learning intruders of ``scenarios.intruder_meta``."""
+    with ``[agents] opponents`` the meta-learning intruders of ``scenarios.intruder_meta``.
+    ``threads``: the torch thread count asked for, given to every training
+    (``scenarios.train.train``: a resumed one continues on its checkpoint's count)."""
     if scn.agents.get("opponents"):  # intruders meta-learning against collector policies
         from .intruder_meta import reproduce_intruder_meta
         return reproduce_intruder_meta(scn, out, seed=seed, progress=progress, argv=argv,
                                        log=log)
     if scn.world.collectors > 1:
         from .collectors import reproduce_collectors
-        return reproduce_collectors(scn, out, seed=seed, progress=progress, argv=argv, log=log)
+        return reproduce_collectors(scn, out, seed=seed, progress=progress, argv=argv, log=log,
+                                    threads=threads)
     from agents.adapt import adapt, evaluate, protocol_streams
     from agents.policy import PolicySpec, init_params
     from agents.rollout import Trajectories, rollout
@@ -100,7 +106,8 @@ def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bo
         d = out / algo
         resume = (d / CHECKPOINT).is_file()
         t0 = time.perf_counter()
-        res = train(scn, algo, d, seed=seed, resume=resume, progress=progress, log=log)
+        res = train(scn, algo, d, seed=seed, resume=resume, progress=progress, log=log,
+                    threads=threads)
         timings[f"train {algo}"] = time.perf_counter() - t0
         log(f"{algo}: {res.iterations} iterations, {res.seconds:.1f} s of training in all")
     ck = {algo: load_for(out / algo / CHECKPOINT, scn) for algo in METHODS}
@@ -185,8 +192,8 @@ def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bo
     wall = time.perf_counter() - t_all
     timings["total"] = wall
     info = machine_info()
-    doc = {"scenario": scn.name, "preset": scn.preset, "wall_seconds": wall,
-           "timings": timings, "machine": info,
+    write_json(out / "timings.json", {"wall_seconds": wall, "timings": timings})
+    doc = {"scenario": scn.name, "preset": scn.preset, "machine": info,
            "table2": [{**r, "paper": dict(zip(TABLE2_COLUMNS[1:], PAPER_TABLE2[r["key"]]))
                        if r["key"] in PAPER_TABLE2 else None} for r in table],
            "figures": figs_doc, "fig2": {k: {"iterations": v[0], "reward": v[1]}

@@ -18,6 +18,12 @@ Every command that writes into a folder (``uavswarm train``, ``adapt``, ``evalua
 * **outputs checked first.**  :func:`check_outputs` refuses, before any computation, an
   ``--out`` that is a file, an output name that is a folder, and an output that is one of the
   command's own inputs (``uavswarm adapt D/adapted.pt --out D``).
+* **errors that name the path.**  A folder that cannot be created is a ``ConfigError``
+  naming it as the ``--out``; a write that fails (a full disk, a file-size limit) is an
+  ``OSError`` whose ``filename`` is the file being written, which the command line prints.
+* **nothing left by a failed command.**  When the outermost :func:`hold` of a folder ends
+  with an exception, the lock file it created is removed, and the folders it created (the
+  ``--out`` and its missing parents) if they are left empty.
 """
 
 from __future__ import annotations
@@ -82,16 +88,29 @@ def _holder(lock_path: Path) -> str:
 
 
 def _lock(folder: Path) -> int:
-    """An open descriptor of ``folder``'s lock file, flock-ed exclusively, with our pid in it."""
+    """An open descriptor of ``folder``'s lock file, flock-ed exclusively, with our pid in it.
+
+    A holder removes the lock file (while it still holds it) when it leaves the folder empty
+    (:func:`hold`), so a lock taken on a file that is no longer the one at ``LOCK_NAME`` is
+    let go and taken again on the current one."""
     lock_path = folder / LOCK_NAME
-    fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError as e:
+    while True:
+        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as e:
+            os.close(fd)
+            if e.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+                raise
+            raise RunFolderBusy(folder, _holder(lock_path), lock_path) from None
+        try:
+            current = os.stat(lock_path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            current = False
+        if current:
+            break
         os.close(fd)
-        if e.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
-            raise
-        raise RunFolderBusy(folder, _holder(lock_path), lock_path) from None
+        ensure_folder(folder)
     os.ftruncate(fd, 0)
     os.write(fd, f"{os.getpid()} {socket.gethostname()}\n".encode())
     return fd
@@ -105,34 +124,73 @@ def _not_a_file(out: str | Path) -> Path:
 
 
 def ensure_folder(out: str | Path) -> Path:
-    """``out`` as a folder, created if missing; a file there is a ``ConfigError``."""
+    """``out`` as a folder, created if missing; a file there, or a folder that cannot be
+    created, is a ``ConfigError`` naming it as the ``--out``."""
     out = _not_a_file(out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError(f"--out {out}: cannot create this folder ({e.strerror}"
+                          + (f": {e.filename}" if e.filename and str(e.filename) != str(out)
+                             else "") + ")") from None
     return out
+
+
+def _missing(out: Path) -> list[Path]:
+    """``out`` and those of its parents that do not exist, innermost first."""
+    missing = []
+    for p in (out, *out.parents):
+        if p.exists() or p.is_symlink():
+            break
+        missing.append(p)
+    return missing
+
+
+def _leave(out: Path, fd: int, created: list[Path], drop_lock: bool) -> None:
+    """Let go of ``out``'s lock (``fd``).  The lock file is removed first (still holding it)
+    when ``drop_lock`` or when nothing else is in the folder; then the folders of ``created``
+    that are left empty."""
+    lock = out / LOCK_NAME
+    try:
+        if drop_lock or [p.name for p in out.iterdir()] == [LOCK_NAME]:
+            lock.unlink()
+        for p in created:
+            p.rmdir()
+    except OSError:  # another writer came in, or a folder is not empty: leave the rest
+        pass
+    finally:
+        os.close(fd)  # releases the flock
 
 
 @contextmanager
 def hold(out: str | Path, log=print) -> Iterator[Path]:
     """While inside: this process is the only writer of folder ``out`` (created if missing; see
     the module docstring).  On first taking the lock, temporary files of dead writers are
-    removed, each one reported through ``log`` (None: silently)."""
+    removed, each one reported through ``log`` (None: silently).  When the outermost
+    ``hold`` ends with an exception (a failed command), a lock file it created is removed, and
+    so are the folders it created that are left empty; a folder left holding nothing but the
+    lock is emptied of it however the command ended."""
+    created = _missing(Path(out))
     out = ensure_folder(out)
     st = out.stat()
     key = (st.st_dev, st.st_ino)
     with _guard:
         entry = _held.get(key)
         if entry is None:
-            entry = _held[key] = [_lock(out), 0]
+            new_lock = not (out / LOCK_NAME).exists()
+            entry = _held[key] = [_lock(out), 0, created, new_lock]
             clean_stale(out, log)
         entry[1] += 1
+    failed = True
     try:
         yield out
+        failed = False
     finally:
         with _guard:
             entry[1] -= 1
             if entry[1] == 0:
                 del _held[key]
-                os.close(entry[0])  # releases the flock
+                _leave(out, entry[0], entry[2], drop_lock=failed and entry[3])
 
 
 # ------------------------------------------------------------------------------ temp files
@@ -145,7 +203,8 @@ def temp_prefix(path: Path) -> str:
 @contextmanager
 def replacing(path: str | Path) -> Iterator[Path]:
     """A temporary path beside ``path`` to write; when the block ends normally it is flushed to
-    disk and renamed over ``path``, otherwise removed."""
+    disk and renamed over ``path``, otherwise removed.  An ``OSError`` of the write that names
+    no file (a full disk, a file-size limit) is raised again naming ``path``."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=temp_prefix(path), suffix=".tmp")
     os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp's 0600 would hide the file from other users
@@ -155,6 +214,11 @@ def replacing(path: str | Path) -> Iterator[Path]:
         with open(tmp, "rb") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
+    except OSError as e:
+        Path(tmp).unlink(missing_ok=True)
+        if e.filename is None or str(e.filename) == tmp:
+            raise OSError(e.errno, e.strerror, str(path)) from e
+        raise
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

@@ -13,6 +13,10 @@ What a run writes into its folder ``OUT``:
                            plots joint learning), with the data collected and success rate of
                            both (see :func:`validate`)
 ``checkpoint.pt``          ``agents.checkpoint`` file: φ, the world it plays, the learner's state
+``timings.json``           the clock readings, kept apart so that the files above are the same
+                           bytes in identical runs (``sha256sum`` verifies a run): seconds of
+                           training in all, and per iteration its seconds and the training
+                           seconds at its end (``wall``); written with each checkpoint
 ``intruders.pt`` ...       the learner's other policies (``extra_policies()``), saved before
                            ``checkpoint.pt``: with ``--algo pursuit`` the learned intruders'
 ``events.*``               TensorBoard scalars, when ``torch.utils.tensorboard`` imports
@@ -20,10 +24,12 @@ What a run writes into its folder ``OUT``:
 
 Resumption is bit-exact: a learner's iteration n draws its randomness from ``(seed, n)`` (see
 ``agents.learners.base``) and the validation from a fixed seed, so a run stopped and resumed
-from its checkpoint produces the same φ and the same metrics as an uninterrupted one (on the
-same machine and thread count).  Metric rows past the checkpoint (from a run that was killed)
-are dropped on resumption, and so is a torn last line (the row a killed writer was appending),
-with a warning; any other unreadable line is an error naming the file and the line.
+from its checkpoint produces the same φ and the same metrics as an uninterrupted one on the same
+machine. The torch thread count is part of the run (torch splits its sums per thread, so another
+count trains to other last bits): the checkpoint records it, a resume continues on it, and a
+resume asked for on another count is refused. Metric rows past the checkpoint (from a run that
+was killed) are dropped on resumption, and so is a torn last line (the row a killed writer was
+appending), with a warning; any other unreadable line is an error naming the file and the line.
 
 Ctrl-C: the first one lets the current iteration finish, then saves a checkpoint and stops;
 a second one stops at once, saving the state of the last *completed* iteration.  SIGTERM (what
@@ -58,6 +64,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.config import torch_threads
 from uavswarm.config import ConfigError
 from uavswarm.tasks import Task, load_tasks, save_tasks
 
@@ -65,6 +72,9 @@ from .runfolder import check_outputs, hold, replacing, write_text
 from .scenario import TASK_SETS, TRAIN_ALGOS, Scenario, dump_toml
 
 CHECKPOINT = "checkpoint.pt"
+TIMINGS = "timings.json"
+CLOCK_KEYS = ("seconds",)
+"""Keys of a learner's metrics that are clock readings: they go to ``timings.json``."""
 VALIDATION_SEED = 7919
 """Seed of every validation (the same intruder walks each time: the curve's changes are φ's)."""
 VAL_KEYS = ("val_reward", "val_data_collected", "val_success_rate", "val_reward_no_update",
@@ -207,6 +217,43 @@ def read_metrics(path: Path, log: Callable[[str], None] | None = None) -> list[d
     return rows
 
 
+# ------------------------------------------------------------------------------ timings
+class Timings:
+    """A run's clock readings, ``timings.json``: ``{"train_seconds": s, "iterations":
+    [{"iteration": n, "seconds": s, "wall": s}, ...]}`` (an iteration's own seconds, and the
+    training seconds in all at its end).  Kept out of the checkpoint and the metrics so that
+    identical runs write identical bytes there.  Written atomically with each checkpoint; on
+    resumption the entries past the checkpoint are dropped.  A clock file never stops a run:
+    an unreadable one is replaced, with a warning."""
+
+    def __init__(self, out: Path, upto: int | None = None,
+                 log: Callable[[str], None] | None = None) -> None:
+        self.path = out / TIMINGS
+        self.rows: list[dict] = []
+        if upto is not None and self.path.is_file():
+            try:
+                rows = json.loads(self.path.read_text())["iterations"]
+                self.rows = [r for r in rows if int(r["iteration"]) <= upto]
+            except (ValueError, KeyError, TypeError) as e:
+                if log is not None:
+                    log(f"warning: {self.path} is unreadable ({type(e).__name__}); its "
+                        "clock readings are dropped")
+
+    @property
+    def seconds(self) -> float | None:
+        """The training seconds at the last kept iteration (None when there is none)."""
+        return float(self.rows[-1]["wall"]) if self.rows else None
+
+    def add(self, iteration: int, seconds: float | None, wall: float) -> None:
+        self.rows.append({"iteration": int(iteration),
+                          "seconds": None if seconds is None else float(seconds),
+                          "wall": float(wall)})
+
+    def save(self, train_seconds: float) -> None:
+        write_text(self.path, json.dumps({"train_seconds": float(train_seconds),
+                                          "iterations": self.rows}) + "\n")
+
+
 # ------------------------------------------------------------------------------ validation
 def validate(learner, tasks: Sequence[Task], scn: Scenario) -> dict[str, float]:
     """Fig. 2 with the Table II protocol: adapt φ ``validation_updates`` times (sampled
@@ -257,7 +304,8 @@ def checkpoint_meta(scn: Scenario, algo: str, learner, iterations: int, extra: d
 
 def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None = None,
           seed: int | None = None, resume: bool = False, progress: bool = True,
-          log: Callable[[str], None] = print, make_learner=None) -> TrainResult:
+          log: Callable[[str], None] = print, make_learner=None,
+          threads: int | tuple[str, int] | None = None) -> TrainResult:
     """Train ``algo`` on ``scn`` into ``out`` (see the module docstring), holding ``out``
     (``scenarios.runfolder.hold``) from the checks to the last write.
 
@@ -267,6 +315,11 @@ def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None =
         seed: the learner's seed (default ``[train] seed``).
         resume: continue from ``out/checkpoint.pt``.
         make_learner: the learner factory (default ``agents.learners.make_learner``; tests).
+        threads: torch's thread count for the run (``("--threads", n)`` names where it was
+            asked, for the error).  None: a new run trains on torch's current count, a resumed
+            one on the count its checkpoint records.  A resume asked for on another count than
+            the recorded one is a ``ConfigError``: it would continue a different run.  The
+            count is set for the run and torch's previous one restored after.
 
     Raises ``TrainingInterrupted`` after saving a checkpoint on Ctrl-C or SIGTERM, and
     ``TrainingDiverged`` when an iteration produces non-finite parameters.
@@ -274,8 +327,8 @@ def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None =
     out = Path(out)
     total = _check_request(scn, algo, out, iterations, resume)
     with hold(out, log=log):
-        run = _start(scn, algo, out, total, seed, resume, log, make_learner)
-        with _stop_on_signals(log) as stop:
+        run = _start(scn, algo, out, total, seed, resume, log, make_learner, threads)
+        with torch_threads(run.threads), _stop_on_signals(log) as stop:
             run.loop(stop, progress)
     learner = run.learner
     result = TrainResult(algo=algo, out=out, iterations=learner.iteration,
@@ -325,7 +378,7 @@ def _scenario_text(scn: Scenario, out: Path) -> str | None:
 
 
 def _start(scn: Scenario, algo: str, out: Path, total: int, seed: int | None, resume: bool,
-           log: Callable[[str], None], make_learner) -> _Run:
+           log: Callable[[str], None], make_learner, threads) -> _Run:
     """Inside the held folder: the checks that read it, then the learner (resumed if asked),
     the task sets, ``scenario.toml`` and the metrics (the rows up to the checkpoint kept)."""
     from agents.learners import LEARNERS
@@ -339,16 +392,39 @@ def _start(scn: Scenario, algo: str, out: Path, total: int, seed: int | None, re
     sets = prepare_tasks(scn, out, check_existing=resume)
     groups = {"groups": scn.agent_groups()} if algo == "agents" else {}
     learner = make_learner(scn.world, sets[LEARNERS[algo].task_set], tc, **groups)
-    prior_seconds = 0.0
+    prior_seconds, stored_threads = 0.0, None
+    timings = Timings(out)
     if resume:
-        prior_seconds = _resume(learner, out / CHECKPOINT, scn, algo)
+        prior_seconds, stored_threads = _resume(learner, out / CHECKPOINT, scn, algo)
+        timings = Timings(out, upto=learner.iteration, log=log)
+        prior_seconds = prior_seconds if timings.seconds is None else timings.seconds
+    n_threads = _run_threads(out / CHECKPOINT, stored_threads, threads)
+    if resume:
         log(f"resuming {algo} from iteration {learner.iteration} of {total} "
-            f"({out / CHECKPOINT})")
+            f"({out / CHECKPOINT}) on {n_threads} torch thread{'s' * (n_threads != 1)}")
     if scenario_text is not None:
         write_text(out / "scenario.toml", scenario_text)
     metrics = MetricsLog(out, [r for r in rows if r.get("iteration", 0) <= learner.iteration])
     return _Run(scn, algo, out, total, learner, sets["validation"], prior_seconds, metrics,
-                saved_at=learner.iteration if resume else None)
+                saved_at=learner.iteration if resume else None, threads=n_threads,
+                timings=timings)
+
+
+def _run_threads(ckpt_path: Path, stored: int | None, threads) -> int:
+    """The torch thread count a run trains on: the one asked for (``threads``: an int, or
+    ``(option name, n)``), else the resumed checkpoint's (``stored``), else torch's current
+    one.  Asking a resumed run for another count than its checkpoint's is a ``ConfigError``."""
+    import torch
+    asked = ("threads", int(threads)) if isinstance(threads, int) else threads
+    if asked is None:
+        return stored or torch.get_num_threads()
+    name, n = asked
+    if stored is not None and stored != n:
+        raise ConfigError(f"{ckpt_path} was trained on {stored} torch threads, and {name} {n} "
+                          "would continue it on another count (torch splits its sums per "
+                          "thread: another run, not this one continued); resume with "
+                          f"{name} {stored}, or without {name}")
+    return n
 
 
 def _with_defaults(kind, table):
@@ -361,10 +437,11 @@ def _with_defaults(kind, table):
         return table
 
 
-def _resume(learner, ckpt_path: Path, scn: Scenario, algo: str) -> float:
+def _resume(learner, ckpt_path: Path, scn: Scenario, algo: str) -> tuple[float, int | None]:
     """Restore ``learner`` from the checkpoint of the run being resumed, after checking that it
     is a run of the same algo, [train] configuration, [world] and [tasks]; returns the training
-    seconds the run had taken."""
+    seconds that a checkpoint of an older version recorded (0 otherwise: ``timings.json``
+    holds them) and the torch thread count it recorded (None for one that records none)."""
     from agents.checkpoint import load_checkpoint
     ck = load_checkpoint(ckpt_path)
     meta = ck.meta or {}
@@ -387,7 +464,8 @@ def _resume(learner, ckpt_path: Path, scn: Scenario, algo: str) -> float:
     if ck.learner_state is None:
         raise ConfigError(f"{ckpt_path} holds no learner state to resume from")
     learner.load_state_dict(ck.learner_state)
-    return float(meta.get("train_seconds", 0.0))
+    stored = meta.get("threads")
+    return float(meta.get("train_seconds", 0.0)), int(stored) if stored else None
 
 
 class _StopRequest:
@@ -444,8 +522,10 @@ class _Run:
 
     def __init__(self, scn: Scenario, algo: str, out: Path, total: int, learner,
                  val_tasks: Sequence[Task], prior_seconds: float, metrics: MetricsLog,
-                 saved_at: int | None = None) -> None:
+                 saved_at: int | None = None, threads: int = 1,
+                 timings: Timings | None = None) -> None:
         self.scn, self.algo, self.out, self.total, self.learner = scn, algo, out, total, learner
+        self.threads, self.timings = threads, timings or Timings(out)
         self.val_tasks, self.prior_seconds, self.metrics = val_tasks, prior_seconds, metrics
         self.ckpt_path, self.saved_at = out / CHECKPOINT, saved_at
         self.validation = [{k: r[k] for k in ("iteration", *VAL_KEYS) if k in r}
@@ -463,7 +543,7 @@ class _Run:
         from agents.checkpoint import save_checkpoint
         learner, scenario = self.learner, self.scn.to_dict()
         meta = checkpoint_meta(self.scn, self.algo, learner, self.total,
-                               {"train_seconds": self.elapsed(), "validation": self.validation})
+                               {"validation": self.validation, "threads": self.threads})
         with stop.shield():
             for name, (spec, params, extra) in learner.extra_policies().items():
                 save_checkpoint(self.out / name, spec=spec, cfg=learner.cfg, params=params,
@@ -471,6 +551,9 @@ class _Run:
             save_checkpoint(self.ckpt_path, spec=learner.spec, cfg=learner.cfg,
                             params=learner.phi, learner_state=learner.state_dict(),
                             scenario=scenario, meta=meta)
+            self.timings.rows = [r for r in self.timings.rows
+                                 if r["iteration"] <= learner.iteration]
+            self.timings.save(self.elapsed())
         self.saved_at = learner.iteration
 
     def validate(self, iteration: int) -> dict[str, float]:
@@ -498,12 +581,14 @@ class _Run:
         """One learner step and its metrics row (with a validation every ``validate_every``
         iterations and at the end); the state after it becomes the rollback point."""
         m = _floats(self.learner.step())
+        clock = {k: m.pop(k) for k in CLOCK_KEYS if k in m}
         it = self.learner.iteration
         self.check_finite(it)
-        row = {**m, "iteration": it, "wall": self.elapsed()}
+        row = {**m, "iteration": it}
         if it % self.scn.run.validate_every == 0 or it == self.total:
             row.update(self.validate(it))
         self.metrics.write(row)
+        self.timings.add(it, clock.get("seconds"), self.elapsed())
         self.snapshot = copy.deepcopy(self.learner.state_dict())
         return m
 

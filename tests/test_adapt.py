@@ -14,7 +14,6 @@ from agents.adapt import EvalResult, adapt, ci95, evaluate, t_quantile
 from agents.policy import PolicySpec, init_params, repeat_params
 from uavswarm import CAUSES, ConfigError, TaskSampler, WorldConfig
 
-torch.set_num_threads(1)
 CFG = WorldConfig()
 SPEC = PolicySpec.for_collector(CFG)
 UNSEEN = TaskSampler(CFG).sample(8, seed=100)

@@ -11,8 +11,6 @@ from agents.rollout import rollout
 from uavswarm import CAUSES, Core, TaskSampler, WorldConfig
 from uavswarm.config import ConfigError
 
-torch.set_num_threads(1)
-
 COLLISION = CAUSES.index("collision")
 # one intruder on the straight flight's path, barely moving (0.01 m per slot); a large final
 # area and equal penalties for a collision and for leaving the area, so that flying round the

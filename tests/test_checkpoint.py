@@ -21,7 +21,6 @@ from agents.policy import PolicySpec, init_params, logits
 from agents.rollout import rollout
 from uavswarm import ConfigError, TaskSampler, WorldConfig
 
-torch.set_num_threads(1)
 CFG = WorldConfig(horizon=10)
 SPEC = PolicySpec.for_collector(CFG)
 

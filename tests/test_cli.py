@@ -9,7 +9,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -18,6 +17,7 @@ import torch
 from agents.checkpoint import load_checkpoint, save_checkpoint
 from agents.policy import PolicySpec, init_params
 from scenarios.cli import main
+from tests._harness import timeout, wait_rows
 from tests._tiny import tiny_scenario
 from uavswarm import WorldConfig
 
@@ -174,13 +174,9 @@ def test_sigint_in_a_real_process(tiny, tmp_path):
     proc = subprocess.Popen([str(UAVSWARM), "train", str(tiny), "--algo", "joint", "--out",
                              str(out), "--iterations", "100000", "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    deadline = time.time() + 60
-    metrics = out / "metrics.jsonl"
-    while time.time() < deadline and not (metrics.exists() and
-                                          len(metrics.read_text().splitlines()) >= 3):
-        time.sleep(0.1)
+    wait_rows(out, 3, proc)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=timeout(600))
     assert proc.returncode == 130, err
     assert "checkpoint saved" in err and "Traceback" not in err
     ck = load_checkpoint(out / "checkpoint.pt")
@@ -369,7 +365,7 @@ def test_layout_mismatch_is_refused(trained, capsys, tmp_path):
 def test_console_script_bad_value(tmp_path):
     r = subprocess.run([str(UAVSWARM), "train", "paper", "--algo", "fomaml", "--out",
                         str(tmp_path), "--set", "world.intruders=five"],
-                       capture_output=True, text=True, timeout=120)
+                       capture_output=True, text=True, timeout=timeout(600))
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "Traceback" not in r.stderr
     assert "intruders must be an integer, got 'five'" in r.stderr

@@ -26,7 +26,6 @@ from agents.rollout import Rollout, rollout
 from uavswarm import ConfigError, TaskSampler, WorldConfig
 from uavswarm.core import COLLISION, GOAL, LOST
 
-torch.set_num_threads(1)
 CFG = WorldConfig(horizon=15)
 SPEC = PolicySpec.for_collector(CFG)
 HEAD = PolicySpec.for_collector(CFG, (50, 20), 8, 5.0)

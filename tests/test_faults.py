@@ -7,13 +7,9 @@ a named file is about to change, so the kill lands at that moment every time).""
 from __future__ import annotations
 
 import fcntl
-import json
 import os
 import shutil
 import signal
-import subprocess
-import sys
-import time
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -23,59 +19,7 @@ import torch
 from agents.checkpoint import CheckpointError, load_checkpoint
 from scenarios.cli import main
 from scenarios.runfolder import LOCK_NAME, hold
-
-ROOT = Path(__file__).resolve().parents[1]
-ENV = {**os.environ, "PYTHONUNBUFFERED": "1",
-       "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
-FAST = """\
-extends = "paper"
-name = "faults"
-
-[world]
-horizon = 10
-
-[tasks]
-n_train = 2
-n_validation = 1
-n_eval = 2
-
-[train]
-meta_batch = 1
-inner_updates = 1
-episodes = 1
-iterations = 6
-checkpoint_every = 50
-validate_every = 4
-validation_updates = 0
-validation_episodes = 1
-
-[eval]
-updates = 1
-episodes = 1
-eval_episodes = 1
-"""
-# A child CLI that sends itself the signal argv[1] at the moment the file named argv[2] first
-# changes: just before os.replace puts another file in its place, or just after open() for
-# writing has truncated it.
-HOOKED = """\
-import builtins, os, sys
-sig, name = int(sys.argv[1]), sys.argv[2]
-real_replace, real_open = os.replace, builtins.open
-def hit(path):
-    if os.path.basename(str(path)) == name:
-        os.kill(os.getpid(), sig)
-def replace(src, dst, *a, **k):
-    hit(dst)
-    return real_replace(src, dst, *a, **k)
-def open_(file, mode="r", *a, **k):
-    fh = real_open(file, mode, *a, **k)
-    if "w" in mode:
-        hit(file)
-    return fh
-os.replace, builtins.open = replace, open_
-from scenarios.cli import main
-sys.exit(main(sys.argv[3:]))
-"""
+from tests._harness import FAST, child, metrics_rows, timeout, train_argv, wait_rows
 
 
 @pytest.fixture(scope="module")
@@ -83,18 +27,6 @@ def scn(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("scenario") / "faults.toml"
     path.write_text(FAST)
     return path
-
-
-def _train(scn: Path, out: Path, *extra: str) -> list[str]:
-    return ["train", str(scn), "--algo", "fomaml", "--out", str(out), "--quiet", *extra]
-
-
-def _child(argv: list[str], hook: tuple[int, str] | None = None, **kw):
-    """``uavswarm argv`` in a child process (``hook``: the signal and file of ``HOOKED``)."""
-    cmd = [sys.executable, "-m", "scenarios.cli", *argv] if hook is None else \
-        [sys.executable, "-c", HOOKED, str(int(hook[0])), hook[1], *argv]
-    return subprocess.Popen(cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -106,38 +38,22 @@ def reference(scn, tmp_path_factory):
     def get(n: int) -> Path:
         if n not in runs:
             runs[n] = tmp_path_factory.mktemp(f"ref{n}")
-            assert main(_train(scn, runs[n], "--iterations", str(n))) == 0
+            assert main(train_argv(scn, runs[n], "--iterations", str(n))) == 0
         return runs[n]
     return get
 
 
-def _rows(out: Path) -> list[dict]:
-    with open(out / "metrics.jsonl") as fh:
-        return [json.loads(line) for line in fh]
-
-
 def _same_run(a: Path, b: Path) -> None:
-    """Same φ, same metrics (but the clocks) in two run folders."""
-    ca, cb = load_checkpoint(a / "checkpoint.pt"), load_checkpoint(b / "checkpoint.pt")
-    assert all(torch.equal(ca.params[k], cb.params[k]) for k in ca.params)
-    strip = [[{k: v for k, v in r.items() if k not in ("wall", "seconds")} for r in _rows(d)]
-             for d in (a, b)]
-    assert strip[0] == strip[1]
+    """The same run in two folders: the same bytes in its checkpoint and metrics (the clock
+    readings are in ``timings.json``)."""
+    for name in ("checkpoint.pt", "metrics.jsonl", "metrics.csv"):
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
 
 
 def _error_line(capsys) -> str:
     err = capsys.readouterr().err.strip()
     assert "Traceback" not in err and err.count("\n") == 0, err
     return err
-
-
-def _wait_rows(out: Path, n: int, proc, timeout: float = 60) -> None:
-    deadline = time.time() + timeout
-    metrics = out / "metrics.jsonl"
-    while not (metrics.exists() and len(metrics.read_text().splitlines()) >= n):
-        assert proc.poll() is None, proc.communicate()
-        assert time.time() < deadline, "the child wrote no metrics"
-        time.sleep(0.02)
 
 
 # ------------------------------------------------------------------------------ writers, SIGTERM
@@ -161,15 +77,15 @@ def test_second_writer_refused_and_sigterm_saves(scn, reference, tmp_path, capsy
     from a checkpoint: exit 143 after saving the last completed iteration; ``--resume`` then
     gives exactly the uninterrupted run."""
     out = tmp_path / "D"
-    proc = _child(_train(scn, out, "--iterations", "100000"))
+    proc = child(train_argv(scn, out, "--iterations", "100000"))
     try:
-        _wait_rows(out, 3, proc)
-        assert main(_train(scn, out, "--iterations", "3", "--seed", "9")) == 2
+        wait_rows(out, 3, proc)
+        assert main(train_argv(scn, out, "--iterations", "3", "--seed", "9")) == 2
         line = _error_line(capsys)
         assert f"pid {proc.pid}" in line and "in use" in line
         assert (out / LOCK_NAME).read_text().split()[0] == str(proc.pid)
         proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=timeout(600))
     finally:
         proc.kill()
     assert proc.returncode == 143, err
@@ -178,9 +94,9 @@ def test_second_writer_refused_and_sigterm_saves(scn, reference, tmp_path, capsy
     ck = load_checkpoint(out / "checkpoint.pt")
     k = ck.meta["iteration"]
     assert 2 <= k < 100000 and ck.meta["train_config"]["seed"] != 9
-    its = [r["iteration"] for r in _rows(out)]
+    its = [r["iteration"] for r in metrics_rows(out)]
     assert its[:k + 1] == list(range(k + 1)) and len(its) <= k + 2  # one writer's rows, once
-    assert main(_train(scn, out, "--iterations", str(k + 2), "--resume")) == 0
+    assert main(train_argv(scn, out, "--iterations", str(k + 2), "--resume")) == 0
     _same_run(out, reference(k + 2))
 
 
@@ -188,9 +104,9 @@ def test_sigterm_during_a_checkpoint_write_waits_for_it(scn, tmp_path):
     """A SIGTERM arriving while the checkpoint is being renamed into place: the write
     completes, the run stops right there (143), and no temporary file is left."""
     out = tmp_path / "D"
-    proc = _child(_train(scn, out, "--iterations", "100000", "--set",
+    proc = child(train_argv(scn, out, "--iterations", "100000", "--set",
                          "train.checkpoint_every=3"), hook=(signal.SIGTERM, "checkpoint.pt"))
-    _, err = proc.communicate(timeout=120)
+    _, err = proc.communicate(timeout=timeout(600))
     assert proc.returncode == 143, err
     assert "stopped by SIGTERM at iteration 3" in err
     assert load_checkpoint(out / "checkpoint.pt").meta["iteration"] == 3
@@ -203,17 +119,17 @@ def test_sigkill_as_resume_rewrites_metrics(scn, reference, tmp_path, capsys):
     is replaced by a rename, never truncated first); the dead writer's lock is taken over and
     its temporary file removed by the next run, which resumes bit-exactly."""
     out = tmp_path / "D"
-    assert main(_train(scn, out, "--iterations", "4")) == 0
+    assert main(train_argv(scn, out, "--iterations", "4")) == 0
     before = (out / "metrics.jsonl").read_bytes()
-    proc = _child(_train(scn, out, "--iterations", "6", "--resume"),
+    proc = child(train_argv(scn, out, "--iterations", "6", "--resume"),
                   hook=(signal.SIGKILL, "metrics.jsonl"))
-    proc.communicate(timeout=120)
+    proc.communicate(timeout=timeout(600))
     assert proc.returncode == -signal.SIGKILL
     assert (out / "metrics.jsonl").read_bytes() == before  # 4 rows, not 0
     (stale,) = out.glob(f"metrics.jsonl.{proc.pid}.*.tmp")
     assert (out / LOCK_NAME).read_text().split()[0] == str(proc.pid)  # the dead holder's
     capsys.readouterr()
-    assert main(_train(scn, out, "--iterations", "6", "--resume")) == 0
+    assert main(train_argv(scn, out, "--iterations", "6", "--resume")) == 0
     assert f"removed {stale}" in capsys.readouterr().out and not stale.exists()
     assert (out / LOCK_NAME).read_text().split()[0] == str(os.getpid())
     _same_run(out, reference(6))
@@ -224,9 +140,9 @@ def test_sigkill_during_checkpoint_write_leaves_no_litter(scn, tmp_path, capsys)
     the next run into the folder removes it (and the pid-less ones of older versions), but not
     a live process's temporary file nor the user's own files."""
     out = tmp_path / "D"
-    proc = _child(_train(scn, out, "--iterations", "4", "--set", "train.checkpoint_every=2"),
+    proc = child(train_argv(scn, out, "--iterations", "4", "--set", "train.checkpoint_every=2"),
                   hook=(signal.SIGKILL, "checkpoint.pt"))
-    proc.communicate(timeout=120)
+    proc.communicate(timeout=timeout(600))
     assert proc.returncode == -signal.SIGKILL
     assert not (out / "checkpoint.pt").exists()
     (dead,) = out.glob(f"checkpoint.pt.{proc.pid}.*.tmp")
@@ -236,7 +152,7 @@ def test_sigkill_during_checkpoint_write_leaves_no_litter(scn, tmp_path, capsys)
     for p in (old, live, mine):
         p.write_bytes(b"x")
     capsys.readouterr()
-    assert main(_train(scn, out, "--iterations", "2")) == 0
+    assert main(train_argv(scn, out, "--iterations", "2")) == 0
     text = capsys.readouterr().out
     assert f"removed {dead}" in text and f"removed {old}" in text
     assert not dead.exists() and not old.exists() and live.exists() and mine.exists()
@@ -249,19 +165,19 @@ def test_torn_last_metrics_line_is_dropped_on_resume(scn, reference, tmp_path, c
     the file and the line, and goes on bit-exactly.  A bad line elsewhere is an error naming
     the file and the line."""
     out = tmp_path / "D"
-    assert main(_train(scn, out, "--iterations", "4")) == 0
+    assert main(train_argv(scn, out, "--iterations", "4")) == 0
     bad = tmp_path / "bad"
     shutil.copytree(out, bad)
     with open(out / "metrics.jsonl", "a") as fh:
         fh.write('{"iteration": 4, "rew')
     capsys.readouterr()
-    assert main(_train(scn, out, "--iterations", "6", "--resume")) == 0
+    assert main(train_argv(scn, out, "--iterations", "6", "--resume")) == 0
     assert f"warning: {out / 'metrics.jsonl'} line 6 is a torn row" in capsys.readouterr().out
     _same_run(out, reference(6))
     lines = (bad / "metrics.jsonl").read_text().splitlines()
     lines[1] = lines[1][:20]
     (bad / "metrics.jsonl").write_text("\n".join(lines) + "\n")
-    assert main(_train(scn, bad, "--iterations", "6", "--resume")) == 2
+    assert main(train_argv(scn, bad, "--iterations", "6", "--resume")) == 2
     assert f"{bad / 'metrics.jsonl'} line 2 is not a metrics row" in _error_line(capsys)
 
 
@@ -299,12 +215,13 @@ def test_train_keeps_its_scenario_input(scn, tmp_path, capsys):
     """``train D/scenario.toml --out D``: rewriting it with the same resolved scenario is no
     overwrite (a run resumes from its own scenario.toml); changing it is refused."""
     out = tmp_path / "D"
-    assert main(_train(scn, out, "--iterations", "1")) == 0
+    assert main(train_argv(scn, out, "--iterations", "1")) == 0
     own = out / "scenario.toml"
     text = own.read_text()
-    assert main(_train(own, out, "--iterations", "2", "--resume")) == 0
+    assert main(train_argv(own, out, "--iterations", "2", "--resume")) == 0
     assert own.read_text() == text
-    assert main(_train(own, out, "--iterations", "2", "--resume", "--set", "eval.updates=3")) == 2
+    assert main(train_argv(own, out, "--iterations", "2", "--resume", "--set",
+                           "eval.updates=3")) == 2
     assert "would overwrite this command's input" in _error_line(capsys)
     assert own.read_text() == text
 
@@ -315,7 +232,7 @@ def test_diverged_training_saves_nothing(scn, tmp_path, capsys):
     iteration's φ is infinite; training stops with
     a one-line error naming it and saves no checkpoint."""
     out = tmp_path / "D"
-    assert main(_train(scn, out, "--set", "train.meta_lr=1e38")) == 2
+    assert main(train_argv(scn, out, "--set", "train.meta_lr=1e38")) == 2
     line = _error_line(capsys)
     assert "iteration 1 produced non-finite parameters" in line
     assert "no checkpoint was saved" in line
@@ -347,7 +264,7 @@ def test_divergence_keeps_the_last_good_checkpoint(scn, tmp_path):
         train(load_scenario(scn, ["train.checkpoint_every=2"]), "fomaml", out,
               progress=False, log=lambda s: None, make_learner=make)
     assert load_checkpoint(out / "checkpoint.pt").meta["iteration"] == 2
-    assert [r["iteration"] for r in _rows(out)] == [0, 1, 2]
+    assert [r["iteration"] for r in metrics_rows(out)] == [0, 1, 2]
 
 
 def test_non_finite_checkpoint_is_refused(reference, tmp_path, capsys):

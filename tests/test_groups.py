@@ -17,7 +17,6 @@ from scenarios.scenario import Scenario, ScenarioError, load_scenario
 from scenarios.sections import parse_agents
 from uavswarm import ConfigError, TaskSampler, WorldConfig
 
-torch.set_num_threads(1)
 CFG = WorldConfig(horizon=15, collectors=2, intruders=2, intruder_reward="pursue")
 TASKS = TaskSampler(CFG).sample(6, seed=0)
 TINY = dict(meta_batch=3, inner_updates=3, episodes=4, hidden=(8, 6), seed=3)

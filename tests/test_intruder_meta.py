@@ -25,7 +25,6 @@ from scenarios.sections import parse_agents, parse_opponents
 from uavswarm import ConfigError, TaskSampler, WorldConfig
 from uavswarm.core import intruder_obs_dim
 
-torch.set_num_threads(1)
 CFG = WorldConfig(horizon=15, intruders=3, intruder_reward="pursue", intruder_step=7.0,
                   sensing_range=15.0)
 TASKS = TaskSampler(CFG).sample(6, seed=0)

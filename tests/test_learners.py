@@ -17,7 +17,6 @@ from agents.policy import select
 from agents.rollout import rollout
 from uavswarm import ConfigError, TaskSampler, WorldConfig
 
-torch.set_num_threads(1)
 CFG = WorldConfig(horizon=15)
 TASKS = TaskSampler(CFG).sample(6, seed=0)
 TINY = dict(meta_batch=3, inner_updates=3, episodes=4, hidden=(8, 6))

@@ -11,8 +11,6 @@ from agents.loss import LossConfig, reinforce_loss, returns
 from agents.policy import PolicySpec, init_params, logits, repeat_params, select
 from agents.rollout import Rollout
 
-torch.set_num_threads(1)
-
 SPEC = PolicySpec(obs_dim=2, n_actions=3, hidden=(4, 3))
 # two episodes of one task: rewards 1, 2, 3 (H = 3) and 4, 5 (H = 2, then padding)
 REWARDS = [[1.0, 2.0, 3.0], [4.0, 5.0, 0.0]]

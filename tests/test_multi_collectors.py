@@ -18,7 +18,6 @@ from scenarios.scenario import load_scenario
 from scenarios.train import train
 from uavswarm import ConfigError, Core, TaskSampler, WorldConfig
 
-torch.set_num_threads(1)
 STRAIGHT = 2  # the middle of the 5 turns: no turn
 
 

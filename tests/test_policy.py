@@ -23,7 +23,6 @@ from agents.rollout import rollout
 from uavswarm import CAUSES, ConfigError, TaskSampler, WorldConfig
 from uavswarm.core import collector_obs_dim, intruder_obs_dim
 
-torch.set_num_threads(1)
 K = 3
 SPEC = PolicySpec(obs_dim=7, n_actions=5, hidden=(6, 4))
 

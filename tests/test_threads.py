@@ -11,13 +11,6 @@ from scenarios.cli import apply_threads, main
 from uavswarm.config import ConfigError
 
 
-@pytest.fixture(autouse=True)
-def _one_thread_after(monkeypatch):
-    monkeypatch.delenv(THREADS_ENV, raising=False)
-    yield
-    torch.set_num_threads(1)  # what the other test files run on
-
-
 def test_default_leaves_torch_as_it_is():
     assert ThreadsConfig().threads == 0
     for n in (2, 1):

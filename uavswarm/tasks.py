@@ -44,6 +44,9 @@ TASK_FORMAT = "uavswarm-tasks/1"
 MAX_GNS = 2 ** MAX_ID_BITS
 """Most GNs of a task: as many as ``WorldConfig.id_bits`` can name at its largest."""
 
+_UMASK = os.umask(0o022)  # the process's umask, read once (os.umask can only swap it)
+os.umask(_UMASK)
+
 
 def _check_array(name: str, arr: np.ndarray, lo: float, hi: float, why: str) -> None:
     """Every value of ``arr`` finite and in [lo, hi]; the error names the first one that is not
@@ -205,9 +208,14 @@ def save_tasks(tasks: Sequence[Task], path: str | Path, meta: dict | None = None
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", suffix=".tmp")
     try:
+        os.fchmod(fd, 0o666 & ~_UMASK)  # mkstemp's 0600 would hide the file from other users
         with os.fdopen(fd, "w") as fh:
             json.dump(doc, fh)
         os.replace(tmp, path)
+    except OSError as e:  # a full disk or a file-size limit names no file: name this one
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise OSError(e.errno, e.strerror, str(path)) from e
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
