@@ -27,6 +27,7 @@ from uavswarm.config import (
     check_value,
     setting,
 )
+from uavswarm.swarm_env import AGENT_GROUPS, COLLECTOR_GROUP, INTRUDER_GROUP, renamed
 
 TASK_SETS = ("train", "validation", "eval", "figure")
 """Task sets of a scenario, each drawn from its own child stream of ``[tasks] seed``; ``figure``
@@ -170,6 +171,11 @@ def check_options(options: Any) -> None:
 
 # ------------------------------------------------------------------------------ [agents]
 AGENT_ROLES = ("collector", "intruder")
+"""The roles of ``agents.learners.groups`` (the kinds of agent), in the order of
+``uavswarm.swarm_env.AGENT_GROUPS``, the agent groups that name them in the table."""
+ROLE_OF_GROUP = dict(zip(AGENT_GROUPS, AGENT_ROLES))
+ALL_KEYS = {f"{g}s": g for g in AGENT_GROUPS}
+"""``data_collectors`` / ``intruders``: the learner of every agent of that group."""
 OPPONENT_KEYS = ("opponents", "test_opponents")
 
 
@@ -180,11 +186,12 @@ def parse_agents(table: Mapping[str, Any], collectors: int, intruders: int
 
     Keys (every value a learner of ``agents.config.GROUP_ALGOS``):
 
-    - ``collector_<c>`` / ``intruder_<i>``: the learner of one agent (c < ``[world]
-      collectors``, i < ``[world] intruders``);
-    - ``collectors`` / ``intruders``: the learner of every collector / intruder not named
-      on its own;
-    - ``share``: a list of lists of agent names, e.g. ``[["collector_0", "collector_1"]]``:
+    - ``data_collector_<c>`` / ``intruder_<i>``: the learner of one agent (the env's agent
+      names; c < ``[world] collectors``, i < ``[world] intruders``);
+    - ``data_collectors`` / ``intruders``: the learner of every agent of the group
+      ``data_collector`` / ``intruder`` not named on its own;
+    - ``share``: a list of lists of agent names, e.g.
+      ``[["data_collector_0", "data_collector_1"]]``:
       each list is one group sharing one φ (agents of one role and one learner, two at
       least, each in one list at most).
 
@@ -206,7 +213,7 @@ def parse_agents(table: Mapping[str, Any], collectors: int, intruders: int
     if not table:
         return ()
     fixed = bool(parse_opponents(table)[0])
-    algo = _agent_algos(table, {"collector": collectors, "intruder": intruders}, fixed)
+    algo = _agent_algos(table, dict(zip(AGENT_GROUPS, (collectors, intruders))), fixed)
     shared = _shared_groups(table.get("share", []), algo)
     groups, placed = [], set()
     for name in algo:
@@ -215,7 +222,7 @@ def parse_agents(table: Mapping[str, Any], collectors: int, intruders: int
         members = next((s for s in shared if name in s), [name])
         placed.update(members)
         groups.append({"name": "+".join(members), "algo": algo[name],
-                       "role": name.rsplit("_", 1)[0],
+                       "role": ROLE_OF_GROUP[name.rsplit("_", 1)[0]],
                        "indices": [int(m.rsplit("_", 1)[1]) for m in members]})
     return tuple(groups)
 
@@ -253,25 +260,27 @@ def _agent_algos(table: Mapping[str, Any], counts: Mapping[str, int], fixed: boo
     """``{agent name: learner}`` for every agent the table gives one, collectors first;
     ``fixed``: opponents play the collectors (none may have a learner, intruders
     meta-learn)."""
-    names = [f"{r}_{i}" for r in AGENT_ROLES for i in range(counts[r])]
+    names = [f"{g}_{i}" for g in AGENT_GROUPS for i in range(counts[g])]
     for key, value in table.items():
         if key in ("share", *OPPONENT_KEYS):
             continue
-        if key not in names and key not in ("collectors", "intruders"):
-            raise ConfigError(f"unknown agent {key!r}; this world's agents: "
-                              f"{', '.join(names)} (and the keys collectors, intruders, share)")
+        if key not in names and key not in ALL_KEYS:
+            new = renamed(key) or ("data_collectors" if key == "collectors" else None)
+            hint = f" (did you mean {new!r}?)" if new else ""
+            raise ConfigError(f"unknown agent {key!r}{hint}; this world's agents: "
+                              f"{', '.join(names)} (and the keys {', '.join(ALL_KEYS)}, share)")
         if not isinstance(value, str) or value not in GROUP_ALGOS:
             raise ConfigError(f"{key} = {value!r}: the learner must be one of "
                               f"{', '.join(GROUP_ALGOS)}")
-    if "intruders" in table and not counts["intruder"]:
+    if "intruders" in table and not counts[INTRUDER_GROUP]:
         raise ConfigError(f"intruders = {table['intruders']!r}, but [world] intruders = 0")
     out = {n: table.get(n, table.get(n.rsplit("_", 1)[0] + "s")) for n in names}
     if fixed:
         return _meta_intruders(out)
-    missing = [n for n in names if n.startswith("collector") and out[n] is None]
+    missing = [n for n in names if n.startswith(COLLECTOR_GROUP) and out[n] is None]
     if missing:
         raise ConfigError(f"{', '.join(missing)} has no learner: every collector needs one "
-                          f"(e.g. {missing[0]} = \"fomaml\", or collectors = \"fomaml\")")
+                          f"(e.g. {missing[0]} = \"fomaml\", or data_collectors = \"fomaml\")")
     return {n: a for n, a in out.items() if a is not None}
 
 
@@ -279,7 +288,7 @@ def _meta_intruders(algo: Mapping[str, str | None]) -> dict[str, str]:
     """The learners of a table with ``opponents``: none for a collector, one of
     ``META_ALGOS`` for every intruder that has one, at least one such intruder."""
     given = {n: a for n, a in algo.items() if a is not None}
-    taken = [n for n in given if n.startswith("collector")]
+    taken = [n for n in given if n.startswith(COLLECTOR_GROUP)]
     if taken:
         raise ConfigError(f"{', '.join(taken)} = {given[taken[0]]!r}: with opponents the "
                           "collectors are the opponents' policies and have no learner")
@@ -296,14 +305,16 @@ def _shared_groups(share: Any, algo: Mapping[str, str]) -> list[list[str]]:
     per list, two agents at least, no agent twice."""
     if not isinstance(share, list) or not all(isinstance(s, list) for s in share):
         raise ConfigError(f"share must be a list of lists of agent names, e.g. "
-                          f"[[\"collector_0\", \"collector_1\"]], got {share!r}")
+                          f"[[\"data_collector_0\", \"data_collector_1\"]], got {share!r}")
     seen: set[str] = set()
     for s in share:
         bad = [n for k, n in enumerate(s)
                if not isinstance(n, str) or n not in algo or n in seen or n in s[:k]]
         if bad or len(s) < 2:
+            new = [renamed(n) for n in bad if renamed(n)]
+            hint = f"; did you mean {new[0]!r}?" if new else ""
             raise ConfigError(f"share {s!r}: {bad or 'two agents at least'} (an agent of this "
-                              f"world with a learner, in one share list at most)")
+                              f"world with a learner, in one share list at most){hint}")
         seen.update(s)
         kinds = {(n.rsplit("_", 1)[0], algo[n]) for n in s}
         if len(kinds) > 1:

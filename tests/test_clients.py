@@ -83,7 +83,7 @@ def test_state_passes_pettingzoos_state_test_and_reads_the_core(kw):
 def test_infos_have_the_same_keys_types_and_shapes_on_every_step():
     env = uavswarm.parallel_env(collectors=2, intruders=3)
     _, infos = env.reset(seed=0)
-    spec = {k: (type(v), np.shape(v)) for k, v in infos["collector_0"].items()}
+    spec = {k: (type(v), np.shape(v)) for k, v in infos["data_collector_0"].items()}
     assert tuple(spec) == INFO_KEYS and spec["position"] == (np.ndarray, (2,))
     rng = np.random.default_rng(1)
     seen = set()
@@ -98,7 +98,7 @@ def test_infos_have_the_same_keys_types_and_shapes_on_every_step():
             _, _, term, trunc, infos = env.step(acts)
             assert not any(trunc.values())
             for agent, info in infos.items():
-                if agent.startswith("collector"):
+                if agent.startswith("data_collector"):
                     assert (info["cause"] != 0) == term[agent]  # 0 ("none") until it ends
                     assert info["success"] == (CAUSES[info["cause"]] == "goal")
                     seen.add(CAUSES[info["cause"]])
@@ -154,7 +154,7 @@ def test_agent_gym_env_trains_an_intruder_view():
 
     cfg = uavswarm.WorldConfig(intruders=2, intruder_reward="pursue")
     env = uavswarm.wrappers.AgentGymEnv(agent="intruder_0", cfg=cfg,
-                                        policies={"collector_0": StraightToGoal(cfg)})
+                                        policies={"data_collector_0": StraightToGoal(cfg)})
     from gymnasium.utils.env_checker import check_env
 
     check_env(env, skip_render_check=True)
@@ -168,6 +168,45 @@ def test_agent_gym_env_trains_an_intruder_view():
     assert 0 < n <= cfg.horizon
 
 
+@pytest.mark.parametrize("use", [
+    lambda: uavswarm.parallel_env().observation_space("collector_0"),
+    lambda: uavswarm.parallel_env().action_space("collector_0"),
+    lambda: _reset(uavswarm.parallel_env()).step({"collector_0": 2}),
+    lambda: uavswarm.ScriptedAgents(uavswarm.parallel_env(), {"collector_0": _Straight()}),
+    lambda: uavswarm.AgentGymEnv(agent="collector_0"),
+    lambda: uavswarm.CollectorGymEnv(agent="collector_0"),
+    lambda: gymnasium.make("uavswarm/Collector-v0", agent="collector_0"),
+    lambda: uavswarm.CollectorVectorEnv(2, agent="collector_0"),
+    lambda: uavswarm.CollectorVectorEnv(2, collectors=2,
+                                        policies={"collector_1": _Straight()}),
+])
+def test_the_agent_names_torchrl_reserves_are_refused_with_the_names_to_use(use):
+    """``collector`` is a root key of TorchRL's collectors: the agents are ``data_collector_<c>``
+    (group ``data_collector``), and ``collector_<c>`` is refused in one line naming it."""
+    with pytest.raises(KeyError) as err:
+        use()
+    msg = str(err.value)
+    assert "\n" not in msg and "collector_" in msg
+    assert "did you mean 'data_collector_" in msg
+
+
+class _Straight:
+    def act(self, obs, rng):
+        return np.full(len(obs), 2, np.int64)
+
+
+def _reset(env):
+    env.reset(seed=0)
+    return env
+
+
+def test_agent_names_and_groups():
+    env = uavswarm.parallel_env(collectors=2, intruders=1)
+    assert env.possible_agents == ["data_collector_0", "data_collector_1", "intruder_0"]
+    assert {a.rsplit("_", 1)[0] for a in env.possible_agents} == set(uavswarm.AGENT_GROUPS)
+    assert uavswarm.AGENT_GROUPS == ("data_collector", "intruder")
+
+
 # --------------------------------------------------------------------- the clients
 def test_torchrl_pettingzoo_wrapper_rolls_out_across_episodes():
     torchrl_envs = pytest.importorskip("torchrl.envs")
@@ -175,14 +214,33 @@ def test_torchrl_pettingzoo_wrapper_rolls_out_across_episodes():
 
     env = torchrl_envs.PettingZooWrapper(uavswarm.parallel_env(intruders=2), use_mask=True,
                                          return_state=True)
-    assert env.group_map == {"collector": ["collector_0"],
+    assert env.group_map == {"data_collector": ["data_collector_0"],
                              "intruder": ["intruder_0", "intruder_1"]}
     check_env_specs(env)
     td = env.rollout(150, break_when_any_done=False)  # resets inside: several episodes
     assert td["next", "done"].sum() >= 2
-    cause = td["next", "collector", "info", "cause"]
+    cause = td["next", "data_collector", "info", "cause"]
     assert set(cause.unique().tolist()) <= set(range(len(CAUSES))) and cause.max() > 0
     assert td["next", "state"].shape[-1] == state_dim(uavswarm.WorldConfig(intruders=2))
+
+
+def test_torchrl_collector_collects_from_the_pettingzoo_wrapper():
+    """TorchRL's ``Collector`` writes ``("collector", "traj_ids")`` into every batch: no agent
+    group may be named ``collector``."""
+    pytest.importorskip("torchrl.collectors")
+    from torchrl.collectors import Collector
+    from torchrl.envs import PettingZooWrapper
+
+    env = PettingZooWrapper(uavswarm.parallel_env(intruders=2), use_mask=True, seed=0)
+    collector = Collector(env, None, frames_per_batch=60, total_frames=180)
+    batches = list(collector)
+    collector.shutdown()
+    assert len(batches) == 3
+    for td in batches:
+        assert td["collector", "traj_ids"].shape == (60,)
+        assert td["next", "data_collector", "reward"].shape == (60, 1, 1)
+        assert td["next", "intruder", "reward"].shape == (60, 2, 1)
+    assert batches[-1]["collector", "traj_ids"].max() >= 1  # episodes ended inside
 
 
 def test_torchrl_gym_env_probes_frameskip():

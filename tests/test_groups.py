@@ -27,7 +27,7 @@ def group(name, algo, role, *idx):
     return {"name": name, "algo": algo, "role": role, "indices": list(idx)}
 
 
-TWO = [group("collector_0", "fomaml", "collector", 0), group("collector_1", "reptile",
+TWO = [group("data_collector_0", "fomaml", "collector", 0), group("data_collector_1", "reptile",
                                                             "collector", 1),
        group("intruders", "fomaml", "intruder", 0, 1)]
 
@@ -106,7 +106,7 @@ def test_a_groups_gradient_is_zero_for_every_other_group():
 
 
 def test_a_group_learns_from_its_own_rows_only():
-    """Group collector_0's update after one shared step is FOMAML's on the rows it was sent."""
+    """Group data_collector_0's update after one shared step is FOMAML's on the rows it was sent."""
     L = agents()
     sent, play = [], L._play
 
@@ -121,12 +121,12 @@ def test_a_group_learns_from_its_own_rows_only():
     L.step()
     tasks = L.sample_tasks(np.random.default_rng([TINY["seed"], 0]))
     drive([solo._plan(tasks)], lambda reqs: [sent.pop(0)])
-    assert same(solo.phi, L.members["collector_0"].phi) and not sent
+    assert same(solo.phi, L.members["data_collector_0"].phi) and not sent
 
 
 def test_groups_play_one_rollout_per_round_and_own_parameters():
-    L = agents([group("collector_0", "fomaml", "collector", 0),
-                group("collector_1", "joint", "collector", 1)])
+    L = agents([group("data_collector_0", "fomaml", "collector", 0),
+                group("data_collector_1", "joint", "collector", 1)])
     calls = []
     play = L._play
     L._play = lambda tasks, reqs, rng: calls.append([r is None for r in reqs]) or play(
@@ -135,8 +135,8 @@ def test_groups_play_one_rollout_per_round_and_own_parameters():
     m = L.step()
     # FOMAML needs I = 3 rollouts, joint one: joint plays its updated φ in rounds 2 and 3
     assert calls == [[False, False], [False, True], [False, True]]
-    assert not same(L.members["collector_0"].phi, L.members["collector_1"].phi)
-    assert {"collector_0_meta_grad_norm", "collector_1_reward", "reward"} <= set(m)
+    assert not same(L.members["data_collector_0"].phi, L.members["data_collector_1"].phi)
+    assert {"data_collector_0_meta_grad_norm", "data_collector_1_reward", "reward"} <= set(m)
     assert set(L.collector_params()) == {0, 1}
 
 
@@ -146,7 +146,7 @@ def test_per_group_checkpoint_resumes_bit_exact_and_refuses_another_layout(tmp_p
     L.step()
     path = tmp_path / "checkpoint.pt"
     save_checkpoint(path, spec=L.spec, cfg=L.cfg, params=L.phi, learner_state=L.state_dict())
-    assert set(L.extra_policies()) == {"agent_collector_1.pt", "agent_intruders.pt"}
+    assert set(L.extra_policies()) == {"agent_data_collector_1.pt", "agent_intruders.pt"}
     L.step()
     R = agents(meta_optimizer="adam")
     R.load_state_dict(load_checkpoint(path).learner_state)
@@ -172,32 +172,43 @@ def test_per_group_checkpoint_resumes_bit_exact_and_refuses_another_layout(tmp_p
 # ------------------------------------------------------------------------------ [agents]
 def test_agents_table_gives_the_groups():
     assert parse_agents({}, 2, 0) == ()
-    got = parse_agents({"collectors": "fomaml", "intruder_1": "reptile",
-                        "share": [["collector_0", "collector_1"]]}, 2, 3)
-    assert got == ({"name": "collector_0+collector_1", "algo": "fomaml", "role": "collector",
-                    "indices": [0, 1]},
+    got = parse_agents({"data_collectors": "fomaml", "intruder_1": "reptile",
+                        "share": [["data_collector_0", "data_collector_1"]]}, 2, 3)
+    assert got == ({"name": "data_collector_0+data_collector_1", "algo": "fomaml",
+                    "role": "collector", "indices": [0, 1]},
                    {"name": "intruder_1", "algo": "reptile", "role": "intruder",
                     "indices": [1]})
-    assert [g["name"] for g in parse_agents({"collector_1": "joint", "collectors": "maml"},
-                                            2, 0)] == ["collector_0", "collector_1"]
+    table = {"data_collector_1": "joint", "data_collectors": "maml"}
+    assert [g["name"] for g in parse_agents(table, 2, 0)] == ["data_collector_0",
+                                                              "data_collector_1"]
 
 
 @pytest.mark.parametrize("table, match", [
-    ({"collector_2": "fomaml", "collectors": "fomaml"}, "unknown agent 'collector_2'"),
+    ({"data_collector_2": "fomaml", "data_collectors": "fomaml"},
+     "unknown agent 'data_collector_2'"),
     ({"pilot": "fomaml"}, "unknown agent 'pilot'"),
-    ({"collectors": "pursuit"}, "collectors = 'pursuit': the learner must be one of"),
-    ({"collectors": 3}, "collectors = 3"),
-    ({"collector_0": "fomaml"}, "collector_1 has no learner"),
-    ({"collectors": "fomaml", "intruders": "reptile"}, r"\[world\] intruders = 0"),
-    ({"collectors": "fomaml", "share": ["collector_0", "collector_1"]},
+    ({"data_collectors": "pursuit"}, "data_collectors = 'pursuit': the learner must be one of"),
+    ({"data_collectors": 3}, "data_collectors = 3"),
+    ({"data_collector_0": "fomaml"}, "data_collector_1 has no learner"),
+    ({"data_collectors": "fomaml", "intruders": "reptile"}, r"\[world\] intruders = 0"),
+    ({"data_collectors": "fomaml", "share": ["data_collector_0", "data_collector_1"]},
      "share must be a list of lists"),
-    ({"collectors": "fomaml", "share": [["collector_0"]]}, "two agents at least"),
-    ({"collectors": "fomaml", "share": [["collector_0", "collector_9"]]}, "collector_9"),
-    ({"collectors": "fomaml", "share": [["collector_0", "collector_0"]]}, "collector_0"),
-    ({"collectors": "fomaml", "share": [["collector_0", "collector_1"],
-                                        ["collector_1", "collector_0"]]}, "collector_1"),
-    ({"collector_0": "fomaml", "collector_1": "joint",
-      "share": [["collector_0", "collector_1"]]}, "one role and one learner"),
+    ({"data_collectors": "fomaml", "share": [["data_collector_0"]]}, "two agents at least"),
+    ({"data_collectors": "fomaml", "share": [["data_collector_0", "data_collector_9"]]},
+     "data_collector_9"),
+    ({"data_collectors": "fomaml", "share": [["data_collector_0", "data_collector_0"]]},
+     "data_collector_0"),
+    ({"data_collectors": "fomaml", "share": [["data_collector_0", "data_collector_1"],
+                                             ["data_collector_1", "data_collector_0"]]},
+     "data_collector_1"),
+    # the names TorchRL collides with are refused with the agent names
+    ({"collector_0": "fomaml", "data_collector_1": "fomaml"},
+     r"unknown agent 'collector_0' \(did you mean 'data_collector_0'\?\)"),
+    ({"collectors": "fomaml"}, r"unknown agent 'collectors' \(did you mean 'data_collectors'\?\)"),
+    ({"data_collectors": "fomaml", "share": [["collector_0", "collector_1"]]},
+     r"did you mean 'data_collector_0'\?"),
+    ({"data_collector_0": "fomaml", "data_collector_1": "joint",
+      "share": [["data_collector_0", "data_collector_1"]]}, "one role and one learner"),
 ])
 def test_agents_table_errors(table, match):
     with pytest.raises(ConfigError, match=match):
@@ -206,13 +217,13 @@ def test_agents_table_errors(table, match):
 
 def test_agents_table_errors_across_roles_and_in_a_scenario():
     with pytest.raises(ConfigError, match="one role"):
-        parse_agents({"collectors": "fomaml", "intruders": "fomaml",
-                      "share": [["collector_0", "intruder_0"]]}, 1, 1)
-    with pytest.raises(ScenarioError, match=r"\[agents\] unknown agent 'collector_1'"):
-        load_scenario("paper", ["agents.collector_1=fomaml"])
-    scn = load_scenario("paper", ["world.collectors=2", "agents.collectors=reptile"])
-    assert [g["name"] for g in scn.agent_groups()] == ["collector_0", "collector_1"]
-    assert Scenario.from_dict(scn.to_dict()).agents == {"collectors": "reptile"}
+        parse_agents({"data_collectors": "fomaml", "intruders": "fomaml",
+                      "share": [["data_collector_0", "intruder_0"]]}, 1, 1)
+    with pytest.raises(ScenarioError, match=r"\[agents\] unknown agent 'data_collector_1'"):
+        load_scenario("paper", ["agents.data_collector_1=fomaml"])
+    scn = load_scenario("paper", ["world.collectors=2", "agents.data_collectors=reptile"])
+    assert [g["name"] for g in scn.agent_groups()] == ["data_collector_0", "data_collector_1"]
+    assert Scenario.from_dict(scn.to_dict()).agents == {"data_collectors": "reptile"}
 
 
 def test_learner_level_errors():
@@ -273,11 +284,12 @@ def test_evaluate_reports_every_collectors_rows():
     phi = {0: init_params(spec, 1, seed=1), 1: init_params(spec, 1, seed=2)}
     ev = evaluate(CFG, TASKS[:3], phi, updates=1, episodes=2, eval_episodes=2)
     s = ev.summary()
-    assert set(ev.per_agent) == {"collector_0", "collector_1"}
+    assert set(ev.per_agent) == {"data_collector_0", "data_collector_1"}
     for c in (0, 1):
-        assert f"collector_{c}_data_collected_ci" in s and f"collector_{c}_cause_goal" in s
-    counts = sum(s[f"collector_{c}_cause_collision"] for c in (0, 1))
+        assert f"data_collector_{c}_data_collected_ci" in s
+        assert f"data_collector_{c}_cause_goal" in s
+    counts = sum(s[f"data_collector_{c}_cause_collision"] for c in (0, 1))
     assert counts == s["cause_collision"]  # every collector's episodes, apart
     assert "per_agent" in ev.to_json()
     one = evaluate(CFG.replace(collectors=1), TASKS[:3], phi[0], updates=0, eval_episodes=2)
-    assert one.per_agent == {} and "collector_0_reward" not in one.summary()
+    assert one.per_agent == {} and "data_collector_0_reward" not in one.summary()

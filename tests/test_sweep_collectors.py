@@ -42,8 +42,9 @@ def test_a_two_collector_sweep_gathers_its_table_across_seeds(tmp_path, monkeypa
     with open(tmp_path / "sweep.csv") as fh:
         rows = list(csv.DictReader(fh))
     keys = [r["key"] for r in rows]
+    agents = ("team", "data_collector_0", "data_collector_1")
     assert keys == [f"{m}/{a}" for m in ("agents", "fomaml", "joint", "single")
-                    for a in ("team", "collector_0", "collector_1")[:2 if m == "single" else 3]]
+                    for a in agents[:2 if m == "single" else 3]]
     assert all(r["n_seeds"] == "2" and r["seeds"] == "0 1" for r in rows)
     per_seed = [next(r for r in _table2(tmp_path / "cells" / c.id) if r["key"] ==
                      "agents/team") for c in spec.cells()]

@@ -123,14 +123,14 @@ class Always:
 def test_policies_play_the_other_agents_batched():
     walker, partner = Always(0), Always(2)
     env = make(4, collectors=2, intruders=3, collector_spacing=30.0,
-               policies={"collector_1": partner, "intruder_0": walker, "intruder_2": walker})
+               policies={"data_collector_1": partner, "intruder_0": walker, "intruder_2": walker})
     env.reset(seed=0)
     env.step(np.full(4, 2))
     D_i = uavswarm.intruder_obs_dim(env.unwrapped.cfg)
     assert walker.calls == [(8, D_i)] and partner.calls[0][0] == 4  # one call per policy
     core = env.unwrapped.core
     np.testing.assert_allclose(core.heading[:, 2], 0.0, atol=1e-6)  # intruder_0: heading 0
-    with pytest.raises(ConfigError, match="collector_1"):
+    with pytest.raises(ConfigError, match="data_collector_1"):
         make(2, collectors=2)
 
 

@@ -40,22 +40,22 @@ def _quiet_known_warnings():
 
 def test_scripted_intruders_expose_only_the_collectors():
     env = with_random_intruders(uavswarm.parallel_env(collectors=1, intruders=3))
-    assert env.possible_agents == ["collector_0"]
+    assert env.possible_agents == ["data_collector_0"]
     assert env.scripted == ["intruder_0", "intruder_1", "intruder_2"]
     obs, infos = env.reset(seed=0)
-    assert set(obs) == set(infos) == {"collector_0"} and env.agents == ["collector_0"]
+    assert set(obs) == set(infos) == {"data_collector_0"} and env.agents == ["data_collector_0"]
     steps = 0
     while env.agents:
-        out = env.step({"collector_0": STRAIGHT})
-        assert all(set(d) == {"collector_0"} for d in out)
+        out = env.step({"data_collector_0": STRAIGHT})
+        assert all(set(d) == {"data_collector_0"} for d in out)
         steps += 1
-    assert out[2]["collector_0"] and steps >= 1
+    assert out[2]["data_collector_0"] and steps >= 1
     parallel_api_test(with_random_intruders(uavswarm.parallel_env(intruders=2)), num_cycles=60)
 
 
 def test_scripting_the_collector_exposes_the_intruders():
     pol = Straight()
-    env = ScriptedAgents(uavswarm.parallel_env(intruders=2), {"collector_0": pol}, seed=1)
+    env = ScriptedAgents(uavswarm.parallel_env(intruders=2), {"data_collector_0": pol}, seed=1)
     assert env.possible_agents == ["intruder_0", "intruder_1"]
     parallel_api_test(env, num_cycles=60)
     env.reset(seed=3)
@@ -64,7 +64,7 @@ def test_scripting_the_collector_exposes_the_intruders():
         _, _, term, trunc, _ = env.step({a: 0 for a in env.agents})
         n += 1
     assert all(term.values()) and not any(trunc.values())  # the collector ended the episode
-    assert pol.batches[-1] == (1, env.unwrapped.observation_space("collector_0").shape[0])
+    assert pol.batches[-1] == (1, env.unwrapped.observation_space("data_collector_0").shape[0])
 
 
 def test_agents_sharing_a_policy_are_batched_and_agents_policy_protocol_works():
@@ -80,7 +80,7 @@ def test_agents_sharing_a_policy_are_batched_and_agents_policy_protocol_works():
     spy = Spy()
     env = ScriptedAgents(uavswarm.parallel_env(cfg=cfg), {f"intruder_{n}": spy for n in range(3)})
     env.reset(seed=0)
-    env.step({"collector_0": STRAIGHT})
+    env.step({"data_collector_0": STRAIGHT})
     assert calls == [(3, uavswarm.intruder_obs_dim(cfg))]
 
 
@@ -97,14 +97,15 @@ def test_scripted_episode_equals_the_raw_env_with_the_documented_stream():
     while wrapped.agents:
         a = int(collector.integers(5)) if collector.random() < 0.3 else STRAIGHT
         ia = walk.act(np.zeros((3, 1)), rng)
-        ow, rw, tw, _, iw = wrapped.step({"collector_0": a})
-        orr, rr, tr, _, ir = raw.step({"collector_0": a} | {f"intruder_{n}": int(ia[n])
+        ow, rw, tw, _, iw = wrapped.step({"data_collector_0": a})
+        orr, rr, tr, _, ir = raw.step({"data_collector_0": a} | {f"intruder_{n}": int(ia[n])
                                                              for n in range(3)})
-        assert np.array_equal(ow["collector_0"], orr["collector_0"])
-        assert rw["collector_0"] == rr["collector_0"] and tw["collector_0"] == tr["collector_0"]
-        assert iw["collector_0"].keys() == ir["collector_0"].keys()
-        for k, v in iw["collector_0"].items():
-            assert np.array_equal(v, ir["collector_0"][k]), k
+        assert np.array_equal(ow["data_collector_0"], orr["data_collector_0"])
+        assert rw["data_collector_0"] == rr["data_collector_0"]
+        assert tw["data_collector_0"] == tr["data_collector_0"]
+        assert iw["data_collector_0"].keys() == ir["data_collector_0"].keys()
+        for k, v in iw["data_collector_0"].items():
+            assert np.array_equal(v, ir["data_collector_0"][k]), k
     assert not raw.agents
 
 
@@ -115,10 +116,10 @@ def test_scripted_determinism_over_episodes():
         out = []
         for i in range(3):
             obs, _ = env.reset(seed=5 if i == 0 else None)
-            out.append(obs["collector_0"])
+            out.append(obs["data_collector_0"])
             while env.agents:
-                obs, rew, *_ = env.step({"collector_0": int(rng.integers(1, 4))})
-                out.append((obs["collector_0"], rew["collector_0"]))
+                obs, rew, *_ = env.step({"data_collector_0": int(rng.integers(1, 4))})
+                out.append((obs["data_collector_0"], rew["data_collector_0"]))
         return out
 
     a, b = run(), run()
@@ -139,11 +140,11 @@ def test_scripted_errors():
     env.reset(seed=0)
     rng_state = env._rng.bit_generator.state
     with pytest.raises(ValueError, match="played by ScriptedAgents"):
-        env.step({"collector_0": 1, "intruder_0": 1})
-    with pytest.raises(UnknownAgentError, match="collector_1"):
-        env.step({"collector_1": 1})
-    with pytest.raises(ValueError, match="collector_0"):
-        env.step({"collector_0": 9})
+        env.step({"data_collector_0": 1, "intruder_0": 1})
+    with pytest.raises(UnknownAgentError, match="data_collector_1"):
+        env.step({"data_collector_1": 1})
+    with pytest.raises(ValueError, match="data_collector_0"):
+        env.step({"data_collector_0": 9})
     assert env._rng.bit_generator.state == rng_state  # nothing was drawn
     assert env.unwrapped.core.t[0] == 0
 
@@ -185,10 +186,10 @@ def test_collector_gym_env_runs_episodes_and_ends_them():
 
 
 def test_collector_gym_env_other_collectors_need_policies():
-    with pytest.raises(ConfigError, match="collector_1"):
+    with pytest.raises(ConfigError, match="data_collector_1"):
         CollectorGymEnv(collectors=2)
-    env = CollectorGymEnv(collectors=2, intruders=1, policies={"collector_1": Straight()},
-                          agent="collector_0")
+    env = CollectorGymEnv(collectors=2, intruders=1, policies={"data_collector_1": Straight()},
+                          agent="data_collector_0")
     env.reset(seed=0)
     terminated = False
     while not terminated:

@@ -14,6 +14,7 @@ from .config import ConfigError, WorldConfig
 from .core import CAUSES, Core, StepResult, random_walk_actions
 from .layout import ObservationLayout, collector_obs_dim, intruder_obs_dim, observation_layout
 from .swarm_env import (
+    AGENT_GROUPS,
     INFO_KEYS,
     UAVSwarmEnv,
     UnknownArgumentError,
@@ -35,7 +36,8 @@ from .wrappers import (
 uavswarm_v0.register()  # pettingzoo.make("parallel" | "aec", "uavswarm/uavswarm_v0")
 _wrappers.register()  # gymnasium.make / make_vec("uavswarm/Collector-v0")
 
-__all__ = ["AgentGymEnv", "CAUSES", "CollectorGymEnv", "CollectorVectorEnv", "ConfigError", "Core",
+__all__ = ["AGENT_GROUPS", "AgentGymEnv", "CAUSES", "CollectorGymEnv", "CollectorVectorEnv",
+           "ConfigError", "Core",
            "INFO_KEYS", "ObservationLayout", "RandomWalk", "ScriptedAgents", "StepResult", "Task",
            "TaskSampler", "UAVSwarmEnv", "UnknownArgumentError", "WorldConfig",
            "collector_obs_dim", "env", "global_state", "intruder_obs_dim", "load_tasks",

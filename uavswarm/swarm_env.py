@@ -22,6 +22,7 @@ that ``uavswarm/uavswarm_v0.py`` can be the thin versioned module MPE2's envs ha
 from __future__ import annotations
 
 import math
+import re
 import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -49,6 +50,33 @@ INFO_KEYS = ("position", "heading", "t", "collected", "data_collected", "gn", "s
 """The keys of every agent's info on every step (see :class:`UAVSwarmEnv`, Episode End)."""
 
 _PAD = 1e-4  # slack on bounds computed in float32 (positions, distance, velocity)
+
+COLLECTOR_GROUP = "data_collector"
+INTRUDER_GROUP = "intruder"
+AGENT_GROUPS = (COLLECTOR_GROUP, INTRUDER_GROUP)
+"""The agent groups: agent ``data_collector_<c>`` is in group ``data_collector``,
+``intruder_<i>`` in ``intruder`` (the prefix before the last ``_``, as TorchRL's
+``PettingZooWrapper`` and the ``[agents]`` tables group them).  Not ``collector``: TorchRL
+reserves that root key for its collectors' own entries (``("collector", "traj_ids")``)."""
+_OLD_COLLECTOR = re.compile(r"collector(_\d+)?")
+
+
+def renamed(name: Any) -> str | None:
+    """The name meant by ``collector_<c>`` or ``collector`` (``data_collector_<c>``,
+    ``data_collector``), which are refused with it; ``None`` for any other ``name``."""
+    if isinstance(name, str) and _OLD_COLLECTOR.fullmatch(name):
+        return "data_" + name
+    return None
+
+
+def unknown_agent_message(name: Any, agents: Sequence[str], what: str = "agent") -> str:
+    """``unknown agent 'x'; the agents are ...``, with ``did you mean 'data_collector_0'?``
+    for a name :func:`renamed` knows."""
+    new = renamed(name)
+    if new is not None:
+        return (f"unknown {what} {name!r}; did you mean {new!r}? (the agents are "
+                f"{', '.join(agents)})")
+    return f"unknown {what} {name!r}; the agents are {', '.join(agents)}"
 
 
 class UnknownArgumentError(ConfigError, TypeError):
@@ -210,8 +238,10 @@ class UAVSwarmEnv(ParallelEnv):
 
     ## Agents
 
-    ``collector_0 … collector_{C−1}`` then ``intruder_0 … intruder_{N−1}``
-    (``C = collectors``, ``N = intruders``).  A collector leaves ``agents`` when it ends; the
+    ``data_collector_0 … data_collector_{C−1}`` then ``intruder_0 … intruder_{N−1}``
+    (``C = collectors``, ``N = intruders``), in the groups ``data_collector`` and ``intruder``
+    (:data:`AGENT_GROUPS`).  ``collector_0`` is refused with an error that suggests
+    ``data_collector_0``.  A collector leaves ``agents`` when it ends; the
     intruders leave when every collector has ended.
 
     ## Action Space
@@ -373,8 +403,8 @@ class UAVSwarmEnv(ParallelEnv):
         self._sampler = task_sampler if task_sampler is not None else TaskSampler(cfg)
 
         self.core = Core(cfg, batch_size=1)
-        self.collectors = [f"collector_{c}" for c in range(cfg.collectors)]
-        self.intruders = [f"intruder_{n}" for n in range(cfg.intruders)]
+        self.collectors = [f"{COLLECTOR_GROUP}_{c}" for c in range(cfg.collectors)]
+        self.intruders = [f"{INTRUDER_GROUP}_{n}" for n in range(cfg.intruders)]
         self.possible_agents = self.collectors + self.intruders
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         lc, hc = observation_bounds(cfg, "collector")
@@ -413,8 +443,7 @@ class UAVSwarmEnv(ParallelEnv):
             raise self._unknown(agent) from None
 
     def _unknown(self, agent) -> UnknownAgentError:
-        return UnknownAgentError(f"unknown agent {agent!r}; the agents are "
-                                 f"{', '.join(self.possible_agents)}")
+        return UnknownAgentError(unknown_agent_message(agent, self.possible_agents))
 
     def state(self) -> np.ndarray:
         """The global state [D_s] float32 (:func:`global_state`, in ``state_space``): every

@@ -27,7 +27,15 @@ from gymnasium.vector.utils import batch_space
 from .config import ConfigError, known_keys
 from .core import Core
 from .seeding import SCRIPT_STREAM, SEED_STREAM, check_seed, stream
-from .swarm_env import ENV_KEYS, INFO_KEYS, UAVSwarmEnv, UnknownAgentError, check_arguments
+from .swarm_env import (
+    ENV_KEYS,
+    INFO_KEYS,
+    UAVSwarmEnv,
+    UnknownAgentError,
+    check_arguments,
+    renamed,
+    unknown_agent_message,
+)
 from .wrappers import RandomWalk
 
 
@@ -73,7 +81,7 @@ class CollectorVectorEnv(VectorEnv):
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
     def __init__(self, num_envs: int = 1, *, policies: Mapping[str, Any] | None = None,
-                 agent: str = "collector_0", render_mode: str | None = None,
+                 agent: str = "data_collector_0", render_mode: str | None = None,
                  **config: Any) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
                 or num_envs < 1:
@@ -87,8 +95,9 @@ class CollectorVectorEnv(VectorEnv):
         """A B = 1 env of the same world: tasks per seed, spaces and argument checks."""
         cfg = self.cfg = self.world.cfg
         if agent not in self.world.collectors:
+            hint = f"; did you mean {renamed(agent)!r}?" if renamed(agent) else ""
             raise UnknownAgentError(f"agent must be one of the collectors "
-                                    f"{self.world.collectors}, got {agent!r}")
+                                    f"{self.world.collectors}, got {agent!r}{hint}")
         self.agent, self._c = agent, self.world.collectors.index(agent)
         self._groups_c, self._groups_i = _policy_groups(self.world, dict(policies or {}), agent)
         self.core = Core(cfg, batch_size=n)
@@ -228,8 +237,8 @@ def _policy_groups(world: UAVSwarmEnv, policies: dict[str, Any], agent: str):
         raise ConfigError(f"{agent} is the agent this env controls; it cannot be scripted")
     for name, policy in policies.items():
         if name not in world.possible_agents:
-            raise UnknownAgentError(f"policy given for unknown agent {name!r}; the agents are "
-                                    f"{', '.join(world.possible_agents)}")
+            raise UnknownAgentError("policy given for " + unknown_agent_message(
+                name, world.possible_agents))
         if not callable(getattr(policy, "act", None)):
             raise ConfigError(f"the policy for {name} has no act(obs, rng) method: {policy!r}")
     for other in world.collectors:

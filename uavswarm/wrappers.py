@@ -23,7 +23,15 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 from .config import ConfigError, WorldConfig
 from .core import random_walk_actions
 from .seeding import SCRIPT_STREAM, check_seed, stream
-from .swarm_env import UAVSwarmEnv, UnknownAgentError, check_discrete_action
+from .swarm_env import (
+    COLLECTOR_GROUP,
+    INTRUDER_GROUP,
+    UAVSwarmEnv,
+    UnknownAgentError,
+    check_discrete_action,
+    renamed,
+    unknown_agent_message,
+)
 
 
 class RandomWalk:
@@ -66,8 +74,8 @@ class ScriptedAgents(BaseParallelWrapper):
         super().__init__(env)
         for agent, policy in policies.items():
             if agent not in env.possible_agents:
-                raise UnknownAgentError(f"policy given for unknown agent {agent!r}; the agents "
-                                        f"are {', '.join(env.possible_agents)}")
+                raise UnknownAgentError("policy given for " + unknown_agent_message(
+                    agent, env.possible_agents))
             if not callable(getattr(policy, "act", None)):
                 raise ConfigError(f"the policy for {agent} has no act(obs, rng) method: "
                                   f"{policy!r}")
@@ -119,8 +127,7 @@ class ScriptedAgents(BaseParallelWrapper):
                 raise ValueError(f"{agent} is played by ScriptedAgents "
                                  f"({self.policies[agent]!r}); do not pass its action")
             if agent not in self.possible_agents:
-                raise UnknownAgentError(f"unknown agent {agent!r}; the agents are "
-                                        f"{', '.join(self.possible_agents)}")
+                raise UnknownAgentError(unknown_agent_message(agent, self.possible_agents))
         for agent in self.agents:  # check before the policies draw from the generator
             space = self.env.action_space(agent)
             if agent in actions and isinstance(space, gymnasium.spaces.Discrete):
@@ -155,7 +162,7 @@ def with_random_intruders(env: ParallelEnv, seed: int | None = None) -> Scripted
     cfg = env.unwrapped.cfg
     walk = RandomWalk(cfg)
     return ScriptedAgents(env, {a: walk for a in env.possible_agents
-                                if a.startswith("intruder_")}, seed=seed)
+                                if a.startswith(INTRUDER_GROUP + "_")}, seed=seed)
 
 
 class AgentGymEnv(gymnasium.Env):
@@ -186,15 +193,14 @@ class AgentGymEnv(gymnasium.Env):
         elif config or render_mode is not None:
             raise ConfigError("give either env or its config / render_mode, not both")
         if agent not in env.possible_agents:
-            raise UnknownAgentError(f"unknown agent {agent!r}; the agents are "
-                                    f"{', '.join(env.possible_agents)}")
+            raise UnknownAgentError(unknown_agent_message(agent, env.possible_agents))
         policies = dict(policies or {})
         if agent in policies:
             raise ConfigError(f"{agent} is the agent this env controls; it cannot be scripted")
         walk = RandomWalk(env.unwrapped.cfg)
         for other in env.possible_agents:
             if other != agent and other not in policies:
-                if not other.startswith("intruder_"):
+                if not other.startswith(INTRUDER_GROUP + "_"):
                     raise ConfigError(f"{other} needs a policy: pass policies={{{other!r}: ...}}")
                 policies[other] = walk
         self.par_env = ScriptedAgents(env, policies)
@@ -229,17 +235,19 @@ class AgentGymEnv(gymnasium.Env):
 
 class CollectorGymEnv(AgentGymEnv):
     """A single collector's view as a Gymnasium env (``uavswarm/Collector-v0``): an
-    :class:`AgentGymEnv` whose agent must be a collector (``"collector_0"`` by default).
+    :class:`AgentGymEnv` whose agent must be a collector (``"data_collector_0"`` by default).
 
     ``gymnasium.make_vec("uavswarm/Collector-v0", num_envs=N,
     vectorization_mode="vector_entry_point")`` runs N of these on one batched core
     (:class:`uavswarm.vector.CollectorVectorEnv`)."""
 
     def __init__(self, env: ParallelEnv | None = None, *,
-                 policies: Mapping[str, Any] | None = None, agent: str = "collector_0",
+                 policies: Mapping[str, Any] | None = None, agent: str = "data_collector_0",
                  render_mode: str | None = None, **config: Any) -> None:
-        if not isinstance(agent, str) or not agent.startswith("collector_"):
-            raise UnknownAgentError(f"agent must be one of the collectors, got {agent!r}")
+        if not isinstance(agent, str) or not agent.startswith(COLLECTOR_GROUP + "_"):
+            hint = f"; did you mean {renamed(agent)!r}?" if renamed(agent) else ""
+            raise UnknownAgentError(f"agent must be one of the collectors "
+                                    f"({COLLECTOR_GROUP}_<c>), got {agent!r}{hint}")
         super().__init__(env, agent=agent, policies=policies, render_mode=render_mode,
                          **config)
 
