@@ -38,7 +38,7 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"  info keys: {sorted(spec['info'].keys())}")
     print(f"state: {tuple(env.observation_spec['state'].shape)}")
     td = env.rollout(args.steps, break_when_any_done=False)  # random actions
-    ends = td["next", "data_collector", "terminated"].squeeze(-1)[:, 0]
+    ends = td["next", "data_collector", "done"].squeeze(-1)[:, 0]  # terminated or truncated
     causes = td["next", "data_collector", "info", "cause"][:, 0][ends].long().tolist()
     out = {"steps": td.batch_size[0], "episodes": int(ends.sum()),
            "causes": {uavswarm.CAUSES[c]: causes.count(c) for c in sorted(set(causes))},

@@ -11,7 +11,15 @@ from functools import partial
 import gymnasium
 import numpy as np
 import pytest
-from pettingzoo.test import max_cycles_test, state_test
+from pettingzoo.test import (
+    api_test,
+    max_cycles_test,
+    parallel_api_test,
+    parallel_seed_test,
+    render_test,
+    seed_test,
+    state_test,
+)
 
 import uavswarm
 from uavswarm import CAUSES, INFO_KEYS, ConfigError, UnknownArgumentError
@@ -23,7 +31,6 @@ def _quiet():
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", category=DeprecationWarning)
         warnings.filterwarnings("ignore", module="pettingzoo.test")
-        warnings.filterwarnings("ignore", message="reset: ignoring unknown option")
         yield
 
 
@@ -49,6 +56,69 @@ def test_max_cycles_is_the_horizon_and_pettingzoos_max_cycles_test_passes():
     world = {"n_actions": 1, "intruders": 2, "uav_radius": 1e-6}
     max_cycles_test(types.SimpleNamespace(parallel_env=partial(uavswarm.parallel_env, **world),
                                           env=partial(uavswarm.env, **world)))
+
+
+INHERENT = {
+    # api_test's advice for names matching [a-z]+_[0-9]+ (data_collector_0 has two words)
+    'We recommend agents to be named in the format <descriptor>_<number>, like "player_0"',
+    # collectors and intruders are two kinds of agent, with their own spaces
+    "Agents have different observation space sizes", "Agents have different action space sizes",
+    "Observations are different shapes",
+    # render_test draws every render mode; "human" shows nothing on a headless backend
+    "render_mode='human': matplotlib backend 'agg' cannot open a window; frames are drawn but "
+    "not shown"}
+"""The warnings PettingZoo's tests give for what the default env is, not for what it does."""
+
+
+def test_pettingzoos_test_utilities_pass_on_the_default_env_with_no_other_warning():
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        api_test(uavswarm.env(), num_cycles=200)  # passes options={"options": 1} to reset
+        parallel_api_test(uavswarm.parallel_env(), num_cycles=200)
+        seed_test(uavswarm.env, num_cycles=60)
+        parallel_seed_test(uavswarm.parallel_env, num_cycles=60)
+        state_test(uavswarm.env(), uavswarm.parallel_env(), num_cycles=60)
+        render_test(lambda render_mode=None: uavswarm.env(render_mode=render_mode))
+    got = {str(w.message) for w in caught if w.category is not DeprecationWarning}
+    assert got <= INHERENT, got - INHERENT
+
+
+def test_a_seeded_reset_seeds_the_action_spaces():
+    a, b = uavswarm.parallel_env(intruders=3), uavswarm.parallel_env(intruders=3)
+    draws = []
+    for env in (a, b, a):
+        env.reset(seed=7)
+        draws.append([env.action_space(x).sample() for x in env.possible_agents for _ in "ab"])
+    assert draws[0] == draws[1] == draws[2]
+    b.reset(seed=8)
+    assert [b.action_space(x).sample() for x in b.possible_agents for _ in "ab"] != draws[0]
+
+
+def test_unknown_reset_options_are_ignored_quietly():
+    env = uavswarm.parallel_env()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        obs, _ = env.reset(seed=0, options={"options": 1})
+    assert np.array_equal(obs["data_collector_0"], env.reset(seed=0)[0]["data_collector_0"])
+
+
+@pytest.mark.parametrize("horizon", [None, 20, 80])
+def test_registered_gym_envs_give_the_horizon_as_max_episode_steps(horizon):
+    kw = {} if horizon is None else {"horizon": horizon}
+    T = horizon or uavswarm.WorldConfig().horizon
+    env = gymnasium.make("uavswarm/Collector-v0", **kw)
+    assert env.spec.max_episode_steps == T and env.unwrapped.spec.max_episode_steps == T
+    vec = gymnasium.make_vec("uavswarm/Collector-v0", num_envs=2,
+                             vectorization_mode="vector_entry_point", **kw)
+    assert vec.spec.max_episode_steps == T
+    assert uavswarm.CollectorGymEnv().spec is None  # built directly: no spec, as Gymnasium's
+    # the env ends its episodes itself: no TimeLimit of another length around it
+    env.reset(seed=0)
+    n, ended = 0, False
+    while not ended:
+        _, _, term, trunc, info = env.step(2)  # straight on: the diagonal, at most T slots
+        n, ended = n + 1, term or trunc
+    assert n <= T and trunc == (CAUSES[info["cause"]] == "deadline")
 
 
 @pytest.mark.parametrize("kw", [{}, {"collectors": 2, "intruders": 4, "id_bits": 2,
@@ -96,10 +166,11 @@ def test_infos_have_the_same_keys_types_and_shapes_on_every_step():
                 break
             acts = {a: int(rng.integers(env.action_space(a).n)) for a in env.agents}
             _, _, term, trunc, infos = env.step(acts)
-            assert not any(trunc.values())
             for agent, info in infos.items():
                 if agent.startswith("data_collector"):
-                    assert (info["cause"] != 0) == term[agent]  # 0 ("none") until it ends
+                    # 0 ("none") until it ends; the horizon ("deadline") truncates
+                    assert (info["cause"] != 0) == (term[agent] or trunc[agent])
+                    assert trunc[agent] == (CAUSES[info["cause"]] == "deadline")
                     assert info["success"] == (CAUSES[info["cause"]] == "goal")
                     seen.add(CAUSES[info["cause"]])
                 else:
@@ -124,12 +195,12 @@ def test_intruder_episode_return_is_the_sum_of_its_rewards():
     pytest.fail("no intruder ever earned a reward")
 
 
-def test_render_accepts_the_mode_again():
+def test_render_takes_no_mode():
     env = uavswarm.parallel_env(render_mode="rgb_array")
     env.reset(seed=0)
-    assert env.render("rgb_array").ndim == 3 and env.render(mode=None).ndim == 3
-    with pytest.raises(ValueError, match="human"):
-        env.render("human")
+    assert env.render().ndim == 3
+    with pytest.raises(TypeError):
+        env.render("human")  # PettingZoo's render() takes none: the mode is the env's
     env.close()
 
 
@@ -160,12 +231,11 @@ def test_agent_gym_env_trains_an_intruder_view():
     check_env(env, skip_render_check=True)
     obs, info = env.reset(seed=0)
     assert obs.shape == (uavswarm.intruder_obs_dim(cfg),)
-    n, done = 0, False
-    while not done:
+    n, done, trunc = 0, False, False
+    while not (done or trunc):
         obs, rew, done, trunc, info = env.step(0)
         n += 1
-        assert not trunc
-    assert 0 < n <= cfg.horizon
+    assert 0 < n <= cfg.horizon and trunc == (n == cfg.horizon and not done)
 
 
 @pytest.mark.parametrize("use", [
@@ -297,11 +367,11 @@ def test_rllib_parallel_pettingzoo_env_ends_every_episode_on_time():
         warnings.simplefilter("error", UserWarning)  # "no live agents" would be an error
         for seed in range(5):
             obs, _ = env.reset(seed=seed)
-            assert env.render().ndim == 3
+            assert env.par_env.render().ndim == 3  # RLlib's render() passes a mode
             while True:
                 acts = {a: int(rng.integers(env.action_space[a].n)) for a in obs}
                 obs, _, term, trunc, _ = env.step(acts)
                 if term["__all__"] or trunc["__all__"]:
                     break
                 assert obs, "a step with no live agent"
-            assert term["__all__"] and not trunc["__all__"]
+            assert term["__all__"] != trunc["__all__"]  # one collector: one flag for all

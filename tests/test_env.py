@@ -345,7 +345,9 @@ def test_env_equals_batched_core(cfg_kw, starts):
                     continue
                 assert np.array_equal(obs[name], res.collector_obs[b, c])
                 assert rew[name] == res.collector_reward[b, c]
-                assert term[name] == res.terminated[b, c] and not trunc[name]
+                timeout = bool(res.terminated[b, c]) and row["cause"][c] == "deadline"
+                assert trunc[name] == timeout  # the horizon is a time limit
+                assert term[name] == (res.terminated[b, c] and not timeout)
                 assert np.array_equal(infos[name]["position"], row["positions"][c])
                 assert infos[name]["collected"] == res.collected[b, c]
                 assert infos[name]["data_collected"] == row["data_collected"][c]
@@ -353,11 +355,12 @@ def test_env_equals_batched_core(cfg_kw, starts):
                 assert CAUSES[infos[name]["cause"]] == row["cause"][c]
                 assert infos[name]["success"] is row["success"][c]
                 assert infos[name]["episode_return"] == row["episode_return"][c]
+            cut = res.done[b] and any(trunc.get(f"data_collector_{c}", False) for c in range(C))
             for n in range(N):
                 name = f"intruder_{n}"
                 assert np.array_equal(obs[name], res.intruder_obs[b, n])
                 assert rew[name] == res.intruder_reward[b, n]
-                assert term[name] == res.done[b] and not trunc[name]
+                assert term[name] == (res.done[b] and not cut) and trunc[name] == cut
                 assert np.array_equal(infos[name]["position"], row["positions"][C + n])
             assert (not e.agents) == res.done[b]
     assert steps > 10
@@ -368,7 +371,7 @@ def straight(env):
     return {a: STRAIGHT if a.startswith("data_collector") else 0 for a in env.agents}
 
 
-def test_goal_ends_everyone_collector_terminated_intruders_truncated():
+def test_goal_terminates_the_collector():
     env = uavswarm.parallel_env(intruders=0)  # heading π/4 from (0, 0) reaches the final area
     obs, infos = env.reset(seed=0)
     assert tuple(infos["data_collector_0"]) == uavswarm.swarm_env.INFO_KEYS
@@ -388,16 +391,16 @@ def test_goal_ends_everyone_collector_terminated_intruders_truncated():
         assert env.step({}) == ({}, {}, {}, {}, {})
 
 
-def test_deadline_is_a_termination_and_aec_counts_like_max_cycles():
+def test_the_horizon_truncates_everyone_and_aec_counts_like_max_cycles():
     cfg = {"horizon": 4, "intruders": 2}
     env = uavswarm.parallel_env(**cfg)
     env.reset(seed=1)
     for _ in range(4):
         obs, rew, term, trunc, infos = env.step(straight(env))
     assert not env.agents
-    # the episode is over for everyone: every agent ends with the same flag (RLlib's __all__)
-    assert term == dict.fromkeys(["data_collector_0", "intruder_0", "intruder_1"], True)
-    assert trunc == dict.fromkeys(["data_collector_0", "intruder_0", "intruder_1"], False)
+    # a time limit: every agent is truncated, none terminated (RLlib's __all__ of truncations)
+    assert term == dict.fromkeys(["data_collector_0", "intruder_0", "intruder_1"], False)
+    assert trunc == dict.fromkeys(["data_collector_0", "intruder_0", "intruder_1"], True)
     assert CAUSES[infos["data_collector_0"]["cause"]] == "deadline"
     assert not infos["data_collector_0"]["success"]
     collected = infos["data_collector_0"]["collected"]
@@ -424,7 +427,7 @@ def test_lost_and_collision_causes_and_a_collector_leaving_early():
     env.reset(seed=0, options={"collector_positions": [[0.0, 0.0], [0.5, 0.0]]})
     _, _, term, trunc, infos = env.step(straight(env))
     assert CAUSES[infos["data_collector_1"]["cause"]] == "collision" and term["intruder_0"]
-    assert not any(trunc.values())
+    assert not any(trunc.values())  # the world ended before its horizon: terminated
     # one collector lost, the other keeps flying with the intruder
     env.reset(seed=0, options={"collector_positions": [[40.0, 0.0], [10.0, 10.0]]})
     _, _, term, _, infos = env.step({"data_collector_0": 0, "data_collector_1": STRAIGHT,

@@ -81,12 +81,14 @@ def test_next_step_autoreset_contract():
     out = play(env, 150, seed=5)
     t_field = env.unwrapped.core.collector_obs_layout.time
     ends = resets = 0
-    for obs, rew, _, trunc, infos in out[1:]:
+    for obs, rew, term, trunc, infos in out[1:]:
         assert obs in env.observation_space and obs.dtype == np.float32
-        assert not trunc.any() and rew.dtype == np.float64
+        assert rew.dtype == np.float64 and not (term & trunc).any()
+        assert np.array_equal(trunc, (term | trunc) & (infos["cause"] == CAUSES.index("deadline")))
         assert set(infos) == set(INFO_KEYS) | {f"_{k}" for k in INFO_KEYS}
         assert infos["position"].shape == (8, 2) and all(infos[f"_{k}"].all() for k in INFO_KEYS)
-    for (_, _, term, _, infos), (obs, rew, term2, trunc2, infos2) in zip(out[1:], out[2:]):
+    for (_, _, term1, trunc1, infos), (obs, rew, term2, trunc2, infos2) in zip(out[1:], out[2:]):
+        term = term1 | trunc1
         for b in np.flatnonzero(term):  # the step after an end: the new episode's first obs
             ends += 1
             assert CAUSES[infos["cause"][b]] in ("goal", "collision", "lost", "deadline")
@@ -181,3 +183,24 @@ def test_per_task_random_walk_intruder_is_left_to_the_task_walk():
         plain.step(np.array([2, 2])), walked.step(np.array([2, 2])), gym.step(2)
     np.testing.assert_array_equal(walked.core.pos, plain.core.pos)
     np.testing.assert_array_equal(walked.core.pos[0], gym.world.core.pos[0])
+
+
+def test_rgb_array_render_gives_a_frame_per_sub_env():
+    env = make(3, intruders=2, render_mode="rgb_array")
+    assert env.render_mode == "rgb_array" and "rgb_array" in env.metadata["render_modes"]
+    with pytest.raises(RuntimeError, match="before reset"):
+        env.render()
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step(np.full(3, 2))
+    frames = env.render()
+    assert len(frames) == 3 and all(f.dtype == np.uint8 and f.ndim == 3 for f in frames)
+    assert not np.array_equal(frames[0], frames[1])  # each sub-env its own task and intruders
+    one = uavswarm.CollectorGymEnv(intruders=2, render_mode="rgb_array")
+    one.reset(seed=0)
+    assert one.render().shape == frames[0].shape
+    env.close()
+    with pytest.raises(ConfigError, match="render_mode"):
+        make(2, render_mode="human")
+    with pytest.warns(UserWarning, match="without a render_mode"):
+        assert make(2).render() is None

@@ -63,7 +63,8 @@ def test_scripting_the_collector_exposes_the_intruders():
     while env.agents:
         _, _, term, trunc, _ = env.step({a: 0 for a in env.agents})
         n += 1
-    assert all(term.values()) and not any(trunc.values())  # the collector ended the episode
+    # the collector ended the episode: all terminated, or all truncated at the horizon
+    assert all(term.values()) != all(trunc.values())
     assert pol.batches[-1] == (1, env.unwrapped.observation_space("data_collector_0").shape[0])
 
 
@@ -172,12 +173,12 @@ def test_collector_gym_env_runs_episodes_and_ends_them():
     for ep in range(10):
         obs, info = env.reset(seed=ep)
         assert obs in env.observation_space and info["t"] == 0
-        terminated = False
-        while not terminated:
+        terminated = truncated = False
+        while not (terminated or truncated):
             obs, reward, terminated, truncated, info = env.step(
                 int(rng.integers(5)) if rng.random() < 0.2 else STRAIGHT)
-            assert obs in env.observation_space and not truncated
-            assert isinstance(reward, float)
+            assert obs in env.observation_space and isinstance(reward, float)
+        assert truncated == (CAUSES[info["cause"]] == "deadline") != terminated
         causes.add(CAUSES[info["cause"]])
     assert "goal" in causes
     with pytest.raises(RuntimeError, match="ended"):

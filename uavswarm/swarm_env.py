@@ -323,14 +323,19 @@ class UAVSwarmEnv(ParallelEnv):
 
     ## Episode End
 
-    A collector *terminates* when it reaches the final area (success), collides, leaves the
-    area, or has used ``horizon`` slots (docs/model.md §3: all are terminations; t/T is observed).
-    When every collector has ended the world ends: the intruders *terminate* in that same step
-    (nothing is left for them to earn, so nothing is to be bootstrapped) and ``agents`` is
-    empty.  The last step of an episode thus ends every live agent with ``terminated=True`` and
-    none truncated, which is what clients that reduce the flags per kind need (RLlib sets
-    ``__all__`` to ``all(terminations)`` and ``all(truncations)`` separately).  ``horizon``
-    bounds every episode; ``max_cycles`` (PettingZoo's name) is accepted for it.
+    A collector *terminates* when it reaches the final area (success), collides or leaves the
+    area, and is *truncated* when it has used ``horizon`` slots (T, PettingZoo's
+    ``max_cycles``) without: the horizon is a time limit, as in every PettingZoo and Gymnasium
+    env with one (``max_cycles``, ``TimeLimit``), so that clients bootstrap the value of the
+    state it was cut off in.  The core ends that collector with the cause ``"deadline"`` and
+    its P_time (docs/model.md §3: the world and the learners are unchanged; ``info["cause"]``
+    still says ``deadline``); only the flag the env reports is the truncation.  When every
+    collector has ended the world ends and the intruders end in that same step, ``agents``
+    empty: *truncated* when a collector was cut off by the horizon in it, otherwise
+    *terminated* (nothing is left for them to earn).  With one collector the last step thus
+    ends every live agent with one flag (RLlib's ``__all__`` of ``all(terminations)`` or of
+    ``all(truncations)`` is True then); with several, a collector reaching the goal in the
+    last slot while another is cut off ends with a different flag than the others.
 
     ``infos[agent]`` has the same keys (``INFO_KEYS``), types and shapes for every agent on
     every step, ``reset`` included, so that clients which build specs from the first infos
@@ -364,13 +369,16 @@ class UAVSwarmEnv(ParallelEnv):
     ``tasks``: a fixed task set to draw from uniformly; ``task_sampler``: any object with
     ``sample_one(rng) -> Task`` (default ``TaskSampler(cfg)``, the paper's p(T));
     ``render_mode``: ``"rgb_array"`` or ``"human"``.  ``reset`` options: ``task`` (a ``Task``
-    or its dict), ``collector_positions`` ([C, 2] metres inside the area).  Unknown option keys
-    are ignored with a warning (PettingZoo's API test passes one).
+    or its dict), ``collector_positions`` ([C, 2] metres inside the area); other keys are
+    ignored, as Gymnasium envs ignore the options they do not know (PettingZoo's API test
+    passes one; ``RESET_OPTIONS`` lists the two).  ``reset(seed=s)`` also seeds
+    every agent's action space (``action_space(agent).seed(s + i)``, i its index in
+    ``possible_agents``), so that sampled actions are reproducible as the episode is.
 
     ## Version History
 
-    * v0: initial version; infos with fixed keys and a numeric ``cause``, intruders terminated
-      (no longer truncated) with the last collector, ``state()``, ``max_cycles``.
+    * v0: infos with fixed keys and a numeric ``cause``, ``state()``, ``max_cycles``; the
+      horizon a truncation; agents ``data_collector_<c>`` and ``intruder_<i>``.
     """
 
     metadata = {"name": ENV_NAME, "render_modes": ["rgb_array", "human"],
@@ -479,10 +487,6 @@ class UAVSwarmEnv(ParallelEnv):
         if options is not None:
             if not isinstance(options, Mapping):
                 raise ConfigError(f"options must be a dict, got {type(options).__name__}")
-            unknown = sorted(set(options) - set(RESET_OPTIONS), key=str)
-            if unknown:
-                warnings.warn(f"reset: ignoring unknown option(s) {unknown}; known options: "
-                              f"{', '.join(RESET_OPTIONS)}", stacklevel=2)
             if options.get("task") is not None:
                 task = self._check_task(options["task"])
             if options.get("collector_positions") is not None:
@@ -506,6 +510,9 @@ class UAVSwarmEnv(ParallelEnv):
                               collector_positions=None if starts is None else starts[None])
         self.task, self.episode_seed = task, episode_seed
         self._action_rng = stream(episode_seed, ACTION_STREAM)
+        if seed is not None:
+            for i, agent in enumerate(self.possible_agents):
+                self._act_spaces[agent].seed(seed + i)
         self.agents = self.possible_agents[:]
         self._intruder_return[:] = 0
         row = self.core.row_info(0)
@@ -545,10 +552,11 @@ class UAVSwarmEnv(ParallelEnv):
         if self.render_mode:
             self._trajectory.append(self._collector_xy(row))
         obs = self._observations(res, live)
-        rewards, terms, truncs = self._rewards_and_ends(res, live)
+        rewards, terms, truncs = self._rewards_and_ends(res, live, row)
         self._intruder_return += res.intruder_reward[0]
         infos = self._infos(row, live, res.collected[0])
-        self.agents = [] if res.done[0] else [x for x in live if not terms[x]]
+        self.agents = [] if res.done[0] else [x for x in live
+                                              if not (terms[x] or truncs[x])]
         return obs, rewards, terms, truncs, infos
 
     def _core_actions(self, actions: Any, live: list[str]):
@@ -592,21 +600,25 @@ class UAVSwarmEnv(ParallelEnv):
         else:
             ia[0, i - C] = value
 
-    def _rewards_and_ends(self, res, live: list[str]):
-        """``(rewards, terminations, truncations)`` of the live agents after ``res``: a
-        collector terminates when it ends; the intruders terminate when the row is done (the
-        world ends with its last collector: nothing is left for them to do or earn), so on an
-        episode's last step every live agent is terminated and none truncated."""
+    def _rewards_and_ends(self, res, live: list[str], row: dict):
+        """``(rewards, terminations, truncations)`` of the live agents after ``res`` (see
+        Episode End): a collector that ends by the deadline is truncated, one that ends any
+        other way terminated; when the row is done the intruders end with it, truncated if a
+        collector was still flying at the deadline, else terminated."""
         C, done = self.cfg.collectors, bool(res.done[0])
+        ended = res.terminated[0]
+        timeout = [bool(ended[c]) and row["cause"][c] == "deadline" for c in range(C)]
+        world_timeout = done and any(timeout)
         rewards, terms, truncs = {}, {}, {}
         for agent in live:
             i = self._index[agent]
             if i < C:
                 rewards[agent] = float(res.collector_reward[0, i])
-                terms[agent], truncs[agent] = bool(res.terminated[0, i]), False
+                truncs[agent] = timeout[i]
+                terms[agent] = bool(ended[i]) and not timeout[i]
             else:
                 rewards[agent] = float(res.intruder_reward[0, i - C])
-                terms[agent], truncs[agent] = done, False
+                terms[agent], truncs[agent] = done and not world_timeout, world_timeout
         return rewards, terms, truncs
 
     # ------------------------------------------------------------------ outputs
@@ -642,14 +654,10 @@ class UAVSwarmEnv(ParallelEnv):
         return np.asarray(row["positions"][: self.cfg.collectors], dtype=np.float64)
 
     # ------------------------------------------------------------------ render
-    def render(self, mode: str | None = None):
+    def render(self):
         """The current frame (``render_mode="rgb_array"``: an [H, W, 3] uint8 array) or a
-        window update (``"human"``: ``None``).  ``mode`` is accepted for clients that pass the
-        mode again (RLlib's ``ParallelPettingZooEnv`` passes ``render_mode``); it must be
-        ``None`` or the env's ``render_mode``."""
-        if mode is not None and mode != self.render_mode:
-            raise ValueError(f"render(mode={mode!r}): this env renders {self.render_mode!r}; "
-                             "set render_mode when making it")
+        window update (``"human"``: ``None``), for the ``render_mode`` given at construction
+        (PettingZoo's ``render()`` takes no mode)."""
         if self.render_mode is None:
             warnings.warn("render() called without a render_mode; pass render_mode='rgb_array' "
                           "or 'human' to the env", stacklevel=2)

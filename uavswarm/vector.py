@@ -8,24 +8,27 @@ sub-envs, except at ``reset`` (one task per row).
 
 Autoreset: Gymnasium's ``AutoresetMode.NEXT_STEP`` (its default, and the mode its vector
 wrappers accept): the step in which sub-env b's collector ends returns that episode's last
-observation, reward and ``terminated=True``; the *next* ``step`` ignores b's action and returns
-b's new episode's first observation with reward 0 and both flags False.  (The core's own
-``step(autoreset=True)`` would be ``SAME_STEP`` without the final observation Gymnasium's
-``SAME_STEP`` promises, so it is not used here: the env resets the ended rows with
+observation, reward and ``terminated`` or ``truncated`` True; the *next* ``step`` ignores
+b's action and returns b's new episode's first observation with reward 0 and both flags False.
+(The core's own ``step(autoreset=True)`` would be ``SAME_STEP`` without the final observation
+Gymnasium's ``SAME_STEP`` promises, so it is not used here: the env resets the ended rows with
 ``Core.reset(rows=...)`` at the start of the next step instead.)
 """
 
 from __future__ import annotations
 
+import dataclasses
+import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+from gymnasium.envs.registration import EnvSpec
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .config import ConfigError, known_keys
-from .core import Core
+from .core import DEADLINE, Core
 from .seeding import SCRIPT_STREAM, SEED_STREAM, check_seed, stream
 from .swarm_env import (
     ENV_KEYS,
@@ -49,7 +52,8 @@ class CollectorVectorEnv(VectorEnv):
     unless ``policies`` gives them a policy, other collectors
     (``collectors > 1``) by the policy ``policies`` must give them.  Agents that share one policy
     object are batched into one ``act(obs [N·n, D], rng)`` call.  A sub-env's episode ends when
-    its collector ends (``terminated``; it never truncates).
+    its collector ends: ``terminated`` (goal, collision, lost) or ``truncated`` (the horizon, a
+    time limit; ``info["cause"]`` says ``deadline``).
 
     Spaces: ``single_observation_space`` / ``single_action_space`` are the collector's
     (``Box`` [D_c] float32, ``Discrete(n_actions)``); ``observation_space`` is [N, D_c],
@@ -73,12 +77,17 @@ class CollectorVectorEnv(VectorEnv):
         policies: agent name → policy (``act(obs, rng) -> actions``) for agents other than
             ``agent``.
         agent: the collector the sub-envs control.
-        render_mode: only ``None`` (render a single ``CollectorGymEnv`` to watch an episode).
+        render_mode: ``None`` or ``"rgb_array"``: ``render()`` then returns one frame per
+            sub-env (a tuple of [H, W, 3] uint8 arrays, as Gymnasium's ``SyncVectorEnv``
+            gives), each drawn as ``CollectorGymEnv``'s (matplotlib, a few ms per frame:
+            for watching a few sub-envs, not for training).
         **config: ``UAVSwarmEnv`` arguments (WorldConfig fields, ``max_cycles``, ``cfg``,
             ``tasks``, ``task_sampler``).
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"],
+                "render_fps": 5}
+    _spec: EnvSpec | None = None
 
     def __init__(self, num_envs: int = 1, *, policies: Mapping[str, Any] | None = None,
                  agent: str = "data_collector_0", render_mode: str | None = None,
@@ -87,9 +96,9 @@ class CollectorVectorEnv(VectorEnv):
                 or num_envs < 1:
             raise ConfigError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.num_envs = n = int(num_envs)
-        if render_mode is not None:
-            raise ConfigError(f"CollectorVectorEnv does not render (render_mode={render_mode!r});"
-                              " render a CollectorGymEnv instead")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ConfigError(f"render_mode must be None or one of "
+                              f"{self.metadata['render_modes']}, got {render_mode!r}")
         check_arguments(config, known_keys() + ENV_KEYS, type(self).__name__)
         self.world = UAVSwarmEnv(**config)
         """A B = 1 env of the same world: tasks per seed, spaces and argument checks."""
@@ -106,7 +115,9 @@ class CollectorVectorEnv(VectorEnv):
         self.single_action_space = self.world.action_space(agent)
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
-        self.render_mode = None
+        self.render_mode = render_mode
+        self._trajectories: list[list[np.ndarray]] = [[] for _ in range(n)]
+        self._renderer = None
         self._seeder: np.random.Generator | None = None
         self._rng: np.random.Generator | None = None
         self._autoreset = np.zeros(n, bool)
@@ -123,6 +134,7 @@ class CollectorVectorEnv(VectorEnv):
         res = self.core.reset(tasks, seeds=seeds)
         self._autoreset[:] = False
         self._obs = (res.collector_obs, res.intruder_obs)
+        self._record(np.ones(self.num_envs, bool))
         return self._out(res.collector_obs), self._infos(np.zeros(self.num_envs))
 
     def _episode_seeds(self, seed) -> list[int]:
@@ -161,11 +173,13 @@ class CollectorVectorEnv(VectorEnv):
         if resetting.any():
             co, io = self.core.reset(rows=resetting)[:2]
         c = self._c
-        terminated = res.terminated[:, c] & ~resetting
-        self._autoreset = terminated.copy()
+        ended = res.terminated[:, c] & ~resetting
+        truncated = ended & (self.core.cause[:, c] == DEADLINE)  # the horizon: a time limit
+        self._autoreset = ended
         self._obs = (co, io)
         rewards = np.where(resetting, 0.0, res.collector_reward[:, c])
-        return (self._out(co), rewards, terminated, np.zeros(self.num_envs, bool),
+        self._record(resetting)
+        return (self._out(co), rewards, ended & ~truncated, truncated,
                 self._infos(np.where(resetting, 0.0, res.collected[:, c])))
 
     def _joint_actions(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
@@ -201,7 +215,52 @@ class CollectorVectorEnv(VectorEnv):
         ones = np.ones(self.num_envs, bool)
         return info | {f"_{k}": ones for k in INFO_KEYS}
 
+    # ------------------------------------------------------------------ render
+    def _record(self, fresh: np.ndarray) -> None:
+        """With a render mode: append every row's collector positions to its trajectory,
+        restarted for the rows in ``fresh`` (a new episode)."""
+        if self.render_mode is None:
+            return
+        pos = self.core.pos[:, : self.cfg.collectors].astype(np.float64)
+        for b, trajectory in enumerate(self._trajectories):
+            if fresh[b]:
+                trajectory.clear()
+            trajectory.append(pos[b])
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One [H, W, 3] uint8 frame per sub-env (``render_mode="rgb_array"``), else ``None``
+        with a warning."""
+        if self.render_mode is None:
+            warnings.warn("render() called without a render_mode; pass render_mode='rgb_array'",
+                          stacklevel=2)
+            return None
+        if self._obs is None:
+            raise RuntimeError("render() called before reset()")
+        from .render import Renderer, Snapshot
+
+        if self._renderer is None:
+            self._renderer = Renderer(fps=self.metadata["render_fps"])
+        return tuple(self._renderer.draw(self.cfg, self.core.tasks[b],
+                                         Snapshot.from_core(self.core, b), np.asarray(traj))
+                     for b, traj in enumerate(self._trajectories))
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """Gymnasium's ``EnvSpec`` (set by ``gymnasium.make_vec``), with ``max_episode_steps``
+        the world's horizon when it gives none (as ``CollectorGymEnv.spec``)."""
+        spec = self._spec
+        if spec is None or spec.max_episode_steps is not None:
+            return spec
+        return dataclasses.replace(spec, max_episode_steps=self.cfg.horizon)
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        self._spec = value
+
     def close(self, **kwargs: Any) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
         self.world.close()
 
     def __repr__(self) -> str:

@@ -11,12 +11,14 @@ implementation, :class:`RandomWalk` the same draw as a policy.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from collections.abc import Mapping
 from typing import Any
 
 import gymnasium
 import numpy as np
+from gymnasium.envs.registration import EnvSpec
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
@@ -169,9 +171,11 @@ class AgentGymEnv(gymnasium.Env):
     """One agent's view as a Gymnasium env; every other agent is scripted.
 
     Intruders default to the paper's random walk; collectors other than ``agent`` need a policy
-    in ``policies``.  The episode is the agent's and is always *terminated*, never truncated: a
-    collector's ends when it ends (goal, collision, lost or deadline), an intruder's when the
-    world does (its last collector ended).  ``reset(seed=s)`` makes the episode reproducible
+    in ``policies``.  The episode is the agent's, with the flags the ParallelEnv gives it: a
+    collector's ends when it ends (goal, collision or lost: terminated; the horizon: truncated),
+    an intruder's when the world does (its last collector ended: truncated when that was the
+    horizon).  ``spec.max_episode_steps`` is the horizon when the env is made by
+    ``gymnasium.make`` (see :attr:`spec`).  ``reset(seed=s)`` makes the episode reproducible
     (the env, the task and the scripted agents all follow ``s``).
 
     Args:
@@ -184,6 +188,23 @@ class AgentGymEnv(gymnasium.Env):
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 5}
+    _spec: EnvSpec | None = None
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """Gymnasium's ``EnvSpec`` (set by ``gymnasium.make``; ``None`` for an env built
+        directly), with ``max_episode_steps`` = the world's horizon T when it gives none: the
+        env truncates every episode at T itself, so the registration gives no
+        ``max_episode_steps`` (``make`` would wrap a ``TimeLimit`` of the default T around a
+        world made with another ``horizon``) and the spec reports this world's."""
+        spec = self._spec
+        if spec is None or spec.max_episode_steps is not None:
+            return spec
+        return dataclasses.replace(spec, max_episode_steps=self.world.cfg.horizon)
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        self._spec = value
 
     def __init__(self, env: ParallelEnv | None = None, *, agent: str,
                  policies: Mapping[str, Any] | None = None, render_mode: str | None = None,
