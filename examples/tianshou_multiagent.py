@@ -1,7 +1,9 @@
-"""Tianshou's multi-agent pipeline on the AEC env: SuperSuit pads the collector and intruder
-spaces to one (Tianshou's ``PettingZooEnv`` asks for identical spaces), a
-``MultiAgentPolicy`` gives every agent its own policy, and Tianshou's ``Collector`` fills a
-replay buffer over whole episodes.
+"""Tianshou's multi-agent pipeline on the collectors-only AEC view: the env plays the intruders
+(the paper's random walk; ``intruder_policy="pursuer"``, a checkpoint's path or a policy object
+for others), so every agent Tianshou sees is a collector with the same spaces, as its
+``PettingZooEnv`` asks, and no padding mixes collectors and intruders.  A ``MultiAgentPolicy``
+gives every collector its own policy, and Tianshou's ``Collector`` fills a replay buffer over
+whole episodes.
 
     pip install -e ".[tianshou]"
     python examples/tianshou_multiagent.py --episodes 20
@@ -16,7 +18,6 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-import supersuit as ss
 from tianshou.algorithm.multiagent.marl import MultiAgentPolicy
 from tianshou.algorithm.random import MARLRandomDiscreteMaskedOffPolicyAlgorithm as Random
 from tianshou.data import Collector, VectorReplayBuffer
@@ -25,9 +26,8 @@ from tianshou.env import DummyVectorEnv, PettingZooEnv
 import uavswarm
 
 
-def make_env(intruders: int) -> PettingZooEnv:
-    aec = uavswarm.env(intruders=intruders)
-    return PettingZooEnv(ss.pad_action_space_v0(ss.pad_observations_v0(aec)))
+def make_env(intruders: int, collectors: int = 2) -> PettingZooEnv:
+    return PettingZooEnv(uavswarm.collectors_env(collectors=collectors, intruders=intruders))
 
 
 def main(argv: list[str] | None = None) -> dict:

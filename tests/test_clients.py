@@ -335,17 +335,15 @@ def test_sb3_check_env_and_vec_env():
                 assert "terminal_observation" in info and CAUSES[info["cause"]] != "none"
 
 
-def test_tianshou_collects_padded_multi_agent_episodes_without_nans():
+def test_tianshou_collects_collectors_only_multi_agent_episodes_without_nans():
     pytest.importorskip("tianshou")
-    import supersuit as ss
     from tianshou.algorithm.multiagent.marl import MultiAgentPolicy
     from tianshou.algorithm.random import MARLRandomDiscreteMaskedOffPolicyAlgorithm as Random
     from tianshou.data import Collector, VectorReplayBuffer
     from tianshou.env import DummyVectorEnv, PettingZooEnv
 
-    def make():
-        return PettingZooEnv(ss.pad_action_space_v0(ss.pad_observations_v0(
-            uavswarm.env(intruders=2))))
+    def make():  # two collectors, the intruders played inside the env: one space, no padding
+        return PettingZooEnv(uavswarm.collectors_env("pursuer", collectors=2, intruders=2))
 
     env = make()
     policy = MultiAgentPolicy({a: Random.Policy(env.action_space) for a in env.agents})

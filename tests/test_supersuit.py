@@ -64,9 +64,13 @@ def test_padded_multi_agent_vec_env_runs_episodes(cfg_kw):
     venv.close()
 
 
-def test_collector_only_vec_env_with_random_intruders():
-    venv = vec(with_random_intruders(uavswarm.parallel_env(intruders=3)), n=3)
+@pytest.mark.parametrize("make", [
+    lambda: with_random_intruders(uavswarm.parallel_env(intruders=3)),
+    lambda: uavswarm.collectors_parallel_env("pursuer", intruders=3)])
+def test_collector_only_vec_env_needs_no_padding(make):
+    venv = vec(make(), n=3)
     assert venv.num_envs == 3 and venv.action_space.n == 5
+    assert venv.observation_space.shape == (uavswarm.collector_obs_dim(uavswarm.WorldConfig()),)
     assert run(venv, 300, seed=4) >= 20
     venv.close()
 

@@ -132,8 +132,10 @@ def test_policies_play_the_other_agents_batched():
     assert walker.calls == [(8, D_i)] and partner.calls[0][0] == 4  # one call per policy
     core = env.unwrapped.core
     np.testing.assert_allclose(core.heading[:, 2], 0.0, atol=1e-6)  # intruder_0: heading 0
-    with pytest.raises(ConfigError, match="data_collector_1"):
-        make(2, collectors=2)
+    straight = make(2, collectors=2, intruders=0)  # another collector flies straight on
+    straight.reset(seed=0)
+    straight.step(np.zeros(2, np.int64))
+    np.testing.assert_allclose(straight.unwrapped.core.heading[:, 1], np.pi / 4, rtol=1e-6)
 
 
 def test_bad_arguments_and_actions():

@@ -186,9 +186,12 @@ def test_collector_gym_env_runs_episodes_and_ends_them():
     assert env.world.task is not None and env.world.core.B == 1
 
 
-def test_collector_gym_env_other_collectors_need_policies():
-    with pytest.raises(ConfigError, match="data_collector_1"):
-        CollectorGymEnv(collectors=2)
+def test_collector_gym_env_other_collectors_fly_straight_unless_given_a_policy():
+    default = CollectorGymEnv(collectors=2, intruders=0)
+    assert isinstance(default.par_env.policies["data_collector_1"], uavswarm.FlyStraight)
+    default.reset(seed=0)
+    default.step(0)
+    assert default.world.core.heading[0, 1] == pytest.approx(np.pi / 4)  # straight on
     env = CollectorGymEnv(collectors=2, intruders=1, policies={"data_collector_1": Straight()},
                           agent="data_collector_0")
     env.reset(seed=0)
@@ -203,3 +206,81 @@ def test_collector_gym_env_other_collectors_need_policies():
         CollectorGymEnv(par, agent="intruder_0")
     view = CollectorGymEnv(par)
     assert view.world is par
+
+
+# --------------------------------------------------------------------- the collectors-only view
+class Always:
+    """An intruder policy flying one heading; records its batch sizes."""
+
+    def __init__(self, k):
+        self.k, self.calls = k, []
+
+    def act(self, obs, rng):
+        self.calls.append(obs.shape)
+        return np.full(obs.shape[0], self.k, np.int64)
+
+
+def test_collectors_only_view_passes_the_api_tests_with_one_space():
+    par = uavswarm.collectors_parallel_env(collectors=2, intruders=3)
+    assert par.possible_agents == ["data_collector_0", "data_collector_1"]
+    a, b = par.possible_agents
+    assert par.observation_space(a) == par.observation_space(b)
+    assert par.action_space(a) == par.action_space(b)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        parallel_api_test(par, num_cycles=80)
+        from pettingzoo.test import api_test
+
+        api_test(uavswarm.collectors_env(collectors=2, intruders=3), num_cycles=80)
+    heterogeneous = [w for w in caught if "different" in str(w.message)]
+    assert not heterogeneous, [str(w.message) for w in heterogeneous]
+
+
+def test_collectors_only_view_plays_the_intruders_with_the_given_policy(tmp_path):
+    from agents.baselines import Pursuer
+    from agents.checkpoint import save_checkpoint
+    from agents.policy import PolicySpec, init_params
+
+    cfg = uavswarm.WorldConfig(intruders=3)
+    # the default is the paper's random walk: the same episode as with_random_intruders
+    a = uavswarm.collectors_parallel_env(intruders=3)
+    b = with_random_intruders(uavswarm.parallel_env(intruders=3))
+    for env in (a, b):
+        env.reset(seed=5)
+        for _ in range(4):
+            if env.agents:
+                env.step({"data_collector_0": STRAIGHT})
+    assert np.array_equal(a.unwrapped.core.pos, b.unwrapped.core.pos)
+    # a user's object: one act call on all three intruders per step, its heading flown
+    mine = Always(2)
+    env = uavswarm.collectors_parallel_env(mine, intruders=3)
+    env.reset(seed=0)
+    env.step({"data_collector_0": STRAIGHT})
+    assert mine.calls == [(3, uavswarm.intruder_obs_dim(cfg))]
+    np.testing.assert_allclose(env.unwrapped.core.heading[0, 1:], np.pi / 2, atol=1e-6)
+    # by name, and a checkpoint's path (played greedily)
+    assert isinstance(uavswarm.collectors_parallel_env("pursuer").policies["intruder_0"],
+                      Pursuer)
+    spec = PolicySpec.for_intruder(cfg)
+    save_checkpoint(tmp_path / "i.pt", spec=spec, cfg=cfg, params=init_params(spec, 1, seed=0))
+    env = uavswarm.collectors_parallel_env(str(tmp_path / "i.pt"), seed=1, intruders=3)
+    env.reset(seed=0)
+    while env.agents:
+        env.step({"data_collector_0": STRAIGHT})
+    with pytest.raises(ConfigError, match="intruder_policy must be one of"):
+        uavswarm.collectors_parallel_env("pursuers")
+    with pytest.raises(ConfigError, match="layout"):  # trained for another world
+        uavswarm.collectors_parallel_env(str(tmp_path / "i.pt"), sensed_frame="ego")
+
+
+def test_an_intruders_gym_view_needs_no_policies():
+    env = uavswarm.AgentGymEnv(agent="intruder_0", intruders=2)
+    assert isinstance(env.par_env.policies["data_collector_0"], uavswarm.FlyStraight)
+    check_env(env, skip_render_check=True)
+    env.reset(seed=0)
+    ended, n = False, 0
+    while not ended:
+        _, _, term, trunc, info = env.step(0)
+        ended, n = term or trunc, n + 1
+    # the collector flew straight on: the diagonal reaches the final area in 10 slots
+    assert n == 10 and CAUSES[env.world.core.cause[0, 0]] in ("goal", "collision")

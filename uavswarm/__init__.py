@@ -28,8 +28,13 @@ from .vector import CollectorVectorEnv
 from .wrappers import (
     AgentGymEnv,
     CollectorGymEnv,
+    FlyStraight,
     RandomWalk,
     ScriptedAgents,
+    collectors_env,
+    collectors_parallel_env,
+    resolve_intruder_policy,
+    with_intruders,
     with_random_intruders,
 )
 
@@ -37,9 +42,10 @@ uavswarm_v0.register()  # pettingzoo.make("parallel" | "aec", "uavswarm/uavswarm
 _wrappers.register()  # gymnasium.make / make_vec("uavswarm/Collector-v0")
 
 __all__ = ["AGENT_GROUPS", "AgentGymEnv", "CAUSES", "CollectorGymEnv", "CollectorVectorEnv",
-           "ConfigError", "Core",
-           "INFO_KEYS", "ObservationLayout", "RandomWalk", "ScriptedAgents", "StepResult", "Task",
-           "TaskSampler", "UAVSwarmEnv", "UnknownArgumentError", "WorldConfig",
-           "collector_obs_dim", "env", "global_state", "intruder_obs_dim", "load_tasks",
-           "observation_layout", "parallel_env", "random_walk_actions", "raw_env", "save_tasks",
-           "uavswarm_v0", "with_random_intruders"]
+           "ConfigError", "Core", "FlyStraight", "INFO_KEYS", "ObservationLayout", "RandomWalk",
+           "ScriptedAgents", "StepResult", "Task", "TaskSampler", "UAVSwarmEnv",
+           "UnknownArgumentError", "WorldConfig", "collector_obs_dim", "collectors_env",
+           "collectors_parallel_env", "env", "global_state", "intruder_obs_dim",
+           "resolve_intruder_policy", "load_tasks", "observation_layout", "parallel_env",
+           "random_walk_actions", "raw_env", "save_tasks", "uavswarm_v0", "with_intruders",
+           "with_random_intruders"]

@@ -39,7 +39,7 @@ from .swarm_env import (
     renamed,
     unknown_agent_message,
 )
-from .wrappers import RandomWalk
+from .wrappers import FlyStraight, RandomWalk
 
 
 class CollectorVectorEnv(VectorEnv):
@@ -49,11 +49,12 @@ class CollectorVectorEnv(VectorEnv):
     collector ``agent`` acts, every other agent is played — intruders by the paper's random
     walk (``Core.intruder_walk``: the core's own generator, or the task's walk with
     ``intruder_paths="per_task"``, where a ``RandomWalk`` policy also means the task's walk)
-    unless ``policies`` gives them a policy, other collectors
-    (``collectors > 1``) by the policy ``policies`` must give them.  Agents that share one policy
-    object are batched into one ``act(obs [N·n, D], rng)`` call.  A sub-env's episode ends when
-    its collector ends: ``terminated`` (goal, collision, lost) or ``truncated`` (the horizon, a
-    time limit; ``info["cause"]`` says ``deadline``).
+    unless ``policies`` gives them a policy, other collectors (``collectors > 1``) by the
+    policy ``policies`` gives them, else straight on (:class:`~uavswarm.wrappers.FlyStraight`,
+    as ``CollectorGymEnv``).  Agents that share one policy object are batched into one
+    ``act(obs [N·n, D], rng)`` call.  A sub-env's episode ends when its collector ends:
+    ``terminated`` (goal, collision, lost) or ``truncated`` (the horizon, a time limit;
+    ``info["cause"]`` says ``deadline``).
 
     Spaces: ``single_observation_space`` / ``single_action_space`` are the collector's
     (``Box`` [D_c] float32, ``Discrete(n_actions)``); ``observation_space`` is [N, D_c],
@@ -290,8 +291,8 @@ def _play(policy: Any, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 def _policy_groups(world: UAVSwarmEnv, policies: dict[str, Any], agent: str):
     """``(collector groups, intruder groups)``: lists of ``(policy, indices)`` of the agents
-    each policy object plays (indices into the collectors / intruders); every collector other
-    than ``agent`` must have a policy."""
+    each policy object plays (indices into the collectors / intruders); a collector other than
+    ``agent`` that ``policies`` does not name flies straight on (:class:`FlyStraight`)."""
     if agent in policies:
         raise ConfigError(f"{agent} is the agent this env controls; it cannot be scripted")
     for name, policy in policies.items():
@@ -300,9 +301,8 @@ def _policy_groups(world: UAVSwarmEnv, policies: dict[str, Any], agent: str):
                 name, world.possible_agents))
         if not callable(getattr(policy, "act", None)):
             raise ConfigError(f"the policy for {name} has no act(obs, rng) method: {policy!r}")
-    for other in world.collectors:
-        if other != agent and other not in policies:
-            raise ConfigError(f"{other} needs a policy: pass policies={{{other!r}: ...}}")
+    straight = FlyStraight(world.cfg)  # the other collectors' default, as AgentGymEnv's
+    policies = {**{c: straight for c in world.collectors if c != agent}, **policies}
     # in a per_task world a RandomWalk intruder is left to its task's walk, as ScriptedAgents
     # (and so CollectorGymEnv) leaves it: a fresh random walk would not be that sub-env
     per_task = world.cfg.intruder_paths == "per_task"

@@ -12,6 +12,7 @@ implementation, :class:`RandomWalk` the same draw as a policy.
 from __future__ import annotations
 
 import dataclasses
+import os
 import warnings
 from collections.abc import Mapping
 from typing import Any
@@ -52,6 +53,55 @@ class RandomWalk:
 
     def __repr__(self) -> str:
         return f"RandomWalk(headings={self.cfg.intruder_headings})"
+
+
+class FlyStraight:
+    """A collector flying straight on: every slot the action of the smallest turn (``0`` with
+    the default turns).  The env plays it for a collector whose action is missing; from its
+    start (heading π/4 from (0, 0)) it flies the diagonal into the final area.
+    ``act(obs [n, D], rng)`` reads neither the observations nor ``rng``."""
+
+    def __init__(self, cfg: WorldConfig | None = None) -> None:
+        self.cfg = cfg or WorldConfig()
+        self.action = int(np.argmin(np.abs(self.cfg.turn_angles)))
+
+    def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return np.full(np.asarray(obs).shape[0], self.action, np.int64)
+
+    def __repr__(self) -> str:
+        return "FlyStraight()"
+
+
+INTRUDER_POLICIES = ("random_walk", "pursuer")
+"""The intruder policies :func:`resolve_intruder_policy` knows by name (besides a checkpoint's
+path)."""
+
+
+def resolve_intruder_policy(which: Any, cfg: WorldConfig) -> Any:
+    """An intruder policy for world ``cfg`` from ``which``: ``"random_walk"`` (the paper's,
+    :class:`RandomWalk`), ``"pursuer"`` (``agents.baselines.Pursuer``: flies at the nearest
+    UAV it senses, else walks), the path of an intruder checkpoint (``.pt``, played greedily by
+    ``agents.checkpoint.policy_from_checkpoint``, checked to fit this world's intruder
+    observations), or any object with ``act(obs, rng)``, returned as it is.
+
+    The world's package does not import the learners' (``agents``) for anything but these
+    lookups, made only when a name or a path asks for them."""
+    if callable(getattr(which, "act", None)):
+        return which
+    if which == "random_walk":
+        return RandomWalk(cfg)
+    if which == "pursuer":
+        from agents.baselines import Pursuer
+
+        return Pursuer(cfg)
+    if isinstance(which, (str, os.PathLike)) and str(which).endswith(".pt"):
+        from agents.checkpoint import policy_from_checkpoint
+        from agents.policy import PolicySpec
+
+        return policy_from_checkpoint(which, greedy=True,
+                                      expect_layout=PolicySpec.for_intruder(cfg).layout)
+    raise ConfigError(f"intruder_policy must be one of {', '.join(INTRUDER_POLICIES)}, an intruder "
+                      f"checkpoint's path (.pt) or a policy with act(obs, rng), got {which!r}")
 
 
 class ScriptedAgents(BaseParallelWrapper):
@@ -161,28 +211,62 @@ class ScriptedAgents(BaseParallelWrapper):
 
 def with_random_intruders(env: ParallelEnv, seed: int | None = None) -> ScriptedAgents:
     """``env`` with every intruder played by the paper's random walk (collectors exposed)."""
-    cfg = env.unwrapped.cfg
-    walk = RandomWalk(cfg)
-    return ScriptedAgents(env, {a: walk for a in env.possible_agents
+    return with_intruders(env, "random_walk", seed=seed)
+
+
+def with_intruders(env: ParallelEnv, intruder_policy: Any = "random_walk",
+                   seed: int | None = None) -> ScriptedAgents:
+    """``env`` with every intruder played by one policy (:func:`resolve_intruder_policy`:
+    ``"random_walk"``, ``"pursuer"``, a checkpoint's path or a policy object, called once per
+    step on all intruders' observations); only the collectors are exposed."""
+    policy = resolve_intruder_policy(intruder_policy, env.unwrapped.cfg)
+    return ScriptedAgents(env, {a: policy for a in env.possible_agents
                                 if a.startswith(INTRUDER_GROUP + "_")}, seed=seed)
+
+
+def collectors_parallel_env(intruder_policy: Any = "random_walk", *, seed: int | None = None,
+                            **config: Any) -> ScriptedAgents:
+    """The collectors-only ParallelEnv: a :class:`UAVSwarmEnv` of ``config`` (WorldConfig
+    fields, ``intruders`` their number, ...) whose intruders the env plays with
+    ``intruder_policy`` (:func:`with_intruders`; the paper's random walk by default).  Every
+    exposed agent is a collector with the same spaces, so clients that need one space for all
+    agents (Tianshou's ``PettingZooEnv``, SuperSuit's vector envs, shared policies) need no
+    padding that would mix collectors and intruders; the world is the same
+    (the intruders fly, sense and collide as in ``parallel_env``)."""
+    return with_intruders(UAVSwarmEnv(**config), intruder_policy, seed=seed)
+
+
+def collectors_env(intruder_policy: Any = "random_walk", *, seed: int | None = None,
+                   **config: Any):
+    """The AEC view of :func:`collectors_parallel_env` (PettingZoo's ``parallel_to_aec``,
+    order-enforced), for clients that take AEC envs (Tianshou's ``PettingZooEnv``)."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+    from pettingzoo.utils.wrappers import OrderEnforcingWrapper
+
+    return OrderEnforcingWrapper(parallel_to_aec(collectors_parallel_env(
+        intruder_policy, seed=seed, **config)))
 
 
 class AgentGymEnv(gymnasium.Env):
     """One agent's view as a Gymnasium env; every other agent is scripted.
 
-    Intruders default to the paper's random walk; collectors other than ``agent`` need a policy
-    in ``policies``.  The episode is the agent's, with the flags the ParallelEnv gives it: a
-    collector's ends when it ends (goal, collision or lost: terminated; the horizon: truncated),
-    an intruder's when the world does (its last collector ended: truncated when that was the
-    horizon).  ``spec.max_episode_steps`` is the horizon when the env is made by
-    ``gymnasium.make`` (see :attr:`spec`).  ``reset(seed=s)`` makes the episode reproducible
-    (the env, the task and the scripted agents all follow ``s``).
+    The other agents are played by ``policies`` where it names them, else by the defaults:
+    intruders by the paper's random walk (:class:`RandomWalk`), collectors by
+    :class:`FlyStraight` (the env's own play for a collector without an action: straight on,
+    along the start's diagonal into the final area), so an intruder's view needs no
+    ``policies`` (``AgentGymEnv(agent="intruder_0")``).  The episode is the agent's, with the
+    flags the ParallelEnv gives it: a collector's ends when it ends (goal, collision or lost:
+    terminated; the horizon: truncated), an intruder's when the world does (its last collector
+    ended: truncated when that was the horizon).  ``spec.max_episode_steps`` is the horizon
+    when the env is made by ``gymnasium.make`` (see :attr:`spec`).  ``reset(seed=s)`` makes
+    the episode reproducible (the env, the task and the scripted agents all follow ``s``).
 
     Args:
         env: a :class:`UAVSwarmEnv` (or a ParallelEnv with the same agents) to view; if
             ``None``, one is built from ``render_mode`` and ``config``.
         agent: the agent this env controls (e.g. ``"intruder_0"``, to train an intruder).
-        policies: agent name → policy for the agents other than ``agent``.
+        policies: agent name → policy for the agents other than ``agent`` (the others: the
+            defaults above).
         render_mode: ``"rgb_array"``, ``"human"`` or ``None`` (only with ``env=None``).
         **config: ``UAVSwarmEnv`` arguments (WorldConfig fields, ``tasks``, ...).
     """
@@ -218,12 +302,11 @@ class AgentGymEnv(gymnasium.Env):
         policies = dict(policies or {})
         if agent in policies:
             raise ConfigError(f"{agent} is the agent this env controls; it cannot be scripted")
-        walk = RandomWalk(env.unwrapped.cfg)
+        cfg = env.unwrapped.cfg
+        walk, straight = RandomWalk(cfg), FlyStraight(cfg)
         for other in env.possible_agents:
             if other != agent and other not in policies:
-                if not other.startswith(INTRUDER_GROUP + "_"):
-                    raise ConfigError(f"{other} needs a policy: pass policies={{{other!r}: ...}}")
-                policies[other] = walk
+                policies[other] = walk if other.startswith(INTRUDER_GROUP + "_") else straight
         self.par_env = ScriptedAgents(env, policies)
         self.agent = agent
         self.observation_space = env.observation_space(agent)
