@@ -150,24 +150,13 @@ def _group_losses(groups: list[tuple[Params, list[int] | None]], batch: Rollout,
 
 
 def t_quantile(p: float, dof: int) -> float:
-    """Student's t quantile (numerical: Simpson integration of the density, then bisection)."""
+    """Student's t quantile: ``scipy.stats.t.ppf(p, dof)`` (NaN for ``dof < 1``).  scipy is
+    imported on the first call, so that importing ``agents`` does not load it."""
     if dof < 1:
         return math.nan
-    c = math.exp(math.lgamma((dof + 1) / 2) - math.lgamma(dof / 2)) / math.sqrt(dof * math.pi)
+    from scipy.stats import t
 
-    def cdf(x: float) -> float:
-        s = np.linspace(0.0, x, 4001)
-        f = c * (1 + s * s / dof) ** (-(dof + 1) / 2)
-        h = x / 4000
-        return 0.5 + h / 3 * (f[0] + f[-1] + 4 * f[1:-1:2].sum() + 2 * f[2:-1:2].sum())
-
-    lo, hi = 0.0, 1.0
-    while cdf(hi) < p:
-        hi *= 2
-    for _ in range(60):
-        mid = (lo + hi) / 2
-        lo, hi = (mid, hi) if cdf(mid) < p else (lo, mid)
-    return (lo + hi) / 2
+    return float(t.ppf(p, dof))
 
 
 def ci95(values: np.ndarray) -> float:
