@@ -206,3 +206,71 @@ def test_rgb_array_render_gives_a_frame_per_sub_env():
         make(2, render_mode="human")
     with pytest.warns(UserWarning, match="without a render_mode"):
         assert make(2).render() is None
+
+
+def _until_an_end(env, seed=3, limit=60):
+    obs, _ = env.reset(seed=seed)
+    for _ in range(limit):
+        out = env.step(np.full(env.num_envs, 2))
+        if (out[2] | out[3]).any():
+            return out
+    raise AssertionError("no sub-env ended")
+
+
+def test_same_step_autoreset_gives_the_final_observation_in_the_infos():
+    nxt = make(6, intruders=3)
+    same = make(6, intruders=3, autoreset_mode=AutoresetMode.SAME_STEP)
+    assert same.autoreset_mode is AutoresetMode.SAME_STEP
+    assert same.metadata["autoreset_mode"] is AutoresetMode.SAME_STEP
+    assert nxt.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP  # not shared
+    a, b = _until_an_end(nxt), _until_an_end(same)
+    ended = a[2] | a[3]
+    for x, y in zip(a[1:4], b[1:4]):  # rewards and flags: the ending episode's
+        assert np.array_equal(x, y)
+    infos = b[4]
+    assert np.array_equal(infos["_final_obs"], ended) and np.array_equal(infos["_final_info"],
+                                                                         ended)
+    t_field = same.unwrapped.core.collector_obs_layout.time
+    for k in np.flatnonzero(ended):
+        assert np.array_equal(infos["final_obs"][k], a[0][k])  # the last observation
+        assert infos["final_info"]["cause"][k] == a[4]["cause"][k] != 0
+        assert b[0][k, t_field] == 0 and infos["t"][k] == 0  # the new episode's first
+    live = ~ended
+    assert np.array_equal(b[0][live], a[0][live])
+    assert all(v is None for v in infos["final_obs"][live])
+
+
+def test_disabled_autoreset_freezes_until_a_reset_mask():
+    env = make(4, intruders=2, autoreset_mode="Disabled")
+    _, _, term, trunc, infos = _until_an_end(env)
+    ended = term | trunc
+    frozen = env.unwrapped.core.pos[ended]
+    obs, rew, term2, trunc2, _ = env.step(np.full(4, 2))
+    assert not (term2 | trunc2)[ended].any() and np.all(rew[ended] == 0)
+    assert np.array_equal(env.unwrapped.core.pos[ended], frozen)
+    t_field = env.unwrapped.core.collector_obs_layout.time
+    before = obs.copy()
+    obs, infos = env.reset(options={"reset_mask": ended})
+    assert np.all(obs[ended, t_field] == 0) and np.all(infos["t"][ended] == 0)
+    assert np.array_equal(obs[~ended], before[~ended])  # the others are untouched
+    state = env.unwrapped.core.pos.copy()
+    for bad, match in [(ended.astype(int), "bool array"), (np.ones(3, bool), r"shape \[4\]"),
+                       (np.zeros(4, bool), "one sub-env"), ([True] * 4, "numpy bool")]:
+        with pytest.raises(ConfigError, match=match):
+            env.reset(options={"reset_mask": bad})
+    with pytest.raises(ConfigError, match="no seed"):
+        env.reset(seed=1, options={"reset_mask": ended})
+    with pytest.raises(ConfigError, match="unknown option"):
+        env.reset(options={"task": 1})
+    assert np.array_equal(env.unwrapped.core.pos, state)  # nothing changed
+    with pytest.raises(ConfigError, match="autoreset_mode must be one of"):
+        make(2, autoreset_mode="sometimes")
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.SAME_STEP, AutoresetMode.DISABLED])
+def test_torchrl_gym_wrapper_takes_the_same_step_and_disabled_modes(mode):
+    libs = pytest.importorskip("torchrl.envs.libs.gym")
+    env = libs.GymWrapper(make(4, intruders=2, autoreset_mode=mode))
+    td = env.rollout(60, break_when_any_done=False)
+    assert td.batch_size == (4, 60) and td["next", "done"].any()
+    assert td["next", "reward"].shape == (4, 60, 1)

@@ -6,13 +6,23 @@ returns it (``"sync"`` and ``"async"`` still give Gymnasium's own vectorisers ov
 one ``step`` is one vectorised ``Core.step`` instead of N Python envs: no loop over the
 sub-envs, except at ``reset`` (one task per row).
 
-Autoreset: Gymnasium's ``AutoresetMode.NEXT_STEP`` (its default, and the mode its vector
-wrappers accept): the step in which sub-env b's collector ends returns that episode's last
-observation, reward and ``terminated`` or ``truncated`` True; the *next* ``step`` ignores
-b's action and returns b's new episode's first observation with reward 0 and both flags False.
-(The core's own ``step(autoreset=True)`` would be ``SAME_STEP`` without the final observation
-Gymnasium's ``SAME_STEP`` promises, so it is not used here: the env resets the ended rows with
-``Core.reset(rows=...)`` at the start of the next step instead.)
+Autoreset (``autoreset_mode``, Gymnasium's ``AutoresetMode``; ``env.autoreset_mode`` and
+``metadata["autoreset_mode"]`` say which):
+
+- ``NEXT_STEP`` (the default, Gymnasium's): the step in which sub-env b's collector ends
+  returns that episode's last observation, reward and ``terminated`` or ``truncated`` True;
+  the *next* ``step`` ignores b's action and returns b's new episode's first observation with
+  reward 0 and both flags False.
+- ``SAME_STEP`` (TorchRL's ``GymWrapper`` and Stable-Baselines3's convention): the ending step
+  returns the ending episode's reward and flags with the *new* episode's first observation and
+  infos; the last observation is ``infos["final_obs"][b]`` and its infos
+  ``infos["final_info"]`` (arrays with ``_key`` masks), as Gymnasium's ``SyncVectorEnv`` gives
+  them.
+- ``DISABLED``: nothing restarts by itself; an ended sub-env stays frozen (reward 0, both flags
+  False) until ``reset(options={"reset_mask": m})`` restarts the sub-envs in ``m``.
+
+An autoreset (and a ``reset_mask``) restarts the row on its task with fresh intruders
+(``Core.reset(rows=...)``); ``reset()`` draws new tasks for every sub-env.
 """
 
 from __future__ import annotations
@@ -78,6 +88,8 @@ class CollectorVectorEnv(VectorEnv):
         policies: agent name → policy (``act(obs, rng) -> actions``) for agents other than
             ``agent``.
         agent: the collector the sub-envs control.
+        autoreset_mode: Gymnasium's ``AutoresetMode`` (or its value): ``NEXT_STEP`` (the
+            default), ``SAME_STEP`` or ``DISABLED`` (see the module docstring).
         render_mode: ``None`` or ``"rgb_array"``: ``render()`` then returns one frame per
             sub-env (a tuple of [H, W, 3] uint8 arrays, as Gymnasium's ``SyncVectorEnv``
             gives), each drawn as ``CollectorGymEnv``'s (matplotlib, a few ms per frame:
@@ -92,11 +104,20 @@ class CollectorVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 1, *, policies: Mapping[str, Any] | None = None,
                  agent: str = "data_collector_0", render_mode: str | None = None,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  **config: Any) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
                 or num_envs < 1:
             raise ConfigError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.num_envs = n = int(num_envs)
+        try:
+            self.autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ConfigError(f"autoreset_mode must be one of "
+                              f"{[m.value for m in AutoresetMode]}, got {autoreset_mode!r}") \
+                from None
+        """Gymnasium's ``AutoresetMode`` of this env (also ``metadata["autoreset_mode"]``)."""
+        self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ConfigError(f"render_mode must be None or one of "
                               f"{self.metadata['render_modes']}, got {render_mode!r}")
@@ -127,9 +148,16 @@ class CollectorVectorEnv(VectorEnv):
     # ------------------------------------------------------------------ reset / step
     def reset(self, *, seed: int | Sequence[int] | None = None, options: dict | None = None):
         """New episodes (new tasks) in every sub-env; ``seed``: an int (sub-env b plays s + b),
-        one seed per sub-env, or ``None``.  ``options`` are not supported."""
+        one seed per sub-env, or ``None``.  ``options={"reset_mask": m}`` ([N] bool, Gymnasium's
+        partial reset, e.g. under ``AutoresetMode.DISABLED``) restarts only the sub-envs in
+        ``m``, each on its own task with fresh intruders (the core restarts rows on their task)
+        and without a seed; no other option is known."""
         if options:
-            raise ConfigError(f"CollectorVectorEnv.reset takes no options, got {options!r}")
+            unknown = sorted(set(options) - {"reset_mask"}, key=str)
+            if unknown:
+                raise ConfigError(f"CollectorVectorEnv.reset: unknown option(s) {unknown}; "
+                                  "the one known option is reset_mask")
+            return self._reset_rows(options["reset_mask"], seed)
         seeds = self._episode_seeds(seed)
         tasks = [self.world.task_for_seed(s) for s in seeds]
         res = self.core.reset(tasks, seeds=seeds)
@@ -160,28 +188,67 @@ class CollectorVectorEnv(VectorEnv):
         self._rng = stream(seeds[0], SCRIPT_STREAM)
         return seeds
 
+    def _reset_rows(self, mask: Any, seed: Any):
+        """``reset(options={"reset_mask": mask})``: checked as Gymnasium's vector envs check
+        it, then only those rows restart."""
+        n = self.num_envs
+        if seed is not None:
+            raise ConfigError("reset: a reset_mask restarts sub-envs on their own tasks; give "
+                              "no seed with it")
+        if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (n,):
+            raise ConfigError(f"options['reset_mask'] must be a numpy bool array of shape "
+                              f"[{n}], got {type(mask).__name__} "
+                              f"{list(np.shape(mask))} {getattr(mask, 'dtype', '')}".rstrip())
+        if self._obs is None:
+            raise RuntimeError("reset(options={'reset_mask': ...}) before a first reset()")
+        if not mask.any():
+            raise ConfigError("options['reset_mask'] must be True for one sub-env at least")
+        res = self.core.reset(rows=mask.copy())
+        self._autoreset &= ~mask
+        self._obs = (res.collector_obs, res.intruder_obs)
+        self._record(mask)
+        return self._out(res.collector_obs), self._infos(np.zeros(n))
+
     def step(self, actions):
-        """One slot in every sub-env (see the module docstring for the autoreset)."""
+        """One slot in every sub-env; what a sub-env whose collector ended does next is the
+        ``autoreset_mode``'s (see the module docstring)."""
         if self._obs is None:
             raise RuntimeError("step() called before reset()")
-        a = np.asarray(actions)
-        if a.shape != (self.num_envs,):
-            raise ValueError(f"actions must have shape [{self.num_envs}], got {list(a.shape)}")
-        ca, ia = self._joint_actions(a)
+        ca, ia = self._joint_actions(self.check_actions(actions))
         res = self.core.step(ca, ia)  # rows ended last step are frozen: reward 0, nothing moves
         co, io = res.collector_obs, res.intruder_obs
-        resetting = self._autoreset.copy()
+        resetting = self._autoreset.copy()  # NEXT_STEP: the rows that ended last step
         if resetting.any():
             co, io = self.core.reset(rows=resetting)[:2]
         c = self._c
         ended = res.terminated[:, c] & ~resetting
         truncated = ended & (self.core.cause[:, c] == DEADLINE)  # the horizon: a time limit
-        self._autoreset = ended
-        self._obs = (co, io)
         rewards = np.where(resetting, 0.0, res.collector_reward[:, c])
+        infos = self._infos(np.where(resetting, 0.0, res.collected[:, c]))
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            self._autoreset = ended
+        elif self.autoreset_mode == AutoresetMode.SAME_STEP and ended.any():
+            final_obs = np.full(self.num_envs, None, dtype=object)
+            for b in np.flatnonzero(ended):
+                final_obs[b] = self._out(co[b:b + 1])[0]
+            final = {k: v for k, v in infos.items() if not k.startswith("_")}
+            final |= {f"_{k}": ended for k in final}
+            co, io = self.core.reset(rows=ended)[:2]
+            infos = self._infos(np.where(ended, 0.0, res.collected[:, c])) | {
+                "final_obs": final_obs, "_final_obs": ended, "final_info": final,
+                "_final_info": ended}
+            resetting = ended
+        self._obs = (co, io)
         self._record(resetting)
-        return (self._out(co), rewards, ended & ~truncated, truncated,
-                self._infos(np.where(resetting, 0.0, res.collected[:, c])))
+        return self._out(co), rewards, ended & ~truncated, truncated, infos
+
+    def check_actions(self, actions: Any) -> np.ndarray:
+        """``actions`` as the [N] int64 array ``step`` plays, or the ``ValueError`` it would
+        raise (a wrong shape, a non-integer dtype, a value outside the action space)."""
+        a = np.asarray(actions)
+        if a.shape != (self.num_envs,):
+            raise ValueError(f"actions must have shape [{self.num_envs}], got {list(a.shape)}")
+        return _checked(a, self.cfg.n_actions)
 
     def _joint_actions(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """``a`` [N] for the controlled collector, with the other agents' actions from their
@@ -189,7 +256,7 @@ class CollectorVectorEnv(VectorEnv):
         cfg, n = self.cfg, self.num_envs
         co, io = self._obs
         ca = np.zeros((n, cfg.collectors), np.int64)
-        ca[:, self._c] = _checked(a, cfg.n_actions)
+        ca[:, self._c] = a
         for policy, idx in self._groups_c:
             ca[:, idx] = _play(policy, co[:, idx], self._rng)
         if not self._groups_i:
