@@ -4,6 +4,10 @@
     pip install -e ".[sb3]"
     python examples/sb3_ppo_collector.py                     # 50k steps, a few minutes on a CPU
     python examples/sb3_ppo_collector.py --timesteps 512     # a smoke run (CI)
+    python examples/sb3_ppo_collector.py --batched --n-envs 64   # one core for all sub-envs
+
+``--batched`` trains on ``uavswarm.sb3.CollectorSB3VecEnv`` (SB3's ``VecEnv`` over one batched
+core) instead of ``make_vec_env``'s N Python envs; everything else is the same.
 
 Intruders random-walk (the paper's).  The printed causes are ``uavswarm.CAUSES`` names of the
 numeric ``info["cause"]``.
@@ -47,9 +51,15 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--n-envs", type=int, default=4)
     ap.add_argument("--episodes", type=int, default=20, help="evaluation episodes")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--batched", action="store_true", help="CollectorSB3VecEnv, one core")
     args = ap.parse_args(argv)
     check_env(uavswarm.CollectorGymEnv())
-    venv = make_vec_env("uavswarm/Collector-v0", n_envs=args.n_envs, seed=args.seed)
+    if args.batched:
+        from uavswarm.sb3 import CollectorSB3VecEnv
+
+        venv = CollectorSB3VecEnv(args.n_envs)
+    else:
+        venv = make_vec_env("uavswarm/Collector-v0", n_envs=args.n_envs, seed=args.seed)
     n_steps = max(16, min(512, args.timesteps // args.n_envs))
     model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=min(64, n_steps * args.n_envs),
                 seed=args.seed, verbose=0)
