@@ -34,7 +34,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from pettingzoo.utils.wrappers import BaseWrapper, OrderEnforcingWrapper
 
 from .config import ConfigError, WorldConfig, known_keys
-from .core import CAUSES, Core, random_walk_actions
+from .core import DEADLINE, Core, random_walk_actions
 from .layout import observation_layout
 from .seeding import ACTION_STREAM, SEED_STREAM, TASK_STREAM, check_seed, stream
 from .tasks import Task, TaskSampler
@@ -515,7 +515,7 @@ class UAVSwarmEnv(ParallelEnv):
                 self._act_spaces[agent].seed(seed + i)
         self.agents = self.possible_agents[:]
         self._intruder_return[:] = 0
-        row = self.core.row_info(0)
+        row = self._row()
         self._trajectory = [self._collector_xy(row)] if self.render_mode else []
         obs = self._observations(res, self.agents)
         return obs, self._infos(row, self.agents, np.zeros(self.cfg.collectors))
@@ -548,7 +548,7 @@ class UAVSwarmEnv(ParallelEnv):
                               "on, an intruder random-walks", stacklevel=2)
             self._play_missing(missing, a, ia)
         res = self.core.step(a, ia)
-        row = self.core.row_info(0)
+        row = self._row()
         if self.render_mode:
             self._trajectory.append(self._collector_xy(row))
         obs = self._observations(res, live)
@@ -607,7 +607,7 @@ class UAVSwarmEnv(ParallelEnv):
         collector was still flying at the deadline, else terminated."""
         C, done = self.cfg.collectors, bool(res.done[0])
         ended = res.terminated[0]
-        timeout = [bool(ended[c]) and row["cause"][c] == "deadline" for c in range(C)]
+        timeout = [bool(ended[c]) and row["cause"][c] == DEADLINE for c in range(C)]
         world_timeout = done and any(timeout)
         rewards, terms, truncs = {}, {}, {}
         for agent in live:
@@ -629,6 +629,21 @@ class UAVSwarmEnv(ParallelEnv):
         return {x: (co[i] if i < C else io[i - C]) for x in agents
                 for i in (self._index[x],)}
 
+    def _row(self) -> dict[str, Any]:
+        """The core's row 0 as ``Core.row_info`` gives it (the same values: float64 positions
+        and headings from the state's dtype, Python scalars), but ``cause`` as codes into
+        ``CAUSES`` and only the fields the infos read: the per-step part of the env's
+        overhead, read straight from the core's batch-last arrays."""
+        core = self.core
+        return {"t": int(core._t[0]),
+                "positions": np.stack([core._x[:, 0], core._y[:, 0]], -1).astype(np.float64),
+                "headings": core._hd[:, 0].astype(np.float64).tolist(),
+                "connected": core._conn[:, 0].tolist(),
+                "data_collected": core._data[:, 0].astype(np.float64).tolist(),
+                "episode_return": core._ret[:, 0].tolist(),
+                "success": core._success[:, 0].tolist(),
+                "cause": core._cause[:, 0].tolist()}
+
     def _infos(self, row: dict, agents, collected) -> dict[str, dict]:
         """Every agent's info: the keys ``INFO_KEYS`` with the same types and shapes on every
         step (spec-based clients build their specs from ``reset``'s infos)."""
@@ -636,13 +651,12 @@ class UAVSwarmEnv(ParallelEnv):
         infos = {}
         for agent in agents:
             i = self._index[agent]
-            info = {"position": np.array(row["positions"][i]), "heading": row["headings"][i],
+            info = {"position": row["positions"][i].copy(), "heading": row["headings"][i],
                     "t": row["t"]}
             if i < C:
                 info |= {"collected": float(collected[i]),
                          "data_collected": row["data_collected"][i], "gn": row["connected"][i],
-                         "success": bool(row["success"][i]),
-                         "cause": CAUSES.index(row["cause"][i]),
+                         "success": bool(row["success"][i]), "cause": row["cause"][i],
                          "episode_return": row["episode_return"][i]}
             else:
                 info |= {"collected": 0.0, "data_collected": 0.0, "gn": -1, "success": False,
@@ -651,7 +665,7 @@ class UAVSwarmEnv(ParallelEnv):
         return infos
 
     def _collector_xy(self, row: dict) -> np.ndarray:
-        return np.asarray(row["positions"][: self.cfg.collectors], dtype=np.float64)
+        return row["positions"][: self.cfg.collectors].copy()
 
     # ------------------------------------------------------------------ render
     def render(self):
