@@ -178,7 +178,7 @@ class EvalResult:
             ``cause_collision``, ``cause_lost``, ``cause_deadline`` (episode counts).
         settings: the protocol's settings (updates, episodes, lr, eval_episodes, greedy, seed).
         adaptation: the adaptation curves (``None`` for ``updates=0``).
-        per_agent: with several collectors, ``{"data_collector_<c>": per_task-like metrics of
+        per_agent: with several collectors, ``{"datacollector_<c>": per_task-like metrics of
             collector c's own episodes}`` (empty with one collector).
     """
 
@@ -194,7 +194,7 @@ class EvalResult:
     def summary(self) -> dict[str, float]:
         """Means over tasks with 95 % CI half-widths (``*_ci``, Student's t), and the total
         count of episodes ending in each way (``cause_*``); the same for every agent of
-        ``per_agent``, prefixed ``data_collector_<c>_``."""
+        ``per_agent``, prefixed ``datacollector_<c>_``."""
         out: dict[str, float] = {"n_tasks": self.n_tasks}
         for prefix, rows in {"": self.per_task, **self.per_agent}.items():
             prefix = prefix and prefix + "_"
@@ -250,7 +250,7 @@ def evaluate(cfg: WorldConfig, tasks: Sequence[Task], phi: AgentParams, updates:
     ev = rollout(cfg, tasks, params, eval_episodes, measure_rng,
                  greedy=greedy, intruders=intruders)
     C = cfg.collectors
-    per_agent = {f"data_collector_{c}": _table_ii(ev.subset(rows=slice(c, None, C)), True)
+    per_agent = {f"datacollector_{c}": _table_ii(ev.subset(rows=slice(c, None, C)), True)
                  for c in range(C)} if C > 1 else {}
     settings = {"updates": updates, "episodes": episodes, "lr": lr,
                 "eval_episodes": eval_episodes, "greedy": greedy, "seed": seed}

@@ -26,7 +26,7 @@ import warnings
 import torch
 
 
-def mappo_policy(env, group: str = "data_collector"):
+def mappo_policy(env, group: str = "datacollector"):
     """The tutorial's actor: a decentralised ``MultiAgentMLP`` over the group's observations,
     logits for a ``Categorical`` over the group's actions."""
     from tensordict.nn import TensorDictModule

@@ -71,9 +71,9 @@ def timed(learner, phi: dict, reps: int) -> dict:
 
 def groups_for(n: int, shared: bool) -> list[dict]:
     if shared:
-        return [{"name": "data_collectors", "algo": "fomaml", "role": "collector",
+        return [{"name": "datacollectors", "algo": "fomaml", "role": "collector",
                  "indices": list(range(n))}]
-    return [{"name": f"data_collector_{c}", "algo": "fomaml", "role": "collector", "indices": [c]}
+    return [{"name": f"datacollector_{c}", "algo": "fomaml", "role": "collector", "indices": [c]}
             for c in range(n)]
 
 

@@ -87,14 +87,14 @@ def naive_task(cfg: WorldConfig, task, phi, tc: TrainConfig, seed: int) -> dict:
             logps, rewards = [], []
             while env.agents:
                 dist = torch.distributions.Categorical(logits=model(
-                    torch.as_tensor(obs["data_collector_0"])))
+                    torch.as_tensor(obs["datacollector_0"])))
                 a = dist.sample()
                 actions = {ag: env.action_space(ag).sample() for ag in env.agents
-                           if ag != "data_collector_0"}
-                actions["data_collector_0"] = int(a)
+                           if ag != "datacollector_0"}
+                actions["datacollector_0"] = int(a)
                 obs, rew, term, trunc, info = env.step(actions)
                 logps.append(dist.log_prob(a))
-                rewards.append(rew["data_collector_0"])
+                rewards.append(rew["datacollector_0"])
             H = len(rewards)
             r = torch.tensor(rewards, dtype=torch.float32) * disc[:H]  # eq. (6): γ^i r_i
             g = torch.flip(torch.cumsum(torch.flip(r, [0]), 0), [0])

@@ -26,7 +26,7 @@ import uavswarm
 
 
 def policy_of(agent_id, *args, **kwargs) -> str:
-    """The agent's group: ``data_collector_3`` → ``"data_collector"``, ``intruder_0`` →
+    """The agent's group: ``datacollector_3`` → ``"datacollector"``, ``intruder_0`` →
     ``"intruder"``."""
     return agent_id.rsplit("_", 1)[0]
 
@@ -45,9 +45,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
         .environment("uavswarm", env_config={"intruders": args.intruders,
                                              "intruder_reward": "pursue"})
         .env_runners(num_env_runners=0)
-        .multi_agent(policies={"data_collector", "intruder"}, policy_mapping_fn=policy_of)
+        .multi_agent(policies={"datacollector", "intruder"}, policy_mapping_fn=policy_of)
         .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={
-            "data_collector": RLModuleSpec(), "intruder": RLModuleSpec()}))
+            "datacollector": RLModuleSpec(), "intruder": RLModuleSpec()}))
         .training(train_batch_size_per_learner=args.batch, minibatch_size=100, num_epochs=2)
     )
     algo = config.build_algo()

@@ -55,7 +55,7 @@ class SB3Policy:
 
 def train(cfg: uavswarm.WorldConfig, timesteps: int, seed: int) -> PPO:
     env = uavswarm.AgentGymEnv(agent="intruder_0", cfg=cfg,
-                               policies={"data_collector_0": StraightToGoal(cfg)})
+                               policies={"datacollector_0": StraightToGoal(cfg)})
     kw = {"net_arch": {"pi": [50, 20], "vf": [64, 64]}, "activation_fn": torch.nn.ReLU}
     n_steps = max(32, min(1024, timesteps))
     model = PPO("MlpPolicy", env, policy_kwargs=kw, n_steps=n_steps, batch_size=32, seed=seed,

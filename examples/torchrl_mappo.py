@@ -8,7 +8,7 @@ decentralised actor and a centralised critic (``MultiAgentMLP``), TorchRL's ``Co
     python examples/torchrl_mappo.py --iterations 4 --envs 64 # a smoke run (CI)
 
 The only changes from the tutorial (which trains VMAS's ``navigation``) are the env and its
-keys: the agents' group is ``data_collector`` (the intruders random-walk inside the env;
+keys: the agents' group is ``datacollector`` (the intruders random-walk inside the env;
 ``intruder_policy=`` plays others), and the actions are categorical (5 turns).  Prints the
 mean reward per step and the episodes' ends of every iteration's batch.
 """
@@ -30,7 +30,7 @@ from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
 from uavswarm.torchrl_env import SwarmTorchEnv
 
-GROUP = "data_collector"
+GROUP = "datacollector"
 
 
 def make_env(envs: int, seed: int, **world) -> TransformedEnv:

@@ -1,5 +1,5 @@
 """TorchRL's ``PettingZooWrapper`` on the ParallelEnv, unchanged: one group per agent kind
-(``data_collector``, ``intruder``) with its own specs, the infos and the global state as specs,
+(``datacollector``, ``intruder``) with its own specs, the infos and the global state as specs,
 and a rollout across episodes (TorchRL resets inside it).
 
     pip install -e ".[torchrl]"
@@ -38,11 +38,11 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"  info keys: {sorted(spec['info'].keys())}")
     print(f"state: {tuple(env.observation_spec['state'].shape)}")
     td = env.rollout(args.steps, break_when_any_done=False)  # random actions
-    ends = td["next", "data_collector", "done"].squeeze(-1)[:, 0]  # terminated or truncated
-    causes = td["next", "data_collector", "info", "cause"][:, 0][ends].long().tolist()
+    ends = td["next", "datacollector", "done"].squeeze(-1)[:, 0]  # terminated or truncated
+    causes = td["next", "datacollector", "info", "cause"][:, 0][ends].long().tolist()
     out = {"steps": td.batch_size[0], "episodes": int(ends.sum()),
            "causes": {uavswarm.CAUSES[c]: causes.count(c) for c in sorted(set(causes))},
-           "collector_reward": float(td["next", "data_collector", "reward"].sum()),
+           "collector_reward": float(td["next", "datacollector", "reward"].sum()),
            "intruder_reward": float(td["next", "intruder", "reward"].sum())}
     print(out)
     return out

@@ -8,7 +8,7 @@ each collector from its own rows only, then ``eval_episodes`` measured episodes,
 episodes for every method: ``agents.adapt.evaluate`` pairs them):
 
 - ``agents``: independent per-agent FOMAML, each collector its own φ (``--algo agents`` with
-  the scenario's ``[agents]`` table, or ``data_collectors = "fomaml"`` when it has none);
+  the scenario's ``[agents]`` table, or ``datacollectors = "fomaml"`` when it has none);
 - ``fomaml``: parameter-shared FOMAML, one φ played by every collector;
 - ``joint``: joint learning, one φ played by every collector;
 - ``single``: one collector (the same scenario with ``collectors = 1``, FOMAML) flying the
@@ -53,7 +53,7 @@ ENDINGS = ("goal", "collision_collector", "collision_intruder", "lost", "deadlin
 
 def variants(scn: Scenario) -> dict[str, tuple[Scenario, str]]:
     """``{key: (scenario, algo)}`` of every method of ``METHODS``."""
-    per_agent = scn if scn.agents else scn.replace(agents={"data_collectors": "fomaml"})
+    per_agent = scn if scn.agents else scn.replace(agents={"datacollectors": "fomaml"})
     single = scn.replace(world=scn.world.replace(collectors=1), agents={})
     return {"agents": (per_agent, "agents"), "fomaml": (scn, "fomaml"),
             "joint": (scn, "joint"), "single": (single, "fomaml")}
@@ -67,7 +67,7 @@ def collector_rows(res) -> dict[str, dict[str, np.ndarray]]:
     rows = dict(res.per_task)
     rows.setdefault("cause_collision_collector", np.zeros_like(rows["cause_collision"]))
     rows.setdefault("cause_collision_intruder", rows["cause_collision"])
-    return {"data_collector_0": rows}
+    return {"datacollector_0": rows}
 
 
 def summarise(label: str, res, episodes: int) -> list[dict]:

@@ -270,8 +270,8 @@ def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: 
 
 def agent_rows(summary: Mapping[str, Any], per_agent: Mapping[str, Any],
                base: Mapping[str, Any]) -> list[dict]:
-    """One row per collector of ``EvalResult.summary()``'s ``data_collector_<c>_*``
-    keys, like ``base`` (the total row) with the method ``"<base method>: data_collector_<c>"``."""
+    """One row per collector of ``EvalResult.summary()``'s ``datacollector_<c>_*``
+    keys, like ``base`` (the total row) with the method ``"<base method>: datacollector_<c>"``."""
     out = []
     for a in per_agent:
         mine = {k[len(a) + 1:]: v for k, v in summary.items() if k.startswith(a + "_")}

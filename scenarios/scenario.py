@@ -17,8 +17,8 @@ top level              ``name`` (letters, digits, ``_.-``: it names the run fold
 ``[train.loss]``       the eq. (6) options of training (``agents.config.LossConfig``)
 ``[eval]``             the Table II protocol (:class:`EvalConfig`)
 ``[study]``            the collision study's sweep lists (:class:`StudyConfig`)
-``[agents]``           per-agent learners for ``--algo agents``: ``data_collector_<c>``,
-                       ``intruder_<i>``, ``data_collectors``, ``intruders`` (a learner each) and
+``[agents]``           per-agent learners for ``--algo agents``: ``datacollector_<c>``,
+                       ``intruder_<i>``, ``datacollectors``, ``intruders`` (a learner each) and
                        ``share`` (lists of agents sharing one φ); see
                        :func:`scenarios.sections.parse_agents`
 ``[reproduce.NAME]``   a preset: tables of overrides that ``--preset NAME`` applies

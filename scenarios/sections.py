@@ -175,7 +175,7 @@ AGENT_ROLES = ("collector", "intruder")
 ``uavswarm.swarm_env.AGENT_GROUPS``, the agent groups that name them in the table."""
 ROLE_OF_GROUP = dict(zip(AGENT_GROUPS, AGENT_ROLES))
 ALL_KEYS = {f"{g}s": g for g in AGENT_GROUPS}
-"""``data_collectors`` / ``intruders``: the learner of every agent of that group."""
+"""``datacollectors`` / ``intruders``: the learner of every agent of that group."""
 OPPONENT_KEYS = ("opponents", "test_opponents")
 
 
@@ -186,12 +186,12 @@ def parse_agents(table: Mapping[str, Any], collectors: int, intruders: int
 
     Keys (every value a learner of ``agents.config.GROUP_ALGOS``):
 
-    - ``data_collector_<c>`` / ``intruder_<i>``: the learner of one agent (the env's agent
+    - ``datacollector_<c>`` / ``intruder_<i>``: the learner of one agent (the env's agent
       names; c < ``[world] collectors``, i < ``[world] intruders``);
-    - ``data_collectors`` / ``intruders``: the learner of every agent of the group
-      ``data_collector`` / ``intruder`` not named on its own;
+    - ``datacollectors`` / ``intruders``: the learner of every agent of the group
+      ``datacollector`` / ``intruder`` not named on its own;
     - ``share``: a list of lists of agent names, e.g.
-      ``[["data_collector_0", "data_collector_1"]]``:
+      ``[["datacollector_0", "datacollector_1"]]``:
       each list is one group sharing one φ (agents of one role and one learner, two at
       least, each in one list at most).
 
@@ -265,7 +265,7 @@ def _agent_algos(table: Mapping[str, Any], counts: Mapping[str, int], fixed: boo
         if key in ("share", *OPPONENT_KEYS):
             continue
         if key not in names and key not in ALL_KEYS:
-            new = renamed(key) or ("data_collectors" if key == "collectors" else None)
+            new = renamed(key) or ("datacollectors" if key == "collectors" else None)
             hint = f" (did you mean {new!r}?)" if new else ""
             raise ConfigError(f"unknown agent {key!r}{hint}; this world's agents: "
                               f"{', '.join(names)} (and the keys {', '.join(ALL_KEYS)}, share)")
@@ -280,7 +280,7 @@ def _agent_algos(table: Mapping[str, Any], counts: Mapping[str, int], fixed: boo
     missing = [n for n in names if n.startswith(COLLECTOR_GROUP) and out[n] is None]
     if missing:
         raise ConfigError(f"{', '.join(missing)} has no learner: every collector needs one "
-                          f"(e.g. {missing[0]} = \"fomaml\", or data_collectors = \"fomaml\")")
+                          f"(e.g. {missing[0]} = \"fomaml\", or datacollectors = \"fomaml\")")
     return {n: a for n, a in out.items() if a is not None}
 
 
@@ -305,7 +305,7 @@ def _shared_groups(share: Any, algo: Mapping[str, str]) -> list[list[str]]:
     per list, two agents at least, no agent twice."""
     if not isinstance(share, list) or not all(isinstance(s, list) for s in share):
         raise ConfigError(f"share must be a list of lists of agent names, e.g. "
-                          f"[[\"data_collector_0\", \"data_collector_1\"]], got {share!r}")
+                          f"[[\"datacollector_0\", \"datacollector_1\"]], got {share!r}")
     seen: set[str] = set()
     for s in share:
         bad = [n for k, n in enumerate(s)

@@ -80,7 +80,7 @@ def _table2(out: Path) -> list[dict[str, Any]]:
     """The rows of a reproduce cell (``report.json``): Table II's (per-task values included),
     or with several collectors (``scenarios.collectors``) every row of its ``table.csv``, a
     team row and a row per collector for every method, keyed ``<method key>/<agent>``
-    (e.g. ``agents/team``, ``fomaml/data_collector_1``) and named ``<method>: <agent>``."""
+    (e.g. ``agents/team``, ``fomaml/datacollector_1``) and named ``<method>: <agent>``."""
     doc = json.loads((out / "report.json").read_text())
     if "table2" in doc:
         return doc["table2"]

@@ -348,7 +348,7 @@ def _check_request(scn: Scenario, algo: str, out: Path, iterations: int | None,
         raise ConfigError(f"--algo must be one of {', '.join(TRAIN_ALGOS)}, got {algo!r}")
     if algo == "agents" and not scn.agents:
         raise ConfigError(f"--algo agents needs an [agents] table in scenario {scn.name!r} "
-                          "(e.g. data_collectors = \"fomaml\"; see docs/model.md §7)")
+                          "(e.g. datacollectors = \"fomaml\"; see docs/model.md §7)")
     total = scn.run.iterations_for(algo) if iterations is None else int(iterations)
     if total < 0:
         raise ConfigError(f"--iterations must be >= 0, got {total}")

@@ -41,7 +41,7 @@ def test_torchrl_env_specs_hold_and_it_rolls_out_across_episodes(kw):
     check_env_specs(env)
     td = env.rollout(80, break_when_any_done=False)
     C = env.cfg.collectors
-    assert td["next", "data_collector", "reward"].shape == (6, 80, C, 1)
+    assert td["next", "datacollector", "reward"].shape == (6, 80, C, 1)
     assert td["next", "done"].sum() >= 6  # episodes ended, and the collector reset them
     assert ("intruder" in env.group_map) == (kw.get("intruder_policy", "") is None)
     assert td["next", "done"].equal(td["next", "terminated"] | td["next", "truncated"])
@@ -55,26 +55,26 @@ def test_torchrl_env_plays_the_envs_episodes():
     pars = [uavswarm.parallel_env(intruders=2) for _ in range(3)]
     firsts = [p.reset(seed=11 + b)[0] for b, p in enumerate(pars)]
     for b, obs in enumerate(firsts):
-        assert np.array_equal(td["data_collector", "observation"][b, 0].numpy(),
-                              obs["data_collector_0"])
+        assert np.array_equal(td["datacollector", "observation"][b, 0].numpy(),
+                              obs["datacollector_0"])
     rng = np.random.default_rng(0)
     for _ in range(6):
         a = rng.integers(0, 5, (3, 1))
         ia = rng.integers(0, 8, (3, 2))
-        td["data_collector", "action"] = torch.as_tensor(a)
+        td["datacollector", "action"] = torch.as_tensor(a)
         td["intruder", "action"] = torch.as_tensor(ia)
         out = env.step(td)["next"]
         for b, p in enumerate(pars):
             if not p.agents:
                 continue
-            acts = {"data_collector_0": int(a[b, 0])} | {f"intruder_{i}": int(ia[b, i])
+            acts = {"datacollector_0": int(a[b, 0])} | {f"intruder_{i}": int(ia[b, i])
                                                         for i in range(2)}
             obs, rew, term, trunc, _ = p.step({k: v for k, v in acts.items() if k in p.agents})
-            if "data_collector_0" in obs:
-                assert np.array_equal(out["data_collector", "observation"][b, 0].numpy(),
-                                      obs["data_collector_0"])
-                assert out["data_collector", "reward"][b, 0, 0].item() == pytest.approx(
-                    rew["data_collector_0"])
+            if "datacollector_0" in obs:
+                assert np.array_equal(out["datacollector", "observation"][b, 0].numpy(),
+                                      obs["datacollector_0"])
+                assert out["datacollector", "reward"][b, 0, 0].item() == pytest.approx(
+                    rew["datacollector_0"])
             assert out["done"][b, 0].item() == (not p.agents)
         td = out.clone()
         if td["done"].any():
@@ -93,7 +93,7 @@ def test_torchrl_env_refuses_bad_input_and_stays_unchanged():
            (torch.full((4, 1), -1), "outside")]
     for action, match in bad:
         with pytest.raises(ValueError, match=match) as err:
-            env._step(TensorDict({("data_collector", "action"): action}, batch_size=[4]))
+            env._step(TensorDict({("datacollector", "action"): action}, batch_size=[4]))
         assert "\n" not in str(err.value)
     assert np.array_equal(env.core.pos, pos) and env.core.t.tolist() == [0] * 4
     with pytest.raises(ValueError, match="batch-locked to batch size \\[4\\]"):
@@ -104,7 +104,7 @@ def test_torchrl_env_refuses_bad_input_and_stays_unchanged():
     assert np.array_equal(env.core.pos, pos)
     meta = torch.zeros((4, 1), dtype=torch.int64, device="meta")
     with pytest.raises(ValueError, match="is on meta, this env on cpu"):
-        env._step(TensorDict({("data_collector", "action"): meta}, batch_size=[4]))
+        env._step(TensorDict({("datacollector", "action"): meta}, batch_size=[4]))
     assert np.array_equal(env.core.pos, pos)
 
 
@@ -113,7 +113,7 @@ def test_torchrl_env_partial_reset_restarts_only_the_done_rows():
     env.set_seed(2)
     td = env.reset()
     tasks = list(env.core.tasks)
-    td["data_collector", "action"] = torch.tensor([[0], [2], [2], [2]])  # row 0 gets lost
+    td["datacollector", "action"] = torch.tensor([[0], [2], [2], [2]])  # row 0 gets lost
     out = env.step(td)["next"]
     assert out["done"][:, 0].tolist() == [True, False, False, False]
     t_before = env.core.t.copy()

@@ -59,7 +59,7 @@ def test_max_cycles_is_the_horizon_and_pettingzoos_max_cycles_test_passes():
 
 
 INHERENT = {
-    # api_test's advice for names matching [a-z]+_[0-9]+ (data_collector_0 has two words)
+    # api_test's advice for names matching [a-z]+_[0-9]+ (datacollector_0 has two words)
     'We recommend agents to be named in the format <descriptor>_<number>, like "player_0"',
     # collectors and intruders are two kinds of agent, with their own spaces
     "Agents have different observation space sizes", "Agents have different action space sizes",
@@ -99,7 +99,7 @@ def test_unknown_reset_options_are_ignored_quietly():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         obs, _ = env.reset(seed=0, options={"options": 1})
-    assert np.array_equal(obs["data_collector_0"], env.reset(seed=0)[0]["data_collector_0"])
+    assert np.array_equal(obs["datacollector_0"], env.reset(seed=0)[0]["datacollector_0"])
 
 
 @pytest.mark.parametrize("horizon", [None, 20, 80])
@@ -153,7 +153,7 @@ def test_state_passes_pettingzoos_state_test_and_reads_the_core(kw):
 def test_infos_have_the_same_keys_types_and_shapes_on_every_step():
     env = uavswarm.parallel_env(collectors=2, intruders=3)
     _, infos = env.reset(seed=0)
-    spec = {k: (type(v), np.shape(v)) for k, v in infos["data_collector_0"].items()}
+    spec = {k: (type(v), np.shape(v)) for k, v in infos["datacollector_0"].items()}
     assert tuple(spec) == INFO_KEYS and spec["position"] == (np.ndarray, (2,))
     rng = np.random.default_rng(1)
     seen = set()
@@ -167,7 +167,7 @@ def test_infos_have_the_same_keys_types_and_shapes_on_every_step():
             acts = {a: int(rng.integers(env.action_space(a).n)) for a in env.agents}
             _, _, term, trunc, infos = env.step(acts)
             for agent, info in infos.items():
-                if agent.startswith("data_collector"):
+                if agent.startswith("datacollector"):
                     # 0 ("none") until it ends; the horizon ("deadline") truncates
                     assert (info["cause"] != 0) == (term[agent] or trunc[agent])
                     assert trunc[agent] == (CAUSES[info["cause"]] == "deadline")
@@ -225,7 +225,7 @@ def test_agent_gym_env_trains_an_intruder_view():
 
     cfg = uavswarm.WorldConfig(intruders=2, intruder_reward="pursue")
     env = uavswarm.wrappers.AgentGymEnv(agent="intruder_0", cfg=cfg,
-                                        policies={"data_collector_0": StraightToGoal(cfg)})
+                                        policies={"datacollector_0": StraightToGoal(cfg)})
     from gymnasium.utils.env_checker import check_env
 
     check_env(env, skip_render_check=True)
@@ -251,13 +251,13 @@ def test_agent_gym_env_trains_an_intruder_view():
                                         policies={"collector_1": _Straight()}),
 ])
 def test_the_agent_names_torchrl_reserves_are_refused_with_the_names_to_use(use):
-    """``collector`` is a root key of TorchRL's collectors: the agents are ``data_collector_<c>``
-    (group ``data_collector``), and ``collector_<c>`` is refused in one line naming it."""
+    """``collector`` is a root key of TorchRL's collectors: the agents are ``datacollector_<c>``
+    (group ``datacollector``), and ``collector_<c>`` is refused in one line naming it."""
     with pytest.raises(KeyError) as err:
         use()
     msg = str(err.value)
     assert "\n" not in msg and "collector_" in msg
-    assert "did you mean 'data_collector_" in msg
+    assert "did you mean 'datacollector_" in msg
 
 
 class _Straight:
@@ -272,9 +272,9 @@ def _reset(env):
 
 def test_agent_names_and_groups():
     env = uavswarm.parallel_env(collectors=2, intruders=1)
-    assert env.possible_agents == ["data_collector_0", "data_collector_1", "intruder_0"]
+    assert env.possible_agents == ["datacollector_0", "datacollector_1", "intruder_0"]
     assert {a.rsplit("_", 1)[0] for a in env.possible_agents} == set(uavswarm.AGENT_GROUPS)
-    assert uavswarm.AGENT_GROUPS == ("data_collector", "intruder")
+    assert uavswarm.AGENT_GROUPS == ("datacollector", "intruder")
 
 
 # --------------------------------------------------------------------- the clients
@@ -284,12 +284,12 @@ def test_torchrl_pettingzoo_wrapper_rolls_out_across_episodes():
 
     env = torchrl_envs.PettingZooWrapper(uavswarm.parallel_env(intruders=2), use_mask=True,
                                          return_state=True)
-    assert env.group_map == {"data_collector": ["data_collector_0"],
+    assert env.group_map == {"datacollector": ["datacollector_0"],
                              "intruder": ["intruder_0", "intruder_1"]}
     check_env_specs(env)
     td = env.rollout(150, break_when_any_done=False)  # resets inside: several episodes
     assert td["next", "done"].sum() >= 2
-    cause = td["next", "data_collector", "info", "cause"]
+    cause = td["next", "datacollector", "info", "cause"]
     assert set(cause.unique().tolist()) <= set(range(len(CAUSES))) and cause.max() > 0
     assert td["next", "state"].shape[-1] == state_dim(uavswarm.WorldConfig(intruders=2))
 
@@ -308,7 +308,7 @@ def test_torchrl_collector_collects_from_the_pettingzoo_wrapper():
     assert len(batches) == 3
     for td in batches:
         assert td["collector", "traj_ids"].shape == (60,)
-        assert td["next", "data_collector", "reward"].shape == (60, 1, 1)
+        assert td["next", "datacollector", "reward"].shape == (60, 1, 1)
         assert td["next", "intruder", "reward"].shape == (60, 2, 1)
     assert batches[-1]["collector", "traj_ids"].max() >= 1  # episodes ended inside
 

@@ -57,7 +57,7 @@ def random_actions(env, rng, obs=None, p_random=1.0):
     acts = {a: int(rng.integers(env.action_space(a).n)) for a in env.agents}
     if obs is not None and p_random < 1:
         for a in env.agents:
-            if a.startswith("data_collector"):
+            if a.startswith("datacollector"):
                 acts[a] = int(wander(env.unwrapped.cfg, obs[a], rng, p_random))
     return acts
 
@@ -100,7 +100,7 @@ def test_render_test_and_frames():
     first = env.render()
     assert first.dtype == np.uint8 and first.ndim == 3 and first.shape[2] == 3
     assert len(np.unique(first.reshape(-1, 3), axis=0)) > 10  # something is drawn
-    env.step({a: STRAIGHT if a.startswith("data_collector") else 0 for a in env.agents})
+    env.step({a: STRAIGHT if a.startswith("datacollector") else 0 for a in env.agents})
     second = env.render()
     assert second.shape == first.shape and not np.array_equal(first, second)
     # the frame is a pure function of (cfg, task, snapshot, trajectory)
@@ -160,7 +160,7 @@ def test_registry_and_module_entry_points():
         pytest.skip(f"pettingzoo {pettingzoo.__version__} has no env registry")
     par = pettingzoo.make("parallel", "uavswarm/uavswarm_v0", intruders=1)
     assert isinstance(par, UAVSwarmEnv)
-    assert par.possible_agents == ["data_collector_0", "intruder_0"]
+    assert par.possible_agents == ["datacollector_0", "intruder_0"]
     aec = pettingzoo.make("aec", "uavswarm/uavswarm_v0", knows_center=True)
     assert isinstance(aec, pettingzoo.AECEnv) and aec.unwrapped.cfg.knows_center
     assert uavswarm.uavswarm_v0.parallel_env().metadata["name"] == "uavswarm_v0"
@@ -189,7 +189,7 @@ def test_env_names_do_not_shadow_each_other():
 # --------------------------------------------------------------------- spaces
 def test_agents_spaces_and_metadata():
     env = uavswarm.parallel_env(collectors=2, intruders=3, knows_center=True)
-    assert env.possible_agents == ["data_collector_0", "data_collector_1", "intruder_0",
+    assert env.possible_agents == ["datacollector_0", "datacollector_1", "intruder_0",
                                    "intruder_1", "intruder_2"]
     assert env.metadata["name"] == "uavswarm_v0" and env.metadata["is_parallelizable"]
     assert env.metadata["render_modes"] == ["rgb_array", "human"]
@@ -197,15 +197,15 @@ def test_agents_spaces_and_metadata():
     for a in env.possible_agents:
         assert env.observation_space(a) is env.observation_space(a)
         assert env.action_space(a) is env.action_space(a)
-    assert env.observation_space("data_collector_0").shape == (uavswarm.collector_obs_dim(cfg),)
+    assert env.observation_space("datacollector_0").shape == (uavswarm.collector_obs_dim(cfg),)
     assert env.observation_space("intruder_0").shape == (uavswarm.intruder_obs_dim(cfg),)
-    assert env.action_space("data_collector_1").n == cfg.n_actions
+    assert env.action_space("datacollector_1").n == cfg.n_actions
     assert env.action_space("intruder_2").n == cfg.intruder_headings
     obs, _ = env.reset(seed=1)
     for a, o in obs.items():
         assert o.dtype == np.float32 and o.shape == env.observation_space(a).shape
-    with pytest.raises(UnknownAgentError, match="data_collector_7"):
-        env.observation_space("data_collector_7")
+    with pytest.raises(UnknownAgentError, match="datacollector_7"):
+        env.observation_space("datacollector_7")
     with pytest.raises(KeyError, match="nobody"):
         env.action_space("nobody")
 
@@ -229,9 +229,9 @@ def test_every_observation_lies_in_its_space(name):
     assert "lost" in causes, causes
     if name != "cramped":  # there, intruders end most episodes early
         assert "deadline" in causes, causes
-        assert hi["data_collector_0"][2] == 1.0  # t/T reaches 1 on the deadline slot
+        assert hi["datacollector_0"][2] == 1.0  # t/T reaches 1 on the deadline slot
     if name == "cramped":  # the lost slot really leaves [0, 1]; fast intruders' |v| > 1
-        assert lo["data_collector_0"][:2].min() < 0 or hi["data_collector_0"][:2].max() > 1
+        assert lo["datacollector_0"][:2].min() < 0 or hi["datacollector_0"][:2].max() > 1
         assert hi["intruder_0"][7] > 1 or lo["intruder_0"][7] < -1
 
 
@@ -277,7 +277,7 @@ def test_same_seed_and_actions_give_identical_episodes(name):
     for a, b in zip(first, second):
         assert_same_episodes(a, b)
     # successive episodes differ, and so does another seed
-    c0 = "data_collector_0"
+    c0 = "datacollector_0"
     assert not np.array_equal(first[1][0][0][c0], first[2][0][0][c0]) \
         or not same(first[1][0][1], first[2][0][1])
     env = uavswarm.parallel_env(**CONFIGS[name])
@@ -320,7 +320,7 @@ def test_env_equals_batched_core(cfg_kw, starts):
     res = core.reset(tasks, seeds=seeds, collector_positions=cp)
     for b, (obs, _) in enumerate(first):
         for c in range(C):
-            assert np.array_equal(obs[f"data_collector_{c}"], res.collector_obs[b, c])
+            assert np.array_equal(obs[f"datacollector_{c}"], res.collector_obs[b, c])
         for n in range(N):
             assert np.array_equal(obs[f"intruder_{n}"], res.intruder_obs[b, n])
     rng = np.random.default_rng(5)
@@ -334,13 +334,13 @@ def test_env_equals_batched_core(cfg_kw, starts):
             if not e.agents:
                 assert res.done[b]
                 continue
-            acts = {f"data_collector_{c}": int(a[b, c]) for c in range(C)}
+            acts = {f"datacollector_{c}": int(a[b, c]) for c in range(C)}
             acts |= {f"intruder_{n}": int(ia[b, n]) for n in range(N)}
             obs, rew, term, trunc, infos = e.step({k: v for k, v in acts.items()
                                                    if k in e.agents})
             row = core.row_info(b)
             for c in range(C):
-                name = f"data_collector_{c}"
+                name = f"datacollector_{c}"
                 if name not in obs:
                     continue
                 assert np.array_equal(obs[name], res.collector_obs[b, c])
@@ -355,7 +355,7 @@ def test_env_equals_batched_core(cfg_kw, starts):
                 assert CAUSES[infos[name]["cause"]] == row["cause"][c]
                 assert infos[name]["success"] is row["success"][c]
                 assert infos[name]["episode_return"] == row["episode_return"][c]
-            cut = res.done[b] and any(trunc.get(f"data_collector_{c}", False) for c in range(C))
+            cut = res.done[b] and any(trunc.get(f"datacollector_{c}", False) for c in range(C))
             for n in range(N):
                 name = f"intruder_{n}"
                 assert np.array_equal(obs[name], res.intruder_obs[b, n])
@@ -368,25 +368,25 @@ def test_env_equals_batched_core(cfg_kw, starts):
 
 # --------------------------------------------------------------------- episode ends and infos
 def straight(env):
-    return {a: STRAIGHT if a.startswith("data_collector") else 0 for a in env.agents}
+    return {a: STRAIGHT if a.startswith("datacollector") else 0 for a in env.agents}
 
 
 def test_goal_terminates_the_collector():
     env = uavswarm.parallel_env(intruders=0)  # heading π/4 from (0, 0) reaches the final area
     obs, infos = env.reset(seed=0)
-    assert tuple(infos["data_collector_0"]) == uavswarm.swarm_env.INFO_KEYS
+    assert tuple(infos["datacollector_0"]) == uavswarm.swarm_env.INFO_KEYS
     n = 0
     while env.agents:
         obs, rew, term, trunc, infos = env.step(straight(env))
         n += 1
         if env.agents:
-            assert infos["data_collector_0"]["success"] is False
-            assert infos["data_collector_0"]["cause"] == 0
-    info = infos["data_collector_0"]
-    assert term == {"data_collector_0": True} and trunc == {"data_collector_0": False}
+            assert infos["datacollector_0"]["success"] is False
+            assert infos["datacollector_0"]["cause"] == 0
+    info = infos["datacollector_0"]
+    assert term == {"datacollector_0": True} and trunc == {"datacollector_0": False}
     assert CAUSES[info["cause"]] == "goal" and info["success"] is True and n == 10
     assert info["episode_return"] == pytest.approx(env.unwrapped.core.episode_return[0, 0])
-    assert rew["data_collector_0"] > 0  # R_goal = ε Σc
+    assert rew["datacollector_0"] > 0  # R_goal = ε Σc
     with pytest.warns(UserWarning, match="no live agents"):
         assert env.step({}) == ({}, {}, {}, {}, {})
 
@@ -399,12 +399,12 @@ def test_the_horizon_truncates_everyone_and_aec_counts_like_max_cycles():
         obs, rew, term, trunc, infos = env.step(straight(env))
     assert not env.agents
     # a time limit: every agent is truncated, none terminated (RLlib's __all__ of truncations)
-    assert term == dict.fromkeys(["data_collector_0", "intruder_0", "intruder_1"], False)
-    assert trunc == dict.fromkeys(["data_collector_0", "intruder_0", "intruder_1"], True)
-    assert CAUSES[infos["data_collector_0"]["cause"]] == "deadline"
-    assert not infos["data_collector_0"]["success"]
-    collected = infos["data_collector_0"]["collected"]
-    assert rew["data_collector_0"] == pytest.approx(-51 + 50 * collected)
+    assert term == dict.fromkeys(["datacollector_0", "intruder_0", "intruder_1"], False)
+    assert trunc == dict.fromkeys(["datacollector_0", "intruder_0", "intruder_1"], True)
+    assert CAUSES[infos["datacollector_0"]["cause"]] == "deadline"
+    assert not infos["datacollector_0"]["success"]
+    collected = infos["datacollector_0"]["collected"]
+    assert rew["datacollector_0"] == pytest.approx(-51 + 50 * collected)
     assert infos["intruder_0"]["data_collected"] == 0.0
     aec = uavswarm.env(**cfg)
     aec.reset(seed=1)
@@ -412,32 +412,32 @@ def test_the_horizon_truncates_everyone_and_aec_counts_like_max_cycles():
     for agent in aec.agent_iter():
         counts[agent] += 1
         _, _, term, trunc, _ = aec.last()
-        aec.step(None if term or trunc else (STRAIGHT if agent == "data_collector_0" else 0))
+        aec.step(None if term or trunc else (STRAIGHT if agent == "datacollector_0" else 0))
     assert set(counts.values()) == {4 + 1}  # 4 slots, then the final step(None)
 
 
 def test_lost_and_collision_causes_and_a_collector_leaving_early():
     env = uavswarm.parallel_env(intruders=0)
     env.reset(seed=0)
-    _, rew, term, _, infos = env.step({"data_collector_0": 0})  # −60°: heading −15°, y < 0
-    assert term["data_collector_0"] and CAUSES[infos["data_collector_0"]["cause"]] == "lost"
-    assert rew["data_collector_0"] == -51.0
+    _, rew, term, _, infos = env.step({"datacollector_0": 0})  # −60°: heading −15°, y < 0
+    assert term["datacollector_0"] and CAUSES[infos["datacollector_0"]["cause"]] == "lost"
+    assert rew["datacollector_0"] == -51.0
     # two collectors 0.5 m apart collide at once (and every collector starts at (0, 0))
     env = uavswarm.parallel_env(collectors=2, intruders=1)
     env.reset(seed=0, options={"collector_positions": [[0.0, 0.0], [0.5, 0.0]]})
     _, _, term, trunc, infos = env.step(straight(env))
-    assert CAUSES[infos["data_collector_1"]["cause"]] == "collision" and term["intruder_0"]
+    assert CAUSES[infos["datacollector_1"]["cause"]] == "collision" and term["intruder_0"]
     assert not any(trunc.values())  # the world ended before its horizon: terminated
     # one collector lost, the other keeps flying with the intruder
     env.reset(seed=0, options={"collector_positions": [[40.0, 0.0], [10.0, 10.0]]})
-    _, _, term, _, infos = env.step({"data_collector_0": 0, "data_collector_1": STRAIGHT,
+    _, _, term, _, infos = env.step({"datacollector_0": 0, "datacollector_1": STRAIGHT,
                                      "intruder_0": 0})
-    assert term == {"data_collector_0": True, "data_collector_1": False, "intruder_0": False}
-    assert env.agents == ["data_collector_1", "intruder_0"]
+    assert term == {"datacollector_0": True, "datacollector_1": False, "intruder_0": False}
+    assert env.agents == ["datacollector_1", "intruder_0"]
     # an action for the ended collector is ignored
-    obs, _, _, _, _ = env.step({"data_collector_0": 4, "data_collector_1": STRAIGHT,
+    obs, _, _, _, _ = env.step({"datacollector_0": 4, "datacollector_1": STRAIGHT,
                                 "intruder_0": 0})
-    assert set(obs) == {"data_collector_1", "intruder_0"}
+    assert set(obs) == {"datacollector_1", "intruder_0"}
 
 
 def test_missing_actions_warn_then_fly_straight_and_random_walk():
@@ -446,9 +446,9 @@ def test_missing_actions_warn_then_fly_straight_and_random_walk():
     x0, y0 = env.unwrapped.core.pos[0, 0]
     with pytest.warns(UserWarning, match="no action for"):
         _, _, _, _, infos = env.step({"intruder_0": 3})
-    x1, y1 = infos["data_collector_0"]["position"]
+    x1, y1 = infos["datacollector_0"]["position"]
     assert np.hypot(x1 - x0, y1 - y0) == pytest.approx(10.0, abs=1e-4)
-    assert infos["data_collector_0"]["heading"] == pytest.approx(np.pi / 4)
+    assert infos["datacollector_0"]["heading"] == pytest.approx(np.pi / 4)
     twin = uavswarm.parallel_env(intruders=2)  # the default actions are seeded too
     twin.reset(seed=4)
     with pytest.warns(UserWarning):
@@ -463,8 +463,8 @@ def test_unknown_agent_key_raises_and_leaves_the_env_unchanged():
     twin.reset(seed=9)
     before = snapshot(env)
     acts = straight(env)
-    with pytest.raises(UnknownAgentError, match="data_collector_3"):
-        env.step(acts | {"data_collector_3": 0})
+    with pytest.raises(UnknownAgentError, match="datacollector_3"):
+        env.step(acts | {"datacollector_3": 0})
     assert repr(snapshot(env)) == repr(before)
     assert_same_episodes([env.step(acts)], [twin.step(acts)])
 
@@ -476,21 +476,21 @@ def test_action_outside_its_space_raises_naming_it(bad):
     env.reset(seed=2)
     twin.reset(seed=2)
     before = snapshot(env)
-    with pytest.raises(ValueError, match="data_collector_0") as err:
-        env.step({"data_collector_0": bad, "intruder_0": 1, "intruder_1": 1})
+    with pytest.raises(ValueError, match="datacollector_0") as err:
+        env.step({"datacollector_0": bad, "intruder_0": 1, "intruder_1": 1})
     assert repr(bad) in str(err.value) or str(bad) in str(err.value)
     with pytest.raises(ValueError, match="intruder_1"):
-        env.step({"data_collector_0": 0, "intruder_0": 1, "intruder_1": 8})
+        env.step({"datacollector_0": 0, "intruder_0": 1, "intruder_1": 8})
     assert repr(snapshot(env)) == repr(before)
-    acts = {"data_collector_0": 1, "intruder_0": 1, "intruder_1": 7}
+    acts = {"datacollector_0": 1, "intruder_0": 1, "intruder_1": 7}
     assert_same_episodes([env.step(acts)], [twin.step(acts)])
 
 
 def test_numpy_and_array_actions_are_accepted():
     env = uavswarm.parallel_env(intruders=1)
     env.reset(seed=0)
-    env.step({"data_collector_0": np.int32(2), "intruder_0": np.array(3)})
-    env.step({"data_collector_0": np.array([2], dtype=np.uint8), "intruder_0": np.int64(7)})
+    env.step({"datacollector_0": np.int32(2), "intruder_0": np.array(3)})
+    env.step({"datacollector_0": np.array([2], dtype=np.uint8), "intruder_0": np.int64(7)})
 
 
 @pytest.mark.parametrize("kw,match", [
@@ -539,7 +539,7 @@ def test_bad_reset_options_raise_and_leave_the_env_unchanged(options, match):
 def test_bad_seed_and_order_errors():
     env = uavswarm.parallel_env()
     with pytest.raises(RuntimeError, match="before reset"):
-        env.step({"data_collector_0": 0})
+        env.step({"datacollector_0": 0})
     with pytest.raises(RuntimeError, match="before reset"):
         uavswarm.parallel_env(render_mode="rgb_array").render()
     for seed in (-1, 1.5, "7"):
@@ -574,14 +574,14 @@ def test_fixed_task_options_and_task_sets():
 def test_aec_bad_action_raises_at_its_turn_and_state_is_kept():
     aec = uavswarm.env(intruders=2)
     aec.reset(seed=0)
-    aec.step(STRAIGHT)  # data_collector_0
+    aec.step(STRAIGHT)  # datacollector_0
     assert aec.agent_selection == "intruder_0"
     with pytest.raises(ValueError, match="intruder_0"):
         aec.step(8)
     assert aec.agent_selection == "intruder_0"
     aec.step(1)
     aec.step(1)
-    assert aec.agent_selection == "data_collector_0"
+    assert aec.agent_selection == "datacollector_0"
     assert aec.unwrapped.core.t[0] == 1
 
 

@@ -26,7 +26,7 @@ def group(name, algo, role, *idx):
     return {"name": name, "algo": algo, "role": role, "indices": list(idx)}
 
 
-TWO = [group("data_collector_0", "fomaml", "collector", 0), group("data_collector_1", "reptile",
+TWO = [group("datacollector_0", "fomaml", "collector", 0), group("datacollector_1", "reptile",
                                                             "collector", 1),
        group("intruders", "fomaml", "intruder", 0, 1)]
 
@@ -105,7 +105,7 @@ def test_a_groups_gradient_is_zero_for_every_other_group():
 
 
 def test_a_group_learns_from_its_own_rows_only():
-    """Group data_collector_0's update after one shared step is FOMAML's on the rows it was sent."""
+    """Group datacollector_0's update after one shared step is FOMAML's on the rows it was sent."""
     L = agents()
     sent, play = [], L._play
 
@@ -120,12 +120,12 @@ def test_a_group_learns_from_its_own_rows_only():
     L.step()
     tasks = L.sample_tasks(np.random.default_rng([TINY["seed"], 0]))
     drive([solo._plan(tasks)], lambda reqs: [sent.pop(0)])
-    assert same(solo.phi, L.members["data_collector_0"].phi) and not sent
+    assert same(solo.phi, L.members["datacollector_0"].phi) and not sent
 
 
 def test_groups_play_one_rollout_per_round_and_own_parameters():
-    L = agents([group("data_collector_0", "fomaml", "collector", 0),
-                group("data_collector_1", "joint", "collector", 1)])
+    L = agents([group("datacollector_0", "fomaml", "collector", 0),
+                group("datacollector_1", "joint", "collector", 1)])
     calls = []
     play = L._play
     L._play = lambda tasks, reqs, rng: calls.append([r is None for r in reqs]) or play(
@@ -134,8 +134,8 @@ def test_groups_play_one_rollout_per_round_and_own_parameters():
     m = L.step()
     # FOMAML needs I = 3 rollouts, joint one: joint plays its updated φ in rounds 2 and 3
     assert calls == [[False, False], [False, True], [False, True]]
-    assert not same(L.members["data_collector_0"].phi, L.members["data_collector_1"].phi)
-    assert {"data_collector_0_meta_grad_norm", "data_collector_1_reward", "reward"} <= set(m)
+    assert not same(L.members["datacollector_0"].phi, L.members["datacollector_1"].phi)
+    assert {"datacollector_0_meta_grad_norm", "datacollector_1_reward", "reward"} <= set(m)
     assert set(L.collector_params()) == {0, 1}
 
 
@@ -145,7 +145,7 @@ def test_per_group_checkpoint_resumes_bit_exact_and_refuses_another_layout(tmp_p
     L.step()
     path = tmp_path / "checkpoint.pt"
     save_checkpoint(path, spec=L.spec, cfg=L.cfg, params=L.phi, learner_state=L.state_dict())
-    assert set(L.extra_policies()) == {"agent_data_collector_1.pt", "agent_intruders.pt"}
+    assert set(L.extra_policies()) == {"agent_datacollector_1.pt", "agent_intruders.pt"}
     L.step()
     R = agents(meta_optimizer="adam")
     R.load_state_dict(load_checkpoint(path).learner_state)
@@ -171,43 +171,43 @@ def test_per_group_checkpoint_resumes_bit_exact_and_refuses_another_layout(tmp_p
 # ------------------------------------------------------------------------------ [agents]
 def test_agents_table_gives_the_groups():
     assert parse_agents({}, 2, 0) == ()
-    got = parse_agents({"data_collectors": "fomaml", "intruder_1": "reptile",
-                        "share": [["data_collector_0", "data_collector_1"]]}, 2, 3)
-    assert got == ({"name": "data_collector_0+data_collector_1", "algo": "fomaml",
+    got = parse_agents({"datacollectors": "fomaml", "intruder_1": "reptile",
+                        "share": [["datacollector_0", "datacollector_1"]]}, 2, 3)
+    assert got == ({"name": "datacollector_0+datacollector_1", "algo": "fomaml",
                     "role": "collector", "indices": [0, 1]},
                    {"name": "intruder_1", "algo": "reptile", "role": "intruder",
                     "indices": [1]})
-    table = {"data_collector_1": "joint", "data_collectors": "maml"}
-    assert [g["name"] for g in parse_agents(table, 2, 0)] == ["data_collector_0",
-                                                              "data_collector_1"]
+    table = {"datacollector_1": "joint", "datacollectors": "maml"}
+    assert [g["name"] for g in parse_agents(table, 2, 0)] == ["datacollector_0",
+                                                              "datacollector_1"]
 
 
 @pytest.mark.parametrize("table, match", [
-    ({"data_collector_2": "fomaml", "data_collectors": "fomaml"},
-     "unknown agent 'data_collector_2'"),
+    ({"datacollector_2": "fomaml", "datacollectors": "fomaml"},
+     "unknown agent 'datacollector_2'"),
     ({"pilot": "fomaml"}, "unknown agent 'pilot'"),
-    ({"data_collectors": "pursuit"}, "data_collectors = 'pursuit': the learner must be one of"),
-    ({"data_collectors": 3}, "data_collectors = 3"),
-    ({"data_collector_0": "fomaml"}, "data_collector_1 has no learner"),
-    ({"data_collectors": "fomaml", "intruders": "reptile"}, r"\[world\] intruders = 0"),
-    ({"data_collectors": "fomaml", "share": ["data_collector_0", "data_collector_1"]},
+    ({"datacollectors": "pursuit"}, "datacollectors = 'pursuit': the learner must be one of"),
+    ({"datacollectors": 3}, "datacollectors = 3"),
+    ({"datacollector_0": "fomaml"}, "datacollector_1 has no learner"),
+    ({"datacollectors": "fomaml", "intruders": "reptile"}, r"\[world\] intruders = 0"),
+    ({"datacollectors": "fomaml", "share": ["datacollector_0", "datacollector_1"]},
      "share must be a list of lists"),
-    ({"data_collectors": "fomaml", "share": [["data_collector_0"]]}, "two agents at least"),
-    ({"data_collectors": "fomaml", "share": [["data_collector_0", "data_collector_9"]]},
-     "data_collector_9"),
-    ({"data_collectors": "fomaml", "share": [["data_collector_0", "data_collector_0"]]},
-     "data_collector_0"),
-    ({"data_collectors": "fomaml", "share": [["data_collector_0", "data_collector_1"],
-                                             ["data_collector_1", "data_collector_0"]]},
-     "data_collector_1"),
+    ({"datacollectors": "fomaml", "share": [["datacollector_0"]]}, "two agents at least"),
+    ({"datacollectors": "fomaml", "share": [["datacollector_0", "datacollector_9"]]},
+     "datacollector_9"),
+    ({"datacollectors": "fomaml", "share": [["datacollector_0", "datacollector_0"]]},
+     "datacollector_0"),
+    ({"datacollectors": "fomaml", "share": [["datacollector_0", "datacollector_1"],
+                                             ["datacollector_1", "datacollector_0"]]},
+     "datacollector_1"),
     # the names TorchRL collides with are refused with the agent names
-    ({"collector_0": "fomaml", "data_collector_1": "fomaml"},
-     r"unknown agent 'collector_0' \(did you mean 'data_collector_0'\?\)"),
-    ({"collectors": "fomaml"}, r"unknown agent 'collectors' \(did you mean 'data_collectors'\?\)"),
-    ({"data_collectors": "fomaml", "share": [["collector_0", "collector_1"]]},
-     r"did you mean 'data_collector_0'\?"),
-    ({"data_collector_0": "fomaml", "data_collector_1": "joint",
-      "share": [["data_collector_0", "data_collector_1"]]}, "one role and one learner"),
+    ({"collector_0": "fomaml", "datacollector_1": "fomaml"},
+     r"unknown agent 'collector_0' \(did you mean 'datacollector_0'\?\)"),
+    ({"collectors": "fomaml"}, r"unknown agent 'collectors' \(did you mean 'datacollectors'\?\)"),
+    ({"datacollectors": "fomaml", "share": [["collector_0", "collector_1"]]},
+     r"did you mean 'datacollector_0'\?"),
+    ({"datacollector_0": "fomaml", "datacollector_1": "joint",
+      "share": [["datacollector_0", "datacollector_1"]]}, "one role and one learner"),
 ])
 def test_agents_table_errors(table, match):
     with pytest.raises(ConfigError, match=match):
@@ -216,13 +216,13 @@ def test_agents_table_errors(table, match):
 
 def test_agents_table_errors_across_roles_and_in_a_scenario():
     with pytest.raises(ConfigError, match="one role"):
-        parse_agents({"data_collectors": "fomaml", "intruders": "fomaml",
-                      "share": [["data_collector_0", "intruder_0"]]}, 1, 1)
-    with pytest.raises(ScenarioError, match=r"\[agents\] unknown agent 'data_collector_1'"):
-        load_scenario("paper", ["agents.data_collector_1=fomaml"])
-    scn = load_scenario("paper", ["world.collectors=2", "agents.data_collectors=reptile"])
-    assert [g["name"] for g in scn.agent_groups()] == ["data_collector_0", "data_collector_1"]
-    assert Scenario.from_dict(scn.to_dict()).agents == {"data_collectors": "reptile"}
+        parse_agents({"datacollectors": "fomaml", "intruders": "fomaml",
+                      "share": [["datacollector_0", "intruder_0"]]}, 1, 1)
+    with pytest.raises(ScenarioError, match=r"\[agents\] unknown agent 'datacollector_1'"):
+        load_scenario("paper", ["agents.datacollector_1=fomaml"])
+    scn = load_scenario("paper", ["world.collectors=2", "agents.datacollectors=reptile"])
+    assert [g["name"] for g in scn.agent_groups()] == ["datacollector_0", "datacollector_1"]
+    assert Scenario.from_dict(scn.to_dict()).agents == {"datacollectors": "reptile"}
 
 
 def test_learner_level_errors():
@@ -283,12 +283,12 @@ def test_evaluate_reports_every_collectors_rows():
     phi = {0: init_params(spec, 1, seed=1), 1: init_params(spec, 1, seed=2)}
     ev = evaluate(CFG, TASKS[:3], phi, updates=1, episodes=2, eval_episodes=2)
     s = ev.summary()
-    assert set(ev.per_agent) == {"data_collector_0", "data_collector_1"}
+    assert set(ev.per_agent) == {"datacollector_0", "datacollector_1"}
     for c in (0, 1):
-        assert f"data_collector_{c}_data_collected_ci" in s
-        assert f"data_collector_{c}_cause_goal" in s
-    counts = sum(s[f"data_collector_{c}_cause_collision"] for c in (0, 1))
+        assert f"datacollector_{c}_data_collected_ci" in s
+        assert f"datacollector_{c}_cause_goal" in s
+    counts = sum(s[f"datacollector_{c}_cause_collision"] for c in (0, 1))
     assert counts == s["cause_collision"]  # every collector's episodes, apart
     assert "per_agent" in ev.to_json()
     one = evaluate(CFG.replace(collectors=1), TASKS[:3], phi[0], updates=0, eval_episodes=2)
-    assert one.per_agent == {} and "data_collector_0_reward" not in one.summary()
+    assert one.per_agent == {} and "datacollector_0_reward" not in one.summary()

@@ -159,12 +159,12 @@ def test_opponents_table_gives_intruder_groups():
         {"name": "intruder_0", "algo": "reptile", "role": "intruder", "indices": [0]},
         {"name": "intruder_1", "algo": "reptile", "role": "intruder", "indices": [1]})
     assert parse_opponents(table) == (("straight", "a/b/checkpoint.pt"), ("avoider",))
-    assert parse_opponents({"data_collectors": "fomaml"}) == ((), ())
+    assert parse_opponents({"datacollectors": "fomaml"}) == ((), ())
 
 
 @pytest.mark.parametrize("table, match", [
-    ({"data_collectors": "fomaml", "intruders": "fomaml", "opponents": ["straight"],
-      "test_opponents": ["avoider"]}, "data_collector_0 = 'fomaml': with opponents"),
+    ({"datacollectors": "fomaml", "intruders": "fomaml", "opponents": ["straight"],
+      "test_opponents": ["avoider"]}, "datacollector_0 = 'fomaml': with opponents"),
     ({"intruders": "joint", "opponents": ["straight"], "test_opponents": ["avoider"]},
      r"need a learner of fomaml, maml, reptile .* \{'intruder_0': 'joint'"),
     ({"opponents": ["straight"], "test_opponents": ["avoider"]}, "got none"),

@@ -305,7 +305,7 @@ def test_decentralised_learners_train_side_by_side(tmp_path):
     tc = TrainConfig(meta_batch=2, episodes=4, hidden=(8, 6))
     groups = pursuit_groups(cfg, each=True)
     ma = DecentralisedLearners(cfg, TASKS, groups, tc)
-    assert set(ma.params) == {"data_collector", "intruder0", "intruder1", "intruder2"}
+    assert set(ma.params) == {"datacollector", "intruder0", "intruder1", "intruder2"}
     before = {n: clone(p) for n, p in ma.params.items()}
     m = ma.step()
     for name in ("intruder0", "intruder1", "intruder2"):
@@ -313,7 +313,7 @@ def test_decentralised_learners_train_side_by_side(tmp_path):
     # the collector learns; an intruder moves exactly when it hit the collector (without a hit
     # its reward, and so its gradient and Adam step, is zero)
     for n, p in ma.params.items():
-        learns = n == "data_collector" or m[f"{n}_hit_rate"] > 0
+        learns = n == "datacollector" or m[f"{n}_hit_rate"] > 0
         assert torch.equal(p["w1"], before[n]["w1"]) != learns, n
     ma.step()
     state = ma.state_dict()
@@ -362,11 +362,11 @@ def test_pursuing_intruders_that_hit_the_collector_learn():
     ma = DecentralisedLearners(cfg, tasks, pursuit_groups(cfg, each=True), tc)
     before = {n: clone(p) for n, p in ma.params.items()}
     m = ma.step()
-    hit = [n for n in ma.params if n != "data_collector" and m[f"{n}_hit_rate"] > 0]
+    hit = [n for n in ma.params if n != "datacollector" and m[f"{n}_hit_rate"] > 0]
     assert hit, "the crowded world should produce hits"
     for n in ma.params:
         moved = not torch.equal(ma.params[n]["w3"], before[n]["w3"])
-        assert moved == (n == "data_collector" or n in hit), n
+        assert moved == (n == "datacollector" or n in hit), n
 
 
 def test_decentralised_fixed_intruder_policy_plays_only_the_free_intruders():

@@ -80,7 +80,7 @@ def test_evaluate_splits_the_collisions_per_collector():
     assert batch.subset(rows=slice(0, None, 2)).collector_collision.shape == (3, 4)
     res = evaluate(cfg, tasks, phi, updates=1, episodes=2, eval_episodes=4)
     s = res.summary()
-    for p in ("", "data_collector_0_", "data_collector_1_"):
+    for p in ("", "datacollector_0_", "datacollector_1_"):
         assert s[p + "cause_collision_collector"] + s[p + "cause_collision_intruder"] == \
             s[p + "cause_collision"]
     # 0.5 m apart (< 2 r_u) and flying the same first move: every collector hits the other
@@ -112,7 +112,7 @@ def test_evaluate_and_adapt_load_every_groups_checkpoint(agents_run, tmp_path):
     from agents.checkpoint import load_checkpoint
     scn, out = agents_run
     ld = load_for(out / "checkpoint.pt", scn)
-    other = load_checkpoint(out / "agent_data_collector_1.pt").params
+    other = load_checkpoint(out / "agent_datacollector_1.pt").params
     assert ld.agents[0] is ld.phi and all(torch.equal(ld.agents[1][n], other[n]) for n in other)
     assert not all(torch.equal(ld.phi[n], other[n]) for n in other)
     lines = []
@@ -121,19 +121,19 @@ def test_evaluate_and_adapt_load_every_groups_checkpoint(agents_run, tmp_path):
                               greedy=None, log=lines.append)
     with open(tmp_path / "evaluate.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert [r["method"] for r in rows] == [row["method"], f"{row['method']}: data_collector_0",
-                                           f"{row['method']}: data_collector_1"]
+    assert [r["method"] for r in rows] == [row["method"], f"{row['method']}: datacollector_0",
+                                           f"{row['method']}: datacollector_1"]
     assert "cause_collision_collector" in rows[0] and "with collectors" in lines[-2]
     doc = json.loads((tmp_path / "evaluate.json").read_text())
-    assert set(doc["per_agent"]) == {"data_collector_0", "data_collector_1"}
+    assert set(doc["per_agent"]) == {"datacollector_0", "datacollector_1"}
     assert len(doc["groups"]) == 2
     adapt_checkpoint(out / "checkpoint.pt", scn, tmp_path / "a", updates=1, n_tasks=2, lr=None,
                      episodes=2, seed=0, log=lambda *a: None)
     assert (tmp_path / "a" / "adapted.pt").is_file()
-    assert (tmp_path / "a" / "adapted_agent_data_collector_1.pt").is_file()
+    assert (tmp_path / "a" / "adapted_agent_datacollector_1.pt").is_file()
     # the adapted files are read back as a per-agent run: each collector its own adapted φ
     back = load_for(tmp_path / "a" / "adapted.pt", scn)
-    mine = load_checkpoint(tmp_path / "a" / "adapted_agent_data_collector_1.pt").params
+    mine = load_checkpoint(tmp_path / "a" / "adapted_agent_datacollector_1.pt").params
     assert len(back.groups) == 2 and all(torch.equal(back.agents[1][n], mine[n][:1])
                                          for n in mine)
     assert not all(torch.equal(back.agents[1][n], other[n]) for n in other)
@@ -146,11 +146,11 @@ def test_group_files_of_another_iteration_are_refused(agents_run, tmp_path):
     scn, out = agents_run
     run = tmp_path / "run"
     shutil.copytree(out, run)
-    f = run / "agent_data_collector_1.pt"
+    f = run / "agent_datacollector_1.pt"
     ck = load_checkpoint(f)
     save_checkpoint(f, spec=ck.spec, cfg=ck.cfg, params=ck.params, learner_state=ck.learner_state,
                     scenario=ck.scenario, meta={**ck.meta, "iteration": 1})
-    with pytest.raises(ConfigError, match=r"agent_data_collector_1.pt is of iteration 1, .*"
+    with pytest.raises(ConfigError, match=r"agent_datacollector_1.pt is of iteration 1, .*"
                                           r"checkpoint.pt of iteration 2"):
         load_for(run / "checkpoint.pt", scn)
 

@@ -125,7 +125,7 @@ def env_intruder_path(env, task, seed) -> np.ndarray:
         warnings.simplefilter("error")
         while env.agents:
             obs, _, _, _, infos = env.step({a: 2 for a in env.agents
-                                            if a.startswith("data_collector_")})
+                                            if a.startswith("datacollector_")})
             if env.agents:
                 path.append([infos[a]["position"] for a in env.intruders])
     return np.array(path)
@@ -153,7 +153,7 @@ def test_env_per_episode_still_warns_and_walks_from_the_episode_seed():
     task = TaskSampler(env.cfg).sample(1, 5)[0]
     env.reset(seed=0, options={"task": task})
     with pytest.warns(UserWarning, match="intruder random-walks"):
-        env.step({"data_collector_0": 2})
+        env.step({"datacollector_0": 2})
     first = env.core.pos[0, 1:].copy()
     env.reset(seed=1, options={"task": task})
     assert not np.allclose(env.core.pos[0, 1:], first)
@@ -170,7 +170,7 @@ def test_with_random_intruders_plays_the_tasks_walk():
             warnings.simplefilter("error")
             for _ in range(6):
                 pos.append(core.pos[0, 1:].copy())
-                env.step({"data_collector_0": 2})
+                env.step({"datacollector_0": 2})
         paths.append(np.array(pos))
     np.testing.assert_array_equal(paths[0], paths[1])
 

@@ -42,7 +42,7 @@ def test_a_two_collector_sweep_gathers_its_table_across_seeds(tmp_path, monkeypa
     with open(tmp_path / "sweep.csv") as fh:
         rows = list(csv.DictReader(fh))
     keys = [r["key"] for r in rows]
-    agents = ("team", "data_collector_0", "data_collector_1")
+    agents = ("team", "datacollector_0", "datacollector_1")
     assert keys == [f"{m}/{a}" for m in ("agents", "fomaml", "joint", "single")
                     for a in agents[:2 if m == "single" else 3]]
     assert all(r["n_seeds"] == "2" and r["seeds"] == "0 1" for r in rows)

@@ -125,7 +125,7 @@ class Always:
 def test_policies_play_the_other_agents_batched():
     walker, partner = Always(0), Always(2)
     env = make(4, collectors=2, intruders=3, collector_spacing=30.0,
-               policies={"data_collector_1": partner, "intruder_0": walker, "intruder_2": walker})
+               policies={"datacollector_1": partner, "intruder_0": walker, "intruder_2": walker})
     env.reset(seed=0)
     env.step(np.full(4, 2))
     D_i = uavswarm.intruder_obs_dim(env.unwrapped.cfg)

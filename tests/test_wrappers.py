@@ -40,22 +40,22 @@ def _quiet_known_warnings():
 
 def test_scripted_intruders_expose_only_the_collectors():
     env = with_random_intruders(uavswarm.parallel_env(collectors=1, intruders=3))
-    assert env.possible_agents == ["data_collector_0"]
+    assert env.possible_agents == ["datacollector_0"]
     assert env.scripted == ["intruder_0", "intruder_1", "intruder_2"]
     obs, infos = env.reset(seed=0)
-    assert set(obs) == set(infos) == {"data_collector_0"} and env.agents == ["data_collector_0"]
+    assert set(obs) == set(infos) == {"datacollector_0"} and env.agents == ["datacollector_0"]
     steps = 0
     while env.agents:
-        out = env.step({"data_collector_0": STRAIGHT})
-        assert all(set(d) == {"data_collector_0"} for d in out)
+        out = env.step({"datacollector_0": STRAIGHT})
+        assert all(set(d) == {"datacollector_0"} for d in out)
         steps += 1
-    assert out[2]["data_collector_0"] and steps >= 1
+    assert out[2]["datacollector_0"] and steps >= 1
     parallel_api_test(with_random_intruders(uavswarm.parallel_env(intruders=2)), num_cycles=60)
 
 
 def test_scripting_the_collector_exposes_the_intruders():
     pol = Straight()
-    env = ScriptedAgents(uavswarm.parallel_env(intruders=2), {"data_collector_0": pol}, seed=1)
+    env = ScriptedAgents(uavswarm.parallel_env(intruders=2), {"datacollector_0": pol}, seed=1)
     assert env.possible_agents == ["intruder_0", "intruder_1"]
     parallel_api_test(env, num_cycles=60)
     env.reset(seed=3)
@@ -65,7 +65,7 @@ def test_scripting_the_collector_exposes_the_intruders():
         n += 1
     # the collector ended the episode: all terminated, or all truncated at the horizon
     assert all(term.values()) != all(trunc.values())
-    assert pol.batches[-1] == (1, env.unwrapped.observation_space("data_collector_0").shape[0])
+    assert pol.batches[-1] == (1, env.unwrapped.observation_space("datacollector_0").shape[0])
 
 
 def test_agents_sharing_a_policy_are_batched_and_agents_policy_protocol_works():
@@ -81,7 +81,7 @@ def test_agents_sharing_a_policy_are_batched_and_agents_policy_protocol_works():
     spy = Spy()
     env = ScriptedAgents(uavswarm.parallel_env(cfg=cfg), {f"intruder_{n}": spy for n in range(3)})
     env.reset(seed=0)
-    env.step({"data_collector_0": STRAIGHT})
+    env.step({"datacollector_0": STRAIGHT})
     assert calls == [(3, uavswarm.intruder_obs_dim(cfg))]
 
 
@@ -98,15 +98,15 @@ def test_scripted_episode_equals_the_raw_env_with_the_documented_stream():
     while wrapped.agents:
         a = int(collector.integers(5)) if collector.random() < 0.3 else STRAIGHT
         ia = walk.act(np.zeros((3, 1)), rng)
-        ow, rw, tw, _, iw = wrapped.step({"data_collector_0": a})
-        orr, rr, tr, _, ir = raw.step({"data_collector_0": a} | {f"intruder_{n}": int(ia[n])
+        ow, rw, tw, _, iw = wrapped.step({"datacollector_0": a})
+        orr, rr, tr, _, ir = raw.step({"datacollector_0": a} | {f"intruder_{n}": int(ia[n])
                                                              for n in range(3)})
-        assert np.array_equal(ow["data_collector_0"], orr["data_collector_0"])
-        assert rw["data_collector_0"] == rr["data_collector_0"]
-        assert tw["data_collector_0"] == tr["data_collector_0"]
-        assert iw["data_collector_0"].keys() == ir["data_collector_0"].keys()
-        for k, v in iw["data_collector_0"].items():
-            assert np.array_equal(v, ir["data_collector_0"][k]), k
+        assert np.array_equal(ow["datacollector_0"], orr["datacollector_0"])
+        assert rw["datacollector_0"] == rr["datacollector_0"]
+        assert tw["datacollector_0"] == tr["datacollector_0"]
+        assert iw["datacollector_0"].keys() == ir["datacollector_0"].keys()
+        for k, v in iw["datacollector_0"].items():
+            assert np.array_equal(v, ir["datacollector_0"][k]), k
     assert not raw.agents
 
 
@@ -117,10 +117,10 @@ def test_scripted_determinism_over_episodes():
         out = []
         for i in range(3):
             obs, _ = env.reset(seed=5 if i == 0 else None)
-            out.append(obs["data_collector_0"])
+            out.append(obs["datacollector_0"])
             while env.agents:
-                obs, rew, *_ = env.step({"data_collector_0": int(rng.integers(1, 4))})
-                out.append((obs["data_collector_0"], rew["data_collector_0"]))
+                obs, rew, *_ = env.step({"datacollector_0": int(rng.integers(1, 4))})
+                out.append((obs["datacollector_0"], rew["datacollector_0"]))
         return out
 
     a, b = run(), run()
@@ -141,11 +141,11 @@ def test_scripted_errors():
     env.reset(seed=0)
     rng_state = env._rng.bit_generator.state
     with pytest.raises(ValueError, match="played by ScriptedAgents"):
-        env.step({"data_collector_0": 1, "intruder_0": 1})
-    with pytest.raises(UnknownAgentError, match="data_collector_1"):
-        env.step({"data_collector_1": 1})
-    with pytest.raises(ValueError, match="data_collector_0"):
-        env.step({"data_collector_0": 9})
+        env.step({"datacollector_0": 1, "intruder_0": 1})
+    with pytest.raises(UnknownAgentError, match="datacollector_1"):
+        env.step({"datacollector_1": 1})
+    with pytest.raises(ValueError, match="datacollector_0"):
+        env.step({"datacollector_0": 9})
     assert env._rng.bit_generator.state == rng_state  # nothing was drawn
     assert env.unwrapped.core.t[0] == 0
 
@@ -188,12 +188,12 @@ def test_collector_gym_env_runs_episodes_and_ends_them():
 
 def test_collector_gym_env_other_collectors_fly_straight_unless_given_a_policy():
     default = CollectorGymEnv(collectors=2, intruders=0)
-    assert isinstance(default.par_env.policies["data_collector_1"], uavswarm.FlyStraight)
+    assert isinstance(default.par_env.policies["datacollector_1"], uavswarm.FlyStraight)
     default.reset(seed=0)
     default.step(0)
     assert default.world.core.heading[0, 1] == pytest.approx(np.pi / 4)  # straight on
-    env = CollectorGymEnv(collectors=2, intruders=1, policies={"data_collector_1": Straight()},
-                          agent="data_collector_0")
+    env = CollectorGymEnv(collectors=2, intruders=1, policies={"datacollector_1": Straight()},
+                          agent="datacollector_0")
     env.reset(seed=0)
     terminated = False
     while not terminated:
@@ -222,7 +222,7 @@ class Always:
 
 def test_collectors_only_view_passes_the_api_tests_with_one_space():
     par = uavswarm.collectors_parallel_env(collectors=2, intruders=3)
-    assert par.possible_agents == ["data_collector_0", "data_collector_1"]
+    assert par.possible_agents == ["datacollector_0", "datacollector_1"]
     a, b = par.possible_agents
     assert par.observation_space(a) == par.observation_space(b)
     assert par.action_space(a) == par.action_space(b)
@@ -249,13 +249,13 @@ def test_collectors_only_view_plays_the_intruders_with_the_given_policy(tmp_path
         env.reset(seed=5)
         for _ in range(4):
             if env.agents:
-                env.step({"data_collector_0": STRAIGHT})
+                env.step({"datacollector_0": STRAIGHT})
     assert np.array_equal(a.unwrapped.core.pos, b.unwrapped.core.pos)
     # a user's object: one act call on all three intruders per step, its heading flown
     mine = Always(2)
     env = uavswarm.collectors_parallel_env(mine, intruders=3)
     env.reset(seed=0)
-    env.step({"data_collector_0": STRAIGHT})
+    env.step({"datacollector_0": STRAIGHT})
     assert mine.calls == [(3, uavswarm.intruder_obs_dim(cfg))]
     np.testing.assert_allclose(env.unwrapped.core.heading[0, 1:], np.pi / 2, atol=1e-6)
     # by name, and a checkpoint's path (played greedily)
@@ -266,7 +266,7 @@ def test_collectors_only_view_plays_the_intruders_with_the_given_policy(tmp_path
     env = uavswarm.collectors_parallel_env(str(tmp_path / "i.pt"), seed=1, intruders=3)
     env.reset(seed=0)
     while env.agents:
-        env.step({"data_collector_0": STRAIGHT})
+        env.step({"datacollector_0": STRAIGHT})
     with pytest.raises(ConfigError, match="intruder_policy must be one of"):
         uavswarm.collectors_parallel_env("pursuers")
     with pytest.raises(ConfigError, match="layout"):  # trained for another world
@@ -275,7 +275,7 @@ def test_collectors_only_view_plays_the_intruders_with_the_given_policy(tmp_path
 
 def test_an_intruders_gym_view_needs_no_policies():
     env = uavswarm.AgentGymEnv(agent="intruder_0", intruders=2)
-    assert isinstance(env.par_env.policies["data_collector_0"], uavswarm.FlyStraight)
+    assert isinstance(env.par_env.policies["datacollector_0"], uavswarm.FlyStraight)
     check_env(env, skip_render_check=True)
     env.reset(seed=0)
     ended, n = False, 0

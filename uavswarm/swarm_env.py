@@ -51,26 +51,27 @@ INFO_KEYS = ("position", "heading", "t", "collected", "data_collected", "gn", "s
 
 _PAD = 1e-4  # slack on bounds computed in float32 (positions, distance, velocity)
 
-COLLECTOR_GROUP = "data_collector"
+COLLECTOR_GROUP = "datacollector"
 INTRUDER_GROUP = "intruder"
 AGENT_GROUPS = (COLLECTOR_GROUP, INTRUDER_GROUP)
-"""The agent groups: agent ``data_collector_<c>`` is in group ``data_collector``,
+"""The agent groups: agent ``datacollector_<c>`` is in group ``datacollector``,
 ``intruder_<i>`` in ``intruder`` (the prefix before the last ``_``, as TorchRL's
 ``PettingZooWrapper`` and the ``[agents]`` tables group them).  Not ``collector``: TorchRL
-reserves that root key for its collectors' own entries (``("collector", "traj_ids")``)."""
+reserves that root key for its collectors' own entries (``("collector", "traj_ids")``); one
+word before ``_<number>``, as PettingZoo's ``api_test`` asks of agent names."""
 _OLD_COLLECTOR = re.compile(r"collector(_\d+)?")
 
 
 def renamed(name: Any) -> str | None:
-    """The name meant by ``collector_<c>`` or ``collector`` (``data_collector_<c>``,
-    ``data_collector``), which are refused with it; ``None`` for any other ``name``."""
+    """The name meant by ``collector_<c>`` or ``collector`` (``datacollector_<c>``,
+    ``datacollector``), which are refused with it; ``None`` for any other ``name``."""
     if isinstance(name, str) and _OLD_COLLECTOR.fullmatch(name):
-        return "data_" + name
+        return "data" + name
     return None
 
 
 def unknown_agent_message(name: Any, agents: Sequence[str], what: str = "agent") -> str:
-    """``unknown agent 'x'; the agents are ...``, with ``did you mean 'data_collector_0'?``
+    """``unknown agent 'x'; the agents are ...``, with ``did you mean 'datacollector_0'?``
     for a name :func:`renamed` knows."""
     new = renamed(name)
     if new is not None:
@@ -238,10 +239,10 @@ class UAVSwarmEnv(ParallelEnv):
 
     ## Agents
 
-    ``data_collector_0 … data_collector_{C−1}`` then ``intruder_0 … intruder_{N−1}``
-    (``C = collectors``, ``N = intruders``), in the groups ``data_collector`` and ``intruder``
+    ``datacollector_0 … datacollector_{C−1}`` then ``intruder_0 … intruder_{N−1}``
+    (``C = collectors``, ``N = intruders``), in the groups ``datacollector`` and ``intruder``
     (:data:`AGENT_GROUPS`).  ``collector_0`` is refused with an error that suggests
-    ``data_collector_0``.  A collector leaves ``agents`` when it ends; the
+    ``datacollector_0``.  A collector leaves ``agents`` when it ends; the
     intruders leave when every collector has ended.
 
     ## Action Space
@@ -378,7 +379,7 @@ class UAVSwarmEnv(ParallelEnv):
     ## Version History
 
     * v0: infos with fixed keys and a numeric ``cause``, ``state()``, ``max_cycles``; the
-      horizon a truncation; agents ``data_collector_<c>`` and ``intruder_<i>``.
+      horizon a truncation; agents ``datacollector_<c>`` and ``intruder_<i>``.
     """
 
     metadata = {"name": ENV_NAME, "render_modes": ["rgb_array", "human"],

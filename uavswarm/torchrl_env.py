@@ -8,15 +8,15 @@ the agents in TorchRL's groups::
     from uavswarm.torchrl_env import SwarmTorchEnv
     env = SwarmTorchEnv(num_envs=256, intruders=3)          # WorldConfig fields
     td = env.rollout(50)                                       # [256, 50]
-    td["next", "data_collector", "reward"].shape               # [256, 50, C, 1]
+    td["next", "datacollector", "reward"].shape               # [256, 50, C, 1]
 
 Keys (C collectors, N intruders, D_c / D_i their observation sizes):
 
 | key | shape (after the batch) | |
 |---|---|---|
-| ``("data_collector", "observation")`` | [C, D_c] float32 | bounded as the env's spaces |
-| ``("data_collector", "action")`` | [C] int64 (``Categorical(n_actions)``) | |
-| ``("data_collector", "reward")`` | [C, 1] float32 | eq. (5); 0 for a collector that ended |
+| ``("datacollector", "observation")`` | [C, D_c] float32 | bounded as the env's spaces |
+| ``("datacollector", "action")`` | [C] int64 (``Categorical(n_actions)``) | |
+| ``("datacollector", "reward")`` | [C, 1] float32 | eq. (5); 0 for a collector that ended |
 | ``("intruder", ...)`` | [N, D_i], [N], [N, 1] | only with ``intruder_policy=None`` |
 | ``"state"`` | [D_s] float32 | ``uavswarm.global_state`` (``state=True``) |
 | ``"done"``, ``"terminated"``, ``"truncated"`` | [1] bool | the episode (the world) |

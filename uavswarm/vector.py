@@ -103,7 +103,7 @@ class CollectorVectorEnv(VectorEnv):
     _spec: EnvSpec | None = None
 
     def __init__(self, num_envs: int = 1, *, policies: Mapping[str, Any] | None = None,
-                 agent: str = "data_collector_0", render_mode: str | None = None,
+                 agent: str = "datacollector_0", render_mode: str | None = None,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  **config: Any) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \

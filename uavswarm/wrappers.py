@@ -339,14 +339,14 @@ class AgentGymEnv(gymnasium.Env):
 
 class CollectorGymEnv(AgentGymEnv):
     """A single collector's view as a Gymnasium env (``uavswarm/Collector-v0``): an
-    :class:`AgentGymEnv` whose agent must be a collector (``"data_collector_0"`` by default).
+    :class:`AgentGymEnv` whose agent must be a collector (``"datacollector_0"`` by default).
 
     ``gymnasium.make_vec("uavswarm/Collector-v0", num_envs=N,
     vectorization_mode="vector_entry_point")`` runs N of these on one batched core
     (:class:`uavswarm.vector.CollectorVectorEnv`)."""
 
     def __init__(self, env: ParallelEnv | None = None, *,
-                 policies: Mapping[str, Any] | None = None, agent: str = "data_collector_0",
+                 policies: Mapping[str, Any] | None = None, agent: str = "datacollector_0",
                  render_mode: str | None = None, **config: Any) -> None:
         if not isinstance(agent, str) or not agent.startswith(COLLECTOR_GROUP + "_"):
             hint = f"; did you mean {renamed(agent)!r}?" if renamed(agent) else ""

@@ -69,7 +69,7 @@ def make_learner(cfg: WorldConfig, train_tasks: list[Task] | Sequence[Task], tc:
     if tc.algo == "agents":
         if not groups:
             raise ConfigError("--algo agents needs the agent groups: give the scenario an "
-                              "[agents] table (e.g. data_collector_0 = \"fomaml\")")
+                              "[agents] table (e.g. datacollector_0 = \"fomaml\")")
         return GroupLearners(cfg, train_tasks, tc, intruders, groups=groups)
     if groups:
         raise ConfigError(f"agent groups are for --algo agents, not {tc.algo!r}")

@@ -77,7 +77,7 @@ class AgentGroup:
 def pursuit_groups(cfg: WorldConfig, each: bool = False, lr: float = 0.02) -> list[AgentGroup]:
     """A learning collector and learning intruders: one shared intruder policy, or one learner
     per intruder (``each=True``, named ``intruder0``, ``intruder1``, ...); the collectors' group
-    is named ``data_collector`` (the env's agent group, ``uavswarm.swarm_env.AGENT_GROUPS``)."""
+    is named ``datacollector`` (the env's agent group, ``uavswarm.swarm_env.AGENT_GROUPS``)."""
     groups = [AgentGroup(COLLECTOR_GROUP, "collector", lr=lr)]
     if each:
         groups += [AgentGroup(f"intruder{i}", "intruder", (i,), lr) for i in range(cfg.intruders)]
