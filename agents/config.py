@@ -25,8 +25,8 @@ from uavswarm.config import (
 ALGOS = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile", "pursuit", "agents")
 """What ``TrainConfig.algo`` (and ``uavswarm train --algo``) accepts: the learners of
 ``agents.learners``, 'pursuit' (a collector and the intruders learning side by side,
-``agents.multiagent``) and 'agents' (per-agent learners, one per group of the scenario's
-``[agents]`` table, ``agents.learners.groups``)."""
+``agents.learners.decentralised``) and 'agents' (per-agent learners, one per group of the
+scenario's ``[agents]`` table, ``agents.learners.groups``)."""
 GROUP_ALGOS = ("fomaml", "maml", "reptile", "joint", "joint-center", "vanilla")
 """The learners that can drive a group of agents (``[agents]`` table, algo 'agents')."""
 META_ALGOS = ("fomaml", "maml", "reptile")

@@ -10,9 +10,9 @@ import torch
 
 from agents.checkpoint import load_checkpoint, save_checkpoint
 from agents.learners import ALGOS, LEARNERS, TrainConfig, make_learner
+from agents.learners.decentralised import AgentGroup, DecentralisedLearners, pursuit_groups
 from agents.learners.maml import inner_sgd
 from agents.loss import reinforce_loss
-from agents.multiagent import AgentGroup, DecentralisedLearners, pursuit_groups
 from agents.policy import select
 from agents.rollout import rollout
 from uavswarm import ConfigError, TaskSampler, WorldConfig
@@ -376,7 +376,7 @@ def test_decentralised_fixed_intruder_policy_plays_only_the_free_intruders():
     refusing intruder 0 as named twice."""
     from agents.baselines import Pursuer
     from agents.learners.base import free_intruders
-    from agents.multiagent import AgentGroup, DecentralisedLearners
+    from agents.learners.decentralised import AgentGroup, DecentralisedLearners
     cfg = WorldConfig(intruder_reward="pursue")
     tasks = TaskSampler(cfg).sample(4, seed=0)
     groups = [AgentGroup("collector"), AgentGroup("hunter", "intruder", (0,))]

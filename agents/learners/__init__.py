@@ -9,7 +9,7 @@ joint-center   joint learning in a world whose observation holds the cluster cen
 vanilla        REINFORCE on Task I alone
 maml           exact second-order MAML through I − 1 inner SGD steps
 reptile        Reptile: φ moves towards the adapted parameters
-pursuit        the collector and the intruders learn side by side (``agents.multiagent``)
+pursuit        the collector and the intruders learn side by side (``decentralised``)
 agents         per-agent learners: any of the above but pursuit drives each group of agents
                (``groups``; a scenario's ``[agents]`` table), all in one batched rollout
 =============  ==============================================================================

@@ -20,8 +20,7 @@ Intruder experience comes from ``rollout(..., record_intruders=True)``: ``[K, EÂ
 an intruder active while its row is not done.
 
 ``Pursuit`` is these learners as the 'pursuit' algorithm of ``agents.learners.make_learner``
-(``uavswarm train --algo pursuit``).  The module lives among the learners so that the registry
-can import it; ``agents.multiagent`` is its public name.
+(``uavswarm train --algo pursuit``).
 """
 
 from __future__ import annotations
