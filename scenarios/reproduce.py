@@ -14,9 +14,9 @@
    adapted with the same updates ("from scratch").
 
 With several collectors (``[world] collectors`` > 1: ``two_collectors``, ``four_collectors``)
-``reproduce`` writes the comparison of ``scenarios.collectors`` instead; with ``[agents]
+``reproduce`` writes the comparison of ``scenarios.reproduce_collectors`` instead; with ``[agents]
 opponents`` (``pursuing_intruders_meta``) the meta-learning intruders' study table of
-``scenarios.intruder_meta``.
+``scenarios.reproduce_intruder_meta``.
 
 Decision (docs/model.md §5): every Table II row without "no update" adapts with the Table II
 protocol, vanilla DRL included (the paper does not say; its Figs. 3–4 adapt it too).
@@ -78,14 +78,15 @@ def machine_info() -> dict[str, str]:
 def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bool = True,
               argv: list[str] | None = None, log=print) -> dict:
     """The paper's §V on ``scn`` (module docstring); with several collectors the comparison of
-    ``scenarios.collectors`` (per-agent, shared and joint learning against one collector);
-    with ``[agents] opponents`` the meta-learning intruders of ``scenarios.intruder_meta``."""
+    ``scenarios.reproduce_collectors`` (per-agent, shared and joint learning against one
+    collector); with ``[agents] opponents`` the meta-learning intruders of
+    ``scenarios.reproduce_intruder_meta``."""
     if scn.agents.get("opponents"):  # intruders meta-learning against collector policies
-        from .intruder_meta import reproduce_intruder_meta
+        from .reproduce_intruder_meta import reproduce_intruder_meta
         return reproduce_intruder_meta(scn, out, seed=seed, progress=progress, argv=argv,
                                        log=log)
     if scn.world.collectors > 1:
-        from .collectors import reproduce_collectors
+        from .reproduce_collectors import reproduce_collectors
         return reproduce_collectors(scn, out, seed=seed, progress=progress, argv=argv, log=log)
     from agents.adapt import adapt, evaluate, protocol_streams
     from agents.policy import PolicySpec, init_params

@@ -194,7 +194,7 @@ def parse_agents(table: Mapping[str, Any], collectors: int, intruders: int
       (``agents.learners.intruders``): each training task is flown by one of them; then the
       collectors have no learner, and every intruder group learns with one of
       ``agents.config.META_ALGOS``; ``uavswarm reproduce`` runs such a scenario
-      (``scenarios.intruder_meta``);
+      (``scenarios.reproduce_intruder_meta``);
     - ``test_opponents``: the held-out collector policies of that meta-test (at least one,
       none of them in ``opponents``).
 

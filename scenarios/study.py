@@ -140,8 +140,9 @@ def _players(scn: Scenario, checkpoint: str | None, icp: str | None) -> Players:
 def intruder_policy(path: str | Path, world: WorldConfig) -> Policy:
     """The learned intruder policy of checkpoint ``path`` (``--intruder-checkpoint``: a
     ``--algo pursuit`` run's ``intruders.pt``, a meta-learned one of
-    ``scenarios.intruder_meta``), sampling its actions; a missing or corrupt file keeps its
-    own error, one for another observation layout than ``world``'s intruders' is refused."""
+    ``scenarios.reproduce_intruder_meta``), sampling its actions; a missing or corrupt file
+    keeps its own error, one for another observation layout than ``world``'s intruders' is
+    refused."""
     from agents.checkpoint import CheckpointError, load_checkpoint, policy_from_checkpoint
     from agents.policy import PolicySpec
     load_checkpoint(path)

@@ -78,16 +78,17 @@ class CellResult:
 # ------------------------------------------------------------------------------ reading
 def _table2(out: Path) -> list[dict[str, Any]]:
     """The rows of a reproduce cell (``report.json``): Table II's (per-task values included),
-    or with several collectors (``scenarios.collectors``) every row of its ``table.csv``, a
-    team row and a row per collector for every method, keyed ``<method key>/<agent>``
-    (e.g. ``agents/team``, ``fomaml/collector_1``) and named ``<method>: <agent>``."""
+    or with several collectors (``scenarios.reproduce_collectors``) every row of its
+    ``table.csv``, a team row and a row per collector for every method, keyed
+    ``<method key>/<agent>`` (e.g. ``agents/team``, ``fomaml/collector_1``) and named
+    ``<method>: <agent>``."""
     doc = json.loads((out / "report.json").read_text())
     if "table2" in doc:
         return doc["table2"]
     if "table" not in doc:
         raise KeyError(f"{out / 'report.json'} holds neither Table II ('table2') nor a "
                        "several-collector table ('table')")
-    from .collectors import METHODS
+    from .reproduce_collectors import METHODS
     keys = {label: key for key, label in METHODS.items()}
     return [{**r, "key": f"{keys.get(r['method'], r['method'])}/{r['agent']}",
              "method": f"{r['method']}: {r['agent']}"} for r in doc["table"]]

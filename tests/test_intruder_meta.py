@@ -1,6 +1,6 @@
 """Intruders that meta-learn against a pool of collector policies (``agents.learners.intruders``,
-``scenarios.intruder_meta``, ``[agents] opponents``): decentralisation (no gradient reaches a
-collector, the inner loop reads its own intruders' rows only), the per-task opponent, the
+``scenarios.reproduce_intruder_meta``, ``[agents] opponents``): decentralisation (no gradient
+reaches a collector, the inner loop reads its own intruders' rows only), the per-task opponent, the
 intruder checkpoint (resumes bit-exact, refuses another layout, plays in ``uavswarm study``),
 the meta-test, and every configuration error."""
 
@@ -211,7 +211,7 @@ def test_scenario_errors_are_named(tmp_path):
 
 
 def test_opponent_errors_say_what(capsys, tmp_path):
-    from scenarios.intruder_meta import opponents
+    from scenarios.reproduce_intruder_meta import opponents
     scn = load_scenario("pursuing_intruders_meta", preset="quick")
     with pytest.raises(ConfigError, match="'no/such/checkpoint.pt': no checkpoint there"):
         opponents(("no/such/checkpoint.pt",), scn)

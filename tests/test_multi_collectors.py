@@ -12,8 +12,8 @@ import torch
 from agents.adapt import evaluate
 from agents.policy import PolicySpec, init_params
 from agents.rollout import rollout
-from scenarios.collectors import METHODS, reproduce_collectors, variants
 from scenarios.evaluation import adapt_checkpoint, evaluate_checkpoint, load_for
+from scenarios.reproduce_collectors import METHODS, reproduce_collectors, variants
 from scenarios.scenario import load_scenario
 from scenarios.train import train
 from uavswarm import ConfigError, Core, TaskSampler, WorldConfig

@@ -16,7 +16,7 @@ agents         per-agent learners: any of the above but pursuit drives each grou
 
 Intruder groups that meta-learn against a pool of fixed collector policies (``[agents]
 opponents``) are ``intruders.IntruderMeta``, an 'agents' learner without collector groups, run by
-``uavswarm reproduce pursuing_intruders_meta`` (``scenarios.intruder_meta``).
+``uavswarm reproduce pursuing_intruders_meta`` (``scenarios.reproduce_intruder_meta``).
 
 ``make_learner(cfg, train_tasks, TrainConfig(algo=...))`` builds one; each has ``.phi`` (K = 1
 parameters: the collector's), ``.spec``, ``.cfg``, ``.iteration``, ``.step() -> metrics`` and

@@ -32,12 +32,12 @@ learner) and from a child of ``SeedSequence([tc.seed, j])`` otherwise.
 Reading a run back: ``uavswarm evaluate``/``adapt``/``render`` load every collector group's
 ``agent_<group>.pt`` beside the checkpoint (``scenarios.evaluation.load_for``) and report a row
 per collector; ``uavswarm reproduce`` with several collectors compares per-agent, shared and
-joint learning with one collector (``scenarios.collectors``); ``benchmarks/bench_groups.py``
-times N groups against one.  Intruder groups without collector groups, meta-learning against
-a pool of fixed collector policies, are ``agents.learners.intruders.IntruderMeta`` (the hooks
-``draw``, ``collectors_play``, ``collectors_learn``).  A run's learned intruder groups walk
-randomly when it is evaluated (``uavswarm evaluate --intruder-checkpoint`` plays one given
-intruder policy).
+joint learning with one collector (``scenarios.reproduce_collectors``);
+``benchmarks/bench_groups.py`` times N groups against one.  Intruder groups without collector
+groups, meta-learning against a pool of fixed collector policies, are
+``agents.learners.intruders.IntruderMeta`` (the hooks ``draw``, ``collectors_play``,
+``collectors_learn``).  A run's learned intruder groups walk randomly when it is evaluated
+(``uavswarm evaluate --intruder-checkpoint`` plays one given intruder policy).
 """
 
 from __future__ import annotations

@@ -22,10 +22,10 @@ and each opponent's collision rate over the tasks it played (``collision_vs_<nam
 
 The meta-test (:func:`adapt_intruders`): from φ, ``updates`` Adam(α) updates of each unseen
 task's θ_k on E episodes against one held-out opponent, from the intruders' own experience
-only.  ``scenarios.intruder_meta`` (``uavswarm reproduce pursuing_intruders_meta``) trains,
-adapts and writes the study table; the intruder checkpoint it saves plays in ``uavswarm study
---intruder-checkpoint`` and ``uavswarm evaluate --intruder-checkpoint`` like any learned
-intruder policy.
+only.  ``scenarios.reproduce_intruder_meta`` (``uavswarm reproduce pursuing_intruders_meta``)
+trains, adapts and writes the study table; the intruder checkpoint it saves plays in
+``uavswarm study --intruder-checkpoint`` and ``uavswarm evaluate --intruder-checkpoint`` like
+any learned intruder policy.
 """
 
 from __future__ import annotations
