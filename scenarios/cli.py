@@ -17,23 +17,32 @@ input), and files are replaced atomically.
 
 Everything runs on the CPU: the world is numpy and the policy a 50-20 MLP, too small for a GPU
 to pay for the copies, so there is no device option.
+
+This module is the command line's face only: it parses, sets torch's threads, hands the parsed
+options to the command's module (``scenarios.train``, ``evaluate``, ``adapt``, ``render``,
+``reproduce``, ``study``, ``sweep``: each one's ``run(args)``) and turns what it raises into
+the one-line error and the exit code.
 """
 
 from __future__ import annotations
 
 import argparse
-import copy
 import os
 import sys
 import textwrap
+from functools import partial
 from pathlib import Path
 
-from uavswarm.config import ConfigError
+import torch
 
-from .runfolder import hold
-from .scenario import TRAIN_ALGOS as ALGO_CHOICES  # the one list (no torch import)
+from agents.config import THREADS_ENV, ThreadsConfig
+from uavswarm.config import ConfigError, check_value
+
+from . import adapt, evaluate, render, reproduce, study, sweep, train
+from .scenario import TRAIN_ALGOS as ALGO_CHOICES  # the one list
 from .scenario import packaged_scenarios
-from .sections import COLLECTORS
+from .sections import COLLECTORS, check_options
+from .sweep_spec import COMMANDS as SWEEP_COMMANDS
 
 EPILOG = """\
 examples:
@@ -136,7 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "vanilla)")
     t.add_argument("--resume", action="store_true",
                    help="continue the run in OUT from OUT/checkpoint.pt")
-    t.set_defaults(func=cmd_train)
+    t.set_defaults(func=train.run)
 
     def checkpoint_args(q):
         q.add_argument("checkpoint", type=Path, help="a checkpoint.pt written by train")
@@ -162,13 +171,13 @@ def build_parser() -> argparse.ArgumentParser:
              "Adapt a checkpoint's initialisation to tasks (default: Task I and Task II of the "
              "scenario) and report the mean episode reward after each update. Writes "
              "OUT/adapt_curve.csv, OUT/adapt.json, OUT/adapt.png and OUT/adapted.pt.",
-             "adapt on the first N unseen (eval) tasks instead of Task I/II", cmd_adapt)
+             "adapt on the first N unseen (eval) tasks instead of Task I/II", adapt.run)
     e = on_tasks("evaluate", "the Table II protocol on unseen tasks",
                  "The Table II protocol: per unseen task, adapt --updates updates x --episodes "
                  "episodes (0: no update), then measure --eval-episodes fresh episodes "
                  "(greedy); prints data collected, success rate and reward with 95% CIs over "
                  "tasks and writes OUT/evaluate.csv, OUT/evaluate.json, OUT/evaluate_tasks.csv.",
-                 "number of unseen tasks (default [tasks] n_eval)", cmd_evaluate)
+                 "number of unseen tasks (default [tasks] n_eval)", evaluate.run)
     e.add_argument("--eval-episodes", type=_pos_int, default=None,
                    help="measured episodes per task (default [eval] eval_episodes)")
     e.add_argument("--sample", action="store_true",
@@ -186,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
             "four_collectors) it compares per-agent FOMAML, shared FOMAML, joint learning and "
             "one collector instead (OUT/report.md, OUT/table.csv, OUT/fig_trajectories.png).")
     r.add_argument("scenario", help="scenario name or .toml path")
-    r.set_defaults(func=cmd_reproduce)
+    r.set_defaults(func=reproduce.run)
 
     s = add("study", "collision study: sweep intruders, speed, sensing, check, policy",
             "Sweep, one at a time around the scenario's world, the number of intruders, their "
@@ -200,7 +209,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="built-in collector without --checkpoint (default [study] collector)")
     s.add_argument("--intruder-checkpoint", default=None,
                    help="a learned intruder policy for intruder_policy = 'learned'")
-    s.set_defaults(func=cmd_study)
+    s.set_defaults(func=study.run)
 
     d = add("render", "a checkpoint's trajectory as PNG or animated GIF",
             "Play one greedy episode of a checkpoint on a task (Task I or II, or one drawn "
@@ -211,20 +220,63 @@ def build_parser() -> argparse.ArgumentParser:
                    help="which figure task (ignored with --task-seed)")
     d.add_argument("--gif", action="store_true", help="write an animated GIF")
     d.add_argument("--sample", action="store_true", help="sample actions instead of greedy")
-    d.set_defaults(func=cmd_render)
-    from .sweep import add_parser as add_sweep  # its Ray is imported when it runs
-    add_sweep(sub)
+    d.set_defaults(func=render.run)
+    add_sweep_parser(sub)
     return p
 
 
-# ------------------------------------------------------------------------------ helpers
+def add_sweep_parser(sub) -> argparse.ArgumentParser:
+    """``uavswarm sweep`` (``scenarios.sweep``; its Ray is imported when it runs).  Its cells
+    run this module's :func:`main`, and their command lines are checked by this module's
+    parser, so both are handed to it."""
+    p = sub.add_parser("sweep", help="one command over seeds x grid points on Ray Tune",
+                       description=sweep.DESCRIPTION, epilog=sweep.EPILOG,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scenario", help="scenario name or .toml path")
+    p.add_argument("--seeds", required=True, metavar="LIST",
+                   help="the cells' seeds (each command's --seed): 0-9, 0,3,5 or 0-2,7")
+    p.add_argument("--command", dest="sweep_command", choices=SWEEP_COMMANDS,
+                   default="reproduce",
+                   help="what each cell runs (default reproduce; train also evaluates)")
+    p.add_argument("--algo", default=None, metavar="A[,B...]",
+                   help="--command train: the learners, one cell per algo and seed")
+    p.add_argument("--grid", action="append", default=[], metavar="TABLE.KEY=V1,V2,...",
+                   help="one axis of the grid: a --set key and its values (repeatable; the "
+                        "cells are the product of every axis, the seeds and the algos)")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="TABLE.KEY=VALUE", help="a --set given to every cell (repeatable)")
+    p.add_argument("--preset", default=None, metavar="NAME",
+                   help="the [reproduce.NAME] preset of every cell, e.g. quick")
+    p.add_argument("--cell-args", default=None, metavar="ARGS",
+                   help="more arguments for each cell's command, one string ({seed}: the "
+                        "cell's seed), e.g. \"--checkpoint runs/x/s{seed}/checkpoint.pt\"")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="the sweep's folder (default runs/<scenario>/sweep)")
+    p.add_argument("--address", default=None, metavar="HOST:PORT",
+                   help="join this running Ray cluster (default: $RAY_ADDRESS, else a local "
+                        "Ray started for this sweep, on 127.0.0.1; 'local' is that too)")
+    p.add_argument("--cpus", type=int, default=None,
+                   help="local Ray only: the cores it may use (default all usable)")
+    p.add_argument("--cpus-per-trial", type=int, default=1, metavar="N",
+                   help="cores per cell, also its torch threads (default 1: one cell per core)")
+    p.add_argument("--max-failures", type=int, default=2, metavar="N",
+                   help="retries of a cell that crashes or loses its worker (default 2)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=partial(sweep.run, command_line=main, parse=parse_cell))
+    return p
+
+
+def parse_cell(argv: list[str]) -> argparse.Namespace:
+    """A sweep cell's command line parsed by ``uavswarm``'s own parser (``SystemExit`` with
+    its usage error printed to stderr when it does not parse)."""
+    return build_parser().parse_args(argv)
+
+
+# ------------------------------------------------------------------------------ threads
 def apply_threads(option: int | None) -> int:
     """Set torch's threads from ``--threads`` (``option``), else ``UAVSWARM_THREADS``, else
     ``ThreadsConfig``'s default, checked by its rules (an error names the option or the
     variable and the value); 0 leaves torch's count as it is.  Returns torch's thread count."""
-    from agents.config import THREADS_ENV, ThreadsConfig
-    from uavswarm.config import check_value
-
     name, value = "--threads", option
     if value is None and os.environ.get(THREADS_ENV, "").strip():
         name, value = THREADS_ENV, os.environ[THREADS_ENV].strip()
@@ -234,122 +286,9 @@ def apply_threads(option: int | None) -> int:
             raise ConfigError(f"{THREADS_ENV} must be an integer, got {value!r}") from None
     n = ThreadsConfig().threads if value is None else \
         check_value(name, value, ThreadsConfig.rules("threads"))
-    import torch
-
     if n:
         torch.set_num_threads(n)
     return torch.get_num_threads()
-
-
-def _scenario(ref, args):
-    from .scenario import load_scenario
-    return load_scenario(ref, args.overrides, args.preset)
-
-
-def _checkpoint_scenario(args):
-    """``--scenario`` if given, else the scenario stored in the checkpoint.  The checkpoint is
-    read either way: a missing or bad one is refused before the output folder is made."""
-    from agents.checkpoint import load_checkpoint
-
-    from .scenario import Scenario, ScenarioError, apply_override, parse_override
-    ck = load_checkpoint(args.checkpoint)
-    if args.scenario is not None:
-        return _scenario(args.scenario, args)
-    if not ck.scenario:
-        raise ScenarioError(f"{args.checkpoint} stores no scenario; pass --scenario")
-    if args.preset is not None:
-        raise ScenarioError("--preset needs --scenario (the checkpoint's scenario has its "
-                            "preset applied already)")
-    raw = copy.deepcopy(dict(ck.scenario))
-    for o in args.overrides:
-        parts, value = parse_override(o)
-        apply_override(raw, parts, value)
-    try:
-        return Scenario.from_dict(raw, source=f"{args.checkpoint} (stored scenario)")
-    except ConfigError as e:
-        raise ScenarioError(f"stored scenario of {args.checkpoint}: {e}") from None
-
-
-def _default_out(args, *parts) -> Path:
-    if args.out is not None:
-        return args.out
-    return Path("runs", *parts)
-
-
-# ------------------------------------------------------------------------------ commands
-def cmd_train(args) -> int:
-    from . import plots
-    from .train import read_metrics, train
-    scn = _scenario(args.scenario, args)
-    out = _default_out(args, scn.name, args.algo)
-    with hold(out):
-        res = train(scn, args.algo, out, iterations=args.iterations, seed=args.seed,
-                    resume=args.resume, progress=not args.quiet, log=print)
-        plots.training_figure(read_metrics(out / "metrics.jsonl"), out / "training.png",
-                              title=f"{args.algo} on {scn.name}")
-    last = res.validation[-1] if res.validation else {}
-    val = (f"; last validation (iteration {last['iteration']}): reward "
-           f"{last['val_reward']:.1f} adapted, {last['val_reward_no_update']:.1f} without "
-           "update" if last else "")
-    print(f"trained {args.algo} for {res.iterations} iterations in {res.seconds:.1f} s{val}")
-    print(f"wrote {out / 'checkpoint.pt'}, {out / 'metrics.jsonl'}, {out / 'metrics.csv'}, "
-          f"{out / 'training.png'}")
-    return 0
-
-
-def _on_tasks(args, run, **options) -> int:
-    """adapt and evaluate: ``run(checkpoint, scenario, OUT, ...)`` with the adaptation options
-    both take (OUT defaults to ``<checkpoint folder>/<command>``) and ``options``."""
-    scn = _checkpoint_scenario(args)
-    with hold(args.out or args.checkpoint.parent / args.command) as out:
-        run(args.checkpoint, scn, out, updates=args.updates, n_tasks=args.tasks, lr=args.lr,
-            episodes=args.episodes, seed=args.seed, task_seed=args.task_seed, **options)
-    return 0
-
-
-def cmd_adapt(args) -> int:
-    from .evaluation import adapt_checkpoint
-    return _on_tasks(args, adapt_checkpoint)
-
-
-def cmd_evaluate(args) -> int:
-    from .evaluation import evaluate_checkpoint
-    return _on_tasks(args, evaluate_checkpoint, eval_episodes=args.eval_episodes,
-                     greedy=False if args.sample else None,
-                     intruder_checkpoint=args.intruder_checkpoint)
-
-
-def cmd_reproduce(args) -> int:
-    from .reproduce import reproduce
-    scn = _scenario(args.scenario, args)
-    out = _default_out(args, scn.name, "reproduce" + (f"-{args.preset}" if args.preset else ""))
-    with hold(out):
-        reproduce(scn, out, seed=args.seed, progress=not args.quiet, argv=args.argv)
-    return 0
-
-
-def cmd_study(args) -> int:
-    from .study import run_study
-    scn = _scenario(args.scenario, args)
-    if args.collector:
-        import dataclasses
-        scn = scn.replace(study=dataclasses.replace(scn.study, collector=args.collector))
-    with hold(_default_out(args, scn.name, "study")) as out:
-        run_study(scn, out, checkpoint=args.checkpoint,
-                  intruder_checkpoint=args.intruder_checkpoint,
-                  seeds=None if args.seed is None else [args.seed], progress=not args.quiet)
-    return 0
-
-
-def cmd_render(args) -> int:
-    from .evaluation import render_checkpoint
-    scn = _checkpoint_scenario(args)
-    with hold(args.out or args.checkpoint.parent / "render") as out:
-        render_checkpoint(args.checkpoint, scn, out, task_seed=args.task_seed, task=args.task,
-                          updates=scn.eval.updates if args.updates is None else args.updates,
-                          lr=args.lr, episodes=args.episodes,
-                          seed=args.seed, gif=args.gif, greedy=not args.sample)
-    return 0
 
 
 # ------------------------------------------------------------------------------ main
@@ -363,14 +302,12 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as e:  # --help (0) or a usage error (2), already printed
         return int(e.code or 0) if not isinstance(e.code, str) else 2
     args.argv = argv
-    from .sections import check_options
-    from .train import TrainingInterrupted
     try:
         check_options(args)  # --seed, --episodes, ...: their scenario keys' bounds, up front
         if args.command != "sweep":  # a sweep's cells get their threads from --cpus
             apply_threads(getattr(args, "threads", None))
         return args.func(args)
-    except TrainingInterrupted as e:
+    except train.TrainingInterrupted as e:
         print(f"\nuavswarm {args.command}: {e}; continue with the same command and --resume"
               if args.command == "train" else
               f"\nuavswarm {args.command}: {e}; run the same command again to continue",

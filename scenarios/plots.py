@@ -1,6 +1,7 @@
 """The figures: Fig. 2 (validation), Figs. 3–4 (adaptation curves and trajectories), training
-curves and the collision study.  matplotlib with the Agg canvas only (no window, no pyplot
-state), imported on first use so the command line starts fast.
+curves and the collision study; :func:`figure`, :func:`method_color` and :func:`save` for the
+figures of other modules (``scenarios.sweep_results``).  matplotlib with the Agg canvas only (no
+window, no pyplot state), imported on first use so the command line starts fast.
 """
 
 from __future__ import annotations
@@ -9,8 +10,10 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
 from uavswarm.config import WorldConfig
+from uavswarm.render import GN_COLOR, draw_area
 from uavswarm.tasks import Task
 
 COLORS = {"meta-DRL": "#1f77b4", "joint": "#ff7f0e", "joint-center": "#2ca02c",
@@ -21,7 +24,9 @@ AGENT_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2"
 """Collector c's colour in a figure of several collectors (``collector_colors``)."""
 
 
-def _figure(w: float, h: float, rows: int = 1, cols: int = 1, **kw):
+def figure(w: float, h: float, rows: int = 1, cols: int = 1, **kw):
+    """A ``w`` × ``h`` inch figure on the Agg canvas and its ``rows`` × ``cols`` axes (always a
+    2-D array)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     fig = Figure(figsize=(w, h), dpi=110, layout="constrained")
@@ -30,14 +35,16 @@ def _figure(w: float, h: float, rows: int = 1, cols: int = 1, **kw):
     return fig, axes
 
 
-def _color(label: str) -> str | None:
+def method_color(label: str) -> str | None:
+    """The colour of the method that ``label`` names (:data:`COLORS`, longest prefix first)."""
     for key in sorted(COLORS, key=len, reverse=True):
         if label.startswith(key):
             return COLORS[key]
     return None
 
 
-def _save(fig, path: str | Path) -> Path:
+def save(fig, path: str | Path) -> Path:
+    """Write ``fig`` to ``path`` (its folder made if missing)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
@@ -51,23 +58,23 @@ def validation_figure(curves: Mapping[str, tuple[Sequence[float], Sequence[float
     ``{label: (x, y)}`` line plot, with other axis labels).
 
     ``curves``: ``{label: (iterations, rewards)}``."""
-    fig, ax = _figure(6.4, 4.0)
+    fig, ax = figure(6.4, 4.0)
     ax = ax[0, 0]
     for label, (x, y) in curves.items():
         ls = "--" if "no update" in label else "-"
-        ax.plot(x, y, ls, marker="o", ms=3, label=label, color=_color(label))
+        ax.plot(x, y, ls, marker="o", ms=3, label=label, color=method_color(label))
     ax.axhline(0, color="black", lw=0.5)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title or "Fig. 2: validation on unseen tasks during training", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def training_figure(rows: Sequence[Mapping], path: str | Path, title: str = "") -> Path:
     """Training reward per iteration and the validation rewards of one run."""
-    fig, ax = _figure(6.4, 3.6)
+    fig, ax = figure(6.4, 3.6)
     ax = ax[0, 0]
     it = [r["iteration"] for r in rows if "reward" in r]
     ax.plot(it, [r["reward"] for r in rows if "reward" in r], lw=0.8, alpha=0.7,
@@ -83,12 +90,11 @@ def training_figure(rows: Sequence[Mapping], path: str | Path, title: str = "") 
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def draw_task(ax, cfg: WorldConfig, task: Task) -> None:
     """The serving area, the final area, the GNs and their cluster centre."""
-    from uavswarm.render import GN_COLOR, draw_area
     draw_area(ax, cfg, pad=0.05)
     g = task.gn_positions
     ax.plot(g[:, 0], g[:, 1], "o", color=GN_COLOR, ms=6, label="GN")
@@ -130,11 +136,11 @@ def adaptation_figure(cfg: WorldConfig, task: Task, curves: Mapping[str, Sequenc
     n = 1 + len(trajectories)
     cols = min(n, 3)
     rows = (n + cols - 1) // cols
-    fig, axes = _figure(4.0 * cols, 3.8 * rows, rows, cols)
+    fig, axes = figure(4.0 * cols, 3.8 * rows, rows, cols)
     flat = axes.ravel()
     ax = flat[0]
     for label, y in curves.items():
-        ax.plot(np.arange(len(y)), y, marker="o", ms=3, label=label, color=_color(label),
+        ax.plot(np.arange(len(y)), y, marker="o", ms=3, label=label, color=method_color(label),
                 ls="--" if label.endswith("lr 0)") else "-")
     ax.set_xlabel("adaptation update")
     ax.set_ylabel("mean episode reward")
@@ -144,14 +150,14 @@ def adaptation_figure(cfg: WorldConfig, task: Task, curves: Mapping[str, Sequenc
     for i, (label, (pos, pres, caption)) in enumerate(trajectories.items(), start=1):
         ax = flat[i]
         draw_task(ax, cfg, task)
-        draw_episode(ax, pos, pres, cfg.collectors, color=_color(label) or "#1f77b4",
+        draw_episode(ax, pos, pres, cfg.collectors, color=method_color(label) or "#1f77b4",
                      collector_colors=collector_colors)
         ax.set_title(f"({chr(ord('a') + i)}) {label}\n{caption}", fontsize=8)
     for ax in flat[n:]:
         ax.axis("off")
     if title:
         fig.suptitle(title, fontsize=10)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 STUDY_PANELS = (("collision_rate", "collision rate"),
@@ -165,7 +171,7 @@ def study_figure(rows: Sequence[Mapping], path: str | Path, title: str = "") -> 
     factors = list(dict.fromkeys(r["factor"] for r in rows))
     names = list(dict.fromkeys(r.get("collector", "") for r in rows))
     cols = max(len(factors), 1)
-    fig, axes = _figure(3.2 * cols, 5.6, len(STUDY_PANELS), cols, sharey="row")
+    fig, axes = figure(3.2 * cols, 5.6, len(STUDY_PANELS), cols, sharey="row")
     colors = [f"C{i}" for i in range(len(names))]
     for j, factor in enumerate(factors):
         sub = [r for r in rows if r["factor"] == factor]
@@ -189,12 +195,11 @@ def study_figure(rows: Sequence[Mapping], path: str | Path, title: str = "") -> 
     axes[0][0].legend(fontsize=7)
     if title:
         fig.suptitle(title, fontsize=10)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float = 4) -> Path:
     """Frames ([H, W, 3] uint8) as an animated GIF (pillow), looping, the last frame held."""
-    from PIL import Image
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]

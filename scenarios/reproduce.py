@@ -24,6 +24,7 @@ protocol, vanilla DRL included (the paper does not say; its Figs. 3–4 adapt it
 
 from __future__ import annotations
 
+import argparse
 import datetime
 import os
 import platform
@@ -33,13 +34,21 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 
+from agents.adapt import adapt, ci95, evaluate, protocol_streams
+from agents.policy import PolicySpec, init_params
+from agents.rollout import Trajectories, rollout
 from uavswarm.core import CAUSES
 from uavswarm.tasks import Task
 
-from .evaluation import fmt_row, load_for, markdown_table, text_table, write_csv, write_json
-from .runfolder import ensure_folder, write_text
-from .scenario import Scenario, dump_toml
+from . import plots
+from .checkpoints import load_for
+from .report import fmt_row, markdown_table, text_table, write_csv, write_json
+from .reproduce_collectors import reproduce_collectors
+from .reproduce_intruder_meta import reproduce_intruder_meta
+from .runfolder import ensure_folder, hold, write_text
+from .scenario import Scenario, dump_toml, load_scenario
 from .train import CHECKPOINT, read_metrics, train
 
 METHODS = ("fomaml", "joint", "joint-center", "vanilla")
@@ -55,7 +64,6 @@ TABLE2_COLUMNS = ("method", "data_collected", "success_rate", "reward")
 
 
 def machine_info() -> dict[str, str]:
-    import torch
     cpu = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo") as fh:
@@ -82,17 +90,10 @@ def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bo
     collector); with ``[agents] opponents`` the meta-learning intruders of
     ``scenarios.reproduce_intruder_meta``."""
     if scn.agents.get("opponents"):  # intruders meta-learning against collector policies
-        from .reproduce_intruder_meta import reproduce_intruder_meta
         return reproduce_intruder_meta(scn, out, seed=seed, progress=progress, argv=argv,
                                        log=log)
     if scn.world.collectors > 1:
-        from .reproduce_collectors import reproduce_collectors
         return reproduce_collectors(scn, out, seed=seed, progress=progress, argv=argv, log=log)
-    from agents.adapt import adapt, evaluate, protocol_streams
-    from agents.policy import PolicySpec, init_params
-    from agents.rollout import Trajectories, rollout
-
-    from . import plots
     t_all = time.perf_counter()
     ensure_folder(out)
     timings: dict[str, float] = {}
@@ -212,7 +213,6 @@ def claims(table: list[dict]) -> list[tuple[str, str, str]]:
     its Student-t interval, ``✗`` when the opposite holds by that much, ``≈`` otherwise.
     Without per-task values it falls back to the unpaired test: the difference of the means
     against the combined half-widths ``√(ci_a² + ci_b²)``."""
-    from agents.adapt import ci95
     by = {r["key"]: r for r in table}
     out = []
 
@@ -320,3 +320,13 @@ def report_markdown(scn: Scenario, table: list[dict], fig2: dict, timings: dict,
               "default).",
               "", "## Settings", "", "```toml", dump_toml(scn.to_dict()).rstrip(), "```", ""]
     return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    """``uavswarm reproduce SCENARIO ...`` (``scenarios.cli``): into ``--out``, by default
+    ``runs/<scenario>/reproduce`` (``reproduce-<preset>`` with ``--preset``)."""
+    scn = load_scenario(args.scenario, args.overrides, args.preset)
+    default = Path("runs", scn.name, "reproduce" + (f"-{args.preset}" if args.preset else ""))
+    with hold(args.out or default) as out:
+        reproduce(scn, out, seed=args.seed, progress=not args.quiet, argv=args.argv)
+    return 0

@@ -32,9 +32,13 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.adapt import adapt, ci95, evaluate, protocol_streams
+from agents.rollout import Trajectories, rollout
 from uavswarm.core import CAUSES
 
-from .evaluation import load_for, markdown_table, plus_minus, write_csv, write_json
+from . import plots
+from .checkpoints import load_for
+from .report import markdown_table, plus_minus, write_csv, write_json
 from .runfolder import ensure_folder, write_text
 from .scenario import Scenario, dump_toml
 from .train import CHECKPOINT, train
@@ -73,7 +77,6 @@ def collector_rows(res) -> dict[str, dict[str, np.ndarray]]:
 def summarise(label: str, res, episodes: int) -> list[dict]:
     """The method's table rows: the team (data and reward summed over collectors per task,
     success over collector-episodes), then each collector; means and 95 % CIs over tasks."""
-    from agents.adapt import ci95
     per = collector_rows(res)
     team = {"data_collected": sum(r["data_collected"] for r in per.values()),
             "reward": sum(r["reward"] for r in per.values()),
@@ -94,7 +97,6 @@ def reproduce_collectors(scn: Scenario, out: Path, *, seed: int | None = None,
                          progress: bool = True, argv: list[str] | None = None,
                          log=print) -> dict:
     """Train, compare and report the ``METHODS`` on ``scn`` into ``out`` (module docstring)."""
-    from agents.adapt import evaluate
     t_all = time.perf_counter()
     ensure_folder(out)
     timings: dict[str, float] = {}
@@ -142,10 +144,6 @@ def trajectory_figure(scn: Scenario, loaded: dict, task, path: Path) -> dict[str
     """Every method adapted to ``task`` (``[eval]`` updates), then one greedy episode: the
     reward during adaptation and each method's collectors (one colour each) in one figure.
     Returns each method's caption (every collector's ending and data)."""
-    from agents.adapt import adapt, protocol_streams
-    from agents.rollout import Trajectories, rollout
-
-    from . import plots
     ev = scn.eval
     curves, trajs, captions = {}, {}, {}
     for key, ld in loaded.items():

@@ -37,13 +37,22 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
+from agents.baselines import Pursuer, baseline_collector
+from agents.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from agents.learners.intruders import IntruderMeta, adapt_intruders
+from agents.policy import TorchPolicy
+from agents.rollout import rollout
 from uavswarm.config import ConfigError, plain
+from uavswarm.core import Core
 
-from .evaluation import load_for, markdown_table, plus_minus, write_csv
+from .checkpoints import load_for
+from .report import markdown_table, mean_ci, plus_minus, write_csv
 from .runfolder import check_outputs, ensure_folder, write_text
 from .scenario import Scenario, dump_toml
 from .sections import parse_opponents
+from .study import per_encounter
 
 INTRUDER_FILE = "intruders.pt"
 FILES = ("report.md", "table.csv", "curve.csv", "metrics.csv", INTRUDER_FILE)
@@ -82,8 +91,6 @@ def opponents(entries: tuple[str, ...], scn: Scenario) -> dict[str, Any]:
     """``{label: MakeCollector}`` of ``entries``: a built-in collector, or a collector
     checkpoint's φ played greedily (refused unless it reads this world's observation as it
     is: no cluster centre, one collector policy)."""
-    from agents.baselines import baseline_collector
-    from agents.policy import TorchPolicy
     out: dict[str, Any] = {}
     for e in entries:
         if not e.endswith(".pt"):
@@ -107,10 +114,6 @@ def train_intruders(scn: Scenario, out: Path, seed: int | None, progress: bool, 
     """Step 1 of the module docstring: the trained ``IntruderMeta`` (reused from
     ``out/intruders.pt`` when it is this run's, finished), its metric rows (empty when
     reused) and the seconds spent."""
-    from tqdm import tqdm
-
-    from agents.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-    from agents.learners.intruders import IntruderMeta
     t0 = time.perf_counter()
     pool, _ = parse_opponents(scn.agents)
     tc = scn.train_config("agents", seed=seed)
@@ -146,10 +149,6 @@ def measure(scn: Scenario, tasks: list, make, *, seed: int, intruders=None,
     """``[eval] eval_episodes`` episodes per task of the collector ``make`` against the given
     intruders (the random walk by default): ``Rollout.per_task`` metrics, and
     ``collisions_per_encounter``."""
-    from agents.rollout import rollout
-    from uavswarm.core import Core
-
-    from .study import per_encounter
     E = scn.eval.eval_episodes
     core = Core(scn.world, len(tasks) * E)
     res = rollout(scn.world, tasks, make(scn.world, core), E, np.random.default_rng([seed, 1]),
@@ -162,10 +161,6 @@ def study_table(scn: Scenario, learner, log) -> tuple[list[dict], list[dict], di
     """Step 2 of the module docstring: the table's rows, the adaptation curves' rows and
     ``{collector: {"adapted − φ": (mean, ci), "φ − random walk": (mean, ci)}}``, the paired
     differences of the collision rate over the tasks."""
-    from agents.baselines import Pursuer
-    from agents.learners.intruders import adapt_intruders
-
-    from .study import _mean_ci
     _, held = parse_opponents(scn.agents)
     ev, phi = scn.eval, learner.intruder_params()
     tasks = scn.task_set("eval")
@@ -175,7 +170,7 @@ def study_table(scn: Scenario, learner, log) -> tuple[list[dict], list[dict], di
                                    episodes=ev.episodes, lr=ev.lr, seed=ev.seed,
                                    loss_cfg=scn.loss_config())
         curve += [{"collector": name, "update": u, "collision_rate": float(c[u].mean()),
-                   "collision_rate_ci": _mean_ci(list(c[u]))[1]} for u in range(len(c))]
+                   "collision_rate_ci": mean_ci(list(c[u]))[1]} for u in range(len(c))]
         played = {KINDS[0]: {}, KINDS[1]: {"intruders": Pursuer(scn.world)},
                   KINDS[2]: {"intruder_params": phi},
                   KINDS[3]: {"intruder_params": theta}}
@@ -184,11 +179,11 @@ def study_table(scn: Scenario, learner, log) -> tuple[list[dict], list[dict], di
             row = {"collector": name, "intruders": k, "n_tasks": len(tasks),
                    "episodes": ev.eval_episodes, "updates": ev.updates if k == KINDS[3] else 0}
             for m, key in (*METRICS.items(), ("collisions_per_encounter",) * 2):
-                row[m], row[m + "_ci"] = _mean_ci(list(res[key]))
+                row[m], row[m + "_ci"] = mean_ci(list(res[key]))
             rows.append(row)
         hit = {k: per[k]["cause_collision"] for k in KINDS}
-        gain[name] = {"adapted − φ": _mean_ci(list(hit[KINDS[3]] - hit[KINDS[2]])),
-                      "φ − random walk": _mean_ci(list(hit[KINDS[2]] - hit[KINDS[0]]))}
+        gain[name] = {"adapted − φ": mean_ci(list(hit[KINDS[3]] - hit[KINDS[2]])),
+                      "φ − random walk": mean_ci(list(hit[KINDS[2]] - hit[KINDS[0]]))}
         log(f"{name}: " + ", ".join(f"{k} {100 * r['collision_rate']:.1f} %"
                                     for k, r in zip(per, rows[-4:])))
     return rows, curve, gain

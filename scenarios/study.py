@@ -25,6 +25,8 @@ is told apart from meeting less traffic.
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -34,15 +36,21 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
+from agents.baselines import Pursuer, baseline_collector
+from agents.policy import TorchPolicy
 from agents.protocol import Policy
+from agents.rollout import rollout
 from uavswarm.config import ConfigError, WorldConfig
 from uavswarm.core import Core
 from uavswarm.tasks import TaskSampler
 
-from .evaluation import load_for, markdown_table, plus_minus, text_table, write_csv
-from .runfolder import check_outputs, write_text
-from .scenario import Scenario, StudyConfig, dump_toml
+from . import plots
+from .checkpoints import intruder_policy, load_for
+from .report import markdown_table, mean_ci, plus_minus, text_table, write_csv
+from .runfolder import check_outputs, hold, write_text
+from .scenario import Scenario, StudyConfig, dump_toml, load_scenario
 
 FACTORS = ("intruders", "intruder_step", "sensing_range", "collision_check", "intruder_policy")
 METRICS = ("collision_rate", "success_rate", "data_collected", "lost_rate", "deadline_rate",
@@ -84,7 +92,6 @@ def run_study(scn: Scenario, out: Path, *, checkpoint: str | None = None,
               intruder_checkpoint: str | None = None, seeds: list[int] | None = None,
               progress: bool = False, log=print) -> list[dict[str, Any]]:
     """Run the sweep; writes ``study.csv``, ``study.md`` and ``study.png`` into ``out``."""
-    from . import plots
     check_outputs(out, ("study.csv", "study.md", "study.png"),
                   inputs=[checkpoint, intruder_checkpoint])
     t0 = time.perf_counter()
@@ -115,8 +122,6 @@ def _players(scn: Scenario, checkpoint: str | None, icp: str | None) -> Players:
     """The collector (a checkpoint's φ played greedily, or the built-in one), the built-in
     baselines, and the learned intruder policy of ``icp`` (sampled), refused unless it fits
     the world."""
-    from agents.baselines import baseline_collector
-    from agents.policy import TorchPolicy
     if checkpoint:
         ld = load_for(checkpoint, scn)
         if ld.agents is not None:  # the study plays one policy for every collector
@@ -137,28 +142,11 @@ def _players(scn: Scenario, checkpoint: str | None, icp: str | None) -> Players:
     return players
 
 
-def intruder_policy(path: str | Path, world: WorldConfig) -> Policy:
-    """The learned intruder policy of checkpoint ``path`` (``--intruder-checkpoint``: a
-    ``--algo pursuit`` run's ``intruders.pt``, a meta-learned one of
-    ``scenarios.reproduce_intruder_meta``), sampling its actions; a missing or corrupt file
-    keeps its own error, one for another observation layout than ``world``'s intruders' is
-    refused."""
-    from agents.checkpoint import CheckpointError, load_checkpoint, policy_from_checkpoint
-    from agents.policy import PolicySpec
-    load_checkpoint(path)
-    try:
-        return policy_from_checkpoint(path, greedy=False,
-                                      expect_layout=PolicySpec.for_intruder(world))
-    except CheckpointError as e:
-        raise ConfigError(f"{path} is not an intruder policy for this world: {e}") from None
-
-
 def _sweep(st: StudyConfig, players: Players, seeds: list[int],
            progress: bool) -> list[dict[str, Any]]:
     """One row per (factor, value, collector): the factor set in the base world (or the
     intruders' policy chosen), played over every seed; cells with the same world and
     intruder policy are played once."""
-    from tqdm import tqdm
     cells = [(f, v) for f in FACTORS for v in getattr(st, f)
              if not (f == "intruder_policy" and v == "learned" and players.learned is None)]
     cache: dict[tuple, dict] = {}
@@ -179,8 +167,6 @@ def _cell(cfg: WorldConfig, st: StudyConfig, make: MakeCollector, policy: str,
     """Every seed's ``st.tasks`` tasks × ``st.episodes`` episodes in world ``cfg`` with the
     collector of ``make`` and the intruders' ``policy``; the mean and 95 % CI of each metric
     over the per-task means."""
-    from agents.baselines import Pursuer
-    from agents.rollout import rollout
     intruders = {"random_walk": None, "pursuer": Pursuer(cfg), "learned": learned}[policy]
     per_task: dict[str, list[float]] = {m: [] for m in METRICS}
     for s in seeds:
@@ -193,7 +179,7 @@ def _cell(cfg: WorldConfig, st: StudyConfig, make: MakeCollector, policy: str,
         per_task["collisions_per_encounter"] += list(per_encounter(res))
     cell: dict[str, float] = {"n": len(per_task["reward"])}
     for m, vals in per_task.items():
-        cell[m], cell[m + "_ci"] = _mean_ci(vals)
+        cell[m], cell[m + "_ci"] = mean_ci(vals)
     return cell
 
 
@@ -203,15 +189,6 @@ def per_encounter(per_task: dict[str, np.ndarray]) -> np.ndarray:
     enc = np.asarray(per_task["encounters"], dtype=np.float64)
     coll = np.asarray(per_task["cause_collision"], dtype=np.float64)
     return coll / np.where(enc > 0, enc, np.nan)
-
-
-def _mean_ci(values: list[float]) -> tuple[float, float]:
-    """The mean and 95 % CI half-width (``agents.adapt.ci95``) of the finite ``values``;
-    NaN for none."""
-    from agents.adapt import ci95
-    v = np.asarray(values, dtype=np.float64)
-    v = v[np.isfinite(v)]
-    return (float(v.mean()) if v.size else math.nan), ci95(v)
 
 
 def _pm(r: dict, m: str, pct: bool = False) -> str:
@@ -251,3 +228,17 @@ def _markdown(scn: Scenario, players: Players, seeds: list[int], notes: list[str
             f"Wall time: {seconds:.1f} s.", "",
             "Scenario:", "", "```toml", dump_toml(scn.to_dict()).rstrip(), "```", ""]
     return "\n".join(text)
+
+
+def run(args: argparse.Namespace) -> int:
+    """``uavswarm study SCENARIO ...`` (``scenarios.cli``): into ``--out``, by default
+    ``runs/<scenario>/study``; ``--collector`` replaces ``[study] collector``, ``--seed`` the
+    ``[study] seeds``."""
+    scn = load_scenario(args.scenario, args.overrides, args.preset)
+    if args.collector:
+        scn = scn.replace(study=dataclasses.replace(scn.study, collector=args.collector))
+    with hold(args.out or Path("runs", scn.name, "study")) as out:
+        run_study(scn, out, checkpoint=args.checkpoint,
+                  intruder_checkpoint=args.intruder_checkpoint,
+                  seeds=None if args.seed is None else [args.seed], progress=not args.quiet)
+    return 0

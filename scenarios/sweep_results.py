@@ -31,6 +31,7 @@ the learners would show, which a single run's interval over tasks does not conta
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import math
@@ -41,7 +42,12 @@ from typing import Any
 
 import numpy as np
 
-from .evaluation import markdown_table, write_csv
+from agents.adapt import ci95
+
+from . import plots
+from .report import fmt_row, markdown_table, write_csv
+from .reproduce import PAPER_TABLE2, claims
+from .reproduce_collectors import METHODS
 from .runfolder import write_text
 
 METRICS = ("data_collected", "success_rate", "reward")
@@ -76,7 +82,7 @@ class CellResult:
 
 
 # ------------------------------------------------------------------------------ reading
-def _table2(out: Path) -> list[dict[str, Any]]:
+def table2_rows(out: Path) -> list[dict[str, Any]]:
     """The rows of a reproduce cell (``report.json``): Table II's (per-task values included),
     or with several collectors (``scenarios.reproduce_collectors``) every row of its
     ``table.csv``, a team row and a row per collector for every method, keyed
@@ -88,14 +94,13 @@ def _table2(out: Path) -> list[dict[str, Any]]:
     if "table" not in doc:
         raise KeyError(f"{out / 'report.json'} holds neither Table II ('table2') nor a "
                        "several-collector table ('table')")
-    from .reproduce_collectors import METHODS
     keys = {label: key for key, label in METHODS.items()}
     return [{**r, "key": f"{keys.get(r['method'], r['method'])}/{r['agent']}",
              "method": f"{r['method']}: {r['agent']}"} for r in doc["table"]]
 
 
 def is_table2(rows: Sequence[Mapping[str, Any]]) -> bool:
-    """Rows read by :func:`_table2` are Table II's (not a several-collector table's)."""
+    """Rows read by :func:`table2_rows` are Table II's (not a several-collector table's)."""
     return not any("agent" in r for r in rows)
 
 
@@ -123,15 +128,14 @@ def headline(command: str, out: Path) -> dict[str, float]:
     ``<method>/<metric>`` for reproduce and train, the study cells' count for study."""
     if command == "study":
         return {"study_cells": float(len(_study_rows(out)))}
-    rows = _table2(out) if command == "reproduce" else [_evaluate_row(out, None)]
+    rows = table2_rows(out) if command == "reproduce" else [_evaluate_row(out, None)]
     return {f"{r['key']}/{m}": float(r[m]) for r in rows for m in METRICS}
 
 
 def load_cell(command: str, res: CellResult) -> CellResult:
     """Fill a done cell's numbers from its files."""
-    from .reproduce import claims
     if command == "reproduce":
-        table = _table2(res.out)
+        table = table2_rows(res.out)
         res.rows = [{"key": r["key"], "method": r["method"], **{m: r[m] for m in METRICS}}
                     for r in table]
         res.table2 = is_table2(table)
@@ -156,7 +160,6 @@ def _grouped(results: Sequence[CellResult], rows_of: Callable[[CellResult], list
 
 def _summary(members: list[tuple[int, dict]], metrics: Sequence[str]) -> dict[str, Any]:
     """n_seeds, the seeds, and each metric's mean and 95 % half-width across the seeds."""
-    from agents.adapt import ci95
     out: dict[str, Any] = {"n_seeds": len(members),
                            "seeds": " ".join(str(s) for s, _ in members)}
     for m in metrics:  # over the seeds where the metric is defined (a rate of no events isn't)
@@ -213,8 +216,6 @@ def table2_md(rows: Sequence[Mapping]) -> str:
     :func:`table_across`), the seeds it is over, then for data, success (%) and reward our
     mean ± its 95 % interval across seeds and the paper's value
     (``scenarios.reproduce.PAPER_TABLE2``; "—" for a method the paper does not have)."""
-    from .evaluation import fmt_row
-    from .reproduce import PAPER_TABLE2
     md = []
     for r in rows:
         p, pm = PAPER_TABLE2.get(r["key"]), fmt_row(r)
@@ -351,11 +352,10 @@ def _claims_md(rows: Sequence[Mapping]) -> list[str]:
 def table2_figure(done: Sequence[CellResult], table: Sequence[Mapping], path: Path) -> Path:
     """Three panels (data, success %, reward): per method, each grid point's seeds as points
     and their mean with its 95 % interval across seeds."""
-    from .plots import _color, _figure, _save
     keys = list(dict.fromkeys(r["key"] for r in table))
     grids = list(dict.fromkeys(r["grid"] for r in table))
     width = 0.8 / len(grids)
-    fig, axes = _figure(4.2 * len(METRICS), 3.8, 1, len(METRICS))
+    fig, axes = plots.figure(4.2 * len(METRICS), 3.8, 1, len(METRICS))
     for ax, m in zip(axes[0], METRICS):
         scale = SCALE[m][0]
         for g, grid in enumerate(grids):
@@ -367,7 +367,7 @@ def table2_figure(done: Sequence[CellResult], table: Sequence[Mapping], path: Pa
                 stat = next((r for r in table if r["grid"] == grid and r["key"] == key), None)
                 if stat is None:
                     continue
-                c = color or _color(key) or "C0"
+                c = color or plots.method_color(key) or "C0"
                 ax.scatter(np.full(len(vals), x0[i]), np.asarray(vals) * scale, s=12,
                            alpha=0.45, color=c, linewidths=0)
                 ci = stat[m + "_ci"] * scale if math.isfinite(stat[m + "_ci"]) else 0.0
@@ -380,14 +380,13 @@ def table2_figure(done: Sequence[CellResult], table: Sequence[Mapping], path: Pa
         axes[0][0].legend(fontsize=7, title="grid point", title_fontsize=7)
     fig.suptitle(f"across {max(r['n_seeds'] for r in table)} seeds: points per seed, "
                  "diamond mean ± 95 % CI")
-    return _save(fig, path)
+    return plots.save(fig, path)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m scenarios.sweep_results OUT [--grid POINT]``: print a reproduce sweep's
     Table II across seeds beside the paper's, as markdown (:func:`table2_md` of
     ``OUT/sweep.csv``, one table per grid point), e.g. for the README."""
-    import argparse
     p = argparse.ArgumentParser(prog="python -m scenarios.sweep_results",
                                 description=main.__doc__.split(": ", 1)[1])
     p.add_argument("out", type=Path, help="the sweep's folder (or its sweep.csv)")

@@ -1,10 +1,13 @@
 """The Ray Tune side of ``uavswarm sweep``: the Tuner, new or restored, and the progress line.
 
-Imported by :func:`scenarios.sweep.run_sweep` only after the environment is set (it imports
-``ray`` at the top, and Ray reads ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER`` when it is imported).
+Ray at its top: an optional module, imported by :func:`scenarios.sweep.run_sweep` only once Ray
+is connected (``scenarios.sweep_ray``: Ray reads ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER`` when it is
+imported).
 
 Every cell is one trial of one ``tune.grid_search`` over the cells' configurations, with
-``--cpus-per-trial`` CPUs (``tune.with_resources``), named and foldered by its cell id.  The
+``--cpus-per-trial`` CPUs (``tune.with_resources``), named and foldered by its cell id; the
+trainable is ``scenarios.sweep_cells.run_cell`` with the command line it runs the cell's
+commands through (``tune.with_parameters``).  The
 experiment is ``OUT/tune/<command>-<hash>`` (Tune's ``storage_path`` is ``OUT/tune``): when
 ``Tuner.can_restore`` finds it, ``Tuner.restore(..., resume_errored=True)`` continues it —
 Tune starts the trials that had not terminated and retries the ones that errored, and keeps
@@ -23,7 +26,8 @@ from typing import Any
 from ray import tune
 from ray.tune import Callback
 
-from .sweep import SweepSpec, run_cell
+from .sweep_cells import CommandLine, run_cell
+from .sweep_spec import SweepSpec
 
 
 def trial_name(trial) -> str:
@@ -89,14 +93,16 @@ class Progress(Callback):
               f"{len(self.failed)} failed, {max(left - running, 0)} waiting{eta}", flush=True)
 
 
-def fit(spec: SweepSpec, configs: Sequence[dict], *, cpus_per_trial: int, max_failures: int,
-        progress: bool, log: Callable[[str], None] = print) -> dict[str, str]:
-    """Run (or continue) the sweep's Tune experiment; returns ``{cell id: error}`` of the
-    trials that ended in an error."""
+def fit(spec: SweepSpec, configs: Sequence[dict], command_line: CommandLine, *,
+        cpus_per_trial: int, max_failures: int, progress: bool,
+        log: Callable[[str], None] = print) -> dict[str, str]:
+    """Run (or continue) the sweep's Tune experiment, each cell's commands run through
+    ``command_line``; returns ``{cell id: error}`` of the trials that ended in an error."""
     storage = spec.out / "tune"
     name = spec.experiment_name(cpus_per_trial, max_failures, progress)
     path = storage / name
-    trainable = tune.with_resources(run_cell, {"cpu": cpus_per_trial})
+    trainable = tune.with_resources(tune.with_parameters(run_cell, command_line=command_line),
+                                    {"cpu": cpus_per_trial})
     tuner = _restored(path, trainable, log)
     if tuner is None:
         tuner = tune.Tuner(

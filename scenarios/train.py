@@ -43,6 +43,7 @@ names (``task_set``) and resumed if asked, then the loop of ``_Run`` under ``_st
 
 from __future__ import annotations
 
+import argparse
 import copy
 import csv
 import json
@@ -57,12 +58,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
+from agents import learners
+from agents.adapt import evaluate
+from agents.checkpoint import load_checkpoint, non_finite, save_checkpoint
 from uavswarm.config import ConfigError
 from uavswarm.tasks import Task, load_tasks, save_tasks
 
+from . import plots
 from .runfolder import check_outputs, hold, replacing, write_text
-from .scenario import TASK_SETS, TRAIN_ALGOS, Scenario, dump_toml
+from .scenario import TASK_SETS, TRAIN_ALGOS, Scenario, dump_toml, load_scenario
 
 CHECKPOINT = "checkpoint.pt"
 VALIDATION_SEED = 7919
@@ -218,7 +224,6 @@ def validate(learner, tasks: Sequence[Task], scn: Scenario) -> dict[str, float]:
     group's φ (``collector_params()``).  Validation plays the scenario's world (with the
     learner's ``knows_center``), as evaluation does, not the learner's training world
     (``train_intruders``, ``train_collision_scale`` change only what it trains in)."""
-    from agents.adapt import evaluate
     run = scn.run
     out = {}
     phi = learner.collector_params() if hasattr(learner, "collector_params") else learner.phi
@@ -328,9 +333,7 @@ def _start(scn: Scenario, algo: str, out: Path, total: int, seed: int | None, re
            log: Callable[[str], None], make_learner) -> _Run:
     """Inside the held folder: the checks that read it, then the learner (resumed if asked),
     the task sets, ``scenario.toml`` and the metrics (the rows up to the checkpoint kept)."""
-    from agents.learners import LEARNERS
-    if make_learner is None:
-        from agents.learners import make_learner
+    make_learner = make_learner or learners.make_learner
     _check_fresh(out, resume)
     scenario_text = _scenario_text(scn, out)
     jsonl = out / "metrics.jsonl"
@@ -338,7 +341,7 @@ def _start(scn: Scenario, algo: str, out: Path, total: int, seed: int | None, re
     tc = scn.train_config(algo, seed=seed)
     sets = prepare_tasks(scn, out, check_existing=resume)
     groups = {"groups": scn.agent_groups()} if algo == "agents" else {}
-    learner = make_learner(scn.world, sets[LEARNERS[algo].task_set], tc, **groups)
+    learner = make_learner(scn.world, sets[learners.LEARNERS[algo].task_set], tc, **groups)
     prior_seconds = 0.0
     if resume:
         prior_seconds = _resume(learner, out / CHECKPOINT, scn, algo)
@@ -365,7 +368,6 @@ def _resume(learner, ckpt_path: Path, scn: Scenario, algo: str) -> float:
     """Restore ``learner`` from the checkpoint of the run being resumed, after checking that it
     is a run of the same algo, [train] configuration, [world] and [tasks]; returns the training
     seconds the run had taken."""
-    from agents.checkpoint import load_checkpoint
     ck = load_checkpoint(ckpt_path)
     meta = ck.meta or {}
     if meta.get("algo") != algo:
@@ -460,7 +462,6 @@ class _Run:
     def save(self, stop: _StopRequest) -> None:
         """The checkpoint, after the learner's other policies (the collector's file is the
         mark of a complete save), shielded from signals."""
-        from agents.checkpoint import save_checkpoint
         learner, scenario = self.learner, self.scn.to_dict()
         meta = checkpoint_meta(self.scn, self.algo, learner, self.total,
                                {"train_seconds": self.elapsed(), "validation": self.validation})
@@ -482,7 +483,6 @@ class _Run:
     def check_finite(self, iteration: int) -> None:
         """``TrainingDiverged`` when the learner's parameters (φ and its other policies) hold
         a NaN or an infinity after ``iteration``."""
-        from agents.checkpoint import non_finite
         bad = non_finite(self.learner.phi) + [
             f"{name}:{n}" for name, (_, params, _) in self.learner.extra_policies().items()
             for n in non_finite(params)]
@@ -525,7 +525,6 @@ class _Run:
     def loop(self, stop: _StopRequest, progress: bool) -> None:
         """``iterations``, then save.  A ``KeyboardInterrupt`` inside an iteration first
         restores the learner to the last completed one."""
-        from tqdm import tqdm
         with stop.shield():
             bar = tqdm(total=self.total, initial=min(self.learner.iteration, self.total),
                        desc=f"train {self.algo}", unit="it", disable=not progress,
@@ -543,3 +542,25 @@ class _Run:
         finally:
             bar.close()
             self.metrics.close()
+
+
+# ------------------------------------------------------------------------------ command line
+def run(args: argparse.Namespace) -> int:
+    """``uavswarm train SCENARIO --algo A ...`` (``scenarios.cli``): the run into ``--out``
+    (default ``runs/<scenario>/<algo>``), its training figure ``training.png``, a summary
+    line."""
+    scn = load_scenario(args.scenario, args.overrides, args.preset)
+    out = args.out or Path("runs", scn.name, args.algo)
+    with hold(out):
+        res = train(scn, args.algo, out, iterations=args.iterations, seed=args.seed,
+                    resume=args.resume, progress=not args.quiet, log=print)
+        plots.training_figure(read_metrics(out / "metrics.jsonl"), out / "training.png",
+                              title=f"{args.algo} on {scn.name}")
+    last = res.validation[-1] if res.validation else {}
+    val = (f"; last validation (iteration {last['iteration']}): reward "
+           f"{last['val_reward']:.1f} adapted, {last['val_reward_no_update']:.1f} without "
+           "update" if last else "")
+    print(f"trained {args.algo} for {res.iterations} iterations in {res.seconds:.1f} s{val}")
+    print(f"wrote {out / 'checkpoint.pt'}, {out / 'metrics.jsonl'}, {out / 'metrics.csv'}, "
+          f"{out / 'training.png'}")
+    return 0

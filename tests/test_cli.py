@@ -380,16 +380,16 @@ def test_render_shows_an_episode_of_the_measurement_stream(trained, tmp_path, mo
     (``protocol_streams(seed)[1]``, as Figs. 3-4), not adaptation episode 0's seed again."""
     import copy
 
-    import agents.rollout
+    import scenarios.render
     from agents.adapt import protocol_streams
     from scenarios.scenario import EvalConfig
-    seen, real = [], agents.rollout.rollout
+    seen, real = [], scenarios.render.rollout
 
     def spy(*args, **kw):
         seen.append(copy.deepcopy(args[4]))
         return real(*args, **kw)
 
-    monkeypatch.setattr(agents.rollout, "rollout", spy)
+    monkeypatch.setattr(scenarios.render, "rollout", spy)
     ckpt = str(trained / "checkpoint.pt")
     assert main(["render", ckpt, "--out", str(tmp_path), "--task-seed", "3", "--updates", "1",
                  "--episodes", "2"]) == 0

@@ -269,7 +269,8 @@ def test_torn_last_metrics_line_is_dropped_on_resume(scn, reference, tmp_path, c
 def test_outputs_checked_before_any_computation(scn, reference, tmp_path, monkeypatch, capsys):
     """``evaluate --out FILE`` and ``adapt D/adapted.pt --out D`` are refused before the
     protocol runs (the protocol here would fail the test), and the input is left as it was."""
-    import agents.adapt
+    import scenarios.adapt
+    import scenarios.evaluate
 
     ckpt = str(reference(6) / "checkpoint.pt")
     d = tmp_path / "D"
@@ -279,8 +280,8 @@ def test_outputs_checked_before_any_computation(scn, reference, tmp_path, monkey
     def no_work(*a, **k):
         raise AssertionError("computed before checking the outputs")
 
-    monkeypatch.setattr(agents.adapt, "adapt", no_work)
-    monkeypatch.setattr(agents.adapt, "evaluate", no_work)
+    monkeypatch.setattr(scenarios.adapt, "adapt", no_work)
+    monkeypatch.setattr(scenarios.evaluate, "evaluate", no_work)
     capsys.readouterr()
     assert main(["adapt", str(d / "adapted.pt"), "--scenario", str(scn), "--out", str(d)]) == 2
     line = _error_line(capsys)
@@ -366,7 +367,7 @@ def test_non_finite_checkpoint_is_refused(reference, tmp_path, capsys):
 def test_result_tables_are_replaced_atomically(tmp_path):
     """A writer that fails half way through a table leaves the old file whole and no
     temporary file behind (evaluate, adapt, study, reproduce write through these)."""
-    from scenarios.evaluation import write_csv, write_json
+    from scenarios.report import write_csv, write_json
 
     class Boom(Mapping):  # a row that fails when the writer reads it
         def __getitem__(self, key):

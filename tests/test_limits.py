@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from agents.config import MAX_WIDTH, LossConfig, TrainConfig
-from scenarios import cli
+from scenarios import study
 from scenarios.cli import main
 from scenarios.scenario import load_scenario
 from scenarios.sections import EvalConfig, RunConfig, StudyConfig, TasksConfig
@@ -264,7 +264,7 @@ def test_evaluate_options_have_their_eval_keys_bounds(argv, words, tmp_path, cap
 def test_memory_and_overflow_errors_are_one_line(error, words, monkeypatch, capsys):
     def boom(args):
         raise error
-    monkeypatch.setattr(cli, "cmd_study", boom)
+    monkeypatch.setattr(study, "run", boom)
     assert main(["study", "paper", "--quiet"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("uavswarm study: error: ") and words in err, err
@@ -276,7 +276,7 @@ def test_memory_and_overflow_errors_are_one_line(error, words, monkeypatch, caps
 def test_other_runtime_errors_still_raise(monkeypatch):
     def boom(args):
         raise RuntimeError("step() called before reset()")
-    monkeypatch.setattr(cli, "cmd_study", boom)
+    monkeypatch.setattr(study, "run", boom)
     with pytest.raises(RuntimeError, match="before reset"):
         main(["study", "paper", "--quiet"])
 

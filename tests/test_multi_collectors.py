@@ -12,7 +12,9 @@ import torch
 from agents.adapt import evaluate
 from agents.policy import PolicySpec, init_params
 from agents.rollout import rollout
-from scenarios.evaluation import adapt_checkpoint, evaluate_checkpoint, load_for
+from scenarios.adapt import adapt_checkpoint
+from scenarios.checkpoints import load_for
+from scenarios.evaluate import evaluate_checkpoint
 from scenarios.reproduce_collectors import METHODS, reproduce_collectors, variants
 from scenarios.scenario import load_scenario
 from scenarios.train import train

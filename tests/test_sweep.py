@@ -9,7 +9,6 @@ loopback interface; the local-sweep test checks that every socket they listen on
 
 from __future__ import annotations
 
-import argparse
 import csv
 import importlib
 import json
@@ -29,9 +28,10 @@ import numpy as np
 import pytest
 
 from agents.adapt import ci95
-from scenarios import sweep
-from scenarios.cli import main
+from scenarios import sweep, sweep_cells, sweep_ray, sweep_spec
+from scenarios.cli import build_parser, main
 from scenarios.sweep_results import CellResult, claims_across, study_across, table_across
+from scenarios.sweep_spec import SweepError
 from tests._tiny import tiny_scenario
 
 REPO = Path(__file__).resolve().parent.parent
@@ -63,34 +63,33 @@ needs_ray = pytest.mark.skipif(not has_ray(), reason="ray[tune] is not installed
 
 # ------------------------------------------------------------------------------ parsing
 def test_seeds_and_grid_parse_like_the_help_says():
-    assert sweep.parse_seeds("0-3") == [0, 1, 2, 3]
-    assert sweep.parse_seeds("5,0,3,3") == [0, 3, 5]
-    assert sweep.parse_seeds("0-2,7") == [0, 1, 2, 7]
+    assert sweep_spec.parse_seeds("0-3") == [0, 1, 2, 3]
+    assert sweep_spec.parse_seeds("5,0,3,3") == [0, 3, 5]
+    assert sweep_spec.parse_seeds("0-2,7") == [0, 1, 2, 7]
     for bad in ("3-1", "a", "1,,2", "-1", "0-99999999999", str(2 ** 63)):
-        with pytest.raises(sweep.SweepError, match="--seeds"):
-            sweep.parse_seeds(bad)
-    assert sweep.parse_seeds(f"{2 ** 63 - 1}") == [2 ** 63 - 1]
-    assert len(sweep.parse_seeds(f"0-{sweep.MAX_SEEDS - 1}")) == sweep.MAX_SEEDS
-    assert sweep.parse_grid("world.intruders=1, 3,5") == ("world.intruders", ["1", "3", "5"])
-    assert sweep.parse_grid('train.hidden=[50, 20],[64,32]') == (
+        with pytest.raises(SweepError, match="--seeds"):
+            sweep_spec.parse_seeds(bad)
+    assert sweep_spec.parse_seeds(f"{2 ** 63 - 1}") == [2 ** 63 - 1]
+    assert len(sweep_spec.parse_seeds(f"0-{sweep_spec.MAX_SEEDS - 1}")) == sweep_spec.MAX_SEEDS
+    assert sweep_spec.parse_grid("world.intruders=1, 3,5") == ("world.intruders", ["1", "3", "5"])
+    assert sweep_spec.parse_grid('train.hidden=[50, 20],[64,32]') == (
         "train.hidden", ["[50, 20]", "[64,32]"])
-    assert sweep.parse_grid('world.collision_check="swept",endpoint')[1] == ['"swept"',
+    assert sweep_spec.parse_grid('world.collision_check="swept",endpoint')[1] == ['"swept"',
                                                                            "endpoint"]
     for bad, what in (("world.intruders", "TABLE.KEY="), ("nope.x=1,2", "unknown table"),
                       ("world.intruders=1,,2", "empty"), ("world.intruders=1,1", "repeats")):
-        with pytest.raises(sweep.ScenarioError, match=what):
-            sweep.parse_grid(bad)
+        with pytest.raises(sweep_spec.ScenarioError, match=what):
+            sweep_spec.parse_grid(bad)
 
 
 def _spec(tmp_path, *argv, scenario="paper"):
-    args = sweep.add_parser(argparse.ArgumentParser().add_subparsers()) \
-        .parse_args([scenario, "--out", str(tmp_path), *argv])
+    args = build_parser().parse_args(["sweep", scenario, "--out", str(tmp_path), *argv])
     return sweep.spec_from_args(args)
 
 
 def test_grid_values_that_would_share_a_cell_folder_are_refused(tmp_path):
     spec = _spec(tmp_path, "--seeds", "0", "--grid", "world.collision_check='swept',\"swept\"")
-    with pytest.raises(sweep.SweepError, match="same cell folder 's0_world.collision_check="):
+    with pytest.raises(SweepError, match="same cell folder 's0_world.collision_check="):
         spec.cells()
 
 
@@ -98,16 +97,16 @@ def test_only_a_session_folder_is_ever_cleaned_up(tmp_path):
     import tempfile
     real = tempfile.mkdtemp(prefix="uavswarm-ray-")
     try:
-        assert sweep._is_session_folder(real)
+        assert sweep_ray.is_session_folder(real)
     finally:
         os.rmdir(real)
     for other in (tempfile.gettempdir(), str(tmp_path), "/", str(tmp_path / "uavswarm-ray-x")):
-        assert not sweep._is_session_folder(other)
+        assert not sweep_ray.is_session_folder(other)
     (tmp_path / ".sweep.lock").touch()
     victim = tmp_path / "keep"
     victim.mkdir()
-    (tmp_path / sweep.SESSION).write_text(json.dumps({"tmp": str(victim), "pid": 1}))
-    with sweep.local_session(tmp_path, False):
+    (tmp_path / sweep_ray.SESSION).write_text(json.dumps({"tmp": str(victim), "pid": 1}))
+    with sweep_ray.local_session(tmp_path, False):
         pass
     assert victim.is_dir()  # a record pointing elsewhere is ignored, not removed
 
@@ -131,7 +130,7 @@ def test_cells_are_the_product_of_seeds_algos_and_grid(tmp_path):
                        (["--seeds", "0", "--command", "train", "--algo", "x"], "'x'"),
                        (["--seeds", "0", "--grid", "world.intruders=1", "--grid",
                          "world.intruders=2"], "twice")):
-        with pytest.raises(sweep.SweepError, match=what):
+        with pytest.raises(SweepError, match=what):
             _spec(tmp_path, *argv)
 
 
@@ -140,27 +139,27 @@ def test_a_cell_runs_the_direct_command_lines(tmp_path):
                  "world.intruders=2", "--preset", "quick", "--grid", "eval.lr=0.1",
                  "--cell-args", "--iterations 3")
     cell = spec.cells()[0]
-    cfg = sweep.cell_config(spec, cell, threads=1)
+    cfg = sweep_cells.cell_config(spec, cell, threads=1)
     out = cell.out
     first = ["train", "paper", "--seed", "4", "--algo", "vanilla", "--out", out, "--quiet",
              "--preset=quick", "--set=world.intruders=2", "--set=eval.lr=0.1"]
     evaluate = ["evaluate", f"{out}/checkpoint.pt", "--out", f"{out}/evaluate", "--quiet"]
-    assert sweep.cell_argvs(cfg) == [first + ["--iterations", "3"], evaluate]
+    assert sweep_cells.cell_argvs(cfg) == [first + ["--iterations", "3"], evaluate]
     Path(out).mkdir(parents=True)
     Path(out, "checkpoint.pt").touch()
-    assert sweep.cell_argvs(cfg) == [first + ["--resume", "--iterations", "3"], evaluate]
+    assert sweep_cells.cell_argvs(cfg) == [first + ["--resume", "--iterations", "3"], evaluate]
     study = _spec(tmp_path, "--seeds", "7", "--command", "study", "--cell-args",
                   "--checkpoint runs/s{seed}/checkpoint.pt")
-    argv = sweep.cell_argvs(sweep.cell_config(study, study.cells()[0], 1))[0]
+    argv = sweep_cells.cell_argvs(sweep_cells.cell_config(study, study.cells()[0], 1))[0]
     assert argv[:4] == ["study", "paper", "--seed", "7"]
     assert argv[-2:] == ["--checkpoint", "runs/s7/checkpoint.pt"]
 
 
 def test_loopback_addresses():
     for a in ("127.0.0.1:6379", "localhost:1", "ray://127.0.0.2:10001", "[::1]:6379"):
-        assert sweep.is_loopback(a), a
+        assert sweep_ray.is_loopback(a), a
     for a in ("10.0.0.5:6379", "head:6379", "auto"):
-        assert not sweep.is_loopback(a), a
+        assert not sweep_ray.is_loopback(a), a
 
 
 def test_without_ray_one_line_says_how_to_install(monkeypatch, capsys, tmp_path):
@@ -191,10 +190,10 @@ def test_train_and_study_cells_and_their_results_without_ray(tiny, tmp_path, mon
         out = tmp_path / command
         spec = _spec(out, "--seeds", "0-1", "--command", command, *extra, scenario=str(tiny))
         for c in spec.cells():
-            rec = sweep.execute_cell(sweep.cell_config(spec, c, 1))
+            rec = sweep_cells.execute_cell(sweep_cells.cell_config(spec, c, 1), main)
             assert rec["status"] == "done" and not rec["skipped"]
-            assert sweep.execute_cell(sweep.cell_config(spec, c, 1))["skipped"]
-        assert sweep._finish(spec, spec.cells(), {}, 1.0, None, [], lambda s: None) == 0
+            assert sweep_cells.execute_cell(sweep_cells.cell_config(spec, c, 1), main)["skipped"]
+        assert sweep.finish(spec, spec.cells(), {}, 1.0, None, [], lambda s: None) == 0
         with open(out / rows_file) as fh:
             rows = list(csv.DictReader(fh))
         assert rows and all(r["n_seeds"] == "2" and r["seeds"] == "0 1" for r in rows)
@@ -207,16 +206,16 @@ def test_train_and_study_cells_and_their_results_without_ray(tiny, tmp_path, mon
     # the same OUT with other settings: its done cells are refused, not reported as this run's
     other = _spec(tmp_path / "train", "--seeds", "0-1", "--command", "train", "--algo", "vanilla",
                   "--set", "world.intruders=8", scenario=str(tiny))
-    with pytest.raises(sweep.SweepError, match=r"cells/s0_vanilla holds a finished cell of other "
+    with pytest.raises(SweepError, match=r"cells/s0_vanilla holds a finished cell of other "
                                          r"settings .*world.intruders=8"):
-        sweep.execute_cell(sweep.cell_config(other, other.cells()[0], 1))
-    with pytest.raises(sweep.SweepError, match=r"holds a finished cell of other settings"):
-        sweep.run_sweep(other, progress=False, log=lambda s: None)  # before any Ray starts
+        sweep_cells.execute_cell(sweep_cells.cell_config(other, other.cells()[0], 1), main)
+    with pytest.raises(SweepError, match=r"holds a finished cell of other settings"):
+        sweep.run_sweep(other, main, progress=False, log=lambda s: None)  # before any Ray starts
     bad = _spec(tmp_path / "bad", "--seeds", "0", "--grid", "world.intruders=-1",
                 scenario=str(tiny))
-    rec = sweep.execute_cell(sweep.cell_config(bad, bad.cells()[0], 1))
+    rec = sweep_cells.execute_cell(sweep_cells.cell_config(bad, bad.cells()[0], 1), main)
     assert rec["status"] == "failed" and "intruders" in rec["error"]
-    assert sweep._finish(bad, bad.cells(), {}, 1.0, None, [], lambda s: None) == 1
+    assert sweep.finish(bad, bad.cells(), {}, 1.0, None, [], lambda s: None) == 1
     assert "intruders" in (tmp_path / "bad" / "sweep.md").read_text()
 
 
@@ -253,32 +252,32 @@ def test_a_busy_cell_folder_waits_then_is_a_retryable_error(tiny, tmp_path, monk
     monkeypatch.setattr(torch, "set_num_threads", lambda n: None)
     spec = _spec(tmp_path / "sw", "--seeds", "0", "--command", "train", "--algo", "vanilla",
                  scenario=str(tiny))
-    cfg = sweep.cell_config(spec, spec.cells()[0], 1)
+    cfg = sweep_cells.cell_config(spec, spec.cells()[0], 1)
     out = Path(cfg["out"])
     out.mkdir(parents=True)
     holder = _holder(out, 30)
-    monkeypatch.setattr(sweep, "BUSY_WAIT", 0.5)
-    with pytest.raises(sweep.CellBusy, match=f"held by another uavswarm process "
+    monkeypatch.setattr(sweep_cells, "BUSY_WAIT", 0.5)
+    with pytest.raises(sweep_cells.CellBusy, match=f"held by another uavswarm process "
                                              f"\\(pid {holder.pid}\\)") as err:
-        sweep.execute_cell(cfg)
+        sweep_cells.execute_cell(cfg, main)
     holder.kill()
     holder.wait()
     assert str(out) in str(err.value) and isinstance(err.value, RuntimeError)
     assert f"waiting up to 0.5 s for {out}, held by" in (out / "cell.log").read_text()
     assert not (out / "cell.json").exists()  # not recorded as failed: retried, not given up
     holder = _holder(out, 1.0, "finish")
-    monkeypatch.setattr(sweep, "BUSY_WAIT", 30.0)
+    monkeypatch.setattr(sweep_cells, "BUSY_WAIT", 30.0)
     t0 = time.monotonic()
-    assert sweep.execute_cell(cfg)["skipped"]  # waited, then found it done by the holder
+    assert sweep_cells.execute_cell(cfg, main)["skipped"]  # waited; found done by the holder
     assert time.monotonic() - t0 < 20 and holder.wait() == 0
     (out / "cell.json").unlink()
     holder = _holder(out / "evaluate", 60)  # the train runs, its evaluate finds a busy folder
-    with pytest.raises(sweep.CellBusy, match=f"evaluate exited with 2: .*pid {holder.pid}"):
-        sweep.execute_cell(cfg)
+    with pytest.raises(sweep_cells.CellBusy, match=f"evaluate exited with 2: .*pid {holder.pid}"):
+        sweep_cells.execute_cell(cfg, main)
     holder.kill()
     holder.wait()
     assert (out / "checkpoint.pt").is_file() and not (out / "cell.json").exists()
-    assert sweep.execute_cell(cfg)["status"] == "done"  # the retry: free now
+    assert sweep_cells.execute_cell(cfg, main)["status"] == "done"  # the retry: free now
     busy = pickle.loads(pickle.dumps(RunFolderBusy(out, "pid 7", out / ".uavswarm.lock")))
     assert busy.holder == "pid 7" and str(busy).startswith(f"{out} is in use")
 
@@ -368,7 +367,7 @@ def run_sweep(out: Path, *argv: str, env=None) -> subprocess.CompletedProcess:
 
 def ray_processes(tmp: str) -> list[int]:
     """Processes of this user that run in the Ray session whose temp folder is ``tmp``."""
-    return sweep._ours(tmp)
+    return sweep_ray._ours(tmp)
 
 
 def listeners(pids: set[int]) -> list[str]:
@@ -386,7 +385,7 @@ def session_tmp(out: Path, timeout: float = 60.0) -> str:
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
         try:
-            return json.loads((out / sweep.SESSION).read_text())["tmp"]
+            return json.loads((out / sweep_ray.SESSION).read_text())["tmp"]
         except (OSError, ValueError):
             time.sleep(0.1)
     raise AssertionError("the sweep wrote no session record")

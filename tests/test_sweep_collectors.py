@@ -5,7 +5,6 @@ its cells' results (``pursuing_intruders_meta``) refused up front, naming the sc
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 
@@ -14,7 +13,9 @@ import pytest
 
 from agents.adapt import ci95
 from scenarios import sweep
-from scenarios.sweep_results import _table2
+from scenarios.cli import build_parser, main, parse_cell
+from scenarios.sweep_cells import cell_config, execute_cell
+from scenarios.sweep_results import table2_rows
 
 TINY = [f"--set={kv}" for kv in (
     "train.iterations=2", "train.checkpoint_every=2", "train.validate_every=2",
@@ -26,8 +27,7 @@ TINY = [f"--set={kv}" for kv in (
 
 
 def _spec(out, scenario, *argv):
-    args = sweep.add_parser(argparse.ArgumentParser().add_subparsers()) \
-        .parse_args([scenario, "--out", str(out), *argv])
+    args = build_parser().parse_args(["sweep", scenario, "--out", str(out), *argv])
     return sweep.spec_from_args(args)
 
 
@@ -35,17 +35,17 @@ def test_a_two_collector_sweep_gathers_its_table_across_seeds(tmp_path, monkeypa
     import torch
     monkeypatch.setattr(torch, "set_num_threads", lambda n: None)  # leave the test process be
     spec = _spec(tmp_path, "two_collectors", "--seeds", "0-1", "--preset", "quick", *TINY)
-    sweep.check_spec(spec)
+    sweep.check_spec(spec, parse_cell)
     for c in spec.cells():
-        assert sweep.execute_cell(sweep.cell_config(spec, c, 1))["status"] == "done"
-    assert sweep._finish(spec, spec.cells(), {}, 1.0, None, [], lambda s: None) == 0
+        assert execute_cell(cell_config(spec, c, 1), main)["status"] == "done"
+    assert sweep.finish(spec, spec.cells(), {}, 1.0, None, [], lambda s: None) == 0
     with open(tmp_path / "sweep.csv") as fh:
         rows = list(csv.DictReader(fh))
     keys = [r["key"] for r in rows]
     assert keys == [f"{m}/{a}" for m in ("agents", "fomaml", "joint", "single")
                     for a in ("team", "collector_0", "collector_1")[:2 if m == "single" else 3]]
     assert all(r["n_seeds"] == "2" and r["seeds"] == "0 1" for r in rows)
-    per_seed = [next(r for r in _table2(tmp_path / "cells" / c.id) if r["key"] ==
+    per_seed = [next(r for r in table2_rows(tmp_path / "cells" / c.id) if r["key"] ==
                      "agents/team") for c in spec.cells()]
     team = rows[0]
     assert team["method"].endswith(": team")
@@ -67,7 +67,7 @@ def test_a_two_collector_sweep_gathers_its_table_across_seeds(tmp_path, monkeypa
 def test_a_sweep_that_cannot_gather_is_refused_naming_the_scenario(tmp_path):
     spec = _spec(tmp_path, "pursuing_intruders_meta", "--seeds", "0-1")
     with pytest.raises(sweep.SweepError, match="'pursuing_intruders_meta'.*per seed"):
-        sweep.check_spec(spec)
+        sweep.check_spec(spec, parse_cell)
     (tmp_path / "report.json").write_text(json.dumps({"scenario": "x"}))
     with pytest.raises(KeyError, match="neither Table II"):
-        _table2(tmp_path)
+        table2_rows(tmp_path)

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from scenarios import sweep
-from scenarios.cli import build_parser
+from scenarios.cli import build_parser, parse_cell
 from scenarios.scenario import load_scenario
 
 REPO = Path(__file__).resolve().parent.parent
@@ -103,7 +103,7 @@ def test_a_documented_command_parses_and_its_sweep_can_run(where, command, capsy
                     f"{capsys.readouterr().err.strip()}")
     if args.command == "sweep":  # every grid point loads, not only one (check_spec's rule)
         spec = sweep.spec_from_args(args)
-        sweep.check_spec(spec)
+        sweep.check_spec(spec, parse_cell)
         for point in spec.grid_points():
             load_scenario(spec.scenario, [*spec.sets, *point], spec.preset)
 
@@ -118,8 +118,9 @@ def test_a_sweep_of_an_unknown_key_is_refused_before_it_starts(tmp_path):
 
     with pytest.raises(sweep.SweepError, match=r"no cell of this sweep can run: .*"
                                                r"train\.loss\.entropy_coef"):
-        sweep.check_spec(spec("--seeds", "0", "--grid", "train.entropy_coef=5.0,10.0"))
+        sweep.check_spec(spec("--seeds", "0", "--grid", "train.entropy_coef=5.0,10.0"),
+                         parse_cell)
     with pytest.raises(sweep.SweepError, match="--bogus"):
-        sweep.check_spec(spec("--seeds", "0", "--cell-args", "--bogus 3"))
-    sweep.check_spec(spec("--seeds", "0", "--grid", "world.intruders=-1,3"))
+        sweep.check_spec(spec("--seeds", "0", "--cell-args", "--bogus 3"), parse_cell)
+    sweep.check_spec(spec("--seeds", "0", "--grid", "world.intruders=-1,3"), parse_cell)
     assert not (tmp_path / "cells").exists()  # checked, nothing written

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import agents.adapt
+import scenarios.train
 from agents.learners import make_learner
 from scenarios.scenario import load_scenario
 from scenarios.train import validate
@@ -21,8 +21,8 @@ def test_validation_plays_the_scenarios_world_not_the_curriculum(monkeypatch):
         seen.append(cfg)
         return real(cfg, *args, **kw)
 
-    real = agents.adapt.evaluate
-    monkeypatch.setattr(agents.adapt, "evaluate", spy)
+    real = scenarios.train.evaluate
+    monkeypatch.setattr(scenarios.train, "evaluate", spy)
     small = scn.replace(run=scn.run.replace(validation_updates=1, validation_episodes=2))
     out = validate(learner, tasks["validation"][:1], small)
     assert seen and all(c == scn.world for c in seen)

@@ -30,7 +30,7 @@ Group j's φ_0 is drawn from seed ``tc.seed`` for j = 0 (so the one-group case i
 learner) and from a child of ``SeedSequence([tc.seed, j])`` otherwise.
 
 Reading a run back: ``uavswarm evaluate``/``adapt``/``render`` load every collector group's
-``agent_<group>.pt`` beside the checkpoint (``scenarios.evaluation.load_for``) and report a row
+``agent_<group>.pt`` beside the checkpoint (``scenarios.checkpoints.load_for``) and report a row
 per collector; ``uavswarm reproduce`` with several collectors compares per-agent, shared and
 joint learning with one collector (``scenarios.reproduce_collectors``);
 ``benchmarks/bench_groups.py`` times N groups against one.  Intruder groups without collector
