@@ -3,9 +3,20 @@ starting it, and one sweep's Ray session from its start to its end.
 
 Ray is an optional dependency (the ``ray`` extra), imported only inside :func:`import_ray`, once
 :func:`ray_environment` has set ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0`` (Ray reads it when it is
-imported).  A local session gets a fresh temp folder, recorded in ``OUT/.ray-session.json``;
-what is left of it (processes still exiting after ``ray.shutdown``, or a killed sweep's) is
-stopped and the folder removed at the end, or by the next sweep into the same ``OUT``.
+imported).  How a local session ends is Ray's own business:
+
+- normally, or stopped by Ctrl-C or SIGTERM: ``ray.shutdown(wait_for_processes=True)`` stops every
+  process that ``ray.init`` started (raylet, GCS, dashboard and runtime-env agents, workers) and
+  returns once they have exited;
+- when the sweep itself is killed (SIGKILL, a crash): Ray's processes share the driver's fate
+  (Ray starts them with the kernel's parent-death signal on Linux), so they end with it, and
+  the dashboard and runtime-env agents that the raylet started within about a minute (they
+  notice that the raylet is gone; measured: 30 to 60 s).
+
+What this module does itself is its own files: a fresh temp folder per local session (Ray's
+``RAY_TMPDIR`` and its token), recorded in ``OUT/.ray-session.json`` and removed at the end, or by
+the next sweep into the same ``OUT`` when a killed one left it; and an exclusive lock on
+``OUT/.sweep.lock``, one sweep at a time.
 """
 
 from __future__ import annotations
@@ -105,7 +116,8 @@ def usable_cores() -> int:
 def connected(address: str | None, cpus: int | None, tmp: str | None) -> Iterator[Any]:
     """``ray`` connected for one sweep, inside :func:`ray_environment`: a new local Ray on
     this machine (``address`` None: ``cpus`` cores or all usable ones, its files in ``tmp``)
-    or the cluster at ``address``; ``ray.shutdown()`` on the way out."""
+    or the cluster at ``address``.  On the way out ``ray.shutdown(wait_for_processes=True)``:
+    a local Ray's processes have all ended when it returns (a cluster's keep running)."""
     with ray_environment(address, tmp):
         ray = import_ray(loopback=address is None or is_loopback(address))
         quiet = {"logging_level": logging.WARNING, "log_to_driver": False}
@@ -117,7 +129,7 @@ def connected(address: str | None, cpus: int | None, tmp: str | None) -> Iterato
         try:
             yield ray
         finally:
-            ray.shutdown()
+            ray.shutdown(wait_for_processes=True)
 
 
 @contextlib.contextmanager
@@ -140,60 +152,22 @@ def sigterm_stops_tune() -> Iterator[list[int]]:
         signal.signal(signal.SIGTERM, previous)
 
 
-def _ours(tmp: str) -> list[int]:
-    """The processes (of this user) that run with ``RAY_TMPDIR=tmp`` in their environment or
-    hold a file open under ``tmp``: the Ray processes of the session whose temp folder that is,
-    and no other (the raylet starts Ray's dashboard and runtime-env agents without
-    ``RAY_TMPDIR``; they are found by their logs, which they keep open there)."""
-    tag, root, pids = f"RAY_TMPDIR={tmp}".encode(), tmp.rstrip("/") + "/", []
-    for proc in Path("/proc").glob("[0-9]*"):
-        with contextlib.suppress(OSError):
-            if tag in (proc / "environ").read_bytes().split(b"\0") or _holds(proc, root):
-                pids.append(int(proc.name))
-    return [p for p in pids if p != os.getpid()]
-
-
-def _holds(proc: Path, root: str) -> bool:
-    """Whether process ``proc`` (a ``/proc/<pid>`` folder) has a file open under ``root``."""
-    for fd in (proc / "fd").iterdir():
-        with contextlib.suppress(OSError):
-            if os.readlink(fd).startswith(root):
-                return True
-    return False
-
-
-def _running(pid: int) -> bool:
-    """Whether a process exists and is not a zombie (one that exited writes nothing more)."""
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except (OSError, IndexError):
-        return False
-
-
 def is_session_folder(path: str) -> bool:
-    """Is ``path`` a temp folder that ``local_session`` makes (``uavswarm-ray-*`` directly in
-    the temp directory)?  A record naming anything else (copied, edited, stale) is ignored, so
-    that cleaning up never kills processes or removes files outside such a folder."""
+    """Is ``path`` a temp folder that :func:`local_session` makes (``uavswarm-ray-*`` directly
+    in the temp directory)?  A record naming anything else (copied, edited, stale) is ignored,
+    so that cleaning up never removes files outside such a folder."""
     p = Path(path)
-    return (p.name.startswith("uavswarm-ray-") and p.parent == Path(tempfile.gettempdir())
+    return (p.name.startswith(SESSION_PREFIX) and p.parent == Path(tempfile.gettempdir())
             and p.is_dir() and not p.is_symlink())
 
 
-def end_session(tmp: str, wait: float = 10.0) -> None:
-    """Stop what is left of a local Ray session (after ``ray.shutdown``, processes still
-    exiting; after a killed sweep, Ray's agents for up to about a minute), wait until they
-    have ended, then remove its temp folder (again while they were still writing to it)."""
-    pids = _ours(tmp)
-    for pid in pids:
-        with contextlib.suppress(OSError):
-            os.kill(pid, signal.SIGKILL)
-    t_end = time.monotonic() + wait
-    while any(_running(p) for p in pids) and time.monotonic() < t_end:
-        time.sleep(0.05)
-    for _ in range(20):
+def remove_folder(tmp: str, tries: int = 20) -> None:
+    """Remove a session's temp folder, again while processes that are ending (a killed
+    session's, which end with its driver) still write their last lines into it."""
+    for _ in range(tries):
         shutil.rmtree(tmp, ignore_errors=True)
         if not os.path.exists(tmp):
-            break
+            return
         time.sleep(0.1)
 
 
@@ -214,13 +188,13 @@ def local_session(out: Path, local: bool) -> Iterator[str | None]:
         with contextlib.suppress(OSError, ValueError, KeyError, TypeError):
             left = json.loads(record.read_text())["tmp"]
             if is_session_folder(left):  # never act on a record pointing anywhere else
-                end_session(left)
+                remove_folder(left)
         if local:
             tmp = tempfile.mkdtemp(prefix=SESSION_PREFIX)
             record.write_text(json.dumps({"tmp": tmp, "pid": os.getpid()}) + "\n")
         yield tmp
     finally:
         if tmp is not None:
-            end_session(tmp)
+            remove_folder(tmp)
         record.unlink(missing_ok=True)
         fh.close()

@@ -366,8 +366,52 @@ def run_sweep(out: Path, *argv: str, env=None) -> subprocess.CompletedProcess:
 
 
 def ray_processes(tmp: str) -> list[int]:
-    """Processes of this user that run in the Ray session whose temp folder is ``tmp``."""
-    return sweep_ray._ours(tmp)
+    """The live processes of the Ray session whose temp folder is ``tmp``: those that run with
+    ``RAY_TMPDIR=tmp`` in their environment or hold a file open under ``tmp`` (the raylet
+    starts Ray's dashboard and runtime-env agents without ``RAY_TMPDIR``; they keep their logs
+    open there).  What the tests look for; the sweep itself leaves its processes to Ray."""
+    tag, root, pids = f"RAY_TMPDIR={tmp}".encode(), tmp.rstrip("/") + "/", []
+    for proc in Path("/proc").glob("[0-9]*"):
+        try:
+            if int(proc.name) == os.getpid() or not _alive(proc):
+                continue
+            if tag in (proc / "environ").read_bytes().split(b"\0") or root.encode() in \
+                    _open_files(int(proc.name)):
+                pids.append(int(proc.name))
+        except OSError:  # it ended meanwhile, or is not ours to read
+            continue
+    return pids
+
+
+def ended(tmp: str, within: float) -> bool:
+    """Whether every process of the Ray session of ``tmp`` has ended, or does within
+    ``within`` seconds.  A killed driver's Ray processes end with it, but for its dashboard and
+    runtime-env agents, which notice that the raylet is gone within about a minute."""
+    t_end = time.monotonic() + within
+    while ray_processes(tmp):
+        if time.monotonic() > t_end:
+            return False
+        time.sleep(1.0)
+    return True
+
+
+def _alive(proc: Path) -> bool:
+    """Whether ``/proc/<pid>`` is a process that has not exited (a zombie has)."""
+    return proc.joinpath("stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+
+
+SESSIONS: list[str] = []
+"""Every Ray temp folder these tests saw (local sweeps' sessions, the test cluster's head)."""
+
+
+@pytest.fixture(scope="module", autouse=True)
+def no_ray_process_left():
+    """After this module: no process of any Ray session it started lives, none of their temp
+    folders is left."""
+    yield
+    left = {tmp: ray_processes(tmp) for tmp in SESSIONS if not ended(tmp, 90.0)}
+    assert not any(left.values()), f"Ray processes left behind: {left}"
+    assert not [tmp for tmp in SESSIONS if Path(tmp).exists()]
 
 
 def listeners(pids: set[int]) -> list[str]:
@@ -385,7 +429,9 @@ def session_tmp(out: Path, timeout: float = 60.0) -> str:
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
         try:
-            return json.loads((out / sweep_ray.SESSION).read_text())["tmp"]
+            tmp = json.loads((out / sweep_ray.SESSION).read_text())["tmp"]
+            SESSIONS.append(tmp)
+            return tmp
         except (OSError, ValueError):
             time.sleep(0.1)
     raise AssertionError("the sweep wrote no session record")
@@ -492,7 +538,7 @@ def test_killed_sweep_continues_without_recomputing_finished_cells(swept, tmp_pa
     assert res.returncode == 0, res.stdout + res.stderr
     progress = [ln for ln in res.stdout.splitlines() if re.match(r"sweep \d+:\d\d: ", ln)]
     assert f"4/4 done ({len(marks)} from before)" in progress[-1]
-    assert not ray_processes(tmp) and not Path(tmp).exists()  # the killed run's leftovers
+    assert ended(tmp, 90.0) and not Path(tmp).exists()  # the killed run's: Ray ended them
     for c in CELLS:
         if c in marks:  # finished before the last run: not run again
             assert (cells / c / "cell.json").read_bytes() == marks[c]
@@ -552,6 +598,7 @@ def test_two_process_cluster_on_loopback(tmp_path):
     their RAY_TMPDIR), not every Ray process of the user as ``ray stop`` would."""
     head = Path(f"/tmp/uavswarm-test-head-{secrets.token_hex(4)}")  # short: Ray's sockets
     head.mkdir()
+    SESSIONS.append(str(head))
     token = head / "auth_token"
     token.write_text(secrets.token_hex(32))
     env = {**ray_env(), "RAY_TMPDIR": str(head), "RAY_AUTH_TOKEN_PATH": str(token)}
