@@ -1,6 +1,11 @@
 """What every command's report is made of: numbers with their 95 % intervals, tables (plain text
 for the terminal, GitHub markdown for the ``.md`` reports), and the CSV and JSON files, each
 written atomically (``scenarios.runfolder.replacing``).
+
+Tables are laid out by ``tabulate``: the terminal's in its ``simple`` format (the first column
+left-aligned, the others right-aligned), the reports' in :data:`MARKDOWN`, a pipe table whose
+cells are not padded to their column's width, so that a report's lines are the same however
+wide another row is (tests and documents quote rows as they are).
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tabulate import DataRow, TableFormat, tabulate
 
 from agents.adapt import ci95
 from uavswarm.config import plain
@@ -51,24 +57,30 @@ def fmt_row(summary: Mapping[str, float]) -> dict[str, str]:
 
 
 # ------------------------------------------------------------------------------ tables
+MARKDOWN = TableFormat(
+    lineabove=None, linebelowheader=lambda widths, aligns: "|" + "---|" * len(widths),
+    linebetweenrows=None, linebelow=None, headerrow=DataRow("|", "|", "|"),
+    datarow=DataRow("|", "|", "|"), padding=1, with_header_hide=None)
+"""GitHub-flavoured markdown: ``| a | b |``, ``|---|---|``, cells as they are (no alignment)."""
+
+
+def _cells(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> list[list[str]]:
+    """Every row's cells as text (``str``: tabulate parses no number), missing ones empty."""
+    return [[str(r.get(c, "")) for c in columns] for r in rows]
+
+
 def text_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> str:
-    """A plain fixed-width table (first column left-aligned, the others right-aligned)."""
-    cells = [[str(c) for c in columns]] + [[str(r.get(c, "")) for c in columns] for r in rows]
-    widths = [max(len(row[i]) for row in cells) for i in range(len(columns))]
-    lines = []
-    for j, row in enumerate(cells):
-        lines.append("  ".join(v.ljust(w) if i == 0 else v.rjust(w)
-                               for i, (v, w) in enumerate(zip(row, widths))))
-        if j == 0:
-            lines.append("  ".join("-" * w for w in widths))
-    return "\n".join(lines)
+    """A plain fixed-width table for the terminal (first column left-aligned, the others
+    right-aligned)."""
+    return tabulate(_cells(rows, columns), list(columns), tablefmt="simple",
+                    disable_numparse=True,
+                    colalign=["left"] + ["right"] * (len(columns) - 1))
 
 
 def markdown_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str]) -> str:
-    """A GitHub-flavoured markdown table of ``rows`` (missing cells empty)."""
-    out = ["| " + " | ".join(columns) + " |", "|" + "|".join("---" for _ in columns) + "|"]
-    out += ["| " + " | ".join(str(r.get(c, "")) for c in columns) + " |" for r in rows]
-    return "\n".join(out)
+    """A GitHub-flavoured markdown table of ``rows`` (missing cells empty; :data:`MARKDOWN`)."""
+    return tabulate(_cells(rows, columns), list(columns), tablefmt=MARKDOWN,
+                    disable_numparse=True, stralign=None, numalign=None)
 
 
 # ------------------------------------------------------------------------------ files
