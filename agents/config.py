@@ -99,6 +99,7 @@ class TrainConfig(Settings):
     ``TrainConfig()`` is the paper's FOMAML."""
 
     TABLE = "train"
+    RENAMED = {"train_intruders": "train_intruder_count"}
     algo: str = setting("fomaml", choices=ALGOS)
     """One of ``ALGOS``: 'fomaml' (Algorithm 1), 'joint' (Algorithm 2), 'joint-center' (joint
     learning in a world whose observation holds the cluster centre), 'vanilla' (REINFORCE on
@@ -150,11 +151,13 @@ class TrainConfig(Settings):
     seed: int = setting(0, **SEED_BOUNDS)
     """Seeds φ_0 and every iteration's randomness; at most ``uavswarm.config.MAX_SEED``
     (2^63 − 1)."""
-    train_intruders: int = setting(-1, ge=-1, le=MAX_INTRUDERS, why=WHY_MEMORY)
-    """Intruders in the world the learner trains in (−1: the scenario's ``[world] intruders``;
-    validation, adaptation and evaluation always play the scenario's world): a curriculum of
-    denser traffic, so that collisions, and what avoids them, come up more often in training.
-    Not for 'pursuit' and 'agents' (their agents are the world's)."""
+    train_intruder_count: int = setting(-1, ge=-1, le=MAX_INTRUDERS, why=WHY_MEMORY)
+    """How many intruders the *training world* holds (−1: the scenario's ``[world]
+    intruders``).  The training world is the world the learner trains in, changed by the
+    ``train_*`` keys only (this one, ``train_collision_scale``, ``train_proximity_penalty``);
+    validation, adaptation and evaluation always play the scenario's world.  More intruders
+    there is a curriculum of denser traffic, so that collisions, and what avoids them, come up
+    more often in training.  Not for 'pursuit' and 'agents' (their agents are the world's)."""
     train_collision_scale: float = setting(1.0, ge=0, le=1000)
     """Factor on ``[world] collision_penalty`` in the world the learner trains in (1: the
     scenario's; validation, adaptation and evaluation always play the scenario's world): a
@@ -175,8 +178,8 @@ class TrainConfig(Settings):
     ``collision_hidden`` > 0; kept in the policy's spec and checkpoint."""
 
     def check(self) -> None:
-        if self.train_intruders >= 0 and self.algo in ("pursuit", "agents"):
-            raise ConfigError(f"train_intruders = {self.train_intruders} is not for algo "
+        if self.train_intruder_count >= 0 and self.algo in ("pursuit", "agents"):
+            raise ConfigError(f"train_intruder_count = {self.train_intruder_count} is not for algo "
                               f"{self.algo!r}: its agents are the world's (use -1)")
         self._check_collision_head()
         if len(self.hidden) != 2:

@@ -10,7 +10,6 @@ collector group's file beside it (:func:`group_file`).
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +25,14 @@ from agents.protocol import Policy
 from uavswarm.config import ConfigError, WorldConfig
 from uavswarm.tasks import Task, TaskSampler
 
-from .scenario import Scenario, ScenarioError, apply_override, load_scenario, parse_override
+from .scenario import (
+    Scenario,
+    ScenarioError,
+    apply_override,
+    load_scenario,
+    parse_override,
+    upgrade_stored,
+)
 
 
 @dataclass
@@ -136,7 +142,7 @@ def checkpoint_scenario(checkpoint: Path, ref: str | None, overrides: Sequence[s
     if preset is not None:
         raise ScenarioError("--preset needs --scenario (the checkpoint's scenario has its "
                             "preset applied already)")
-    raw = copy.deepcopy(dict(ck.scenario))
+    raw = upgrade_stored(ck.scenario)
     for o in overrides:
         parts, value = parse_override(o)
         apply_override(raw, parts, value)

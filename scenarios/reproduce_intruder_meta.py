@@ -109,7 +109,7 @@ def opponents(entries: tuple[str, ...], scn: Scenario) -> dict[str, Any]:
     return out
 
 
-def train_intruders(scn: Scenario, out: Path, seed: int | None, progress: bool, log
+def train_meta_intruders(scn: Scenario, out: Path, seed: int | None, progress: bool, log
                     ) -> tuple[Any, list[dict], float]:
     """Step 1 of the module docstring: the trained ``IntruderMeta`` (reused from
     ``out/intruders.pt`` when it is this run's, finished), its metric rows (empty when
@@ -196,7 +196,7 @@ def reproduce_intruder_meta(scn: Scenario, out: Path, *, seed: int | None = None
     t_all = time.perf_counter()
     check_outputs(out, FILES)
     ensure_folder(out)
-    learner, metrics, t_train = train_intruders(scn, out, seed, progress, log)
+    learner, metrics, t_train = train_meta_intruders(scn, out, seed, progress, log)
     t0 = time.perf_counter()
     rows, curve, gain = study_table(scn, learner, log)
     timings = {"training": t_train, "study table": time.perf_counter() - t0,

@@ -69,7 +69,7 @@ else:  # pragma: no cover
 __all__ = ["PACKAGE_DIR", "TABLES", "TASK_SETS", "TRAIN_ALGOS", "EvalConfig", "RunConfig",
            "Scenario", "ScenarioError", "StudyConfig", "TasksConfig", "apply_override",
            "dump_toml", "load_scenario", "merge", "packaged_scenarios", "parse_override",
-           "read_raw", "resolve"]
+           "read_raw", "resolve", "upgrade_stored"]
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 """Where the packaged scenario files are (package data beside this module; not read through
@@ -244,7 +244,7 @@ def _split_train(table: Mapping[str, Any]) -> tuple[dict[str, Any], RunConfig]:
                           f"{table[moved[0]]!r} in [train]")
     learner_keys = set(TrainConfig.known_keys()) - {"algo"}
     run_keys = set(RunConfig.known_keys())
-    check_keys(table, sorted(learner_keys | run_keys), "[train]")
+    check_keys(table, sorted(learner_keys | run_keys), "[train]", TrainConfig.RENAMED)
     run = RunConfig.from_dict({k: v for k, v in table.items() if k in run_keys})
     train = {k: v for k, v in table.items() if k in learner_keys}
     _train_config(train, "fomaml")
@@ -393,6 +393,17 @@ def _preset_table(raw: Mapping[str, Any], preset: str, label: str) -> Mapping[st
         raise ScenarioError(f"[reproduce.{preset}] must be a table of tables")
     _in_table(f"reproduce.{preset}", lambda: _check_preset(preset, presets[preset]))
     return presets[preset]
+
+
+def upgrade_stored(raw: Mapping[str, Any]) -> dict[str, Any]:
+    """A scenario's tables as a run stored them (``Scenario.to_dict()`` in a checkpoint), with
+    the keys that have a new name (``RENAMED`` of ``[world]``, ``[train]``, ``[study]``'s
+    settings) under it; loading a file or ``--set`` refuses the old names instead."""
+    out = copy.deepcopy(dict(raw))
+    for table, kind in (("world", WorldConfig), ("train", TrainConfig), ("study", StudyConfig)):
+        if isinstance(out.get(table), Mapping):
+            out[table] = kind.upgraded(out[table])
+    return out
 
 
 # ------------------------------------------------------------------------------ writing

@@ -223,7 +223,7 @@ def validate(learner, tasks: Sequence[Task], scn: Scenario) -> dict[str, float]:
     (``--algo agents``) are validated decentralised: every collector plays and adapts its own
     group's φ (``collector_params()``).  Validation plays the scenario's world (with the
     learner's ``knows_center``), as evaluation does, not the learner's training world
-    (``train_intruders``, ``train_collision_scale`` change only what it trains in)."""
+    (``train_intruder_count``, ``train_collision_scale`` change only what it trains in)."""
     run = scn.run
     out = {}
     phi = learner.collector_params() if hasattr(learner, "collector_params") else learner.phi
@@ -359,7 +359,7 @@ def _with_defaults(kind, table):
     option existed lacks take the option's default (which is the behaviour it ran with), so
     such runs still resume; an unreadable table is returned as it is (and then differs)."""
     try:
-        return kind.from_dict(table).to_dict()
+        return kind.from_dict(kind.upgraded(table)).to_dict()
     except (ConfigError, TypeError, AttributeError):
         return table
 

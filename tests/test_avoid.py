@@ -64,31 +64,42 @@ def test_short_training_learns_to_deviate():
     assert rate == 0.0 and res.length[0, 0] > 5  # past slot 5, where the straight flight hit
 
 
-def test_train_intruders_changes_only_the_training_world():
+def test_train_intruder_count_changes_only_the_training_world():
     tasks = TaskSampler(WorldConfig()).sample(4, seed=1)
-    tc = TrainConfig(algo="fomaml", meta_batch=2, inner_updates=2, episodes=2, train_intruders=8)
+    tc = TrainConfig(algo="fomaml", meta_batch=2, inner_updates=2, episodes=2,
+                     train_intruder_count=8)
     learner = make_learner(WorldConfig(), tasks, tc)
     assert learner.cfg.intruders == 8
-    assert make_learner(WorldConfig(), tasks, tc.replace(train_intruders=-1)).cfg.intruders == 3
+    back = tc.replace(train_intruder_count=-1)
+    assert make_learner(WorldConfig(), tasks, back).cfg.intruders == 3
     assert learner.step()["encounters"] >= 0  # it trains in the denser world
 
 
 @pytest.mark.parametrize("algo", ["pursuit", "agents"])
-def test_train_intruders_refused_where_agents_are_the_worlds(algo):
-    with pytest.raises(ConfigError, match=f"train_intruders = 5 is not for algo '{algo}'"):
-        TrainConfig(algo=algo, train_intruders=5)
+def test_train_intruder_count_refused_where_agents_are_the_worlds(algo):
+    with pytest.raises(ConfigError, match=f"train_intruder_count = 5 is not for algo '{algo}'"):
+        TrainConfig(algo=algo, train_intruder_count=5)
 
 
-def test_train_intruders_bounds():
-    with pytest.raises(ConfigError, match="train_intruders must be >= -1"):
-        TrainConfig(train_intruders=-2)
+def test_train_intruder_count_bounds_and_its_old_name():
+    with pytest.raises(ConfigError, match="train_intruder_count must be >= -1"):
+        TrainConfig(train_intruder_count=-2)
+    with pytest.raises(ConfigError, match="train_intruders in train is now called "
+                                          "train_intruder_count .*train_intruder_count = 8"):
+        TrainConfig.from_dict({"train_intruders": 8})
+    with pytest.raises(ConfigError, match="now called train_intruder_count"):
+        TrainConfig().replace(train_intruders=8)
+    from scenarios.scenario import ScenarioError, load_scenario
+    with pytest.raises(ScenarioError, match=r"train_intruders in \[train\] is now called "
+                                            "train_intruder_count"):
+        load_scenario("paper", ["train.train_intruders=8"])
 
 
 def test_train_collision_scale_changes_only_the_training_world():
     from agents.learners.base import training_world
     cfg = WorldConfig()
     assert training_world(cfg, TrainConfig()) is cfg  # defaults: the scenario's world itself
-    w = training_world(cfg, TrainConfig(train_collision_scale=4.0, train_intruders=5))
+    w = training_world(cfg, TrainConfig(train_collision_scale=4.0, train_intruder_count=5))
     assert (w.collision_penalty, w.intruders) == (-200.0, 5)
     assert w.replace(collision_penalty=-50.0, intruders=3) == cfg
     with pytest.raises(ConfigError,
@@ -104,5 +115,21 @@ def test_paper_avoid_is_paper_adapt_with_the_levers():
     assert pv.world == pa.world.replace(sensed_frame="relative")
     assert pv.world.intruders == 3 and pv.tasks == pa.tasks and pv.eval == pa.eval
     tc, ta = pv.train_config("fomaml"), pa.train_config("fomaml")
-    assert tc == ta.replace(train_intruders=8)
+    assert tc == ta.replace(train_intruder_count=8)
     assert pv.loss_config() == pa.loss_config()
+
+
+def test_a_checkpoint_stored_with_the_old_key_reads_under_the_new_one():
+    """paper_avoid's committed checkpoint stores its scenario with ``train_intruders`` (the
+    name the key had when it was trained): played without --scenario it reads as
+    ``train_intruder_count``, where a scenario file with the old key is refused."""
+    from pathlib import Path
+
+    import torch
+
+    from scenarios.checkpoints import checkpoint_scenario
+    path = Path(__file__).resolve().parent.parent / "docs/results/paper_avoid/fomaml/checkpoint.pt"
+    stored = torch.load(path, weights_only=True)["scenario"]["train"]
+    assert stored["train_intruders"] == 8 and "train_intruder_count" not in stored
+    scn = checkpoint_scenario(path, None, ["eval.updates=1"], None)
+    assert scn.train_config("fomaml").train_intruder_count == 8 and scn.eval.updates == 1

@@ -26,7 +26,7 @@ import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -295,10 +295,17 @@ def read_toml(path: str | Path, what: str = "", error: type[ConfigError] = Confi
         raise error(f"{what}{path} is not valid TOML: {e}") from None
 
 
-def check_keys(given: Any, known: tuple[str, ...] | list[str], where: str) -> None:
-    """``given`` must be a mapping whose keys are all in ``known``; the error lists them."""
+def check_keys(given: Any, known: tuple[str, ...] | list[str], where: str,
+               renamed: Mapping[str, str] | None = None) -> None:
+    """``given`` must be a mapping whose keys are all in ``known``; the error lists them.  A
+    key of ``renamed`` (``{old name: new name}``) is refused naming its new name."""
     if not isinstance(given, Mapping):
         raise ConfigError(f"{where} must be a table, got {given!r}")
+    old = sorted(set(given) & set(renamed or ()))
+    if old:
+        raise ConfigError(f"{old[0]} in {where} is now called {renamed[old[0]]} (the same "
+                          f"setting under its own name): write {renamed[old[0]]} = "
+                          f"{given[old[0]]!r}")
     unknown = sorted(set(given) - set(known))
     if unknown:
         raise ConfigError(f"unknown key(s) {unknown} in {where}; known keys: "
@@ -327,6 +334,8 @@ class Settings:
     in errors of ``from_dict``."""
 
     TABLE = ""
+    RENAMED: ClassVar[Mapping[str, str]] = {}
+    """``{old key: new key}`` of the keys that were renamed: refused, naming the new one."""
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -347,16 +356,23 @@ class Settings:
 
     def replace(self, **changes: Any) -> Any:
         """A copy with ``changes`` applied (validated); unknown keys are an error."""
-        check_keys(changes, self.known_keys(), type(self).__name__)
+        check_keys(changes, self.known_keys(), type(self).__name__, self.RENAMED)
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
         return {f.name: plain(getattr(self, f.name)) for f in fields(self)}
 
     @classmethod
+    def upgraded(cls, table: Mapping[str, Any]) -> dict[str, Any]:
+        """A *stored* table (a checkpoint's, a run folder's) with every key of ``RENAMED``
+        under its name now, so that what a run wrote reads again; a table a user writes goes
+        to :meth:`from_dict`, which refuses an old name."""
+        return {cls.RENAMED.get(k, k): v for k, v in table.items()}
+
+    @classmethod
     def from_dict(cls, table: Mapping[str, Any], where: str | None = None) -> Any:
         """Build from a mapping (a TOML table); an unknown key lists the known ones."""
-        check_keys(table, cls.known_keys(), where or cls.TABLE or cls.__name__)
+        check_keys(table, cls.known_keys(), where or cls.TABLE or cls.__name__, cls.RENAMED)
         return cls(**dict(table))
 
 
