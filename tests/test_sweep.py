@@ -424,6 +424,22 @@ def listeners(pids: set[int]) -> list[str]:
     return found
 
 
+def finish(proc: subprocess.Popen, timeout: float) -> str:
+    """The output of a sweep process once it has ended; one still running after ``timeout``
+    seconds is stopped (SIGTERM: Tune and Ray end gracefully; SIGKILL after two minutes more)
+    before the timeout is raised, so that a slow sweep does not outlive its test."""
+    try:
+        return proc.communicate(timeout=timeout)[0]
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+        raise
+
+
 def session_tmp(out: Path, timeout: float = 60.0) -> str:
     """The local Ray temp folder of the sweep running into ``out`` (its session record)."""
     t_end = time.monotonic() + timeout
@@ -455,7 +471,7 @@ def swept(tmp_path_factory):
 
     watcher = threading.Thread(target=watch)
     watcher.start()
-    log, _ = proc.communicate(timeout=240)
+    log = finish(proc, 240)
     watcher.join()
     return {"out": out, "code": proc.returncode, "log": log, "listen": seen, "tmp": tmp}
 
@@ -522,7 +538,7 @@ def test_killed_sweep_continues_without_recomputing_finished_cells(swept, tmp_pa
 
     proc, tmp = start(lambda: done())
     proc.send_signal(signal.SIGTERM)  # at most 2 of the 4 cells run: one at least is left
-    log, _ = proc.communicate(timeout=120)
+    log = finish(proc, 120)
     assert proc.returncode == 143, log
     assert "run the same command again to continue" in log
     assert not ray_processes(tmp) and not Path(tmp).exists()
@@ -564,7 +580,7 @@ def test_failing_cells_are_reported_and_the_others_finish(tmp_path):
     workers = [p for p in ray_processes(tmp) if str(victim).encode() in _open_files(p)]
     assert workers, "no worker runs the victim cell"
     os.kill(workers[0], signal.SIGKILL)
-    log, _ = proc.communicate(timeout=120)
+    log = finish(proc, 120)
     assert proc.returncode == 1, log
     assert "cell s0_world.intruders=-1 failed:" in log and "intruders" in log
     assert "cell s0_world.intruders=3 failed:" in log
