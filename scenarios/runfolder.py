@@ -116,6 +116,14 @@ def _lock(folder: Path) -> int:
     return fd
 
 
+def os_error(e: OSError) -> str:
+    """An ``OSError`` in one line that names its file, with a hint for a full disk."""
+    where = f"{e.filename}: " if e.filename else ""
+    full = e.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
+    return (f"{where}{e.strerror or e}"
+            + (" (the disk is full, or a file-size or quota limit is reached)" if full else ""))
+
+
 def _not_a_file(out: str | Path) -> Path:
     out = Path(out)
     if out.exists() and not out.is_dir():

@@ -49,6 +49,7 @@ names (``task_set``) and resumed if asked, then the loop of ``_Run`` under ``_st
 
 from __future__ import annotations
 
+import argparse
 import copy
 import csv
 import json
@@ -63,13 +64,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
-from agents.config import torch_threads
+from agents import learners
+from agents.adapt import evaluate
+from agents.checkpoint import load_checkpoint, non_finite, save_checkpoint
+from agents.config import requested_threads, torch_threads
 from uavswarm.config import ConfigError
 from uavswarm.tasks import Task, load_tasks, save_tasks
 
-from .runfolder import check_outputs, hold, replacing, write_text
-from .scenario import TASK_SETS, TRAIN_ALGOS, Scenario, dump_toml
+from . import plots
+from .runfolder import check_outputs, hold, os_error, replacing, write_text
+from .scenario import TASK_SETS, TRAIN_ALGOS, Scenario, dump_toml, load_scenario
 
 CHECKPOINT = "checkpoint.pt"
 TIMINGS = "timings.json"
@@ -264,8 +270,7 @@ def validate(learner, tasks: Sequence[Task], scn: Scenario) -> dict[str, float]:
     (``--algo agents``) are validated decentralised: every collector plays and adapts its own
     group's φ (``collector_params()``).  Validation plays the scenario's world (with the
     learner's ``knows_center``), as evaluation does, not the learner's training world
-    (``train_intruders``, ``train_collision_scale`` change only what it trains in)."""
-    from agents.adapt import evaluate
+    (``train_intruder_count``, ``train_collision_scale`` change only what it trains in)."""
     run = scn.run
     out = {}
     phi = learner.collector_params() if hasattr(learner, "collector_params") else learner.phi
@@ -381,9 +386,7 @@ def _start(scn: Scenario, algo: str, out: Path, total: int, seed: int | None, re
            log: Callable[[str], None], make_learner, threads) -> _Run:
     """Inside the held folder: the checks that read it, then the learner (resumed if asked),
     the task sets, ``scenario.toml`` and the metrics (the rows up to the checkpoint kept)."""
-    from agents.learners import LEARNERS
-    if make_learner is None:
-        from agents.learners import make_learner
+    make_learner = make_learner or learners.make_learner
     _check_fresh(out, resume)
     scenario_text = _scenario_text(scn, out)
     jsonl = out / "metrics.jsonl"
@@ -391,7 +394,7 @@ def _start(scn: Scenario, algo: str, out: Path, total: int, seed: int | None, re
     tc = scn.train_config(algo, seed=seed)
     sets = prepare_tasks(scn, out, check_existing=resume)
     groups = {"groups": scn.agent_groups()} if algo == "agents" else {}
-    learner = make_learner(scn.world, sets[LEARNERS[algo].task_set], tc, **groups)
+    learner = make_learner(scn.world, sets[learners.LEARNERS[algo].task_set], tc, **groups)
     prior_seconds, stored_threads = 0.0, None
     timings = Timings(out)
     if resume:
@@ -432,7 +435,7 @@ def _with_defaults(kind, table):
     option existed lacks take the option's default (which is the behaviour it ran with), so
     such runs still resume; an unreadable table is returned as it is (and then differs)."""
     try:
-        return kind.from_dict(table).to_dict()
+        return kind.from_dict(kind.upgraded(table)).to_dict()
     except (ConfigError, TypeError, AttributeError):
         return table
 
@@ -442,7 +445,6 @@ def _resume(learner, ckpt_path: Path, scn: Scenario, algo: str) -> tuple[float, 
     is a run of the same algo, [train] configuration, [world] and [tasks]; returns the training
     seconds that a checkpoint of an older version recorded (0 otherwise: ``timings.json``
     holds them) and the torch thread count it recorded (None for one that records none)."""
-    from agents.checkpoint import load_checkpoint
     ck = load_checkpoint(ckpt_path)
     meta = ck.meta or {}
     if meta.get("algo") != algo:
@@ -540,7 +542,6 @@ class _Run:
     def save(self, stop: _StopRequest) -> None:
         """The checkpoint, after the learner's other policies (the collector's file is the
         mark of a complete save), shielded from signals."""
-        from agents.checkpoint import save_checkpoint
         learner, scenario = self.learner, self.scn.to_dict()
         meta = checkpoint_meta(self.scn, self.algo, learner, self.total,
                                {"validation": self.validation, "threads": self.threads})
@@ -565,7 +566,6 @@ class _Run:
     def check_finite(self, iteration: int) -> None:
         """``TrainingDiverged`` when the learner's parameters (φ and its other policies) hold
         a NaN or an infinity after ``iteration``."""
-        from agents.checkpoint import non_finite
         bad = non_finite(self.learner.phi) + [
             f"{name}:{n}" for name, (_, params, _) in self.learner.extra_policies().items()
             for n in non_finite(params)]
@@ -610,7 +610,6 @@ class _Run:
     def loop(self, stop: _StopRequest, progress: bool) -> None:
         """``iterations``, then save.  A ``KeyboardInterrupt`` inside an iteration first
         restores the learner to the last completed one."""
-        from tqdm import tqdm
         with stop.shield():
             bar = tqdm(total=self.total, initial=min(self.learner.iteration, self.total),
                        desc=f"train {self.algo}", unit="it", disable=not progress,
@@ -628,3 +627,31 @@ class _Run:
         finally:
             bar.close()
             self.metrics.close()
+
+
+# ------------------------------------------------------------------------------ command line
+def run(args: argparse.Namespace) -> int:
+    """``uavswarm train SCENARIO --algo A ...`` (``scenarios.cli``): the run into ``--out``
+    (default ``runs/<scenario>/<algo>``), its training figure ``training.png``, a summary
+    line."""
+    scn = load_scenario(args.scenario, args.overrides, args.preset)
+    out = args.out or Path("runs", scn.name, args.algo)
+    with hold(out):
+        res = train(scn, args.algo, out, iterations=args.iterations, seed=args.seed,
+                    resume=args.resume, progress=not args.quiet, log=print,
+                    threads=requested_threads(args.threads))
+        try:
+            plots.training_figure(read_metrics(out / "metrics.jsonl"), out / "training.png",
+                                  title=f"{args.algo} on {scn.name}")
+        except OSError as e:
+            raise ConfigError(f"{os_error(e)}; the training itself is complete "
+                              f"({out / 'checkpoint.pt'}, {out / 'metrics.jsonl'}): rerun "
+                              "the command with --resume to draw the figure") from None
+    last = res.validation[-1] if res.validation else {}
+    val = (f"; last validation (iteration {last['iteration']}): reward "
+           f"{last['val_reward']:.1f} adapted, {last['val_reward_no_update']:.1f} without "
+           "update" if last else "")
+    print(f"trained {args.algo} for {res.iterations} iterations in {res.seconds:.1f} s{val}")
+    print(f"wrote {out / 'checkpoint.pt'}, {out / 'metrics.jsonl'}, {out / 'metrics.csv'}, "
+          f"{out / 'training.png'}")
+    return 0
