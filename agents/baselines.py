@@ -25,11 +25,15 @@ int64) and are played by ``agents.rollout.rollout`` like any learned policy.
 
 from __future__ import annotations
 
+import os
+from typing import Any
+
 import numpy as np
 
 from uavswarm.config import ConfigError, WorldConfig
 from uavswarm.core import BORDER_TOLERANCE, Core, random_walk_actions
 from uavswarm.layout import observation_layout, sensed_offset
+from uavswarm.wrappers import resolve_intruder_policy
 
 from .protocol import Policy
 
@@ -230,5 +234,29 @@ def baseline_collector(name: str, cfg: WorldConfig, core: Core | None = None) ->
     return BUILTIN_COLLECTORS[name](cfg)
 
 
-__all__ = ["Avoider", "BUILTIN_COLLECTORS", "NearestGNOracle",
-           "NoTurn", "Pursuer", "RandomCollector", "StraightToGoal", "baseline_collector"]
+INTRUDER_POLICIES = ("random_walk", "pursuer")
+"""The intruder policies :func:`intruder_policy` knows by name (besides a checkpoint's path)."""
+
+
+def intruder_policy(which: Any, cfg: WorldConfig) -> Any:
+    """An intruder policy for world ``cfg``: a name of ``INTRUDER_POLICIES`` (``"pursuer"``:
+    :class:`Pursuer`), the path of an intruder checkpoint (``.pt``, played greedily, refused
+    when it was trained for another observation layout than this world's intruders'), or
+    what ``uavswarm.resolve_intruder_policy`` takes (a policy object, a factory)."""
+    if isinstance(which, str) and which == "pursuer":
+        return Pursuer(cfg)
+    if isinstance(which, (str, os.PathLike)) and str(which).endswith(".pt"):
+        from .checkpoint import policy_from_checkpoint
+        from .policy import PolicySpec
+        return policy_from_checkpoint(which, greedy=True,
+                                      expect_layout=PolicySpec.for_intruder(cfg).layout)
+    if isinstance(which, str) and which != "random_walk":
+        raise ConfigError(f"intruder_policy must be one of {', '.join(INTRUDER_POLICIES)}, an "
+                          f"intruder checkpoint's path (.pt), a policy with act(obs, rng) or a "
+                          f"factory of one, got {which!r}")
+    return resolve_intruder_policy(which, cfg)
+
+
+__all__ = ["Avoider", "BUILTIN_COLLECTORS", "INTRUDER_POLICIES", "NearestGNOracle",
+           "NoTurn", "Pursuer", "RandomCollector", "StraightToGoal", "baseline_collector",
+           "intruder_policy"]

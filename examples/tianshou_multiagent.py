@@ -1,9 +1,9 @@
 """Tianshou's multi-agent pipeline on the collectors-only AEC view: the env plays the intruders
-(the paper's random walk; ``intruder_policy="pursuer"``, a checkpoint's path or a policy object
-for others), so every agent Tianshou sees is a collector with the same spaces, as its
-``PettingZooEnv`` asks, and no padding mixes collectors and intruders.  A ``MultiAgentPolicy``
-gives every collector its own policy, and Tianshou's ``Collector`` fills a replay buffer over
-whole episodes.
+(the paper's random walk; ``agents.baselines.Pursuer``, a policy object, or
+``agents.baselines.intruder_policy(path, cfg)`` for a checkpoint), so every agent Tianshou sees
+is a collector with the same spaces, as its ``PettingZooEnv`` asks, and no padding mixes
+collectors and intruders. A ``MultiAgentPolicy`` gives every collector its own policy, and
+Tianshou's ``Collector`` fills a replay buffer over whole episodes.
 
     pip install -e ".[tianshou]"
     python examples/tianshou_multiagent.py --episodes 20

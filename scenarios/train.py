@@ -64,6 +64,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import torch
 from tqdm import tqdm
 
 from agents import learners
@@ -417,7 +418,6 @@ def _run_threads(ckpt_path: Path, stored: int | None, threads) -> int:
     """The torch thread count a run trains on: the one asked for (``threads``: an int, or
     ``(option name, n)``), else the resumed checkpoint's (``stored``), else torch's current
     one.  Asking a resumed run for another count than its checkpoint's is a ``ConfigError``."""
-    import torch
     asked = ("threads", int(threads)) if isinstance(threads, int) else threads
     if asked is None:
         return stored or torch.get_num_threads()

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import uavswarm
+from agents.baselines import Pursuer
 from uavswarm import CAUSES
 
 torch = pytest.importorskip("torch")
@@ -32,7 +33,7 @@ def torch_env(n=4, **kw):
 @pytest.mark.parametrize("kw", [{}, {"collectors": 2, "state": True},
                                 {"intruder_policy": None, "intruders": 2,
                                  "intruder_reward": "pursue"},
-                                {"intruder_policy": "pursuer"}])
+                                {"intruder_policy": Pursuer}])
 def test_torchrl_env_specs_hold_and_it_rolls_out_across_episodes(kw):
     from torchrl.envs.utils import check_env_specs
 

@@ -342,8 +342,10 @@ def test_tianshou_collects_collectors_only_multi_agent_episodes_without_nans():
     from tianshou.data import Collector, VectorReplayBuffer
     from tianshou.env import DummyVectorEnv, PettingZooEnv
 
+    from agents.baselines import Pursuer
+
     def make():  # two collectors, the intruders played inside the env: one space, no padding
-        return PettingZooEnv(uavswarm.collectors_env("pursuer", collectors=2, intruders=2))
+        return PettingZooEnv(uavswarm.collectors_env(Pursuer, collectors=2, intruders=2))
 
     env = make()
     policy = MultiAgentPolicy({a: Random.Policy(env.action_space) for a in env.agents})

@@ -237,7 +237,7 @@ def test_collectors_only_view_passes_the_api_tests_with_one_space():
 
 
 def test_collectors_only_view_plays_the_intruders_with_the_given_policy(tmp_path):
-    from agents.baselines import Pursuer
+    from agents.baselines import Pursuer, intruder_policy
     from agents.checkpoint import save_checkpoint
     from agents.policy import PolicySpec, init_params
 
@@ -259,18 +259,22 @@ def test_collectors_only_view_plays_the_intruders_with_the_given_policy(tmp_path
     assert mine.calls == [(3, uavswarm.intruder_obs_dim(cfg))]
     np.testing.assert_allclose(env.unwrapped.core.heading[0, 1:], np.pi / 2, atol=1e-6)
     # by name, and a checkpoint's path (played greedily)
-    assert isinstance(uavswarm.collectors_parallel_env("pursuer").policies["intruder_0"],
-                      Pursuer)
+    # a factory called with the world; by name and a checkpoint's path through agents
+    assert isinstance(uavswarm.collectors_parallel_env(Pursuer).policies["intruder_0"], Pursuer)
+    assert isinstance(intruder_policy("pursuer", cfg), Pursuer)
     spec = PolicySpec.for_intruder(cfg)
     save_checkpoint(tmp_path / "i.pt", spec=spec, cfg=cfg, params=init_params(spec, 1, seed=0))
-    env = uavswarm.collectors_parallel_env(str(tmp_path / "i.pt"), seed=1, intruders=3)
+    env = uavswarm.collectors_parallel_env(intruder_policy(str(tmp_path / "i.pt"), cfg), seed=1,
+                                           intruders=3)
     env.reset(seed=0)
     while env.agents:
         env.step({"datacollector_0": STRAIGHT})
+    with pytest.raises(ConfigError, match="intruder_policy must be 'random_walk'.*'pursuer'"):
+        uavswarm.collectors_parallel_env("pursuer")  # names are agents'
     with pytest.raises(ConfigError, match="intruder_policy must be one of"):
-        uavswarm.collectors_parallel_env("pursuers")
+        intruder_policy("pursuers", cfg)
     with pytest.raises(ConfigError, match="layout"):  # trained for another world
-        uavswarm.collectors_parallel_env(str(tmp_path / "i.pt"), sensed_frame="ego")
+        intruder_policy(str(tmp_path / "i.pt"), cfg.replace(sensed_frame="ego"))
 
 
 def test_an_intruders_gym_view_needs_no_policies():

@@ -27,8 +27,9 @@ An episode is the world's, as in ``parallel_env``: it ends when every collector 
 actions are ignored until the episode ends.
 
 Intruders: ``intruder_policy="random_walk"`` (default) lets the core play the paper's random
-walk (no intruder observation is built: the fastest path); ``"pursuer"``, an intruder
-checkpoint's path or a policy object (``uavswarm.resolve_intruder_policy``) are played on the
+walk (no intruder observation is built: the fastest path); a policy object or a factory of
+one (``uavswarm.resolve_intruder_policy``: e.g. ``agents.baselines.Pursuer``, or
+``agents.baselines.intruder_policy("x.pt", cfg)`` for a checkpoint) is played on the
 intruders' observations inside the env; ``None`` makes the intruders a group of agents
 (``"intruder"``) whose actions the caller gives.
 
@@ -75,8 +76,8 @@ class SwarmTorchEnv(EnvBase):
     Args:
         num_envs: B, the batch size (``batch_size = [B]``).
         intruder_policy: who plays the intruders: ``"random_walk"`` (the core's, default),
-            ``"pursuer"``, a checkpoint's path, a policy object, or ``None`` for a group of
-            agents the caller acts for.
+            a policy object or a factory of one (``uavswarm.resolve_intruder_policy``), or
+            ``None`` for a group of agents the caller acts for.
         device: where the tensordicts live (the world itself runs on the CPU, in numpy).
         state: add the global state (``"state"``, [B, D_s]) to every tensordict (off by
             default: it is built row by row, a cost a centralised critic over the agents'

@@ -12,7 +12,6 @@ implementation, :class:`RandomWalk` the same draw as a policy.
 from __future__ import annotations
 
 import dataclasses
-import os
 import warnings
 from collections.abc import Mapping
 from typing import Any
@@ -72,36 +71,28 @@ class FlyStraight:
         return "FlyStraight()"
 
 
-INTRUDER_POLICIES = ("random_walk", "pursuer")
-"""The intruder policies :func:`resolve_intruder_policy` knows by name (besides a checkpoint's
-path)."""
-
-
 def resolve_intruder_policy(which: Any, cfg: WorldConfig) -> Any:
-    """An intruder policy for world ``cfg`` from ``which``: ``"random_walk"`` (the paper's,
-    :class:`RandomWalk`), ``"pursuer"`` (``agents.baselines.Pursuer``: flies at the nearest
-    UAV it senses, else walks), the path of an intruder checkpoint (``.pt``, played greedily by
-    ``agents.checkpoint.policy_from_checkpoint``, checked to fit this world's intruder
-    observations), or any object with ``act(obs, rng)``, returned as it is.
+    """An intruder policy for world ``cfg`` from ``which``: ``"random_walk"`` or None (the
+    paper's, :class:`RandomWalk`), any object with ``act(obs, rng)`` (returned as it is), or a
+    factory called with ``cfg`` that returns one (a class such as ``agents.baselines.Pursuer``).
 
-    The world's package does not import the learners' (``agents``) for anything but these
-    lookups, made only when a name or a path asks for them."""
-    if callable(getattr(which, "act", None)):
-        return which
-    if which == "random_walk":
+    The world does not import the learners (``agents``): scripted policies by name and
+    checkpoints' paths are read by ``agents.baselines.intruder_policy``, which gives a policy
+    to pass here."""
+    if which is None or (isinstance(which, str) and which == "random_walk"):
         return RandomWalk(cfg)
-    if which == "pursuer":
-        from agents.baselines import Pursuer
-
-        return Pursuer(cfg)
-    if isinstance(which, (str, os.PathLike)) and str(which).endswith(".pt"):
-        from agents.checkpoint import policy_from_checkpoint
-        from agents.policy import PolicySpec
-
-        return policy_from_checkpoint(which, greedy=True,
-                                      expect_layout=PolicySpec.for_intruder(cfg).layout)
-    raise ConfigError(f"intruder_policy must be one of {', '.join(INTRUDER_POLICIES)}, an intruder "
-                      f"checkpoint's path (.pt) or a policy with act(obs, rng), got {which!r}")
+    if callable(getattr(which, "act", None)) and not isinstance(which, type):
+        return which
+    if callable(which):
+        policy = which(cfg)
+        if not callable(getattr(policy, "act", None)):
+            raise ConfigError(f"intruder_policy {which!r} returned {policy!r}, which has no "
+                              "act(obs, rng)")
+        return policy
+    raise ConfigError(f"intruder_policy must be 'random_walk', a policy with act(obs, rng) or a "
+                      f"factory called with the world (e.g. agents.baselines.Pursuer), got "
+                      f"{which!r}; a scripted name or a checkpoint's path is read by "
+                      "agents.baselines.intruder_policy(name_or_path, cfg)")
 
 
 class ScriptedAgents(BaseParallelWrapper):
@@ -217,8 +208,8 @@ def with_random_intruders(env: ParallelEnv, seed: int | None = None) -> Scripted
 def with_intruders(env: ParallelEnv, intruder_policy: Any = "random_walk",
                    seed: int | None = None) -> ScriptedAgents:
     """``env`` with every intruder played by one policy (:func:`resolve_intruder_policy`:
-    ``"random_walk"``, ``"pursuer"``, a checkpoint's path or a policy object, called once per
-    step on all intruders' observations); only the collectors are exposed."""
+    ``"random_walk"``, a policy object or a factory of one, called once per step on all
+    intruders' observations); only the collectors are exposed."""
     policy = resolve_intruder_policy(intruder_policy, env.unwrapped.cfg)
     return ScriptedAgents(env, {a: policy for a in env.possible_agents
                                 if a.startswith(INTRUDER_GROUP + "_")}, seed=seed)
