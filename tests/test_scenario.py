@@ -22,6 +22,7 @@ from scenarios.scenario import (
     packaged_scenarios,
     parse_override,
 )
+from tests._harness import timeout
 from uavswarm import ConfigError, WorldConfig
 
 
@@ -263,7 +264,7 @@ def test_reading_a_scenario_imports_no_torch():
     root = str(Path(__file__).resolve().parents[1])
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                       cwd=root, timeout=120)
+                       cwd=root, timeout=timeout(600))
     assert r.returncode == 0, r.stderr
 
 

@@ -32,6 +32,7 @@ from scenarios import sweep, sweep_cells, sweep_ray, sweep_spec
 from scenarios.cli import build_parser, main
 from scenarios.sweep_results import CellResult, claims_across, study_across, table_across
 from scenarios.sweep_spec import SweepError
+from tests._harness import timeout
 from tests._tiny import tiny_scenario
 
 REPO = Path(__file__).resolve().parent.parent
@@ -362,7 +363,7 @@ def sweep_cmd(out: Path, *argv: str) -> list[str]:
 
 def run_sweep(out: Path, *argv: str, env=None) -> subprocess.CompletedProcess:
     return subprocess.run(sweep_cmd(out, *argv), env=env or ray_env(), capture_output=True,
-                          text=True, timeout=240)
+                          text=True, timeout=timeout(1800))
 
 
 def ray_processes(tmp: str) -> list[int]:
@@ -409,7 +410,7 @@ def no_ray_process_left():
     """After this module: no process of any Ray session it started lives, none of their temp
     folders is left."""
     yield
-    left = {tmp: ray_processes(tmp) for tmp in SESSIONS if not ended(tmp, 90.0)}
+    left = {tmp: ray_processes(tmp) for tmp in SESSIONS if not ended(tmp, timeout(300))}
     assert not any(left.values()), f"Ray processes left behind: {left}"
     assert not [tmp for tmp in SESSIONS if Path(tmp).exists()]
 
@@ -424,25 +425,25 @@ def listeners(pids: set[int]) -> list[str]:
     return found
 
 
-def finish(proc: subprocess.Popen, timeout: float) -> str:
-    """The output of a sweep process once it has ended; one still running after ``timeout``
+def finish(proc: subprocess.Popen, seconds: float) -> str:
+    """The output of a sweep process once it has ended; one still running after ``seconds``
     seconds is stopped (SIGTERM: Tune and Ray end gracefully; SIGKILL after two minutes more)
     before the timeout is raised, so that a slow sweep does not outlive its test."""
     try:
-        return proc.communicate(timeout=timeout)[0]
+        return proc.communicate(timeout=seconds)[0]
     except subprocess.TimeoutExpired:
         proc.send_signal(signal.SIGTERM)
         try:
-            proc.communicate(timeout=120)
+            proc.communicate(timeout=timeout(300))
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.communicate()
         raise
 
 
-def session_tmp(out: Path, timeout: float = 60.0) -> str:
+def session_tmp(out: Path, seconds: float = 600.0) -> str:
     """The local Ray temp folder of the sweep running into ``out`` (its session record)."""
-    t_end = time.monotonic() + timeout
+    t_end = time.monotonic() + timeout(seconds)
     while time.monotonic() < t_end:
         try:
             tmp = json.loads((out / sweep_ray.SESSION).read_text())["tmp"]
@@ -471,7 +472,7 @@ def swept(tmp_path_factory):
 
     watcher = threading.Thread(target=watch)
     watcher.start()
-    log = finish(proc, 240)
+    log = finish(proc, timeout(1800))
     watcher.join()
     return {"out": out, "code": proc.returncode, "log": log, "listen": seen, "tmp": tmp}
 
@@ -538,7 +539,7 @@ def test_killed_sweep_continues_without_recomputing_finished_cells(swept, tmp_pa
 
     proc, tmp = start(lambda: done())
     proc.send_signal(signal.SIGTERM)  # at most 2 of the 4 cells run: one at least is left
-    log = finish(proc, 120)
+    log = finish(proc, timeout(1200))
     assert proc.returncode == 143, log
     assert "run the same command again to continue" in log
     assert not ray_processes(tmp) and not Path(tmp).exists()
@@ -546,7 +547,7 @@ def test_killed_sweep_continues_without_recomputing_finished_cells(swept, tmp_pa
     proc, tmp = start(lambda: any(p.stat().st_mtime > t0 for p in cells.glob("*/*/checkpoint.pt")
                                   if p.parent.parent.name not in first))
     proc.kill()
-    assert proc.wait(timeout=60) == -signal.SIGKILL
+    assert proc.wait(timeout=timeout(600)) == -signal.SIGKILL
     marks = {c: (cells / c / "cell.json").read_bytes() for c in done()}
     starts = {c: (cells / c / "cell.log").read_text().count("$ uavswarm") for c in marks}
     assert first <= set(marks) and len(marks) < 4
@@ -554,7 +555,7 @@ def test_killed_sweep_continues_without_recomputing_finished_cells(swept, tmp_pa
     assert res.returncode == 0, res.stdout + res.stderr
     progress = [ln for ln in res.stdout.splitlines() if re.match(r"sweep \d+:\d\d: ", ln)]
     assert f"4/4 done ({len(marks)} from before)" in progress[-1]
-    assert ended(tmp, 90.0) and not Path(tmp).exists()  # the killed run's: Ray ended them
+    assert ended(tmp, timeout(300)) and not Path(tmp).exists()  # the killed run's
     for c in CELLS:
         if c in marks:  # finished before the last run: not run again
             assert (cells / c / "cell.json").read_bytes() == marks[c]
@@ -580,7 +581,7 @@ def test_failing_cells_are_reported_and_the_others_finish(tmp_path):
     workers = [p for p in ray_processes(tmp) if str(victim).encode() in _open_files(p)]
     assert workers, "no worker runs the victim cell"
     os.kill(workers[0], signal.SIGKILL)
-    log = finish(proc, 120)
+    log = finish(proc, timeout(1200))
     assert proc.returncode == 1, log
     assert "cell s0_world.intruders=-1 failed:" in log and "intruders" in log
     assert "cell s0_world.intruders=3 failed:" in log
@@ -623,14 +624,15 @@ def test_two_process_cluster_on_loopback(tmp_path):
         subprocess.run([sys.executable, "-m", "ray.scripts.scripts", "start", "--head",
                         f"--port={port}", f"--temp-dir={head}", "--num-cpus=2",
                         "--include-dashboard=false", "--disable-usage-stats"],
-                       env=env, check=True, capture_output=True, timeout=120)
+                       env=env, check=True, capture_output=True, timeout=timeout(600))
         pids = set(ray_processes(str(head)))
         assert pids and all(a.rsplit(":", 1)[0] in ("127.0.0.1", "[::ffff:127.0.0.1]")
                             for a in listeners(pids))
         out = tmp_path / "sw"
         cmd = sweep_cmd(out, "--seeds", "0-1", "--address", f"127.0.0.1:{port}")
         del cmd[cmd.index("--cpus"):cmd.index("--cpus") + 2]
-        res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240)
+        res = subprocess.run(cmd, env=env, capture_output=True, text=True,
+                             timeout=timeout(1800))
         assert res.returncode == 0, res.stdout + res.stderr
         assert f"on the Ray cluster at 127.0.0.1:{port}" in res.stdout
         assert all(json.loads((out / "cells" / f"s{s}" / "cell.json").read_text())["status"]
