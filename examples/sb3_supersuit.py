@@ -24,6 +24,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.utils import set_random_seed
 
 import uavswarm
+from agents.baselines import intruder_policy
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -33,7 +34,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--intruder-policy", default="random_walk")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
-    par = uavswarm.collectors_parallel_env(args.intruder_policy, intruders=3)
+    # a scripted name or a checkpoint, read for the world it is given
+    par = uavswarm.collectors_parallel_env(
+        lambda cfg: intruder_policy(args.intruder_policy, cfg), intruders=3)
     venv = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(par), args.copies,
                                  num_cpus=0, base_class="stable_baselines3")
     set_random_seed(args.seed)

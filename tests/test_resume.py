@@ -73,6 +73,15 @@ def assert_same_run(a: Path, b: Path) -> None:
         assert (a / name).read_bytes() == (b / name).read_bytes(), f"{name} differs"
 
 
+TENSORBOARD = "events.out.tfevents"
+"""TensorBoard's event file (written when tensorboard is installed): its name and records hold
+the clock, like ``timings.json``."""
+
+
+def _named(name: str) -> str:
+    return TENSORBOARD if name.startswith(TENSORBOARD) else name
+
+
 def one_line_error(capsys) -> str:
     err = capsys.readouterr().err.strip()
     assert "Traceback" not in err and err.count("\n") == 0, err
@@ -87,14 +96,14 @@ def _no_threads(argv: list[str]) -> list[str]:
 # ------------------------------------------------------------------------------ bytes, threads
 def test_identical_runs_write_identical_bytes(scn, reference, tmp_path):
     """Two runs of the same command: every file the same bytes but ``timings.json``, which
-    holds the clock readings (one per iteration)."""
+    holds the clock readings (one per iteration), and TensorBoard's event file."""
     out = tmp_path / "again"
     assert main(train_argv(scn, out, "--iterations", str(ITERATIONS))) == 0
     ref = reference()
-    names = sorted(p.name for p in out.iterdir())
-    assert names == sorted(p.name for p in ref.iterdir()) and TIMINGS in names
+    names, ref_names = (sorted(_named(p.name) for p in d.iterdir()) for d in (out, ref))
+    assert names == ref_names and TIMINGS in names
     for name in names:
-        if name != TIMINGS:
+        if name not in (TIMINGS, TENSORBOARD):
             assert (out / name).read_bytes() == (ref / name).read_bytes(), name
     timings = json.loads((out / TIMINGS).read_text())
     assert [r["iteration"] for r in timings["iterations"]] == list(range(1, ITERATIONS + 1))
@@ -177,6 +186,13 @@ def _interrupt(proc: subprocess.Popen, out: Path, rng: random.Random) -> int | N
     return sig
 
 
+def _in_python_start_up(sig, proc: subprocess.Popen, err: str) -> bool:
+    """A SIGINT that lands while CPython itself starts (before any of the package runs) ends
+    the interpreter with status 1 and "Fatal Python error: init_import_site"; nothing was
+    written, so the next attempt starts afresh."""
+    return sig == signal.SIGINT and proc.returncode == 1 and "init_import_site" in err
+
+
 @pytest.mark.parametrize("trial", range(TRIALS))
 def test_resume_after_signals_at_random_moments(scn, reference, tmp_path, trial):
     """Up to three signals at random moments, each followed by ``--resume`` (or a fresh start
@@ -196,7 +212,7 @@ def test_resume_after_signals_at_random_moments(scn, reference, tmp_path, trial)
         finally:
             proc.kill()
         log.append((sig and signal.Signals(sig).name, proc.returncode))
-        assert proc.returncode in ENDED, (log, err)
+        assert proc.returncode in ENDED or _in_python_start_up(sig, proc, err), (log, err)
         if proc.returncode == 0:
             break
     assert proc.returncode == 0, log

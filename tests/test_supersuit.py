@@ -15,6 +15,7 @@ import supersuit as ss
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 import uavswarm
+from agents.baselines import Pursuer
 from uavswarm import with_random_intruders
 
 
@@ -66,7 +67,7 @@ def test_padded_multi_agent_vec_env_runs_episodes(cfg_kw):
 
 @pytest.mark.parametrize("make", [
     lambda: with_random_intruders(uavswarm.parallel_env(intruders=3)),
-    lambda: uavswarm.collectors_parallel_env("pursuer", intruders=3)])
+    lambda: uavswarm.collectors_parallel_env(Pursuer, intruders=3)])
 def test_collector_only_vec_env_needs_no_padding(make):
     venv = vec(make(), n=3)
     assert venv.num_envs == 3 and venv.action_space.n == 5
