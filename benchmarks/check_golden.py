@@ -14,6 +14,14 @@ the vectorised sums), and they show in about the ninth significant digit; so a t
 not byte-identical still passes when it has the same rows and columns and every number is
 within a relative ``--rtol`` (default 1e-6) of the recorded one, and the line printed says so.
 ``--exact`` asks for the bytes.  Exit code 0 when every table passes, 1 otherwise.
+
+That bound holds for ``paper``, whose policies collapse onto one trajectory.  ``paper_adapt``'s
+training is chaotic in those last bits: a difference in the ninth digit of one gradient sends
+the sampled trajectories apart, and on another CPU its table differs from the second digit on
+(meta-DRL adapted collected 2.14 on the machine that first recorded it, 2.24 on CI's kind).  So
+the golden tables are recorded on the machine kind CI runs on (2-core AMD EPYC with AVX2, torch
+2.13.0's CPU wheel); elsewhere record your own (``--record``) before a refactor and compare
+against it after.
 """
 
 from __future__ import annotations
