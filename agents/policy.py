@@ -39,6 +39,8 @@ import torch
 from uavswarm.config import WorldConfig
 from uavswarm.core import SENSED_WIDTH, collector_obs_dim, intruder_obs_dim
 
+from . import _kernels
+
 PARAM_NAMES = ("w1", "b1", "w2", "b2", "w3", "b3")
 HEAD_NAMES = ("c1", "cb1", "c2", "cb2", "cbeta")
 """The collision head's parameters (present only with ``PolicySpec.collision_hidden`` > 0)."""
@@ -155,7 +157,15 @@ def logits(params: Params, obs: torch.Tensor,
     h1, h2, lg = out if out is not None else (None, None, None)
     h = torch.baddbmm(params["b1"], obs, params["w1"], out=h1).relu_()
     h = torch.baddbmm(params["b2"], h, params["w2"], out=h2).relu_()
-    lg = torch.baddbmm(params["b3"], h, params["w3"], out=lg)
+    return output_logits(params, h, obs, lg)
+
+
+def output_logits(params: Params, h: torch.Tensor, obs: torch.Tensor,
+                  out: torch.Tensor | None = None) -> torch.Tensor:
+    """The last layer of :func:`logits` on the second hidden layer ``h [K, M, H2]`` (with the
+    collision head's penalty on ``obs`` when there is one); ``out``: a buffer to write into,
+    without autograd."""
+    lg = torch.baddbmm(params["b3"], h, params["w3"], out=out)
     if "c1" not in params:
         return lg
     with torch.no_grad():
@@ -183,37 +193,142 @@ def sample_actions(lg: torch.Tensor, generator: torch.Generator | None,
     return torch.sub(lg, u, out=u).argmax(-1)
 
 
+class GumbelNoise:
+    """The values ``u = log(−log U)`` that ``sample_actions`` subtracts from the logits, drawn
+    from one torch generator: ``take(n)`` gives the next ``n`` of them, exactly the values n
+    successive ``sample_actions`` draws of the same sizes would use (torch's uniform stream is
+    sequential, and clamp, ``log_``, ``neg_``, ``log_`` are elementwise: the same values at
+    any offset of any size of tensor, tested).
+
+    Args:
+        generator: the generator drawn from (``None``: torch's default one).
+        ahead: draw at least this many values at a time (0: exactly what each ``take`` asks):
+            a rollout, which owns its generator and asks the same sizes every slot, draws
+            several slots' noise in one call instead of five small calls per slot.  Values
+            drawn ahead and never taken are lost, so a generator read ahead must not be drawn
+            from by anything else.
+    """
+
+    def __init__(self, generator: torch.Generator | None, ahead: int = 0) -> None:
+        self.generator, self.ahead = generator, int(ahead)
+        self._buf, self._i = np.empty(0, np.float32), 0
+
+    def take(self, n: int) -> np.ndarray:
+        """The next ``n`` values, float32 ``[n]`` (a view: valid until the next ``take``)."""
+        i, buf = self._i, self._buf
+        if i + n > len(buf):
+            fresh = torch.rand(max(n - (len(buf) - i), self.ahead), generator=self.generator)
+            fresh.clamp_(1e-12, 1.0).log_().neg_().log_()  # as sample_actions does, in place
+            buf = np.concatenate([buf[i:], fresh.numpy()]) if i < len(buf) else fresh.numpy()
+            self._buf, i = buf, 0
+        self._i = i + n
+        return buf[i:i + n]
+
+
 class Actor:
     """The rollout's actions from stacked parameters: ``actor(obs [K, M, D]) -> [K, M]``, the
-    same as ``sample_actions(logits(params, obs), generator, greedy)`` bit for bit (``logits``
-    itself with its ``out`` buffers), computed without autograd into buffers
-    allocated once per observation shape: the rollout calls it every slot, and there the
-    allocations cost as much as the small matmuls themselves.
+    same as ``sample_actions(logits(params, obs), generator, greedy)`` bit for bit, computed
+    without autograd into buffers allocated once per observation shape, with the Gumbel noise
+    of a :class:`GumbelNoise` and the argmax of ``agents._kernels`` (IEEE subtraction,
+    torch's argmax) in one compiled pass over the rows: the rollout calls it every slot, where
+    torch's per-call costs (dispatch, allocation, conversions) are as large as the small
+    matmuls themselves.  :meth:`act` is the same on numpy arrays (what the rollout holds).
+
+    ``live`` [K, M]: the actions of these rows only (the agents still flying: a trained
+    policy's episodes end long before the longest); the other rows get some valid action,
+    never used.  The two hidden layers of the live rows are then ``agents._kernels.hidden``
+    (a fused multiply-add chain in input order, then the bias: what MKL's gemm computes at
+    these sizes on AVX2), used for an observation shape only after it gave torch's own bits
+    on the first observation of that shape and on random inputs (``_hidden_matches``),
+    torch's matmuls on every row otherwise.
 
     Args:
         params: stacked parameters (K copies, detached, e.g. expanded from one).
         generator: the torch generator of the samples (``sample_actions``).
         greedy: the most probable action instead of a sample.
+        noise: the :class:`GumbelNoise` to draw from instead of a private one on
+            ``generator`` (the rollout's actors share one, read ahead; sharing keeps their
+            draws in the order of their calls).
     """
 
     def __init__(self, params: Params, generator: torch.Generator | None,
-                 greedy: bool = False) -> None:
+                 greedy: bool = False, noise: GumbelNoise | None = None) -> None:
         self.params, self.generator, self.greedy = params, generator, greedy
-        self._buffers: dict[tuple[int, ...], tuple[torch.Tensor, ...]] = {}
+        self.noise = None if greedy else (noise if noise is not None else GumbelNoise(generator))
+        self._shapes: dict[tuple[int, ...], _Buffers] = {}
+        self._np = tuple(params[n].detach().numpy() for n in ("w1", "b1", "w2", "b2")) \
+            if all(params[n].dtype == torch.float32 for n in PARAM_NAMES) else None
 
-    def _buffers_for(self, shape: tuple[int, ...]) -> tuple[torch.Tensor, ...]:
-        bufs = self._buffers.get(shape)
-        if bufs is None:
-            p, (K, M) = self.params, shape[:2]
-            bufs = tuple(torch.empty(K, M, p[f"w{i}"].shape[-1]) for i in (1, 2, 3, 3))
-            self._buffers[shape] = bufs
-        return bufs
+    def __call__(self, obs: torch.Tensor, live: np.ndarray | None = None) -> torch.Tensor:
+        K, M = obs.shape[:2]
+        return torch.from_numpy(self.act(obs.detach().numpy(), live)).view(K, M)
 
-    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
-        *layers, noise = self._buffers_for(tuple(obs.shape))
-        with torch.inference_mode():
-            lg = logits(self.params, obs, out=tuple(layers))
-            return sample_actions(lg, self.generator, self.greedy, noise)
+    def act(self, obs: np.ndarray, live: np.ndarray | None = None) -> np.ndarray:
+        """``obs`` [K, M, D] float32 → ``[K·M]`` int64 actions (``live``: see the class)."""
+        buf = self._shapes.get(obs.shape)
+        if buf is None:
+            buf = self._shapes[obs.shape] = _Buffers(self.params, obs)
+        if torch.is_inference_mode_enabled():  # the rollout's loop runs in inference mode
+            self._logits(obs, live, buf)
+        else:
+            with torch.inference_mode():
+                self._logits(obs, live, buf)
+        out = np.empty(len(buf.flat), np.int64)
+        if self.greedy:
+            _kernels.argmax(buf.flat, out)
+        else:
+            _kernels.gumbel_argmax(buf.flat, self.noise.take(buf.flat.size).reshape(
+                buf.flat.shape), out)
+        return out
+
+    def _logits(self, obs: np.ndarray, live: np.ndarray | None, buf: _Buffers) -> None:
+        """The logits into ``buf.layers[2]`` (``buf.flat``)."""
+        o = torch.from_numpy(obs)
+        if live is not None and buf.hidden is None:
+            buf.hidden = _hidden_matches(self, o)
+        if live is None or not buf.hidden:
+            logits(self.params, o, out=buf.layers)
+            return
+        _kernels.hidden(obs, live, *self._np, buf.h2)
+        output_logits(self.params, buf.layers[1], o, buf.layers[2])
+
+
+class _Buffers:
+    """An :class:`Actor`'s buffers for one observation shape: the two hidden layers' and the
+    logits' (torch), the logits as ``[K·M, A]`` numpy rows, and whether the compiled hidden
+    layers give torch's bits here (None: not decided yet)."""
+
+    def __init__(self, params: Params, obs: np.ndarray) -> None:
+        K, M = obs.shape[:2]
+        self.layers = tuple(torch.empty(K, M, params[f"w{i}"].shape[-1]) for i in (1, 2, 3))
+        self.h2 = self.layers[1].numpy()
+        self.flat = self.layers[2].numpy().reshape(K * M, -1)
+        self.hidden: bool | None = None
+
+
+_HIDDEN_MATCHES: dict[tuple, bool] = {}
+"""Whether ``agents._kernels.hidden`` gave torch's bits, by shape (``_hidden_matches``)."""
+
+
+def _hidden_matches(actor: Actor, obs: torch.Tensor) -> bool:
+    """Whether the compiled hidden layers compute torch's values for ``actor``'s parameters'
+    and ``obs``'s shapes (strides, torch threads): decided once per shape, every output of
+    both compared bit for bit on ``obs`` and on random inputs of its shape."""
+    p = actor.params
+    key = (tuple(obs.shape), tuple(obs.stride()), torch.get_num_threads(),
+           *((tuple(p[n].shape), tuple(p[n].stride())) for n in ("w1", "b1", "w2", "b2")))
+    ok = _HIDDEN_MATCHES.get(key)
+    if ok is None:
+        ok = actor._np is not None and obs.dtype == torch.float32
+        rand = torch.randn(obs.shape, generator=torch.Generator().manual_seed(0))
+        for x in (obs, rand) if ok else ():  # random inputs too: sums of many products
+            ref = torch.baddbmm(p["b2"], torch.baddbmm(p["b1"], x, p["w1"]).relu_(),
+                                p["w2"]).relu_().numpy()
+            got = np.empty_like(ref)
+            _kernels.hidden(x.numpy(), np.ones(ref.shape[:2], bool), *actor._np, got)
+            ok = ok and bool(np.array_equal(got, ref, equal_nan=True))
+        _HIDDEN_MATCHES[key] = ok
+    return ok
 
 
 def n_copies(params: Params) -> int:

@@ -38,6 +38,7 @@ recorder keeps every UAV's position in every slot and render snapshots (the figu
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import partial
 
@@ -49,7 +50,8 @@ from uavswarm.core import CAUSES, Core, intruder_obs_dim, random_walk_actions
 from uavswarm.layout import observation_layout
 from uavswarm.tasks import Task
 
-from .policy import Actor, Params, n_copies
+from . import _kernels
+from .policy import Actor, GumbelNoise, Params, n_copies
 from .protocol import Policy
 
 SUMMARY_KEYS = ("reward", "data_collected", "success_rate", "length",
@@ -63,7 +65,7 @@ class Rollout:
 
     Attributes:
         obs: [K, M, T, D] float32 observations s_t.
-        actions: [K, M, T] int64 actions a_t.
+        actions: [K, M, T] int64 actions a_t (0 where the agent was not flying).
         rewards: [K, M, T] float32 rewards r_t (0 on padding).
         mask: [K, M, T] bool, True where the agent was flying in slot t.
         data_collected, success, cause, episode_return, length: [K, M] numpy per-episode
@@ -191,7 +193,8 @@ class Trajectories:
 IntruderPolicies = Policy | Mapping[int, Policy] | None
 IntruderParams = Params | Mapping[int, Params] | None
 Collector = Params | Policy
-CollectorActions = Callable[[torch.Tensor, np.random.Generator], np.ndarray]
+CollectorActions = Callable[..., np.ndarray]
+"""``act(obs [B, C, D], rng, live [B, C]) -> [B·C]`` actions."""
 
 
 def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes: int,
@@ -230,8 +233,11 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
     gen = torch.Generator().manual_seed(int(rng.integers(2 ** 62)))
     K, C, N = len(tasks), cfg.collectors, cfg.intruders
     B, M = K * E, E * C
-    act = _collector_actions(params, K, C, gen, greedy)
-    groups, learned = _intruder_players(intruders, intruder_params, N, K, gen, greedy)
+    learned_idx = [idx for _, idx in _learned_groups(intruder_params, N, K)]
+    noise = GumbelNoise(gen, ahead=0 if greedy else _NOISE_SLOTS * _draws_per_slot(
+        params, B, C, cfg, learned_idx))
+    act = _collector_actions(params, K, C, noise, greedy)
+    groups, learned = _intruder_players(intruders, intruder_params, N, K, noise, greedy)
     own_actions = bool(groups or learned or record_intruders) and N > 0
     core, res = _reset(cfg, core, tasks, E, rng)
     if recorder is not None:
@@ -239,13 +245,14 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
     slots = _Slots(B * C, cfg.horizon, res.collector_obs)
     islots = _Slots(B * N, cfg.horizon, res.intruder_obs) if record_intruders and N else None
     row_done = np.zeros(B, bool)
-    with torch.inference_mode():  # only the actors' numbers are torch tensors here
+    walk = core.intruder_walk
+    with torch.inference_mode(), one_torch_thread():  # only the actors' numbers are torch's
         for _ in range(cfg.horizon):
             obs, iobs = res.collector_obs, res.intruder_obs
-            a = act(torch.from_numpy(np.ascontiguousarray(obs)).view(K, M, -1), rng)
-            a = a.reshape(B, C)
+            a = act(obs, rng, ~core.ended).reshape(B, C)  # live: the collectors flying now
             ia = intruder_actions(groups, iobs, rng, cfg, B, N, learned=learned,
-                                   always=own_actions, walk=core.intruder_walk)
+                                  always=True, walk=walk, live=~row_done) \
+                if own_actions else None
             res = core.step(a, ia, intruder_obs=own_actions)  # read only by own actions
             slots.add(obs, a, res.collector_reward, res.active)
             if islots is not None:
@@ -263,11 +270,41 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
     return out
 
 
+@contextmanager
+def one_torch_thread():
+    """torch on one thread inside, its count restored after: the episode loop's torch calls
+    are small (the actors' last layer, a few slots' noise), where a second thread only adds
+    its start and join to every call, and a stall whenever the machine's other work has
+    descheduled it (benchmarks/README.md, "Threads"); their values are the same on any
+    number of threads (tested)."""
+    n = torch.get_num_threads()
+    if n > 1:
+        torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        if n > 1:
+            torch.set_num_threads(n)
+
+
+_NOISE_SLOTS = 8
+"""A rollout draws its sampled actions' Gumbel noise this many slots at a time
+(``agents.policy.GumbelNoise``: the same values as slot by slot)."""
+
+
+def _draws_per_slot(params: Collector, B: int, C: int, cfg: WorldConfig,
+                    learned: list[list[int]]) -> int:
+    """How many noise values the sampling actors of a rollout take per slot: ``n_actions``
+    per collector row played from parameters, ``intruder_headings`` per learned intruder."""
+    per = B * C * cfg.n_actions if isinstance(params, Mapping) else 0
+    return per + sum(B * len(idx) * cfg.intruder_headings for idx in learned)
+
+
 class _Slots:
     """Every slot's experience of ``n`` agent rows (the core's rows × agents, row-major),
-    written slot by slot into ``[n, horizon, ...]`` buffers: one strided copy per field and
-    slot, where stacking the slots' tensors at the end (along the slot axis) cost more than
-    the copies.  ``tensors(K)`` gives them as ``[K, n/K, T, ...]`` tensors of the T slots
+    written slot by slot into ``[n, horizon, ...]`` buffers: one compiled pass per slot for
+    the four fields, where stacking the slots' tensors at the end (along the slot axis) cost
+    more than the copies.  ``tensors(K)`` gives them as ``[K, n/K, T, ...]`` tensors of the T slots
     played (obs float as the core's, actions int64, rewards float32, mask bool)."""
 
     def __init__(self, n: int, horizon: int, obs: np.ndarray) -> None:
@@ -278,17 +315,20 @@ class _Slots:
         self.mask = np.empty((n, horizon), bool)
 
     def add(self, obs: np.ndarray, actions, rewards: np.ndarray, mask: np.ndarray) -> None:
-        """Record one slot: what each row observed and did, its reward and whether it flew."""
+        """Record one slot: what each row observed and did, its reward and whether it flew
+        (one compiled pass, ``agents._kernels.record``)."""
         t, n = self.t, self.n
-        self.obs[:, t] = obs.reshape(n, -1)
-        self.actions[:, t] = np.asarray(actions).reshape(n)
-        self.rewards[:, t] = rewards.reshape(n)
-        self.mask[:, t] = mask.reshape(n)
+        _kernels.record(t, obs.reshape(n, -1), np.asarray(actions, np.int64).reshape(n),
+                        rewards.reshape(n), mask.reshape(n), self.obs, self.actions,
+                        self.rewards, self.mask)
         self.t = t + 1
 
     def tensors(self, K: int) -> tuple[torch.Tensor, ...]:
-        """``(obs [K, M, T, D], actions, rewards, mask [K, M, T])`` of the slots recorded."""
+        """``(obs [K, M, T, D], actions, rewards, mask [K, M, T])`` of the slots recorded;
+        the actions are 0 where the agent was not flying (the actors compute only the flying
+        rows' actions, and the core ignores the others)."""
         T = self.t
+        np.putmask(self.actions[:, :T], ~self.mask[:, :T], 0)
         return tuple(torch.from_numpy(np.ascontiguousarray(a[:, :T])).view(K, -1, T, *a.shape[2:])
                      for a in (self.obs, self.actions, self.rewards, self.mask))
 
@@ -303,20 +343,21 @@ def _check_batch(tasks: Sequence[Task], episodes: int) -> tuple[list[Task], int]
     return tasks, int(episodes)
 
 
-def _collector_actions(params: Collector, K: int, C: int, gen: torch.Generator,
+def _collector_actions(params: Collector, K: int, C: int, noise: GumbelNoise,
                        greedy: bool) -> CollectorActions:
-    """``act(obs [K, M, D], rng) -> [K·M]`` actions for the core, from stacked parameters
-    (sampled from ``gen``), per-collector parameter groups (``{collector index: params}``,
-    see :func:`collector_groups`) or a ``Policy`` (its ``act`` on ``[K·M, D]``, drawing from
+    """``act(obs [B, C, D], rng) -> [B·C]`` actions for the core, from stacked parameters
+    (sampled with ``noise``), per-collector parameter groups (``{collector index: params}``,
+    see :func:`collector_groups`) or a ``Policy`` (its ``act`` on ``[B·C, D]``, drawing from
     ``rng``; what it returns goes to the core as it is, so the core checks it)."""
     if isinstance(params, Mapping) and "w1" in params:
-        actor = Actor(_stacked(params, K, "params"), gen, greedy)
-        return lambda o, rng: actor(o).view(-1).numpy()
+        actor = Actor(_stacked(params, K, "params"), None, greedy, noise)
+        return lambda o, rng, live=None: actor.act(
+            o.reshape(K, -1, o.shape[-1]), None if live is None else live.reshape(K, -1))
     if isinstance(params, Mapping):
-        return partial(_grouped_actions, [(Actor(p, gen, greedy), idx)
-                                          for p, idx in collector_groups(params, C, K)])
+        return partial(_grouped_actions, K, [(Actor(p, None, greedy, noise), idx)
+                                             for p, idx in collector_groups(params, C, K)])
     if isinstance(params, Policy):
-        return lambda o, rng: np.asarray(params.act(o.view(-1, o.shape[-1]).numpy(), rng))
+        return lambda o, rng, live=None: np.asarray(params.act(o.reshape(-1, o.shape[-1]), rng))
     raise ConfigError(f"the collector must be stacked parameters or a Policy (act(obs, rng)), "
                       f"got {type(params).__name__}")
 
@@ -337,32 +378,40 @@ def collector_groups(params: Mapping[int, Params], C: int, K: int
     return list(groups.values())
 
 
-def _grouped_actions(groups: list[tuple[Actor, list[int]]], o: torch.Tensor,
-                     rng: np.random.Generator) -> np.ndarray:
+def _aligned(shape: tuple[int, ...]) -> np.ndarray:
+    """An empty float32 array in torch's allocation (64-byte aligned, as torch's own copies:
+    the groups' observations keep the alignment of the indexing copies they replace, which
+    MKL's narrow gemm, e.g. the 5-action layer, rounds by)."""
+    return torch.empty(shape).numpy()
+
+
+def _grouped_actions(K: int, groups: list[tuple[Actor, list[int]]], obs: np.ndarray,
+                     rng: np.random.Generator, live: np.ndarray | None = None) -> np.ndarray:
     """The actions of per-collector parameter groups: group g reads only its collectors'
-    observations ``o [K, E·C, D]`` (rows ``e·C + c``) and samples from ``gen`` in group order
-    (decentralised: no collector's action depends on another's observation)."""
-    K, M, D = o.shape
-    C = sum(len(idx) for _, idx in groups)
-    view = o.view(K, M // C, C, D)
-    a = torch.empty(K, M // C, C, dtype=torch.int64)
+    observations ``obs [B, C, D]`` (rows ``b = k·E + e``) and samples after the groups
+    before it (decentralised: no collector's action depends on another's observation)."""
+    B, C, D = obs.shape
+    a = np.empty((B, C), np.int64)
     for actor, idx in groups:
-        og = view[:, :, idx].reshape(K, -1, D)
-        a[:, :, idx] = actor(og).view(K, M // C, len(idx))
-    return a.view(-1).numpy()
+        og = _aligned((B, len(idx), D))
+        np.copyto(og, obs[:, idx])
+        og = og.reshape(K, -1, D)
+        lv = None if live is None else live[:, idx].reshape(K, -1)
+        a[:, idx] = actor.act(og, lv).reshape(B, len(idx))
+    return a
 
 
 def _intruder_players(intruders: IntruderPolicies, intruder_params: IntruderParams, N: int,
-                      K: int, gen: torch.Generator, greedy: bool) -> tuple[list, list]:
-    """The intruders' ``Policy`` groups and learned groups (as ``Actor``s sampling from
-    ``gen``), refusing an index in both."""
+                      K: int, noise: GumbelNoise, greedy: bool) -> tuple[list, list]:
+    """The intruders' ``Policy`` groups and learned groups (as ``Actor``s sampling with
+    ``noise``), refusing an index in both."""
     groups = intruder_groups(intruders, N)
     learned = _learned_groups(intruder_params, N, K)
     taken = [i for _, idx in groups for i in idx]
     clash = sorted({i for _, idx in learned for i in idx} & set(taken))
     if clash:
         raise ConfigError(f"intruders {clash} are given both a Policy and learned params")
-    return groups, [(Actor(p, gen, greedy), idx) for p, idx in learned]
+    return groups, [(Actor(p, None, greedy, noise), idx) for p, idx in learned]
 
 
 def _reset(cfg: WorldConfig, core: Core | None, tasks: list[Task], E: int,
@@ -460,12 +509,14 @@ def intruder_groups(intruders: IntruderPolicies, n: int) -> list[tuple[Policy, l
 
 
 def intruder_actions(groups, obs: np.ndarray, rng: np.random.Generator, cfg: WorldConfig,
-                      B: int, N: int, *, learned=(), always: bool = False, walk=None):
+                      B: int, N: int, *, learned=(), always: bool = False, walk=None,
+                      live: np.ndarray | None = None):
     """[B, N] intruder actions: the random walk (``walk(rng)``, default
     ``random_walk_actions`` from ``rng``; the rollout passes ``Core.intruder_walk``, which is
     that draw or, under ``intruder_paths = "per_task"``, the tasks' walks) where no policy is
-    assigned, ``Policy`` groups, then learned groups (``(Actor, indices)``); ``None`` (the core
-    plays the random walk itself) when nothing is assigned and ``always`` is False."""
+    assigned, ``Policy`` groups, then learned groups (``(Actor, indices)``, computing the
+    actions of the rows ``live`` [B] only when given); ``None`` (the core plays the random
+    walk itself) when nothing is assigned and ``always`` is False."""
     if not (groups or learned or always) or N == 0:
         return None
     ia = random_walk_actions(rng, (B, N), cfg) if walk is None else walk(rng)
@@ -474,8 +525,9 @@ def intruder_actions(groups, obs: np.ndarray, rng: np.random.Generator, cfg: Wor
         ia[:, idx] = np.asarray(pol.act(o, rng)).reshape(B, len(idx))
     for actor, idx in learned:
         K = actor.params["w1"].shape[0]
-        o = torch.from_numpy(np.ascontiguousarray(obs[:, idx])).view(K, B // K * len(idx), -1)
-        ia[:, idx] = actor(o).view(B, len(idx)).numpy()
+        o = np.ascontiguousarray(obs[:, idx]).reshape(K, B // K * len(idx), -1)
+        lv = None if live is None else np.repeat(live, len(idx)).reshape(K, -1)
+        ia[:, idx] = actor.act(o, lv).reshape(B, len(idx))
     return ia
 
 

@@ -11,7 +11,7 @@ from agents.checkpoint import load_checkpoint, save_checkpoint
 from agents.learners import FOMAML, GroupLearners, TrainConfig, make_learner
 from agents.learners.base import drive
 from agents.loss import reinforce_loss
-from agents.policy import PolicySpec, init_params, leaf
+from agents.policy import GumbelNoise, PolicySpec, init_params, leaf
 from agents.rollout import _collector_actions, rollout
 from scenarios.scenario import Scenario, ScenarioError, load_scenario
 from scenarios.sections import parse_agents
@@ -76,8 +76,9 @@ def test_an_agents_actions_ignore_another_agents_observation():
     other = obs.clone()
     other[:, 1::C] *= 100  # collector 1's observation
     for greedy in (False, True):
-        acts = [_collector_actions(groups, K, C, torch.Generator().manual_seed(7), greedy)(
-            o, None) for o in (obs, other)]
+        acts = [_collector_actions(groups, K, C, GumbelNoise(torch.Generator().manual_seed(7)),
+                                   greedy)(o.numpy().reshape(K * E, C, -1), None)
+                for o in (obs, other)]
         a, b = (x.reshape(K, E, C) for x in acts)
         assert np.array_equal(a[..., 0], b[..., 0])  # collector 0 unchanged
     assert not np.array_equal(a[..., 1], b[..., 1])  # collector 1 reacts to its own

@@ -7,8 +7,10 @@ import pytest
 import torch
 from torch import nn
 
+from agents import _kernels
 from agents.policy import (
     Actor,
+    GumbelNoise,
     PolicySpec,
     TorchPolicy,
     check_params,
@@ -147,6 +149,44 @@ def test_actor_is_sample_actions_of_logits_bit_for_bit():
                                                       noise=torch.empty(lg.shape)))
 
 
+def test_the_compiled_argmax_is_torchs():
+    """``agents._kernels``'s argmax takes torch's choice: the first maximum, a NaN the
+    largest (the first NaN), with and without the subtracted noise."""
+    rng = np.random.default_rng(0)
+    lg = rng.integers(-2, 3, (500, 5)).astype(np.float32)  # many ties
+    lg[rng.random(lg.shape) < 0.05] = np.nan
+    lg[:3] = np.nan
+    u = rng.integers(-1, 2, lg.shape).astype(np.float32)
+    out = np.empty(len(lg), np.int64)
+    _kernels.argmax(lg, out)
+    np.testing.assert_array_equal(out, torch.from_numpy(lg).argmax(-1).numpy())
+    _kernels.gumbel_argmax(lg, u, out)
+    np.testing.assert_array_equal(out, (torch.from_numpy(lg) - torch.from_numpy(u)).argmax(-1))
+
+
+def test_gumbel_noise_read_ahead_gives_the_values_of_the_draws_one_by_one():
+    """``GumbelNoise`` read ahead (several requests' values drawn and transformed in one
+    call, requests straddling the calls) takes exactly the values that ``sample_actions``'
+    own draws of the same sizes, one call each, subtract; and two actors sharing one noise
+    draw in the order of their calls, as two actors on one generator did."""
+    sizes = [int(n) for n in np.random.default_rng(0).integers(1, 3000, 60)]
+    ref, got = torch.Generator().manual_seed(7), GumbelNoise(torch.Generator().manual_seed(7),
+                                                              ahead=4999)
+    for n in sizes:
+        u = torch.rand(n, generator=ref)
+        u.clamp_(1e-12, 1.0).log_().neg_().log_()
+        np.testing.assert_array_equal(got.take(n), u.numpy())
+    p, q = init_params(SPEC, K, seed=1), init_params(SPEC, K, seed=2)
+    obs = [torch.randn(K, 9, 7) for _ in range(5)]
+    g = torch.Generator().manual_seed(3)
+    a, b = Actor(p, g), Actor(q, g)
+    want = [(a(o), b(o)) for o in obs]
+    noise = GumbelNoise(torch.Generator().manual_seed(3), ahead=1000)
+    a, b = Actor(p, None, noise=noise), Actor(q, None, noise=noise)
+    for o, (wa, wb) in zip(obs, want):
+        assert torch.equal(a(o), wa) and torch.equal(b(o), wb)
+
+
 # ------------------------------------------------------------------------------ rollout
 CFG = WorldConfig(horizon=12)
 TASKS = TaskSampler(CFG).sample(3, seed=0)
@@ -159,6 +199,36 @@ def biased(spec: PolicySpec, action: int, k: int = 1):
     p = {n: torch.zeros_like(v) for n, v in init_params(spec, k).items()}
     p["b3"][..., action] = 50.0
     return p
+
+
+def test_the_rollout_plays_on_one_torch_thread_and_restores_the_count():
+    """The episode loop runs torch on one thread and gives the caller's count back (also when
+    it fails); what it computes there does not depend on the count: the actors' logits and
+    noise at one and two threads are the same bits."""
+    p = init_params(CSPEC, 3, seed=0)
+    torch.set_num_threads(2)
+    try:
+        a = rollout(CFG, TASKS, p, 4, 1)
+        assert torch.get_num_threads() == 2
+        with pytest.raises(ConfigError):
+            rollout(CFG, TASKS, {0: p, 5: p}, 4, 1)  # refused while building the actors
+        with pytest.raises(ValueError):
+            rollout(CFG, TASKS, BrokenPolicy(), 4, 1)  # fails inside the loop
+        assert torch.get_num_threads() == 2
+        obs = torch.rand(20, 80, CSPEC.obs_dim, generator=torch.Generator().manual_seed(0))
+        q = init_params(CSPEC, 20, seed=1)
+        two = logits(q, obs), GumbelNoise(torch.Generator().manual_seed(2)).take(50000).copy()
+    finally:
+        torch.set_num_threads(1)
+    assert all(torch.equal(getattr(a, f), getattr(rollout(CFG, TASKS, p, 4, 1), f))
+               for f in ("obs", "actions", "rewards", "mask"))
+    assert torch.equal(two[0], logits(q, obs))
+    np.testing.assert_array_equal(two[1], GumbelNoise(torch.Generator().manual_seed(2)).take(50000))
+
+
+class BrokenPolicy:
+    def act(self, obs, rng):
+        raise ValueError("broken")
 
 
 def test_rollout_shapes_mask_and_metrics():
