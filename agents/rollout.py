@@ -40,7 +40,6 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from functools import partial
 
 import numpy as np
 import torch
@@ -354,8 +353,7 @@ def _collector_actions(params: Collector, K: int, C: int, noise: GumbelNoise,
         return lambda o, rng, live=None: actor.act(
             o.reshape(K, -1, o.shape[-1]), None if live is None else live.reshape(K, -1))
     if isinstance(params, Mapping):
-        return partial(_grouped_actions, K, [(Actor(p, None, greedy, noise), idx)
-                                             for p, idx in collector_groups(params, C, K)])
+        return _GroupActions(K, collector_groups(params, C, K), noise, greedy)
     if isinstance(params, Policy):
         return lambda o, rng, live=None: np.asarray(params.act(o.reshape(-1, o.shape[-1]), rng))
     raise ConfigError(f"the collector must be stacked parameters or a Policy (act(obs, rng)), "
@@ -378,18 +376,55 @@ def collector_groups(params: Mapping[int, Params], C: int, K: int
     return list(groups.values())
 
 
+class _GroupActions:
+    """``act`` of per-collector parameter groups: group g reads only its collectors'
+    observations (decentralised: no collector's action depends on another's) and samples
+    after the groups before it.  Groups of as many collectors each and parameters of the same
+    shapes play in ONE batched pass, their copies stacked group-major on the task axis (G·K
+    copies; per copy the same matmuls on data at the same memory alignment, and the same noise
+    in the same order, as one pass per group), when each group's block of every layer is a
+    whole number of 64-byte lines (B·c a multiple of 16 for groups of c collectors: MKL's
+    narrow gemm, e.g. the 5-action layer, rounds by alignment); other layouts play one pass
+    per group."""
+
+    def __init__(self, K: int, groups: list[tuple[Params, list[int]]], noise: GumbelNoise,
+                 greedy: bool) -> None:
+        self.K, self.stacked = K, None
+        self.each = [(Actor(p, None, greedy, noise), idx) for p, idx in groups]
+        sizes = {len(idx) for _, idx in groups}
+        shapes = {tuple((n, tuple(v.shape[1:])) for n, v in sorted(p.items()))
+                  for p, _ in groups}
+        if len(groups) > 1 and len(sizes) == 1 and len(shapes) == 1:
+            stacked = {n: torch.cat([p[n] for p, _ in groups]) for n in groups[0][0]}
+            self.perm = np.array([c for _, idx in groups for c in idx])
+            self.stacked = Actor(stacked, None, greedy, noise)
+
+    def __call__(self, obs: np.ndarray, rng: np.random.Generator,
+                 live: np.ndarray | None = None) -> np.ndarray:
+        B, C, D = obs.shape
+        G = len(self.each)
+        if self.stacked is None or B * (C // G) % 16:
+            return _grouped_actions(self.K, self.each, obs, rng, live)
+        K, c, perm = self.K, C // G, self.perm
+        og = _aligned((G, B, c, D))  # [G·K, E·c, D]: group g's collectors, rows k·E + e
+        np.copyto(og, obs[:, perm].reshape(B, G, c, D).transpose(1, 0, 2, 3))
+        lv = None if live is None else np.ascontiguousarray(
+            live[:, perm].reshape(B, G, c).transpose(1, 0, 2)).reshape(G * K, -1)
+        a = self.stacked.act(og.reshape(G * K, -1, D), lv).reshape(G, B, c)
+        out = np.empty((B, C), np.int64)
+        out[:, perm] = a.transpose(1, 0, 2).reshape(B, C)
+        return out
+
+
 def _aligned(shape: tuple[int, ...]) -> np.ndarray:
     """An empty float32 array in torch's allocation (64-byte aligned, as torch's own copies:
-    the groups' observations keep the alignment of the indexing copies they replace, which
-    MKL's narrow gemm, e.g. the 5-action layer, rounds by)."""
+    the groups' observations keep the alignment of the indexing copies they replace)."""
     return torch.empty(shape).numpy()
 
 
 def _grouped_actions(K: int, groups: list[tuple[Actor, list[int]]], obs: np.ndarray,
                      rng: np.random.Generator, live: np.ndarray | None = None) -> np.ndarray:
-    """The actions of per-collector parameter groups: group g reads only its collectors'
-    observations ``obs [B, C, D]`` (rows ``b = k·E + e``) and samples after the groups
-    before it (decentralised: no collector's action depends on another's observation)."""
+    """One pass per group: group g's actor on its collectors' rows of ``obs [B, C, D]``."""
     B, C, D = obs.shape
     a = np.empty((B, C), np.int64)
     for actor, idx in groups:

@@ -7,9 +7,10 @@ of N collectors, at the paper's scale.
 
 Paper scale (Table I): K = 20 tasks, I = 20 inner updates, E = 20 episodes, T = 50 slots,
 3 random-walk intruders, N collectors 2 m apart.  N groups share every rollout (one batched
-rollout of K×E episodes per inner update for all groups; ``agents.learners.groups``): only the
-policy passes, the losses and the Adam steps multiply.  The target (issue 10): N groups cost at
-most 1 + 0.25·(N − 1) times the one group's meta-iteration.
+rollout of K×E episodes per inner update for all groups; ``agents.learners.groups``), and
+groups of equal size share one batched policy pass per slot (``agents.rollout``): only the
+losses and the Adam steps multiply.  The target: N groups cost at most 1 + 0.25·(N − 1) times
+the one group's meta-iteration.
 
 Both learners start every timed meta-iteration from the same φ in every group (the one
 group's φ_0 copied into each), so their episodes have the same length distribution; the

@@ -11,8 +11,8 @@ from agents.checkpoint import load_checkpoint, save_checkpoint
 from agents.learners import FOMAML, GroupLearners, TrainConfig, make_learner
 from agents.learners.base import drive
 from agents.loss import reinforce_loss
-from agents.policy import GumbelNoise, PolicySpec, init_params, leaf
-from agents.rollout import _collector_actions, rollout
+from agents.policy import Actor, GumbelNoise, PolicySpec, init_params, leaf
+from agents.rollout import _collector_actions, _GroupActions, collector_groups, rollout
 from scenarios.scenario import Scenario, ScenarioError, load_scenario
 from scenarios.sections import parse_agents
 from uavswarm import ConfigError, TaskSampler, WorldConfig
@@ -82,6 +82,42 @@ def test_an_agents_actions_ignore_another_agents_observation():
         a, b = (x.reshape(K, E, C) for x in acts)
         assert np.array_equal(a[..., 0], b[..., 0])  # collector 0 unchanged
     assert not np.array_equal(a[..., 1], b[..., 1])  # collector 1 reacts to its own
+
+
+def test_equal_groups_play_in_one_pass_with_the_logits_of_one_pass_each():
+    """Groups of as many collectors each play in one stacked pass (``_GroupActions``): the
+    logits of every group are those of its own pass, bit for bit, and so are the sampled
+    actions (one noise shared in group order), on flying rows and with some rows ended."""
+    cfg = WorldConfig(collectors=4)
+    spec = PolicySpec.for_collector(cfg)
+    K, E, C = 4, 4, 4
+    rng = np.random.default_rng(0)
+    obs = rng.uniform(0, 1, (K * E, C, spec.obs_dim)).astype(np.float32)
+    for layout in ({c: init_params(spec, K, seed=c) for c in range(C)},
+                   {0: (p := init_params(spec, 1, seed=5)), 2: p,
+                    1: (q := init_params(spec, K, seed=6)), 3: q}):
+        groups = collector_groups(layout, C, K)
+        for live in (None, rng.random((K * E, C)) < 0.6):
+            one = _GroupActions(K, groups, GumbelNoise(torch.Generator().manual_seed(3)), False)
+            assert one.stacked is not None
+            got = one(obs, None, live)
+            noise = GumbelNoise(torch.Generator().manual_seed(3))
+            each = [(Actor(p, None, False, noise), idx) for p, idx in groups]
+            want = np.empty_like(got)
+            with torch.inference_mode():
+                for g, (actor, idx) in enumerate(each):
+                    lv = None if live is None else live[:, idx].reshape(K, -1)
+                    og = np.ascontiguousarray(obs[:, idx]).reshape(K, -1, spec.obs_dim)
+                    a = actor.act(og, lv)
+                    want[:, idx] = a.reshape(K * E, len(idx))
+                    mine = next(iter(actor._shapes.values())).flat
+                    block = next(iter(one.stacked._shapes.values())).flat
+                    n = len(mine)
+                    flying = slice(None) if live is None else live[:, idx].reshape(-1)
+                    np.testing.assert_array_equal(block[g * n:(g + 1) * n][flying], mine[flying])
+            if live is not None:
+                got[~live] = want[~live] = 0
+            np.testing.assert_array_equal(got, want)
 
 
 def test_a_groups_gradient_is_zero_for_every_other_group():
