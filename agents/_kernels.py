@@ -9,6 +9,8 @@ small torch or numpy calls, with the same values bit for bit.
 - The policy's hidden layers on the rows of the agents still flying (:func:`hidden`; the
   ``agents.policy.Actor`` uses it only where it gives torch's bits).
 - A slot's experience written into the rollout's buffers (:func:`record`).
+- The loss's reward-to-go (:func:`reward_to_go`) and the positions of the flown slots
+  (:func:`flown_index`, the order of a stable sort).
 
 Each is called once per slot (or per loss) on arrays of a few hundred rows, where one torch
 or numpy call costs a dispatch and a temporary, as much as its arithmetic at these sizes.
@@ -97,6 +99,35 @@ def hidden(obs, live, w1, b1, w2, b2, h2):
             for h in range(H2):
                 v = a2[h] + B2[h]
                 out[h] = zero if v <= zero else v
+
+
+@njit(**_opts)
+def reward_to_go(r, gamma, acc, g):
+    """``g[i, t] = r[i, t] + γ·g[i, t+1]`` backwards over the slots of ``r`` [R, T]
+    (Σ_{j≥t} γ^(j−t) r_j), ``acc`` [R] the zeros to start from, every operation in ``r``'s
+    dtype and rounded once: numpy's loop over the slots, row by row."""
+    R, T = r.shape
+    for i in range(R):
+        a = acc[i]
+        for t in range(T - 1, -1, -1):
+            a = r[i, t] + gamma * a
+            g[i, t] = a
+
+
+@njit(**_opts)
+def flown_index(flat, idx):
+    """``idx[k]``: the positions of ``flat[k]``'s True entries in increasing order, then 0
+    (``flat`` [K, L] bool, ``idx`` [K, N] int64 with N ≥ every row's count)."""
+    K, L = flat.shape
+    N = idx.shape[1]
+    for k in range(K):
+        j = 0
+        for i in range(L):
+            if flat[k, i]:
+                idx[k, j] = i
+                j += 1
+        for jj in range(j, N):
+            idx[k, jj] = 0
 
 
 @njit(**_opts)

@@ -34,6 +34,7 @@ import torch
 
 from uavswarm.core import COLLISION
 
+from . import _kernels
 from .config import LossConfig
 from .policy import Params, collision_logits, logits
 from .rollout import Rollout
@@ -47,15 +48,14 @@ def returns(rewards: torch.Tensor, mask: torch.Tensor, gamma: float,
     """``[..., T]`` rewards → the weight of each log-probability in eq. (6), ``[..., T]``."""
     r = rewards * mask
     T = r.shape[-1]
-    if reward_to_go:  # Σ_{i≥t} γ^(i−t) r_i backwards over the slots, in numpy: the per-slot
-        # steps cost less than torch's (a [20, 20, 47] batch measured 0.56 → 0.13 ms), same values
+    if reward_to_go:  # Σ_{i≥t} γ^(i−t) r_i backwards over the slots, compiled: one pass
+        # instead of a torch or numpy step per slot, the same operations in the same dtype
         rn = r.detach().numpy()
         g = np.empty_like(rn)
-        acc = np.zeros_like(rn[..., 0])
-        gam = rn.dtype.type(gamma)  # γ in the rewards' precision, as torch rounds it
-        for t in range(T - 1, -1, -1):
-            acc = rn[..., t] + gam * acc
-            g[..., t] = acc
+        if rn.size:
+            rows = rn.reshape(-1, T)
+            _kernels.reward_to_go(rows, rn.dtype.type(gamma),  # γ rounded as torch rounds it
+                                  np.zeros(len(rows), rn.dtype), g.reshape(-1, T))
         return torch.from_numpy(g) * mask
     disc = gamma ** torch.arange(1, T + 1, dtype=r.dtype)  # γ^i, i = 1..H
     return torch.flip(torch.cumsum(torch.flip(r * disc, [-1]), -1), [-1]) * mask
@@ -133,9 +133,9 @@ def flown_rows(mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     flat = mask.reshape(K, -1)
     n = flat.sum(-1)
     N = max(int(n.max()), 1) if n.numel() else 1
-    idx = torch.argsort((~flat).to(torch.uint8), dim=1, stable=True)[:, :N]
-    valid = torch.arange(N) < n.unsqueeze(-1)
-    return idx.masked_fill_(~valid, 0), valid
+    idx = torch.empty(K, N, dtype=torch.int64)  # a stable sort's order, one compiled pass
+    _kernels.flown_index(np.ascontiguousarray(flat.numpy()), idx.numpy())
+    return idx, torch.arange(N) < n.unsqueeze(-1)
 
 
 def flown_batch(batch: Rollout) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:

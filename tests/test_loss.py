@@ -259,6 +259,23 @@ def test_flown_rows_by_hand():
     assert idx[1].tolist() == [0, 1, 2, 3, 4] and valid[1].all()
 
 
+def test_flown_rows_are_a_stable_sorts_order():
+    """On random masks (every row flown, none, some): the first N positions of a stable sort
+    of the unflown flag, the padding 0."""
+    from agents.loss import flown_rows
+    g = torch.Generator().manual_seed(1)
+    for p in (0.0, 0.3, 1.0):
+        mask = torch.rand(5, 7, 11, generator=g) < p
+        mask[0] = p > 0.5  # a task with none or all flown
+        flat = mask.reshape(5, -1)
+        n = flat.sum(-1)
+        N = max(int(n.max()), 1)
+        want = torch.argsort((~flat).to(torch.uint8), dim=1, stable=True)[:, :N]
+        valid = torch.arange(N) < n.unsqueeze(-1)
+        idx, v = flown_rows(mask)
+        assert torch.equal(v, valid) and torch.equal(idx, want.masked_fill(~valid, 0))
+
+
 def test_padding_never_reaches_the_loss():
     """The loss runs the network on the flown slots only: NaN in the padding's
     observations and actions changes neither the loss nor its gradient, and tasks with
@@ -293,7 +310,7 @@ def test_padding_never_reaches_the_loss():
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("gamma", [0.0, 0.5, 0.99, 1.0])
 def test_reward_to_go_matches_the_torch_loop(dtype, gamma):
-    """The numpy reward-to-go is the torch loop it replaced, bit for bit."""
+    """The compiled reward-to-go is the torch loop, bit for bit (signs of zero too)."""
     g = torch.Generator().manual_seed(7)
     r = torch.randn(4, 5, 9, generator=g, dtype=dtype) * 50
     mask = (torch.rand(4, 5, 9, generator=g) < 0.7).to(dtype)
@@ -304,6 +321,7 @@ def test_reward_to_go_matches_the_torch_loop(dtype, gamma):
         ref[..., t] = acc
     got = returns(r, mask, gamma, reward_to_go=True)
     assert got.dtype == dtype and torch.equal(got, ref * mask)
+    assert torch.equal(torch.signbit(got), torch.signbit(ref * mask))
 
 
 def test_an_empty_batch_is_refused_by_shape():
