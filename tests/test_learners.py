@@ -2,6 +2,7 @@
 Reptile's step, joint learning, resumption, a learning smoke test, and the decentralised
 multi-agent learners (TrainConfig's validation: tests/test_config.py)."""
 
+import copy
 import dataclasses
 
 import numpy as np
@@ -10,10 +11,11 @@ import torch
 
 from agents.checkpoint import load_checkpoint, save_checkpoint
 from agents.learners import ALGOS, LEARNERS, TrainConfig, make_learner
+from agents.learners.base import MetaStep
 from agents.learners.maml import inner_sgd
 from agents.loss import reinforce_loss
 from agents.multiagent import AgentGroup, DecentralisedLearners, pursuit_groups
-from agents.policy import select
+from agents.policy import PolicySpec, init_params, select
 from agents.rollout import rollout
 from uavswarm import ConfigError, TaskSampler, WorldConfig
 
@@ -156,6 +158,28 @@ def test_fomaml_first_plus_last_and_per_task_meta_steps():
     per.step(), mean.step()
     for n in per.phi:
         torch.testing.assert_close(per.phi[n], mean.phi[n], rtol=1e-4, atol=1e-6)
+
+
+def test_the_meta_steps_foreach_adam_is_the_per_tensor_adam():
+    """``MetaStep``'s Adam runs its foreach form: φ and the moments after many per-task steps
+    of gradients of every scale are those of torch's per-tensor Adam, bit for bit; a state
+    saved without the setting (foreach=None) resumes foreach, with the same values."""
+    phi = init_params(PolicySpec(7, 5, (6, 4)), 1, seed=0)
+    ref = {n: v.clone().requires_grad_(True) for n, v in phi.items()}
+    meta, adam = MetaStep(phi, "adam", 0.01), torch.optim.Adam(list(ref.values()), lr=0.01)
+    rng = torch.Generator().manual_seed(0)
+    for i in range(60):
+        g = {n: torch.randn(v.shape, generator=rng) * 10.0 ** (i % 5 - 2) for n, v in phi.items()}
+        meta(g)
+        for n, v in ref.items():
+            v.grad = g[n].clone()
+        adam.step()
+        if i == 30:
+            meta.load_state_dict(copy.deepcopy(adam.state_dict()))  # foreach=None there
+            assert meta.adam.param_groups[0]["foreach"] is True
+    for n in phi:
+        assert torch.equal(phi[n], ref[n].detach()), n
+        assert torch.equal(meta.adam.state[phi[n]]["exp_avg_sq"], adam.state[ref[n]]["exp_avg_sq"])
 
 
 def maml_objective(phi, inner_batches, outer, lr, loss_cfg, K):

@@ -304,7 +304,11 @@ class MetaStep:
 
     def __init__(self, phi: Params, kind: str, lr: float) -> None:
         self.phi, self.kind, self.lr = phi, kind, lr
-        self.adam = torch.optim.Adam(list(phi.values()), lr=lr) if kind == "adam" else None
+        # foreach: the same arithmetic on the six tensors per call (the same values as the
+        # per-tensor loop, tested), fewer dispatches: ``meta_steps = "per_task"`` steps K
+        # times per meta-iteration
+        self.adam = torch.optim.Adam(list(phi.values()), lr=lr, foreach=True) \
+            if kind == "adam" else None
 
     @torch.no_grad()
     def __call__(self, grad: Params) -> None:
@@ -313,7 +317,7 @@ class MetaStep:
                 v.sub_(self.lr * grad[n])
             return
         for n, v in self.phi.items():
-            v.grad = grad[n].detach().clone()
+            v.grad = grad[n].detach()  # Adam only reads it
         self.adam.step()
         for v in self.phi.values():
             v.grad = None
@@ -326,6 +330,8 @@ class MetaStep:
             if state is None:
                 raise ConfigError("learner state lacks the meta optimiser's (Adam) state")
             self.adam.load_state_dict(state)
+            for group in self.adam.param_groups:  # a state saved without it says foreach=None
+                group["foreach"] = True
 
 
 class MetaLearner(Learner):
