@@ -15,7 +15,8 @@ the one group's meta-iteration.
 Both learners start every timed meta-iteration from the same φ in every group (the one
 group's φ_0 copied into each), so their episodes have the same length distribution; the
 mean episode length of each is shown, and the ratio per episode-slot played corrects for what
-difference remains.  torch runs on ``--threads`` thread(s).
+difference remains.  torch runs on ``--threads`` thread(s).  The CPU columns give the
+process's CPU seconds per meta-iteration beside the wall time.
 """
 
 from __future__ import annotations
@@ -53,19 +54,21 @@ def timed(learner, phi: dict, reps: int) -> dict:
             lengths.append((target._last.length.sum(), target._last.length.size))
             return out
         target._play = counting
-    secs = []
+    secs, cpus = [], []
     for _ in range(reps):
         with torch.no_grad():
             for m in members(learner):
                 for n, v in m.phi.items():
                     v.copy_(phi[n])
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         learner.step()
         secs.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
     if target is not None:
         del target._play
     slots = sum(s for s, _ in lengths)
     return {"seconds": statistics.median(secs), "best": min(secs),
+            "cpu": statistics.median(cpus),
             "length": slots / max(sum(n for _, n in lengths), 1),
             "slot_seconds": sum(secs) / max(slots, 1)}
 
@@ -93,7 +96,8 @@ def main(argv=None) -> None:
           f"E={tc.episodes} T=50, 3 intruders; torch {torch.__version__}, {args.threads} "
           f"thread(s), {os.cpu_count()} CPU(s), {platform.processor() or '?'}\n")
     head = (f"{'collectors':>10}{'1 group s/it':>14}{'N groups s/it':>15}{'ratio':>7}"
-            f"{'target':>8}{'ep. length 1/N':>16}{'ratio/slot':>12}")
+            f"{'target':>8}{'ep. length 1/N':>16}{'ratio/slot':>12}{'CPU s/it 1/N':>16}"
+            f"{'CPU ratio':>11}")
     print(head)
     print("-" * len(head))
     for n in args.collectors:
@@ -108,10 +112,13 @@ def main(argv=None) -> None:
         print(f"{n:>10}{a['seconds']:>14.3f}{b['seconds']:>15.3f}"
               f"{b['seconds'] / a['seconds']:>6.2f}x{1 + 0.25 * (n - 1):>7.2f}x"
               f"{a['length']:>9.1f} /{b['length']:>5.1f}"
-              f"{b['slot_seconds'] / a['slot_seconds']:>11.2f}x")
+              f"{b['slot_seconds'] / a['slot_seconds']:>11.2f}x"
+              f"{a['cpu']:>8.3f} /{b['cpu']:>6.3f}{b['cpu'] / a['cpu']:>10.2f}x")
     print("\nratio = N groups / 1 group (median s per meta-iteration, the same world); target "
           "= 1 + 0.25 (N - 1);\nep. length: mean slots per collector-episode; ratio/slot: the "
-          "same ratio per slot played.")
+          "same ratio per slot played;\nCPU: the process's CPU seconds (all its threads) per "
+          "meta-iteration (median), which other jobs on a shared\nmachine change less than the "
+          "wall time.")
 
 
 if __name__ == "__main__":
