@@ -9,8 +9,9 @@ small torch or numpy calls, with the same values bit for bit.
 - The policy's hidden layers on the rows of the agents still flying (:func:`hidden`; the
   ``agents.policy.Actor`` uses it only where it gives torch's bits).
 - A slot's experience written into the rollout's buffers (:func:`record`).
-- The loss's reward-to-go (:func:`reward_to_go`) and the positions of the flown slots
-  (:func:`flown_index`, the order of a stable sort).
+- The loss's reward-to-go (:func:`reward_to_go`), the positions of the flown slots
+  (:func:`flown_index`, the order of a stable sort) and their observations
+  (:func:`gather_rows`).
 
 Each is called once per slot (or per loss) on arrays of a few hundred rows, where one torch
 or numpy call costs a dispatch and a temporary, as much as its arithmetic at these sizes.
@@ -141,3 +142,12 @@ def record(t, obs, actions, rewards, mask, o_buf, a_buf, r_buf, m_buf):
         a_buf[i, t] = actions[i]
         r_buf[i, t] = rewards[i]
         m_buf[i, t] = mask[i]
+
+
+@njit(**_opts)
+def gather_rows(src, idx, out):
+    """``out[k, j] = src[k, idx[k, j]]`` for ``src`` [K, L, D], ``idx`` [K, N]: rows copied."""
+    K, N = idx.shape
+    for k in range(K):
+        for j in range(N):
+            out[k, j] = src[k, idx[k, j]]

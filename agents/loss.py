@@ -143,7 +143,9 @@ def flown_batch(batch: Rollout) -> tuple[torch.Tensor, torch.Tensor, torch.Tenso
     observations and actions of those rows, gathered once for every term of the loss."""
     K, M, T, D = batch.obs.shape
     idx, valid = flown_rows(batch.mask)
-    obs = batch.obs.reshape(K, M * T, D).gather(1, idx.unsqueeze(-1).expand(-1, -1, D))
+    src = batch.obs.detach().reshape(K, M * T, D)
+    obs = torch.empty(K, idx.shape[1], D, dtype=src.dtype)
+    _kernels.gather_rows(src.numpy(), idx.numpy(), obs.numpy())  # torch's gather: copies
     return idx, valid, obs, batch.actions.reshape(K, M * T).gather(1, idx)
 
 

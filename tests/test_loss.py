@@ -261,8 +261,9 @@ def test_flown_rows_by_hand():
 
 def test_flown_rows_are_a_stable_sorts_order():
     """On random masks (every row flown, none, some): the first N positions of a stable sort
-    of the unflown flag, the padding 0."""
-    from agents.loss import flown_rows
+    of the unflown flag, the padding 0; ``flown_batch`` gathers those rows' observations and
+    actions as ``torch.gather`` does."""
+    from agents.loss import flown_batch, flown_rows
     g = torch.Generator().manual_seed(1)
     for p in (0.0, 0.3, 1.0):
         mask = torch.rand(5, 7, 11, generator=g) < p
@@ -274,6 +275,15 @@ def test_flown_rows_are_a_stable_sorts_order():
         valid = torch.arange(N) < n.unsqueeze(-1)
         idx, v = flown_rows(mask)
         assert torch.equal(v, valid) and torch.equal(idx, want.masked_fill(~valid, 0))
+        obs = torch.randn(5, 7, 11, 3, generator=g)
+        z = np.zeros((5, 7))
+        batch = Rollout(obs=obs, actions=torch.randint(0, 3, (5, 7, 11), generator=g),
+                        rewards=torch.zeros(5, 7, 11), mask=mask, data_collected=z,
+                        success=z.astype(bool), cause=z.astype(np.int8), episode_return=z,
+                        length=mask.sum(-1).numpy())
+        _, _, o, a = flown_batch(batch)  # the rows torch.gather takes
+        assert torch.equal(o, obs.reshape(5, -1, 3).gather(1, idx[..., None].expand(-1, -1, 3)))
+        assert torch.equal(a, batch.actions.reshape(5, -1).gather(1, idx))
 
 
 def test_padding_never_reaches_the_loss():
