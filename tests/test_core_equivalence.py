@@ -1,90 +1,70 @@
-"""The compiled core plays the same episodes as the numpy core it replaced.
+"""The core plays the recorded golden trajectories bit for bit.
 
-``tests/_core_reference.py`` is that numpy core, frozen.  Both cores get the same tasks, seeds
-and random actions; every slot their positions, headings, velocities, observations, rewards,
-collected data, endings, causes and GN data must agree.  They are in fact bit-identical (the
-compiled kernels do the same IEEE operations in the same order and leave the transcendental
-functions to numpy), which the tolerances below would also let pass at 1e−5 m.
+``tests/data/core_trajectories.npz`` holds, for every world of
+``tests/data/record_trajectories.py`` (the paper's world with 10,000 rows, several collectors,
+endpoint collisions, intruder rewards, no sensing, frozen rows and partial resets, float64,
+the relative/ego/ego_cpa frames, per-task intruder paths, per-task channels, the proximity
+shaping, per-row seeds), a digest of every state and result array at every slot.  The core
+replays each world from the same seeds and must give the same bytes: positions, headings,
+velocities, observations, rewards, collected data, endings, causes, connections and GN data.
+A change meant to move these numbers re-records the file
+(``python tests/data/record_trajectories.py``) and says why in its commit.
 """
 
 from __future__ import annotations
 
-import dataclasses
+import json
 
 import numpy as np
 import pytest
 
-from tests import _core_reference as ref
-from uavswarm import Core, TaskSampler, WorldConfig
-
-STATE = ("pos", "heading", "vel", "present", "t", "ended", "success", "cause", "data_collected",
-         "episode_return", "connected", "gn_remaining")
-RESULT = ("collector_obs", "intruder_obs", "collector_reward", "intruder_reward", "collected",
-          "terminated", "active", "done")
-
-
-def _same(new, old, what: str) -> None:
-    new, old = np.asarray(new), np.asarray(old)
-    assert new.shape == old.shape, what
-    if new.dtype.kind == "f":
-        tol = 1e-5 if what in ("pos", "vel") else 1e-6
-        np.testing.assert_allclose(new, old, rtol=0, atol=tol, err_msg=what)
-        assert np.array_equal(new, old), f"{what}: not bit-identical"
-    else:
-        np.testing.assert_array_equal(new, old, err_msg=what)
+from tests.data.record_trajectories import (
+    FIELDS,
+    PATH,
+    WORLDS,
+    canonical,
+    load,
+    play,
+    slot_difference,
+)
+from uavswarm import CAUSES
 
 
-def _replay(cfg: WorldConfig, B: int, steps: int, seed: int, autoreset: bool,
-            intruder_actions: bool = False) -> int:
-    """Play ``steps`` slots of B rows through both cores; returns the episodes that ended."""
-    tasks = TaskSampler(cfg).sample(B, seed=seed)
-    new, old = Core(cfg, B), ref.Core(cfg, B)
-    results = new.reset(tasks, seed=seed), old.reset(tasks, seed=seed)
-    rng = np.random.default_rng(seed + 1)
-    ended = 0
-    for _ in range(steps):
-        for name in RESULT:
-            _same(getattr(results[0], name), getattr(results[1], name), name)
-        for name in STATE:
-            _same(getattr(new, name), getattr(old, name), name)
-        a = rng.integers(0, cfg.n_actions, (B, cfg.collectors))
-        ia = rng.integers(0, cfg.intruder_headings, (B, cfg.intruders)) \
-            if intruder_actions else None
-        results = new.step(a, ia, autoreset=autoreset), old.step(a, ia, autoreset=autoreset)
-        ended += int(results[0].terminated.sum())
-    return ended
+@pytest.fixture(scope="module")
+def recording():
+    return load(PATH)
 
 
-def test_ten_thousand_random_episodes_match_the_numpy_core():
-    """10,000 rows, each playing its random episodes to the end (autoreset: later slots start
-    new ones), in the paper's world."""
-    cfg = WorldConfig()
-    ended = _replay(cfg, 10_000, cfg.horizon + 10, seed=0, autoreset=True)
-    assert ended >= 10_000  # every row's first episode ended, many later ones too
+def test_the_recording_is_of_these_worlds(recording):
+    meta, rec = recording
+    assert meta["worlds"] == json.loads(canonical(WORLDS)), \
+        "WORLDS changed since the recording: re-record (python tests/data/record_trajectories.py)"
+    assert sorted(rec) == sorted(WORLDS) and meta["fields"] == list(FIELDS)
+    for name, spec in WORLDS.items():
+        assert rec[name]["digest"].shape == (spec["steps"] + 1, len(FIELDS)), name
 
 
-@pytest.mark.parametrize("changes", [
-    {"collectors": 3, "intruders": 2, "max_sensed": 4},
-    {"collectors": 2, "intruders": 0, "collision_check": "endpoint"},
-    {"collectors": 1, "intruders": 5, "intruder_reward": "avoid", "knows_center": True},
-    {"collectors": 4, "intruders": 1, "max_sensed": 0, "intruder_reward": "pursue"},
-])
-def test_other_worlds_match_the_numpy_core(changes):
-    cfg = dataclasses.replace(WorldConfig(), **changes)
-    assert _replay(cfg, 500, cfg.horizon + 5, seed=3, autoreset=True, intruder_actions=True) > 0
+ALL = {"goal", "collision", "lost"}
+SHOWS = {"three_collectors": ALL | {"collector partner"},
+         "pursue_blind": ALL | {"collector partner"},
+         "endpoint": {"goal", "lost"}, "frozen_rows": ALL, "relative": ALL, "ego": ALL,
+         "ego_cpa": ALL, "channel": ALL, "proximity": ALL}
+"""Endings each world's trajectory shows in its state (with autoreset and one collector a row
+is reset in the slot that ends it, so its cause is never seen)."""
 
 
-def test_frozen_rows_and_float64_match_the_numpy_core():
-    """Without autoreset, done rows stay frozen; a float64 core matches too."""
-    cfg = WorldConfig()
-    _replay(cfg, 300, cfg.horizon + 3, seed=5, autoreset=False)
-    tasks = TaskSampler(cfg).sample(50, seed=1)
-    new, old = Core(cfg, 50, dtype=np.float64), ref.Core(cfg, 50, dtype=np.float64)
-    new.reset(tasks, seed=2), old.reset(tasks, seed=2)
-    rng = np.random.default_rng(0)
-    for _ in range(cfg.horizon):
-        a = rng.integers(0, cfg.n_actions, (50, cfg.collectors))
-        r0, r1 = new.step(a, autoreset=True), old.step(a, autoreset=True)
-        for name in RESULT:
-            _same(getattr(r0, name), getattr(r1, name), name)
-    _same(new.pos, old.pos, "pos")
+@pytest.mark.parametrize("name", list(WORLDS))
+def test_the_core_replays_the_recorded_trajectory(name, recording):
+    meta, rec = recording
+    causes, ended, partners, slots = set(), 0, 0, 0
+    for s, slot in enumerate(play(WORLDS[name])):
+        diff = slot_difference(name, s, slot, rec[name], meta["kept_rows"])
+        assert diff is None, f"{diff}; recorded with numpy {meta['numpy']}, numba " \
+                             f"{meta['numba']} on {meta['machine']}"
+        causes |= {CAUSES[c] for c in np.unique(slot["cause"])}
+        ended += int(slot["terminated"].sum())
+        partners += int(slot["collided_with_collector"].sum())
+        slots += 1
+    assert slots == len(rec[name]["digest"])
+    assert ended > 0  # the world's episodes do end within the recording
+    assert causes | ({"collector partner"} if partners else set()) >= SHOWS.get(name, set())

@@ -6,8 +6,8 @@ functions (``cos``, ``sin`` of the new headings, and eqs. (3)–(4) through
 ``uavswarm.channel.rate_at``) stay numpy's, on the same contiguous ``[C, B]`` arrays as
 before, because numba's ``sinf``/``powf``/``log2f`` round differently from numpy's SIMD loops
 in the last bit; every other operation is IEEE ``+ − × ÷ √ min max`` in the same order and dtype
-as the numpy expressions it replaces, so trajectories, observations and rewards are the same
-bit for bit (tests/test_core_equivalence.py replays episodes through the old numpy core).
+as the numpy expressions it replaced, so trajectories, observations and rewards stayed the same
+bit for bit (tests/test_core_equivalence.py replays recorded golden trajectories).
 
 State arrays are the core's batch-last ``[U, B]``, ``[C, B]``, ``[G, B]`` arrays, changed in
 place; ``k`` holds the world's constants in the state's dtype (indices ``K_*``), ``k64`` the
