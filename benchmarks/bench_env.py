@@ -5,6 +5,7 @@ One run, one machine, one table::
     python benchmarks/bench_env.py              # ~3 s per measurement
     python benchmarks/bench_env.py --quick      # ~0.5 s per measurement
     python benchmarks/bench_env.py --compare mpe2   # only MPE2 beside uavswarm (or: none)
+    python benchmarks/bench_env.py --tune-malloc    # glibc keeps freed memory (see below)
 
 The comparison libraries come with ``pip install -e ".[bench]"``; one asked for by
 ``--compare`` (default: both) that is missing is an error, not a silently empty row.  MPE2's
@@ -24,11 +25,19 @@ Each measurement is split into 5 chunks after a warm-up, the chunks of all rows 
 machines are shared and noisy) and the best one, and the median rate
 per second of CPU time of the benchmark's thread (``time.thread_time``), which another job's
 load on the shared machine changes far less than the wall-time rates.
+
+``--tune-malloc`` raises glibc's mmap and trim thresholds for this process before anything
+runs (``keep_freed_memory``): at large B a step's fresh observation arrays (2 MB at B = 8192)
+are otherwise often handed back to the OS when freed and faulted in again by the next step.
+The library never does this itself (it does not change its process); the option shows what a
+program that opts in gets, and applies to every row of the run alike.
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
+import ctypes.util
 import os
 import platform
 import statistics
@@ -45,6 +54,29 @@ if ROOT not in sys.path:  # run from a checkout without installing
 from uavswarm import Core, TaskSampler, WorldConfig  # noqa: E402
 
 CHUNKS = 5
+_M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_THRESHOLD = -1, -2, -3
+
+
+def keep_freed_memory() -> bool:
+    """Let glibc keep freed memory in this process (``mallopt``: mmap threshold 256 MB, or the
+    largest this glibc accepts, trim threshold 512 MB, top pad 64 MB); returns whether every
+    setting was taken (False off glibc)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):
+        name = ctypes.util.find_library("c")
+        if name is None:
+            return False
+        try:
+            mallopt = ctypes.CDLL(name).mallopt
+        except (OSError, AttributeError):
+            return False
+    # some glibc versions refuse an mmap threshold above HEAP_MAX_SIZE / 2 (32 MB on 64-bit)
+    ok = any(mallopt(_M_MMAP_THRESHOLD, size) for size in (256 << 20, 32 << 20, 512 << 10))
+    ok = bool(mallopt(_M_TRIM_THRESHOLD, 512 << 20)) and ok
+    return bool(mallopt(_M_TOP_PAD, 64 << 20)) and ok
 
 
 def measure(steps: dict[str, Callable[[], int]], seconds: float, warmup: float
@@ -185,7 +217,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--compare", nargs="+", default=["mpe2", "vmas"],
                    choices=["mpe2", "vmas", "none"],
                    help="comparison libraries (default mpe2 vmas; each must be installed)")
+    p.add_argument("--tune-malloc", action="store_true",
+                   help="let glibc keep freed memory in this process (keep_freed_memory)")
     args = p.parse_args(argv)
+    if args.tune_malloc and not keep_freed_memory():
+        sys.exit("bench_env: --tune-malloc: glibc's mallopt is not available here")
     compare = [c for c in args.compare if c != "none"]
     for lib in compare:
         need(lib)
@@ -196,7 +232,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"# {platform.node()} | {platform.processor() or platform.machine()} | "
           f"{os.cpu_count()} CPUs | Python {platform.python_version()} | numpy {np.__version__}")
     print(f"# world: the paper's defaults (C={cfg.collectors}, N={cfg.intruders}, "
-          f"T={cfg.horizon}); {seconds:g} s per measurement, median of {CHUNKS} chunks")
+          f"T={cfg.horizon}); {seconds:g} s per measurement, median of {CHUNKS} chunks; "
+          f"malloc {'tuned (--tune-malloc)' if args.tune_malloc else 'as glibc sets it'}")
     rows: list[tuple[str, str, Callable[[], int] | None, str]] = []
     env, why = uavswarm_parallel_env()
     rows.append(("uavswarm.parallel_env() loop", "1", ParallelLoop(env) if env else None,

@@ -673,16 +673,6 @@ def test_integral_floats_and_unsigned_ints_are_accepted():
     np.testing.assert_array_equal(ra.collector_obs, rb.collector_obs)
 
 
-def test_malloc_tuning_is_idempotent_and_optional(monkeypatch):
-    from uavswarm import _malloc
-
-    first = _malloc.keep_freed_memory()
-    assert isinstance(first, bool) and _malloc.keep_freed_memory() is first
-    monkeypatch.setattr(_malloc, "_done", False)
-    monkeypatch.setenv("UAVSWARM_NO_MALLOC_TUNING", "1")
-    assert _malloc.keep_freed_memory() is False
-
-
 def test_several_collectors_start_apart_and_fly_without_colliding():
     from uavswarm import Core, TaskSampler, WorldConfig
 

@@ -68,7 +68,6 @@ from typing import NamedTuple
 import numpy as np
 
 from . import _kernels, channel
-from ._malloc import keep_freed_memory
 from .config import ConfigError, WorldConfig
 from .layout import (
     CPA_HORIZON,
@@ -185,8 +184,6 @@ class Core:
                 or batch_size < 1:
             raise ConfigError(f"batch_size must be a positive integer, got {batch_size!r}")
         self.B = B = int(batch_size)
-        if B >= 256:
-            keep_freed_memory()  # see uavswarm/_malloc.py: measured 1.4× faster steps at 8192
         self.C, self.N, self.U = cfg.collectors, cfg.intruders, cfg.n_uavs
         self.dtype = f = np.dtype(dtype).type
         self.rng = np.random.default_rng()
@@ -535,8 +532,7 @@ class Core:
             intruder_obs: ``False`` skips building the intruders' observations, and the
                 result's ``intruder_obs`` is ``None``: for callers that read none (the
                 intruders random-walk or follow their task's paths, e.g. a rollout with no
-                intruder policy); at B = 8192 they were about a fifth of the step's time
-                (1,120 against 892 µs per call, benchmarks/README.md).  Nothing else changes.
+                intruder policy).  Nothing else changes.
         """
         if not self._reset_called:
             raise RuntimeError("step() called before reset()")
