@@ -212,7 +212,7 @@ class EvalResult:
             for m in METRICS:
                 out[prefix + m] = float(np.mean(rows[m]))
                 out[prefix + m + "_ci"] = ci95(rows[m])
-            for c in (*CAUSES[1:], *SPLIT):
+            for c in (*CAUSES[1:], *SPLIT, "collision_unsensed"):
                 if f"cause_{c}" in rows:
                     out[f"{prefix}cause_{c}"] = int(rows[f"cause_{c}"].sum())
         out["ci"] = "student-t 95%"
@@ -245,8 +245,15 @@ def protocol_streams(seed: int) -> tuple[np.random.Generator, np.random.Generato
 def evaluate(cfg: WorldConfig, tasks: Sequence[Task], phi: AgentParams, updates: int = 20,
              episodes: int = 20, lr: float = 0.02, eval_episodes: int = 20, seed: int = 0,
              greedy: bool = True, intruders: IntruderPolicies = None,
-             loss_cfg: LossConfig | None = None) -> EvalResult:
-    """The Table II protocol (see the module docstring) on ``tasks`` from initialisation φ."""
+             loss_cfg: LossConfig | None = None,
+             collision_mask: float | None = None,
+             adapt_intruder_paths: str | None = None) -> EvalResult:
+    """The Table II protocol (see the module docstring) on ``tasks`` from initialisation φ.
+
+    ``collision_mask``: the collision head's hard mask in the measured episodes only
+    (``agents.policy.risky_actions``; ``None``: none), never in the adaptation's.
+    ``adapt_intruder_paths``: the adaptation's episodes play ``cfg`` with this
+    ``intruder_paths`` (``None``: ``cfg``'s own); the measured episodes play ``cfg``."""
     eval_episodes = _check_count("eval_episodes", eval_episodes, 1)
     # adaptation and measurement draw from two child streams of the seed, so every
     # initialisation evaluated with one seed is measured on the same episodes (the same
@@ -255,16 +262,22 @@ def evaluate(cfg: WorldConfig, tasks: Sequence[Task], phi: AgentParams, updates:
     adapted = None
     params = phi
     if _check_count("updates", updates, 0):
-        adapted = adapt(cfg, tasks, phi, updates, episodes, lr, adapt_rng,
+        acfg = cfg if adapt_intruder_paths is None else cfg.replace(
+            intruder_paths=adapt_intruder_paths)
+        adapted = adapt(acfg, tasks, phi, updates, episodes, lr, adapt_rng,
                         loss_cfg, intruders, final_rollout=False)
         params = adapted.params
     ev = rollout(cfg, tasks, params, eval_episodes, measure_rng,
-                 greedy=greedy, intruders=intruders)
+                 greedy=greedy, intruders=intruders, collision_mask=collision_mask)
     C = cfg.collectors
     per_agent = {f"collector_{c}": _table_ii(ev.subset(rows=slice(c, None, C)), True)
                  for c in range(C)} if C > 1 else {}
     settings = {"updates": updates, "episodes": episodes, "lr": lr,
                 "eval_episodes": eval_episodes, "greedy": greedy, "seed": seed}
+    if collision_mask is not None:
+        settings["collision_mask"] = collision_mask
+    if adapt_intruder_paths is not None:
+        settings["adapt_intruder_paths"] = adapt_intruder_paths
     return EvalResult(_table_ii(ev, C > 1), settings, adapted, per_agent)
 
 
@@ -275,9 +288,21 @@ def _table_ii(ev: Rollout, split: bool = False) -> dict[str, np.ndarray]:
     means = ev.per_task()
     per_task = {m: means[m] for m in METRICS}
     per_task.update({f"cause_{c}": n for c, n in ev.cause_counts(per_task=True).items()})
+    if ev.sensed is not None:
+        per_task["cause_collision_unsensed"] = unsensed_collisions(ev)
     if split:
         per_task.update(collision_split(ev))
     return per_task
+
+
+def unsensed_collisions(ev: Rollout) -> np.ndarray:
+    """[K] counts of the episodes that ended in a collision in a slot whose observation (the
+    one the collector acted on) showed no other UAV: a UAV beyond the sensing range at the
+    slot's start that reached the collector within the slot, which no policy reading its
+    observation can see coming."""
+    last = (ev.mask.sum(-1) - 1).clamp(min=0)
+    seen = ev.sensed.gather(-1, last.unsqueeze(-1)).squeeze(-1).numpy()
+    return ((ev.cause == CAUSES.index("collision")) & ~seen).sum(1)
 
 
 def collision_split(ev: Rollout) -> dict[str, np.ndarray]:

@@ -19,6 +19,7 @@ from uavswarm.config import (
     WHY_MEMORY,
     ConfigError,
     Settings,
+    WorldConfig,
     setting,
 )
 
@@ -33,6 +34,8 @@ META_ALGOS = ("fomaml", "maml", "reptile")
 """The learners of intruders that meta-learn against a pool of collector policies (``[agents]
 opponents``, ``agents.learners.intruders``): an initialisation adapted per opponent."""
 OPTIMIZERS = ("sgd", "adam")
+COLLISION_LABELS = ("collision", "collision_or_lost")
+"""What the collision head may learn to predict (``LossConfig.collision_label``)."""
 MAX_WIDTH = 1024
 """Widest hidden layer: evaluation adapts one copy of the net per task, all at once (200 tasks
 × 1024² weights, with their gradients and Adam's two moments, take about 3 GB; 4096 would take
@@ -79,6 +82,11 @@ class LossConfig(Settings):
     """The slots the collision head's term averages over: 'flown' (every flown slot: the head
     also learns that an empty sky is safe) or 'encounter' (only those whose observation shows
     another UAV)."""
+    collision_label: str = setting("collision", choices=COLLISION_LABELS)
+    """What the collision head learns to predict per action (``agents.loss.collision_labels``):
+    'collision' (the slot ends the episode in a collision) or 'collision_or_lost' (in a
+    collision or by leaving the area: both end the episode with a −50 penalty, so the safety
+    layer, and its hard mask, never trade a collision for a flight out of the area)."""
 
     def check(self) -> None:
         if self.value_baseline != "none" and not self.reward_to_go:
@@ -159,6 +167,11 @@ class TrainConfig(Settings):
     """Factor on ``[world] collision_penalty`` in the world the learner trains in (1: the
     scenario's; validation, adaptation and evaluation always play the scenario's world): a
     louder collision signal in training only."""
+    train_intruder_step: float = setting(0.0, ge=0, le=1e9)
+    """``[world] intruder_step`` (metres per slot) in the world the learner trains in (0: the
+    scenario's; validation, adaptation and evaluation always play the scenario's world): faster
+    traffic in training, so that the collector meets closing speeds beyond the evaluation's.
+    At most the area's side (checked with the world)."""
     train_proximity_penalty: float = setting(0.0, ge=0, le=1e6)
     """``[world] proximity_penalty`` in the world the learner trains in (0: the scenario's):
     a dense penalty for flying within ``[world] proximity_margin`` of another UAV, in training
@@ -182,6 +195,21 @@ class TrainConfig(Settings):
         if len(self.hidden) != 2:
             raise ConfigError(f"hidden must be two positive integers (the paper's net), "
                               f"got {self.hidden!r}")
+
+    def check_world(self, cfg: WorldConfig) -> None:
+        """Refuse settings that cannot work in world ``cfg``: a faster training traffic than
+        the area holds (``train_intruder_step`` > ``area_size``) and a collision head that
+        could never see a collision (no intruders in the training world while the head
+        learns collisions only), each naming the value."""
+        if self.train_intruder_step > cfg.area_size:
+            raise ConfigError(f"train_intruder_step must be <= area_size ({cfg.area_size}), "
+                              f"got {self.train_intruder_step!r}")
+        n = cfg.intruders if self.train_intruders < 0 else self.train_intruders
+        if self.collision_hidden and n == 0 and self.loss.collision_label == "collision":
+            raise ConfigError(f"collision_hidden = {self.collision_hidden} needs intruders in "
+                              f"the training world (intruders = {cfg.intruders}, "
+                              f"train_intruders = {self.train_intruders}: none to collide "
+                              f"with)")
 
     def _check_collision_head(self) -> None:
         coef = self.loss.collision_coef
@@ -225,6 +253,6 @@ def known_train_keys() -> tuple[str, ...]:
     return TrainConfig.known_keys()
 
 
-__all__ = ["ALGOS", "GROUP_ALGOS", "META_ALGOS", "MAX_THREADS", "MAX_WIDTH", "THREADS_ENV",
-           "LossConfig", "ThreadsConfig", "TrainConfig", "known_train_keys"]
+__all__ = ["ALGOS", "COLLISION_LABELS", "GROUP_ALGOS", "META_ALGOS", "MAX_THREADS", "MAX_WIDTH",
+           "THREADS_ENV", "LossConfig", "ThreadsConfig", "TrainConfig", "known_train_keys"]
 

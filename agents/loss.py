@@ -32,7 +32,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from uavswarm.core import COLLISION
+from uavswarm.core import COLLISION, LOST
 
 from .config import LossConfig
 from .policy import Params, collision_logits, logits
@@ -177,38 +177,48 @@ def reinforce_loss(params: Params, batch: Rollout, cfg: LossConfig = PAPER_LOSS
         loss = loss - cfg.entropy_coef * entropy
     if "c1" in p:  # the collision head's supervised term (its only gradient)
         loss = loss + collision_loss(p, batch, cfg.collision_coef, cfg.collision_slots,
-                                     rows)
+                                     rows, cfg.collision_label)
     return loss, {"entropy": entropy.detach()}
 
 
-def collision_labels(batch: Rollout) -> torch.Tensor:
+def collision_labels(batch: Rollout, label: str = "collision") -> torch.Tensor:
     """``[K, M, T]`` float targets of the collision head: 1 in the last flown slot of each
-    episode that ended with cause 'collision' (its action's move met a UAV), 0 elsewhere."""
+    episode that ended with cause 'collision' (its action's move met a UAV), or, with
+    ``label = "collision_or_lost"``, with cause 'collision' or 'lost' (its move left the
+    area), 0 elsewhere."""
     mask = batch.mask
     last = (mask.sum(-1) - 1).clamp(min=0)  # the last flown slot of each episode
-    hit = torch.as_tensor(batch.cause == COLLISION) & mask.any(-1)
+    ends = batch.cause == COLLISION
+    if label == "collision_or_lost":
+        ends = ends | (batch.cause == LOST)
+    elif label != "collision":
+        raise ValueError(f"collision label must be 'collision' or 'collision_or_lost', "
+                         f"got {label!r}")
+    hit = torch.as_tensor(ends) & mask.any(-1)
     y = torch.zeros(mask.shape, dtype=torch.float32)
     y.scatter_(-1, last.unsqueeze(-1), hit.unsqueeze(-1).to(y.dtype))
     return y
 
 
 def collision_loss(params: Params, batch: Rollout, coef: float, slots: str = "flown",
-                   rows: tuple[torch.Tensor, ...] | None = None) -> torch.Tensor:
+                   rows: tuple[torch.Tensor, ...] | None = None,
+                   label: str = "collision") -> torch.Tensor:
     """The collision head's term ``[K]``: ``coef ×`` the mean over task k's flown slots of
     BCE(c_{a_t}(o_t), y_t), the taken action's collision logit against
-    :func:`collision_labels`.  ``slots``: 'flown', every flown slot (the head also learns that
-    an empty sky is safe), or 'encounter', only the flown slots whose observation showed
-    another UAV (``batch.sensed``).  The term reaches only the head's parameters
-    (the action logits read the head detached, the head reads the observations), and β
-    (``cbeta``) is in it with weight 0: an exactly zero gradient, so that a gradient over
-    every parameter exists and no optimiser moves β.  With ``coef`` 0 the term is 0 and so
-    are the head's gradients: adaptation with eq. (6) as written leaves the head fixed.
+    :func:`collision_labels` (``label``: what ends the episode there).  ``slots``: 'flown',
+    every flown slot (the head also learns that an empty sky is safe), or 'encounter', only
+    the flown slots whose observation showed another UAV (``batch.sensed``).  The term
+    reaches only the head's parameters (the action logits read the head detached, the head
+    reads the observations), and β (``cbeta``) is in it with weight 0: an exactly zero
+    gradient, so that a gradient over every parameter exists and no optimiser moves β.
+    With ``coef`` 0 the term is 0 and so are the head's gradients: adaptation with eq. (6) as
+    written leaves the head fixed.
     ``rows``: :func:`flown_batch` of ``batch`` when the caller has it (the head runs on the
     flown slots only, as the policy)."""
     K, M, T, _ = batch.obs.shape
     idx, valid, obs, act = flown_batch(batch) if rows is None else rows
     ca = collision_logits(params, obs).gather(-1, act.unsqueeze(-1)).squeeze(-1)
-    y = collision_labels(batch).reshape(K, M * T).gather(1, idx)
+    y = collision_labels(batch, label).reshape(K, M * T).gather(1, idx)
     bce = torch.nn.functional.binary_cross_entropy_with_logits(ca, y, reduction="none")
     if slots == "encounter":
         if batch.sensed is None:

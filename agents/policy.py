@@ -163,6 +163,32 @@ def logits(params: Params, obs: torch.Tensor,
     return lg.sub_(pen) if out is not None else lg - pen
 
 
+def risky_actions(params: Params, obs: torch.Tensor, threshold: float) -> torch.Tensor:
+    """The hard mask of the collision head: ``[K, M, A]`` bool, True for the actions whose
+    predicted collision probability σ(c_a(o)) exceeds ``threshold``, except that where it
+    would remove every action of a row the actions of that row's least predicted risk stay
+    (so a masked policy always has an action: the mask never removes every action).  Without
+    a head (no ``c1`` in ``params``) nothing is removed."""
+    if "c1" not in params:
+        return torch.zeros((*obs.shape[:-1], params["w3"].shape[-1]), dtype=torch.bool)
+    risk = torch.sigmoid(collision_logits(params, obs))
+    out = risk > threshold
+    least = risk == risk.amin(-1, keepdim=True)
+    return out & ~(out.all(-1, keepdim=True) & least)
+
+
+def check_mask(threshold: float | None) -> float | None:
+    """``threshold`` if it is a hard-mask threshold (a probability in (0, 1]; ``None``: no
+    mask), else a one-line error naming it."""
+    if threshold is None:
+        return None
+    if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) \
+            or not 0 < threshold <= 1:
+        raise ValueError(f"collision mask threshold must be a probability in (0, 1], "
+                         f"got {threshold!r}")
+    return float(threshold)
+
+
 def sample_actions(lg: torch.Tensor, generator: torch.Generator | None,
                    greedy: bool = False, noise: torch.Tensor | None = None) -> torch.Tensor:
     """One action per row of the logits ``lg [..., A]``: the most probable one (``greedy``,
@@ -194,11 +220,15 @@ class Actor:
         params: stacked parameters (K copies, detached, e.g. expanded from one).
         generator: the torch generator of the samples (``sample_actions``).
         greedy: the most probable action instead of a sample.
+        collision_mask: the collision head's hard mask (:func:`risky_actions`): actions whose
+            predicted collision probability exceeds it are never taken (``None``: no mask; a
+            threshold needs a head in ``params``).
     """
 
     def __init__(self, params: Params, generator: torch.Generator | None,
-                 greedy: bool = False) -> None:
+                 greedy: bool = False, collision_mask: float | None = None) -> None:
         self.params, self.generator, self.greedy = params, generator, greedy
+        self.mask = _head_mask(params, collision_mask)
         self._buffers: dict[tuple[int, ...], tuple[torch.Tensor, ...]] = {}
 
     def _buffers_for(self, shape: tuple[int, ...]) -> tuple[torch.Tensor, ...]:
@@ -213,7 +243,18 @@ class Actor:
         *layers, noise = self._buffers_for(tuple(obs.shape))
         with torch.inference_mode():
             lg = logits(self.params, obs, out=tuple(layers))
+            if self.mask is not None:
+                lg.masked_fill_(risky_actions(self.params, obs, self.mask), -math.inf)
             return sample_actions(lg, self.generator, self.greedy, noise)
+
+
+def _head_mask(params: Params, mask: float | None) -> float | None:
+    """A checked hard-mask threshold for ``params`` (which must then hold a head)."""
+    mask = check_mask(mask)
+    if mask is not None and "c1" not in params:
+        raise ValueError(f"collision mask threshold {mask!r} needs a collision head "
+                         f"(collision_hidden > 0)")
+    return mask
 
 
 def n_copies(params: Params) -> int:
@@ -272,15 +313,18 @@ class TorchPolicy:
         greedy: take the most probable action (the paper's evaluation, §III.E); else sample
             with ``sample_actions`` (Gumbel-max), from a torch generator seeded by one draw of
             the caller's ``rng`` per call.
+        collision_mask: the collision head's hard mask threshold, as :class:`Actor`'s.
     """
 
-    def __init__(self, params: Params, spec: PolicySpec, greedy: bool = True) -> None:
+    def __init__(self, params: Params, spec: PolicySpec, greedy: bool = True,
+                 collision_mask: float | None = None) -> None:
         check_params(params, spec)
         if n_copies(params) != 1:
             raise ValueError("TorchPolicy plays one copy; use agents.policy.select(params, i)")
         self.params = {n: v.detach() for n, v in params.items()}
         self.spec = spec
         self.greedy = greedy
+        self.mask = _head_mask(self.params, collision_mask)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -288,6 +332,9 @@ class TorchPolicy:
         if x.ndim != 2 or x.shape[1] != self.spec.obs_dim:
             raise ValueError(f"expected observations [B, {self.spec.obs_dim}], "
                              f"got {tuple(x.shape)}")
-        lg = logits(self.params, x[None])[0]
+        lg = logits(self.params, x[None])
+        if self.mask is not None:
+            lg = lg.masked_fill(risky_actions(self.params, x[None], self.mask), -math.inf)
+        lg = lg[0]
         gen = None if self.greedy else torch.Generator().manual_seed(int(rng.integers(2 ** 62)))
         return sample_actions(lg, gen, self.greedy).numpy().astype(np.int64)

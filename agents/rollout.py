@@ -198,7 +198,7 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
             seed: int | np.random.Generator, *, greedy: bool = False,
             intruders: IntruderPolicies = None, intruder_params: IntruderParams = None,
             record_intruders: bool = False, core: Core | None = None,
-            recorder: Trajectories | None = None) -> Rollout:
+            recorder: Trajectories | None = None, collision_mask: float | None = None) -> Rollout:
     """Play ``episodes`` episodes of each task with collector policy copy k on task k.
 
     Args:
@@ -224,13 +224,16 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
             saves building it and, for the same tasks, setting them); results are the same.
         recorder: a :class:`Trajectories` to fill with every slot's positions (and
             snapshots); it changes nothing else.
+        collision_mask: the collision head's hard mask for collector policies given as parameters
+            (``agents.policy.risky_actions``: actions whose predicted collision probability
+            exceeds it are not taken; ``None``: none).
     """
     tasks, E = _check_batch(tasks, episodes)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(int(rng.integers(2 ** 62)))
     K, C, N = len(tasks), cfg.collectors, cfg.intruders
     B, M = K * E, E * C
-    act = _collector_actions(params, K, C, gen, greedy)
+    act = _collector_actions(params, K, C, gen, greedy, collision_mask)
     groups, learned = _intruder_players(intruders, intruder_params, N, K, gen, greedy)
     own_actions = bool(groups or learned or record_intruders) and N > 0
     core, res = _reset(cfg, core, tasks, E, rng)
@@ -304,16 +307,16 @@ def _check_batch(tasks: Sequence[Task], episodes: int) -> tuple[list[Task], int]
 
 
 def _collector_actions(params: Collector, K: int, C: int, gen: torch.Generator,
-                       greedy: bool) -> CollectorActions:
+                       greedy: bool, collision_mask: float | None = None) -> CollectorActions:
     """``act(obs [K, M, D], rng) -> [K·M]`` actions for the core, from stacked parameters
     (sampled from ``gen``), per-collector parameter groups (``{collector index: params}``,
     see :func:`collector_groups`) or a ``Policy`` (its ``act`` on ``[K·M, D]``, drawing from
     ``rng``; what it returns goes to the core as it is, so the core checks it)."""
     if isinstance(params, Mapping) and "w1" in params:
-        actor = Actor(_stacked(params, K, "params"), gen, greedy)
+        actor = Actor(_stacked(params, K, "params"), gen, greedy, collision_mask)
         return lambda o, rng: actor(o).view(-1).numpy()
     if isinstance(params, Mapping):
-        return partial(_grouped_actions, [(Actor(p, gen, greedy), idx)
+        return partial(_grouped_actions, [(Actor(p, gen, greedy, collision_mask), idx)
                                           for p, idx in collector_groups(params, C, K)])
     if isinstance(params, Policy):
         return lambda o, rng: np.asarray(params.act(o.view(-1, o.shape[-1]).numpy(), rng))

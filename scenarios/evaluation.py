@@ -219,7 +219,7 @@ def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: 
     from agents.adapt import evaluate
 
     from .study import intruder_policy
-    check_outputs(out, EVALUATE_FILES, inputs=[path, intruder_checkpoint])
+    check_outputs(out, EVALUATE_FILES + CALIBRATION_FILES, inputs=[path, intruder_checkpoint])
     ld = load_for(path, scn)
     intruders = intruder_policy(intruder_checkpoint, ld.cfg) if intruder_checkpoint else None
     ev = scn.eval
@@ -232,7 +232,8 @@ def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: 
     tasks = choose_tasks(scn, n_tasks if n_tasks is not None else scn.tasks.n_eval, task_seed,
                          world=ld.cfg)
     res = evaluate(ld.cfg, tasks, ld.play, **settings, loss_cfg=scn.loss_config(),
-                   intruders=intruders)
+                   intruders=intruders, collision_mask=collision_mask(scn, ld.play),
+                   adapt_intruder_paths=scn.adapt_paths())
     summary = res.summary()
     method = (f"{ld.meta.get('algo', 'checkpoint')} "
               + ("(no update)" if settings["updates"] == 0 else
@@ -245,6 +246,8 @@ def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: 
                 "intruders": str(intruder_checkpoint) if intruder_checkpoint else "random walk"})
     if ld.groups:
         doc["groups"] = list(ld.groups)
+    if "c1" in ld.phi and ld.agents is None:
+        doc["calibration"] = head_calibration_files(scn, ld, res, tasks, settings, out, log)
     write_json(out / "evaluate.json", doc)
     rows = [row, *agent_rows(summary, res.per_agent, row)]
     write_csv(out / "evaluate.csv", rows,
@@ -262,10 +265,54 @@ def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: 
                    ["method", "data collected", "success (%)", "reward"]))
     log("endings: " + ", ".join(f"{c} {summary[f'cause_{c}']}"
                                 for c in ("goal", "collision", "lost", "deadline"))
+        + (f" (collisions in a slot that sensed no UAV: "
+           f"{summary['cause_collision_unsensed']})" if "cause_collision_unsensed" in summary
+           else "")
         + (f" (with collectors {summary['cause_collision_collector']}, with intruders "
            f"{summary['cause_collision_intruder']})" if res.per_agent else ""))
     log(f"wrote {out / 'evaluate.csv'}, {out / 'evaluate.json'}, {out / 'evaluate_tasks.csv'}")
     return row
+
+
+CALIBRATION_FILES = ("calibration.json", "reliability.png")
+
+
+def head_calibration_files(scn: Scenario, ld: Loaded, res: Any, tasks: Sequence[Task],
+                           settings: Mapping[str, Any], out: Path, log=print) -> dict:
+    """The collision head's calibration after the protocol's adaptation, for a checkpoint
+    with a head (``agents.calibration``): ``eval_episodes`` *sampled* episodes per task of
+    the adapted
+    policy (as in adaptation and training: a greedy policy's taken actions are not the ones
+    the head learned from), from a third stream of the seed, the taken actions' predictions
+    against what ended the episode (the scenario's ``collision_label``); writes
+    ``calibration.json`` and ``reliability.png`` and returns the summary."""
+    from agents.calibration import head_calibration
+    from agents.rollout import rollout
+
+    from . import plots
+    params = res.adaptation.params if res.adaptation is not None else ld.play
+    label = scn.train_config("fomaml").loss.collision_label
+    batch = rollout(ld.cfg, tasks, params, settings["eval_episodes"],
+                    np.random.default_rng([settings["seed"], 2]))
+    cal = head_calibration(params, batch, label)
+    doc = {"label": label, "episodes": "sampled", **cal.to_dict()}
+    write_json(out / "calibration.json", doc)
+    plots.reliability_figure(cal, out / "reliability.png",
+                             title=f"{ld.label}: collision head ({label}), "
+                                   f"{settings['eval_episodes']} sampled episodes x "
+                                   f"{len(tasks)} tasks after adaptation")
+    log(f"collision head ({label}): ECE {cal.ece:.4f}, Brier {cal.brier:.4f} over {cal.n} "
+        f"sampled slots; wrote {out / 'calibration.json'}, {out / 'reliability.png'}")
+    return {"ece": cal.ece, "brier": cal.brier, "label": label}
+
+
+def collision_mask(scn: Scenario, play: Any) -> float | None:
+    """``[eval] collision_mask`` for a policy that has a collision head (``c1`` in its
+    parameters, or in every group's), else ``None`` (a policy without a head plays
+    unmasked)."""
+    groups = [play] if "w1" in play else list(play.values())
+    has_head = all("c1" in p for p in groups)
+    return scn.eval.collision_mask if scn.eval.collision_mask and has_head else None
 
 
 def agent_rows(summary: Mapping[str, Any], per_agent: Mapping[str, Any],

@@ -155,17 +155,20 @@ def adaptation_figure(cfg: WorldConfig, task: Task, curves: Mapping[str, Sequenc
 
 
 STUDY_PANELS = (("collision_rate", "collision rate"),
-                ("collisions_per_encounter", "collisions per encounter"))
+                ("collisions_per_encounter", "collisions per encounter"),
+                ("sensed_collisions_per_encounter", "sensed collisions\nper encounter"))
 """The study figure's rows: the metric of ``study.csv`` and its axis label."""
 
 
 def study_figure(rows: Sequence[Mapping], path: str | Path, title: str = "") -> Path:
-    """The collision study: per swept factor (columns), the collision rate (top) and the
-    collisions per encounter (bottom) of every collector (one colour each), mean ± 95 % CI."""
+    """The collision study: per swept factor (columns), the collision rate (top), the
+    collisions per encounter and the sensed collisions per encounter (bottom) of every
+    collector (one colour each), mean ± 95 % CI."""
     factors = list(dict.fromkeys(r["factor"] for r in rows))
     names = list(dict.fromkeys(r.get("collector", "") for r in rows))
     cols = max(len(factors), 1)
-    fig, axes = _figure(3.2 * cols, 5.6, len(STUDY_PANELS), cols, sharey="row")
+    fig, axes = _figure(3.2 * cols, 2.8 * len(STUDY_PANELS), len(STUDY_PANELS), cols,
+                        sharey="row")
     colors = [f"C{i}" for i in range(len(names))]
     for j, factor in enumerate(factors):
         sub = [r for r in rows if r["factor"] == factor]
@@ -187,6 +190,40 @@ def study_figure(rows: Sequence[Mapping], path: str | Path, title: str = "") -> 
         ax.set_ylabel(label)
         ax.set_ylim(bottom=0)
     axes[0][0].legend(fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return _save(fig, path)
+
+
+def reliability_figure(cal, path: str | Path, title: str = "") -> Path:
+    """The collision head's reliability diagram (``agents.calibration.Calibration``): each
+    bin's mean predicted probability against the observed rate (log axes: nearly every slot
+    predicts below 1 %), marker area by the bin's slots, the diagonal for perfect calibration;
+    and per action the predicted against the observed rate."""
+    fig, axes = _figure(9.0, 4.0, 1, 2)
+    ax, bx = axes[0]
+    full = cal.count > 0
+    lo = 1e-4
+    ax.plot([lo, 1], [lo, 1], color="black", lw=0.7, ls="--", label="calibrated")
+    obs = np.where(cal.observed > 0, cal.observed, lo)
+    ax.scatter(cal.predicted[full], obs[full], s=20 + 200 * cal.count[full] / cal.count.max(),
+               color="#1f77b4", label="bins (area: slots)", zorder=3)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlim(lo, 1)
+    ax.set_ylim(lo, 1)
+    ax.set_xlabel("predicted probability (taken action)")
+    ax.set_ylabel("observed rate (0 drawn at 1e-4)")
+    ax.set_title(f"bins: ECE {cal.ece:.4f}, Brier {cal.brier:.4f}, {cal.n} slots", fontsize=9)
+    ax.legend(fontsize=8, loc="upper left")
+    a = np.arange(len(cal.action_count))
+    bx.bar(a - 0.2, cal.action_predicted, 0.4, label="predicted", color="#1f77b4")
+    bx.bar(a + 0.2, cal.action_observed, 0.4, label="observed", color="#ff7f0e")
+    bx.set_xticks(a)
+    bx.set_xlabel("action (turn)")
+    bx.set_ylabel("mean over the slots it was taken")
+    bx.set_title("per action", fontsize=9)
+    bx.legend(fontsize=8)
     if title:
         fig.suptitle(title, fontsize=10)
     return _save(fig, path)

@@ -37,7 +37,15 @@ import numpy as np
 from uavswarm.core import CAUSES
 from uavswarm.tasks import Task
 
-from .evaluation import fmt_row, load_for, markdown_table, text_table, write_csv, write_json
+from .evaluation import (
+    collision_mask,
+    fmt_row,
+    load_for,
+    markdown_table,
+    text_table,
+    write_csv,
+    write_json,
+)
 from .runfolder import ensure_folder, write_text
 from .scenario import Scenario, dump_toml
 from .train import CHECKPOINT, read_metrics, train
@@ -172,7 +180,8 @@ def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bo
     for key, label, cfg, phi, updates in rows_spec:
         r = evaluate(cfg, tasks, phi, updates=updates, episodes=ev.episodes, lr=lr,
                      eval_episodes=ev.eval_episodes, seed=ev.seed, greedy=ev.greedy,
-                     loss_cfg=loss_cfg)
+                     loss_cfg=loss_cfg, collision_mask=collision_mask(scn, phi),
+                     adapt_intruder_paths=scn.adapt_paths())
         s = r.summary()
         per_task = {m: r.per_task[m].tolist() for m in ("data_collected", "success_rate",
                                                         "reward")}

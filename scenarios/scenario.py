@@ -80,6 +80,10 @@ NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")
 """What a scenario ``name`` may be: it becomes a folder of ``runs/`` (the default ``--out``), so
 one path component, no separator, no leading dot, no ``..``, at most 100 characters."""
 TRAIN_ALGOS = ALGOS
+PRESET_OF = {"paper_avoid_ego": "paper_avoid --preset ego",
+             "paper_avoid_cpa": "paper_avoid --preset cpa",
+             "paper_avoid_safe": "paper_avoid"}
+"""Scenario names whose design is a preset of another scenario: the error names the preset."""
 """What ``uavswarm train --algo`` accepts (``agents.config.ALGOS``, under the CLI's name)."""
 
 
@@ -128,6 +132,7 @@ class Scenario:
         world = _in_table("world", lambda: WorldConfig.from_dict(raw.get("world", {})))
         tasks = _in_table("tasks", lambda: TasksConfig.from_dict(raw.get("tasks", {})))
         train, run = _in_table("train", lambda: _split_train(raw.get("train", {})))
+        _in_table("train", lambda: _train_config(train, "fomaml").check_world(world))
         ev = _in_table("eval", lambda: EvalConfig.from_dict(raw.get("eval", {})))
         study = _in_table("study", lambda: StudyConfig.from_dict(raw.get("study", {})))
         agents = dict(raw.get("agents", {}))
@@ -151,10 +156,20 @@ class Scenario:
     def loss_config(self) -> LossConfig:
         """The loss of every adaptation on this scenario (``[eval] adapt_loss``): the
         ``[train.loss]`` options (γ, reward-to-go, baseline, entropy) for 'train', eq. (6) as
-        the paper writes it for 'paper'."""
-        if self.eval.adapt_loss == "paper":
-            return LossConfig()
-        return self.train_config("fomaml").loss
+        the paper writes it for 'paper'; with ``[eval] adapt_collision_coef`` > 0 the
+        collision head's term too."""
+        train = self.train_config("fomaml").loss
+        loss = LossConfig() if self.eval.adapt_loss == "paper" else train
+        if self.eval.adapt_collision_coef:
+            loss = loss.replace(collision_coef=self.eval.adapt_collision_coef,
+                                collision_label=train.collision_label)
+        return loss
+
+    def adapt_paths(self) -> str | None:
+        """``[eval] adapt_intruder_paths`` for ``agents.adapt.evaluate`` (``None``: the
+        world's)."""
+        paths = self.eval.adapt_intruder_paths
+        return None if paths == "world" else paths
 
     def agent_groups(self) -> tuple[dict[str, Any], ...]:
         """The groups of per-agent learners that ``[agents]`` gives (``()`` without one)."""
@@ -282,6 +297,9 @@ def resolve(ref: str | Path, relative_to: Path | None = None) -> Path:
             return packaged
         if Path(ref_s).is_file():
             return Path(ref_s)
+        if ref_s in PRESET_OF:
+            raise ScenarioError(f"unknown scenario {ref_s!r}: its design is now "
+                                f"`{PRESET_OF[ref_s]}`")
         raise ScenarioError(f"unknown scenario {ref_s!r}; packaged scenarios: "
                             f"{', '.join(packaged_scenarios())} (or give a path to a .toml file)")
     candidates = ([relative_to / ref_s] if relative_to is not None else []) + [Path(ref_s)]

@@ -102,6 +102,22 @@ class EvalConfig(Settings):
     seed: int = setting(0, **SEED_BOUNDS)
     """Seed of the adaptation and measurement episodes, at most 2^63 − 1 (also bounds
     ``--seed``)."""
+    collision_mask: float = setting(0.0, ge=0, le=1)
+    """The collision head's hard mask in every measured episode (Table II, ``uavswarm
+    evaluate``, the study's checkpoint row): an action whose predicted probability of ending
+    the episode exceeds it is not taken, unless every action does (the least risky ones then
+    stay; ``agents.policy.risky_actions``).  0: no mask (the paper's greedy action).  Only
+    for policies with a collision head (``[train] collision_hidden`` > 0); a policy without
+    one is played unmasked."""
+    adapt_collision_coef: float = setting(0.0, ge=0, le=FLOAT32_MAX, why=WHY_FLOAT32)
+    """The collision head's supervised term in every adaptation (``[train.loss]
+    collision_coef`` of the adaptation loss, with the training's ``collision_label``): the head
+    adapts per task beside the policy.  0: the head stays as training left it."""
+    adapt_intruder_paths: str = setting("world", choices=("world", "per_episode", "per_task"))
+    """The intruders' paths in every adaptation's episodes: 'world' (the world's
+    ``intruder_paths``), or 'per_task' (each task's own walk in every adaptation episode, the
+    paper's other reading of §V.A) / 'per_episode'; the measured episodes always play the
+    world's."""
     adapt_loss: str = setting("train", choices=ADAPT_LOSSES)
     """The loss of every adaptation (Table II, Figs. 3–4, the Fig. 2 validation): 'train' (the
     ``[train.loss]`` options: γ, reward-to-go, baseline, entropy bonus) or 'paper' (eq. 6 as

@@ -20,7 +20,10 @@ Every rate is a fraction of episodes; a cell's mean and 95 % CI are over its tas
 collector flew while sensing another UAV (``agents.rollout.count_encounters``); a task's
 collisions per encounter are its collisions ÷ its encounters, averaged over the tasks that
 had an encounter (none has at 0 m: the column is then empty), so that avoiding what is sensed
-is told apart from meeting less traffic.
+is told apart from meeting less traffic.  A collision in a slot whose observation showed no
+UAV (``agents.adapt.unsensed_collisions``: a UAV beyond the sensing range at the slot's start
+that reached the collector within the slot) is *unsensed*; the sensed collisions per encounter
+leave those out, and so measure the avoidance of what is sensed alone.
 """
 
 from __future__ import annotations
@@ -40,13 +43,21 @@ from uavswarm.config import ConfigError, WorldConfig
 from uavswarm.core import Core
 from uavswarm.tasks import TaskSampler
 
-from .evaluation import load_for, markdown_table, plus_minus, text_table, write_csv
+from .evaluation import (
+    collision_mask,
+    load_for,
+    markdown_table,
+    plus_minus,
+    text_table,
+    write_csv,
+)
 from .runfolder import check_outputs, write_text
 from .scenario import Scenario, StudyConfig, dump_toml
 
 FACTORS = ("intruders", "intruder_step", "sensing_range", "collision_check", "intruder_policy")
 METRICS = ("collision_rate", "success_rate", "data_collected", "lost_rate", "deadline_rate",
-           "reward", "encounters", "collisions_per_encounter")
+           "reward", "encounters", "collisions_per_encounter", "unsensed_collision_rate",
+           "sensed_collisions_per_encounter")
 COLUMNS = ("factor", "value", "collector", "n",
            *[m + s for m in METRICS for s in ("", "_ci")])
 PER_TASK = {"collision_rate": "cause_collision", "success_rate": "success_rate",
@@ -60,8 +71,9 @@ BASELINE_TEXT = {"straight": "built-in 'straight': turns towards the final area,
                  "oracle": "built-in 'oracle' (privileged: reads the GNs from the core): nearest "
                            "GN with data, then home; avoids nothing"}
 MD_COLUMNS = ("factor", "value", "collector", "n", "collision (%)",
-              "collisions per encounter (%)", "encounters", "success (%)", "data collected",
-              "lost (%)", "reward")
+              "collisions per encounter (%)", "unsensed collision (%)",
+              "sensed collisions per encounter (%)", "encounters", "success (%)",
+              "data collected", "lost (%)", "reward")
 
 
 MakeCollector = Callable[[WorldConfig, Core], Policy]
@@ -123,10 +135,12 @@ def _players(scn: Scenario, checkpoint: str | None, icp: str | None) -> Players:
             raise ConfigError(f"{checkpoint} is a per-agent run with {len(ld.groups)} collector "
                               "groups; the study plays one policy for every collector: use "
                               "`uavswarm evaluate`, which plays each group's φ")
-        phi = TorchPolicy(ld.phi, ld.spec, greedy=True)
+        mask = collision_mask(scn, ld.phi)
+        phi = TorchPolicy(ld.phi, ld.spec, greedy=True, collision_mask=mask)
         players = Players(ld.cfg, {"checkpoint": lambda cfg, core: phi},
                           {"checkpoint": f"{checkpoint} ({ld.label}), φ played directly (no "
-                                         "adaptation), greedy"})
+                                         "adaptation), greedy"
+                                         + (f", collision mask {mask:g}" if mask else "")})
     else:
         players = Players(scn.world, {}, {})
     for name in (() if checkpoint else (scn.study.collector,)) + scn.study.baselines:
@@ -178,6 +192,7 @@ def _cell(cfg: WorldConfig, st: StudyConfig, make: MakeCollector, policy: str,
     """Every seed's ``st.tasks`` tasks × ``st.episodes`` episodes in world ``cfg`` with the
     collector of ``make`` and the intruders' ``policy``; the mean and 95 % CI of each metric
     over the per-task means."""
+    from agents.adapt import unsensed_collisions
     from agents.baselines import Pursuer
     from agents.rollout import rollout
     intruders = {"random_walk": None, "pursuer": Pursuer(cfg), "learned": learned}[policy]
@@ -185,11 +200,16 @@ def _cell(cfg: WorldConfig, st: StudyConfig, make: MakeCollector, policy: str,
     for s in seeds:
         tasks = TaskSampler(cfg).sample(st.tasks, seed=s)
         core = Core(cfg, len(tasks) * st.episodes)
-        res = rollout(cfg, tasks, make(cfg, core), st.episodes, np.random.default_rng([s, 1]),
-                      intruders=intruders, core=core).per_task()
+        played = rollout(cfg, tasks, make(cfg, core), st.episodes,
+                         np.random.default_rng([s, 1]), intruders=intruders, core=core)
+        res = played.per_task()
         for m, key in PER_TASK.items():
             per_task[m] += list(res[key])
         per_task["collisions_per_encounter"] += list(per_encounter(res))
+        unseen = unsensed_collisions(played) / st.episodes
+        per_task["unsensed_collision_rate"] += list(unseen)
+        per_task["sensed_collisions_per_encounter"] += list(per_encounter(
+            {"encounters": res["encounters"], "cause_collision": res["cause_collision"] - unseen}))
     cell: dict[str, float] = {"n": len(per_task["reward"])}
     for m, vals in per_task.items():
         cell[m], cell[m + "_ci"] = _mean_ci(vals)
@@ -219,11 +239,14 @@ def _pm(r: dict, m: str, pct: bool = False) -> str:
 
 
 def _markdown_row(r: dict) -> dict[str, Any]:
-    cpe = r["collisions_per_encounter"]
+    cpe, spe = r["collisions_per_encounter"], r["sensed_collisions_per_encounter"]
     return {"factor": r["factor"], "value": r["value"], "collector": r["collector"],
             "n": r["n"], "collision (%)": _pm(r, "collision_rate", True),
             "collisions per encounter (%)": _pm(r, "collisions_per_encounter", True)
             if math.isfinite(cpe) else "–",
+            "unsensed collision (%)": _pm(r, "unsensed_collision_rate", True),
+            "sensed collisions per encounter (%)": _pm(r, "sensed_collisions_per_encounter",
+                                                       True) if math.isfinite(spe) else "–",
             "encounters": _pm(r, "encounters"),
             "success (%)": _pm(r, "success_rate", True),
             "data collected": _pm(r, "data_collected"),
@@ -244,7 +267,11 @@ def _markdown(scn: Scenario, players: Players, seeds: list[int], notes: list[str
             "(Student's t); every collector of a cell plays the same seeds",
             "- encounters: slots per episode in which the collector flew while sensing another "
             "UAV; collisions per encounter: a task's collisions ÷ its encounters, over the "
-            "tasks with an encounter (– where none had one)",
+            "tasks with an encounter (– where none had one); unsensed collision: the episodes "
+            "ending in a collision in a slot whose observation showed no UAV (one beyond the "
+            "sensing range at the slot's start: no observation tells of it); sensed collisions "
+            "per encounter: the other collisions ÷ the encounters (what avoiding what is "
+            "sensed can lower)",
             *[f"- note: {n}" for n in notes], "",
             markdown_table(md_rows, MD_COLUMNS), "", "![study](study.png)", "",
             f"Wall time: {seconds:.1f} s.", "",

@@ -227,7 +227,8 @@ def validate(learner, tasks: Sequence[Task], scn: Scenario) -> dict[str, float]:
         res = evaluate(world, tasks, phi, updates=updates,
                        episodes=run.validation_episodes, lr=run.validation_lr,
                        eval_episodes=run.validation_episodes, seed=VALIDATION_SEED,
-                       greedy=True, loss_cfg=scn.loss_config())
+                       greedy=True, loss_cfg=scn.loss_config(),
+                       adapt_intruder_paths=scn.adapt_paths())
         s = res.summary()
         for key in ("reward", "data_collected", "success_rate"):
             out[f"val_{key}{suffix}"] = float(s[key])

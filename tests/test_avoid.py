@@ -96,13 +96,14 @@ def test_train_collision_scale_changes_only_the_training_world():
         TrainConfig(train_collision_scale=2000.0)
 
 
-def test_paper_avoid_is_paper_adapt_with_the_levers():
-    """paper_avoid differs from paper_adapt in the sensed frame and the training world only:
-    same tasks, losses, protocol, and the evaluation world keeps the paper's 3 intruders."""
+def test_the_relative_preset_is_paper_adapt_with_the_levers():
+    """paper_avoid's 'relative' preset differs from paper_adapt in the sensed frame and the
+    training world only: same tasks, losses, protocol, and the evaluation world keeps the
+    paper's 3 intruders."""
     from scenarios.scenario import load_scenario
-    pv, pa = load_scenario("paper_avoid"), load_scenario("paper_adapt")
+    pv, pa = load_scenario("paper_avoid", preset="relative"), load_scenario("paper_adapt")
     assert pv.world == pa.world.replace(sensed_frame="relative")
     assert pv.world.intruders == 3 and pv.tasks == pa.tasks and pv.eval == pa.eval
     tc, ta = pv.train_config("fomaml"), pa.train_config("fomaml")
-    assert tc == ta.replace(train_intruders=8)
-    assert pv.loss_config() == pa.loss_config()
+    assert tc == ta.replace(train_intruders=8, collision_beta=50.0)  # β unread without a head
+    assert tc.collision_hidden == 0 and pv.loss_config() == pa.loss_config()

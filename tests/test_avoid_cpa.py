@@ -166,9 +166,9 @@ def test_the_scripted_policies_play_the_cpa_world():
     assert (avoid.cause == col).mean() < (straight.cause == col).mean()
 
 
-def test_paper_avoid_cpa_is_paper_avoid_ego_in_the_cpa_frame():
+def test_the_cpa_preset_is_the_ego_preset_in_the_cpa_frame():
     from scenarios.scenario import load_scenario
-    pc, pe = load_scenario("paper_avoid_cpa"), load_scenario("paper_avoid_ego")
+    pc, pe = (load_scenario("paper_avoid", preset=p) for p in ("cpa", "ego"))
     assert pc.world == pe.world.replace(sensed_frame="ego_cpa")
     assert pc.tasks == pe.tasks and pc.eval == pe.eval and pc.loss_config() == pe.loss_config()
     assert pc.train_config("fomaml") == pe.train_config("fomaml")

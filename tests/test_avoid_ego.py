@@ -178,14 +178,17 @@ def test_a_colliding_collector_gets_only_the_collision_penalty():
     np.testing.assert_array_equal(r0.collector_reward, r1.collector_reward)
 
 
-def test_paper_avoid_ego_is_paper_adapt_with_the_two_levers():
-    """Same tasks, losses and protocol as paper_adapt; the evaluation world keeps the paper's
-    3 intruders and reward (no proximity penalty), only the training world gets it."""
+def test_the_ego_preset_is_paper_adapt_with_the_two_levers():
+    """paper_avoid's 'ego' preset: same tasks, losses and protocol as paper_adapt; the
+    evaluation world keeps the paper's 3 intruders and reward (no proximity penalty), only the
+    training world gets it."""
     from scenarios.scenario import load_scenario
-    pe, pa = load_scenario("paper_avoid_ego"), load_scenario("paper_adapt")
+    pe, pa = load_scenario("paper_avoid", preset="ego"), load_scenario("paper_adapt")
     assert pe.world == pa.world.replace(sensed_frame="ego", proximity_margin=5.0)
     assert pe.world.proximity_penalty == 0 and pe.world.intruders == 3
     assert pe.tasks == pa.tasks and pe.eval == pa.eval and pe.loss_config() == pa.loss_config()
     tc = pe.train_config("fomaml")
-    assert tc == pa.train_config("fomaml").replace(train_proximity_penalty=20.0)
+    assert tc == pa.train_config("fomaml").replace(train_proximity_penalty=20.0,
+                                                   collision_beta=50.0)  # unread: no head
+    assert tc.collision_hidden == 0
     assert training_world(pe.world, tc).proximity_penalty == 20.0

@@ -151,7 +151,7 @@ def test_train_config_nests_the_loss():
     assert d["loss"] == {"gamma": 0.99, "reward_to_go": False, "baseline": False,
                          "normalize": False, "entropy_coef": 5.0, "value_baseline": "none",
                          "gae_lambda": 1.0, "collision_coef": 0.0,
-                         "collision_slots": "flown"}
+                         "collision_slots": "flown", "collision_label": "collision"}
     assert TrainConfig.from_dict(d) == tc
     assert tc.replace(hidden=[8, 6]).hidden == (8, 6)
     with pytest.raises(ConfigError, match=r"unknown key\(s\) \['gama'\] in train.loss.*gamma"):

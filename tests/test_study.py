@@ -64,6 +64,17 @@ def test_blind_and_sensing_collectors(study):
         < avoider[0]["collision_rate"]
     for s, a in zip(straight[1:], avoider[1:]):
         assert a["collisions_per_encounter"] < s["collisions_per_encounter"]
+    # blind, every collision is unsensed; the sensed ones are the rest, and the avoider
+    # avoids what it senses far better than the straight flight
+    for r in (straight[0], avoider[0]):
+        assert r["unsensed_collision_rate"] == r["collision_rate"]
+        assert math.isnan(r["sensed_collisions_per_encounter"])
+    for s, a in zip(straight[1:], avoider[1:]):
+        for r in (s, a):
+            assert 0 <= r["unsensed_collision_rate"] <= r["collision_rate"]
+        assert a["sensed_collisions_per_encounter"] < s["sensed_collisions_per_encounter"]
+    # at 20 m nothing that can hit within a slot (≤ 5 + 10 + 1 m away) is out of range
+    assert straight[2]["unsensed_collision_rate"] == avoider[2]["unsensed_collision_rate"] == 0
     # without intruders nothing collides or is encountered
     for name in ("straight", "avoider", "oracle"):
         r = cell(rows, "intruders", 0, name)

@@ -9,7 +9,7 @@ from scenarios.train import validate
 
 
 def test_validation_plays_the_scenarios_world_not_the_curriculum(monkeypatch):
-    scn = load_scenario("paper_avoid")  # trains among 8 intruders, evaluates among 3
+    scn = load_scenario("paper_avoid", preset="relative")  # trains among 8, evaluates among 3
     tc = scn.train_config("fomaml").replace(meta_batch=2, inner_updates=1, episodes=2,
                                             train_collision_scale=4.0)
     tasks = scn.task_sets()

@@ -65,15 +65,19 @@ def drive(plans: Sequence[Plan], play: Callable[[list[Request | None]], list[Rol
 
 def training_world(cfg: WorldConfig, tc: TrainConfig) -> WorldConfig:
     """The world a learner trains in: ``cfg`` with ``tc``'s curriculum applied (denser traffic,
-    ``train_intruders``; a louder collision penalty, ``train_collision_scale``; a dense
-    proximity penalty, ``train_proximity_penalty``)."""
+    ``train_intruders``; faster traffic, ``train_intruder_step``; a louder collision penalty,
+    ``train_collision_scale``; a dense proximity penalty, ``train_proximity_penalty``), after
+    ``TrainConfig.check_world``."""
     changes: dict[str, Any] = {}
     if tc.train_proximity_penalty > 0:
         changes["proximity_penalty"] = tc.train_proximity_penalty
     if tc.train_intruders >= 0:
         changes["intruders"] = tc.train_intruders
+    if tc.train_intruder_step > 0:
+        changes["intruder_step"] = tc.train_intruder_step
     if tc.train_collision_scale != 1:
         changes["collision_penalty"] = cfg.collision_penalty * tc.train_collision_scale
+    tc.check_world(cfg)
     return cfg.replace(**changes) if changes else cfg
 
 
