@@ -111,8 +111,7 @@ def init_params(spec: PolicySpec, k: int = 1, seed: int | None = None,
     one, has its hidden layer drawn the same way *after* the policy's layers (so those are the
     same draws with and without the head) and its output layer at zero: c = 0 for every action,
     a uniform penalty that leaves the initial policy exactly as it is (a random output layer
-    gave β = 50 a deterministic policy steered by the head's noise, lost in 98 % of the
-    training episodes, docs/results/paper_avoid/levers.md); ``cbeta`` is β."""
+    gave β = 50 a deterministic policy steered by the head's noise); ``cbeta`` is β."""
     g = generator if generator is not None else torch.Generator().manual_seed(
         0 if seed is None else int(seed))
     sizes = (spec.obs_dim, *spec.hidden, spec.n_actions)
