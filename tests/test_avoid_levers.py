@@ -151,7 +151,7 @@ def test_a_mask_needs_a_head():
 
 
 def test_faster_intruders_only_in_training():
-    tc = TrainConfig(train_intruder_step=10.0, train_intruders=5)
+    tc = TrainConfig(train_intruder_step=10.0, train_intruder_count=5)
     w = training_world(CFG, tc)
     assert (w.intruder_step, w.intruders) == (10.0, 5)
     assert training_world(CFG, TrainConfig()) is CFG
@@ -168,10 +168,10 @@ def test_a_head_in_a_world_without_intruders_names_its_size():
                                           r"training world \(intruders = 0"):
         training_world(CFG.replace(intruders=0), TrainConfig(**head))
     with pytest.raises(ConfigError, match=r"collision_hidden = 16 needs intruders.*"
-                                          r"train_intruders = 0"):
-        training_world(CFG, TrainConfig(**head, train_intruders=0))
+                                          r"train_intruder_count = 0"):
+        training_world(CFG, TrainConfig(**head, train_intruder_count=0))
     # intruders in training only, or a head that also learns the flights out of the area
-    training_world(CFG.replace(intruders=0), TrainConfig(**head, train_intruders=3))
+    training_world(CFG.replace(intruders=0), TrainConfig(**head, train_intruder_count=3))
     training_world(CFG.replace(intruders=0), TrainConfig(
         collision_hidden=16, loss=LossConfig(collision_coef=1.0,
                                              collision_label="collision_or_lost")))

@@ -1,10 +1,15 @@
 """The avoidance scenario `paper_avoid`: its presets load and differ from the default design
 only where they say; a preset that does not exist, and the names of the designs that became
-presets, are one-line errors naming them."""
+presets, are one-line errors naming them; `uavswarm evaluate` of a checkpoint with a collision
+head writes the head's calibration and plays the scenario's mask."""
+
+import json
 
 import pytest
 
+from scenarios.cli import main
 from scenarios.scenario import ScenarioError, load_scenario, read_raw
+from tests._harness import FAST, TEST_THREADS, train_argv
 
 
 def flat(d, prefix=""):
@@ -60,3 +65,32 @@ def test_bad_presets_and_old_names_are_one_line_errors():
     with pytest.raises(ScenarioError, match=r"\[eval\] collision_mask must be in \[0, 1\], "
                                             r"got 1.5"):
         load_scenario("paper_avoid", ["eval.collision_mask=1.5"])
+
+
+HEAD = ["--set", "train.collision_hidden=8", "--set", "train.collision_beta=5.0",
+        "--set", "train.loss.collision_coef=1.0"]
+
+
+def test_evaluate_writes_the_heads_calibration_and_plays_the_mask(tmp_path):
+    scn = tmp_path / "fast.toml"
+    scn.write_text(FAST)
+    run = tmp_path / "run"
+    assert main(train_argv(scn, run, *HEAD)) == 0
+    out = tmp_path / "eval"
+    assert main(["evaluate", str(run / "checkpoint.pt"), "--out", str(out), "--quiet",
+                 "--threads", str(TEST_THREADS), "--set", "eval.collision_mask=0.5"]) == 0
+    doc = json.loads((out / "evaluate.json").read_text())
+    assert doc["settings"]["collision_mask"] == 0.5
+    cal = json.loads((out / "calibration.json").read_text())
+    assert cal["label"] == "collision" and cal["episodes"] == "sampled"
+    assert 0 <= cal["ece"] <= 1 and 0 <= cal["brier"] <= 1
+    assert doc["calibration"] == {"ece": cal["ece"], "brier": cal["brier"], "label": "collision"}
+    assert (out / "reliability.png").stat().st_size > 0
+    plain = tmp_path / "plain"  # a checkpoint without a head: no calibration, no mask
+    assert main(train_argv(scn, plain)) == 0
+    assert main(["evaluate", str(plain / "checkpoint.pt"), "--out", str(tmp_path / "pe"),
+                 "--quiet", "--threads", str(TEST_THREADS),
+                 "--set", "eval.collision_mask=0.5"]) == 0
+    doc = json.loads((tmp_path / "pe" / "evaluate.json").read_text())
+    assert "collision_mask" not in doc["settings"] and "calibration" not in doc
+    assert not (tmp_path / "pe" / "calibration.json").exists()

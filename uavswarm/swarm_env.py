@@ -22,6 +22,7 @@ that ``uavswarm/uavswarm_v0.py`` can be the thin versioned module MPE2's envs ha
 from __future__ import annotations
 
 import math
+import re
 import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -33,7 +34,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from pettingzoo.utils.wrappers import BaseWrapper, OrderEnforcingWrapper
 
 from .config import ConfigError, WorldConfig, known_keys
-from .core import CAUSES, Core, random_walk_actions
+from .core import DEADLINE, Core, random_walk_actions
 from .layout import observation_layout
 from .seeding import ACTION_STREAM, SEED_STREAM, TASK_STREAM, check_seed, stream
 from .tasks import Task, TaskSampler
@@ -49,6 +50,34 @@ INFO_KEYS = ("position", "heading", "t", "collected", "data_collected", "gn", "s
 """The keys of every agent's info on every step (see :class:`UAVSwarmEnv`, Episode End)."""
 
 _PAD = 1e-4  # slack on bounds computed in float32 (positions, distance, velocity)
+
+COLLECTOR_GROUP = "datacollector"
+INTRUDER_GROUP = "intruder"
+AGENT_GROUPS = (COLLECTOR_GROUP, INTRUDER_GROUP)
+"""The agent groups: agent ``datacollector_<c>`` is in group ``datacollector``,
+``intruder_<i>`` in ``intruder`` (the prefix before the last ``_``, as TorchRL's
+``PettingZooWrapper`` and the ``[agents]`` tables group them).  Not ``collector``: TorchRL
+reserves that root key for its collectors' own entries (``("collector", "traj_ids")``); one
+word before ``_<number>``, as PettingZoo's ``api_test`` asks of agent names."""
+_OLD_COLLECTOR = re.compile(r"collector(_\d+)?")
+
+
+def renamed(name: Any) -> str | None:
+    """The name meant by ``collector_<c>`` or ``collector`` (``datacollector_<c>``,
+    ``datacollector``), which are refused with it; ``None`` for any other ``name``."""
+    if isinstance(name, str) and _OLD_COLLECTOR.fullmatch(name):
+        return "data" + name
+    return None
+
+
+def unknown_agent_message(name: Any, agents: Sequence[str], what: str = "agent") -> str:
+    """``unknown agent 'x'; the agents are ...``, with ``did you mean 'datacollector_0'?``
+    for a name :func:`renamed` knows."""
+    new = renamed(name)
+    if new is not None:
+        return (f"unknown {what} {name!r}; did you mean {new!r}? (the agents are "
+                f"{', '.join(agents)})")
+    return f"unknown {what} {name!r}; the agents are {', '.join(agents)}"
 
 
 class UnknownArgumentError(ConfigError, TypeError):
@@ -210,8 +239,10 @@ class UAVSwarmEnv(ParallelEnv):
 
     ## Agents
 
-    ``collector_0 … collector_{C−1}`` then ``intruder_0 … intruder_{N−1}``
-    (``C = collectors``, ``N = intruders``).  A collector leaves ``agents`` when it ends; the
+    ``datacollector_0 … datacollector_{C−1}`` then ``intruder_0 … intruder_{N−1}``
+    (``C = collectors``, ``N = intruders``), in the groups ``datacollector`` and ``intruder``
+    (:data:`AGENT_GROUPS`).  ``collector_0`` is refused with an error that suggests
+    ``datacollector_0``.  A collector leaves ``agents`` when it ends; the
     intruders leave when every collector has ended.
 
     ## Action Space
@@ -293,14 +324,19 @@ class UAVSwarmEnv(ParallelEnv):
 
     ## Episode End
 
-    A collector *terminates* when it reaches the final area (success), collides, leaves the
-    area, or has used ``horizon`` slots (docs/model.md §3: all are terminations; t/T is observed).
-    When every collector has ended the world ends: the intruders *terminate* in that same step
-    (nothing is left for them to earn, so nothing is to be bootstrapped) and ``agents`` is
-    empty.  The last step of an episode thus ends every live agent with ``terminated=True`` and
-    none truncated, which is what clients that reduce the flags per kind need (RLlib sets
-    ``__all__`` to ``all(terminations)`` and ``all(truncations)`` separately).  ``horizon``
-    bounds every episode; ``max_cycles`` (PettingZoo's name) is accepted for it.
+    A collector *terminates* when it reaches the final area (success), collides or leaves the
+    area, and is *truncated* when it has used ``horizon`` slots (T, PettingZoo's
+    ``max_cycles``) without: the horizon is a time limit, as in every PettingZoo and Gymnasium
+    env with one (``max_cycles``, ``TimeLimit``), so that clients bootstrap the value of the
+    state it was cut off in.  The core ends that collector with the cause ``"deadline"`` and
+    its P_time (docs/model.md §3: the world and the learners are unchanged; ``info["cause"]``
+    still says ``deadline``); only the flag the env reports is the truncation.  When every
+    collector has ended the world ends and the intruders end in that same step, ``agents``
+    empty: *truncated* when a collector was cut off by the horizon in it, otherwise
+    *terminated* (nothing is left for them to earn).  With one collector the last step thus
+    ends every live agent with one flag (RLlib's ``__all__`` of ``all(terminations)`` or of
+    ``all(truncations)`` is True then); with several, a collector reaching the goal in the
+    last slot while another is cut off ends with a different flag than the others.
 
     ``infos[agent]`` has the same keys (``INFO_KEYS``), types and shapes for every agent on
     every step, ``reset`` included, so that clients which build specs from the first infos
@@ -334,13 +370,16 @@ class UAVSwarmEnv(ParallelEnv):
     ``tasks``: a fixed task set to draw from uniformly; ``task_sampler``: any object with
     ``sample_one(rng) -> Task`` (default ``TaskSampler(cfg)``, the paper's p(T));
     ``render_mode``: ``"rgb_array"`` or ``"human"``.  ``reset`` options: ``task`` (a ``Task``
-    or its dict), ``collector_positions`` ([C, 2] metres inside the area).  Unknown option keys
-    are ignored with a warning (PettingZoo's API test passes one).
+    or its dict), ``collector_positions`` ([C, 2] metres inside the area); other keys are
+    ignored, as Gymnasium envs ignore the options they do not know (PettingZoo's API test
+    passes one; ``RESET_OPTIONS`` lists the two).  ``reset(seed=s)`` also seeds
+    every agent's action space (``action_space(agent).seed(s + i)``, i its index in
+    ``possible_agents``), so that sampled actions are reproducible as the episode is.
 
     ## Version History
 
-    * v0: initial version; infos with fixed keys and a numeric ``cause``, intruders terminated
-      (no longer truncated) with the last collector, ``state()``, ``max_cycles``.
+    * v0: infos with fixed keys and a numeric ``cause``, ``state()``, ``max_cycles``; the
+      horizon a truncation; agents ``datacollector_<c>`` and ``intruder_<i>``.
     """
 
     metadata = {"name": ENV_NAME, "render_modes": ["rgb_array", "human"],
@@ -373,8 +412,8 @@ class UAVSwarmEnv(ParallelEnv):
         self._sampler = task_sampler if task_sampler is not None else TaskSampler(cfg)
 
         self.core = Core(cfg, batch_size=1)
-        self.collectors = [f"collector_{c}" for c in range(cfg.collectors)]
-        self.intruders = [f"intruder_{n}" for n in range(cfg.intruders)]
+        self.collectors = [f"{COLLECTOR_GROUP}_{c}" for c in range(cfg.collectors)]
+        self.intruders = [f"{INTRUDER_GROUP}_{n}" for n in range(cfg.intruders)]
         self.possible_agents = self.collectors + self.intruders
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         lc, hc = observation_bounds(cfg, "collector")
@@ -413,8 +452,7 @@ class UAVSwarmEnv(ParallelEnv):
             raise self._unknown(agent) from None
 
     def _unknown(self, agent) -> UnknownAgentError:
-        return UnknownAgentError(f"unknown agent {agent!r}; the agents are "
-                                 f"{', '.join(self.possible_agents)}")
+        return UnknownAgentError(unknown_agent_message(agent, self.possible_agents))
 
     def state(self) -> np.ndarray:
         """The global state [D_s] float32 (:func:`global_state`, in ``state_space``): every
@@ -450,10 +488,6 @@ class UAVSwarmEnv(ParallelEnv):
         if options is not None:
             if not isinstance(options, Mapping):
                 raise ConfigError(f"options must be a dict, got {type(options).__name__}")
-            unknown = sorted(set(options) - set(RESET_OPTIONS), key=str)
-            if unknown:
-                warnings.warn(f"reset: ignoring unknown option(s) {unknown}; known options: "
-                              f"{', '.join(RESET_OPTIONS)}", stacklevel=2)
             if options.get("task") is not None:
                 task = self._check_task(options["task"])
             if options.get("collector_positions") is not None:
@@ -477,9 +511,12 @@ class UAVSwarmEnv(ParallelEnv):
                               collector_positions=None if starts is None else starts[None])
         self.task, self.episode_seed = task, episode_seed
         self._action_rng = stream(episode_seed, ACTION_STREAM)
+        if seed is not None:
+            for i, agent in enumerate(self.possible_agents):
+                self._act_spaces[agent].seed(seed + i)
         self.agents = self.possible_agents[:]
         self._intruder_return[:] = 0
-        row = self.core.row_info(0)
+        row = self._row()
         self._trajectory = [self._collector_xy(row)] if self.render_mode else []
         obs = self._observations(res, self.agents)
         return obs, self._infos(row, self.agents, np.zeros(self.cfg.collectors))
@@ -512,14 +549,15 @@ class UAVSwarmEnv(ParallelEnv):
                               "on, an intruder random-walks", stacklevel=2)
             self._play_missing(missing, a, ia)
         res = self.core.step(a, ia)
-        row = self.core.row_info(0)
+        row = self._row()
         if self.render_mode:
             self._trajectory.append(self._collector_xy(row))
         obs = self._observations(res, live)
-        rewards, terms, truncs = self._rewards_and_ends(res, live)
+        rewards, terms, truncs = self._rewards_and_ends(res, live, row)
         self._intruder_return += res.intruder_reward[0]
         infos = self._infos(row, live, res.collected[0])
-        self.agents = [] if res.done[0] else [x for x in live if not terms[x]]
+        self.agents = [] if res.done[0] else [x for x in live
+                                              if not (terms[x] or truncs[x])]
         return obs, rewards, terms, truncs, infos
 
     def _core_actions(self, actions: Any, live: list[str]):
@@ -563,21 +601,25 @@ class UAVSwarmEnv(ParallelEnv):
         else:
             ia[0, i - C] = value
 
-    def _rewards_and_ends(self, res, live: list[str]):
-        """``(rewards, terminations, truncations)`` of the live agents after ``res``: a
-        collector terminates when it ends; the intruders terminate when the row is done (the
-        world ends with its last collector: nothing is left for them to do or earn), so on an
-        episode's last step every live agent is terminated and none truncated."""
+    def _rewards_and_ends(self, res, live: list[str], row: dict):
+        """``(rewards, terminations, truncations)`` of the live agents after ``res`` (see
+        Episode End): a collector that ends by the deadline is truncated, one that ends any
+        other way terminated; when the row is done the intruders end with it, truncated if a
+        collector was still flying at the deadline, else terminated."""
         C, done = self.cfg.collectors, bool(res.done[0])
+        ended = res.terminated[0]
+        timeout = [bool(ended[c]) and row["cause"][c] == DEADLINE for c in range(C)]
+        world_timeout = done and any(timeout)
         rewards, terms, truncs = {}, {}, {}
         for agent in live:
             i = self._index[agent]
             if i < C:
                 rewards[agent] = float(res.collector_reward[0, i])
-                terms[agent], truncs[agent] = bool(res.terminated[0, i]), False
+                truncs[agent] = timeout[i]
+                terms[agent] = bool(ended[i]) and not timeout[i]
             else:
                 rewards[agent] = float(res.intruder_reward[0, i - C])
-                terms[agent], truncs[agent] = done, False
+                terms[agent], truncs[agent] = done and not world_timeout, world_timeout
         return rewards, terms, truncs
 
     # ------------------------------------------------------------------ outputs
@@ -588,6 +630,21 @@ class UAVSwarmEnv(ParallelEnv):
         return {x: (co[i] if i < C else io[i - C]) for x in agents
                 for i in (self._index[x],)}
 
+    def _row(self) -> dict[str, Any]:
+        """The core's row 0 as ``Core.row_info`` gives it (the same values: float64 positions
+        and headings from the state's dtype, Python scalars), but ``cause`` as codes into
+        ``CAUSES`` and only the fields the infos read: the per-step part of the env's
+        overhead, read straight from the core's batch-last arrays."""
+        core = self.core
+        return {"t": int(core._t[0]),
+                "positions": np.stack([core._x[:, 0], core._y[:, 0]], -1).astype(np.float64),
+                "headings": core._hd[:, 0].astype(np.float64).tolist(),
+                "connected": core._conn[:, 0].tolist(),
+                "data_collected": core._data[:, 0].astype(np.float64).tolist(),
+                "episode_return": core._ret[:, 0].tolist(),
+                "success": core._success[:, 0].tolist(),
+                "cause": core._cause[:, 0].tolist()}
+
     def _infos(self, row: dict, agents, collected) -> dict[str, dict]:
         """Every agent's info: the keys ``INFO_KEYS`` with the same types and shapes on every
         step (spec-based clients build their specs from ``reset``'s infos)."""
@@ -595,13 +652,12 @@ class UAVSwarmEnv(ParallelEnv):
         infos = {}
         for agent in agents:
             i = self._index[agent]
-            info = {"position": np.array(row["positions"][i]), "heading": row["headings"][i],
+            info = {"position": row["positions"][i].copy(), "heading": row["headings"][i],
                     "t": row["t"]}
             if i < C:
                 info |= {"collected": float(collected[i]),
                          "data_collected": row["data_collected"][i], "gn": row["connected"][i],
-                         "success": bool(row["success"][i]),
-                         "cause": CAUSES.index(row["cause"][i]),
+                         "success": bool(row["success"][i]), "cause": row["cause"][i],
                          "episode_return": row["episode_return"][i]}
             else:
                 info |= {"collected": 0.0, "data_collected": 0.0, "gn": -1, "success": False,
@@ -610,17 +666,13 @@ class UAVSwarmEnv(ParallelEnv):
         return infos
 
     def _collector_xy(self, row: dict) -> np.ndarray:
-        return np.asarray(row["positions"][: self.cfg.collectors], dtype=np.float64)
+        return row["positions"][: self.cfg.collectors].copy()
 
     # ------------------------------------------------------------------ render
-    def render(self, mode: str | None = None):
+    def render(self):
         """The current frame (``render_mode="rgb_array"``: an [H, W, 3] uint8 array) or a
-        window update (``"human"``: ``None``).  ``mode`` is accepted for clients that pass the
-        mode again (RLlib's ``ParallelPettingZooEnv`` passes ``render_mode``); it must be
-        ``None`` or the env's ``render_mode``."""
-        if mode is not None and mode != self.render_mode:
-            raise ValueError(f"render(mode={mode!r}): this env renders {self.render_mode!r}; "
-                             "set render_mode when making it")
+        window update (``"human"``: ``None``), for the ``render_mode`` given at construction
+        (PettingZoo's ``render()`` takes no mode)."""
         if self.render_mode is None:
             warnings.warn("render() called without a render_mode; pass render_mode='rgb_array' "
                           "or 'human' to the env", stacklevel=2)

@@ -20,8 +20,7 @@ Intruder experience comes from ``rollout(..., record_intruders=True)``: ``[K, EÂ
 an intruder active while its row is not done.
 
 ``Pursuit`` is these learners as the 'pursuit' algorithm of ``agents.learners.make_learner``
-(``uavswarm train --algo pursuit``).  The module lives among the learners so that the registry
-can import it; ``agents.multiagent`` is its public name.
+(``uavswarm train --algo pursuit``).
 """
 
 from __future__ import annotations
@@ -34,6 +33,7 @@ import numpy as np
 import torch
 
 from uavswarm.config import ConfigError, WorldConfig
+from uavswarm.swarm_env import COLLECTOR_GROUP
 from uavswarm.tasks import Task
 
 from ..policy import Params, PolicySpec, check_params, init_params
@@ -75,8 +75,9 @@ class AgentGroup:
 
 def pursuit_groups(cfg: WorldConfig, each: bool = False, lr: float = 0.02) -> list[AgentGroup]:
     """A learning collector and learning intruders: one shared intruder policy, or one learner
-    per intruder (``each=True``, named ``intruder0``, ``intruder1``, ...)."""
-    groups = [AgentGroup("collector", "collector", lr=lr)]
+    per intruder (``each=True``, named ``intruder0``, ``intruder1``, ...); the collectors' group
+    is named ``datacollector`` (the env's agent group, ``uavswarm.swarm_env.AGENT_GROUPS``)."""
+    groups = [AgentGroup(COLLECTOR_GROUP, "collector", lr=lr)]
     if each:
         groups += [AgentGroup(f"intruder{i}", "intruder", (i,), lr) for i in range(cfg.intruders)]
     elif cfg.intruders:

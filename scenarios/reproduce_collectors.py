@@ -8,7 +8,7 @@ each collector from its own rows only, then ``eval_episodes`` measured episodes,
 episodes for every method: ``agents.adapt.evaluate`` pairs them):
 
 - ``agents``: independent per-agent FOMAML, each collector its own φ (``--algo agents`` with
-  the scenario's ``[agents]`` table, or ``collectors = "fomaml"`` when it has none);
+  the scenario's ``[agents]`` table, or ``datacollectors = "fomaml"`` when it has none);
 - ``fomaml``: parameter-shared FOMAML, one φ played by every collector;
 - ``joint``: joint learning, one φ played by every collector;
 - ``single``: one collector (the same scenario with ``collectors = 1``, FOMAML) flying the
@@ -32,9 +32,13 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.adapt import adapt, ci95, evaluate, protocol_streams
+from agents.rollout import Trajectories, rollout
 from uavswarm.core import CAUSES
 
-from .evaluation import load_for, markdown_table, plus_minus, write_csv, write_json
+from . import plots
+from .checkpoints import load_for
+from .report import markdown_table, plus_minus, write_csv, write_json
 from .runfolder import ensure_folder, write_text
 from .scenario import Scenario, dump_toml
 from .train import CHECKPOINT, train
@@ -53,7 +57,7 @@ ENDINGS = ("goal", "collision_collector", "collision_intruder", "lost", "deadlin
 
 def variants(scn: Scenario) -> dict[str, tuple[Scenario, str]]:
     """``{key: (scenario, algo)}`` of every method of ``METHODS``."""
-    per_agent = scn if scn.agents else scn.replace(agents={"collectors": "fomaml"})
+    per_agent = scn if scn.agents else scn.replace(agents={"datacollectors": "fomaml"})
     single = scn.replace(world=scn.world.replace(collectors=1), agents={})
     return {"agents": (per_agent, "agents"), "fomaml": (scn, "fomaml"),
             "joint": (scn, "joint"), "single": (single, "fomaml")}
@@ -67,13 +71,12 @@ def collector_rows(res) -> dict[str, dict[str, np.ndarray]]:
     rows = dict(res.per_task)
     rows.setdefault("cause_collision_collector", np.zeros_like(rows["cause_collision"]))
     rows.setdefault("cause_collision_intruder", rows["cause_collision"])
-    return {"collector_0": rows}
+    return {"datacollector_0": rows}
 
 
 def summarise(label: str, res, episodes: int) -> list[dict]:
     """The method's table rows: the team (data and reward summed over collectors per task,
     success over collector-episodes), then each collector; means and 95 % CIs over tasks."""
-    from agents.adapt import ci95
     per = collector_rows(res)
     team = {"data_collected": sum(r["data_collected"] for r in per.values()),
             "reward": sum(r["reward"] for r in per.values()),
@@ -92,9 +95,8 @@ def summarise(label: str, res, episodes: int) -> list[dict]:
 
 def reproduce_collectors(scn: Scenario, out: Path, *, seed: int | None = None,
                          progress: bool = True, argv: list[str] | None = None,
-                         log=print) -> dict:
+                         log=print, threads=None) -> dict:
     """Train, compare and report the ``METHODS`` on ``scn`` into ``out`` (module docstring)."""
-    from agents.adapt import evaluate
     t_all = time.perf_counter()
     ensure_folder(out)
     timings: dict[str, float] = {}
@@ -103,7 +105,7 @@ def reproduce_collectors(scn: Scenario, out: Path, *, seed: int | None = None,
         d = out / key
         t0 = time.perf_counter()
         res = train(s, algo, d, seed=seed, resume=(d / CHECKPOINT).is_file(),
-                    progress=progress, log=log)
+                    progress=progress, log=log, threads=threads)
         timings[f"train {key}"] = time.perf_counter() - t0
         log(f"{key}: {res.iterations} iterations, {res.seconds:.1f} s of training in all")
         loaded[key] = load_for(d / CHECKPOINT, s)
@@ -128,7 +130,8 @@ def reproduce_collectors(scn: Scenario, out: Path, *, seed: int | None = None,
     timings["figure"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     write_csv(out / "table.csv", table, TABLE_COLUMNS)
-    doc = {"scenario": scn.name, "preset": scn.preset, "timings": timings, "table": table,
+    write_json(out / "timings.json", {"timings": timings})
+    doc = {"scenario": scn.name, "preset": scn.preset, "table": table,
            "figure": {"task": task.to_dict(), "after": captions}}
     write_json(out / "report.json", doc)
     write_text(out / "report.md", report_markdown(scn, table, captions, timings, argv,
@@ -142,10 +145,6 @@ def trajectory_figure(scn: Scenario, loaded: dict, task, path: Path) -> dict[str
     """Every method adapted to ``task`` (``[eval]`` updates), then one greedy episode: the
     reward during adaptation and each method's collectors (one colour each) in one figure.
     Returns each method's caption (every collector's ending and data)."""
-    from agents.adapt import adapt, protocol_streams
-    from agents.rollout import Trajectories, rollout
-
-    from . import plots
     ev = scn.eval
     curves, trajs, captions = {}, {}, {}
     for key, ld in loaded.items():
