@@ -113,8 +113,7 @@ def init_params(spec: PolicySpec, k: int = 1, seed: int | None = None,
     one, has its hidden layer drawn the same way *after* the policy's layers (so those are the
     same draws with and without the head) and its output layer at zero: c = 0 for every action,
     a uniform penalty that leaves the initial policy exactly as it is (a random output layer
-    gave β = 50 a deterministic policy steered by the head's noise, lost in 98 % of the
-    training episodes, docs/results/paper_avoid/levers.md); ``cbeta`` is β."""
+    gave β = 50 a deterministic policy steered by the head's noise); ``cbeta`` is β."""
     g = generator if generator is not None else torch.Generator().manual_seed(
         0 if seed is None else int(seed))
     sizes = (spec.obs_dim, *spec.hidden, spec.n_actions)
@@ -171,6 +170,32 @@ def output_logits(params: Params, h: torch.Tensor, obs: torch.Tensor,
     with torch.no_grad():
         pen = torch.nn.functional.softplus(collision_logits(params, obs)).mul_(params["cbeta"])
     return lg.sub_(pen) if out is not None else lg - pen
+
+
+def risky_actions(params: Params, obs: torch.Tensor, threshold: float) -> torch.Tensor:
+    """The hard mask of the collision head: ``[K, M, A]`` bool, True for the actions whose
+    predicted collision probability σ(c_a(o)) exceeds ``threshold``, except that where it
+    would remove every action of a row the actions of that row's least predicted risk stay
+    (so a masked policy always has an action: the mask never removes every action).  Without
+    a head (no ``c1`` in ``params``) nothing is removed."""
+    if "c1" not in params:
+        return torch.zeros((*obs.shape[:-1], params["w3"].shape[-1]), dtype=torch.bool)
+    risk = torch.sigmoid(collision_logits(params, obs))
+    out = risk > threshold
+    least = risk == risk.amin(-1, keepdim=True)
+    return out & ~(out.all(-1, keepdim=True) & least)
+
+
+def check_mask(threshold: float | None) -> float | None:
+    """``threshold`` if it is a hard-mask threshold (a probability in (0, 1]; ``None``: no
+    mask), else a one-line error naming it."""
+    if threshold is None:
+        return None
+    if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) \
+            or not 0 < threshold <= 1:
+        raise ValueError(f"collision mask threshold must be a probability in (0, 1], "
+                         f"got {threshold!r}")
+    return float(threshold)
 
 
 def sample_actions(lg: torch.Tensor, generator: torch.Generator | None,
@@ -249,12 +274,17 @@ class Actor:
         noise: the :class:`GumbelNoise` to draw from instead of a private one on
             ``generator`` (the rollout's actors share one, read ahead; sharing keeps their
             draws in the order of their calls).
+        collision_mask: the collision head's hard mask (:func:`risky_actions`): actions whose
+            predicted collision probability exceeds it are never taken (``None``: no mask; a
+            threshold needs a head in ``params``).
     """
 
     def __init__(self, params: Params, generator: torch.Generator | None,
-                 greedy: bool = False, noise: GumbelNoise | None = None) -> None:
+                 greedy: bool = False, noise: GumbelNoise | None = None,
+                 collision_mask: float | None = None) -> None:
         self.params, self.generator, self.greedy = params, generator, greedy
         self.noise = None if greedy else (noise if noise is not None else GumbelNoise(generator))
+        self.mask = _head_mask(params, collision_mask)
         self._shapes: dict[tuple[int, ...], _Buffers] = {}
         self._np = tuple(params[n].detach().numpy() for n in ("w1", "b1", "w2", "b2")) \
             if all(params[n].dtype == torch.float32 for n in PARAM_NAMES) else None
@@ -273,6 +303,10 @@ class Actor:
         else:
             with torch.inference_mode():
                 self._logits(obs, live, buf)
+        if self.mask is not None:
+            with torch.inference_mode():
+                buf.layers[2].masked_fill_(
+                    risky_actions(self.params, torch.from_numpy(obs), self.mask), -math.inf)
         out = np.empty(len(buf.flat), np.int64)
         if self.greedy:
             _kernels.argmax(buf.flat, out)
@@ -331,6 +365,15 @@ def _hidden_matches(actor: Actor, obs: torch.Tensor) -> bool:
     return ok
 
 
+def _head_mask(params: Params, mask: float | None) -> float | None:
+    """A checked hard-mask threshold for ``params`` (which must then hold a head)."""
+    mask = check_mask(mask)
+    if mask is not None and "c1" not in params:
+        raise ValueError(f"collision mask threshold {mask!r} needs a collision head "
+                         f"(collision_hidden > 0)")
+    return mask
+
+
 def n_copies(params: Params) -> int:
     return int(params["w1"].shape[0])
 
@@ -387,15 +430,18 @@ class TorchPolicy:
         greedy: take the most probable action (the paper's evaluation, §III.E); else sample
             with ``sample_actions`` (Gumbel-max), from a torch generator seeded by one draw of
             the caller's ``rng`` per call.
+        collision_mask: the collision head's hard mask threshold, as :class:`Actor`'s.
     """
 
-    def __init__(self, params: Params, spec: PolicySpec, greedy: bool = True) -> None:
+    def __init__(self, params: Params, spec: PolicySpec, greedy: bool = True,
+                 collision_mask: float | None = None) -> None:
         check_params(params, spec)
         if n_copies(params) != 1:
             raise ValueError("TorchPolicy plays one copy; use agents.policy.select(params, i)")
         self.params = {n: v.detach() for n, v in params.items()}
         self.spec = spec
         self.greedy = greedy
+        self.mask = _head_mask(self.params, collision_mask)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -403,6 +449,9 @@ class TorchPolicy:
         if x.ndim != 2 or x.shape[1] != self.spec.obs_dim:
             raise ValueError(f"expected observations [B, {self.spec.obs_dim}], "
                              f"got {tuple(x.shape)}")
-        lg = logits(self.params, x[None])[0]
+        lg = logits(self.params, x[None])
+        if self.mask is not None:
+            lg = lg.masked_fill(risky_actions(self.params, x[None], self.mask), -math.inf)
+        lg = lg[0]
         gen = None if self.greedy else torch.Generator().manual_seed(int(rng.integers(2 ** 62)))
         return sample_actions(lg, gen, self.greedy).numpy().astype(np.int64)

@@ -200,7 +200,7 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
             seed: int | np.random.Generator, *, greedy: bool = False,
             intruders: IntruderPolicies = None, intruder_params: IntruderParams = None,
             record_intruders: bool = False, core: Core | None = None,
-            recorder: Trajectories | None = None) -> Rollout:
+            recorder: Trajectories | None = None, collision_mask: float | None = None) -> Rollout:
     """Play ``episodes`` episodes of each task with collector policy copy k on task k.
 
     Args:
@@ -226,6 +226,9 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
             saves building it and, for the same tasks, setting them); results are the same.
         recorder: a :class:`Trajectories` to fill with every slot's positions (and
             snapshots); it changes nothing else.
+        collision_mask: the collision head's hard mask for collector policies given as parameters
+            (``agents.policy.risky_actions``: actions whose predicted collision probability
+            exceeds it are not taken; ``None``: none).
     """
     tasks, E = _check_batch(tasks, episodes)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
@@ -235,7 +238,7 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
     learned_idx = [idx for _, idx in _learned_groups(intruder_params, N, K)]
     noise = GumbelNoise(gen, ahead=0 if greedy else _NOISE_SLOTS * _draws_per_slot(
         params, B, C, cfg, learned_idx))
-    act = _collector_actions(params, K, C, noise, greedy)
+    act = _collector_actions(params, K, C, noise, greedy, collision_mask)
     groups, learned = _intruder_players(intruders, intruder_params, N, K, noise, greedy)
     own_actions = bool(groups or learned or record_intruders) and N > 0
     core, res = _reset(cfg, core, tasks, E, rng)
@@ -343,17 +346,18 @@ def _check_batch(tasks: Sequence[Task], episodes: int) -> tuple[list[Task], int]
 
 
 def _collector_actions(params: Collector, K: int, C: int, noise: GumbelNoise,
-                       greedy: bool) -> CollectorActions:
+                       greedy: bool, collision_mask: float | None = None) -> CollectorActions:
     """``act(obs [B, C, D], rng) -> [B·C]`` actions for the core, from stacked parameters
     (sampled with ``noise``), per-collector parameter groups (``{collector index: params}``,
     see :func:`collector_groups`) or a ``Policy`` (its ``act`` on ``[B·C, D]``, drawing from
-    ``rng``; what it returns goes to the core as it is, so the core checks it)."""
+    ``rng``; what it returns goes to the core as it is, so the core checks it);
+    ``collision_mask``: the collision head's hard mask of parameter policies (:class:`Actor`)."""
     if isinstance(params, Mapping) and "w1" in params:
-        actor = Actor(_stacked(params, K, "params"), None, greedy, noise)
+        actor = Actor(_stacked(params, K, "params"), None, greedy, noise, collision_mask)
         return lambda o, rng, live=None: actor.act(
             o.reshape(K, -1, o.shape[-1]), None if live is None else live.reshape(K, -1))
     if isinstance(params, Mapping):
-        return _GroupActions(K, collector_groups(params, C, K), noise, greedy)
+        return _GroupActions(K, collector_groups(params, C, K), noise, greedy, collision_mask)
     if isinstance(params, Policy):
         return lambda o, rng, live=None: np.asarray(params.act(o.reshape(-1, o.shape[-1]), rng))
     raise ConfigError(f"the collector must be stacked parameters or a Policy (act(obs, rng)), "
@@ -388,16 +392,16 @@ class _GroupActions:
     per group."""
 
     def __init__(self, K: int, groups: list[tuple[Params, list[int]]], noise: GumbelNoise,
-                 greedy: bool) -> None:
+                 greedy: bool, collision_mask: float | None = None) -> None:
         self.K, self.stacked = K, None
-        self.each = [(Actor(p, None, greedy, noise), idx) for p, idx in groups]
+        self.each = [(Actor(p, None, greedy, noise, collision_mask), idx) for p, idx in groups]
         sizes = {len(idx) for _, idx in groups}
         shapes = {tuple((n, tuple(v.shape[1:])) for n, v in sorted(p.items()))
                   for p, _ in groups}
         if len(groups) > 1 and len(sizes) == 1 and len(shapes) == 1:
             stacked = {n: torch.cat([p[n] for p, _ in groups]) for n in groups[0][0]}
             self.perm = np.array([c for _, idx in groups for c in idx])
-            self.stacked = Actor(stacked, None, greedy, noise)
+            self.stacked = Actor(stacked, None, greedy, noise, collision_mask)
 
     def __call__(self, obs: np.ndarray, rng: np.random.Generator,
                  live: np.ndarray | None = None) -> np.ndarray:

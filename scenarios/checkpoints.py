@@ -177,3 +177,12 @@ def intruder_policy(path: str | Path, world: WorldConfig) -> Policy:
                                       expect_layout=PolicySpec.for_intruder(world))
     except CheckpointError as e:
         raise ConfigError(f"{path} is not an intruder policy for this world: {e}") from None
+
+
+def collision_mask(scn: Scenario, play: Any) -> float | None:
+    """``[eval] collision_mask`` for a policy that has a collision head (``c1`` in its
+    parameters, or in every group's), else ``None`` (a policy without a head plays
+    unmasked)."""
+    groups = [play] if "w1" in play else list(play.values())
+    has_head = all("c1" in p for p in groups)
+    return scn.eval.collision_mask if scn.eval.collision_mask and has_head else None

@@ -4,25 +4,41 @@ Per task: adapt ``--updates`` updates × ``--episodes`` episodes from the checkp
 update), then measure ``--eval-episodes`` fresh episodes (greedy unless ``--sample``); the data
 collected, success rate and reward with 95 % CIs over the tasks, and how the episodes ended.
 Written: ``evaluate.json``, ``evaluate.csv`` (the summary row, and a row per collector with
-several) and ``evaluate_tasks.csv`` (per task).
+several) and ``evaluate_tasks.csv`` (per task); for a checkpoint with a collision head also
+``calibration.json`` and ``reliability.png`` (the head's reliability diagram).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from agents.adapt import evaluate
+import numpy as np
 
-from .checkpoints import checkpoint_scenario, choose_tasks, intruder_policy, load_for
+from agents.adapt import evaluate
+from agents.calibration import head_calibration
+from agents.rollout import rollout
+from uavswarm.tasks import Task
+
+from . import plots
+from .checkpoints import (
+    Loaded,
+    checkpoint_scenario,
+    choose_tasks,
+    collision_mask,
+    intruder_policy,
+    load_for,
+)
 from .report import fmt_row, text_table, write_csv, write_json
 from .runfolder import check_outputs, hold
 from .scenario import Scenario
 
 EVALUATE_FILES = ("evaluate.json", "evaluate.csv", "evaluate_tasks.csv")
+CALIBRATION_FILES = ("calibration.json", "reliability.png")
+"""What a checkpoint with a collision head adds (:func:`head_calibration_files`)."""
 SPLIT_COLUMNS = ("cause_collision_collector", "cause_collision_intruder")
 """With several collectors: the collisions with another collector and with intruders only."""
 SUMMARY_COLUMNS = ("method", "n_tasks", "data_collected", "data_collected_ci", "success_rate",
@@ -40,7 +56,7 @@ def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: 
     task), after checking them (``runfolder.check_outputs``).  ``intruder_checkpoint``: a
     learned intruder policy (``scenarios.checkpoints.intruder_policy``) plays every intruder,
     in the adaptation and the measured episodes, instead of the random walk."""
-    check_outputs(out, EVALUATE_FILES, inputs=[path, intruder_checkpoint])
+    check_outputs(out, EVALUATE_FILES + CALIBRATION_FILES, inputs=[path, intruder_checkpoint])
     ld = load_for(path, scn)
     intruders = intruder_policy(intruder_checkpoint, ld.cfg) if intruder_checkpoint else None
     ev = scn.eval
@@ -53,7 +69,8 @@ def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: 
     tasks = choose_tasks(scn, n_tasks if n_tasks is not None else scn.tasks.n_eval, task_seed,
                          world=ld.cfg)
     res = evaluate(ld.cfg, tasks, ld.play, **settings, loss_cfg=scn.loss_config(),
-                   intruders=intruders)
+                   intruders=intruders, collision_mask=collision_mask(scn, ld.play),
+                   adapt_intruder_paths=scn.adapt_paths())
     summary = res.summary()
     method = (f"{ld.meta.get('algo', 'checkpoint')} "
               + ("(no update)" if settings["updates"] == 0 else
@@ -66,6 +83,8 @@ def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: 
                 "intruders": str(intruder_checkpoint) if intruder_checkpoint else "random walk"})
     if ld.groups:
         doc["groups"] = list(ld.groups)
+    if "c1" in ld.phi and ld.agents is None:
+        doc["calibration"] = head_calibration_files(scn, ld, res, tasks, settings, out, log)
     write_json(out / "evaluate.json", doc)
     rows = [row, *agent_rows(summary, res.per_agent, row)]
     write_csv(out / "evaluate.csv", rows,
@@ -83,10 +102,37 @@ def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: 
                    ["method", "data collected", "success (%)", "reward"]))
     log("endings: " + ", ".join(f"{c} {summary[f'cause_{c}']}"
                                 for c in ("goal", "collision", "lost", "deadline"))
+        + (f" (collisions in a slot that sensed no UAV: "
+           f"{summary['cause_collision_unsensed']})" if "cause_collision_unsensed" in summary
+           else "")
         + (f" (with collectors {summary['cause_collision_collector']}, with intruders "
            f"{summary['cause_collision_intruder']})" if res.per_agent else ""))
     log(f"wrote {out / 'evaluate.csv'}, {out / 'evaluate.json'}, {out / 'evaluate_tasks.csv'}")
     return row
+
+
+def head_calibration_files(scn: Scenario, ld: Loaded, res: Any, tasks: Sequence[Task],
+                           settings: Mapping[str, Any], out: Path, log=print) -> dict:
+    """The collision head's calibration after the protocol's adaptation, for a checkpoint
+    with a head (``agents.calibration``): ``eval_episodes`` *sampled* episodes per task of
+    the adapted policy (as in adaptation and training: a greedy policy's taken actions are not
+    the ones the head learned from), from a third stream of the seed, the taken actions'
+    predictions against what ended the episode (the scenario's ``collision_label``); writes
+    ``calibration.json`` and ``reliability.png`` and returns the summary."""
+    params = res.adaptation.params if res.adaptation is not None else ld.play
+    label = scn.train_config("fomaml").loss.collision_label
+    batch = rollout(ld.cfg, tasks, params, settings["eval_episodes"],
+                    np.random.default_rng([settings["seed"], 2]))
+    cal = head_calibration(params, batch, label)
+    doc = {"label": label, "episodes": "sampled", **cal.to_dict()}
+    write_json(out / "calibration.json", doc)
+    plots.reliability_figure(cal, out / "reliability.png",
+                             title=f"{ld.label}: collision head ({label}), "
+                                   f"{settings['eval_episodes']} sampled episodes x "
+                                   f"{len(tasks)} tasks after adaptation")
+    log(f"collision head ({label}): ECE {cal.ece:.4f}, Brier {cal.brier:.4f} over {cal.n} "
+        f"sampled slots; wrote {out / 'calibration.json'}, {out / 'reliability.png'}")
+    return {"ece": cal.ece, "brier": cal.brier, "label": label}
 
 
 def agent_rows(summary: Mapping[str, Any], per_agent: Mapping[str, Any],

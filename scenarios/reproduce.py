@@ -47,7 +47,7 @@ from uavswarm.core import CAUSES
 from uavswarm.tasks import Task
 
 from . import plots
-from .checkpoints import load_for
+from .checkpoints import collision_mask, load_for
 from .report import fmt_row, markdown_table, text_table, write_csv, write_json
 from .reproduce_collectors import reproduce_collectors
 from .reproduce_intruder_meta import reproduce_intruder_meta
@@ -182,7 +182,8 @@ def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bo
     for key, label, cfg, phi, updates in rows_spec:
         r = evaluate(cfg, tasks, phi, updates=updates, episodes=ev.episodes, lr=lr,
                      eval_episodes=ev.eval_episodes, seed=ev.seed, greedy=ev.greedy,
-                     loss_cfg=loss_cfg)
+                     loss_cfg=loss_cfg, collision_mask=collision_mask(scn, phi),
+                     adapt_intruder_paths=scn.adapt_paths())
         s = r.summary()
         per_task = {m: r.per_task[m].tolist() for m in ("data_collected", "success_rate",
                                                         "reward")}

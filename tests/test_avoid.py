@@ -105,28 +105,30 @@ def test_train_collision_scale_changes_only_the_training_world():
         TrainConfig(train_collision_scale=2000.0)
 
 
-def test_paper_avoid_is_paper_adapt_with_the_levers():
-    """paper_avoid differs from paper_adapt in the sensed frame and the training world only:
-    same tasks, losses, protocol, and the evaluation world keeps the paper's 3 intruders."""
+def test_the_relative_preset_is_paper_adapt_with_the_levers():
+    """paper_avoid's 'relative' preset differs from paper_adapt in the sensed frame and the
+    training world only: same tasks, losses, protocol, and the evaluation world keeps the
+    paper's 3 intruders."""
     from scenarios.scenario import load_scenario
-    pv, pa = load_scenario("paper_avoid"), load_scenario("paper_adapt")
+    pv, pa = load_scenario("paper_avoid", preset="relative"), load_scenario("paper_adapt")
     assert pv.world == pa.world.replace(sensed_frame="relative")
     assert pv.world.intruders == 3 and pv.tasks == pa.tasks and pv.eval == pa.eval
     tc, ta = pv.train_config("fomaml"), pa.train_config("fomaml")
-    assert tc == ta.replace(train_intruder_count=8)
-    assert pv.loss_config() == pa.loss_config()
+    assert tc == ta.replace(train_intruder_count=8, collision_beta=50.0)  # β unread without a head
+    assert tc.collision_hidden == 0 and pv.loss_config() == pa.loss_config()
 
 
 def test_a_checkpoint_stored_with_the_old_key_reads_under_the_new_one():
-    """paper_avoid's committed checkpoint stores its scenario with ``train_intruders`` (the
-    name the key had when it was trained): played without --scenario it reads as
-    ``train_intruder_count``, where a scenario file with the old key is refused."""
+    """The 'relative' preset's committed checkpoint stores its scenario with
+    ``train_intruders`` (the name the key had when it was trained): played without --scenario
+    it reads as ``train_intruder_count``, where a scenario file with the old key is refused."""
     from pathlib import Path
 
     import torch
 
     from scenarios.checkpoints import checkpoint_scenario
-    path = Path(__file__).resolve().parent.parent / "docs/results/paper_avoid/fomaml/checkpoint.pt"
+    path = (Path(__file__).resolve().parent.parent
+            / "docs/results/paper_avoid/relative/fomaml/checkpoint.pt")
     stored = torch.load(path, weights_only=True)["scenario"]["train"]
     assert stored["train_intruders"] == 8 and "train_intruder_count" not in stored
     scn = checkpoint_scenario(path, None, ["eval.updates=1"], None)
