@@ -19,6 +19,7 @@ from uavswarm.config import (
     WHY_MEMORY,
     ConfigError,
     Settings,
+    WorldConfig,
     setting,
 )
 
@@ -33,6 +34,11 @@ META_ALGOS = ("fomaml", "maml", "reptile")
 """The learners of intruders that meta-learn against a pool of collector policies (``[agents]
 opponents``, ``agents.learners.intruders``): an initialisation adapted per opponent."""
 OPTIMIZERS = ("sgd", "adam")
+VALUE_BASELINES = ("none", "linear", "critic")
+"""``LossConfig.value_baseline``'s choices."""
+CRITIC_ALGOS = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile", "agents")
+"""The learners that train a centralised critic (``value_baseline = "critic"``): those whose
+rollouts record the global state (not 'pursuit', whose learners are the world's agents)."""
 MAX_WIDTH = 1024
 """Widest hidden layer: evaluation adapts one copy of the net per task, all at once (200 tasks
 × 1024² weights, with their gradients and Adam's two moments, take about 3 GB; 4096 would take
@@ -58,11 +64,16 @@ class LossConfig(Settings):
     entropy_coef: float = setting(0.0, ge=0, le=FLOAT32_MAX, why=WHY_FLOAT32)
     """Weight of the entropy bonus (0: the paper's loss, at most the largest float32); counters
     REINFORCE's early collapse."""
-    value_baseline: str = setting("none", choices=("none", "linear"))
+    value_baseline: str = setting("none", choices=VALUE_BASELINES)
     """'linear': subtract a per-task state-value estimate V(s_t), fitted on the batch itself by
     ridge regression of the reward-to-go returns on (s, s², t/T, (t/T)², (t/T)³, 1) (the
-    linear feature baseline of MAML's and ProMP's code); needs ``reward_to_go``, excludes
-    ``baseline``. 'none': the paper's (no state-dependent baseline)."""
+    linear feature baseline of MAML's and ProMP's code); 'critic': subtract V(s_t, o_t) of a
+    centralised critic, a small net fed by the world's global state (the env's ``state()``)
+    and the agent's own observation, trained beside the policy on the training rollouts
+    (``agents.critic``; centralised training, decentralised execution: the critic exists in
+    training only, and adaptation and evaluation never read it or the state); both need
+    ``reward_to_go`` and exclude ``baseline``. 'none': the paper's (no state-dependent
+    baseline)."""
     gae_lambda: float = setting(1.0, ge=0, le=1)
     """λ of generalised advantage estimation on the linear V: the weight of slot t is
     Σ_l (γλ)^l δ_{t+l}, δ_t = r_t + γV(s_{t+1}) − V(s_t) (V = 0 after the last slot: every
@@ -167,8 +178,27 @@ class TrainConfig(Settings):
     """Hidden units of the collector policy's collision head (0: none, the paper's net): a
     learned safety layer, ``obs → collision_hidden → n_actions`` collision logits c that
     lower the action logits to ``h − collision_beta·softplus(c)`` (``agents.policy``,
-    docs/model.md §5), trained by ``[train.loss] collision_coef`` only.  Not for 'pursuit'
-    and 'agents'."""
+    docs/model.md §5), trained by ``[train.loss] collision_coef`` only (with 'agents': every
+    collector group's policy has its own head).  Not for 'pursuit'."""
+    train_team_reward: float = setting(0.0, ge=0, le=1)
+    """``[world] team_reward`` w in the world the learner trains in (0: the scenario's): each
+    collector is also rewarded for w times the other collectors' data (a team reward,
+    docs/model.md §3), in training only (validation, adaptation and evaluation keep each
+    collector's own reward).  Needs a world of two collectors or more."""
+    critic_hidden: int = setting(64, ge=1, le=MAX_WIDTH, why=WHY_MEMORY)
+    """Width of the two hidden layers of the centralised critic (``[train.loss]
+    value_baseline = "critic"``, ``agents.critic``); read only with that baseline."""
+    critic_lr: float = setting(1e-3, gt=0, le=FLOAT32_MAX, why=WHY_FLOAT32)
+    """Adam learning rate of the centralised critic."""
+    critic_steps: int = setting(4, ge=1, le=1000)
+    """Adam steps of the centralised critic on every batch of training episodes (after its
+    values for that batch were taken: the policy's baseline never saw the batch)."""
+    init_checkpoint: str = setting("")
+    """A ``checkpoint.pt`` whose collector φ every collector policy of the learner starts from
+    instead of a fresh initialisation (empty: a fresh one): a curriculum, e.g. every collector
+    of a team starting from a one-collector run's φ.  Its observation layout and net must be
+    this learner's (a one-collector world and a two-collector one share the collector's
+    layout); a path is read as given (relative to the working folder)."""
     collision_beta: float = setting(1.0, ge=0, le=1e6)
     """β of the collision head: how far an action predicted to collide is pushed down
     (β·softplus(c) = −β·log(1 − P(collision)) off its logit).  Read only with
@@ -179,13 +209,17 @@ class TrainConfig(Settings):
             raise ConfigError(f"train_intruders = {self.train_intruders} is not for algo "
                               f"{self.algo!r}: its agents are the world's (use -1)")
         self._check_collision_head()
+        if self.loss.value_baseline == "critic" and self.algo not in CRITIC_ALGOS:
+            raise ConfigError(f"value_baseline = 'critic' is not for algo {self.algo!r}: its "
+                              f"rollouts record no global state (state()) to feed the critic; "
+                              f"use one of {', '.join(CRITIC_ALGOS)}")
         if len(self.hidden) != 2:
             raise ConfigError(f"hidden must be two positive integers (the paper's net), "
                               f"got {self.hidden!r}")
 
     def _check_collision_head(self) -> None:
         coef = self.loss.collision_coef
-        if self.collision_hidden and self.algo in ("pursuit", "agents"):
+        if self.collision_hidden and self.algo == "pursuit":
             raise ConfigError(f"collision_hidden = {self.collision_hidden} is not for algo "
                               f"{self.algo!r} (a head of the single collector policy)")
         if coef > 0 and not self.collision_hidden:
@@ -220,11 +254,34 @@ class ThreadsConfig(Settings):
     """torch's intra-op threads (``torch.set_num_threads``); 0 leaves torch's count as it is."""
 
 
+def check_training_world(cfg: WorldConfig, tc: TrainConfig) -> WorldConfig:
+    """The world a learner of ``tc`` trains in: ``cfg`` with ``tc``'s training-only changes
+    (``train_intruders``, ``train_collision_scale``, ``train_proximity_penalty``,
+    ``train_team_reward``), validated like any world (a ``ConfigError`` names the value, e.g. a
+    team reward in a one-collector world)."""
+    changes: dict = {}
+    if tc.train_proximity_penalty > 0:
+        changes["proximity_penalty"] = tc.train_proximity_penalty
+    if tc.train_intruders >= 0:
+        changes["intruders"] = tc.train_intruders
+    if tc.train_collision_scale != 1:
+        changes["collision_penalty"] = cfg.collision_penalty * tc.train_collision_scale
+    if tc.train_team_reward > 0:
+        if cfg.collectors < 2:
+            raise ConfigError(f"train_team_reward = {tc.train_team_reward!r} rewards a "
+                              f"collector for the other collectors' data, and [world] "
+                              f"collectors = {cfg.collectors}: give the world two or more, or "
+                              f"train_team_reward = 0")
+        changes["team_reward"] = tc.train_team_reward
+    return cfg.replace(**changes) if changes else cfg
+
+
 def known_train_keys() -> tuple[str, ...]:
     """The ``TrainConfig`` fields (the keys of ``TrainConfig.from_dict``)."""
     return TrainConfig.known_keys()
 
 
-__all__ = ["ALGOS", "GROUP_ALGOS", "META_ALGOS", "MAX_THREADS", "MAX_WIDTH", "THREADS_ENV",
-           "LossConfig", "ThreadsConfig", "TrainConfig", "known_train_keys"]
+__all__ = ["ALGOS", "CRITIC_ALGOS", "GROUP_ALGOS", "META_ALGOS", "MAX_THREADS", "MAX_WIDTH",
+           "THREADS_ENV", "LossConfig", "ThreadsConfig", "TrainConfig", "VALUE_BASELINES",
+           "check_training_world", "known_train_keys"]
 

@@ -19,7 +19,9 @@ default, with ``reward_to_go``) subtracts V(s_t) fitted per task on the batch by
 regression on (s, s², t/T, (t/T)², (t/T)³, 1) (:func:`linear_value`), and ``gae_lambda`` < 1
 weights each slot by the generalised advantage on that V (:func:`gae`, Schulman et al. 2016):
 the credit of a collision then falls on the slots just before it rather than on the whole
-episode.  With a collision head in ``params`` (``agents.policy``) the head's supervised term
+episode.  ``value_baseline="critic"`` subtracts instead the V that a centralised critic fed by
+the global state gave every slot (``agents.critic``, training only; :func:`critic_values`).
+With a collision head in ``params`` (``agents.policy``) the head's supervised term
 :func:`collision_loss` is added to each task's loss (``collision_coef``).
 The options are ``agents.config.LossConfig`` (re-exported here).
 
@@ -32,6 +34,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from uavswarm.config import ConfigError
 from uavswarm.core import COLLISION
 
 from .config import LossConfig
@@ -100,13 +103,26 @@ def gae(rewards: torch.Tensor, values: torch.Tensor, mask: torch.Tensor, gamma: 
     return adv * mask
 
 
+def critic_values(batch: Rollout) -> torch.Tensor:
+    """The centralised critic's V ``[K, M, T]`` that a training learner put on ``batch``
+    (``value_baseline = "critic"``, ``agents.critic``); a ``ConfigError`` when there are none:
+    only training has a critic, adaptation and evaluation are decentralised."""
+    if batch.values is None:
+        raise ConfigError("value_baseline = 'critic' needs a centralised critic's values, and "
+                          "only a training learner has a critic: adaptation and evaluation "
+                          "read their own rows only (adapt with value_baseline 'none' or "
+                          "'linear')")
+    return batch.values.to(batch.rewards.dtype)
+
+
 def weights(batch: Rollout, cfg: LossConfig) -> torch.Tensor:
     """The detached weight of each log-probability, ``[K, M, T]``: eq. (6)'s returns, less the
     chosen baseline (per-slot mean or linear V, or GAE on V), standardised if asked."""
     mask = batch.mask.to(batch.rewards.dtype)
     g = returns(batch.rewards, mask, cfg.gamma, cfg.reward_to_go).detach()
-    if cfg.value_baseline == "linear":
-        v = linear_value(batch.obs, g, mask)
+    if cfg.value_baseline != "none":
+        v = linear_value(batch.obs, g, mask) if cfg.value_baseline == "linear" \
+            else critic_values(batch)
         g = (g - v) * mask if cfg.gae_lambda == 1 else gae(batch.rewards, v, mask, cfg.gamma,
                                                             cfg.gae_lambda)
     if cfg.baseline:

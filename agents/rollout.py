@@ -47,6 +47,7 @@ import torch
 from uavswarm.config import ConfigError, WorldConfig
 from uavswarm.core import CAUSES, Core, intruder_obs_dim, random_walk_actions
 from uavswarm.layout import observation_layout
+from uavswarm.swarm_env import global_state, gn_state, state_dim
 from uavswarm.tasks import Task
 
 from .policy import Actor, Params, n_copies
@@ -77,6 +78,11 @@ class Rollout:
         intruders: the intruders' experience ``[K, E·N, T, ...]`` when recorded, else None.
         sensed: [K, M, T] bool, the encounter slots (:func:`encounter_slots`; the collision
             head's ``collision_slots = "encounter"``); None when not built (intruders).
+        state: [K, M, T, D_s] float32, the world's global state (``uavswarm.global_state``,
+            the env's ``state()``) in the slot each agent-episode acted in, for a centralised
+            critic in training (``rollout(..., record_state=True)``); None otherwise.
+        values: [K, M, T] float32, a centralised critic's V of every slot
+            (``agents.critic``), set by a learner before its loss reads them; None otherwise.
     """
 
     obs: torch.Tensor
@@ -92,6 +98,8 @@ class Rollout:
     intruders: Rollout | None = None
     collector_collision: np.ndarray | None = None
     sensed: torch.Tensor | None = None
+    state: torch.Tensor | None = None
+    values: torch.Tensor | None = None
 
     def _means(self, axis: int | None) -> dict[str, np.ndarray]:
         """``SUMMARY_KEYS`` as means over ``axis`` (None: every episode; 1: per task)."""
@@ -139,7 +147,7 @@ class Rollout:
         ten = {n: getattr(self, n)[t][:, r] for n in ("obs", "actions", "rewards", "mask")}
         arr = {n: getattr(self, n)[t][:, r] for n in ("data_collected", "success", "cause",
                                                      "episode_return", "length")}
-        for n in ("encounters", "collector_collision", "sensed"):
+        for n in ("encounters", "collector_collision", "sensed", "state", "values"):
             if getattr(self, n) is not None:
                 arr[n] = getattr(self, n)[t][:, r]
         return Rollout(**ten, **arr, intruders=None)
@@ -198,7 +206,7 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
             seed: int | np.random.Generator, *, greedy: bool = False,
             intruders: IntruderPolicies = None, intruder_params: IntruderParams = None,
             record_intruders: bool = False, core: Core | None = None,
-            recorder: Trajectories | None = None) -> Rollout:
+            recorder: Trajectories | None = None, record_state: bool = False) -> Rollout:
     """Play ``episodes`` episodes of each task with collector policy copy k on task k.
 
     Args:
@@ -224,6 +232,8 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
             saves building it and, for the same tasks, setting them); results are the same.
         recorder: a :class:`Trajectories` to fill with every slot's positions (and
             snapshots); it changes nothing else.
+        record_state: also return every slot's global state as ``result.state`` (a
+            centralised critic's input, training only); it changes nothing else.
     """
     tasks, E = _check_batch(tasks, episodes)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
@@ -239,9 +249,12 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
     slots = _Slots(B * C, cfg.horizon, res.collector_obs)
     islots = _Slots(B * N, cfg.horizon, res.intruder_obs) if record_intruders and N else None
     row_done = np.zeros(B, bool)
+    states = _States(core, cfg.horizon) if record_state else None
     with torch.inference_mode():  # only the actors' numbers are torch tensors here
         for _ in range(cfg.horizon):
             obs, iobs = res.collector_obs, res.intruder_obs
+            if states is not None:
+                states.add(core)
             a = act(torch.from_numpy(np.ascontiguousarray(obs)).view(K, M, -1), rng)
             a = a.reshape(B, C)
             ia = intruder_actions(groups, iobs, rng, cfg, B, N, learned=learned,
@@ -258,6 +271,8 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
     if recorder is not None:
         recorder.finish(K, E)
     out = _collector_rollout(slots, core, K, M)
+    if states is not None:
+        out.state = states.tensor(K, C)
     if record_intruders:
         out.intruders = _intruder_rollout(islots, K, E, N, cfg, out.obs.shape[2])
     return out
@@ -291,6 +306,26 @@ class _Slots:
         T = self.t
         return tuple(torch.from_numpy(np.ascontiguousarray(a[:, :T])).view(K, -1, T, *a.shape[2:])
                      for a in (self.obs, self.actions, self.rewards, self.mask))
+
+
+class _States:
+    """Every slot's global state (``uavswarm.global_state``) of the core's B rows, written
+    into a ``[B, horizon, D_s]`` buffer; the GN part fixed by the tasks is laid out once."""
+
+    def __init__(self, core: Core, horizon: int) -> None:
+        self.gns = gn_state(core.tasks, core.cfg)
+        self.buf = np.empty((core.B, horizon, state_dim(core.cfg)), np.float32)
+        self.t = 0
+
+    def add(self, core: Core) -> None:
+        self.buf[:, self.t] = global_state(core, self.gns)
+        self.t += 1
+
+    def tensor(self, K: int, C: int) -> torch.Tensor:
+        """``[K, E·C, T, D_s]``: row b's state for each of its C collectors (rows e·C + c)."""
+        B, _, D = self.buf.shape
+        st = torch.from_numpy(self.buf[:, :self.t]).view(K, B // K, 1, self.t, D)
+        return st.expand(K, B // K, C, self.t, D).reshape(K, B // K * C, self.t, D)
 
 
 def _check_batch(tasks: Sequence[Task], episodes: int) -> tuple[list[Task], int]:

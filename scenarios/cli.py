@@ -279,9 +279,10 @@ def _default_out(args, *parts) -> Path:
 # ------------------------------------------------------------------------------ commands
 def cmd_train(args) -> int:
     from . import plots
-    from .train import read_metrics, train
+    from .train import check_learner_settings, read_metrics, train
     scn = _scenario(args.scenario, args)
     out = _default_out(args, scn.name, args.algo)
+    check_learner_settings(scn, args.algo)  # before the folder exists: a refusal writes nothing
     with hold(out):
         res = train(scn, args.algo, out, iterations=args.iterations, seed=args.seed,
                     resume=args.resume, progress=not args.quiet, log=print)

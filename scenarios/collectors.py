@@ -54,7 +54,8 @@ ENDINGS = ("goal", "collision_collector", "collision_intruder", "lost", "deadlin
 def variants(scn: Scenario) -> dict[str, tuple[Scenario, str]]:
     """``{key: (scenario, algo)}`` of every method of ``METHODS``."""
     per_agent = scn if scn.agents else scn.replace(agents={"collectors": "fomaml"})
-    single = scn.replace(world=scn.world.replace(collectors=1), agents={})
+    alone = {k: v for k, v in scn.train.items() if k != "train_team_reward"}  # no team alone
+    single = scn.replace(world=scn.world.replace(collectors=1), agents={}, train=alone)
     return {"agents": (per_agent, "agents"), "fomaml": (scn, "fomaml"),
             "joint": (scn, "joint"), "single": (single, "fomaml")}
 

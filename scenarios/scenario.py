@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from agents.config import ALGOS, LossConfig, TrainConfig
+from agents.config import ALGOS, LossConfig, TrainConfig, check_training_world
 from uavswarm.config import ConfigError, WorldConfig, check_keys, plain, read_toml
 from uavswarm.tasks import Task, TaskSampler
 
@@ -129,6 +129,7 @@ class Scenario:
         tasks = _in_table("tasks", lambda: TasksConfig.from_dict(raw.get("tasks", {})))
         train, run = _in_table("train", lambda: _split_train(raw.get("train", {})))
         ev = _in_table("eval", lambda: EvalConfig.from_dict(raw.get("eval", {})))
+        _in_table("train", lambda: _check_training(world, train, ev))
         study = _in_table("study", lambda: StudyConfig.from_dict(raw.get("study", {})))
         agents = dict(raw.get("agents", {}))
         _in_table("agents", lambda: parse_agents(agents, world.collectors, world.intruders))
@@ -249,6 +250,19 @@ def _split_train(table: Mapping[str, Any]) -> tuple[dict[str, Any], RunConfig]:
     train = {k: v for k, v in table.items() if k in learner_keys}
     _train_config(train, "fomaml")
     return train, run
+
+
+def _check_training(world: WorldConfig, train: Mapping[str, Any], ev: EvalConfig) -> None:
+    """The rules between ``[train]`` and the other tables: the training world is a valid world
+    (``agents.config.check_training_world``: e.g. no team reward with one collector), and the
+    centralised critic stays out of adaptation (``[eval] adapt_loss = "train"`` would adapt
+    with it, and adaptation is decentralised)."""
+    tc = _train_config(train, "fomaml")
+    check_training_world(world, tc)
+    if tc.loss.value_baseline == "critic" and ev.adapt_loss == "train":
+        raise ConfigError("loss.value_baseline = 'critic' is a centralised critic for training "
+                          "only, and [eval] adapt_loss = 'train' would adapt with it: set "
+                          "adapt_loss = \"paper\" (each agent adapts from its own rows)")
 
 
 def _train_config(d: Mapping[str, Any], algo: str) -> TrainConfig:

@@ -299,11 +299,25 @@ def _check_request(scn: Scenario, algo: str, out: Path, iterations: int | None,
     total = scn.run.iterations_for(algo) if iterations is None else int(iterations)
     if total < 0:
         raise ConfigError(f"--iterations must be >= 0, got {total}")
+    check_learner_settings(scn, algo)
     ckpt_path = out / CHECKPOINT
     if resume and not ckpt_path.is_file():
         raise ConfigError(f"--resume: no checkpoint at {ckpt_path}")
     _check_fresh(out, resume)
     return total
+
+
+def check_learner_settings(scn: Scenario, algo: str) -> None:
+    """What can be checked of the learner before its folder is touched: its ``TrainConfig``
+    for ``algo`` (e.g. a centralised critic for an algo without one) and the policy of
+    ``[train] init_checkpoint`` (a file holding this world's collector policy)."""
+    tc = scn.train_config(algo)
+    if tc.init_checkpoint:
+        from agents.learners.base import starting_phi
+        from agents.policy import PolicySpec
+        cfg = scn.world.replace(knows_center=scn.world.knows_center or algo == "joint-center")
+        starting_phi(tc.init_checkpoint, PolicySpec.for_collector(
+            cfg, tc.hidden, tc.collision_hidden, tc.collision_beta))
 
 
 def _check_fresh(out: Path, resume: bool) -> None:

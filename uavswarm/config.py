@@ -487,6 +487,15 @@ class WorldConfig(Settings):
     §3, §5."""
     proximity_margin: float = setting(5.0, gt=0, **LENGTH_BOUNDS)
     """The distance, metres, below which ``proximity_penalty`` applies (at most 1e9)."""
+    team_reward: float = setting(0.0, ge=0, le=1)
+    """Weight w of the team's data in each collector's reward, beyond eq. (5), 0 (off: every
+    collector is rewarded for its own data) by default: a collector flying in a slot gets
+    w·ε·(what the other collectors of its row collected in that slot) on top of its own
+    reward, and one reaching the goal w·ε·(what the others have collected so far) on top of
+    its R_goal, so that at w = 1 each is rewarded for the team's data and two collectors gain
+    nothing by taking the same GN's data from each other.  Needs two collectors or more.
+    Meant for training only (``[train] train_team_reward`` sets it in the training world;
+    evaluation and adaptation keep each collector's own reward); docs/model.md §3."""
     # --- observation ----------------------------------------------------------------------
     knows_center: bool = setting(False)
     """Append the cluster centre (c_x/L, c_y/L) to the collector's observation (the paper's
@@ -502,6 +511,10 @@ class WorldConfig(Settings):
         if (self.collectors - 1) * self.collector_spacing > L:
             raise ConfigError(f"collector_spacing must be >= 0 with (collectors-1)·spacing <= "
                               f"area_size ({L}), got {self.collector_spacing!r}")
+        if self.team_reward > 0 and self.collectors < 2:
+            raise ConfigError(f"team_reward = {self.team_reward!r} rewards a collector for the "
+                              f"other collectors' data, and this world has collectors = "
+                              f"{self.collectors}: give it two or more, or team_reward = 0")
         if self.intruder_step > L:
             raise ConfigError(f"intruder_step must be <= area_size ({L}), "
                               f"got {self.intruder_step!r}")

@@ -42,7 +42,10 @@ numpy so that trajectories are bit-identical to the numpy core they replaced:
    then the endings and the intruders' rewards (``_end``, ``settle``); with
    ``proximity_penalty > 0`` (a training shaping, off by default) a collector still flying
    loses ``proximity_penalty·(1 − d/proximity_margin)`` when the nearest other UAV is
-   d < ``proximity_margin`` metres away (``_kernels.proximity_penalty``).
+   d < ``proximity_margin`` metres away (``_kernels.proximity_penalty``); with
+   ``team_reward`` w > 0 (a training shaping too) every collector also gets w·ε times the
+   other collectors' data of the slot, and w·ε times their data so far when it reaches the
+   goal (``_team_share``).
 
 When every collector of a row has ended, the row is *done* (``settle``): its
 intruders are terminated and the row is frozen (later steps leave it unchanged) until it is
@@ -259,6 +262,7 @@ class Core:
         self._cpa = cfg.sensed_frame == "ego_cpa"  # + the closest approach (_kernels.cpa_sensed)
         self._per_task = cfg.intruder_paths == "per_task"
         self._proximity = cfg.proximity_penalty > 0  # a training shaping (docs/model.md §3)
+        self._team = cfg.team_reward > 0  # a training shaping (docs/model.md §3)
         C, N, B = self.C, self.N, self.B
         # the step's scratch (not state: overwritten by every step before it is read)
         self._tmp = _Scratch(*(np.empty((C, B), f) for _ in range(4)),
@@ -576,10 +580,28 @@ class Core:
             _kernels.proximity_penalty(self._x, self._y, self._present, active, term,
                                        self.cfg.proximity_penalty, self.cfg.proximity_margin,
                                        r, self._ret)
+        if self._team:
+            self._team_share(got, active, term, r)
         if autoreset and n_done:
             self._restart(done, n_done)
         co, io = self.observe(intruders=bool(intruder_obs))
         return StepResult(co, io, r, ir, got, term, active, done)
+
+    def _team_share(self, got: np.ndarray, active: np.ndarray, term: np.ndarray,
+                    r: np.ndarray) -> None:
+        """``team_reward`` w (a training shaping, docs/model.md §3), added to this slot's
+        rewards ``r`` [B, C] and to the episode returns: every collector flying in the slot
+        (``active``) gets w·ε·(the data ``got`` [B, C] of the row's other collectors in this
+        slot); one that reached the final area in it (``term`` and success) also w·ε·(the
+        other collectors' data so far), the team's share of R_goal."""
+        w = self.cfg.team_reward * self.cfg.data_reward
+        extra = w * (got.sum(1, keepdims=True) - got) * active
+        goal = term & self._success.T
+        if goal.any():
+            data = self._data.T.astype(np.float64)
+            extra += w * (data.sum(1, keepdims=True) - data) * goal
+        r += extra
+        self._ret += extra.T
 
     def _restart(self, done: np.ndarray, n: int) -> None:
         """Autoreset of the ``n`` rows ``done`` [B] (same tasks; fresh intruders from the core's

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from gymnasium import spaces
@@ -172,27 +172,49 @@ def state_bounds(cfg: WorldConfig) -> tuple[np.ndarray, np.ndarray]:
     return low.astype(np.float32), high.astype(np.float32)
 
 
-def global_state(core: Core) -> np.ndarray:
+class GNState(NamedTuple):
+    """The part of :func:`global_state` that each row's task fixes (:func:`gn_state`)."""
+
+    fixed: np.ndarray  # [B, 2^M, 3] exists, x/L, y/L of every GN slot
+    initial: np.ndarray  # [B, 2^M] each GN's initial data (0 for unused slots)
+
+
+def gn_state(tasks: Sequence[Task], cfg: WorldConfig) -> GNState:
+    """:class:`GNState` of rows playing ``tasks`` (one per row; each distinct task is laid out
+    once): what a caller stepping the same tasks for many slots computes once."""
+    G, L = 2 ** cfg.id_bits, cfg.area_size
+    per: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    for task in tasks:
+        if id(task) not in per:
+            n = task.n_gns
+            fixed, init = np.zeros((G, 3)), np.zeros(G)
+            fixed[:n, 0] = 1
+            fixed[:n, 1:] = np.clip(task.gn_positions / L, 0, 1)
+            init[:n] = task.gn_data
+            per[id(task)] = fixed, init
+    rows = [per[id(t)] for t in tasks]
+    return GNState(np.stack([r[0] for r in rows]), np.stack([r[1] for r in rows]))
+
+
+def global_state(core: Core, gns: GNState | None = None) -> np.ndarray:
     """[B, D_s] float32: the whole world of every row, for centralised critics.
 
     Per UAV (collectors first, ``STATE_UAV``): x/L, y/L, heading/π, v_x, v_y (last slot's
     displacement ÷ collector_step), present (1 while it flies); per GN slot (2^M of them,
     ``STATE_GN``): exists (0 for slots the task does not use, whose other fields are 0), x/L,
     y/L (clipped to [0, 1]: only a hand-made task puts a GN outside the area), remaining ÷
-    initial data (0 for a GN that held none); then t/T."""
+    initial data (0 for a GN that held none); then t/T.  ``gns``: :func:`gn_state` of the
+    core's tasks when the caller has it (the training rollouts, ``agents.rollout``)."""
     cfg, B, G = core.cfg, core.B, 2 ** core.cfg.id_bits
     L = cfg.area_size
+    gns = gn_state(core.tasks, cfg) if gns is None else gns
     uav = np.concatenate([core.pos / L, core.heading[..., None] / np.pi, core.vel,
                           core.present[..., None]], -1)
-    gn = np.zeros((B, G, len(STATE_GN)))
-    for b, task in enumerate(core.tasks):  # B = 1 for the env; tasks are fixed per episode
-        n = task.n_gns
-        gn[b, :n, 0] = 1
-        gn[b, :n, 1:3] = np.clip(task.gn_positions / L, 0, 1)
-        init = task.gn_data
-        gn[b, :n, 3] = np.divide(core.gn_remaining[b, :n], init, out=np.zeros(n),
-                                 where=init > 0)
+    rem = np.zeros((B, G))
+    rem[:, :core.G] = core.gn_remaining
+    frac = np.divide(rem, gns.initial, out=np.zeros((B, G)), where=gns.initial > 0)
     t = (core.t / cfg.horizon)[:, None]
+    gn = np.concatenate([gns.fixed, frac[..., None]], -1)  # [B, 2^M, STATE_GN]
     return np.concatenate([uav.reshape(B, -1), gn.reshape(B, -1), t], -1).astype(np.float32)
 
 

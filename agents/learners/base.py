@@ -24,13 +24,24 @@ from uavswarm.core import Core
 from uavswarm.tasks import Task
 
 from ..config import ALGOS as ALGOS  # re-exported: the settings live in agents.config
-from ..config import TrainConfig
+from ..config import TrainConfig, check_training_world
 from ..config import known_train_keys as known_train_keys
+from ..critic import Critic
 from ..loss import LossConfig, reinforce_loss
-from ..policy import Params, PolicySpec, check_params, init_params, leaf, repeat_params
+from ..policy import (
+    Params,
+    PolicySpec,
+    check_params,
+    init_params,
+    leaf,
+    n_copies,
+    repeat_params,
+)
 from ..rollout import IntruderPolicies, Rollout, rollout
 
 STATE_FORMAT = "uavswarm-learner/1"
+CRITIC_STREAM = 0x43524954
+"""The child stream of a learner's seed that draws its centralised critic's initial weights."""
 
 Request = tuple[list[Task], Params]
 """What a plan asks to play next: the tasks and the stacked parameters (K copies or one)."""
@@ -66,15 +77,9 @@ def drive(plans: Sequence[Plan], play: Callable[[list[Request | None]], list[Rol
 def training_world(cfg: WorldConfig, tc: TrainConfig) -> WorldConfig:
     """The world a learner trains in: ``cfg`` with ``tc``'s curriculum applied (denser traffic,
     ``train_intruders``; a louder collision penalty, ``train_collision_scale``; a dense
-    proximity penalty, ``train_proximity_penalty``)."""
-    changes: dict[str, Any] = {}
-    if tc.train_proximity_penalty > 0:
-        changes["proximity_penalty"] = tc.train_proximity_penalty
-    if tc.train_intruders >= 0:
-        changes["intruders"] = tc.train_intruders
-    if tc.train_collision_scale != 1:
-        changes["collision_penalty"] = cfg.collision_penalty * tc.train_collision_scale
-    return cfg.replace(**changes) if changes else cfg
+    proximity penalty, ``train_proximity_penalty``; a team reward, ``train_team_reward``):
+    ``agents.config.check_training_world``."""
+    return check_training_world(cfg, tc)
 
 
 def free_intruders(intruders: IntruderPolicies, learned: Mapping[int, Any],
@@ -230,8 +235,25 @@ class Learner(LearnerBase):
                                                      tc.collision_beta)
         self.phi: Params = init_params(self.spec, 1,
                                        seed=tc.seed if init_seed is None else init_seed)
+        if tc.init_checkpoint:  # a curriculum: start from a trained collector φ
+            self.phi = starting_phi(tc.init_checkpoint, self.spec)
         self._cores: dict[int, Core] = {}
         self.optimiser = self._setup()
+        self.critic = None if tc.loss.value_baseline != "critic" else Critic(
+            self.cfg, self.spec.obs_dim, tc.critic_hidden, tc.critic_lr, tc.critic_steps,
+            seed=np.random.SeedSequence([tc.seed if init_seed is None else init_seed,
+                                         CRITIC_STREAM]).generate_state(1)[0])
+
+    def with_values(self, batch: Rollout, agents: Sequence[int] | None = None) -> Rollout:
+        """``batch`` with its centralised critic's values (``Rollout.values``), the critic then
+        fitted on it (``agents.critic``); unchanged without a critic.  ``agents``: the world's
+        collector index of each row's agent, agent-minor (default: every collector)."""
+        if self.critic is None:
+            return batch
+        agents = list(range(self.cfg.collectors)) if agents is None else list(agents)
+        batch.values = self.critic.values(batch, agents)
+        self.critic.fit(batch, agents, self.loss_cfg.gamma)
+        return batch
 
     def draw_tasks(self, rng: np.random.Generator) -> list[Task]:
         """The iteration's tasks, drawn before its first rollout: K sampled ones (vanilla DRL:
@@ -265,17 +287,21 @@ class Learner(LearnerBase):
         B = len(tasks) * self.tc.episodes
         if B not in self._cores:  # one core per batch size, reused (same results, less work)
             self._cores[B] = Core(self.cfg, B)
-        return rollout(self.cfg, tasks, params, self.tc.episodes, rng, intruders=self.intruders,
-                       core=self._cores[B])
+        return self.with_values(rollout(self.cfg, tasks, params, self.tc.episodes, rng,
+                                        intruders=self.intruders, core=self._cores[B],
+                                        record_state=self.critic is not None))
 
     # ---------------------------------------------------------------- state
     def state_dict(self) -> dict:
         """Everything needed to resume bit-exactly (plain containers and tensors)."""
         optim = None if self.optimiser is None else self.optimiser.state_dict()
-        return {"format": STATE_FORMAT, "algo": self.tc.algo, "iteration": self.iteration,
-                "layout": self.spec.layout, "train_config": self.tc.to_dict(),
-                "phi": {n: v.detach().clone() for n, v in self.phi.items()},
-                "optimizer": copy.deepcopy(optim)}  # no aliasing of live state
+        d = {"format": STATE_FORMAT, "algo": self.tc.algo, "iteration": self.iteration,
+             "layout": self.spec.layout, "train_config": self.tc.to_dict(),
+             "phi": {n: v.detach().clone() for n, v in self.phi.items()},
+             "optimizer": copy.deepcopy(optim)}  # no aliasing of live state
+        if self.critic is not None:
+            d["critic"] = self.critic.state_dict()
+        return d
 
     def load_state_dict(self, d: Mapping[str, Any]) -> None:
         if not isinstance(d, Mapping) or d.get("format") != STATE_FORMAT:
@@ -287,15 +313,32 @@ class Learner(LearnerBase):
             raise ConfigError(f"learner state was trained for observation layout "
                               f"{d['layout']!r}, this world has {self.spec.layout!r}")
         check_params(d["phi"], self.spec)
+        if self.critic is not None:
+            self.critic.check_state(d.get("critic"))
         iteration = int(d["iteration"])
         # the optimiser state first: it is the part that can still be refused (e.g. an SGD
         # run's state for an Adam meta-step), and a refused state must leave φ as it was
         if self.optimiser is not None:
             self.optimiser.load_state_dict(copy.deepcopy(d.get("optimizer")))
+        if self.critic is not None:
+            self.critic.load_state_dict(d.get("critic"))
         with torch.no_grad():  # in place: persistent optimisers keep their references
             for n, v in self.phi.items():
                 v.copy_(d["phi"][n])
         self.iteration = iteration
+
+
+def starting_phi(path: str, spec: PolicySpec) -> Params:
+    """The φ (one copy) of the collector checkpoint ``path`` (``[train] init_checkpoint``),
+    refused (``CheckpointError``, one line) unless its policy is one of ``spec`` (the same
+    observation layout, net and collision head)."""
+    from ..checkpoint import CheckpointError, load_checkpoint
+    ck = load_checkpoint(path, spec.layout)
+    if ck.spec != spec:
+        raise CheckpointError(f"init_checkpoint {path} holds a policy {ck.spec.to_dict()}; "
+                              f"this learner's is {spec.to_dict()}")
+    p = ck.params if n_copies(ck.params) == 1 else {n: v[:1] for n, v in ck.params.items()}
+    return {n: v.detach().clone() for n, v in p.items()}
 
 
 class MetaStep:

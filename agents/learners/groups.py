@@ -118,6 +118,9 @@ def check_groups(groups: Sequence[Group], cfg: WorldConfig, tc: TrainConfig,
         raise ConfigError(f"collectors {missing} are in no group: every collector needs a "
                           "learner (a scenario whose [agents] table names opponents is run by "
                           "`uavswarm reproduce`, agents.learners.intruders)")
+    if tc.loss.value_baseline == "critic" and any(g.role == "intruder" for g in groups):
+        raise ConfigError("value_baseline = 'critic': the centralised critic learns from the "
+                          "collectors' rows (their global state); intruder groups have none")
     algos = {g.algo for g in groups if g.role == "collector"}
     if "joint-center" in algos and algos != {"joint-center"}:
         raise ConfigError(f"'joint-center' gives every collector the cluster centre: use it "
@@ -196,13 +199,16 @@ class GroupLearners(LearnerBase):
             self.tasks = self.tasks[:1]
         self.members: dict[str, Learner] = {}
         for j, g in enumerate(self.groups):
-            spec = (PolicySpec.for_collector(self.cfg, tc.hidden) if g.role == "collector"
+            spec = (PolicySpec.for_collector(self.cfg, tc.hidden, tc.collision_hidden,
+                                             tc.collision_beta) if g.role == "collector"
                     else PolicySpec.for_intruder(self.cfg, tc.hidden))
-            self.members[g.name] = MEMBERS[g.algo](world, self.tasks, tc, intruders,
+            own = tc if g.role == "collector" else tc.replace(init_checkpoint="")
+            self.members[g.name] = MEMBERS[g.algo](world, self.tasks, own, intruders,
                                                    spec=spec, init_seed=group_seed(tc.seed, j))
         self.lead = next((g.name for g in self.groups if g.role == "collector"),
                          self.groups[0].name)
         self._cores: dict[int, Core] = {}
+        self._critics = tc.loss.value_baseline == "critic"
 
     @property
     def spec(self) -> PolicySpec:
@@ -262,8 +268,12 @@ class GroupLearners(LearnerBase):
         self._last = rollout(self.cfg, tasks, self.collectors_play(col, self._cores[B]),
                              self.tc.episodes, rng, intruders=free,
                              intruder_params=intr or None, record_intruders=bool(intr),
-                             core=self._cores[B])
-        return [self.experience(self._last, g) for g in self.groups]
+                             core=self._cores[B], record_state=self._critics)
+        out = [self.experience(self._last, g) for g in self.groups]
+        if self._critics:  # each group's critic scores, then fits on, its own agents' rows
+            out = [b if req is None else self.members[g.name].with_values(b, g.indices)
+                   for g, req, b in zip(self.groups, reqs, out)]
+        return out
 
     def collectors_play(self, chosen: Mapping[int, Params], core: Core) -> Any:
         """What the collectors play in a rollout on ``core``, from ``{collector index: the θ
