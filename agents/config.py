@@ -23,11 +23,15 @@ from uavswarm.config import (
     setting,
 )
 
-ALGOS = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile", "pursuit", "agents")
+ALGOS = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile", "pursuit", "agents",
+         "mappo", "ippo")
 """What ``TrainConfig.algo`` (and ``uavswarm train --algo``) accepts: the learners of
 ``agents.learners``, 'pursuit' (a collector and the intruders learning side by side,
-``agents.multiagent``) and 'agents' (per-agent learners, one per group of the scenario's
-``[agents]`` table, ``agents.learners.groups``)."""
+``agents.multiagent``), 'agents' (per-agent learners, one per group of the scenario's
+``[agents]`` table, ``agents.learners.groups``) and 'mappo' / 'ippo' (TorchRL's multi-agent
+PPO with a centralised or a local critic, ``agents.learners.ppo``)."""
+PPO_ALGOS = ("mappo", "ippo")
+"""The learners of TorchRL's multi-agent PPO (``agents.learners.ppo``)."""
 GROUP_ALGOS = ("fomaml", "maml", "reptile", "joint", "joint-center", "vanilla")
 """The learners that can drive a group of agents (``[agents]`` table, algo 'agents')."""
 META_ALGOS = ("fomaml", "maml", "reptile")
@@ -193,6 +197,26 @@ class TrainConfig(Settings):
     critic_steps: int = setting(4, ge=1, le=1000)
     """Adam steps of the centralised critic on every batch of training episodes (after its
     values for that batch were taken: the policy's baseline never saw the batch)."""
+    ppo_envs: int = setting(200, ge=1, le=MAX_BATCH_TASKS, why=WHY_MEMORY)
+    """'mappo' / 'ippo': rows of the core played per PPO iteration (each a training task drawn
+    uniformly), at most 10 000."""
+    ppo_steps: int = setting(50, ge=1, le=10_000)
+    """'mappo' / 'ippo': slots played per row and iteration (a row whose collectors have all
+    ended starts a new episode of its task); ``ppo_envs × ppo_steps`` row-slots per iteration."""
+    ppo_epochs: int = setting(10, ge=1, le=1000)
+    """'mappo' / 'ippo': passes over an iteration's experience."""
+    ppo_minibatch: int = setting(1000, ge=1, le=10_000_000)
+    """'mappo' / 'ippo': row-slots per minibatch."""
+    ppo_lr: float = setting(3e-4, gt=0, le=FLOAT32_MAX, why=WHY_FLOAT32)
+    """'mappo' / 'ippo': Adam's learning rate (TorchRL's multi-agent PPO tutorial's)."""
+    ppo_clip: float = setting(0.2, gt=0, le=10)
+    """'mappo' / 'ippo': the PPO ratio clip ε."""
+    ppo_lambda: float = setting(0.9, ge=0, le=1)
+    """'mappo' / 'ippo': λ of the generalised advantages (γ is ``[train.loss] gamma``)."""
+    ppo_entropy: float = setting(1e-4, ge=0, le=FLOAT32_MAX, why=WHY_FLOAT32)
+    """'mappo' / 'ippo': the entropy bonus's weight."""
+    ppo_max_grad_norm: float = setting(1.0, gt=0, le=FLOAT32_MAX, why=WHY_FLOAT32)
+    """'mappo' / 'ippo': the gradient's norm is clipped to this."""
     init_checkpoint: str = setting("")
     """A ``checkpoint.pt`` whose collector φ every collector policy of the learner starts from
     instead of a fresh initialisation (empty: a fresh one): a curriculum, e.g. every collector
@@ -209,6 +233,9 @@ class TrainConfig(Settings):
             raise ConfigError(f"train_intruders = {self.train_intruders} is not for algo "
                               f"{self.algo!r}: its agents are the world's (use -1)")
         self._check_collision_head()
+        if self.algo in PPO_ALGOS and (self.collision_hidden or self.init_checkpoint):
+            raise ConfigError(f"algo {self.algo!r} trains TorchRL's actor from scratch: no "
+                              f"collision_hidden, no init_checkpoint")
         if self.loss.value_baseline == "critic" and self.algo not in CRITIC_ALGOS:
             raise ConfigError(f"value_baseline = 'critic' is not for algo {self.algo!r}: its "
                               f"rollouts record no global state (state()) to feed the critic; "
@@ -282,6 +309,7 @@ def known_train_keys() -> tuple[str, ...]:
 
 
 __all__ = ["ALGOS", "CRITIC_ALGOS", "GROUP_ALGOS", "META_ALGOS", "MAX_THREADS", "MAX_WIDTH",
+           "PPO_ALGOS",
            "THREADS_ENV", "LossConfig", "ThreadsConfig", "TrainConfig", "VALUE_BASELINES",
            "check_training_world", "known_train_keys"]
 

@@ -12,7 +12,14 @@ episodes for every method: ``agents.adapt.evaluate`` pairs them):
 - ``fomaml``: parameter-shared FOMAML, one φ played by every collector;
 - ``joint``: joint learning, one φ played by every collector;
 - ``single``: one collector (the same scenario with ``collectors = 1``, FOMAML) flying the
-  same tasks alone.
+  same tasks alone;
+- ``mappo`` / ``ippo``: TorchRL's multi-agent PPO with a centralised / a local critic
+  (``agents.learners.ppo``), one φ played by every collector, trained on the same task set for
+  as many row-slots of the world as per-agent FOMAML played (its ``env_steps``, rounded up to
+  whole PPO iterations), the established MARL baseline.
+
+The per-agent, MAPPO and IPPO policies are also measured without adaptation (their φ itself,
+greedy: the "no update" rows), the others adapted only.
 
 Per method the report gives the team's data (the sum over collectors of each collector's data,
 per task), the data of each collector, the success rate over collector-episodes, the team's
@@ -42,8 +49,13 @@ from .train import CHECKPOINT, train
 METHODS = {"agents": "per-agent FOMAML (each collector its own φ)",
            "fomaml": "shared FOMAML (one φ for all)",
            "joint": "joint learning (one φ for all)",
-           "single": "one collector (FOMAML), alone"}
+           "single": "one collector (FOMAML), alone",
+           "mappo": "MAPPO (TorchRL, one φ for all)",
+           "ippo": "IPPO (TorchRL, one φ for all)"}
 """The compared methods: run folder (and key) → label."""
+NO_UPDATE = ("agents", "mappo", "ippo")
+"""The methods also measured without adaptation (label + ``NO_UPDATE_SUFFIX``)."""
+NO_UPDATE_SUFFIX = ", no update"
 TABLE_COLUMNS = ("method", "agent", "data_collected", "data_collected_ci", "success_rate",
                  "success_rate_ci", "reward", "reward_ci", "episodes", "cause_goal",
                  "cause_collision_collector", "cause_collision_intruder", "cause_lost",
@@ -57,7 +69,18 @@ def variants(scn: Scenario) -> dict[str, tuple[Scenario, str]]:
     alone = {k: v for k, v in scn.train.items() if k != "train_team_reward"}  # no team alone
     single = scn.replace(world=scn.world.replace(collectors=1), agents={}, train=alone)
     return {"agents": (per_agent, "agents"), "fomaml": (scn, "fomaml"),
-            "joint": (scn, "joint"), "single": (single, "fomaml")}
+            "joint": (scn, "joint"), "single": (single, "fomaml"), "mappo": (scn, "mappo"),
+            "ippo": (scn, "ippo")}
+
+
+def matched_iterations(scn: Scenario, agents_checkpoint: Path) -> int:
+    """The PPO iterations (``[train] ppo_envs × ppo_steps`` row-slots each) that play at least
+    as many row-slots as the per-agent run of ``agents_checkpoint`` did (its ``env_steps``)."""
+    from agents.checkpoint import load_checkpoint
+    state = load_checkpoint(agents_checkpoint).learner_state or {}
+    tc = scn.train_config("mappo")
+    per = tc.ppo_envs * tc.ppo_steps
+    return max(1, -(-int(state.get("env_steps", 0)) // per))
 
 
 def collector_rows(res) -> dict[str, dict[str, np.ndarray]]:
@@ -103,8 +126,10 @@ def reproduce_collectors(scn: Scenario, out: Path, *, seed: int | None = None,
     for key, (s, algo) in variants(scn).items():
         d = out / key
         t0 = time.perf_counter()
-        res = train(s, algo, d, seed=seed, resume=(d / CHECKPOINT).is_file(),
-                    progress=progress, log=log)
+        budget = matched_iterations(s, out / "agents" / CHECKPOINT) if key in (
+            "mappo", "ippo") else None
+        res = train(s, algo, d, iterations=budget, seed=seed,
+                    resume=(d / CHECKPOINT).is_file(), progress=progress, log=log)
         timings[f"train {key}"] = time.perf_counter() - t0
         log(f"{key}: {res.iterations} iterations, {res.seconds:.1f} s of training in all")
         loaded[key] = load_for(d / CHECKPOINT, s)
@@ -113,15 +138,17 @@ def reproduce_collectors(scn: Scenario, out: Path, *, seed: int | None = None,
     t0 = time.perf_counter()
     table = []
     for key, ld in loaded.items():
-        res = evaluate(ld.cfg, tasks, ld.play, updates=ev.updates, episodes=ev.episodes,
-                       lr=ev.lr, eval_episodes=ev.eval_episodes, seed=ev.seed,
-                       greedy=ev.greedy, loss_cfg=loss_cfg)
-        rows = summarise(METHODS[key], res, ev.eval_episodes * len(tasks))
-        table += rows
-        log(f"{METHODS[key]}: team data {rows[0]['data_collected']:.2f}, success "
-            f"{100 * rows[0]['success_rate']:.1f} %, collisions with collectors "
-            f"{rows[0]['cause_collision_collector']}, with intruders "
-            f"{rows[0]['cause_collision_intruder']}")
+        for updates in (ev.updates, 0) if key in NO_UPDATE and ev.updates else (ev.updates,):
+            res = evaluate(ld.cfg, tasks, ld.play, updates=updates, episodes=ev.episodes,
+                           lr=ev.lr, eval_episodes=ev.eval_episodes, seed=ev.seed,
+                           greedy=ev.greedy, loss_cfg=loss_cfg)
+            label = METHODS[key] + ("" if updates else NO_UPDATE_SUFFIX)
+            rows = summarise(label, res, ev.eval_episodes * len(tasks))
+            table += rows
+            log(f"{label}: team data {rows[0]['data_collected']:.2f}, success "
+                f"{100 * rows[0]['success_rate']:.1f} %, collisions with collectors "
+                f"{rows[0]['cause_collision_collector']}, with intruders "
+                f"{rows[0]['cause_collision_intruder']}")
     timings["evaluation"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     task = scn.task_set("figure")[1]

@@ -12,7 +12,13 @@ import torch
 from agents.adapt import evaluate
 from agents.policy import PolicySpec, init_params
 from agents.rollout import rollout
-from scenarios.collectors import METHODS, reproduce_collectors, variants
+from scenarios.collectors import (
+    METHODS,
+    NO_UPDATE,
+    NO_UPDATE_SUFFIX,
+    reproduce_collectors,
+    variants,
+)
 from scenarios.evaluation import adapt_checkpoint, evaluate_checkpoint, load_for
 from scenarios.scenario import load_scenario
 from scenarios.train import train
@@ -94,7 +100,8 @@ TINY = ["tasks.n_train=4", "tasks.n_validation=2", "tasks.n_eval=3", "train.meta
         "train.inner_updates=2", "train.episodes=2", "train.hidden=[8, 6]",
         "train.validate_every=2", "train.validation_updates=1", "train.validation_episodes=2",
         "train.checkpoint_every=2", "eval.updates=1", "eval.episodes=2", "eval.eval_episodes=2",
-        "world.horizon=12"]
+        "world.horizon=12", "train.ppo_envs=8", "train.ppo_steps=12", "train.ppo_epochs=1",
+        "train.ppo_minibatch=48"]
 
 
 def scenario(name="two_collectors", *extra):
@@ -182,9 +189,16 @@ def test_reproduce_with_several_collectors_writes_the_comparison(tmp_path):
     scn = scenario("two_collectors", "train.iterations=2")
     doc = reproduce_collectors(scn, tmp_path, progress=False, log=lambda *a: None)
     rows = list(csv.DictReader(open(tmp_path / "table.csv")))
+    labels = [m + s for k, m in METHODS.items()
+              for s in (("", NO_UPDATE_SUFFIX) if k in NO_UPDATE else ("",))]
     assert [(r["method"], r["agent"]) for r in rows if r["agent"] == "team"] == \
-        [(m, "team") for m in METHODS.values()]
-    assert len(rows) == 3 * 3 + 2  # team + 2 collectors for three methods, the single one
+        [(m, "team") for m in labels]
+    assert len(rows) == 3 * (len(labels) - 1) + 2  # team + 2 collectors each; single: 1
+    from agents.checkpoint import load_checkpoint
+    steps = load_checkpoint(tmp_path / "agents" / "checkpoint.pt").learner_state["env_steps"]
+    for key in ("mappo", "ippo"):  # the same budget of row-slots, in whole PPO iterations
+        ck = load_checkpoint(tmp_path / key / "checkpoint.pt")
+        assert steps <= ck.learner_state["env_steps"] < steps + 8 * 12
     for key in METHODS:
         team = [r for r in doc["table"] if r["method"] == METHODS[key]]
         assert team[0]["data_collected"] == pytest.approx(sum(r["data_collected"]

@@ -290,3 +290,63 @@ def test_bad_team_settings_are_one_line_errors_and_write_nothing(argv, words, ca
     for w in words:
         assert w in line, (w, line)
     assert not out.exists()
+
+
+# ------------------------------------------------------------------------------ MAPPO / IPPO
+PPO = dict(ppo_envs=12, ppo_steps=15, ppo_epochs=2, ppo_minibatch=60, hidden=(8, 6),
+           loss=LossConfig(gamma=0.99))
+
+
+@pytest.mark.parametrize("algo", ["mappo", "ippo"])
+def test_torchrl_ppo_learns_resumes_bit_exact_and_its_phi_is_its_actor(algo):
+    from tensordict import TensorDict
+
+    from agents.policy import logits
+    L = make_learner(CFG, TASKS, TrainConfig(algo=algo, **PPO))
+    first = {n: v.clone() for n, v in L.phi.items()}
+    for _ in range(2):
+        m = L.step()
+    assert m["env_steps"] == 2 * 12 * 15 and m["episodes"] > 0
+    assert 0 <= m["success_rate"] <= 1 and math.isfinite(m["loss_critic"])
+    assert not same(first, L.phi)  # it learned something
+    twin = make_learner(CFG, TASKS, TrainConfig(algo=algo, **PPO))
+    twin.load_state_dict(L.state_dict())
+    a, b = L.step(), twin.step()
+    assert a["reward"] == b["reward"] and same(L.phi, twin.phi)
+    obs = torch.rand(4, 2, L.spec.obs_dim)  # [B, C, D]: the actor's logits are φ's
+    td = L.actor.module[0](TensorDict({("data_collector", "observation"): obs},
+                                      batch_size=[4]))
+    ours = logits(L.phi, obs.reshape(1, 8, -1)).reshape(4, 2, -1)
+    assert torch.allclose(td["data_collector", "logits"], ours, atol=1e-5)
+    ev = evaluate(CFG, TASKS[:2], L.phi, updates=1, episodes=2, eval_episodes=2)
+    assert math.isfinite(ev.summary()["reward"])
+
+
+def test_torchrl_ppo_ignores_the_slots_of_an_ended_collector():
+    """The advantages and the PPO loss read only the slots in which a collector flew: what an
+    ended collector's slots hold (its observations, actions, rewards) changes neither."""
+    L = make_learner(CFG, TASKS, TrainConfig(algo="mappo", **PPO))
+    batch, _ = L._collect(np.random.default_rng(0))
+    dead = ~batch["data_collector", "active"].squeeze(-1)  # [B, T, C]
+    assert dead.any() and (~dead).any()
+    other = batch.clone()
+    g = torch.Generator().manual_seed(0)
+    for key, scale in ((("data_collector", "action"), 1), (("next", "data_collector", "reward"),
+                                                           50)):
+        v = other[key]
+        v[dead] = (torch.randint(0, 5, v[dead].shape, generator=g) * scale).to(v.dtype)
+        other[key] = v
+    for b in (batch, other):
+        L.advantages(b)
+    assert torch.equal(batch["advantage"], other["advantage"])
+    assert (batch["advantage"][dead] == 0).all()
+    a, b = L.loss(batch.reshape(-1)), L.loss(other.reshape(-1))
+    for k in ("loss_objective", "loss_critic"):
+        assert torch.allclose(a[k], b[k]), k
+
+
+def test_torchrl_ppo_settings_are_checked():
+    with pytest.raises(ConfigError, match="trains TorchRL's actor from scratch"):
+        TrainConfig(algo="mappo", collision_hidden=8, loss=LossConfig(collision_coef=1.0))
+    with pytest.raises(ConfigError, match="'critic' is not for algo 'ippo'"):
+        TrainConfig(algo="ippo", loss=CRITIC)

@@ -12,6 +12,8 @@ reptile        Reptile: φ moves towards the adapted parameters
 pursuit        the collector and the intruders learn side by side (``agents.multiagent``)
 agents         per-agent learners: any of the above but pursuit drives each group of agents
                (``groups``; a scenario's ``[agents]`` table), all in one batched rollout
+mappo, ippo    TorchRL's multi-agent PPO (centralised / local critic, ``ppo``): the
+               established baseline beside per-agent FOMAML
 =============  ==============================================================================
 
 Intruder groups that meta-learn against a pool of fixed collector policies (``[agents]
@@ -50,12 +52,14 @@ from .groups import Group, GroupLearners
 from .intruders import IntruderMeta
 from .joint import Joint, JointCenter
 from .maml import MAML, inner_sgd
+from .ppo import MultiAgentPPO
 from .reptile import Reptile
 from .vanilla import Vanilla
 
 LEARNERS: dict[str, type[LearnerBase]] = {
     "fomaml": FOMAML, "joint": Joint, "joint-center": JointCenter, "vanilla": Vanilla,
-    "maml": MAML, "reptile": Reptile, "pursuit": Pursuit, "agents": GroupLearners}
+    "maml": MAML, "reptile": Reptile, "pursuit": Pursuit, "agents": GroupLearners,
+    "mappo": MultiAgentPPO, "ippo": MultiAgentPPO}
 """The learner class of every algo in ``ALGOS``."""
 
 
@@ -78,5 +82,6 @@ def make_learner(cfg: WorldConfig, train_tasks: list[Task] | Sequence[Task], tc:
 
 __all__ = ["ALGOS", "FOMAML", "Group", "GroupLearners", "IntruderMeta", "LEARNERS", "Joint",
            "JointCenter", "Learner", "LearnerBase",
-           "MAML", "MetaLearner", "MetaStep", "Pursuit", "Reptile", "TrainConfig", "Vanilla",
+           "MAML", "MetaLearner", "MetaStep", "MultiAgentPPO", "Pursuit", "Reptile",
+           "TrainConfig", "Vanilla",
            "inner_sgd", "known_train_keys", "make_learner", "task_gradients"]

@@ -209,6 +209,9 @@ class GroupLearners(LearnerBase):
                          self.groups[0].name)
         self._cores: dict[int, Core] = {}
         self._critics = tc.loss.value_baseline == "critic"
+        self.env_steps = 0
+        """Row-slots played in training so far: each rollout's episodes' lengths (a row's is
+        its longest collector's), the budget a comparison with ``--algo mappo`` matches."""
 
     @property
     def spec(self) -> PolicySpec:
@@ -239,6 +242,7 @@ class GroupLearners(LearnerBase):
         plans = [self.members[g.name]._plan(tasks) for g in self.groups]
         results = drive(plans, lambda reqs: self._play(tasks, reqs, rng))
         out = self._last.summary()  # every collector of the last rollout
+        out["env_steps"] = float(self.env_steps)
         role = next(g.role for g in self.groups if g.name == self.lead)
         out["entropy"] = float(np.mean([m["entropy"] for g, m in zip(self.groups, results)
                                         if g.role == role]))
@@ -269,6 +273,8 @@ class GroupLearners(LearnerBase):
                              self.tc.episodes, rng, intruders=free,
                              intruder_params=intr or None, record_intruders=bool(intr),
                              core=self._cores[B], record_state=self._critics)
+        C = self.cfg.collectors
+        self.env_steps += int(self._last.length.reshape(len(tasks), -1, C).max(-1).sum())
         out = [self.experience(self._last, g) for g in self.groups]
         if self._critics:  # each group's critic scores, then fits on, its own agents' rows
             out = [b if req is None else self.members[g.name].with_values(b, g.indices)
@@ -296,7 +302,7 @@ class GroupLearners(LearnerBase):
 
     def state_dict(self) -> dict:
         return {"format": STATE_FORMAT, "algo": "agents", "iteration": self.iteration,
-                "groups": [g.to_dict() for g in self.groups],
+                "groups": [g.to_dict() for g in self.groups], "env_steps": self.env_steps,
                 "members": {n: m.state_dict() for n, m in self.members.items()}}
 
     def load_state_dict(self, d: Mapping[str, Any]) -> None:
@@ -317,3 +323,4 @@ class GroupLearners(LearnerBase):
                 m.load_state_dict(copy.deepcopy(before[n]))
             raise
         self.iteration = int(d["iteration"])
+        self.env_steps = int(d.get("env_steps", 0))  # a state saved before the count: 0
