@@ -7,6 +7,9 @@ This module imports no torch, so that reading a scenario (``scenarios.scenario``
 
 from __future__ import annotations
 
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 from uavswarm.config import (
@@ -20,6 +23,7 @@ from uavswarm.config import (
     ConfigError,
     Settings,
     WorldConfig,
+    check_value,
     setting,
 )
 
@@ -27,9 +31,9 @@ ALGOS = ("fomaml", "joint", "joint-center", "vanilla", "maml", "reptile", "pursu
          "mappo", "ippo")
 """What ``TrainConfig.algo`` (and ``uavswarm train --algo``) accepts: the learners of
 ``agents.learners``, 'pursuit' (a collector and the intruders learning side by side,
-``agents.multiagent``), 'agents' (per-agent learners, one per group of the scenario's
-``[agents]`` table, ``agents.learners.groups``) and 'mappo' / 'ippo' (TorchRL's multi-agent
-PPO with a centralised or a local critic, ``agents.learners.ppo``)."""
+``agents.learners.decentralised``), 'agents' (per-agent learners, one per group of the
+scenario's ``[agents]`` table, ``agents.learners.groups``) and 'mappo' / 'ippo' (TorchRL's
+multi-agent PPO with a centralised or a local critic, ``agents.learners.ppo``)."""
 PPO_ALGOS = ("mappo", "ippo")
 """The learners of TorchRL's multi-agent PPO (``agents.learners.ppo``)."""
 GROUP_ALGOS = ("fomaml", "maml", "reptile", "joint", "joint-center", "vanilla")
@@ -114,6 +118,7 @@ class TrainConfig(Settings):
     ``TrainConfig()`` is the paper's FOMAML."""
 
     TABLE = "train"
+    RENAMED = {"train_intruders": "train_intruder_count"}
     algo: str = setting("fomaml", choices=ALGOS)
     """One of ``ALGOS``: 'fomaml' (Algorithm 1), 'joint' (Algorithm 2), 'joint-center' (joint
     learning in a world whose observation holds the cluster centre), 'vanilla' (REINFORCE on
@@ -165,11 +170,13 @@ class TrainConfig(Settings):
     seed: int = setting(0, **SEED_BOUNDS)
     """Seeds φ_0 and every iteration's randomness; at most ``uavswarm.config.MAX_SEED``
     (2^63 − 1)."""
-    train_intruders: int = setting(-1, ge=-1, le=MAX_INTRUDERS, why=WHY_MEMORY)
-    """Intruders in the world the learner trains in (−1: the scenario's ``[world] intruders``;
-    validation, adaptation and evaluation always play the scenario's world): a curriculum of
-    denser traffic, so that collisions, and what avoids them, come up more often in training.
-    Not for 'pursuit' and 'agents' (their agents are the world's)."""
+    train_intruder_count: int = setting(-1, ge=-1, le=MAX_INTRUDERS, why=WHY_MEMORY)
+    """How many intruders the *training world* holds (−1: the scenario's ``[world]
+    intruders``).  The training world is the world the learner trains in, changed by the
+    ``train_*`` keys only (this one, ``train_collision_scale``, ``train_proximity_penalty``);
+    validation, adaptation and evaluation always play the scenario's world.  More intruders
+    there is a curriculum of denser traffic, so that collisions, and what avoids them, come up
+    more often in training.  Not for 'pursuit' and 'agents' (their agents are the world's)."""
     train_collision_scale: float = setting(1.0, ge=0, le=1000)
     """Factor on ``[world] collision_penalty`` in the world the learner trains in (1: the
     scenario's; validation, adaptation and evaluation always play the scenario's world): a
@@ -229,8 +236,8 @@ class TrainConfig(Settings):
     ``collision_hidden`` > 0; kept in the policy's spec and checkpoint."""
 
     def check(self) -> None:
-        if self.train_intruders >= 0 and self.algo in ("pursuit", "agents"):
-            raise ConfigError(f"train_intruders = {self.train_intruders} is not for algo "
+        if self.train_intruder_count >= 0 and self.algo in ("pursuit", "agents"):
+            raise ConfigError(f"train_intruder_count = {self.train_intruder_count} is not for algo "
                               f"{self.algo!r}: its agents are the world's (use -1)")
         self._check_collision_head()
         if self.algo in PPO_ALGOS and (self.collision_hidden or self.init_checkpoint):
@@ -266,15 +273,14 @@ MAX_THREADS = 1024
 class ThreadsConfig(Settings):
     """How many threads torch uses in a ``uavswarm`` command (training, adaptation,
     evaluation): ``uavswarm ... --threads N``, else the environment variable
-    ``UAVSWARM_THREADS``, else 0: torch's own default (one thread per core), as before the
-    setting existed.
+    ``UAVSWARM_THREADS``, else 0: torch's own default (one thread per core).
 
-    On the project's 2-core machine neither 1 nor 2 threads measured faster in every run
-    (benchmarks/README.md, Threads: the quick reproductions and the meta-iteration, 1 and 2
-    threads alternated under a changing load), so the default stays torch's.  The thread count
-    changes no number: the quick reproductions write the same tables on 1 and 2 threads.  The
-    core's compiled kernels are single-threaded (``uavswarm._kernels``), so torch's is the only
-    thread count."""
+    The thread count is part of a run: torch splits its sums per thread, so one and two
+    threads train to different last bits, and at the paper's sizes the difference grows over
+    the iterations.  A training run records its count in its checkpoint and ``--resume``
+    continues on it (``scenarios.train``); a resume asked for on another count is refused.
+    The core's compiled kernels are single-threaded (``uavswarm._kernels``), so torch's is
+    the only thread count."""
 
     TABLE = "threads"
     threads: int = setting(0, ge=0, le=MAX_THREADS, why="more threads than any machine has")
@@ -283,14 +289,14 @@ class ThreadsConfig(Settings):
 
 def check_training_world(cfg: WorldConfig, tc: TrainConfig) -> WorldConfig:
     """The world a learner of ``tc`` trains in: ``cfg`` with ``tc``'s training-only changes
-    (``train_intruders``, ``train_collision_scale``, ``train_proximity_penalty``,
+    (``train_intruder_count``, ``train_collision_scale``, ``train_proximity_penalty``,
     ``train_team_reward``), validated like any world (a ``ConfigError`` names the value, e.g. a
     team reward in a one-collector world)."""
     changes: dict = {}
     if tc.train_proximity_penalty > 0:
         changes["proximity_penalty"] = tc.train_proximity_penalty
-    if tc.train_intruders >= 0:
-        changes["intruders"] = tc.train_intruders
+    if tc.train_intruder_count >= 0:
+        changes["intruders"] = tc.train_intruder_count
     if tc.train_collision_scale != 1:
         changes["collision_penalty"] = cfg.collision_penalty * tc.train_collision_scale
     if tc.train_team_reward > 0:
@@ -303,13 +309,42 @@ def check_training_world(cfg: WorldConfig, tc: TrainConfig) -> WorldConfig:
     return cfg.replace(**changes) if changes else cfg
 
 
+def requested_threads(option: int | None) -> tuple[str, int] | None:
+    """The thread count asked for, and where: ``("--threads", n)`` from ``option``, else
+    ``(THREADS_ENV, n)`` from the environment variable; None when neither asks (or asks 0:
+    torch's own count).  A bad value is a ``ConfigError`` naming the option or the variable."""
+    name, value = "--threads", option
+    if value is None and os.environ.get(THREADS_ENV, "").strip():
+        name, value = THREADS_ENV, os.environ[THREADS_ENV].strip()
+        try:
+            value = int(value)
+        except ValueError:
+            raise ConfigError(f"{THREADS_ENV} must be an integer, got {value!r}") from None
+    if value is None:
+        return None
+    n = check_value(name, value, ThreadsConfig.rules("threads"))
+    return (name, n) if n else None
+
+
+@contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """torch on ``n`` threads inside, its previous count restored after."""
+    import torch
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def known_train_keys() -> tuple[str, ...]:
     """The ``TrainConfig`` fields (the keys of ``TrainConfig.from_dict``)."""
     return TrainConfig.known_keys()
 
 
 __all__ = ["ALGOS", "CRITIC_ALGOS", "GROUP_ALGOS", "META_ALGOS", "MAX_THREADS", "MAX_WIDTH",
-           "PPO_ALGOS",
-           "THREADS_ENV", "LossConfig", "ThreadsConfig", "TrainConfig", "VALUE_BASELINES",
-           "check_training_world", "known_train_keys"]
+           "PPO_ALGOS", "THREADS_ENV", "VALUE_BASELINES", "LossConfig", "ThreadsConfig",
+           "TrainConfig", "check_training_world", "known_train_keys", "requested_threads",
+           "torch_threads"]
 

@@ -9,14 +9,17 @@
 3. Figs. 3–4 (``fig3_task1.png``, ``fig4_task2.png``): in Task I and Task II, the mean episode
    reward during the ``[eval] updates`` adaptation updates of meta-DRL (lr α), joint learning
    (lr 0 and lr α) and vanilla DRL (lr α), and each one's greedy trajectory after adaptation.
-4. Table II (``table2.csv``, ``table2.json``, ``report.md``) on the ``n_eval`` unseen tasks,
+4. Table II (``table2.csv``, ``report.json``, ``report.md``) on the ``n_eval`` unseen tasks,
    beside the paper's numbers, plus the row the paper lacks: a randomly initialised policy
    adapted with the same updates ("from scratch").
 
+The clock readings (seconds per phase) go to ``timings.json``, and ``report.md`` shows them
+with the date: every other file the command writes is the same bytes in identical runs.
+
 With several collectors (``[world] collectors`` > 1: ``two_collectors``, ``four_collectors``)
-``reproduce`` writes the comparison of ``scenarios.collectors`` instead; with ``[agents]
+``reproduce`` writes the comparison of ``scenarios.reproduce_collectors`` instead; with ``[agents]
 opponents`` (``pursuing_intruders_meta``) the meta-learning intruders' study table of
-``scenarios.intruder_meta``.
+``scenarios.reproduce_intruder_meta``.
 
 Decision (docs/model.md §5): every Table II row without "no update" adapts with the Table II
 protocol, vanilla DRL included (the paper does not say; its Figs. 3–4 adapt it too).
@@ -24,6 +27,7 @@ protocol, vanilla DRL included (the paper does not say; its Figs. 3–4 adapt it
 
 from __future__ import annotations
 
+import argparse
 import datetime
 import os
 import platform
@@ -33,13 +37,22 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 
+from agents.adapt import adapt, ci95, evaluate, protocol_streams
+from agents.config import requested_threads
+from agents.policy import PolicySpec, init_params
+from agents.rollout import Trajectories, rollout
 from uavswarm.core import CAUSES
 from uavswarm.tasks import Task
 
-from .evaluation import fmt_row, load_for, markdown_table, text_table, write_csv, write_json
-from .runfolder import ensure_folder, write_text
-from .scenario import Scenario, dump_toml
+from . import plots
+from .checkpoints import load_for
+from .report import fmt_row, markdown_table, text_table, write_csv, write_json
+from .reproduce_collectors import reproduce_collectors
+from .reproduce_intruder_meta import reproduce_intruder_meta
+from .runfolder import ensure_folder, hold, write_text
+from .scenario import Scenario, dump_toml, load_scenario
 from .train import CHECKPOINT, read_metrics, train
 
 METHODS = ("fomaml", "joint", "joint-center", "vanilla")
@@ -55,7 +68,6 @@ TABLE2_COLUMNS = ("method", "data_collected", "success_rate", "reward")
 
 
 def machine_info() -> dict[str, str]:
-    import torch
     cpu = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo") as fh:
@@ -76,22 +88,19 @@ def machine_info() -> dict[str, str]:
 
 
 def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bool = True,
-              argv: list[str] | None = None, log=print) -> dict:
+              argv: list[str] | None = None, log=print, threads=None) -> dict:
     """The paper's §V on ``scn`` (module docstring); with several collectors the comparison of
-    ``scenarios.collectors`` (per-agent, shared and joint learning against one collector);
-    with ``[agents] opponents`` the meta-learning intruders of ``scenarios.intruder_meta``."""
+    ``scenarios.reproduce_collectors`` (per-agent, shared and joint learning against one
+    collector); with ``[agents] opponents`` the meta-learning intruders of
+    ``scenarios.reproduce_intruder_meta``.  ``threads``: the torch thread count asked for,
+    given to every training (``scenarios.train.train``: a resumed one continues on its
+    checkpoint's count)."""
     if scn.agents.get("opponents"):  # intruders meta-learning against collector policies
-        from .intruder_meta import reproduce_intruder_meta
         return reproduce_intruder_meta(scn, out, seed=seed, progress=progress, argv=argv,
                                        log=log)
     if scn.world.collectors > 1:
-        from .collectors import reproduce_collectors
-        return reproduce_collectors(scn, out, seed=seed, progress=progress, argv=argv, log=log)
-    from agents.adapt import adapt, evaluate, protocol_streams
-    from agents.policy import PolicySpec, init_params
-    from agents.rollout import Trajectories, rollout
-
-    from . import plots
+        return reproduce_collectors(scn, out, seed=seed, progress=progress, argv=argv, log=log,
+                                    threads=threads)
     t_all = time.perf_counter()
     ensure_folder(out)
     timings: dict[str, float] = {}
@@ -100,7 +109,8 @@ def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bo
         d = out / algo
         resume = (d / CHECKPOINT).is_file()
         t0 = time.perf_counter()
-        res = train(scn, algo, d, seed=seed, resume=resume, progress=progress, log=log)
+        res = train(scn, algo, d, seed=seed, resume=resume, progress=progress, log=log,
+                    threads=threads)
         timings[f"train {algo}"] = time.perf_counter() - t0
         log(f"{algo}: {res.iterations} iterations, {res.seconds:.1f} s of training in all")
     ck = {algo: load_for(out / algo / CHECKPOINT, scn) for algo in METHODS}
@@ -185,8 +195,8 @@ def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bo
     wall = time.perf_counter() - t_all
     timings["total"] = wall
     info = machine_info()
-    doc = {"scenario": scn.name, "preset": scn.preset, "wall_seconds": wall,
-           "timings": timings, "machine": info,
+    write_json(out / "timings.json", {"wall_seconds": wall, "timings": timings})
+    doc = {"scenario": scn.name, "preset": scn.preset, "machine": info,
            "table2": [{**r, "paper": dict(zip(TABLE2_COLUMNS[1:], PAPER_TABLE2[r["key"]]))
                        if r["key"] in PAPER_TABLE2 else None} for r in table],
            "figures": figs_doc, "fig2": {k: {"iterations": v[0], "reward": v[1]}
@@ -211,7 +221,6 @@ def claims(table: list[dict]) -> list[tuple[str, str, str]]:
     its Student-t interval, ``✗`` when the opposite holds by that much, ``≈`` otherwise.
     Without per-task values it falls back to the unpaired test: the difference of the means
     against the combined half-widths ``√(ci_a² + ci_b²)``."""
-    from agents.adapt import ci95
     by = {r["key"]: r for r in table}
     out = []
 
@@ -319,3 +328,14 @@ def report_markdown(scn: Scenario, table: list[dict], fig2: dict, timings: dict,
               "default).",
               "", "## Settings", "", "```toml", dump_toml(scn.to_dict()).rstrip(), "```", ""]
     return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    """``uavswarm reproduce SCENARIO ...`` (``scenarios.cli``): into ``--out``, by default
+    ``runs/<scenario>/reproduce`` (``reproduce-<preset>`` with ``--preset``)."""
+    scn = load_scenario(args.scenario, args.overrides, args.preset)
+    default = Path("runs", scn.name, "reproduce" + (f"-{args.preset}" if args.preset else ""))
+    with hold(args.out or default) as out:
+        reproduce(scn, out, seed=args.seed, progress=not args.quiet, argv=args.argv,
+                  threads=requested_threads(args.threads))
+    return 0

@@ -1,6 +1,6 @@
 """Intruders that meta-learn against a pool of collector policies (``agents.learners.intruders``,
-``scenarios.intruder_meta``, ``[agents] opponents``): decentralisation (no gradient reaches a
-collector, the inner loop reads its own intruders' rows only), the per-task opponent, the
+``scenarios.reproduce_intruder_meta``, ``[agents] opponents``): decentralisation (no gradient
+reaches a collector, the inner loop reads its own intruders' rows only), the per-task opponent, the
 intruder checkpoint (resumes bit-exact, refuses another layout, plays in ``uavswarm study``),
 the meta-test, and every configuration error."""
 
@@ -25,7 +25,6 @@ from scenarios.sections import parse_agents, parse_opponents
 from uavswarm import ConfigError, TaskSampler, WorldConfig
 from uavswarm.core import intruder_obs_dim
 
-torch.set_num_threads(1)
 CFG = WorldConfig(horizon=15, intruders=3, intruder_reward="pursue", intruder_step=7.0,
                   sensing_range=15.0)
 TASKS = TaskSampler(CFG).sample(6, seed=0)
@@ -160,12 +159,12 @@ def test_opponents_table_gives_intruder_groups():
         {"name": "intruder_0", "algo": "reptile", "role": "intruder", "indices": [0]},
         {"name": "intruder_1", "algo": "reptile", "role": "intruder", "indices": [1]})
     assert parse_opponents(table) == (("straight", "a/b/checkpoint.pt"), ("avoider",))
-    assert parse_opponents({"collectors": "fomaml"}) == ((), ())
+    assert parse_opponents({"datacollectors": "fomaml"}) == ((), ())
 
 
 @pytest.mark.parametrize("table, match", [
-    ({"collectors": "fomaml", "intruders": "fomaml", "opponents": ["straight"],
-      "test_opponents": ["avoider"]}, "collector_0 = 'fomaml': with opponents"),
+    ({"datacollectors": "fomaml", "intruders": "fomaml", "opponents": ["straight"],
+      "test_opponents": ["avoider"]}, "datacollector_0 = 'fomaml': with opponents"),
     ({"intruders": "joint", "opponents": ["straight"], "test_opponents": ["avoider"]},
      r"need a learner of fomaml, maml, reptile .* \{'intruder_0': 'joint'"),
     ({"opponents": ["straight"], "test_opponents": ["avoider"]}, "got none"),
@@ -211,7 +210,7 @@ def test_scenario_errors_are_named(tmp_path):
 
 
 def test_opponent_errors_say_what(capsys, tmp_path):
-    from scenarios.intruder_meta import opponents
+    from scenarios.reproduce_intruder_meta import opponents
     scn = load_scenario("pursuing_intruders_meta", preset="quick")
     with pytest.raises(ConfigError, match="'no/such/checkpoint.pt': no checkpoint there"):
         opponents(("no/such/checkpoint.pt",), scn)

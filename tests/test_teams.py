@@ -19,15 +19,15 @@ from agents.loss import reinforce_loss
 from agents.policy import PolicySpec, init_params, leaf, repeat_params
 from agents.rollout import _collector_actions, rollout
 from scenarios.cli import main
+from scenarios.reproduce_collectors import variants
 from scenarios.scenario import ScenarioError, load_scenario
 from uavswarm import ConfigError, Core, TaskSampler, WorldConfig, parallel_env
 from uavswarm.core import GOAL, LOST
 
-torch.set_num_threads(1)
 CFG = WorldConfig(horizon=15, collectors=2, intruders=2)
 TASKS = TaskSampler(CFG).sample(6, seed=0)
 TINY = dict(meta_batch=3, inner_updates=3, episodes=4, hidden=(8, 6), seed=3)
-GROUPS = [{"name": f"collector_{c}", "algo": "fomaml", "role": "collector", "indices": [c]}
+GROUPS = [{"name": f"datacollector_{c}", "algo": "fomaml", "role": "collector", "indices": [c]}
           for c in range(2)]
 CRITIC = LossConfig(gamma=0.99, reward_to_go=True, value_baseline="critic")
 STRAIGHT = 2
@@ -81,7 +81,6 @@ def test_team_reward_is_refused_in_a_one_collector_world_and_set_for_training_on
     with pytest.raises(ScenarioError, match=r"\[train\] train_team_reward = 1.0"):
         load_scenario("paper", ["train.train_team_reward=1.0"])
     scn = load_scenario("two_collectors", ["train.train_team_reward=1.0"])
-    from scenarios.collectors import variants
     assert "train_team_reward" not in variants(scn)["single"][0].train  # one collector alone
 
 
@@ -100,7 +99,7 @@ def test_rollout_state_is_the_envs_state_in_every_slot():
         flying = [c for c in range(2) if b.mask[0, c, t]]
         for c in flying:
             assert np.array_equal(b.state[0, c, t].numpy(), env.state())
-        env.step({f"collector_{c}": int(b.actions[0, c, t]) for c in flying})
+        env.step({f"datacollector_{c}": int(b.actions[0, c, t]) for c in flying})
     assert torch.equal(b.state[0, 0], b.state[0, 1])  # one world, one state for both rows
 
 
@@ -109,10 +108,10 @@ def test_the_critic_is_trained_and_read_in_training_only(monkeypatch):
     adaptation, evaluation and validation never read the state (a ``global_state`` that raises
     leaves them running) and the loss refuses a batch without a critic's values."""
     L = agents(loss=CRITIC)
-    before = {n: v.clone() for n, v in L.members["collector_0"].critic.net.state_dict().items()}
+    before = {n: v.clone() for n, v in L.members["datacollector_0"].critic.net.state_dict().items()}
     m = L.step()
     assert math.isfinite(m["reward"])
-    after = L.members["collector_0"].critic.net.state_dict()
+    after = L.members["datacollector_0"].critic.net.state_dict()
     assert any(not torch.equal(before[n], after[n]) for n in before)
     calls = []
 
@@ -137,13 +136,13 @@ def test_the_critic_is_trained_and_read_in_training_only(monkeypatch):
 def test_a_groups_critic_learns_from_its_own_rows_and_resumes_bit_exact():
     L = agents(loss=CRITIC)
     seen = []
-    fit = L.members["collector_1"].critic.fit
-    L.members["collector_1"].critic.fit = lambda b, a, g: (seen.append((b, a)), fit(b, a, g))[1]
+    fit = L.members["datacollector_1"].critic.fit
+    L.members["datacollector_1"].critic.fit = lambda b, a, g: (seen.append((b, a)), fit(b, a, g))[1]
     L.step()
     assert seen and all(list(a) == [1] for _, a in seen)
     for b, _ in seen:  # collector 1's own rows, each with the state and its values
         assert b.obs.shape[1] == TINY["episodes"] and b.values is not None
-    L.members["collector_1"].critic.fit = fit
+    L.members["datacollector_1"].critic.fit = fit
     twin = agents(loss=CRITIC)
     twin.load_state_dict(L.state_dict())
     a, b = L.step(), twin.step()
@@ -182,7 +181,7 @@ def test_every_collector_can_start_from_one_checkpoints_phi(tmp_path):
     assert all(same(m.phi, one.phi) and m.phi["w1"] is not one.phi["w1"]
                for m in L.members.values())
     L.step()
-    assert not same(L.members["collector_0"].phi, one.phi)
+    assert not same(L.members["datacollector_0"].phi, one.phi)
     with pytest.raises(ConfigError, match="holds a policy"):
         agents(init_checkpoint=str(path), hidden=(8, 7))
     with pytest.raises(ConfigError, match="no checkpoint file"):
@@ -267,8 +266,9 @@ def _error(capsys) -> str:
 
 
 @pytest.mark.parametrize("argv,words", [
-    (["train", "two_collectors", "--algo", "agents", "--set", "agents.collector_2=\"fomaml\""],
-     ["unknown agent 'collector_2'", "collector_0, collector_1"]),
+    (["train", "two_collectors", "--algo", "agents", "--set",
+      "agents.datacollector_2=\"fomaml\""],
+     ["unknown agent 'datacollector_2'", "datacollector_0, datacollector_1"]),
     (["train", "paper", "--algo", "fomaml", "--set", "train.train_team_reward=1.0"],
      ["train_team_reward = 1.0", "collectors = 1"]),
     (["train", "paper", "--algo", "fomaml", "--set", "world.team_reward=0.5"],
@@ -314,10 +314,10 @@ def test_torchrl_ppo_learns_resumes_bit_exact_and_its_phi_is_its_actor(algo):
     a, b = L.step(), twin.step()
     assert a["reward"] == b["reward"] and same(L.phi, twin.phi)
     obs = torch.rand(4, 2, L.spec.obs_dim)  # [B, C, D]: the actor's logits are φ's
-    td = L.actor.module[0](TensorDict({("data_collector", "observation"): obs},
+    td = L.actor.module[0](TensorDict({("datacollector", "observation"): obs},
                                       batch_size=[4]))
     ours = logits(L.phi, obs.reshape(1, 8, -1)).reshape(4, 2, -1)
-    assert torch.allclose(td["data_collector", "logits"], ours, atol=1e-5)
+    assert torch.allclose(td["datacollector", "logits"], ours, atol=1e-5)
     ev = evaluate(CFG, TASKS[:2], L.phi, updates=1, episodes=2, eval_episodes=2)
     assert math.isfinite(ev.summary()["reward"])
 
@@ -327,11 +327,11 @@ def test_torchrl_ppo_ignores_the_slots_of_an_ended_collector():
     ended collector's slots hold (its observations, actions, rewards) changes neither."""
     L = make_learner(CFG, TASKS, TrainConfig(algo="mappo", **PPO))
     batch, _ = L._collect(np.random.default_rng(0))
-    dead = ~batch["data_collector", "active"].squeeze(-1)  # [B, T, C]
+    dead = ~batch["datacollector", "active"].squeeze(-1)  # [B, T, C]
     assert dead.any() and (~dead).any()
     other = batch.clone()
     g = torch.Generator().manual_seed(0)
-    for key, scale in ((("data_collector", "action"), 1), (("next", "data_collector", "reward"),
+    for key, scale in ((("datacollector", "action"), 1), (("next", "datacollector", "reward"),
                                                            50)):
         v = other[key]
         v[dead] = (torch.randint(0, 5, v[dead].shape, generator=g) * scale).to(v.dtype)

@@ -81,12 +81,14 @@ def test_next_step_autoreset_contract():
     out = play(env, 150, seed=5)
     t_field = env.unwrapped.core.collector_obs_layout.time
     ends = resets = 0
-    for obs, rew, _, trunc, infos in out[1:]:
+    for obs, rew, term, trunc, infos in out[1:]:
         assert obs in env.observation_space and obs.dtype == np.float32
-        assert not trunc.any() and rew.dtype == np.float64
+        assert rew.dtype == np.float64 and not (term & trunc).any()
+        assert np.array_equal(trunc, (term | trunc) & (infos["cause"] == CAUSES.index("deadline")))
         assert set(infos) == set(INFO_KEYS) | {f"_{k}" for k in INFO_KEYS}
         assert infos["position"].shape == (8, 2) and all(infos[f"_{k}"].all() for k in INFO_KEYS)
-    for (_, _, term, _, infos), (obs, rew, term2, trunc2, infos2) in zip(out[1:], out[2:]):
+    for (_, _, term1, trunc1, infos), (obs, rew, term2, trunc2, infos2) in zip(out[1:], out[2:]):
+        term = term1 | trunc1
         for b in np.flatnonzero(term):  # the step after an end: the new episode's first obs
             ends += 1
             assert CAUSES[infos["cause"][b]] in ("goal", "collision", "lost", "deadline")
@@ -123,15 +125,17 @@ class Always:
 def test_policies_play_the_other_agents_batched():
     walker, partner = Always(0), Always(2)
     env = make(4, collectors=2, intruders=3, collector_spacing=30.0,
-               policies={"collector_1": partner, "intruder_0": walker, "intruder_2": walker})
+               policies={"datacollector_1": partner, "intruder_0": walker, "intruder_2": walker})
     env.reset(seed=0)
     env.step(np.full(4, 2))
     D_i = uavswarm.intruder_obs_dim(env.unwrapped.cfg)
     assert walker.calls == [(8, D_i)] and partner.calls[0][0] == 4  # one call per policy
     core = env.unwrapped.core
     np.testing.assert_allclose(core.heading[:, 2], 0.0, atol=1e-6)  # intruder_0: heading 0
-    with pytest.raises(ConfigError, match="collector_1"):
-        make(2, collectors=2)
+    straight = make(2, collectors=2, intruders=0)  # another collector flies straight on
+    straight.reset(seed=0)
+    straight.step(np.zeros(2, np.int64))
+    np.testing.assert_allclose(straight.unwrapped.core.heading[:, 1], np.pi / 4, rtol=1e-6)
 
 
 def test_bad_arguments_and_actions():
@@ -181,3 +185,92 @@ def test_per_task_random_walk_intruder_is_left_to_the_task_walk():
         plain.step(np.array([2, 2])), walked.step(np.array([2, 2])), gym.step(2)
     np.testing.assert_array_equal(walked.core.pos, plain.core.pos)
     np.testing.assert_array_equal(walked.core.pos[0], gym.world.core.pos[0])
+
+
+def test_rgb_array_render_gives_a_frame_per_sub_env():
+    env = make(3, intruders=2, render_mode="rgb_array")
+    assert env.render_mode == "rgb_array" and "rgb_array" in env.metadata["render_modes"]
+    with pytest.raises(RuntimeError, match="before reset"):
+        env.render()
+    env.reset(seed=0)
+    for _ in range(3):
+        env.step(np.full(3, 2))
+    frames = env.render()
+    assert len(frames) == 3 and all(f.dtype == np.uint8 and f.ndim == 3 for f in frames)
+    assert not np.array_equal(frames[0], frames[1])  # each sub-env its own task and intruders
+    one = uavswarm.CollectorGymEnv(intruders=2, render_mode="rgb_array")
+    one.reset(seed=0)
+    assert one.render().shape == frames[0].shape
+    env.close()
+    with pytest.raises(ConfigError, match="render_mode"):
+        make(2, render_mode="human")
+    with pytest.warns(UserWarning, match="without a render_mode"):
+        assert make(2).render() is None
+
+
+def _until_an_end(env, seed=3, limit=60):
+    obs, _ = env.reset(seed=seed)
+    for _ in range(limit):
+        out = env.step(np.full(env.num_envs, 2))
+        if (out[2] | out[3]).any():
+            return out
+    raise AssertionError("no sub-env ended")
+
+
+def test_same_step_autoreset_gives_the_final_observation_in_the_infos():
+    nxt = make(6, intruders=3)
+    same = make(6, intruders=3, autoreset_mode=AutoresetMode.SAME_STEP)
+    assert same.autoreset_mode is AutoresetMode.SAME_STEP
+    assert same.metadata["autoreset_mode"] is AutoresetMode.SAME_STEP
+    assert nxt.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP  # not shared
+    a, b = _until_an_end(nxt), _until_an_end(same)
+    ended = a[2] | a[3]
+    for x, y in zip(a[1:4], b[1:4]):  # rewards and flags: the ending episode's
+        assert np.array_equal(x, y)
+    infos = b[4]
+    assert np.array_equal(infos["_final_obs"], ended) and np.array_equal(infos["_final_info"],
+                                                                         ended)
+    t_field = same.unwrapped.core.collector_obs_layout.time
+    for k in np.flatnonzero(ended):
+        assert np.array_equal(infos["final_obs"][k], a[0][k])  # the last observation
+        assert infos["final_info"]["cause"][k] == a[4]["cause"][k] != 0
+        assert b[0][k, t_field] == 0 and infos["t"][k] == 0  # the new episode's first
+    live = ~ended
+    assert np.array_equal(b[0][live], a[0][live])
+    assert all(v is None for v in infos["final_obs"][live])
+
+
+def test_disabled_autoreset_freezes_until_a_reset_mask():
+    env = make(4, intruders=2, autoreset_mode="Disabled")
+    _, _, term, trunc, infos = _until_an_end(env)
+    ended = term | trunc
+    frozen = env.unwrapped.core.pos[ended]
+    obs, rew, term2, trunc2, _ = env.step(np.full(4, 2))
+    assert not (term2 | trunc2)[ended].any() and np.all(rew[ended] == 0)
+    assert np.array_equal(env.unwrapped.core.pos[ended], frozen)
+    t_field = env.unwrapped.core.collector_obs_layout.time
+    before = obs.copy()
+    obs, infos = env.reset(options={"reset_mask": ended})
+    assert np.all(obs[ended, t_field] == 0) and np.all(infos["t"][ended] == 0)
+    assert np.array_equal(obs[~ended], before[~ended])  # the others are untouched
+    state = env.unwrapped.core.pos.copy()
+    for bad, match in [(ended.astype(int), "bool array"), (np.ones(3, bool), r"shape \[4\]"),
+                       (np.zeros(4, bool), "one sub-env"), ([True] * 4, "numpy bool")]:
+        with pytest.raises(ConfigError, match=match):
+            env.reset(options={"reset_mask": bad})
+    with pytest.raises(ConfigError, match="no seed"):
+        env.reset(seed=1, options={"reset_mask": ended})
+    with pytest.raises(ConfigError, match="unknown option"):
+        env.reset(options={"task": 1})
+    assert np.array_equal(env.unwrapped.core.pos, state)  # nothing changed
+    with pytest.raises(ConfigError, match="autoreset_mode must be one of"):
+        make(2, autoreset_mode="sometimes")
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.SAME_STEP, AutoresetMode.DISABLED])
+def test_torchrl_gym_wrapper_takes_the_same_step_and_disabled_modes(mode):
+    libs = pytest.importorskip("torchrl.envs.libs.gym")
+    env = libs.GymWrapper(make(4, intruders=2, autoreset_mode=mode))
+    td = env.rollout(60, break_when_any_done=False)
+    assert td.batch_size == (4, 60) and td["next", "done"].any()
+    assert td["next", "reward"].shape == (4, 60, 1)

@@ -11,19 +11,29 @@ implementation, :class:`RandomWalk` the same draw as a policy.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from collections.abc import Mapping
 from typing import Any
 
 import gymnasium
 import numpy as np
+from gymnasium.envs.registration import EnvSpec
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from .config import ConfigError, WorldConfig
 from .core import random_walk_actions
 from .seeding import SCRIPT_STREAM, check_seed, stream
-from .swarm_env import UAVSwarmEnv, UnknownAgentError, check_discrete_action
+from .swarm_env import (
+    COLLECTOR_GROUP,
+    INTRUDER_GROUP,
+    UAVSwarmEnv,
+    UnknownAgentError,
+    check_discrete_action,
+    renamed,
+    unknown_agent_message,
+)
 
 
 class RandomWalk:
@@ -42,6 +52,47 @@ class RandomWalk:
 
     def __repr__(self) -> str:
         return f"RandomWalk(headings={self.cfg.intruder_headings})"
+
+
+class FlyStraight:
+    """A collector flying straight on: every slot the action of the smallest turn (``0`` with
+    the default turns).  The env plays it for a collector whose action is missing; from its
+    start (heading π/4 from (0, 0)) it flies the diagonal into the final area.
+    ``act(obs [n, D], rng)`` reads neither the observations nor ``rng``."""
+
+    def __init__(self, cfg: WorldConfig | None = None) -> None:
+        self.cfg = cfg or WorldConfig()
+        self.action = int(np.argmin(np.abs(self.cfg.turn_angles)))
+
+    def act(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return np.full(np.asarray(obs).shape[0], self.action, np.int64)
+
+    def __repr__(self) -> str:
+        return "FlyStraight()"
+
+
+def resolve_intruder_policy(which: Any, cfg: WorldConfig) -> Any:
+    """An intruder policy for world ``cfg`` from ``which``: ``"random_walk"`` or None (the
+    paper's, :class:`RandomWalk`), any object with ``act(obs, rng)`` (returned as it is), or a
+    factory called with ``cfg`` that returns one (a class such as ``agents.baselines.Pursuer``).
+
+    The world does not import the learners (``agents``): scripted policies by name and
+    checkpoints' paths are read by ``agents.baselines.intruder_policy``, which gives a policy
+    to pass here."""
+    if which is None or (isinstance(which, str) and which == "random_walk"):
+        return RandomWalk(cfg)
+    if callable(getattr(which, "act", None)) and not isinstance(which, type):
+        return which
+    if callable(which):
+        policy = which(cfg)
+        if not callable(getattr(policy, "act", None)):
+            raise ConfigError(f"intruder_policy {which!r} returned {policy!r}, which has no "
+                              "act(obs, rng)")
+        return policy
+    raise ConfigError(f"intruder_policy must be 'random_walk', a policy with act(obs, rng) or a "
+                      f"factory called with the world (e.g. agents.baselines.Pursuer), got "
+                      f"{which!r}; a scripted name or a checkpoint's path is read by "
+                      "agents.baselines.intruder_policy(name_or_path, cfg)")
 
 
 class ScriptedAgents(BaseParallelWrapper):
@@ -66,8 +117,8 @@ class ScriptedAgents(BaseParallelWrapper):
         super().__init__(env)
         for agent, policy in policies.items():
             if agent not in env.possible_agents:
-                raise UnknownAgentError(f"policy given for unknown agent {agent!r}; the agents "
-                                        f"are {', '.join(env.possible_agents)}")
+                raise UnknownAgentError("policy given for " + unknown_agent_message(
+                    agent, env.possible_agents))
             if not callable(getattr(policy, "act", None)):
                 raise ConfigError(f"the policy for {agent} has no act(obs, rng) method: "
                                   f"{policy!r}")
@@ -119,8 +170,7 @@ class ScriptedAgents(BaseParallelWrapper):
                 raise ValueError(f"{agent} is played by ScriptedAgents "
                                  f"({self.policies[agent]!r}); do not pass its action")
             if agent not in self.possible_agents:
-                raise UnknownAgentError(f"unknown agent {agent!r}; the agents are "
-                                        f"{', '.join(self.possible_agents)}")
+                raise UnknownAgentError(unknown_agent_message(agent, self.possible_agents))
         for agent in self.agents:  # check before the policies draw from the generator
             space = self.env.action_space(agent)
             if agent in actions and isinstance(space, gymnasium.spaces.Discrete):
@@ -152,31 +202,84 @@ class ScriptedAgents(BaseParallelWrapper):
 
 def with_random_intruders(env: ParallelEnv, seed: int | None = None) -> ScriptedAgents:
     """``env`` with every intruder played by the paper's random walk (collectors exposed)."""
-    cfg = env.unwrapped.cfg
-    walk = RandomWalk(cfg)
-    return ScriptedAgents(env, {a: walk for a in env.possible_agents
-                                if a.startswith("intruder_")}, seed=seed)
+    return with_intruders(env, "random_walk", seed=seed)
+
+
+def with_intruders(env: ParallelEnv, intruder_policy: Any = "random_walk",
+                   seed: int | None = None) -> ScriptedAgents:
+    """``env`` with every intruder played by one policy (:func:`resolve_intruder_policy`:
+    ``"random_walk"``, a policy object or a factory of one, called once per step on all
+    intruders' observations); only the collectors are exposed."""
+    policy = resolve_intruder_policy(intruder_policy, env.unwrapped.cfg)
+    return ScriptedAgents(env, {a: policy for a in env.possible_agents
+                                if a.startswith(INTRUDER_GROUP + "_")}, seed=seed)
+
+
+def collectors_parallel_env(intruder_policy: Any = "random_walk", *, seed: int | None = None,
+                            **config: Any) -> ScriptedAgents:
+    """The collectors-only ParallelEnv: a :class:`UAVSwarmEnv` of ``config`` (WorldConfig
+    fields, ``intruders`` their number, ...) whose intruders the env plays with
+    ``intruder_policy`` (:func:`with_intruders`; the paper's random walk by default).  Every
+    exposed agent is a collector with the same spaces, so clients that need one space for all
+    agents (Tianshou's ``PettingZooEnv``, SuperSuit's vector envs, shared policies) need no
+    padding that would mix collectors and intruders; the world is the same
+    (the intruders fly, sense and collide as in ``parallel_env``)."""
+    return with_intruders(UAVSwarmEnv(**config), intruder_policy, seed=seed)
+
+
+def collectors_env(intruder_policy: Any = "random_walk", *, seed: int | None = None,
+                   **config: Any):
+    """The AEC view of :func:`collectors_parallel_env` (PettingZoo's ``parallel_to_aec``,
+    order-enforced), for clients that take AEC envs (Tianshou's ``PettingZooEnv``)."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+    from pettingzoo.utils.wrappers import OrderEnforcingWrapper
+
+    return OrderEnforcingWrapper(parallel_to_aec(collectors_parallel_env(
+        intruder_policy, seed=seed, **config)))
 
 
 class AgentGymEnv(gymnasium.Env):
     """One agent's view as a Gymnasium env; every other agent is scripted.
 
-    Intruders default to the paper's random walk; collectors other than ``agent`` need a policy
-    in ``policies``.  The episode is the agent's and is always *terminated*, never truncated: a
-    collector's ends when it ends (goal, collision, lost or deadline), an intruder's when the
-    world does (its last collector ended).  ``reset(seed=s)`` makes the episode reproducible
-    (the env, the task and the scripted agents all follow ``s``).
+    The other agents are played by ``policies`` where it names them, else by the defaults:
+    intruders by the paper's random walk (:class:`RandomWalk`), collectors by
+    :class:`FlyStraight` (the env's own play for a collector without an action: straight on,
+    along the start's diagonal into the final area), so an intruder's view needs no
+    ``policies`` (``AgentGymEnv(agent="intruder_0")``).  The episode is the agent's, with the
+    flags the ParallelEnv gives it: a collector's ends when it ends (goal, collision or lost:
+    terminated; the horizon: truncated), an intruder's when the world does (its last collector
+    ended: truncated when that was the horizon).  ``spec.max_episode_steps`` is the horizon
+    when the env is made by ``gymnasium.make`` (see :attr:`spec`).  ``reset(seed=s)`` makes
+    the episode reproducible (the env, the task and the scripted agents all follow ``s``).
 
     Args:
         env: a :class:`UAVSwarmEnv` (or a ParallelEnv with the same agents) to view; if
             ``None``, one is built from ``render_mode`` and ``config``.
         agent: the agent this env controls (e.g. ``"intruder_0"``, to train an intruder).
-        policies: agent name → policy for the agents other than ``agent``.
+        policies: agent name → policy for the agents other than ``agent`` (the others: the
+            defaults above).
         render_mode: ``"rgb_array"``, ``"human"`` or ``None`` (only with ``env=None``).
         **config: ``UAVSwarmEnv`` arguments (WorldConfig fields, ``tasks``, ...).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 5}
+    _spec: EnvSpec | None = None
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """Gymnasium's ``EnvSpec`` (set by ``gymnasium.make``; ``None`` for an env built
+        directly), with ``max_episode_steps`` = the world's horizon T when it gives none: the
+        env truncates every episode at T itself, so the registration gives no
+        ``max_episode_steps`` (``make`` would wrap a ``TimeLimit`` of the default T around a
+        world made with another ``horizon``) and the spec reports this world's."""
+        spec = self._spec
+        if spec is None or spec.max_episode_steps is not None:
+            return spec
+        return dataclasses.replace(spec, max_episode_steps=self.world.cfg.horizon)
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        self._spec = value
 
     def __init__(self, env: ParallelEnv | None = None, *, agent: str,
                  policies: Mapping[str, Any] | None = None, render_mode: str | None = None,
@@ -186,17 +289,15 @@ class AgentGymEnv(gymnasium.Env):
         elif config or render_mode is not None:
             raise ConfigError("give either env or its config / render_mode, not both")
         if agent not in env.possible_agents:
-            raise UnknownAgentError(f"unknown agent {agent!r}; the agents are "
-                                    f"{', '.join(env.possible_agents)}")
+            raise UnknownAgentError(unknown_agent_message(agent, env.possible_agents))
         policies = dict(policies or {})
         if agent in policies:
             raise ConfigError(f"{agent} is the agent this env controls; it cannot be scripted")
-        walk = RandomWalk(env.unwrapped.cfg)
+        cfg = env.unwrapped.cfg
+        walk, straight = RandomWalk(cfg), FlyStraight(cfg)
         for other in env.possible_agents:
             if other != agent and other not in policies:
-                if not other.startswith("intruder_"):
-                    raise ConfigError(f"{other} needs a policy: pass policies={{{other!r}: ...}}")
-                policies[other] = walk
+                policies[other] = walk if other.startswith(INTRUDER_GROUP + "_") else straight
         self.par_env = ScriptedAgents(env, policies)
         self.agent = agent
         self.observation_space = env.observation_space(agent)
@@ -229,17 +330,19 @@ class AgentGymEnv(gymnasium.Env):
 
 class CollectorGymEnv(AgentGymEnv):
     """A single collector's view as a Gymnasium env (``uavswarm/Collector-v0``): an
-    :class:`AgentGymEnv` whose agent must be a collector (``"collector_0"`` by default).
+    :class:`AgentGymEnv` whose agent must be a collector (``"datacollector_0"`` by default).
 
     ``gymnasium.make_vec("uavswarm/Collector-v0", num_envs=N,
     vectorization_mode="vector_entry_point")`` runs N of these on one batched core
     (:class:`uavswarm.vector.CollectorVectorEnv`)."""
 
     def __init__(self, env: ParallelEnv | None = None, *,
-                 policies: Mapping[str, Any] | None = None, agent: str = "collector_0",
+                 policies: Mapping[str, Any] | None = None, agent: str = "datacollector_0",
                  render_mode: str | None = None, **config: Any) -> None:
-        if not isinstance(agent, str) or not agent.startswith("collector_"):
-            raise UnknownAgentError(f"agent must be one of the collectors, got {agent!r}")
+        if not isinstance(agent, str) or not agent.startswith(COLLECTOR_GROUP + "_"):
+            hint = f"; did you mean {renamed(agent)!r}?" if renamed(agent) else ""
+            raise UnknownAgentError(f"agent must be one of the collectors "
+                                    f"({COLLECTOR_GROUP}_<c>), got {agent!r}{hint}")
         super().__init__(env, agent=agent, policies=policies, render_mode=render_mode,
                          **config)
 

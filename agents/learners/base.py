@@ -76,7 +76,7 @@ def drive(plans: Sequence[Plan], play: Callable[[list[Request | None]], list[Rol
 
 def training_world(cfg: WorldConfig, tc: TrainConfig) -> WorldConfig:
     """The world a learner trains in: ``cfg`` with ``tc``'s curriculum applied (denser traffic,
-    ``train_intruders``; a louder collision penalty, ``train_collision_scale``; a dense
+    ``train_intruder_count``; a louder collision penalty, ``train_collision_scale``; a dense
     proximity penalty, ``train_proximity_penalty``; a team reward, ``train_team_reward``):
     ``agents.config.check_training_world``."""
     return check_training_world(cfg, tc)

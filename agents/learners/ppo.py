@@ -48,6 +48,7 @@ import torch
 
 from uavswarm.config import ConfigError, WorldConfig
 from uavswarm.core import CAUSES, Core
+from uavswarm.swarm_env import COLLECTOR_GROUP
 from uavswarm.tasks import Task
 
 from ..critic import VALUE_SCALE
@@ -55,8 +56,9 @@ from ..policy import Params, PolicySpec
 from ..rollout import IntruderPolicies
 from .base import STATE_FORMAT, LearnerBase, TrainConfig
 
-GROUP = "data_collector"
-"""The TensorDict group of the collectors (TorchRL reserves the root key ``collector``)."""
+GROUP = COLLECTOR_GROUP
+"""The TensorDict group of the collectors, the env's agent group (TorchRL reserves the root key
+``collector``)."""
 CRITIC_CELLS = 256
 GOAL = CAUSES.index("goal")
 

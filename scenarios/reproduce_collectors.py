@@ -1,14 +1,14 @@
 """``uavswarm reproduce`` for a world with several collectors (``two_collectors``,
 ``four_collectors``, or any scenario with ``[world] collectors`` > 1).
 
-Four ways for the collectors to learn, each trained into ``DIR/<key>/`` (resumed when its
+Six ways for the collectors to learn, each trained into ``DIR/<key>/`` (resumed when its
 checkpoint is there), then compared on the same ``n_eval`` unseen tasks with the Table II
 protocol applied to every collector (adapt ``[eval] updates`` updates from the initialisation,
 each collector from its own rows only, then ``eval_episodes`` measured episodes, the same
 episodes for every method: ``agents.adapt.evaluate`` pairs them):
 
 - ``agents``: independent per-agent FOMAML, each collector its own φ (``--algo agents`` with
-  the scenario's ``[agents]`` table, or ``collectors = "fomaml"`` when it has none);
+  the scenario's ``[agents]`` table, or ``datacollectors = "fomaml"`` when it has none);
 - ``fomaml``: parameter-shared FOMAML, one φ played by every collector;
 - ``joint``: joint learning, one φ played by every collector;
 - ``single``: one collector (the same scenario with ``collectors = 1``, FOMAML) flying the
@@ -39,9 +39,14 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.adapt import adapt, ci95, evaluate, protocol_streams
+from agents.checkpoint import load_checkpoint
+from agents.rollout import Trajectories, rollout
 from uavswarm.core import CAUSES
 
-from .evaluation import load_for, markdown_table, plus_minus, write_csv, write_json
+from . import plots
+from .checkpoints import load_for
+from .report import markdown_table, plus_minus, write_csv, write_json
 from .runfolder import ensure_folder, write_text
 from .scenario import Scenario, dump_toml
 from .train import CHECKPOINT, train
@@ -56,6 +61,9 @@ METHODS = {"agents": "per-agent FOMAML (each collector its own φ)",
 NO_UPDATE = ("agents", "mappo", "ippo")
 """The methods also measured without adaptation (label + ``NO_UPDATE_SUFFIX``)."""
 NO_UPDATE_SUFFIX = ", no update"
+METHOD_KEYS = {**{label: key for key, label in METHODS.items()},
+               **{METHODS[key] + NO_UPDATE_SUFFIX: f"{key} (no update)" for key in NO_UPDATE}}
+"""Every row label of the table → its method key (``agents``, ``agents (no update)``, ...)."""
 TABLE_COLUMNS = ("method", "agent", "data_collected", "data_collected_ci", "success_rate",
                  "success_rate_ci", "reward", "reward_ci", "episodes", "cause_goal",
                  "cause_collision_collector", "cause_collision_intruder", "cause_lost",
@@ -65,7 +73,7 @@ ENDINGS = ("goal", "collision_collector", "collision_intruder", "lost", "deadlin
 
 def variants(scn: Scenario) -> dict[str, tuple[Scenario, str]]:
     """``{key: (scenario, algo)}`` of every method of ``METHODS``."""
-    per_agent = scn if scn.agents else scn.replace(agents={"collectors": "fomaml"})
+    per_agent = scn if scn.agents else scn.replace(agents={"datacollectors": "fomaml"})
     alone = {k: v for k, v in scn.train.items() if k != "train_team_reward"}  # no team alone
     single = scn.replace(world=scn.world.replace(collectors=1), agents={}, train=alone)
     return {"agents": (per_agent, "agents"), "fomaml": (scn, "fomaml"),
@@ -76,7 +84,6 @@ def variants(scn: Scenario) -> dict[str, tuple[Scenario, str]]:
 def matched_iterations(scn: Scenario, agents_checkpoint: Path) -> int:
     """The PPO iterations (``[train] ppo_envs × ppo_steps`` row-slots each) that play at least
     as many row-slots as the per-agent run of ``agents_checkpoint`` did (its ``env_steps``)."""
-    from agents.checkpoint import load_checkpoint
     state = load_checkpoint(agents_checkpoint).learner_state or {}
     tc = scn.train_config("mappo")
     per = tc.ppo_envs * tc.ppo_steps
@@ -91,13 +98,12 @@ def collector_rows(res) -> dict[str, dict[str, np.ndarray]]:
     rows = dict(res.per_task)
     rows.setdefault("cause_collision_collector", np.zeros_like(rows["cause_collision"]))
     rows.setdefault("cause_collision_intruder", rows["cause_collision"])
-    return {"collector_0": rows}
+    return {"datacollector_0": rows}
 
 
 def summarise(label: str, res, episodes: int) -> list[dict]:
     """The method's table rows: the team (data and reward summed over collectors per task,
     success over collector-episodes), then each collector; means and 95 % CIs over tasks."""
-    from agents.adapt import ci95
     per = collector_rows(res)
     team = {"data_collected": sum(r["data_collected"] for r in per.values()),
             "reward": sum(r["reward"] for r in per.values()),
@@ -116,9 +122,8 @@ def summarise(label: str, res, episodes: int) -> list[dict]:
 
 def reproduce_collectors(scn: Scenario, out: Path, *, seed: int | None = None,
                          progress: bool = True, argv: list[str] | None = None,
-                         log=print) -> dict:
+                         log=print, threads=None) -> dict:
     """Train, compare and report the ``METHODS`` on ``scn`` into ``out`` (module docstring)."""
-    from agents.adapt import evaluate
     t_all = time.perf_counter()
     ensure_folder(out)
     timings: dict[str, float] = {}
@@ -129,7 +134,8 @@ def reproduce_collectors(scn: Scenario, out: Path, *, seed: int | None = None,
         budget = matched_iterations(s, out / "agents" / CHECKPOINT) if key in (
             "mappo", "ippo") else None
         res = train(s, algo, d, iterations=budget, seed=seed,
-                    resume=(d / CHECKPOINT).is_file(), progress=progress, log=log)
+                    resume=(d / CHECKPOINT).is_file(), progress=progress, log=log,
+                    threads=threads)
         timings[f"train {key}"] = time.perf_counter() - t0
         log(f"{key}: {res.iterations} iterations, {res.seconds:.1f} s of training in all")
         loaded[key] = load_for(d / CHECKPOINT, s)
@@ -156,7 +162,8 @@ def reproduce_collectors(scn: Scenario, out: Path, *, seed: int | None = None,
     timings["figure"] = time.perf_counter() - t0
     timings["total"] = time.perf_counter() - t_all
     write_csv(out / "table.csv", table, TABLE_COLUMNS)
-    doc = {"scenario": scn.name, "preset": scn.preset, "timings": timings, "table": table,
+    write_json(out / "timings.json", {"timings": timings})
+    doc = {"scenario": scn.name, "preset": scn.preset, "table": table,
            "figure": {"task": task.to_dict(), "after": captions}}
     write_json(out / "report.json", doc)
     write_text(out / "report.md", report_markdown(scn, table, captions, timings, argv,
@@ -170,10 +177,6 @@ def trajectory_figure(scn: Scenario, loaded: dict, task, path: Path) -> dict[str
     """Every method adapted to ``task`` (``[eval]`` updates), then one greedy episode: the
     reward during adaptation and each method's collectors (one colour each) in one figure.
     Returns each method's caption (every collector's ending and data)."""
-    from agents.adapt import adapt, protocol_streams
-    from agents.rollout import Trajectories, rollout
-
-    from . import plots
     ev = scn.eval
     curves, trajs, captions = {}, {}, {}
     for key, ld in loaded.items():
