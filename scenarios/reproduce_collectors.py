@@ -49,7 +49,7 @@ from .checkpoints import load_for
 from .report import markdown_table, plus_minus, write_csv, write_json
 from .runfolder import ensure_folder, write_text
 from .scenario import Scenario, dump_toml
-from .train import CHECKPOINT, train
+from .train import CHECKPOINT, check_learner_settings, train
 
 METHODS = {"agents": "per-agent FOMAML (each collector its own φ)",
            "fomaml": "shared FOMAML (one φ for all)",
@@ -125,10 +125,13 @@ def reproduce_collectors(scn: Scenario, out: Path, *, seed: int | None = None,
                          log=print, threads=None) -> dict:
     """Train, compare and report the ``METHODS`` on ``scn`` into ``out`` (module docstring)."""
     t_all = time.perf_counter()
+    methods = variants(scn)
+    for s, algo in methods.values():  # every method's learner, before anything is trained
+        check_learner_settings(s, algo)
     ensure_folder(out)
     timings: dict[str, float] = {}
     loaded = {}
-    for key, (s, algo) in variants(scn).items():
+    for key, (s, algo) in methods.items():
         d = out / key
         t0 = time.perf_counter()
         budget = matched_iterations(s, out / "agents" / CHECKPOINT) if key in (

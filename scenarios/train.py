@@ -70,8 +70,9 @@ from tqdm import tqdm
 from agents import learners
 from agents.adapt import evaluate
 from agents.checkpoint import load_checkpoint, non_finite, save_checkpoint
-from agents.config import requested_threads, torch_threads
+from agents.config import PPO_ALGOS, requested_threads, torch_threads
 from agents.learners.base import starting_phi
+from agents.learners.ppo import require_torchrl
 from agents.policy import PolicySpec
 from uavswarm.config import ConfigError
 from uavswarm.tasks import Task, load_tasks, save_tasks
@@ -371,8 +372,11 @@ def _check_request(scn: Scenario, algo: str, out: Path, iterations: int | None,
 def check_learner_settings(scn: Scenario, algo: str) -> None:
     """What can be checked of the learner before its folder is touched: its ``TrainConfig``
     for ``algo`` (e.g. a centralised critic for an algo without one) and the policy of
-    ``[train] init_checkpoint`` (a file holding this world's collector policy)."""
+    ``[train] init_checkpoint`` (a file holding this world's collector policy), and that TorchRL
+    imports for 'mappo' / 'ippo'."""
     tc = scn.train_config(algo)
+    if algo in PPO_ALGOS:
+        require_torchrl()
     if tc.init_checkpoint:
         cfg = scn.world.replace(knows_center=scn.world.knows_center or algo == "joint-center")
         starting_phi(tc.init_checkpoint, PolicySpec.for_collector(

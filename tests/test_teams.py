@@ -5,6 +5,7 @@ decentralised execution and adaptation, and that two collectors learn to stay in
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -289,6 +290,21 @@ def test_bad_team_settings_are_one_line_errors_and_write_nothing(argv, words, ca
     assert line.startswith(f"uavswarm {argv[0]}: error:")
     for w in words:
         assert w in line, (w, line)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("argv", [["train", "two_collectors", "--algo", "mappo"],
+                                  ["reproduce", "two_collectors"]])
+def test_without_torchrl_ppo_is_refused_before_anything_trains(argv, capsys, tmp_path,
+                                                               monkeypatch):
+    """Without TorchRL, ``train --algo mappo`` and the several-collector ``reproduce`` (whose
+    MAPPO and IPPO rows come after four other trainings) stop at once: one line that says how
+    to install it, no folder."""
+    monkeypatch.setitem(sys.modules, "torchrl", None)  # import torchrl raises ImportError
+    out = tmp_path / "o"
+    assert main(argv + ["--out", str(out), "--quiet"]) == 2
+    line = _error(capsys)
+    assert "need TorchRL" in line and 'pip install -e ".[torchrl]"' in line, line
     assert not out.exists()
 
 

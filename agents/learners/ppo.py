@@ -63,13 +63,16 @@ CRITIC_CELLS = 256
 GOAL = CAUSES.index("goal")
 
 
-def _torchrl():
+def require_torchrl() -> None:
+    """Refuse, with the line that says how to install it, when TorchRL or TensorDict does not
+    import: what 'mappo' / 'ippo' need (checked before a run writes anything)."""
     try:
         import tensordict  # noqa: F401
         import torchrl  # noqa: F401
     except ImportError:
-        raise ConfigError("--algo mappo / ippo needs TorchRL, an optional dependency: "
-                          "pip install -e \".[torchrl]\"") from None
+        raise ConfigError("'mappo' and 'ippo' (TorchRL's multi-agent PPO) need TorchRL and "
+                          "TensorDict, optional dependencies: pip install -e \".[torchrl]\"") \
+            from None
 
 
 class MultiAgentPPO(LearnerBase):
@@ -78,7 +81,7 @@ class MultiAgentPPO(LearnerBase):
 
     def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc: TrainConfig,
                  intruders: IntruderPolicies = None) -> None:
-        _torchrl()
+        require_torchrl()
         from tensordict.nn import TensorDictModule
         from torchrl.modules import MultiAgentMLP, ProbabilisticActor
         from torchrl.objectives.multiagent import IPPOLoss, MAPPOLoss
