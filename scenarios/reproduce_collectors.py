@@ -1,7 +1,7 @@
 """``uavswarm reproduce`` for a world with several collectors (``two_collectors``,
 ``four_collectors``, or any scenario with ``[world] collectors`` > 1).
 
-Four ways for the collectors to learn, each trained into ``DIR/<key>/`` (resumed when its
+Six ways for the collectors to learn, each trained into ``DIR/<key>/`` (resumed when its
 checkpoint is there), then compared on the same ``n_eval`` unseen tasks with the Table II
 protocol applied to every collector (adapt ``[eval] updates`` updates from the initialisation,
 each collector from its own rows only, then ``eval_episodes`` measured episodes, the same
@@ -12,7 +12,14 @@ episodes for every method: ``agents.adapt.evaluate`` pairs them):
 - ``fomaml``: parameter-shared FOMAML, one φ played by every collector;
 - ``joint``: joint learning, one φ played by every collector;
 - ``single``: one collector (the same scenario with ``collectors = 1``, FOMAML) flying the
-  same tasks alone.
+  same tasks alone;
+- ``mappo`` / ``ippo``: TorchRL's multi-agent PPO with a centralised / a local critic
+  (``agents.learners.ppo``), one φ played by every collector, trained on the same task set for
+  as many row-slots of the world as per-agent FOMAML played (its ``env_steps``, rounded up to
+  whole PPO iterations), the established MARL baseline.
+
+The per-agent, MAPPO and IPPO policies are also measured without adaptation (their φ itself,
+greedy: the "no update" rows), the others adapted only.
 
 Per method the report gives the team's data (the sum over collectors of each collector's data,
 per task), the data of each collector, the success rate over collector-episodes, the team's
@@ -33,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.adapt import adapt, ci95, evaluate, protocol_streams
+from agents.checkpoint import load_checkpoint
 from agents.rollout import Trajectories, rollout
 from uavswarm.core import CAUSES
 
@@ -41,13 +49,21 @@ from .checkpoints import load_for
 from .report import markdown_table, plus_minus, write_csv, write_json
 from .runfolder import ensure_folder, write_text
 from .scenario import Scenario, dump_toml
-from .train import CHECKPOINT, train
+from .train import CHECKPOINT, check_learner_settings, train
 
 METHODS = {"agents": "per-agent FOMAML (each collector its own φ)",
            "fomaml": "shared FOMAML (one φ for all)",
            "joint": "joint learning (one φ for all)",
-           "single": "one collector (FOMAML), alone"}
+           "single": "one collector (FOMAML), alone",
+           "mappo": "MAPPO (TorchRL, one φ for all)",
+           "ippo": "IPPO (TorchRL, one φ for all)"}
 """The compared methods: run folder (and key) → label."""
+NO_UPDATE = ("agents", "mappo", "ippo")
+"""The methods also measured without adaptation (label + ``NO_UPDATE_SUFFIX``)."""
+NO_UPDATE_SUFFIX = ", no update"
+METHOD_KEYS = {**{label: key for key, label in METHODS.items()},
+               **{METHODS[key] + NO_UPDATE_SUFFIX: f"{key} (no update)" for key in NO_UPDATE}}
+"""Every row label of the table → its method key (``agents``, ``agents (no update)``, ...)."""
 TABLE_COLUMNS = ("method", "agent", "data_collected", "data_collected_ci", "success_rate",
                  "success_rate_ci", "reward", "reward_ci", "episodes", "cause_goal",
                  "cause_collision_collector", "cause_collision_intruder", "cause_lost",
@@ -58,9 +74,20 @@ ENDINGS = ("goal", "collision_collector", "collision_intruder", "lost", "deadlin
 def variants(scn: Scenario) -> dict[str, tuple[Scenario, str]]:
     """``{key: (scenario, algo)}`` of every method of ``METHODS``."""
     per_agent = scn if scn.agents else scn.replace(agents={"datacollectors": "fomaml"})
-    single = scn.replace(world=scn.world.replace(collectors=1), agents={})
+    alone = {k: v for k, v in scn.train.items() if k != "train_team_reward"}  # no team alone
+    single = scn.replace(world=scn.world.replace(collectors=1), agents={}, train=alone)
     return {"agents": (per_agent, "agents"), "fomaml": (scn, "fomaml"),
-            "joint": (scn, "joint"), "single": (single, "fomaml")}
+            "joint": (scn, "joint"), "single": (single, "fomaml"), "mappo": (scn, "mappo"),
+            "ippo": (scn, "ippo")}
+
+
+def matched_iterations(scn: Scenario, agents_checkpoint: Path) -> int:
+    """The PPO iterations (``[train] ppo_envs × ppo_steps`` row-slots each) that play at least
+    as many row-slots as the per-agent run of ``agents_checkpoint`` did (its ``env_steps``)."""
+    state = load_checkpoint(agents_checkpoint).learner_state or {}
+    tc = scn.train_config("mappo")
+    per = tc.ppo_envs * tc.ppo_steps
+    return max(1, -(-int(state.get("env_steps", 0)) // per))
 
 
 def collector_rows(res) -> dict[str, dict[str, np.ndarray]]:
@@ -98,14 +125,20 @@ def reproduce_collectors(scn: Scenario, out: Path, *, seed: int | None = None,
                          log=print, threads=None) -> dict:
     """Train, compare and report the ``METHODS`` on ``scn`` into ``out`` (module docstring)."""
     t_all = time.perf_counter()
+    methods = variants(scn)
+    for s, algo in methods.values():  # every method's learner, before anything is trained
+        check_learner_settings(s, algo)
     ensure_folder(out)
     timings: dict[str, float] = {}
     loaded = {}
-    for key, (s, algo) in variants(scn).items():
+    for key, (s, algo) in methods.items():
         d = out / key
         t0 = time.perf_counter()
-        res = train(s, algo, d, seed=seed, resume=(d / CHECKPOINT).is_file(),
-                    progress=progress, log=log, threads=threads)
+        budget = matched_iterations(s, out / "agents" / CHECKPOINT) if key in (
+            "mappo", "ippo") else None
+        res = train(s, algo, d, iterations=budget, seed=seed,
+                    resume=(d / CHECKPOINT).is_file(), progress=progress, log=log,
+                    threads=threads)
         timings[f"train {key}"] = time.perf_counter() - t0
         log(f"{key}: {res.iterations} iterations, {res.seconds:.1f} s of training in all")
         loaded[key] = load_for(d / CHECKPOINT, s)
@@ -114,15 +147,17 @@ def reproduce_collectors(scn: Scenario, out: Path, *, seed: int | None = None,
     t0 = time.perf_counter()
     table = []
     for key, ld in loaded.items():
-        res = evaluate(ld.cfg, tasks, ld.play, updates=ev.updates, episodes=ev.episodes,
-                       lr=ev.lr, eval_episodes=ev.eval_episodes, seed=ev.seed,
-                       greedy=ev.greedy, loss_cfg=loss_cfg)
-        rows = summarise(METHODS[key], res, ev.eval_episodes * len(tasks))
-        table += rows
-        log(f"{METHODS[key]}: team data {rows[0]['data_collected']:.2f}, success "
-            f"{100 * rows[0]['success_rate']:.1f} %, collisions with collectors "
-            f"{rows[0]['cause_collision_collector']}, with intruders "
-            f"{rows[0]['cause_collision_intruder']}")
+        for updates in (ev.updates, 0) if key in NO_UPDATE and ev.updates else (ev.updates,):
+            res = evaluate(ld.cfg, tasks, ld.play, updates=updates, episodes=ev.episodes,
+                           lr=ev.lr, eval_episodes=ev.eval_episodes, seed=ev.seed,
+                           greedy=ev.greedy, loss_cfg=loss_cfg)
+            label = METHODS[key] + ("" if updates else NO_UPDATE_SUFFIX)
+            rows = summarise(label, res, ev.eval_episodes * len(tasks))
+            table += rows
+            log(f"{label}: team data {rows[0]['data_collected']:.2f}, success "
+                f"{100 * rows[0]['success_rate']:.1f} %, collisions with collectors "
+                f"{rows[0]['cause_collision_collector']}, with intruders "
+                f"{rows[0]['cause_collision_intruder']}")
     timings["evaluation"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     task = scn.task_set("figure")[1]

@@ -47,7 +47,7 @@ from agents.adapt import ci95
 from . import plots
 from .report import fmt_row, markdown_table, write_csv
 from .reproduce import PAPER_TABLE2, claims
-from .reproduce_collectors import METHODS
+from .reproduce_collectors import METHOD_KEYS
 from .runfolder import write_text
 
 METRICS = ("data_collected", "success_rate", "reward")
@@ -86,16 +86,15 @@ def table2_rows(out: Path) -> list[dict[str, Any]]:
     """The rows of a reproduce cell (``report.json``): Table II's (per-task values included),
     or with several collectors (``scenarios.reproduce_collectors``) every row of its
     ``table.csv``, a team row and a row per collector for every method, keyed
-    ``<method key>/<agent>`` (e.g. ``agents/team``, ``fomaml/datacollector_1``) and named
-    ``<method>: <agent>``."""
+    ``<method key>/<agent>`` (``reproduce_collectors.METHOD_KEYS``: e.g. ``agents/team``,
+    ``fomaml/datacollector_1``, ``mappo (no update)/team``) and named ``<method>: <agent>``."""
     doc = json.loads((out / "report.json").read_text())
     if "table2" in doc:
         return doc["table2"]
     if "table" not in doc:
         raise KeyError(f"{out / 'report.json'} holds neither Table II ('table2') nor a "
                        "several-collector table ('table')")
-    keys = {label: key for key, label in METHODS.items()}
-    return [{**r, "key": f"{keys.get(r['method'], r['method'])}/{r['agent']}",
+    return [{**r, "key": f"{METHOD_KEYS.get(r['method'], r['method'])}/{r['agent']}",
              "method": f"{r['method']}: {r['agent']}"} for r in doc["table"]]
 
 

@@ -70,7 +70,10 @@ from tqdm import tqdm
 from agents import learners
 from agents.adapt import evaluate
 from agents.checkpoint import load_checkpoint, non_finite, save_checkpoint
-from agents.config import requested_threads, torch_threads
+from agents.config import PPO_ALGOS, requested_threads, torch_threads
+from agents.learners.base import starting_phi
+from agents.learners.ppo import require_torchrl
+from agents.policy import PolicySpec
 from uavswarm.config import ConfigError
 from uavswarm.tasks import Task, load_tasks, save_tasks
 
@@ -359,11 +362,26 @@ def _check_request(scn: Scenario, algo: str, out: Path, iterations: int | None,
     total = scn.run.iterations_for(algo) if iterations is None else int(iterations)
     if total < 0:
         raise ConfigError(f"--iterations must be >= 0, got {total}")
+    check_learner_settings(scn, algo)
     ckpt_path = out / CHECKPOINT
     if resume and not ckpt_path.is_file():
         raise ConfigError(f"--resume: no checkpoint at {ckpt_path}")
     _check_fresh(out, resume)
     return total
+
+
+def check_learner_settings(scn: Scenario, algo: str) -> None:
+    """What can be checked of the learner before its folder is touched: its ``TrainConfig``
+    for ``algo`` (e.g. a centralised critic for an algo without one) and the policy of
+    ``[train] init_checkpoint`` (a file holding this world's collector policy), and that TorchRL
+    imports for 'mappo' / 'ippo'."""
+    tc = scn.train_config(algo)
+    if algo in PPO_ALGOS:
+        require_torchrl()
+    if tc.init_checkpoint:
+        cfg = scn.world.replace(knows_center=scn.world.knows_center or algo == "joint-center")
+        starting_phi(tc.init_checkpoint, PolicySpec.for_collector(
+            cfg, tc.hidden, tc.collision_hidden, tc.collision_beta))
 
 
 def _check_fresh(out: Path, resume: bool) -> None:
@@ -637,6 +655,7 @@ def run(args: argparse.Namespace) -> int:
     line."""
     scn = load_scenario(args.scenario, args.overrides, args.preset)
     out = args.out or Path("runs", scn.name, args.algo)
+    check_learner_settings(scn, args.algo)  # before the folder exists: a refusal writes nothing
     with hold(out):
         res = train(scn, args.algo, out, iterations=args.iterations, seed=args.seed,
                     resume=args.resume, progress=not args.quiet, log=print,

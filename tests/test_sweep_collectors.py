@@ -43,8 +43,9 @@ def test_a_two_collector_sweep_gathers_its_table_across_seeds(tmp_path, monkeypa
         rows = list(csv.DictReader(fh))
     keys = [r["key"] for r in rows]
     agents = ("team", "datacollector_0", "datacollector_1")
-    assert keys == [f"{m}/{a}" for m in ("agents", "fomaml", "joint", "single")
-                    for a in agents[:2 if m == "single" else 3]]
+    methods = ("agents", "agents (no update)", "fomaml", "joint", "single", "mappo",
+               "mappo (no update)", "ippo", "ippo (no update)")
+    assert keys == [f"{m}/{a}" for m in methods for a in agents[:2 if m == "single" else 3]]
     assert all(r["n_seeds"] == "2" and r["seeds"] == "0 1" for r in rows)
     per_seed = [next(r for r in table2_rows(tmp_path / "cells" / c.id) if r["key"] ==
                      "agents/team") for c in spec.cells()]
