@@ -58,16 +58,18 @@ class LossConfig(Settings):
     entropy_coef: float = setting(0.0, ge=0, le=FLOAT32_MAX, why=WHY_FLOAT32)
     """Weight of the entropy bonus (0: the paper's loss, at most the largest float32); counters
     REINFORCE's early collapse."""
-    value_baseline: str = setting("none", choices=("none", "linear"))
+    value_baseline: str = setting("none", choices=("none", "linear", "critic"))
     """'linear': subtract a per-task state-value estimate V(s_t), fitted on the batch itself by
     ridge regression of the reward-to-go returns on (s, s², t/T, (t/T)², (t/T)³, 1) (the
-    linear feature baseline of MAML's and ProMP's code); needs ``reward_to_go``, excludes
-    ``baseline``. 'none': the paper's (no state-dependent baseline)."""
+    linear feature baseline of MAML's and ProMP's code); 'critic': subtract the V(s_t) that
+    the batch carries (``Rollout.values``, e.g. a centralised critic's on the global state,
+    ``agents.learners.adversary``); both need ``reward_to_go`` and exclude ``baseline``.
+    'none': the paper's (no state-dependent baseline)."""
     gae_lambda: float = setting(1.0, ge=0, le=1)
-    """λ of generalised advantage estimation on the linear V: the weight of slot t is
+    """λ of generalised advantage estimation on V (linear or critic): the weight of slot t is
     Σ_l (γλ)^l δ_{t+l}, δ_t = r_t + γV(s_{t+1}) − V(s_t) (V = 0 after the last slot: every
-    ending is a termination). 1: the reward-to-go minus V; below 1 needs
-    ``value_baseline = "linear"``."""
+    ending is a termination). 1: the reward-to-go minus V; below 1 needs a
+    ``value_baseline``."""
     collision_coef: float = setting(0.0, ge=0, le=FLOAT32_MAX, why=WHY_FLOAT32)
     """Weight of the collision head's supervised term, ``collision_coef ×`` the binary
     cross-entropy of the taken action's collision logit against "this slot ended the episode
@@ -89,7 +91,7 @@ class LossConfig(Settings):
                               f"baseline: set baseline = false")
         if self.gae_lambda < 1 and self.value_baseline == "none":
             raise ConfigError(f"gae_lambda = {self.gae_lambda!r} needs a value estimate: set "
-                              f"value_baseline = \"linear\"")
+                              f"value_baseline = \"linear\" (or \"critic\")")
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,9 @@ default, with ``reward_to_go``) subtracts V(s_t) fitted per task on the batch by
 regression on (s, s², t/T, (t/T)², (t/T)³, 1) (:func:`linear_value`), and ``gae_lambda`` < 1
 weights each slot by the generalised advantage on that V (:func:`gae`, Schulman et al. 2016):
 the credit of a collision then falls on the slots just before it rather than on the whole
-episode.  With a collision head in ``params`` (``agents.policy``) the head's supervised term
+episode; ``value_baseline="critic"`` takes V(s_t) from the batch instead
+(``Rollout.values``, a critic fitted by the caller, e.g. a centralised one on the global
+state).  With a collision head in ``params`` (``agents.policy``) the head's supervised term
 :func:`collision_loss` is added to each task's loss (``collision_coef``).
 The options are ``agents.config.LossConfig`` (re-exported here).
 
@@ -100,13 +102,26 @@ def gae(rewards: torch.Tensor, values: torch.Tensor, mask: torch.Tensor, gamma: 
     return adv * mask
 
 
+def given_values(batch: Rollout) -> torch.Tensor:
+    """The V(s_t) ``[K, M, T]`` a batch carries (``Rollout.values``, ``value_baseline =
+    "critic"``), detached and 0 on padding; a batch without them is a ``ValueError``."""
+    if batch.values is None:
+        raise ValueError("value_baseline = 'critic' needs a batch carrying its values "
+                         "(Rollout.values, e.g. from agents.learners.adversary's critic)")
+    if tuple(batch.values.shape) != tuple(batch.mask.shape):
+        raise ValueError(f"Rollout.values has shape {tuple(batch.values.shape)}, the batch's "
+                         f"slots {tuple(batch.mask.shape)}")
+    return batch.values.detach().to(batch.rewards.dtype) * batch.mask
+
+
 def weights(batch: Rollout, cfg: LossConfig) -> torch.Tensor:
     """The detached weight of each log-probability, ``[K, M, T]``: eq. (6)'s returns, less the
     chosen baseline (per-slot mean or linear V, or GAE on V), standardised if asked."""
     mask = batch.mask.to(batch.rewards.dtype)
     g = returns(batch.rewards, mask, cfg.gamma, cfg.reward_to_go).detach()
-    if cfg.value_baseline == "linear":
-        v = linear_value(batch.obs, g, mask)
+    if cfg.value_baseline != "none":
+        v = linear_value(batch.obs, g, mask) if cfg.value_baseline == "linear" else \
+            given_values(batch)
         g = (g - v) * mask if cfg.gae_lambda == 1 else gae(batch.rewards, v, mask, cfg.gamma,
                                                             cfg.gae_lambda)
     if cfg.baseline:

@@ -77,6 +77,8 @@ class Rollout:
         intruders: the intruders' experience ``[K, E·N, T, ...]`` when recorded, else None.
         sensed: [K, M, T] bool, the encounter slots (:func:`encounter_slots`; the collision
             head's ``collision_slots = "encounter"``); None when not built (intruders).
+        values: [K, M, T] a state-value estimate V(s_t) of each slot, set by a caller with a
+            critic (``agents.loss`` ``value_baseline = "critic"``); None otherwise.
     """
 
     obs: torch.Tensor
@@ -92,6 +94,7 @@ class Rollout:
     intruders: Rollout | None = None
     collector_collision: np.ndarray | None = None
     sensed: torch.Tensor | None = None
+    values: torch.Tensor | None = None
 
     def _means(self, axis: int | None) -> dict[str, np.ndarray]:
         """``SUMMARY_KEYS`` as means over ``axis`` (None: every episode; 1: per task)."""
@@ -139,7 +142,7 @@ class Rollout:
         ten = {n: getattr(self, n)[t][:, r] for n in ("obs", "actions", "rewards", "mask")}
         arr = {n: getattr(self, n)[t][:, r] for n in ("data_collected", "success", "cause",
                                                      "episode_return", "length")}
-        for n in ("encounters", "collector_collision", "sensed"):
+        for n in ("encounters", "collector_collision", "sensed", "values"):
             if getattr(self, n) is not None:
                 arr[n] = getattr(self, n)[t][:, r]
         return Rollout(**ten, **arr, intruders=None)

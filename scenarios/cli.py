@@ -44,6 +44,7 @@ examples:
   uavswarm reproduce paper --preset quick --out /tmp/q
   uavswarm study dense_traffic --checkpoint runs/paper/fomaml/checkpoint.pt
   uavswarm train pursuing_intruders --algo pursuit
+  uavswarm study pursuing_intruders --intruder-policy examples.custom_intruder:make
   uavswarm study pursuing_intruders \\
       --intruder-checkpoint runs/pursuing_intruders/pursuit/intruders.pt
   uavswarm render runs/paper/fomaml/checkpoint.pt --task II --updates 20 --gif
@@ -53,6 +54,16 @@ examples:
 scenarios: a path to a .toml file (scenarios/paper.toml comments every key) or a packaged name:
 {names}
 """
+
+
+def _fraction(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}") from None
+    if not 0 <= v <= 1:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}")
+    return v
 
 
 def _nonneg_int(text: str) -> int:
@@ -136,6 +147,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "vanilla)")
     t.add_argument("--resume", action="store_true",
                    help="continue the run in OUT from OUT/checkpoint.pt")
+    t.add_argument("--intruder-policy", default=None, metavar="SPEC",
+                   help="the intruders the learner trains among (robust training): a scripted "
+                        "name (random_walk, pursuer), an intruder checkpoint (.pt) or an import "
+                        "path package.module:factory (scenarios.intruder_policy)")
+    t.add_argument("--intruder-mix", type=_fraction, default=None, metavar="P",
+                   help="with --intruder-policy: the fraction of training episodes whose "
+                        "intruders play it, the random walk in the others (default 1)")
     t.set_defaults(func=cmd_train)
 
     def checkpoint_args(q):
@@ -176,6 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--intruder-checkpoint", default=None,
                    help="a learned intruder policy (e.g. a pursuit or pursuing_intruders_meta "
                         "run's intruders.pt) for every intruder instead of the random walk")
+    e.add_argument("--intruder-policy", default=None, metavar="SPEC",
+                   help="any intruder policy for every intruder: a scripted name, a "
+                        "checkpoint or an import path package.module:factory")
 
     r = add("reproduce", "train every method and write Figs. 2-4 and Table II",
             "Train meta-DRL, joint learning, joint learning knowing the cluster centre and "
@@ -200,6 +221,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="built-in collector without --checkpoint (default [study] collector)")
     s.add_argument("--intruder-checkpoint", default=None,
                    help="a learned intruder policy for intruder_policy = 'learned'")
+    s.add_argument("--intruder-policy", default=None, metavar="SPEC",
+                   help="any intruder policy for intruder_policy = 'learned': a scripted "
+                        "name, a checkpoint or an import path package.module:factory")
     s.set_defaults(func=cmd_study)
 
     d = add("render", "a checkpoint's trajectory as PNG or animated GIF",
@@ -277,14 +301,26 @@ def _default_out(args, *parts) -> Path:
 
 
 # ------------------------------------------------------------------------------ commands
+def _intruder_spec(args) -> str | None:
+    """``--intruder-policy`` or ``--intruder-checkpoint`` (one of them at most)."""
+    given = [v for v in (getattr(args, "intruder_policy", None),
+                         getattr(args, "intruder_checkpoint", None)) if v is not None]
+    if len(given) > 1:
+        raise ConfigError("give --intruder-policy or --intruder-checkpoint, not both")
+    return given[0] if given else None
+
+
 def cmd_train(args) -> int:
     from . import plots
     from .train import read_metrics, train
     scn = _scenario(args.scenario, args)
     out = _default_out(args, scn.name, args.algo)
+    if args.intruder_mix is not None and args.intruder_policy is None:
+        raise ConfigError("--intruder-mix needs --intruder-policy")
     with hold(out):
         res = train(scn, args.algo, out, iterations=args.iterations, seed=args.seed,
-                    resume=args.resume, progress=not args.quiet, log=print)
+                    resume=args.resume, progress=not args.quiet, log=print,
+                    intruder_policy=args.intruder_policy, intruder_mix=args.intruder_mix)
         plots.training_figure(read_metrics(out / "metrics.jsonl"), out / "training.png",
                               title=f"{args.algo} on {scn.name}")
     last = res.validation[-1] if res.validation else {}
@@ -316,7 +352,7 @@ def cmd_evaluate(args) -> int:
     from .evaluation import evaluate_checkpoint
     return _on_tasks(args, evaluate_checkpoint, eval_episodes=args.eval_episodes,
                      greedy=False if args.sample else None,
-                     intruder_checkpoint=args.intruder_checkpoint)
+                     intruder_checkpoint=_intruder_spec(args))
 
 
 def cmd_reproduce(args) -> int:
@@ -336,7 +372,7 @@ def cmd_study(args) -> int:
         scn = scn.replace(study=dataclasses.replace(scn.study, collector=args.collector))
     with hold(_default_out(args, scn.name, "study")) as out:
         run_study(scn, out, checkpoint=args.checkpoint,
-                  intruder_checkpoint=args.intruder_checkpoint,
+                  intruder_checkpoint=_intruder_spec(args),
                   seeds=None if args.seed is None else [args.seed], progress=not args.quiet)
     return 0
 

@@ -16,7 +16,8 @@
 With several collectors (``[world] collectors`` > 1: ``two_collectors``, ``four_collectors``)
 ``reproduce`` writes the comparison of ``scenarios.collectors`` instead; with ``[agents]
 opponents`` (``pursuing_intruders_meta``) the meta-learning intruders' study table of
-``scenarios.intruder_meta``.
+``scenarios.intruder_meta``, and with an ``[adversary]`` table (``pursuing_adversary``) the
+adversarial intruders' of ``scenarios.adversary``.
 
 Decision (docs/model.md §5): every Table II row without "no update" adapts with the Table II
 protocol, vanilla DRL included (the paper does not say; its Figs. 3–4 adapt it too).
@@ -80,6 +81,9 @@ def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bo
     """The paper's §V on ``scn`` (module docstring); with several collectors the comparison of
     ``scenarios.collectors`` (per-agent, shared and joint learning against one collector);
     with ``[agents] opponents`` the meta-learning intruders of ``scenarios.intruder_meta``."""
+    if scn.adversary:  # adversarial intruders against a pool of collectors
+        from .adversary import reproduce_adversary
+        return reproduce_adversary(scn, out, seed=seed, progress=progress, argv=argv, log=log)
     if scn.agents.get("opponents"):  # intruders meta-learning against collector policies
         from .intruder_meta import reproduce_intruder_meta
         return reproduce_intruder_meta(scn, out, seed=seed, progress=progress, argv=argv,

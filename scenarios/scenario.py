@@ -21,6 +21,10 @@ top level              ``name`` (letters, digits, ``_.-``: it names the run fold
                        ``intruder_<i>``, ``collectors``, ``intruders`` (a learner each) and
                        ``share`` (lists of agents sharing one φ); see
                        :func:`scenarios.sections.parse_agents`
+``[adversary]``        adversarial intruder training beside ``[agents] opponents``: the shaped
+                       pursuit reward, the centralised critic, the speed curriculum and the
+                       league (``agents.adversary_config.AdversaryConfig``;
+                       ``scenarios.adversary``)
 ``[reproduce.NAME]``   a preset: tables of overrides that ``--preset NAME`` applies
 =====================  =========================================================================
 
@@ -48,6 +52,7 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from agents.adversary_config import AdversaryConfig
 from agents.config import ALGOS, LossConfig, TrainConfig
 from uavswarm.config import ConfigError, WorldConfig, check_keys, plain, read_toml
 from uavswarm.tasks import Task, TaskSampler
@@ -74,7 +79,7 @@ __all__ = ["PACKAGE_DIR", "TABLES", "TASK_SETS", "TRAIN_ALGOS", "EvalConfig", "R
 PACKAGE_DIR = Path(__file__).resolve().parent
 """Where the packaged scenario files are (package data beside this module; not read through
 ``importlib.resources``, which fails for a namespace-mapped editable install)."""
-TABLES = ("world", "tasks", "train", "eval", "study", "agents", "reproduce")
+TABLES = ("world", "tasks", "train", "eval", "study", "agents", "adversary", "reproduce")
 TOP_KEYS = ("name", "description", "extends")
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")
 """What a scenario ``name`` may be: it becomes a folder of ``runs/`` (the default ``--out``), so
@@ -105,6 +110,8 @@ class Scenario:
         presets: ``[reproduce.NAME]`` override tables, by name.
         preset: the preset applied, or ``None``.
         agents: the ``[agents]`` table as written (checked; ``agent_groups()`` reads it).
+        adversary: the ``[adversary]`` table as written (checked; ``adversary_config()``
+            reads it; empty: the scenario has none).
     """
 
     name: str
@@ -119,6 +126,7 @@ class Scenario:
     presets: Mapping[str, Any]
     preset: str | None = None
     agents: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    adversary: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     @classmethod
     def from_dict(cls, raw: Mapping[str, Any], source: str = "<dict>",
@@ -132,13 +140,15 @@ class Scenario:
         study = _in_table("study", lambda: StudyConfig.from_dict(raw.get("study", {})))
         agents = dict(raw.get("agents", {}))
         _in_table("agents", lambda: parse_agents(agents, world.collectors, world.intruders))
+        adversary = dict(raw.get("adversary", {}))
+        _in_table("adversary", lambda: _adversary_table(adversary, agents))
         presets = dict(raw.get("reproduce", {}))
         for pname, ptable in presets.items():
             _check_preset(pname, ptable)
         return cls(name=raw.get("name", _name_of(source)),
                    description=str(raw.get("description", "")), source=source, world=world,
                    tasks=tasks, train=train, run=run, eval=ev, study=study,
-                   presets=presets, preset=preset, agents=agents)
+                   presets=presets, preset=preset, agents=agents, adversary=adversary)
 
     def train_config(self, algo: str, seed: int | None = None, **changes: Any) -> TrainConfig:
         """The ``agents.config.TrainConfig`` of one run of ``algo``."""
@@ -160,6 +170,10 @@ class Scenario:
         """The groups of per-agent learners that ``[agents]`` gives (``()`` without one)."""
         return parse_agents(self.agents, self.world.collectors, self.world.intruders)
 
+    def adversary_config(self) -> AdversaryConfig:
+        """The ``[adversary]`` settings (``AdversaryConfig()`` without the table)."""
+        return AdversaryConfig.from_dict(self.adversary)
+
     def replace(self, **changes: Any) -> Scenario:
         return dataclasses.replace(self, **changes)
 
@@ -172,6 +186,8 @@ class Scenario:
                "study": self.study.to_dict()}
         if self.agents:
             doc["agents"] = plain(self.agents)
+        if self.adversary:
+            doc["adversary"] = plain(self.adversary)
         return doc
 
     def task_sets(self, world: WorldConfig | None = None) -> dict[str, list[Task]]:
@@ -198,6 +214,17 @@ class Scenario:
         second = next((t for t in cands[1:] if t.n_gns != first.n_gns and np.linalg.norm(
             t.cluster_center - first.cluster_center) >= L / 3), cands[1])
         return [first, second]
+
+
+def _adversary_table(table: Mapping[str, Any], agents: Mapping[str, Any]) -> AdversaryConfig:
+    """``[adversary]`` checked: its keys and values, and the ``[agents] opponents`` it trains
+    against."""
+    adv = AdversaryConfig.from_dict(table)
+    if table and not agents.get("opponents"):
+        raise ConfigError("[adversary] trains intruders against a pool of collectors: give "
+                          "[agents] opponents and test_opponents (e.g. the "
+                          "pursuing_adversary scenario)")
+    return adv
 
 
 def _check_top_level(raw: Mapping[str, Any]) -> None:

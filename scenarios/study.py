@@ -90,8 +90,10 @@ def run_study(scn: Scenario, out: Path, *, checkpoint: str | None = None,
     t0 = time.perf_counter()
     st = scn.study
     seeds = list(st.seeds) if seeds is None else seeds
-    players = _players(scn, checkpoint, intruder_checkpoint or st.intruder_checkpoint or None)
-    notes = []
+    icp = intruder_checkpoint or st.intruder_checkpoint or None
+    players = _players(scn, checkpoint, icp)
+    notes = [f"intruder_policy 'learned': {icp}"] if icp and "learned" in st.intruder_policy \
+        else []
     if "learned" in st.intruder_policy and players.learned is None:
         notes.append("intruder_policy 'learned' skipped: no --intruder-checkpoint given")
     rows = _sweep(st, players, seeds, progress)
@@ -137,19 +139,17 @@ def _players(scn: Scenario, checkpoint: str | None, icp: str | None) -> Players:
     return players
 
 
-def intruder_policy(path: str | Path, world: WorldConfig) -> Policy:
-    """The learned intruder policy of checkpoint ``path`` (``--intruder-checkpoint``: a
-    ``--algo pursuit`` run's ``intruders.pt``, a meta-learned one of
-    ``scenarios.intruder_meta``), sampling its actions; a missing or corrupt file keeps its
-    own error, one for another observation layout than ``world``'s intruders' is refused."""
-    from agents.checkpoint import CheckpointError, load_checkpoint, policy_from_checkpoint
-    from agents.policy import PolicySpec
-    load_checkpoint(path)
-    try:
-        return policy_from_checkpoint(path, greedy=False,
-                                      expect_layout=PolicySpec.for_intruder(world))
-    except CheckpointError as e:
-        raise ConfigError(f"{path} is not an intruder policy for this world: {e}") from None
+def intruder_policy(spec: str | Path, world: WorldConfig) -> Policy:
+    """The intruder policy of ``spec`` (``--intruder-policy``, ``--intruder-checkpoint``): a
+    scripted name, a checkpoint (a ``--algo pursuit`` run's ``intruders.pt``, an adversary
+    run's, sampling its actions) or an import path ``package.module:factory``, checked against
+    this world's intruders (``scenarios.intruder_policy``; ``random_walk`` is the
+    ``RandomWalk`` policy here)."""
+    from agents.protocol import RandomWalkPolicy
+
+    from .intruder_policy import load_intruder_policy
+    choice = load_intruder_policy(str(spec), world)
+    return RandomWalkPolicy(world) if choice.policy is None else choice.policy
 
 
 def _sweep(st: StudyConfig, players: Players, seeds: list[int],

@@ -257,7 +257,9 @@ def checkpoint_meta(scn: Scenario, algo: str, learner, iterations: int, extra: d
 
 def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None = None,
           seed: int | None = None, resume: bool = False, progress: bool = True,
-          log: Callable[[str], None] = print, make_learner=None) -> TrainResult:
+          log: Callable[[str], None] = print, make_learner=None,
+          intruder_policy: str | None = None, intruder_mix: float | None = None
+          ) -> TrainResult:
     """Train ``algo`` on ``scn`` into ``out`` (see the module docstring), holding ``out``
     (``scenarios.runfolder.hold``) from the checks to the last write.
 
@@ -267,6 +269,11 @@ def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None =
         seed: the learner's seed (default ``[train] seed``).
         resume: continue from ``out/checkpoint.pt``.
         make_learner: the learner factory (default ``agents.learners.make_learner``; tests).
+        intruder_policy: the intruders the learner trains among (``--intruder-policy``: a
+            spec of ``scenarios.intruder_policy``; default the world's random walk), in a
+            fraction ``intruder_mix`` of the training episodes (``agents.mixture``; default 1:
+            all); validation keeps the random walk.  Both are kept in the checkpoint's meta,
+            and a run resumes only with the same.
 
     Raises ``TrainingInterrupted`` after saving a checkpoint on Ctrl-C or SIGTERM, and
     ``TrainingDiverged`` when an iteration produces non-finite parameters.
@@ -274,7 +281,8 @@ def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None =
     out = Path(out)
     total = _check_request(scn, algo, out, iterations, resume)
     with hold(out, log=log):
-        run = _start(scn, algo, out, total, seed, resume, log, make_learner)
+        run = _start(scn, algo, out, total, seed, resume, log, make_learner,
+                     (intruder_policy, intruder_mix))
         with _stop_on_signals(log) as stop:
             run.loop(stop, progress)
     learner = run.learner
@@ -324,8 +332,24 @@ def _scenario_text(scn: Scenario, out: Path) -> str | None:
     return text
 
 
+def _training_intruders(scn: Scenario, spec: str | None, mix: float | None):
+    """The ``intruders`` a learner is built with for ``--intruder-policy spec`` (in a fraction
+    ``mix`` of the episodes), and the meta entries that record them."""
+    if spec is None:
+        return None, {}
+    from agents.mixture import EpisodeMixture
+
+    from .intruder_policy import load_intruder_policy
+    policy = load_intruder_policy(spec, scn.world).policy
+    if mix is not None and mix < 1 or policy is None:
+        from agents.protocol import RandomWalkPolicy
+        policy = EpisodeMixture(scn.world, policy or RandomWalkPolicy(scn.world),
+                                1.0 if mix is None else mix)
+    return policy, {"intruder_policy": spec, "intruder_mix": 1.0 if mix is None else mix}
+
+
 def _start(scn: Scenario, algo: str, out: Path, total: int, seed: int | None, resume: bool,
-           log: Callable[[str], None], make_learner) -> _Run:
+           log: Callable[[str], None], make_learner, intruders=(None, None)) -> _Run:
     """Inside the held folder: the checks that read it, then the learner (resumed if asked),
     the task sets, ``scenario.toml`` and the metrics (the rows up to the checkpoint kept)."""
     from agents.learners import LEARNERS
@@ -338,17 +362,20 @@ def _start(scn: Scenario, algo: str, out: Path, total: int, seed: int | None, re
     tc = scn.train_config(algo, seed=seed)
     sets = prepare_tasks(scn, out, check_existing=resume)
     groups = {"groups": scn.agent_groups()} if algo == "agents" else {}
+    policy, imeta = _training_intruders(scn, *intruders)
+    if policy is not None:
+        groups["intruders"] = policy
     learner = make_learner(scn.world, sets[LEARNERS[algo].task_set], tc, **groups)
     prior_seconds = 0.0
     if resume:
-        prior_seconds = _resume(learner, out / CHECKPOINT, scn, algo)
+        prior_seconds = _resume(learner, out / CHECKPOINT, scn, algo, imeta)
         log(f"resuming {algo} from iteration {learner.iteration} of {total} "
             f"({out / CHECKPOINT})")
     if scenario_text is not None:
         write_text(out / "scenario.toml", scenario_text)
     metrics = MetricsLog(out, [r for r in rows if r.get("iteration", 0) <= learner.iteration])
     return _Run(scn, algo, out, total, learner, sets["validation"], prior_seconds, metrics,
-                saved_at=learner.iteration if resume else None)
+                saved_at=learner.iteration if resume else None, meta=imeta)
 
 
 def _with_defaults(kind, table):
@@ -361,7 +388,7 @@ def _with_defaults(kind, table):
         return table
 
 
-def _resume(learner, ckpt_path: Path, scn: Scenario, algo: str) -> float:
+def _resume(learner, ckpt_path: Path, scn: Scenario, algo: str, imeta: dict) -> float:
     """Restore ``learner`` from the checkpoint of the run being resumed, after checking that it
     is a run of the same algo, [train] configuration, [world] and [tasks]; returns the training
     seconds the run had taken."""
@@ -370,6 +397,11 @@ def _resume(learner, ckpt_path: Path, scn: Scenario, algo: str) -> float:
     meta = ck.meta or {}
     if meta.get("algo") != algo:
         raise ConfigError(f"{ckpt_path} is a run of --algo {meta.get('algo')}, not {algo}")
+    for key in ("intruder_policy", "intruder_mix"):
+        if meta.get(key) != imeta.get(key):
+            raise ConfigError(f"{ckpt_path} was trained with {key} {meta.get(key)!r}, this "
+                              f"run has {imeta.get(key)!r}; resume with the same "
+                              "--intruder-policy and --intruder-mix")
     if _with_defaults(type(learner.tc), meta.get("train_config")) != learner.tc.to_dict():
         raise ConfigError(f"{ckpt_path} was trained with another [train] configuration; "
                           "resume with the scenario and --seed the run was started with")
@@ -444,10 +476,11 @@ class _Run:
 
     def __init__(self, scn: Scenario, algo: str, out: Path, total: int, learner,
                  val_tasks: Sequence[Task], prior_seconds: float, metrics: MetricsLog,
-                 saved_at: int | None = None) -> None:
+                 saved_at: int | None = None, meta: dict | None = None) -> None:
         self.scn, self.algo, self.out, self.total, self.learner = scn, algo, out, total, learner
         self.val_tasks, self.prior_seconds, self.metrics = val_tasks, prior_seconds, metrics
         self.ckpt_path, self.saved_at = out / CHECKPOINT, saved_at
+        self.meta = dict(meta or {})  # what the run trains among (--intruder-policy)
         self.validation = [{k: r[k] for k in ("iteration", *VAL_KEYS) if k in r}
                            for r in metrics.rows if "val_reward" in r]
         self.last_val = self.validation[-1]["val_reward"] if self.validation else float("nan")
@@ -463,7 +496,8 @@ class _Run:
         from agents.checkpoint import save_checkpoint
         learner, scenario = self.learner, self.scn.to_dict()
         meta = checkpoint_meta(self.scn, self.algo, learner, self.total,
-                               {"train_seconds": self.elapsed(), "validation": self.validation})
+                               {**self.meta, "train_seconds": self.elapsed(),
+                                "validation": self.validation})
         with stop.shield():
             for name, (spec, params, extra) in learner.extra_policies().items():
                 save_checkpoint(self.out / name, spec=spec, cfg=learner.cfg, params=params,

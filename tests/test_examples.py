@@ -57,3 +57,10 @@ def test_rllib_ppo():
     pytest.importorskip("ray.rllib")
     out = example("rllib_ppo").main(["--iterations", "2", "--batch", "200"])
     assert len(out) == 2 and all(r["episodes"] for r in out)
+
+
+def test_custom_intruder_import_path_in_study_evaluate_and_train(tmp_path):
+    out = example("custom_intruder").main(["--out", str(tmp_path)])
+    assert out["codes"] == {"study": 0, "evaluate": 0, "train": 0}
+    assert "intruder_policy 'learned': examples.custom_intruder:make" in \
+        (tmp_path / "study" / "study.md").read_text()

@@ -257,4 +257,4 @@ def test_reproduce_writes_the_table_and_study_plays_the_checkpoint(tmp_path, cap
                  "pursuing_intruders", "--intruder-checkpoint",
                  "docs/results/paper_adapt/fomaml/checkpoint.pt", "--tasks", "2",
                  "--out", str(ev), "--quiet"]) == 2
-    assert "is not an intruder policy for this world" in capsys.readouterr().err
+    assert "is a collector's checkpoint" in capsys.readouterr().err
