@@ -1,4 +1,4 @@
-"""The ``uavswarm`` command: train, adapt, evaluate, reproduce, study, render, sweep.
+"""The ``uavswarm`` command: train, adapt, evaluate, reproduce, study, matrix, render, sweep.
 
 Every subcommand takes a scenario (a packaged name such as ``paper`` or a ``.toml`` path; for
 the commands that take a checkpoint, ``--scenario`` defaults to the scenario the checkpoint
@@ -226,6 +226,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "name, a checkpoint or an import path package.module:factory")
     s.set_defaults(func=cmd_study)
 
+    x = add("matrix", "collision study matrix: collectors x intruder policies x a factor",
+            "Play every collector of the scenario's [matrix] table (rows; several learner "
+            "seeds each) against every intruder policy (columns: scripted names, checkpoints, "
+            "import paths) at every value of one world factor, on the same tasks; mean and "
+            "95% CI, paired differences against the baseline column. Writes OUT/matrix.csv, "
+            "OUT/matrix.md and OUT/matrix.png.")
+    x.add_argument("scenario", help="scenario name or .toml path with a [matrix] table")
+    x.set_defaults(func=cmd_matrix)
+
     d = add("render", "a checkpoint's trajectory as PNG or animated GIF",
             "Play one greedy episode of a checkpoint on a task (Task I or II, or one drawn "
             "from --task-seed), optionally after --updates adaptation updates, and draw it "
@@ -374,6 +383,14 @@ def cmd_study(args) -> int:
         run_study(scn, out, checkpoint=args.checkpoint,
                   intruder_checkpoint=_intruder_spec(args),
                   seeds=None if args.seed is None else [args.seed], progress=not args.quiet)
+    return 0
+
+
+def cmd_matrix(args) -> int:
+    from .matrix import run_matrix
+    scn = _scenario(args.scenario, args)
+    with hold(_default_out(args, scn.name, "matrix")) as out:
+        run_matrix(scn, out, progress=not args.quiet)
     return 0
 
 

@@ -25,6 +25,8 @@ top level              ``name`` (letters, digits, ``_.-``: it names the run fold
                        pursuit reward, the centralised critic, the speed curriculum and the
                        league (``agents.adversary_config.AdversaryConfig``;
                        ``scenarios.adversary``)
+``[matrix]``           the collision study matrix of ``uavswarm matrix``: collectors ×
+                       intruder policies × one factor (``scenarios.matrix``)
 ``[reproduce.NAME]``   a preset: tables of overrides that ``--preset NAME`` applies
 =====================  =========================================================================
 
@@ -57,6 +59,7 @@ from agents.config import ALGOS, LossConfig, TrainConfig
 from uavswarm.config import ConfigError, WorldConfig, check_keys, plain, read_toml
 from uavswarm.tasks import Task, TaskSampler
 
+from .matrix_config import parse_matrix
 from .sections import (
     TASK_SETS,
     EvalConfig,
@@ -79,7 +82,8 @@ __all__ = ["PACKAGE_DIR", "TABLES", "TASK_SETS", "TRAIN_ALGOS", "EvalConfig", "R
 PACKAGE_DIR = Path(__file__).resolve().parent
 """Where the packaged scenario files are (package data beside this module; not read through
 ``importlib.resources``, which fails for a namespace-mapped editable install)."""
-TABLES = ("world", "tasks", "train", "eval", "study", "agents", "adversary", "reproduce")
+TABLES = ("world", "tasks", "train", "eval", "study", "agents", "adversary", "matrix",
+          "reproduce")
 TOP_KEYS = ("name", "description", "extends")
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")
 """What a scenario ``name`` may be: it becomes a folder of ``runs/`` (the default ``--out``), so
@@ -112,6 +116,7 @@ class Scenario:
         agents: the ``[agents]`` table as written (checked; ``agent_groups()`` reads it).
         adversary: the ``[adversary]`` table as written (checked; ``adversary_config()``
             reads it; empty: the scenario has none).
+        matrix: the ``[matrix]`` table as written (checked, ``scenarios.matrix_config``).
     """
 
     name: str
@@ -127,6 +132,7 @@ class Scenario:
     preset: str | None = None
     agents: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     adversary: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    matrix: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     @classmethod
     def from_dict(cls, raw: Mapping[str, Any], source: str = "<dict>",
@@ -142,13 +148,17 @@ class Scenario:
         _in_table("agents", lambda: parse_agents(agents, world.collectors, world.intruders))
         adversary = dict(raw.get("adversary", {}))
         _in_table("adversary", lambda: _adversary_table(adversary, agents))
+        matrix = dict(raw.get("matrix", {}))
+        if matrix:
+            _in_table("matrix", lambda: parse_matrix(matrix))
         presets = dict(raw.get("reproduce", {}))
         for pname, ptable in presets.items():
             _check_preset(pname, ptable)
         return cls(name=raw.get("name", _name_of(source)),
                    description=str(raw.get("description", "")), source=source, world=world,
                    tasks=tasks, train=train, run=run, eval=ev, study=study,
-                   presets=presets, preset=preset, agents=agents, adversary=adversary)
+                   presets=presets, preset=preset, agents=agents, adversary=adversary,
+                   matrix=matrix)
 
     def train_config(self, algo: str, seed: int | None = None, **changes: Any) -> TrainConfig:
         """The ``agents.config.TrainConfig`` of one run of ``algo``."""
@@ -188,6 +198,8 @@ class Scenario:
             doc["agents"] = plain(self.agents)
         if self.adversary:
             doc["adversary"] = plain(self.adversary)
+        if self.matrix:
+            doc["matrix"] = plain(self.matrix)
         return doc
 
     def task_sets(self, world: WorldConfig | None = None) -> dict[str, list[Task]]:
