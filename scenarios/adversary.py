@@ -62,7 +62,10 @@ DIFFS = {"φ − random walk": (KINDS[2], KINDS[0], 1.0),
          "φ − 3 × random walk": (KINDS[2], KINDS[0], 3.0),
          "φ − pursuer": (KINDS[2], KINDS[1], 1.0),
          "adapted − φ": (KINDS[3], KINDS[2], 1.0),
-         "adapted − random walk": (KINDS[3], KINDS[0], 1.0)}
+         "adapted − random walk": (KINDS[3], KINDS[0], 1.0),
+         "adapted − 2 × random walk": (KINDS[3], KINDS[0], 2.0),
+         "adapted − 3 × random walk": (KINDS[3], KINDS[0], 3.0),
+         "adapted − pursuer": (KINDS[3], KINDS[1], 1.0)}
 """Each paired difference of the collision rate: ``a − f·b`` per task."""
 
 
@@ -129,9 +132,11 @@ def build(scn: Scenario, seed: int | None):
 
 def run_signature(scn: Scenario, learner) -> str:
     """What a checkpoint must have been trained with to be continued: the scenario's tables
-    but ``[train] iterations`` (a longer run continues a shorter one) and the learner's
-    settings (its seed among them)."""
-    doc = scn.to_dict()
+    that training reads (``[world]``, ``[tasks]``, ``[train]`` but ``iterations``, so that a
+    longer run continues a shorter one, ``[agents]``, ``[adversary]``; not ``[eval]``, which
+    only the study table reads) and the learner's settings (its seed among them)."""
+    doc = {k: v for k, v in scn.to_dict().items()
+           if k in ("world", "tasks", "train", "agents", "adversary")}
     doc["train"] = {k: v for k, v in doc["train"].items() if k != "iterations"}
     return json.dumps(plain({"scenario": doc, "train": learner.tc.to_dict()}, json=True),
                       sort_keys=True)
