@@ -133,11 +133,13 @@ def build(scn: Scenario, seed: int | None):
 def run_signature(scn: Scenario, learner) -> str:
     """What a checkpoint must have been trained with to be continued: the scenario's tables
     that training reads (``[world]``, ``[tasks]``, ``[train]`` but ``iterations``, so that a
-    longer run continues a shorter one, ``[agents]``, ``[adversary]``; not ``[eval]``, which
-    only the study table reads) and the learner's settings (its seed among them)."""
-    doc = {k: v for k, v in scn.to_dict().items()
-           if k in ("world", "tasks", "train", "agents", "adversary")}
+    longer run continues a shorter one, ``[agents]`` but ``test_opponents``, ``[adversary]``;
+    not ``[eval]`` nor the held-out collectors, which only the study table reads) and the
+    learner's settings (its seed among them)."""
+    doc = {k: v for k, v in scn.to_dict().items() if k in ("world", "tasks", "train", "agents")}
     doc["train"] = {k: v for k, v in doc["train"].items() if k != "iterations"}
+    doc["agents"] = {k: v for k, v in doc["agents"].items() if k != "test_opponents"}
+    doc["adversary"] = scn.adversary_config().to_dict()  # a default written out is the same
     return json.dumps(plain({"scenario": doc, "train": learner.tc.to_dict()}, json=True),
                       sort_keys=True)
 
@@ -306,6 +308,12 @@ def reproduce_adversary(scn: Scenario, out: Path, *, seed: int | None = None,
     return {"table": rows, "curve": curve, "diffs": diffs, "timings": timings}
 
 
+def _algo_text(algo: str, tc) -> str:
+    if tc.inner_updates == 1 and algo in ("fomaml", "maml"):
+        return f"{algo} with I = 1, i.e. no inner loop: a policy-gradient step on the pool"
+    return algo
+
+
 def _baseline_text(learner) -> str:
     loss = learner.tc.loss
     if learner.critic is not None:
@@ -344,8 +352,9 @@ def report_markdown(scn: Scenario, learner, rows: list[dict], curve: list[dict],
              f"- wall time: {timings['total']:.1f} s (training {timings['training']:.1f} s, "
              f"study table {timings['study table']:.1f} s)", "",
              "## Training", "",
-             f"Intruder group `{g.name}` learns with **{g.algo}** for {learner.iteration} "
-             f"meta-iterations of K = {tc.meta_batch} tasks (I = {tc.inner_updates}, E = "
+             f"Intruder group `{g.name}` learns with **{_algo_text(g.algo, tc)}** for "
+             f"{learner.iteration} iterations of K = {tc.meta_batch} tasks (I = "
+             f"{tc.inner_updates}, E = "
              f"{tc.episodes}, α = {tc.inner_lr:g}, meta step {tc.meta_lr:g} "
              f"({tc.meta_optimizer})), each task a training GN layout flown by one collector of "
              f"the pool {learner.fixed}; {league}; {speed}. Reward: +"
