@@ -70,6 +70,10 @@ class AdversaryConfig(Settings):
     exploiter_lr: float = setting(0.005, gt=0, le=1.0)
     """Adam learning rate of the exploiter's REINFORCE step, one per iteration on the
     collector rows of its tasks."""
+    seeds: tuple[int, ...] = setting((), kind="list", item="int", ge=0)
+    """Learner seeds that ``uavswarm reproduce`` trains one after the other, each into
+    ``OUT/seed<S>/``, then summarises across them (empty: one run with ``[train] seed`` or
+    ``--seed``, into ``OUT``)."""
 
     def check(self) -> None:
         if (self.speed_start >= 0) != (self.speed_iterations > 0):
@@ -83,6 +87,8 @@ class AdversaryConfig(Settings):
                               "checkpoint the exploiter starts from")
         if len(self.critic_hidden) < 1:
             raise ConfigError("critic_hidden needs at least one layer")
+        if len(set(self.seeds)) != len(self.seeds):
+            raise ConfigError(f"seeds = {list(self.seeds)}: each seed once")
 
     @property
     def shaped(self) -> bool:

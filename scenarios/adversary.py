@@ -25,7 +25,11 @@ held-out collectors against them.
 
 Written: ``report.md``, ``table.csv``, ``diffs.csv`` (the paired differences), ``curve.csv``
 (the collision rate during each adaptation update), ``metrics.jsonl``/``metrics.csv`` (one row
-per iteration) and ``intruders.pt`` (plays in ``uavswarm study … --intruder-checkpoint``).
+per iteration), ``training.png`` (the training collision rate, all tasks and per pool member)
+and ``intruders.pt`` (plays in ``uavswarm study … --intruder-checkpoint``).  With ``[adversary]
+seeds`` and no ``--seed``, every seed goes to ``OUT/seed<S>/`` and ``OUT`` gets the summary
+across them: ``report.md`` (the held-out collectors' collision rates, mean ± 95 % CI over the
+seeds, and every goal seed by seed), ``seeds.csv`` and ``adversary.png``.
 """
 
 from __future__ import annotations
@@ -42,6 +46,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from uavswarm.config import ConfigError, plain
 
 from .evaluation import markdown_table, plus_minus, write_csv
@@ -53,7 +59,8 @@ from .train import TrainingInterrupted
 
 INTRUDER_FILE = "intruders.pt"
 FILES = ("report.md", "table.csv", "diffs.csv", "curve.csv", "metrics.csv", "metrics.jsonl",
-         INTRUDER_FILE)
+         "training.png", INTRUDER_FILE)
+SUMMARY_FILES = ("report.md", "seeds.csv", "adversary.png")
 COLUMNS = ("collector", "intruders", "n_tasks", "episodes",
            *[m + s for m in METRICS for s in ("", "_ci")], "collisions_per_encounter",
            "collisions_per_encounter_ci", "updates")
@@ -133,13 +140,14 @@ def build(scn: Scenario, seed: int | None):
 def run_signature(scn: Scenario, learner) -> str:
     """What a checkpoint must have been trained with to be continued: the scenario's tables
     that training reads (``[world]``, ``[tasks]``, ``[train]`` but ``iterations``, so that a
-    longer run continues a shorter one, ``[agents]`` but ``test_opponents``, ``[adversary]``;
-    not ``[eval]`` nor the held-out collectors, which only the study table reads) and the
-    learner's settings (its seed among them)."""
+    longer run continues a shorter one, ``[agents]`` but ``test_opponents``, ``[adversary]``
+    but ``seeds``; not ``[eval]`` nor the held-out collectors, which only the study table
+    reads) and the learner's settings (its seed among them)."""
     doc = {k: v for k, v in scn.to_dict().items() if k in ("world", "tasks", "train", "agents")}
     doc["train"] = {k: v for k, v in doc["train"].items() if k != "iterations"}
     doc["agents"] = {k: v for k, v in doc["agents"].items() if k != "test_opponents"}
-    doc["adversary"] = scn.adversary_config().to_dict()  # a default written out is the same
+    adv = scn.adversary_config().to_dict()  # parsed: a default written out is the same
+    doc["adversary"] = {k: v for k, v in adv.items() if k != "seeds"}
     return json.dumps(plain({"scenario": doc, "train": learner.tc.to_dict()}, json=True),
                       sort_keys=True)
 
@@ -284,7 +292,34 @@ def study_table(scn: Scenario, learner, log) -> tuple[list[dict], list[dict], li
 def reproduce_adversary(scn: Scenario, out: Path, *, seed: int | None = None,
                         progress: bool = True, argv: list[str] | None = None,
                         log=print) -> dict:
-    """Check the pools, train the adversaries and write the study table into ``out``."""
+    """Check the pools, train the adversaries and write the study table into ``out``; with
+    ``[adversary] seeds`` (and no ``seed``) every seed into ``out/seed<S>/``, one after the
+    other, then the summary across them (``report.md``, ``seeds.csv``, ``adversary.png``)."""
+    seeds = scn.adversary_config().seeds
+    if seed is not None or not seeds:
+        return _one_run(scn, out, seed, progress, argv, log)
+    t0 = time.perf_counter()
+    check_outputs(out, SUMMARY_FILES)
+    ensure_folder(out)
+    runs = {}
+    for s in seeds:
+        log(f"== learner seed {s}")
+        runs[s] = _one_run(scn, out / f"seed{s}", s, progress, argv, log)
+    rows, goals = summarize(runs)
+    write_csv(out / "seeds.csv", rows, ("seed", "collector", "intruders", "collision_rate",
+                                        "collision_rate_ci", "data_collected",
+                                        "success_rate"))
+    seeds_figure(rows, out / "adversary.png", title=f"{scn.name}: held-out collectors, "
+                 f"learner seeds {list(seeds)}")
+    write_text(out / "report.md", summary_markdown(scn, runs, rows, goals, argv,
+                                                   time.perf_counter() - t0))
+    log(f"wrote {out / 'report.md'}, {out / 'seeds.csv'}, {out / 'adversary.png'}")
+    return {"runs": runs, "seeds": rows, "goals": goals}
+
+
+def _one_run(scn: Scenario, out: Path, seed: int | None, progress: bool,
+             argv: list[str] | None, log) -> dict:
+    """One learner seed: training, the study table and its files into ``out``."""
     t_all = time.perf_counter()
     pool, held = check_pools(scn)
     check_outputs(out, FILES, inputs=[opponent_path(e) for e in (*pool, *held)
@@ -301,11 +336,135 @@ def reproduce_adversary(scn: Scenario, out: Path, *, seed: int | None = None,
                                          "collision_rate_ci"))
     if metrics:
         write_csv(out / "metrics.csv", metrics, sorted({k for r in metrics for k in r}))
+        training_figure(metrics, learner.opponents, out / "training.png",
+                        title=f"{scn.name}, learner seed {learner.tc.seed}")
     write_text(out / "report.md", report_markdown(scn, learner, rows, curve, diffs, timings,
                                                    argv))
     log(f"wall time {timings['total']:.1f} s; wrote {out / 'report.md'}, {out / 'table.csv'}, "
         f"{out / INTRUDER_FILE}")
-    return {"table": rows, "curve": curve, "diffs": diffs, "timings": timings}
+    return {"table": rows, "curve": curve, "diffs": diffs, "timings": timings,
+            "seed": learner.tc.seed, "iterations": learner.iteration}
+
+
+# ------------------------------------------------------------------------------ across seeds
+def summarize(runs: dict[int, dict]) -> tuple[list[dict], list[dict]]:
+    """The per-seed rows (collision rate, data, success of every held-out collector and
+    intruder kind) and the goals: every paired difference with the seeds in which its CI is
+    above 0."""
+    rows = [{"seed": s, "collector": r["collector"], "intruders": r["intruders"],
+             "collision_rate": r["collision_rate"], "collision_rate_ci": r["collision_rate_ci"],
+             "data_collected": r["data_collected"], "success_rate": r["success_rate"]}
+            for s, run in runs.items() for r in run["table"]]
+    goals = []
+    first = next(iter(runs.values()))["diffs"]
+    for d in first:
+        per = {s: next(x for x in run["diffs"] if x["collector"] == d["collector"]
+                       and x["difference"] == d["difference"]) for s, run in runs.items()}
+        goals.append({"collector": d["collector"], "difference": d["difference"],
+                      "per_seed": per, "holds": sum(bool(x["holds"]) for x in per.values())})
+    return rows, goals
+
+
+def _across(values: list[float]) -> tuple[float, float]:
+    from agents.adapt import ci95
+    v = np.asarray(values, np.float64)
+    return float(v.mean()), ci95(v)
+
+
+def summary_markdown(scn: Scenario, runs: dict[int, dict], rows: list[dict], goals: list[dict],
+                     argv: list[str] | None, seconds: float) -> str:
+    cmd = "uavswarm " + " ".join(shlex.quote(a) for a in argv) if argv else "(library call)"
+    seeds = list(runs)
+    held = list(dict.fromkeys(r["collector"] for r in rows))
+    table = []
+    for c in held:
+        for k in KINDS:
+            v = [r["collision_rate"] for r in rows if r["collector"] == c and r["intruders"] == k]
+            m, ci = _across(v)
+            table.append({"collector": c, "intruders": k,
+                          "collision (%), mean ± 95 % CI over seeds": plus_minus(m, ci, 100, 1),
+                          **{f"seed {s}": f"{100 * x:.1f}" for s, x in zip(seeds, v)}})
+    gmd = [{"collector": g["collector"], "paired difference (points)": g["difference"],
+            **{f"seed {s}": plus_minus(x["mean"], x["ci"], 100, 1) for s, x in
+               g["per_seed"].items()},
+            "CI above 0 in": f"{g['holds']} of {len(seeds)} seeds"} for g in goals]
+    train = {s: run["timings"]["training"] for s, run in runs.items()}
+    lines = [f"# Adversarial intruders across learner seeds: scenario `{scn.name}`", "",
+             scn.description, "", f"- command: `{cmd}`",
+             f"- learner seeds: {seeds}, each in `seed<S>/` (its own report.md, table.csv, "
+             "diffs.csv, training.png, intruders.pt)",
+             "- training wall time per seed: " + ", ".join(
+                 f"seed {s} {t / 60:.1f} min ({runs[s]['iterations']} iterations)"
+                 for s, t in train.items()),
+             f"- this command's wall time: {seconds / 60:.1f} min (seeds already trained are "
+             "not trained again)", "",
+             "## Collision rate of the held-out collectors", "",
+             "Each seed's rate is its mean over the study table's tasks (its report gives the "
+             "CI over tasks); the mean ± 95 % CI here is over the seeds (Student's t).", "",
+             markdown_table(table, list(table[0])), "", "![adversary](adversary.png)", "",
+             "## The goals, seed by seed", "",
+             "Paired differences of the collision rate over each seed's tasks, mean ± 95 % CI "
+             "over the tasks; the last column counts the seeds whose CI lies above 0.", "",
+             markdown_table(gmd, list(gmd[0])), ""]
+    return "\n".join(lines)
+
+
+def seeds_figure(rows: list[dict], path: Path, title: str = "") -> Path:
+    """Per held-out collector (panels): the collision rate under each intruder kind, the mean
+    over the seeds as a bar and every seed as a dot with its CI over tasks."""
+    from .plots import _figure, _save
+    held = list(dict.fromkeys(r["collector"] for r in rows))
+    fig, axes = _figure(2.8 * len(held), 3.6, 1, len(held), sharey=True)
+    for ax, c in zip(axes[0], held):
+        for i, k in enumerate(KINDS):
+            mine = [r for r in rows if r["collector"] == c and r["intruders"] == k]
+            y = np.array([r["collision_rate"] for r in mine]) * 100
+            e = np.nan_to_num(np.array([r["collision_rate_ci"] for r in mine])) * 100
+            ax.bar(i, y.mean(), color=f"C{i}", alpha=0.45)
+            ax.errorbar(i + np.linspace(-0.2, 0.2, len(y)), y, yerr=e, fmt="o", color=f"C{i}",
+                        ms=3, capsize=2)
+        ax.set_xticks(range(len(KINDS)), [k.split(" (")[0] for k in KINDS], rotation=30,
+                      fontsize=7)
+        ax.set_title(c, fontsize=8)
+        ax.grid(alpha=0.3, axis="y")
+    axes[0, 0].set_ylabel("collision rate (%)")
+    if title:
+        fig.suptitle(title, fontsize=9)
+    return _save(fig, path)
+
+
+def training_figure(metrics: list[dict], opponents: list[str], path: Path,
+                    title: str = "") -> Path:
+    """The collectors' collision rate in every iteration's last rollout (a running mean over
+    25 iterations): all tasks, and each pool member's tasks."""
+    from .plots import _figure, _save
+    fig, axes = _figure(6.4, 3.8)
+    ax = axes[0, 0]
+    it = np.array([r["iteration"] for r in metrics], float)
+
+    window = np.ones(min(25, len(metrics)))
+
+    def smooth(v):
+        v = np.asarray(v, float)
+        ok = np.isfinite(v)
+        num = np.convolve(np.where(ok, v, 0), window, "same")
+        den = np.convolve(ok.astype(float), window, "same")
+        return np.where(den > 0, num / np.maximum(den, 1), np.nan)
+
+    for name in opponents:
+        key = f"collision_vs_{name}"
+        v = [np.nan if r.get(key) is None else r[key] for r in metrics]
+        if np.isfinite(np.asarray(v, float)).any():
+            ax.plot(it, 100 * smooth(v), lw=0.8, alpha=0.7, label=name)
+    ax.plot(it, 100 * smooth([r["cause_collision"] for r in metrics]), color="black", lw=1.8,
+            label="all tasks")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("collision rate in training (%)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=6, ncol=2)
+    if title:
+        ax.set_title(title, fontsize=9)
+    return _save(fig, path)
 
 
 def _algo_text(algo: str, tc) -> str:

@@ -270,7 +270,8 @@ def test_adversary_table_errors_are_named(tmp_path):
 def test_reproduce_trains_continues_and_the_study_plays_it(tmp_path, capsys):
     out = tmp_path / "adv"
     assert main(["reproduce", "pursuing_adversary", *QUICK, "--out", str(out)]) == 0
-    for f in ("report.md", "table.csv", "diffs.csv", "curve.csv", "metrics.csv", "intruders.pt"):
+    for f in ("report.md", "table.csv", "diffs.csv", "curve.csv", "metrics.csv", "intruders.pt",
+              "training.png"):
         assert (out / f).is_file(), f
     rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert [r["iteration"] for r in rows] == [1, 2, 3]
@@ -286,3 +287,20 @@ def test_reproduce_trains_continues_and_the_study_plays_it(tmp_path, capsys):
                  "--quiet", "--intruder-checkpoint", str(out / "intruders.pt"),
                  "--out", str(tmp_path / "study")]) == 0
     assert "learned" in (tmp_path / "study" / "study.csv").read_text()
+
+
+def test_reproduce_over_seeds_writes_each_seed_and_the_summary(tmp_path):
+    out = tmp_path / "seeds"
+    sets = ["--set", "adversary.seeds=[0, 3]", "--set", 'agents.test_opponents=["avoider"]']
+    assert main(["reproduce", "pursuing_adversary", *QUICK, "--out", str(out), *sets]) == 0
+    for s in (0, 3):
+        ck = torch.load(out / f"seed{s}" / "intruders.pt", weights_only=True)
+        assert ck["meta"]["iteration"] == 3
+        assert next(iter(ck["learner_state"]["members"].values()))["train_config"]["seed"] == s
+    rows = (out / "seeds.csv").read_text().splitlines()
+    assert len(rows) == 1 + 2 * 4  # header, 2 seeds x 4 intruder kinds of the one collector
+    report = (out / "report.md").read_text()
+    assert "| seed 0 | seed 3 |" in report and "of 2 seeds" in report
+    assert (out / "adversary.png").stat().st_size > 1000
+    with pytest.raises(ConfigError, match="each seed once"):
+        AdversaryConfig(seeds=[1, 1])
