@@ -150,24 +150,13 @@ def _group_losses(groups: list[tuple[Params, list[int] | None]], batch: Rollout,
 
 
 def t_quantile(p: float, dof: int) -> float:
-    """Student's t quantile (numerical: Simpson integration of the density, then bisection)."""
+    """Student's t quantile: ``scipy.stats.t.ppf(p, dof)`` (NaN for ``dof < 1``).  scipy is
+    imported on the first call, so that importing ``agents`` does not load it."""
     if dof < 1:
         return math.nan
-    c = math.exp(math.lgamma((dof + 1) / 2) - math.lgamma(dof / 2)) / math.sqrt(dof * math.pi)
+    from scipy.stats import t
 
-    def cdf(x: float) -> float:
-        s = np.linspace(0.0, x, 4001)
-        f = c * (1 + s * s / dof) ** (-(dof + 1) / 2)
-        h = x / 4000
-        return 0.5 + h / 3 * (f[0] + f[-1] + 4 * f[1:-1:2].sum() + 2 * f[2:-1:2].sum())
-
-    lo, hi = 0.0, 1.0
-    while cdf(hi) < p:
-        hi *= 2
-    for _ in range(60):
-        mid = (lo + hi) / 2
-        lo, hi = (mid, hi) if cdf(mid) < p else (lo, mid)
-    return (lo + hi) / 2
+    return float(t.ppf(p, dof))
 
 
 def ci95(values: np.ndarray) -> float:
@@ -189,7 +178,7 @@ class EvalResult:
             ``cause_collision``, ``cause_lost``, ``cause_deadline`` (episode counts).
         settings: the protocol's settings (updates, episodes, lr, eval_episodes, greedy, seed).
         adaptation: the adaptation curves (``None`` for ``updates=0``).
-        per_agent: with several collectors, ``{"collector_<c>": per_task-like metrics of
+        per_agent: with several collectors, ``{"datacollector_<c>": per_task-like metrics of
             collector c's own episodes}`` (empty with one collector).
     """
 
@@ -205,7 +194,7 @@ class EvalResult:
     def summary(self) -> dict[str, float]:
         """Means over tasks with 95 % CI half-widths (``*_ci``, Student's t), and the total
         count of episodes ending in each way (``cause_*``); the same for every agent of
-        ``per_agent``, prefixed ``collector_<c>_``."""
+        ``per_agent``, prefixed ``datacollector_<c>_``."""
         out: dict[str, float] = {"n_tasks": self.n_tasks}
         for prefix, rows in {"": self.per_task, **self.per_agent}.items():
             prefix = prefix and prefix + "_"
@@ -261,7 +250,7 @@ def evaluate(cfg: WorldConfig, tasks: Sequence[Task], phi: AgentParams, updates:
     ev = rollout(cfg, tasks, params, eval_episodes, measure_rng,
                  greedy=greedy, intruders=intruders)
     C = cfg.collectors
-    per_agent = {f"collector_{c}": _table_ii(ev.subset(rows=slice(c, None, C)), True)
+    per_agent = {f"datacollector_{c}": _table_ii(ev.subset(rows=slice(c, None, C)), True)
                  for c in range(C)} if C > 1 else {}
     settings = {"updates": updates, "episodes": episodes, "lr": lr,
                 "eval_episodes": eval_episodes, "greedy": greedy, "seed": seed}

@@ -15,7 +15,8 @@ observations ``[n, D]`` to ``[n]`` heading actions.  From the repository root::
 
 The command checks the policy against the intruders' spaces before it plays (actions of the
 wrong shape or range, a factory that fails, a module or name that does not exist: one line
-naming the spec; ``scenarios.intruder_policy``).
+naming the spec; ``agents.baselines.intruder_policy``, which reads it, is the same call from
+Python: ``intruder_policy("examples.custom_intruder:make", cfg)``).
 
 :class:`Interceptor` reads only its own observation.  Of the UAVs it senses it takes those that
 fly at the collector's speed (a collector flies ``collector_step`` a slot, an intruder

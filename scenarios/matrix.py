@@ -15,9 +15,9 @@ The table::
     "FOMAML" = ["runs/a/s0/checkpoint.pt", "runs/a/s1/checkpoint.pt", "runs/a/s2/checkpoint.pt"]
     "avoider" = ["avoider"]           # a built-in collector
 
-    [matrix.intruders]                # a column: label = its members (scenarios.intruder_policy
-    "random walk" = ["random_walk"]   # specs: scripted names, checkpoints, import paths; several:
-    "adversary" = ["runs/adv/s0/intruders.pt", "runs/adv/s1/intruders.pt"]   # adversary seeds)
+    [matrix.intruders]                # a column: label = its members (intruder policies: scripted
+    "random walk" = ["random_walk"]   # names, checkpoints, import paths; several: adversary seeds)
+    "adversary" = ["runs/adv/s0/intruders.pt", "runs/adv/s1/intruders.pt"]
 
 Every cell (row, column, factor value) plays every member of the row against every member of
 the column on the same tasks (``tasks`` drawn from each seed in the factor's world) and the same
@@ -37,19 +37,29 @@ the factor, one line per column).
 
 from __future__ import annotations
 
+import argparse
 import time
 from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
+from agents.baselines import BUILTIN_COLLECTORS, baseline_collector, intruder_policy
+from agents.policy import TorchPolicy
+from agents.rollout import rollout
 from uavswarm.config import ConfigError, WorldConfig
+from uavswarm.core import Core
+from uavswarm.tasks import TaskSampler
 
-from .evaluation import markdown_table, plus_minus, write_csv
-from .matrix_config import FACTORS, METRICS, Matrix, parse_matrix
-from .runfolder import check_outputs, write_text
-from .scenario import Scenario, dump_toml
+from . import plots
+from .checkpoints import load_for
+from .report import markdown_table, mean_ci, plus_minus, write_csv
+from .runfolder import check_outputs, hold, write_text
+from .scenario import Scenario, dump_toml, load_scenario
+from .sections import MATRIX_METRICS as METRICS
+from .sections import Matrix, parse_matrix
 
 COLUMNS = ("collector", "intruders", "factor", "value", "metric", "n", "members", "mean",
            "ci", "seed_ci", "diff", "diff_ci")
@@ -59,21 +69,24 @@ FILES = ("matrix.csv", "matrix.md", "matrix.png")
 def _collector(entry: str, scn: Scenario):
     """``(world, MakeCollector)`` of a row member: a built-in collector, or a checkpoint's φ
     played greedily in the scenario's world (with its ``knows_center``)."""
-    from agents.baselines import BUILTIN_COLLECTORS, baseline_collector
     if entry in BUILTIN_COLLECTORS:
         return scn.world, partial(baseline_collector, entry)
     if not entry.endswith(".pt"):
         raise ConfigError(f"[matrix.collectors] entry {entry!r}: a built-in collector "
                           f"({', '.join(BUILTIN_COLLECTORS)}) or a collector checkpoint (.pt)")
-    from agents.policy import TorchPolicy
-
-    from .evaluation import load_for
     ld = load_for(entry, scn)
     if ld.agents is not None:
         raise ConfigError(f"[matrix.collectors] {entry!r} is a per-agent run; the matrix plays "
                           "one collector policy")
     pol = TorchPolicy(ld.phi, ld.spec, greedy=True)
     return ld.cfg, lambda cfg, core: pol
+
+
+def _intruders(spec: str, world: WorldConfig):
+    """The intruders of column member ``spec`` (``agents.baselines.intruder_policy``, a
+    checkpoint's sampled); ``random_walk`` is the core's own walk (``rollout``'s
+    ``intruders=None``), the walk of the study's random-walk cells."""
+    return None if spec == "random_walk" else intruder_policy(spec, world, greedy=False)
 
 
 def _world(base: WorldConfig, factor: str, value: Any) -> WorldConfig:
@@ -83,9 +96,6 @@ def _world(base: WorldConfig, factor: str, value: Any) -> WorldConfig:
 def _play(world: WorldConfig, make, intruders, m: Matrix) -> dict[str, np.ndarray]:
     """Every seed's tasks of one (collector member, intruder member) in ``world``: ``{metric:
     [tasks × seeds]}`` per-task means."""
-    from agents.rollout import rollout
-    from uavswarm.core import Core
-    from uavswarm.tasks import TaskSampler
     out: dict[str, list] = {k: [] for k in METRICS}
     for s in m.seeds:
         tasks = TaskSampler(world).sample(m.tasks, seed=s)
@@ -99,10 +109,6 @@ def _play(world: WorldConfig, make, intruders, m: Matrix) -> dict[str, np.ndarra
 
 def run_matrix(scn: Scenario, out: Path, *, progress: bool = False, log=print) -> list[dict]:
     """Play the matrix and write ``matrix.csv``, ``matrix.md`` and ``matrix.png``."""
-    from tqdm import tqdm
-
-    from .intruder_policy import load_intruder_policy
-    from .study import _mean_ci
     m = parse_matrix(scn.matrix)
     check_outputs(out, FILES)
     t0 = time.perf_counter()
@@ -114,7 +120,7 @@ def run_matrix(scn: Scenario, out: Path, *, progress: bool = False, log=print) -
         for i, (world, make) in enumerate(rows_worlds[r]):
             w = _world(world, m.factor, v)
             for j, spec in enumerate(m.intruders[c]):
-                pol = load_intruder_policy(spec, w).policy
+                pol = _intruders(spec, w)
                 samples[(r, c, v, i, j)] = _play(w, make, pol, m)
     rows = []
     for r, c, v in cells:
@@ -126,12 +132,12 @@ def run_matrix(scn: Scenario, out: Path, *, progress: bool = False, log=print) -
                                    for i in range(n_i) for _ in range(n_j)])
             per_member = [np.mean([samples[(r, c, v, i, j)][metric].mean() for j in range(n_j)])
                           for i in range(n_i)]
-            mean, ci = _mean_ci(list(x))
-            diff, dci = _mean_ci(list(x - base)) if c != m.baseline else (float("nan"),) * 2
+            mean, ci = mean_ci(list(x))
+            diff, dci = mean_ci(list(x - base)) if c != m.baseline else (float("nan"),) * 2
             rows.append({"collector": r, "intruders": c, "factor": m.factor, "value": v,
                          "metric": metric, "n": len(x), "members": f"{n_i}x{n_j}",
                          "mean": mean, "ci": ci,
-                         "seed_ci": _mean_ci(per_member)[1] if n_i > 1 else float("nan"),
+                         "seed_ci": mean_ci(per_member)[1] if n_i > 1 else float("nan"),
                          "diff": diff, "diff_ci": dci})
     seconds = time.perf_counter() - t0
     out.mkdir(parents=True, exist_ok=True)
@@ -183,9 +189,8 @@ def _markdown(scn: Scenario, m: Matrix, rows: list[dict], seconds: float) -> str
 def matrix_figure(rows: list[dict], m: Matrix, path: Path, title: str = "") -> Path:
     """Per collector (columns of panels): the collision rate (top) and the data collected
     (bottom) against the factor, one line per intruder policy, mean ± 95 % CI."""
-    from .plots import _figure, _save
     names = list(m.collectors)
-    fig, axes = _figure(3.2 * len(names), 5.6, 2, len(names), sharey="row")
+    fig, axes = plots.figure(3.2 * len(names), 5.6, 2, len(names), sharey="row")
     x = np.arange(len(m.values), dtype=float)
     for j, r in enumerate(names):
         for k, c in enumerate(m.intruders):
@@ -208,7 +213,16 @@ def matrix_figure(rows: list[dict], m: Matrix, path: Path, title: str = "") -> P
     axes[0, 0].legend(fontsize=7)
     if title:
         fig.suptitle(title, fontsize=10)
-    return _save(fig, path)
+    return plots.save(fig, path)
 
 
-__all__ = ["FACTORS", "Matrix", "matrix_figure", "parse_matrix", "run_matrix"]
+def run(args: argparse.Namespace) -> int:
+    """``uavswarm matrix SCENARIO`` (``scenarios.cli``): into ``--out``, by default
+    ``runs/<scenario>/matrix``."""
+    scn = load_scenario(args.scenario, args.overrides, args.preset)
+    with hold(args.out or Path("runs", scn.name, "matrix")) as out:
+        run_matrix(scn, out, progress=not args.quiet)
+    return 0
+
+
+__all__ = ["matrix_figure", "run", "run_matrix"]

@@ -1,8 +1,9 @@
 """The tables of a scenario file that are neither the world nor the learner: ``[tasks]``, the
 run's keys of ``[train]``, ``[eval]`` and ``[study]``, as frozen dataclasses validated field by
 field (``uavswarm.config.setting``) on construction; and :func:`check_options`, which holds the
-command-line options that stand for one of their keys to that key's rules; and
-:func:`parse_agents`, the ``[agents]`` table (which learner drives which agent)."""
+command-line options that stand for one of their keys to that key's rules;
+:func:`parse_agents`, the ``[agents]`` table (which learner drives which agent); and
+:func:`parse_matrix`, the ``[matrix]`` table of ``uavswarm matrix``."""
 
 from __future__ import annotations
 
@@ -24,9 +25,12 @@ from uavswarm.config import (
     WHY_MEMORY,
     ConfigError,
     Settings,
+    WorldConfig,
+    check_keys,
     check_value,
     setting,
 )
+from uavswarm.swarm_env import AGENT_GROUPS, COLLECTOR_GROUP, INTRUDER_GROUP, renamed
 
 TASK_SETS = ("train", "validation", "eval", "figure")
 """Task sets of a scenario, each drawn from its own child stream of ``[tasks] seed``; ``figure``
@@ -170,6 +174,11 @@ def check_options(options: Any) -> None:
 
 # ------------------------------------------------------------------------------ [agents]
 AGENT_ROLES = ("collector", "intruder")
+"""The roles of ``agents.learners.groups`` (the kinds of agent), in the order of
+``uavswarm.swarm_env.AGENT_GROUPS``, the agent groups that name them in the table."""
+ROLE_OF_GROUP = dict(zip(AGENT_GROUPS, AGENT_ROLES))
+ALL_KEYS = {f"{g}s": g for g in AGENT_GROUPS}
+"""``datacollectors`` / ``intruders``: the learner of every agent of that group."""
 OPPONENT_KEYS = ("opponents", "test_opponents")
 
 
@@ -180,11 +189,12 @@ def parse_agents(table: Mapping[str, Any], collectors: int, intruders: int
 
     Keys (every value a learner of ``agents.config.GROUP_ALGOS``):
 
-    - ``collector_<c>`` / ``intruder_<i>``: the learner of one agent (c < ``[world]
-      collectors``, i < ``[world] intruders``);
-    - ``collectors`` / ``intruders``: the learner of every collector / intruder not named
-      on its own;
-    - ``share``: a list of lists of agent names, e.g. ``[["collector_0", "collector_1"]]``:
+    - ``datacollector_<c>`` / ``intruder_<i>``: the learner of one agent (the env's agent
+      names; c < ``[world] collectors``, i < ``[world] intruders``);
+    - ``datacollectors`` / ``intruders``: the learner of every agent of the group
+      ``datacollector`` / ``intruder`` not named on its own;
+    - ``share``: a list of lists of agent names, e.g.
+      ``[["datacollector_0", "datacollector_1"]]``:
       each list is one group sharing one φ (agents of one role and one learner, two at
       least, each in one list at most).
 
@@ -194,7 +204,7 @@ def parse_agents(table: Mapping[str, Any], collectors: int, intruders: int
       (``agents.learners.intruders``): each training task is flown by one of them; then the
       collectors have no learner, and every intruder group learns with one of
       ``agents.config.META_ALGOS``; ``uavswarm reproduce`` runs such a scenario
-      (``scenarios.intruder_meta``);
+      (``scenarios.reproduce_intruder_meta``);
     - ``test_opponents``: the held-out collector policies of that meta-test (at least one,
       none of them in ``opponents``).
 
@@ -206,7 +216,7 @@ def parse_agents(table: Mapping[str, Any], collectors: int, intruders: int
     if not table:
         return ()
     fixed = bool(parse_opponents(table)[0])
-    algo = _agent_algos(table, {"collector": collectors, "intruder": intruders}, fixed)
+    algo = _agent_algos(table, dict(zip(AGENT_GROUPS, (collectors, intruders))), fixed)
     shared = _shared_groups(table.get("share", []), algo)
     groups, placed = [], set()
     for name in algo:
@@ -215,7 +225,7 @@ def parse_agents(table: Mapping[str, Any], collectors: int, intruders: int
         members = next((s for s in shared if name in s), [name])
         placed.update(members)
         groups.append({"name": "+".join(members), "algo": algo[name],
-                       "role": name.rsplit("_", 1)[0],
+                       "role": ROLE_OF_GROUP[name.rsplit("_", 1)[0]],
                        "indices": [int(m.rsplit("_", 1)[1]) for m in members]})
     return tuple(groups)
 
@@ -253,25 +263,27 @@ def _agent_algos(table: Mapping[str, Any], counts: Mapping[str, int], fixed: boo
     """``{agent name: learner}`` for every agent the table gives one, collectors first;
     ``fixed``: opponents play the collectors (none may have a learner, intruders
     meta-learn)."""
-    names = [f"{r}_{i}" for r in AGENT_ROLES for i in range(counts[r])]
+    names = [f"{g}_{i}" for g in AGENT_GROUPS for i in range(counts[g])]
     for key, value in table.items():
         if key in ("share", *OPPONENT_KEYS):
             continue
-        if key not in names and key not in ("collectors", "intruders"):
-            raise ConfigError(f"unknown agent {key!r}; this world's agents: "
-                              f"{', '.join(names)} (and the keys collectors, intruders, share)")
+        if key not in names and key not in ALL_KEYS:
+            new = renamed(key) or ("datacollectors" if key == "collectors" else None)
+            hint = f" (did you mean {new!r}?)" if new else ""
+            raise ConfigError(f"unknown agent {key!r}{hint}; this world's agents: "
+                              f"{', '.join(names)} (and the keys {', '.join(ALL_KEYS)}, share)")
         if not isinstance(value, str) or value not in GROUP_ALGOS:
             raise ConfigError(f"{key} = {value!r}: the learner must be one of "
                               f"{', '.join(GROUP_ALGOS)}")
-    if "intruders" in table and not counts["intruder"]:
+    if "intruders" in table and not counts[INTRUDER_GROUP]:
         raise ConfigError(f"intruders = {table['intruders']!r}, but [world] intruders = 0")
     out = {n: table.get(n, table.get(n.rsplit("_", 1)[0] + "s")) for n in names}
     if fixed:
         return _meta_intruders(out)
-    missing = [n for n in names if n.startswith("collector") and out[n] is None]
+    missing = [n for n in names if n.startswith(COLLECTOR_GROUP) and out[n] is None]
     if missing:
         raise ConfigError(f"{', '.join(missing)} has no learner: every collector needs one "
-                          f"(e.g. {missing[0]} = \"fomaml\", or collectors = \"fomaml\")")
+                          f"(e.g. {missing[0]} = \"fomaml\", or datacollectors = \"fomaml\")")
     return {n: a for n, a in out.items() if a is not None}
 
 
@@ -279,7 +291,7 @@ def _meta_intruders(algo: Mapping[str, str | None]) -> dict[str, str]:
     """The learners of a table with ``opponents``: none for a collector, one of
     ``META_ALGOS`` for every intruder that has one, at least one such intruder."""
     given = {n: a for n, a in algo.items() if a is not None}
-    taken = [n for n in given if n.startswith("collector")]
+    taken = [n for n in given if n.startswith(COLLECTOR_GROUP)]
     if taken:
         raise ConfigError(f"{', '.join(taken)} = {given[taken[0]]!r}: with opponents the "
                           "collectors are the opponents' policies and have no learner")
@@ -296,17 +308,96 @@ def _shared_groups(share: Any, algo: Mapping[str, str]) -> list[list[str]]:
     per list, two agents at least, no agent twice."""
     if not isinstance(share, list) or not all(isinstance(s, list) for s in share):
         raise ConfigError(f"share must be a list of lists of agent names, e.g. "
-                          f"[[\"collector_0\", \"collector_1\"]], got {share!r}")
+                          f"[[\"datacollector_0\", \"datacollector_1\"]], got {share!r}")
     seen: set[str] = set()
     for s in share:
         bad = [n for k, n in enumerate(s)
                if not isinstance(n, str) or n not in algo or n in seen or n in s[:k]]
         if bad or len(s) < 2:
+            new = [renamed(n) for n in bad if renamed(n)]
+            hint = f"; did you mean {new[0]!r}?" if new else ""
             raise ConfigError(f"share {s!r}: {bad or 'two agents at least'} (an agent of this "
-                              f"world with a learner, in one share list at most)")
+                              f"world with a learner, in one share list at most){hint}")
         seen.update(s)
         kinds = {(n.rsplit("_", 1)[0], algo[n]) for n in s}
         if len(kinds) > 1:
             raise ConfigError(f"share {s!r}: agents sharing parameters need one role and one "
                               f"learner, got {sorted(kinds)}")
     return share
+
+
+# ------------------------------------------------------------------------------ [matrix]
+MATRIX_FACTORS = ("sensing_range", "intruders", "intruder_step")
+MATRIX_KEYS = ("factor", "values", "tasks", "episodes", "seeds", "baseline", "collectors",
+        "intruders")
+MATRIX_METRICS = {"collision_rate": "cause_collision", "data_collected": "data_collected",
+           "success_rate": "success_rate"}
+
+
+@dataclass(frozen=True)
+class Matrix:
+    """The ``[matrix]`` table of ``uavswarm matrix``, checked (``scenarios.matrix`` describes
+    every key)."""
+
+    factor: str
+    values: tuple
+    tasks: int
+    episodes: int
+    seeds: tuple[int, ...]
+    baseline: str
+    collectors: dict[str, tuple[str, ...]]
+    intruders: dict[str, tuple[str, ...]]
+
+
+def _matrix_members(table: Any, key: str) -> dict[str, tuple[str, ...]]:
+    if not isinstance(table, Mapping) or not table:
+        raise ConfigError(f"[matrix.{key}] must be a table of label = [entries], e.g. "
+                          f'"avoider" = ["avoider"]')
+    out = {}
+    for label, v in table.items():
+        if isinstance(v, str):
+            v = [v]
+        if not isinstance(v, list) or not v or not all(isinstance(e, str) for e in v):
+            raise ConfigError(f"[matrix.{key}] {label!r} = {v!r}: a list of entries")
+        out[str(label)] = tuple(v)
+    return out
+
+
+def _matrix_int(raw: Mapping, key: str, default: int) -> int:
+    v = raw.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+        raise ConfigError(f"[matrix] {key} must be a positive integer, got {v!r}")
+    return v
+
+
+def parse_matrix(raw: Mapping[str, Any]) -> Matrix:
+    """``[matrix]`` checked; every error names the key and the value."""
+    if not raw:
+        raise ConfigError("the scenario has no [matrix] table (see scenarios.matrix, e.g. the "
+                          "adversary_matrix scenario)")
+    check_keys(raw, MATRIX_KEYS, "[matrix]")
+    factor = raw.get("factor")
+    if factor not in MATRIX_FACTORS:
+        raise ConfigError(f"[matrix] factor must be one of {', '.join(MATRIX_FACTORS)}, got "
+                          f"{factor!r}")
+    values = raw.get("values")
+    if not isinstance(values, list) or not values:
+        raise ConfigError(f"[matrix] values must be a list of {factor} values, got {values!r}")
+    seeds = raw.get("seeds", [0])
+    if not isinstance(seeds, list) or not seeds or not all(
+            isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
+        raise ConfigError(f"[matrix] seeds must be a list of seeds >= 0, got {seeds!r}")
+    m = Matrix(factor, tuple(values), _matrix_int(raw, "tasks", 50),
+               _matrix_int(raw, "episodes", 10), tuple(seeds),
+               str(raw.get("baseline", "random walk")),
+               _matrix_members(raw.get("collectors"), "collectors"),
+               _matrix_members(raw.get("intruders"), "intruders"))
+    for v in m.values:  # each a valid value of the factor (the world's own checks)
+        try:
+            WorldConfig().replace(**{factor: v})
+        except ConfigError as e:
+            raise ConfigError(f"[matrix] values: {factor} = {v!r}: {e}") from None
+    if m.baseline not in m.intruders:
+        raise ConfigError(f"[matrix] baseline = {m.baseline!r} is not a column of "
+                          f"[matrix.intruders] ({', '.join(m.intruders)})")
+    return m

@@ -3,7 +3,8 @@
 One factor at a time is swept around the scenario's world — the number of intruders, their
 step, the sensing range (0 m: blind), the collision check (``swept``/``endpoint``) and the
 intruders' policy (the paper's random walk, the scripted :class:`~agents.baselines.Pursuer`, or
-a learned policy from ``--intruder-checkpoint``) — and every cell is played over every seed:
+``learned``: any policy of ``--intruder-policy``, a checkpoint's sampled or the user's own code,
+read by ``agents.baselines.intruder_policy``) — and every cell is played over every seed:
 ``tasks`` tasks drawn from the seed, ``episodes`` episodes each, greedy collector.
 
 The collector is a checkpoint's φ played directly, without adaptation (``--checkpoint``), or a
@@ -25,6 +26,8 @@ is told apart from meeting less traffic.
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -34,15 +37,21 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
+from agents.baselines import Pursuer, baseline_collector, intruder_policy
+from agents.policy import TorchPolicy
 from agents.protocol import Policy
+from agents.rollout import rollout
 from uavswarm.config import ConfigError, WorldConfig
 from uavswarm.core import Core
 from uavswarm.tasks import TaskSampler
 
-from .evaluation import load_for, markdown_table, plus_minus, text_table, write_csv
-from .runfolder import check_outputs, write_text
-from .scenario import Scenario, StudyConfig, dump_toml
+from . import plots
+from .checkpoints import load_for
+from .report import markdown_table, mean_ci, plus_minus, text_table, write_csv
+from .runfolder import check_outputs, hold, write_text
+from .scenario import Scenario, StudyConfig, dump_toml, load_scenario
 
 FACTORS = ("intruders", "intruder_step", "sensing_range", "collision_check", "intruder_policy")
 METRICS = ("collision_rate", "success_rate", "data_collected", "lost_rate", "deadline_rate",
@@ -84,7 +93,6 @@ def run_study(scn: Scenario, out: Path, *, checkpoint: str | None = None,
               intruder_checkpoint: str | None = None, seeds: list[int] | None = None,
               progress: bool = False, log=print) -> list[dict[str, Any]]:
     """Run the sweep; writes ``study.csv``, ``study.md`` and ``study.png`` into ``out``."""
-    from . import plots
     check_outputs(out, ("study.csv", "study.md", "study.png"),
                   inputs=[checkpoint, intruder_checkpoint])
     t0 = time.perf_counter()
@@ -95,7 +103,7 @@ def run_study(scn: Scenario, out: Path, *, checkpoint: str | None = None,
     notes = [f"intruder_policy 'learned': {icp}"] if icp and "learned" in st.intruder_policy \
         else []
     if "learned" in st.intruder_policy and players.learned is None:
-        notes.append("intruder_policy 'learned' skipped: no --intruder-checkpoint given")
+        notes.append("intruder_policy 'learned' skipped: no --intruder-policy given")
     rows = _sweep(st, players, seeds, progress)
     out.mkdir(parents=True, exist_ok=True)
     write_csv(out / "study.csv", rows, COLUMNS)
@@ -115,10 +123,8 @@ def run_study(scn: Scenario, out: Path, *, checkpoint: str | None = None,
 
 def _players(scn: Scenario, checkpoint: str | None, icp: str | None) -> Players:
     """The collector (a checkpoint's φ played greedily, or the built-in one), the built-in
-    baselines, and the learned intruder policy of ``icp`` (sampled), refused unless it fits
-    the world."""
-    from agents.baselines import baseline_collector
-    from agents.policy import TorchPolicy
+    baselines, and the ``learned`` intruder policy of ``icp`` (a checkpoint's sampled), refused
+    unless it fits the world."""
     if checkpoint:
         ld = load_for(checkpoint, scn)
         if ld.agents is not None:  # the study plays one policy for every collector
@@ -135,21 +141,8 @@ def _players(scn: Scenario, checkpoint: str | None, icp: str | None) -> Players:
         players.collectors.setdefault(name, partial(baseline_collector, name))
         players.who.setdefault(name, BASELINE_TEXT[name])
     if icp:
-        players.learned = intruder_policy(icp, players.world)
+        players.learned = intruder_policy(icp, players.world, greedy=False)
     return players
-
-
-def intruder_policy(spec: str | Path, world: WorldConfig) -> Policy:
-    """The intruder policy of ``spec`` (``--intruder-policy``, ``--intruder-checkpoint``): a
-    scripted name, a checkpoint (a ``--algo pursuit`` run's ``intruders.pt``, an adversary
-    run's, sampling its actions) or an import path ``package.module:factory``, checked against
-    this world's intruders (``scenarios.intruder_policy``; ``random_walk`` is the
-    ``RandomWalk`` policy here)."""
-    from agents.protocol import RandomWalkPolicy
-
-    from .intruder_policy import load_intruder_policy
-    choice = load_intruder_policy(str(spec), world)
-    return RandomWalkPolicy(world) if choice.policy is None else choice.policy
 
 
 def _sweep(st: StudyConfig, players: Players, seeds: list[int],
@@ -157,7 +150,6 @@ def _sweep(st: StudyConfig, players: Players, seeds: list[int],
     """One row per (factor, value, collector): the factor set in the base world (or the
     intruders' policy chosen), played over every seed; cells with the same world and
     intruder policy are played once."""
-    from tqdm import tqdm
     cells = [(f, v) for f in FACTORS for v in getattr(st, f)
              if not (f == "intruder_policy" and v == "learned" and players.learned is None)]
     cache: dict[tuple, dict] = {}
@@ -178,8 +170,6 @@ def _cell(cfg: WorldConfig, st: StudyConfig, make: MakeCollector, policy: str,
     """Every seed's ``st.tasks`` tasks × ``st.episodes`` episodes in world ``cfg`` with the
     collector of ``make`` and the intruders' ``policy``; the mean and 95 % CI of each metric
     over the per-task means."""
-    from agents.baselines import Pursuer
-    from agents.rollout import rollout
     intruders = {"random_walk": None, "pursuer": Pursuer(cfg), "learned": learned}[policy]
     per_task: dict[str, list[float]] = {m: [] for m in METRICS}
     for s in seeds:
@@ -192,7 +182,7 @@ def _cell(cfg: WorldConfig, st: StudyConfig, make: MakeCollector, policy: str,
         per_task["collisions_per_encounter"] += list(per_encounter(res))
     cell: dict[str, float] = {"n": len(per_task["reward"])}
     for m, vals in per_task.items():
-        cell[m], cell[m + "_ci"] = _mean_ci(vals)
+        cell[m], cell[m + "_ci"] = mean_ci(vals)
     return cell
 
 
@@ -202,15 +192,6 @@ def per_encounter(per_task: dict[str, np.ndarray]) -> np.ndarray:
     enc = np.asarray(per_task["encounters"], dtype=np.float64)
     coll = np.asarray(per_task["cause_collision"], dtype=np.float64)
     return coll / np.where(enc > 0, enc, np.nan)
-
-
-def _mean_ci(values: list[float]) -> tuple[float, float]:
-    """The mean and 95 % CI half-width (``agents.adapt.ci95``) of the finite ``values``;
-    NaN for none."""
-    from agents.adapt import ci95
-    v = np.asarray(values, dtype=np.float64)
-    v = v[np.isfinite(v)]
-    return (float(v.mean()) if v.size else math.nan), ci95(v)
 
 
 def _pm(r: dict, m: str, pct: bool = False) -> str:
@@ -250,3 +231,17 @@ def _markdown(scn: Scenario, players: Players, seeds: list[int], notes: list[str
             f"Wall time: {seconds:.1f} s.", "",
             "Scenario:", "", "```toml", dump_toml(scn.to_dict()).rstrip(), "```", ""]
     return "\n".join(text)
+
+
+def run(args: argparse.Namespace) -> int:
+    """``uavswarm study SCENARIO ...`` (``scenarios.cli``): into ``--out``, by default
+    ``runs/<scenario>/study``; ``--collector`` replaces ``[study] collector``, ``--seed`` the
+    ``[study] seeds``."""
+    scn = load_scenario(args.scenario, args.overrides, args.preset)
+    if args.collector:
+        scn = scn.replace(study=dataclasses.replace(scn.study, collector=args.collector))
+    with hold(args.out or Path("runs", scn.name, "study")) as out:
+        run_study(scn, out, checkpoint=args.checkpoint,
+                  intruder_checkpoint=args.intruder_policy,
+                  seeds=None if args.seed is None else [args.seed], progress=not args.quiet)
+    return 0

@@ -13,6 +13,10 @@ What a run writes into its folder ``OUT``:
                            plots joint learning), with the data collected and success rate of
                            both (see :func:`validate`)
 ``checkpoint.pt``          ``agents.checkpoint`` file: φ, the world it plays, the learner's state
+``timings.json``           the clock readings, kept apart so that the files above are the same
+                           bytes in identical runs (``sha256sum`` verifies a run): seconds of
+                           training in all, and per iteration its seconds and the training
+                           seconds at its end (``wall``); written with each checkpoint
 ``intruders.pt`` ...       the learner's other policies (``extra_policies()``), saved before
                            ``checkpoint.pt``: with ``--algo pursuit`` the learned intruders'
 ``events.*``               TensorBoard scalars, when ``torch.utils.tensorboard`` imports
@@ -20,10 +24,12 @@ What a run writes into its folder ``OUT``:
 
 Resumption is bit-exact: a learner's iteration n draws its randomness from ``(seed, n)`` (see
 ``agents.learners.base``) and the validation from a fixed seed, so a run stopped and resumed
-from its checkpoint produces the same φ and the same metrics as an uninterrupted one (on the
-same machine and thread count).  Metric rows past the checkpoint (from a run that was killed)
-are dropped on resumption, and so is a torn last line (the row a killed writer was appending),
-with a warning; any other unreadable line is an error naming the file and the line.
+from its checkpoint produces the same φ and the same metrics as an uninterrupted one on the same
+machine. The torch thread count is part of the run (torch splits its sums per thread, so another
+count trains to other last bits): the checkpoint records it, a resume continues on it, and a
+resume asked for on another count is refused. Metric rows past the checkpoint (from a run that
+was killed) are dropped on resumption, and so is a torn last line (the row a killed writer was
+appending), with a warning; any other unreadable line is an error naming the file and the line.
 
 Ctrl-C: the first one lets the current iteration finish, then saves a checkpoint and stops;
 a second one stops at once, saving the state of the last *completed* iteration.  SIGTERM (what
@@ -43,6 +49,7 @@ names (``task_set``) and resumed if asked, then the loop of ``_Run`` under ``_st
 
 from __future__ import annotations
 
+import argparse
 import copy
 import csv
 import json
@@ -57,14 +64,26 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import torch
+from tqdm import tqdm
 
+from agents import learners
+from agents.adapt import evaluate
+from agents.baselines import intruder_policy
+from agents.checkpoint import load_checkpoint, non_finite, save_checkpoint
+from agents.config import requested_threads, torch_threads
+from agents.mixture import EpisodeMixture
 from uavswarm.config import ConfigError
 from uavswarm.tasks import Task, load_tasks, save_tasks
 
-from .runfolder import check_outputs, hold, replacing, write_text
-from .scenario import TASK_SETS, TRAIN_ALGOS, Scenario, dump_toml
+from . import plots
+from .runfolder import check_outputs, hold, os_error, replacing, write_text
+from .scenario import TASK_SETS, TRAIN_ALGOS, Scenario, dump_toml, load_scenario
 
 CHECKPOINT = "checkpoint.pt"
+TIMINGS = "timings.json"
+CLOCK_KEYS = ("seconds",)
+"""Keys of a learner's metrics that are clock readings: they go to ``timings.json``."""
 VALIDATION_SEED = 7919
 """Seed of every validation (the same intruder walks each time: the curve's changes are φ's)."""
 VAL_KEYS = ("val_reward", "val_data_collected", "val_success_rate", "val_reward_no_update",
@@ -207,6 +226,43 @@ def read_metrics(path: Path, log: Callable[[str], None] | None = None) -> list[d
     return rows
 
 
+# ------------------------------------------------------------------------------ timings
+class Timings:
+    """A run's clock readings, ``timings.json``: ``{"train_seconds": s, "iterations":
+    [{"iteration": n, "seconds": s, "wall": s}, ...]}`` (an iteration's own seconds, and the
+    training seconds in all at its end).  Kept out of the checkpoint and the metrics so that
+    identical runs write identical bytes there.  Written atomically with each checkpoint; on
+    resumption the entries past the checkpoint are dropped.  A clock file never stops a run:
+    an unreadable one is replaced, with a warning."""
+
+    def __init__(self, out: Path, upto: int | None = None,
+                 log: Callable[[str], None] | None = None) -> None:
+        self.path = out / TIMINGS
+        self.rows: list[dict] = []
+        if upto is not None and self.path.is_file():
+            try:
+                rows = json.loads(self.path.read_text())["iterations"]
+                self.rows = [r for r in rows if int(r["iteration"]) <= upto]
+            except (ValueError, KeyError, TypeError) as e:
+                if log is not None:
+                    log(f"warning: {self.path} is unreadable ({type(e).__name__}); its "
+                        "clock readings are dropped")
+
+    @property
+    def seconds(self) -> float | None:
+        """The training seconds at the last kept iteration (None when there is none)."""
+        return float(self.rows[-1]["wall"]) if self.rows else None
+
+    def add(self, iteration: int, seconds: float | None, wall: float) -> None:
+        self.rows.append({"iteration": int(iteration),
+                          "seconds": None if seconds is None else float(seconds),
+                          "wall": float(wall)})
+
+    def save(self, train_seconds: float) -> None:
+        write_text(self.path, json.dumps({"train_seconds": float(train_seconds),
+                                          "iterations": self.rows}) + "\n")
+
+
 # ------------------------------------------------------------------------------ validation
 def validate(learner, tasks: Sequence[Task], scn: Scenario) -> dict[str, float]:
     """Fig. 2 with the Table II protocol: adapt φ ``validation_updates`` times (sampled
@@ -217,8 +273,7 @@ def validate(learner, tasks: Sequence[Task], scn: Scenario) -> dict[str, float]:
     (``--algo agents``) are validated decentralised: every collector plays and adapts its own
     group's φ (``collector_params()``).  Validation plays the scenario's world (with the
     learner's ``knows_center``), as evaluation does, not the learner's training world
-    (``train_intruders``, ``train_collision_scale`` change only what it trains in)."""
-    from agents.adapt import evaluate
+    (``train_intruder_count``, ``train_collision_scale`` change only what it trains in)."""
     run = scn.run
     out = {}
     phi = learner.collector_params() if hasattr(learner, "collector_params") else learner.phi
@@ -258,8 +313,8 @@ def checkpoint_meta(scn: Scenario, algo: str, learner, iterations: int, extra: d
 def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None = None,
           seed: int | None = None, resume: bool = False, progress: bool = True,
           log: Callable[[str], None] = print, make_learner=None,
-          intruder_policy: str | None = None, intruder_mix: float | None = None
-          ) -> TrainResult:
+          threads: int | tuple[str, int] | None = None, intruder_policy: str | None = None,
+          intruder_mix: float | None = None) -> TrainResult:
     """Train ``algo`` on ``scn`` into ``out`` (see the module docstring), holding ``out``
     (``scenarios.runfolder.hold``) from the checks to the last write.
 
@@ -269,11 +324,16 @@ def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None =
         seed: the learner's seed (default ``[train] seed``).
         resume: continue from ``out/checkpoint.pt``.
         make_learner: the learner factory (default ``agents.learners.make_learner``; tests).
-        intruder_policy: the intruders the learner trains among (``--intruder-policy``: a
-            spec of ``scenarios.intruder_policy``; default the world's random walk), in a
-            fraction ``intruder_mix`` of the training episodes (``agents.mixture``; default 1:
-            all); validation keeps the random walk.  Both are kept in the checkpoint's meta,
-            and a run resumes only with the same.
+        threads: torch's thread count for the run (``("--threads", n)`` names where it was
+            asked, for the error).  None: a new run trains on torch's current count, a resumed
+            one on the count its checkpoint records.  A resume asked for on another count than
+            the recorded one is a ``ConfigError``: it would continue a different run.  The
+            count is set for the run and torch's previous one restored after.
+        intruder_policy: the intruders the learner trains among (``--intruder-policy``: what
+            ``agents.baselines.intruder_policy`` reads, a checkpoint's sampled; default the
+            world's random walk), in a fraction ``intruder_mix`` of the training episodes
+            (``agents.mixture``; default 1: all); validation keeps the random walk.  Both are
+            kept in the checkpoint's meta, and a run resumes only with the same.
 
     Raises ``TrainingInterrupted`` after saving a checkpoint on Ctrl-C or SIGTERM, and
     ``TrainingDiverged`` when an iteration produces non-finite parameters.
@@ -281,9 +341,9 @@ def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None =
     out = Path(out)
     total = _check_request(scn, algo, out, iterations, resume)
     with hold(out, log=log):
-        run = _start(scn, algo, out, total, seed, resume, log, make_learner,
+        run = _start(scn, algo, out, total, seed, resume, log, make_learner, threads,
                      (intruder_policy, intruder_mix))
-        with _stop_on_signals(log) as stop:
+        with torch_threads(run.threads), _stop_on_signals(log) as stop:
             run.loop(stop, progress)
     learner = run.learner
     result = TrainResult(algo=algo, out=out, iterations=learner.iteration,
@@ -303,7 +363,7 @@ def _check_request(scn: Scenario, algo: str, out: Path, iterations: int | None,
         raise ConfigError(f"--algo must be one of {', '.join(TRAIN_ALGOS)}, got {algo!r}")
     if algo == "agents" and not scn.agents:
         raise ConfigError(f"--algo agents needs an [agents] table in scenario {scn.name!r} "
-                          "(e.g. collectors = \"fomaml\"; see docs/model.md §7)")
+                          "(e.g. datacollectors = \"fomaml\"; see docs/model.md §7)")
     total = scn.run.iterations_for(algo) if iterations is None else int(iterations)
     if total < 0:
         raise ConfigError(f"--iterations must be >= 0, got {total}")
@@ -337,24 +397,17 @@ def _training_intruders(scn: Scenario, spec: str | None, mix: float | None):
     ``mix`` of the episodes), and the meta entries that record them."""
     if spec is None:
         return None, {}
-    from agents.mixture import EpisodeMixture
-
-    from .intruder_policy import load_intruder_policy
-    policy = load_intruder_policy(spec, scn.world).policy
-    if mix is not None and mix < 1 or policy is None:
-        from agents.protocol import RandomWalkPolicy
-        policy = EpisodeMixture(scn.world, policy or RandomWalkPolicy(scn.world),
-                                1.0 if mix is None else mix)
+    policy = intruder_policy(spec, scn.world, greedy=False)
+    if mix is not None and mix < 1:
+        policy = EpisodeMixture(scn.world, policy, mix)
     return policy, {"intruder_policy": spec, "intruder_mix": 1.0 if mix is None else mix}
 
 
 def _start(scn: Scenario, algo: str, out: Path, total: int, seed: int | None, resume: bool,
-           log: Callable[[str], None], make_learner, intruders=(None, None)) -> _Run:
+           log: Callable[[str], None], make_learner, threads, intruders=(None, None)) -> _Run:
     """Inside the held folder: the checks that read it, then the learner (resumed if asked),
     the task sets, ``scenario.toml`` and the metrics (the rows up to the checkpoint kept)."""
-    from agents.learners import LEARNERS
-    if make_learner is None:
-        from agents.learners import make_learner
+    make_learner = make_learner or learners.make_learner
     _check_fresh(out, resume)
     scenario_text = _scenario_text(scn, out)
     jsonl = out / "metrics.jsonl"
@@ -365,17 +418,39 @@ def _start(scn: Scenario, algo: str, out: Path, total: int, seed: int | None, re
     policy, imeta = _training_intruders(scn, *intruders)
     if policy is not None:
         groups["intruders"] = policy
-    learner = make_learner(scn.world, sets[LEARNERS[algo].task_set], tc, **groups)
-    prior_seconds = 0.0
+    learner = make_learner(scn.world, sets[learners.LEARNERS[algo].task_set], tc, **groups)
+    prior_seconds, stored_threads = 0.0, None
+    timings = Timings(out)
     if resume:
-        prior_seconds = _resume(learner, out / CHECKPOINT, scn, algo, imeta)
+        prior_seconds, stored_threads = _resume(learner, out / CHECKPOINT, scn, algo, imeta)
+        timings = Timings(out, upto=learner.iteration, log=log)
+        prior_seconds = prior_seconds if timings.seconds is None else timings.seconds
+    n_threads = _run_threads(out / CHECKPOINT, stored_threads, threads)
+    if resume:
         log(f"resuming {algo} from iteration {learner.iteration} of {total} "
-            f"({out / CHECKPOINT})")
+            f"({out / CHECKPOINT}) on {n_threads} torch thread{'s' * (n_threads != 1)}")
     if scenario_text is not None:
         write_text(out / "scenario.toml", scenario_text)
     metrics = MetricsLog(out, [r for r in rows if r.get("iteration", 0) <= learner.iteration])
     return _Run(scn, algo, out, total, learner, sets["validation"], prior_seconds, metrics,
-                saved_at=learner.iteration if resume else None, meta=imeta)
+                saved_at=learner.iteration if resume else None, threads=n_threads,
+                timings=timings, meta=imeta)
+
+
+def _run_threads(ckpt_path: Path, stored: int | None, threads) -> int:
+    """The torch thread count a run trains on: the one asked for (``threads``: an int, or
+    ``(option name, n)``), else the resumed checkpoint's (``stored``), else torch's current
+    one.  Asking a resumed run for another count than its checkpoint's is a ``ConfigError``."""
+    asked = ("threads", int(threads)) if isinstance(threads, int) else threads
+    if asked is None:
+        return stored or torch.get_num_threads()
+    name, n = asked
+    if stored is not None and stored != n:
+        raise ConfigError(f"{ckpt_path} was trained on {stored} torch threads, and {name} {n} "
+                          "would continue it on another count (torch splits its sums per "
+                          "thread: another run, not this one continued); resume with "
+                          f"{name} {stored}, or without {name}")
+    return n
 
 
 def _with_defaults(kind, table):
@@ -383,16 +458,17 @@ def _with_defaults(kind, table):
     option existed lacks take the option's default (which is the behaviour it ran with), so
     such runs still resume; an unreadable table is returned as it is (and then differs)."""
     try:
-        return kind.from_dict(table).to_dict()
+        return kind.from_dict(kind.upgraded(table)).to_dict()
     except (ConfigError, TypeError, AttributeError):
         return table
 
 
-def _resume(learner, ckpt_path: Path, scn: Scenario, algo: str, imeta: dict) -> float:
+def _resume(learner, ckpt_path: Path, scn: Scenario, algo: str, imeta: dict
+            ) -> tuple[float, int | None]:
     """Restore ``learner`` from the checkpoint of the run being resumed, after checking that it
     is a run of the same algo, [train] configuration, [world] and [tasks]; returns the training
-    seconds the run had taken."""
-    from agents.checkpoint import load_checkpoint
+    seconds that a checkpoint of an older version recorded (0 otherwise: ``timings.json``
+    holds them) and the torch thread count it recorded (None for one that records none)."""
     ck = load_checkpoint(ckpt_path)
     meta = ck.meta or {}
     if meta.get("algo") != algo:
@@ -419,7 +495,8 @@ def _resume(learner, ckpt_path: Path, scn: Scenario, algo: str, imeta: dict) -> 
     if ck.learner_state is None:
         raise ConfigError(f"{ckpt_path} holds no learner state to resume from")
     learner.load_state_dict(ck.learner_state)
-    return float(meta.get("train_seconds", 0.0))
+    stored = meta.get("threads")
+    return float(meta.get("train_seconds", 0.0)), int(stored) if stored else None
 
 
 class _StopRequest:
@@ -476,8 +553,10 @@ class _Run:
 
     def __init__(self, scn: Scenario, algo: str, out: Path, total: int, learner,
                  val_tasks: Sequence[Task], prior_seconds: float, metrics: MetricsLog,
-                 saved_at: int | None = None, meta: dict | None = None) -> None:
+                 saved_at: int | None = None, threads: int = 1,
+                 timings: Timings | None = None, meta: dict | None = None) -> None:
         self.scn, self.algo, self.out, self.total, self.learner = scn, algo, out, total, learner
+        self.threads, self.timings = threads, timings or Timings(out)
         self.val_tasks, self.prior_seconds, self.metrics = val_tasks, prior_seconds, metrics
         self.ckpt_path, self.saved_at = out / CHECKPOINT, saved_at
         self.meta = dict(meta or {})  # what the run trains among (--intruder-policy)
@@ -493,11 +572,10 @@ class _Run:
     def save(self, stop: _StopRequest) -> None:
         """The checkpoint, after the learner's other policies (the collector's file is the
         mark of a complete save), shielded from signals."""
-        from agents.checkpoint import save_checkpoint
         learner, scenario = self.learner, self.scn.to_dict()
         meta = checkpoint_meta(self.scn, self.algo, learner, self.total,
-                               {**self.meta, "train_seconds": self.elapsed(),
-                                "validation": self.validation})
+                               {**self.meta, "validation": self.validation,
+                                "threads": self.threads})
         with stop.shield():
             for name, (spec, params, extra) in learner.extra_policies().items():
                 save_checkpoint(self.out / name, spec=spec, cfg=learner.cfg, params=params,
@@ -505,6 +583,9 @@ class _Run:
             save_checkpoint(self.ckpt_path, spec=learner.spec, cfg=learner.cfg,
                             params=learner.phi, learner_state=learner.state_dict(),
                             scenario=scenario, meta=meta)
+            self.timings.rows = [r for r in self.timings.rows
+                                 if r["iteration"] <= learner.iteration]
+            self.timings.save(self.elapsed())
         self.saved_at = learner.iteration
 
     def validate(self, iteration: int) -> dict[str, float]:
@@ -516,7 +597,6 @@ class _Run:
     def check_finite(self, iteration: int) -> None:
         """``TrainingDiverged`` when the learner's parameters (φ and its other policies) hold
         a NaN or an infinity after ``iteration``."""
-        from agents.checkpoint import non_finite
         bad = non_finite(self.learner.phi) + [
             f"{name}:{n}" for name, (_, params, _) in self.learner.extra_policies().items()
             for n in non_finite(params)]
@@ -532,12 +612,14 @@ class _Run:
         """One learner step and its metrics row (with a validation every ``validate_every``
         iterations and at the end); the state after it becomes the rollback point."""
         m = _floats(self.learner.step())
+        clock = {k: m.pop(k) for k in CLOCK_KEYS if k in m}
         it = self.learner.iteration
         self.check_finite(it)
-        row = {**m, "iteration": it, "wall": self.elapsed()}
+        row = {**m, "iteration": it}
         if it % self.scn.run.validate_every == 0 or it == self.total:
             row.update(self.validate(it))
         self.metrics.write(row)
+        self.timings.add(it, clock.get("seconds"), self.elapsed())
         self.snapshot = copy.deepcopy(self.learner.state_dict())
         return m
 
@@ -559,7 +641,6 @@ class _Run:
     def loop(self, stop: _StopRequest, progress: bool) -> None:
         """``iterations``, then save.  A ``KeyboardInterrupt`` inside an iteration first
         restores the learner to the last completed one."""
-        from tqdm import tqdm
         with stop.shield():
             bar = tqdm(total=self.total, initial=min(self.learner.iteration, self.total),
                        desc=f"train {self.algo}", unit="it", disable=not progress,
@@ -577,3 +658,34 @@ class _Run:
         finally:
             bar.close()
             self.metrics.close()
+
+
+# ------------------------------------------------------------------------------ command line
+def run(args: argparse.Namespace) -> int:
+    """``uavswarm train SCENARIO --algo A ...`` (``scenarios.cli``): the run into ``--out``
+    (default ``runs/<scenario>/<algo>``), its training figure ``training.png``, a summary
+    line."""
+    scn = load_scenario(args.scenario, args.overrides, args.preset)
+    out = args.out or Path("runs", scn.name, args.algo)
+    if args.intruder_mix is not None and args.intruder_policy is None:
+        raise ConfigError("--intruder-mix needs --intruder-policy")
+    with hold(out):
+        res = train(scn, args.algo, out, iterations=args.iterations, seed=args.seed,
+                    resume=args.resume, progress=not args.quiet, log=print,
+                    threads=requested_threads(args.threads),
+                    intruder_policy=args.intruder_policy, intruder_mix=args.intruder_mix)
+        try:
+            plots.training_figure(read_metrics(out / "metrics.jsonl"), out / "training.png",
+                                  title=f"{args.algo} on {scn.name}")
+        except OSError as e:
+            raise ConfigError(f"{os_error(e)}; the training itself is complete "
+                              f"({out / 'checkpoint.pt'}, {out / 'metrics.jsonl'}): rerun "
+                              "the command with --resume to draw the figure") from None
+    last = res.validation[-1] if res.validation else {}
+    val = (f"; last validation (iteration {last['iteration']}): reward "
+           f"{last['val_reward']:.1f} adapted, {last['val_reward_no_update']:.1f} without "
+           "update" if last else "")
+    print(f"trained {args.algo} for {res.iterations} iterations in {res.seconds:.1f} s{val}")
+    print(f"wrote {out / 'checkpoint.pt'}, {out / 'metrics.jsonl'}, {out / 'metrics.csv'}, "
+          f"{out / 'training.png'}")
+    return 0

@@ -1,4 +1,4 @@
-"""Adversarial intruders (``agents.learners.adversary``, ``scenarios.adversary``,
+"""Adversarial intruders (``agents.learners.adversary``, ``scenarios.reproduce_adversary``,
 ``[adversary]``): the shaped pursuit reward against its formula on a hand-made encounter, the
 recorded global state against ``global_state``, the critic as the loss's baseline, the speed
 curriculum, the league, bit-exact resumption, the held-out collectors never in the training
@@ -26,15 +26,15 @@ from agents.learners.adversary import (
 from agents.loss import LossConfig, returns, weights
 from agents.policy import PolicySpec, init_params
 from agents.rollout import rollout
-from scenarios.adversary import check_pools, fingerprint
 from scenarios.cli import main
-from scenarios.intruder_meta import REPO_ROOT
+from scenarios.reproduce_adversary import check_pools, fingerprint
+from scenarios.reproduce_intruder_meta import REPO_ROOT
 from scenarios.scenario import ScenarioError, load_scenario
+from tests._harness import TEST_THREADS
 from uavswarm import ConfigError, TaskSampler, WorldConfig
 from uavswarm.core import Core
 from uavswarm.swarm_env import global_state
 
-torch.set_num_threads(1)
 CFG = WorldConfig(horizon=15, intruders=3, intruder_reward="pursue", intruder_step=7.0,
                   sensing_range=15.0)
 TASKS = TaskSampler(CFG).sample(6, seed=0)
@@ -46,7 +46,7 @@ POOL = {n: partial(baseline_collector, n) for n in ("straight", "oracle")}
 GROUPS = [{"name": "intruders", "algo": "fomaml", "role": "intruder", "indices": [0, 1, 2]}]
 ADV = AdversaryConfig(close_weight=5, cpa_weight=5, critic="central", critic_steps=2,
                       critic_batch=64, critic_hidden=(16,))
-QUICK = ["--preset", "quick", "--threads", "1", "--quiet"]
+QUICK = ["--preset", "quick", "--threads", str(TEST_THREADS), "--quiet"]
 
 
 def adversaries(adv=ADV, exploiter=None, **tc):
@@ -271,11 +271,16 @@ def test_reproduce_trains_continues_and_the_study_plays_it(tmp_path, capsys):
     out = tmp_path / "adv"
     assert main(["reproduce", "pursuing_adversary", *QUICK, "--out", str(out)]) == 0
     for f in ("report.md", "table.csv", "diffs.csv", "curve.csv", "metrics.csv", "intruders.pt",
-              "training.png"):
+              "training.png", "timings.json"):
         assert (out / f).is_file(), f
     rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert [r["iteration"] for r in rows] == [1, 2, 3]
     assert all("shaping" in r and "critic_loss" in r for r in rows)
+    # the clock readings are apart: none in the metrics or the checkpoint
+    assert not any({"wall", "seconds"} & set(r) for r in rows)
+    assert "train_seconds" not in torch.load(out / "intruders.pt", weights_only=True)["meta"]
+    clock = json.loads((out / "timings.json").read_text())
+    assert [r["iteration"] for r in clock["iterations"]] == [1, 2, 3]
     table = (out / "table.csv").read_text()
     assert "avoider" in table and "paper_adapt/fomaml" in table
     capsys.readouterr()
@@ -283,8 +288,11 @@ def test_reproduce_trains_continues_and_the_study_plays_it(tmp_path, capsys):
                  "--set", "train.iterations=4"]) == 0
     rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert [r["iteration"] for r in rows] == [1, 2, 3, 4]
-    assert main(["study", "pursuing_intruders", "--preset", "quick", "--threads", "1",
-                 "--quiet", "--intruder-checkpoint", str(out / "intruders.pt"),
+    clock = json.loads((out / "timings.json").read_text())["iterations"]
+    assert [r["iteration"] for r in clock] == [1, 2, 3, 4]
+    assert clock[3]["wall"] >= clock[2]["wall"]  # continued on the run's own clock
+    assert main(["study", "pursuing_intruders", *QUICK,
+                 "--intruder-policy", str(out / "intruders.pt"),
                  "--out", str(tmp_path / "study")]) == 0
     assert "learned" in (tmp_path / "study" / "study.csv").read_text()
 

@@ -1,28 +1,26 @@
-"""Any intruder policy from the command line (``scenarios.intruder_policy``, ``--intruder-policy``
-of ``study``, ``evaluate`` and ``train``) and the episode mixture of robust training
-(``agents.mixture``): scripted names, checkpoints and import paths of the user's own code are
-loaded, checked against the intruders' spaces and played; every misfit is one line naming the
-spec."""
+"""Any intruder policy, from Python and the command line (``agents.baselines.intruder_policy``,
+``--intruder-policy`` of ``study``, ``evaluate`` and ``train``) and the episode mixture of robust
+training (``agents.mixture``): scripted names, checkpoints and import paths of the user's own
+code are loaded, checked against the intruders' spaces and played; every misfit is one line
+naming the spec."""
 
 import json
 import textwrap
 
 import numpy as np
 import pytest
-import torch
 
-from agents.baselines import Pursuer, baseline_collector
+from agents.baselines import Pursuer, baseline_collector, intruder_policy
 from agents.checkpoint import load_checkpoint, save_checkpoint
 from agents.mixture import EpisodeMixture
 from agents.policy import PolicySpec, init_params
 from agents.rollout import rollout
 from scenarios.cli import main
-from scenarios.intruder_meta import REPO_ROOT
-from scenarios.intruder_policy import load_intruder_policy
-from uavswarm import ConfigError, TaskSampler, WorldConfig
+from scenarios.reproduce_intruder_meta import REPO_ROOT
+from tests._harness import TEST_THREADS
+from uavswarm import ConfigError, RandomWalk, TaskSampler, WorldConfig
 from uavswarm.core import intruder_obs_dim
 
-torch.set_num_threads(1)
 CFG = WorldConfig(horizon=10, intruders=3, intruder_reward="pursue", intruder_step=7.0,
                   sensing_range=15.0)
 TASKS = TaskSampler(CFG).sample(3, seed=0)
@@ -79,38 +77,38 @@ def user_module(tmp_path, monkeypatch):
 
 
 def test_scripted_names_and_checkpoints_load(tmp_path):
-    assert load_intruder_policy("random_walk", CFG).policy is None  # the world's own walk
-    assert isinstance(load_intruder_policy("pursuer", CFG).policy, Pursuer)
+    assert isinstance(intruder_policy("random_walk", CFG), RandomWalk)
+    assert isinstance(intruder_policy(None, CFG), RandomWalk)
+    assert isinstance(intruder_policy("pursuer", CFG), Pursuer)
     spec = PolicySpec.for_intruder(CFG)
     path = tmp_path / "runs" / "adv" / "intruders.pt"
     path.parent.mkdir(parents=True)
     save_checkpoint(path, spec=spec, cfg=CFG, params=init_params(spec, 1, seed=0))
-    choice = load_intruder_policy(str(path), CFG)
-    assert choice.label == "runs/adv/intruders" and not choice.policy.greedy
-    with pytest.raises(ConfigError, match="none of: a scripted name"):
-        load_intruder_policy("walker", CFG)
+    assert intruder_policy(path, CFG).greedy  # a path object too; greedy by default
+    assert not intruder_policy(str(path), CFG, greedy=False).greedy  # as the commands play
+    with pytest.raises(ConfigError, match="intruder_policy must be one of .*got 'walker'"):
+        intruder_policy("walker", CFG)
     with pytest.raises(ConfigError, match="no intruders"):
-        load_intruder_policy("pursuer", CFG.replace(intruders=0))
+        intruder_policy("pursuer", CFG.replace(intruders=0))
 
 
 def test_a_collectors_checkpoint_is_refused_as_an_intruder_policy(tmp_path):
     with pytest.raises(ConfigError, match="fomaml/checkpoint.pt' is a collector's checkpoint"):
-        load_intruder_policy(str(REPO_ROOT / FOMAML), CFG)
+        intruder_policy(str(REPO_ROOT / FOMAML), CFG)
     other = CFG.replace(sensed_frame="ego")  # an intruder policy of another layout
     spec = PolicySpec.for_intruder(other)
     path = tmp_path / "ego.pt"
     save_checkpoint(path, spec=spec, cfg=other, params=init_params(spec, 1, seed=0))
     with pytest.raises(ConfigError, match="does not fit this world's intruders"):
-        load_intruder_policy(str(path), CFG)
+        intruder_policy(str(path), CFG)
     with pytest.raises(ConfigError, match="no checkpoint file"):
-        load_intruder_policy(str(tmp_path / "missing.pt"), CFG)
+        intruder_policy(str(tmp_path / "missing.pt"), CFG)
 
 
 def test_the_users_import_path_policy_is_loaded_checked_and_played(user_module):
-    choice = load_intruder_policy(f"{user_module}:make", CFG)
-    assert choice.label == "mypolicies:make"
+    policy = intruder_policy(f"{user_module}:make", CFG)
     res = rollout(CFG, TASKS, baseline_collector("straight", CFG), 2, 0,
-                  intruders=choice.policy, record_intruders=True)
+                  intruders=policy, record_intruders=True)
     acted = res.intruders.actions[res.intruders.mask]
     assert acted.numel() and (acted == 3).all()
 
@@ -120,20 +118,31 @@ def test_the_users_import_path_policy_is_loaded_checked_and_played(user_module):
     ("mypolicies:missing", "has no callable 'missing'"),
     ("mypolicies:NOT_CALLABLE", "has no callable 'NOT_CALLABLE'"),
     ("mypolicies:broken", r"broken\(cfg\) failed: RuntimeError: no model file"),
-    ("mypolicies:nothing", "returned int, which has no act"),
+    ("mypolicies:nothing", r"nothing\(cfg\) returned int, which has no act"),
     ("mypolicies:too_big", r"values in \[8, 8\]; the intruders need \[6\] integers in \[0, 8\)"),
     ("mypolicies:pairs", r"returned shape \[6, 2\]"),
     ("mypolicies:spaced", r"declares the observation space .*Box of shape \(14,\)"),
 ])
 def test_every_misfit_is_one_line_naming_the_spec(user_module, name, match):
     with pytest.raises(ConfigError, match=match) as e:
-        load_intruder_policy(name, CFG)
+        intruder_policy(name, CFG)
     assert name in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_policy_object_is_checked_too():
+    """What Python callers hand the reader (an object, a factory) meets the same checks."""
+    class Wide:
+        def act(self, obs, rng):
+            return np.full(len(obs), CFG.intruder_headings + 1, np.int64)
+
+    with pytest.raises(ConfigError, match=r"the intruders need \[6\] integers in \[0, 8\)"):
+        intruder_policy(Wide(), CFG)
+    assert isinstance(intruder_policy(Pursuer, CFG), Pursuer)  # a factory: built, checked
 
 
 def test_study_evaluate_and_train_take_an_import_path(user_module, tmp_path, capsys):
     spec = ["--intruder-policy", f"{user_module}:make"]
-    quick = ["--preset", "quick", "--quiet", "--threads", "1"]
+    quick = ["--preset", "quick", "--quiet", "--threads", str(TEST_THREADS)]
     assert main(["study", "pursuing_intruders", *quick, *spec, "--out", str(tmp_path / "s"),
                  "--set", "study.tasks=2", "--set", "study.episodes=2",
                  "--set", "study.seeds=[0]"]) == 0

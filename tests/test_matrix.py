@@ -6,17 +6,16 @@ import csv
 
 import numpy as np
 import pytest
-import torch
 
 from agents.checkpoint import save_checkpoint
 from agents.policy import PolicySpec, init_params
 from scenarios.cli import main
-from scenarios.intruder_meta import REPO_ROOT
-from scenarios.matrix_config import parse_matrix
+from scenarios.reproduce_intruder_meta import REPO_ROOT
 from scenarios.scenario import ScenarioError, load_scenario
+from scenarios.sections import parse_matrix
+from tests._harness import TEST_THREADS
 from uavswarm import ConfigError, WorldConfig
 
-torch.set_num_threads(1)
 FOMAML = REPO_ROOT / "docs/results/paper_adapt/fomaml/checkpoint.pt"
 JOINT = REPO_ROOT / "docs/results/paper_adapt/joint/checkpoint.pt"
 
@@ -56,7 +55,7 @@ def intruder_checkpoint(tmp_path) -> str:
 def test_matrix_plays_every_cell_pairs_against_the_baseline_and_draws(tmp_path):
     out = tmp_path / "out"
     assert main(["matrix", write(tmp_path, intruder_checkpoint(tmp_path)), "--out", str(out),
-                 "--quiet", "--threads", "1"]) == 0
+                 "--quiet", "--threads", str(TEST_THREADS)]) == 0
     rows = list(csv.DictReader(open(out / "matrix.csv")))
     assert len(rows) == 2 * 3 * 2 * 3  # rows x columns x values x metrics
     cell = {(r["collector"], r["intruders"], r["value"], r["metric"]): r for r in rows}

@@ -9,7 +9,6 @@ loopback interface; the local-sweep test checks that every socket they listen on
 
 from __future__ import annotations
 
-import argparse
 import csv
 import importlib
 import json
@@ -29,9 +28,11 @@ import numpy as np
 import pytest
 
 from agents.adapt import ci95
-from scenarios import sweep
-from scenarios.cli import main
+from scenarios import sweep, sweep_cells, sweep_ray, sweep_spec
+from scenarios.cli import build_parser, main
 from scenarios.sweep_results import CellResult, claims_across, study_across, table_across
+from scenarios.sweep_spec import SweepError
+from tests._harness import timeout
 from tests._tiny import tiny_scenario
 
 REPO = Path(__file__).resolve().parent.parent
@@ -63,34 +64,33 @@ needs_ray = pytest.mark.skipif(not has_ray(), reason="ray[tune] is not installed
 
 # ------------------------------------------------------------------------------ parsing
 def test_seeds_and_grid_parse_like_the_help_says():
-    assert sweep.parse_seeds("0-3") == [0, 1, 2, 3]
-    assert sweep.parse_seeds("5,0,3,3") == [0, 3, 5]
-    assert sweep.parse_seeds("0-2,7") == [0, 1, 2, 7]
+    assert sweep_spec.parse_seeds("0-3") == [0, 1, 2, 3]
+    assert sweep_spec.parse_seeds("5,0,3,3") == [0, 3, 5]
+    assert sweep_spec.parse_seeds("0-2,7") == [0, 1, 2, 7]
     for bad in ("3-1", "a", "1,,2", "-1", "0-99999999999", str(2 ** 63)):
-        with pytest.raises(sweep.SweepError, match="--seeds"):
-            sweep.parse_seeds(bad)
-    assert sweep.parse_seeds(f"{2 ** 63 - 1}") == [2 ** 63 - 1]
-    assert len(sweep.parse_seeds(f"0-{sweep.MAX_SEEDS - 1}")) == sweep.MAX_SEEDS
-    assert sweep.parse_grid("world.intruders=1, 3,5") == ("world.intruders", ["1", "3", "5"])
-    assert sweep.parse_grid('train.hidden=[50, 20],[64,32]') == (
+        with pytest.raises(SweepError, match="--seeds"):
+            sweep_spec.parse_seeds(bad)
+    assert sweep_spec.parse_seeds(f"{2 ** 63 - 1}") == [2 ** 63 - 1]
+    assert len(sweep_spec.parse_seeds(f"0-{sweep_spec.MAX_SEEDS - 1}")) == sweep_spec.MAX_SEEDS
+    assert sweep_spec.parse_grid("world.intruders=1, 3,5") == ("world.intruders", ["1", "3", "5"])
+    assert sweep_spec.parse_grid('train.hidden=[50, 20],[64,32]') == (
         "train.hidden", ["[50, 20]", "[64,32]"])
-    assert sweep.parse_grid('world.collision_check="swept",endpoint')[1] == ['"swept"',
+    assert sweep_spec.parse_grid('world.collision_check="swept",endpoint')[1] == ['"swept"',
                                                                            "endpoint"]
     for bad, what in (("world.intruders", "TABLE.KEY="), ("nope.x=1,2", "unknown table"),
                       ("world.intruders=1,,2", "empty"), ("world.intruders=1,1", "repeats")):
-        with pytest.raises(sweep.ScenarioError, match=what):
-            sweep.parse_grid(bad)
+        with pytest.raises(sweep_spec.ScenarioError, match=what):
+            sweep_spec.parse_grid(bad)
 
 
 def _spec(tmp_path, *argv, scenario="paper"):
-    args = sweep.add_parser(argparse.ArgumentParser().add_subparsers()) \
-        .parse_args([scenario, "--out", str(tmp_path), *argv])
+    args = build_parser().parse_args(["sweep", scenario, "--out", str(tmp_path), *argv])
     return sweep.spec_from_args(args)
 
 
 def test_grid_values_that_would_share_a_cell_folder_are_refused(tmp_path):
     spec = _spec(tmp_path, "--seeds", "0", "--grid", "world.collision_check='swept',\"swept\"")
-    with pytest.raises(sweep.SweepError, match="same cell folder 's0_world.collision_check="):
+    with pytest.raises(SweepError, match="same cell folder 's0_world.collision_check="):
         spec.cells()
 
 
@@ -98,16 +98,16 @@ def test_only_a_session_folder_is_ever_cleaned_up(tmp_path):
     import tempfile
     real = tempfile.mkdtemp(prefix="uavswarm-ray-")
     try:
-        assert sweep._is_session_folder(real)
+        assert sweep_ray.is_session_folder(real)
     finally:
         os.rmdir(real)
     for other in (tempfile.gettempdir(), str(tmp_path), "/", str(tmp_path / "uavswarm-ray-x")):
-        assert not sweep._is_session_folder(other)
+        assert not sweep_ray.is_session_folder(other)
     (tmp_path / ".sweep.lock").touch()
     victim = tmp_path / "keep"
     victim.mkdir()
-    (tmp_path / sweep.SESSION).write_text(json.dumps({"tmp": str(victim), "pid": 1}))
-    with sweep.local_session(tmp_path, False):
+    (tmp_path / sweep_ray.SESSION).write_text(json.dumps({"tmp": str(victim), "pid": 1}))
+    with sweep_ray.local_session(tmp_path, False):
         pass
     assert victim.is_dir()  # a record pointing elsewhere is ignored, not removed
 
@@ -131,7 +131,7 @@ def test_cells_are_the_product_of_seeds_algos_and_grid(tmp_path):
                        (["--seeds", "0", "--command", "train", "--algo", "x"], "'x'"),
                        (["--seeds", "0", "--grid", "world.intruders=1", "--grid",
                          "world.intruders=2"], "twice")):
-        with pytest.raises(sweep.SweepError, match=what):
+        with pytest.raises(SweepError, match=what):
             _spec(tmp_path, *argv)
 
 
@@ -140,27 +140,27 @@ def test_a_cell_runs_the_direct_command_lines(tmp_path):
                  "world.intruders=2", "--preset", "quick", "--grid", "eval.lr=0.1",
                  "--cell-args", "--iterations 3")
     cell = spec.cells()[0]
-    cfg = sweep.cell_config(spec, cell, threads=1)
+    cfg = sweep_cells.cell_config(spec, cell, threads=1)
     out = cell.out
     first = ["train", "paper", "--seed", "4", "--algo", "vanilla", "--out", out, "--quiet",
              "--preset=quick", "--set=world.intruders=2", "--set=eval.lr=0.1"]
     evaluate = ["evaluate", f"{out}/checkpoint.pt", "--out", f"{out}/evaluate", "--quiet"]
-    assert sweep.cell_argvs(cfg) == [first + ["--iterations", "3"], evaluate]
+    assert sweep_cells.cell_argvs(cfg) == [first + ["--iterations", "3"], evaluate]
     Path(out).mkdir(parents=True)
     Path(out, "checkpoint.pt").touch()
-    assert sweep.cell_argvs(cfg) == [first + ["--resume", "--iterations", "3"], evaluate]
+    assert sweep_cells.cell_argvs(cfg) == [first + ["--resume", "--iterations", "3"], evaluate]
     study = _spec(tmp_path, "--seeds", "7", "--command", "study", "--cell-args",
                   "--checkpoint runs/s{seed}/checkpoint.pt")
-    argv = sweep.cell_argvs(sweep.cell_config(study, study.cells()[0], 1))[0]
+    argv = sweep_cells.cell_argvs(sweep_cells.cell_config(study, study.cells()[0], 1))[0]
     assert argv[:4] == ["study", "paper", "--seed", "7"]
     assert argv[-2:] == ["--checkpoint", "runs/s7/checkpoint.pt"]
 
 
 def test_loopback_addresses():
     for a in ("127.0.0.1:6379", "localhost:1", "ray://127.0.0.2:10001", "[::1]:6379"):
-        assert sweep.is_loopback(a), a
+        assert sweep_ray.is_loopback(a), a
     for a in ("10.0.0.5:6379", "head:6379", "auto"):
-        assert not sweep.is_loopback(a), a
+        assert not sweep_ray.is_loopback(a), a
 
 
 def test_without_ray_one_line_says_how_to_install(monkeypatch, capsys, tmp_path):
@@ -191,10 +191,10 @@ def test_train_and_study_cells_and_their_results_without_ray(tiny, tmp_path, mon
         out = tmp_path / command
         spec = _spec(out, "--seeds", "0-1", "--command", command, *extra, scenario=str(tiny))
         for c in spec.cells():
-            rec = sweep.execute_cell(sweep.cell_config(spec, c, 1))
+            rec = sweep_cells.execute_cell(sweep_cells.cell_config(spec, c, 1), main)
             assert rec["status"] == "done" and not rec["skipped"]
-            assert sweep.execute_cell(sweep.cell_config(spec, c, 1))["skipped"]
-        assert sweep._finish(spec, spec.cells(), {}, 1.0, None, [], lambda s: None) == 0
+            assert sweep_cells.execute_cell(sweep_cells.cell_config(spec, c, 1), main)["skipped"]
+        assert sweep.finish(spec, spec.cells(), {}, 1.0, None, [], lambda s: None) == 0
         with open(out / rows_file) as fh:
             rows = list(csv.DictReader(fh))
         assert rows and all(r["n_seeds"] == "2" and r["seeds"] == "0 1" for r in rows)
@@ -207,16 +207,16 @@ def test_train_and_study_cells_and_their_results_without_ray(tiny, tmp_path, mon
     # the same OUT with other settings: its done cells are refused, not reported as this run's
     other = _spec(tmp_path / "train", "--seeds", "0-1", "--command", "train", "--algo", "vanilla",
                   "--set", "world.intruders=8", scenario=str(tiny))
-    with pytest.raises(sweep.SweepError, match=r"cells/s0_vanilla holds a finished cell of other "
+    with pytest.raises(SweepError, match=r"cells/s0_vanilla holds a finished cell of other "
                                          r"settings .*world.intruders=8"):
-        sweep.execute_cell(sweep.cell_config(other, other.cells()[0], 1))
-    with pytest.raises(sweep.SweepError, match=r"holds a finished cell of other settings"):
-        sweep.run_sweep(other, progress=False, log=lambda s: None)  # before any Ray starts
+        sweep_cells.execute_cell(sweep_cells.cell_config(other, other.cells()[0], 1), main)
+    with pytest.raises(SweepError, match=r"holds a finished cell of other settings"):
+        sweep.run_sweep(other, main, progress=False, log=lambda s: None)  # before any Ray starts
     bad = _spec(tmp_path / "bad", "--seeds", "0", "--grid", "world.intruders=-1",
                 scenario=str(tiny))
-    rec = sweep.execute_cell(sweep.cell_config(bad, bad.cells()[0], 1))
+    rec = sweep_cells.execute_cell(sweep_cells.cell_config(bad, bad.cells()[0], 1), main)
     assert rec["status"] == "failed" and "intruders" in rec["error"]
-    assert sweep._finish(bad, bad.cells(), {}, 1.0, None, [], lambda s: None) == 1
+    assert sweep.finish(bad, bad.cells(), {}, 1.0, None, [], lambda s: None) == 1
     assert "intruders" in (tmp_path / "bad" / "sweep.md").read_text()
 
 
@@ -253,32 +253,32 @@ def test_a_busy_cell_folder_waits_then_is_a_retryable_error(tiny, tmp_path, monk
     monkeypatch.setattr(torch, "set_num_threads", lambda n: None)
     spec = _spec(tmp_path / "sw", "--seeds", "0", "--command", "train", "--algo", "vanilla",
                  scenario=str(tiny))
-    cfg = sweep.cell_config(spec, spec.cells()[0], 1)
+    cfg = sweep_cells.cell_config(spec, spec.cells()[0], 1)
     out = Path(cfg["out"])
     out.mkdir(parents=True)
     holder = _holder(out, 30)
-    monkeypatch.setattr(sweep, "BUSY_WAIT", 0.5)
-    with pytest.raises(sweep.CellBusy, match=f"held by another uavswarm process "
+    monkeypatch.setattr(sweep_cells, "BUSY_WAIT", 0.5)
+    with pytest.raises(sweep_cells.CellBusy, match=f"held by another uavswarm process "
                                              f"\\(pid {holder.pid}\\)") as err:
-        sweep.execute_cell(cfg)
+        sweep_cells.execute_cell(cfg, main)
     holder.kill()
     holder.wait()
     assert str(out) in str(err.value) and isinstance(err.value, RuntimeError)
     assert f"waiting up to 0.5 s for {out}, held by" in (out / "cell.log").read_text()
     assert not (out / "cell.json").exists()  # not recorded as failed: retried, not given up
     holder = _holder(out, 1.0, "finish")
-    monkeypatch.setattr(sweep, "BUSY_WAIT", 30.0)
+    monkeypatch.setattr(sweep_cells, "BUSY_WAIT", 30.0)
     t0 = time.monotonic()
-    assert sweep.execute_cell(cfg)["skipped"]  # waited, then found it done by the holder
+    assert sweep_cells.execute_cell(cfg, main)["skipped"]  # waited; found done by the holder
     assert time.monotonic() - t0 < 20 and holder.wait() == 0
     (out / "cell.json").unlink()
     holder = _holder(out / "evaluate", 60)  # the train runs, its evaluate finds a busy folder
-    with pytest.raises(sweep.CellBusy, match=f"evaluate exited with 2: .*pid {holder.pid}"):
-        sweep.execute_cell(cfg)
+    with pytest.raises(sweep_cells.CellBusy, match=f"evaluate exited with 2: .*pid {holder.pid}"):
+        sweep_cells.execute_cell(cfg, main)
     holder.kill()
     holder.wait()
     assert (out / "checkpoint.pt").is_file() and not (out / "cell.json").exists()
-    assert sweep.execute_cell(cfg)["status"] == "done"  # the retry: free now
+    assert sweep_cells.execute_cell(cfg, main)["status"] == "done"  # the retry: free now
     busy = pickle.loads(pickle.dumps(RunFolderBusy(out, "pid 7", out / ".uavswarm.lock")))
     assert busy.holder == "pid 7" and str(busy).startswith(f"{out} is in use")
 
@@ -363,12 +363,56 @@ def sweep_cmd(out: Path, *argv: str) -> list[str]:
 
 def run_sweep(out: Path, *argv: str, env=None) -> subprocess.CompletedProcess:
     return subprocess.run(sweep_cmd(out, *argv), env=env or ray_env(), capture_output=True,
-                          text=True, timeout=240)
+                          text=True, timeout=timeout(1800))
 
 
 def ray_processes(tmp: str) -> list[int]:
-    """Processes of this user that run in the Ray session whose temp folder is ``tmp``."""
-    return sweep._ours(tmp)
+    """The live processes of the Ray session whose temp folder is ``tmp``: those that run with
+    ``RAY_TMPDIR=tmp`` in their environment or hold a file open under ``tmp`` (the raylet
+    starts Ray's dashboard and runtime-env agents without ``RAY_TMPDIR``; they keep their logs
+    open there).  What the tests look for; the sweep itself leaves its processes to Ray."""
+    tag, root, pids = f"RAY_TMPDIR={tmp}".encode(), tmp.rstrip("/") + "/", []
+    for proc in Path("/proc").glob("[0-9]*"):
+        try:
+            if int(proc.name) == os.getpid() or not _alive(proc):
+                continue
+            if tag in (proc / "environ").read_bytes().split(b"\0") or root.encode() in \
+                    _open_files(int(proc.name)):
+                pids.append(int(proc.name))
+        except OSError:  # it ended meanwhile, or is not ours to read
+            continue
+    return pids
+
+
+def ended(tmp: str, within: float) -> bool:
+    """Whether every process of the Ray session of ``tmp`` has ended, or does within
+    ``within`` seconds.  A killed driver's Ray processes end with it, but for its dashboard and
+    runtime-env agents, which notice that the raylet is gone within about a minute."""
+    t_end = time.monotonic() + within
+    while ray_processes(tmp):
+        if time.monotonic() > t_end:
+            return False
+        time.sleep(1.0)
+    return True
+
+
+def _alive(proc: Path) -> bool:
+    """Whether ``/proc/<pid>`` is a process that has not exited (a zombie has)."""
+    return proc.joinpath("stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+
+
+SESSIONS: list[str] = []
+"""Every Ray temp folder these tests saw (local sweeps' sessions, the test cluster's head)."""
+
+
+@pytest.fixture(scope="module", autouse=True)
+def no_ray_process_left():
+    """After this module: no process of any Ray session it started lives, none of their temp
+    folders is left."""
+    yield
+    left = {tmp: ray_processes(tmp) for tmp in SESSIONS if not ended(tmp, timeout(300))}
+    assert not any(left.values()), f"Ray processes left behind: {left}"
+    assert not [tmp for tmp in SESSIONS if Path(tmp).exists()]
 
 
 def listeners(pids: set[int]) -> list[str]:
@@ -381,12 +425,30 @@ def listeners(pids: set[int]) -> list[str]:
     return found
 
 
-def session_tmp(out: Path, timeout: float = 60.0) -> str:
+def finish(proc: subprocess.Popen, seconds: float) -> str:
+    """The output of a sweep process once it has ended; one still running after ``seconds``
+    seconds is stopped (SIGTERM: Tune and Ray end gracefully; SIGKILL after two minutes more)
+    before the timeout is raised, so that a slow sweep does not outlive its test."""
+    try:
+        return proc.communicate(timeout=seconds)[0]
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.communicate(timeout=timeout(300))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+        raise
+
+
+def session_tmp(out: Path, seconds: float = 600.0) -> str:
     """The local Ray temp folder of the sweep running into ``out`` (its session record)."""
-    t_end = time.monotonic() + timeout
+    t_end = time.monotonic() + timeout(seconds)
     while time.monotonic() < t_end:
         try:
-            return json.loads((out / sweep.SESSION).read_text())["tmp"]
+            tmp = json.loads((out / sweep_ray.SESSION).read_text())["tmp"]
+            SESSIONS.append(tmp)
+            return tmp
         except (OSError, ValueError):
             time.sleep(0.1)
     raise AssertionError("the sweep wrote no session record")
@@ -410,7 +472,7 @@ def swept(tmp_path_factory):
 
     watcher = threading.Thread(target=watch)
     watcher.start()
-    log, _ = proc.communicate(timeout=240)
+    log = finish(proc, timeout(1800))
     watcher.join()
     return {"out": out, "code": proc.returncode, "log": log, "listen": seen, "tmp": tmp}
 
@@ -477,7 +539,7 @@ def test_killed_sweep_continues_without_recomputing_finished_cells(swept, tmp_pa
 
     proc, tmp = start(lambda: done())
     proc.send_signal(signal.SIGTERM)  # at most 2 of the 4 cells run: one at least is left
-    log, _ = proc.communicate(timeout=120)
+    log = finish(proc, timeout(1200))
     assert proc.returncode == 143, log
     assert "run the same command again to continue" in log
     assert not ray_processes(tmp) and not Path(tmp).exists()
@@ -485,7 +547,7 @@ def test_killed_sweep_continues_without_recomputing_finished_cells(swept, tmp_pa
     proc, tmp = start(lambda: any(p.stat().st_mtime > t0 for p in cells.glob("*/*/checkpoint.pt")
                                   if p.parent.parent.name not in first))
     proc.kill()
-    assert proc.wait(timeout=60) == -signal.SIGKILL
+    assert proc.wait(timeout=timeout(600)) == -signal.SIGKILL
     marks = {c: (cells / c / "cell.json").read_bytes() for c in done()}
     starts = {c: (cells / c / "cell.log").read_text().count("$ uavswarm") for c in marks}
     assert first <= set(marks) and len(marks) < 4
@@ -493,7 +555,7 @@ def test_killed_sweep_continues_without_recomputing_finished_cells(swept, tmp_pa
     assert res.returncode == 0, res.stdout + res.stderr
     progress = [ln for ln in res.stdout.splitlines() if re.match(r"sweep \d+:\d\d: ", ln)]
     assert f"4/4 done ({len(marks)} from before)" in progress[-1]
-    assert not ray_processes(tmp) and not Path(tmp).exists()  # the killed run's leftovers
+    assert ended(tmp, timeout(300)) and not Path(tmp).exists()  # the killed run's
     for c in CELLS:
         if c in marks:  # finished before the last run: not run again
             assert (cells / c / "cell.json").read_bytes() == marks[c]
@@ -519,7 +581,7 @@ def test_failing_cells_are_reported_and_the_others_finish(tmp_path):
     workers = [p for p in ray_processes(tmp) if str(victim).encode() in _open_files(p)]
     assert workers, "no worker runs the victim cell"
     os.kill(workers[0], signal.SIGKILL)
-    log, _ = proc.communicate(timeout=120)
+    log = finish(proc, timeout(1200))
     assert proc.returncode == 1, log
     assert "cell s0_world.intruders=-1 failed:" in log and "intruders" in log
     assert "cell s0_world.intruders=3 failed:" in log
@@ -553,6 +615,7 @@ def test_two_process_cluster_on_loopback(tmp_path):
     their RAY_TMPDIR), not every Ray process of the user as ``ray stop`` would."""
     head = Path(f"/tmp/uavswarm-test-head-{secrets.token_hex(4)}")  # short: Ray's sockets
     head.mkdir()
+    SESSIONS.append(str(head))
     token = head / "auth_token"
     token.write_text(secrets.token_hex(32))
     env = {**ray_env(), "RAY_TMPDIR": str(head), "RAY_AUTH_TOKEN_PATH": str(token)}
@@ -561,14 +624,15 @@ def test_two_process_cluster_on_loopback(tmp_path):
         subprocess.run([sys.executable, "-m", "ray.scripts.scripts", "start", "--head",
                         f"--port={port}", f"--temp-dir={head}", "--num-cpus=2",
                         "--include-dashboard=false", "--disable-usage-stats"],
-                       env=env, check=True, capture_output=True, timeout=120)
+                       env=env, check=True, capture_output=True, timeout=timeout(600))
         pids = set(ray_processes(str(head)))
         assert pids and all(a.rsplit(":", 1)[0] in ("127.0.0.1", "[::ffff:127.0.0.1]")
                             for a in listeners(pids))
         out = tmp_path / "sw"
         cmd = sweep_cmd(out, "--seeds", "0-1", "--address", f"127.0.0.1:{port}")
         del cmd[cmd.index("--cpus"):cmd.index("--cpus") + 2]
-        res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240)
+        res = subprocess.run(cmd, env=env, capture_output=True, text=True,
+                             timeout=timeout(1800))
         assert res.returncode == 0, res.stdout + res.stderr
         assert f"on the Ray cluster at 127.0.0.1:{port}" in res.stdout
         assert all(json.loads((out / "cells" / f"s{s}" / "cell.json").read_text())["status"]

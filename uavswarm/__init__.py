@@ -14,6 +14,7 @@ from .config import ConfigError, WorldConfig
 from .core import CAUSES, Core, StepResult, random_walk_actions
 from .layout import ObservationLayout, collector_obs_dim, intruder_obs_dim, observation_layout
 from .swarm_env import (
+    AGENT_GROUPS,
     INFO_KEYS,
     UAVSwarmEnv,
     UnknownArgumentError,
@@ -27,17 +28,24 @@ from .vector import CollectorVectorEnv
 from .wrappers import (
     AgentGymEnv,
     CollectorGymEnv,
+    FlyStraight,
     RandomWalk,
     ScriptedAgents,
+    collectors_env,
+    collectors_parallel_env,
+    resolve_intruder_policy,
+    with_intruders,
     with_random_intruders,
 )
 
 uavswarm_v0.register()  # pettingzoo.make("parallel" | "aec", "uavswarm/uavswarm_v0")
 _wrappers.register()  # gymnasium.make / make_vec("uavswarm/Collector-v0")
 
-__all__ = ["AgentGymEnv", "CAUSES", "CollectorGymEnv", "CollectorVectorEnv", "ConfigError", "Core",
-           "INFO_KEYS", "ObservationLayout", "RandomWalk", "ScriptedAgents", "StepResult", "Task",
-           "TaskSampler", "UAVSwarmEnv", "UnknownArgumentError", "WorldConfig",
-           "collector_obs_dim", "env", "global_state", "intruder_obs_dim", "load_tasks",
-           "observation_layout", "parallel_env", "random_walk_actions", "raw_env", "save_tasks",
-           "uavswarm_v0", "with_random_intruders"]
+__all__ = ["AGENT_GROUPS", "AgentGymEnv", "CAUSES", "CollectorGymEnv", "CollectorVectorEnv",
+           "ConfigError", "Core", "FlyStraight", "INFO_KEYS", "ObservationLayout", "RandomWalk",
+           "ScriptedAgents", "StepResult", "Task", "TaskSampler", "UAVSwarmEnv",
+           "UnknownArgumentError", "WorldConfig", "collector_obs_dim", "collectors_env",
+           "collectors_parallel_env", "env", "global_state", "intruder_obs_dim",
+           "resolve_intruder_policy", "load_tasks", "observation_layout", "parallel_env",
+           "random_walk_actions", "raw_env", "save_tasks", "uavswarm_v0", "with_intruders",
+           "with_random_intruders"]

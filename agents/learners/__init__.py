@@ -9,14 +9,14 @@ joint-center   joint learning in a world whose observation holds the cluster cen
 vanilla        REINFORCE on Task I alone
 maml           exact second-order MAML through I − 1 inner SGD steps
 reptile        Reptile: φ moves towards the adapted parameters
-pursuit        the collector and the intruders learn side by side (``agents.multiagent``)
+pursuit        the collector and the intruders learn side by side (``decentralised``)
 agents         per-agent learners: any of the above but pursuit drives each group of agents
                (``groups``; a scenario's ``[agents]`` table), all in one batched rollout
 =============  ==============================================================================
 
 Intruder groups that meta-learn against a pool of fixed collector policies (``[agents]
 opponents``) are ``intruders.IntruderMeta``, an 'agents' learner without collector groups, run by
-``uavswarm reproduce pursuing_intruders_meta`` (``scenarios.intruder_meta``).
+``uavswarm reproduce pursuing_intruders_meta`` (``scenarios.reproduce_intruder_meta``).
 
 ``make_learner(cfg, train_tasks, TrainConfig(algo=...))`` builds one; each has ``.phi`` (K = 1
 parameters: the collector's), ``.spec``, ``.cfg``, ``.iteration``, ``.step() -> metrics`` and
@@ -69,7 +69,7 @@ def make_learner(cfg: WorldConfig, train_tasks: list[Task] | Sequence[Task], tc:
     if tc.algo == "agents":
         if not groups:
             raise ConfigError("--algo agents needs the agent groups: give the scenario an "
-                              "[agents] table (e.g. collector_0 = \"fomaml\")")
+                              "[agents] table (e.g. datacollector_0 = \"fomaml\")")
         return GroupLearners(cfg, train_tasks, tc, intruders, groups=groups)
     if groups:
         raise ConfigError(f"agent groups are for --algo agents, not {tc.algo!r}")

@@ -25,8 +25,9 @@ held-out collectors against them.
 
 Written: ``report.md``, ``table.csv``, ``diffs.csv`` (the paired differences), ``curve.csv``
 (the collision rate during each adaptation update), ``metrics.jsonl``/``metrics.csv`` (one row
-per iteration), ``training.png`` (the training collision rate, all tasks and per pool member)
-and ``intruders.pt`` (plays in ``uavswarm study … --intruder-checkpoint``).  With ``[adversary]
+per iteration), ``timings.json`` (the clock readings, apart: the files above are the same bytes
+in identical runs), ``training.png`` (the training collision rate, all tasks and per pool
+member) and ``intruders.pt`` (plays in ``uavswarm study … --intruder-policy``).  With ``[adversary]
 seeds`` and no ``--seed``, every seed goes to ``OUT/seed<S>/`` and ``OUT`` gets the summary
 across them: ``report.md`` (the held-out collectors' collision rates, mean ± 95 % CI over the
 seeds, and every goal seed by seed), ``seeds.csv`` and ``adversary.png``.
@@ -47,19 +48,26 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
+from agents.adapt import ci95
+from agents.baselines import Pursuer
+from agents.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from agents.learners.adversary import Adversaries, adapt_adversaries
 from uavswarm.config import ConfigError, plain
 
-from .evaluation import markdown_table, plus_minus, write_csv
-from .intruder_meta import KINDS, METRICS, measure, opponent_path, opponents
+from . import plots
+from .checkpoints import load_for
+from .report import markdown_table, mean_ci, plus_minus, write_csv
+from .reproduce_intruder_meta import KINDS, METRICS, measure, opponent_path, opponents
 from .runfolder import check_outputs, ensure_folder, replacing, write_text
 from .scenario import Scenario, dump_toml
 from .sections import parse_opponents
-from .train import TrainingInterrupted
+from .train import CLOCK_KEYS, TIMINGS, Timings, TrainingInterrupted
 
 INTRUDER_FILE = "intruders.pt"
 FILES = ("report.md", "table.csv", "diffs.csv", "curve.csv", "metrics.csv", "metrics.jsonl",
-         "training.png", INTRUDER_FILE)
+         "training.png", TIMINGS, INTRUDER_FILE)
 SUMMARY_FILES = ("report.md", "seeds.csv", "adversary.png")
 COLUMNS = ("collector", "intruders", "n_tasks", "episodes",
            *[m + s for m in METRICS for s in ("", "_ci")], "collisions_per_encounter",
@@ -83,7 +91,6 @@ def fingerprint(entry: str) -> str:
     that a copy of a checkpoint under another path has the same fingerprint."""
     if not entry.endswith(".pt"):
         return f"builtin:{entry}"
-    from agents.checkpoint import load_checkpoint
     ck = load_checkpoint(opponent_path(entry))
     h = hashlib.sha256()
     for name in sorted(ck.params):
@@ -119,7 +126,6 @@ def check_pools(scn: Scenario) -> tuple[tuple[str, ...], tuple[str, ...]]:
 
 def _exploiter_start(scn: Scenario, entry: str):
     """``(params, spec)`` of the pool checkpoint the league's exploiter starts from."""
-    from .evaluation import load_for
     ld = load_for(opponent_path(entry), scn)
     return ld.phi, ld.spec
 
@@ -127,7 +133,6 @@ def _exploiter_start(scn: Scenario, entry: str):
 # ------------------------------------------------------------------------------ training
 def build(scn: Scenario, seed: int | None):
     """The ``Adversaries`` learner of the scenario (fresh)."""
-    from agents.learners.adversary import Adversaries
     pool, _ = check_pools(scn)
     adv = scn.adversary_config()
     tc = scn.train_config("agents", seed=seed)
@@ -173,14 +178,16 @@ def _signals_stop():
             signal.signal(s, h)
 
 
-def _save(path: Path, learner, scn: Scenario, run: str, seconds: float) -> None:
-    from agents.checkpoint import save_checkpoint
+def _save(path: Path, learner, scn: Scenario, run: str, timings: Timings, seconds: float
+          ) -> None:
+    """The checkpoint, then the clock readings up to its iteration (``timings.json``)."""
     g = learner.groups[0]
     save_checkpoint(path, spec=learner.spec, cfg=learner.cfg, params=learner.phi,
                     learner_state=learner.state_dict(), scenario=scn.to_dict(),
                     meta={"algo": f"adversary {g.algo}", "iteration": learner.iteration,
-                          "role": "intruder", "opponents": list(learner.fixed), "run": run,
-                          "train_seconds": seconds})
+                          "role": "intruder", "opponents": list(learner.fixed), "run": run})
+    timings.rows = [r for r in timings.rows if r["iteration"] <= learner.iteration]
+    timings.save(seconds)
 
 
 def _read_rows(path: Path, upto: int) -> list[dict]:
@@ -199,14 +206,13 @@ def _read_rows(path: Path, upto: int) -> list[dict]:
 def train_adversaries(scn: Scenario, out: Path, seed: int | None, progress: bool, log
                       ) -> tuple[Any, list[dict], float]:
     """Step 2 of the module docstring: the trained learner (continued from ``out/intruders.pt``
-    when it is this run's), every metric row and the seconds of training in all."""
-    from tqdm import tqdm
-
-    from agents.checkpoint import CheckpointError, load_checkpoint
+    when it is this run's), every metric row and the seconds of training in all.  The clock
+    readings go to ``timings.json`` (``scenarios.train.Timings``), not into the metrics or the
+    checkpoint, so that identical runs write identical bytes there."""
     learner = build(scn, seed)
     path, total = out / INTRUDER_FILE, scn.run.iterations
     run = run_signature(scn, learner)
-    prior = 0.0
+    timings = Timings(out)
     if path.is_file():
         try:
             ck = load_checkpoint(path, learner.spec)
@@ -215,10 +221,11 @@ def train_adversaries(scn: Scenario, out: Path, seed: int | None, progress: bool
             ck = None
         if ck is not None and ck.meta.get("run") == run and ck.learner_state:
             learner.load_state_dict(ck.learner_state)
-            prior = float(ck.meta.get("train_seconds", 0.0))
+            timings = Timings(out, upto=learner.iteration, log=log)
             log(f"continuing {path} from iteration {learner.iteration}")
         elif ck is not None:
             log(f"{path} was trained with other settings; training afresh")
+    prior = timings.seconds or 0.0
     rows = _read_rows(out / "metrics.jsonl", learner.iteration)
     with replacing(out / "metrics.jsonl") as tmp:
         tmp.write_text("".join(json.dumps(plain(r, json=True)) + "\n" for r in rows))
@@ -230,24 +237,26 @@ def train_adversaries(scn: Scenario, out: Path, seed: int | None, progress: bool
         with _signals_stop() as got, open(out / "metrics.jsonl", "a") as fh:
             try:
                 while learner.iteration < total:
-                    m = learner.step()
+                    row = learner.step()
+                    clock = {k: row.pop(k) for k in CLOCK_KEYS if k in row}
                     snapshot = copy.deepcopy(learner.state_dict())
-                    row = {**m, "wall": prior + time.perf_counter() - t0}
+                    timings.add(learner.iteration, clock.get("seconds"),
+                                prior + time.perf_counter() - t0)
                     rows.append(row)
                     fh.write(json.dumps(plain(row, json=True)) + "\n")
                     fh.flush()
                     bar.update(1)
                     if learner.iteration % scn.run.checkpoint_every == 0:
-                        _save(path, learner, scn, run, prior + time.perf_counter() - t0)
+                        _save(path, learner, scn, run, timings, prior + time.perf_counter() - t0)
             except KeyboardInterrupt:
                 learner.load_state_dict(snapshot)
-                _save(path, learner, scn, run, prior + time.perf_counter() - t0)
+                _save(path, learner, scn, run, timings, prior + time.perf_counter() - t0)
                 raise TrainingInterrupted(learner.iteration, path,
                                           got[-1] if got else signal.SIGINT) from None
     finally:
         bar.close()
     seconds = prior + time.perf_counter() - t0
-    _save(path, learner, scn, run, seconds)
+    _save(path, learner, scn, run, timings, seconds)
     return learner, rows, seconds
 
 
@@ -255,10 +264,6 @@ def train_adversaries(scn: Scenario, out: Path, seed: int | None, progress: bool
 def study_table(scn: Scenario, learner, log) -> tuple[list[dict], list[dict], list[dict]]:
     """Step 3 of the module docstring: the table's rows, the adaptation curves' rows and the
     paired differences' rows."""
-    from agents.baselines import Pursuer
-    from agents.learners.adversary import adapt_adversaries
-
-    from .study import _mean_ci
     _, held = check_pools(scn)
     ev, phi = scn.eval, learner.intruder_params()
     tasks = scn.task_set("eval")
@@ -269,7 +274,7 @@ def study_table(scn: Scenario, learner, log) -> tuple[list[dict], list[dict], li
                                      loss_cfg=scn.loss_config(), adversary=learner.adv,
                                      critic=learner.critic)
         curve += [{"collector": name, "update": u, "collision_rate": float(c[u].mean()),
-                   "collision_rate_ci": _mean_ci(list(c[u]))[1]} for u in range(len(c))]
+                   "collision_rate_ci": mean_ci(list(c[u]))[1]} for u in range(len(c))]
         played = {KINDS[0]: {}, KINDS[1]: {"intruders": Pursuer(scn.world)},
                   KINDS[2]: {"intruder_params": phi}, KINDS[3]: {"intruder_params": theta}}
         per = {k: measure(scn, tasks, make, seed=ev.seed, **kw) for k, kw in played.items()}
@@ -277,11 +282,11 @@ def study_table(scn: Scenario, learner, log) -> tuple[list[dict], list[dict], li
             row = {"collector": name, "intruders": k, "n_tasks": len(tasks),
                    "episodes": ev.eval_episodes, "updates": ev.updates if k == KINDS[3] else 0}
             for m, key in (*METRICS.items(), ("collisions_per_encounter",) * 2):
-                row[m], row[m + "_ci"] = _mean_ci(list(res[key]))
+                row[m], row[m + "_ci"] = mean_ci(list(res[key]))
             rows.append(row)
         hit = {k: per[k]["cause_collision"] for k in KINDS}
         for label, (a, b, f) in DIFFS.items():
-            mean, ci = _mean_ci(list(hit[a] - f * hit[b]))
+            mean, ci = mean_ci(list(hit[a] - f * hit[b]))
             diffs.append({"collector": name, "difference": label, "mean": mean, "ci": ci,
                           "holds": bool(mean - ci > 0)})
         log(f"{name}: " + ", ".join(f"{k} {100 * per[k]['cause_collision'].mean():.1f} %"
@@ -366,7 +371,6 @@ def summarize(runs: dict[int, dict]) -> tuple[list[dict], list[dict]]:
 
 
 def _across(values: list[float]) -> tuple[float, float]:
-    from agents.adapt import ci95
     v = np.asarray(values, np.float64)
     return float(v.mean()), ci95(v)
 
@@ -412,9 +416,8 @@ def summary_markdown(scn: Scenario, runs: dict[int, dict], rows: list[dict], goa
 def seeds_figure(rows: list[dict], path: Path, title: str = "") -> Path:
     """Per held-out collector (panels): the collision rate under each intruder kind, the mean
     over the seeds as a bar and every seed as a dot with its CI over tasks."""
-    from .plots import _figure, _save
     held = list(dict.fromkeys(r["collector"] for r in rows))
-    fig, axes = _figure(2.8 * len(held), 3.6, 1, len(held), sharey=True)
+    fig, axes = plots.figure(2.8 * len(held), 3.6, 1, len(held), sharey=True)
     for ax, c in zip(axes[0], held):
         for i, k in enumerate(KINDS):
             mine = [r for r in rows if r["collector"] == c and r["intruders"] == k]
@@ -430,15 +433,14 @@ def seeds_figure(rows: list[dict], path: Path, title: str = "") -> Path:
     axes[0, 0].set_ylabel("collision rate (%)")
     if title:
         fig.suptitle(title, fontsize=9)
-    return _save(fig, path)
+    return plots.save(fig, path)
 
 
 def training_figure(metrics: list[dict], opponents: list[str], path: Path,
                     title: str = "") -> Path:
     """The collectors' collision rate in every iteration's last rollout (a running mean over
     25 iterations): all tasks, and each pool member's tasks."""
-    from .plots import _figure, _save
-    fig, axes = _figure(6.4, 3.8)
+    fig, axes = plots.figure(6.4, 3.8)
     ax = axes[0, 0]
     it = np.array([r["iteration"] for r in metrics], float)
 
@@ -464,7 +466,7 @@ def training_figure(metrics: list[dict], opponents: list[str], path: Path,
     ax.legend(fontsize=6, ncol=2)
     if title:
         ax.set_title(title, fontsize=9)
-    return _save(fig, path)
+    return plots.save(fig, path)
 
 
 def _algo_text(algo: str, tc) -> str:
