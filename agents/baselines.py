@@ -21,18 +21,27 @@ int64) and are played by ``agents.rollout.rollout`` like any learned policy.
   there (+3).  It bounds what a collector could collect (``benchmarks/oracle_headroom.py``).
 - :class:`Pursuer` (intruder): heads for the nearest UAV it senses (collector or intruder: the
   observation does not tell them apart), else walks randomly.
+
+:func:`intruder_policy` reads any intruder policy (a scripted name, an intruder checkpoint, an
+import path ``package.module:factory`` of the user's own code, a policy object) and checks it
+against the intruders' spaces (:func:`check_fits`): the one reader behind the commands'
+``--intruder-policy`` and the columns of ``uavswarm matrix``.
 """
 
 from __future__ import annotations
 
+import importlib
 import os
+import re
+import sys
 from typing import Any
 
 import numpy as np
 
 from uavswarm.config import ConfigError, WorldConfig
-from uavswarm.core import BORDER_TOLERANCE, Core, random_walk_actions
+from uavswarm.core import BORDER_TOLERANCE, Core, intruder_obs_dim, random_walk_actions
 from uavswarm.layout import observation_layout, sensed_offset
+from uavswarm.tasks import TaskSampler
 from uavswarm.wrappers import resolve_intruder_policy
 
 from .protocol import Policy
@@ -235,28 +244,125 @@ def baseline_collector(name: str, cfg: WorldConfig, core: Core | None = None) ->
 
 
 INTRUDER_POLICIES = ("random_walk", "pursuer")
-"""The intruder policies :func:`intruder_policy` knows by name (besides a checkpoint's path)."""
+"""The intruder policies :func:`intruder_policy` knows by name (besides a checkpoint's path and
+an import path)."""
+IMPORT_PATH = re.compile(r"[A-Za-z_][\w.]*:[A-Za-z_]\w*")
+"""``package.module:factory``: an intruder policy of the user's own code."""
 
 
-def intruder_policy(which: Any, cfg: WorldConfig) -> Any:
-    """An intruder policy for world ``cfg``: a name of ``INTRUDER_POLICIES`` (``"pursuer"``:
-    :class:`Pursuer`), the path of an intruder checkpoint (``.pt``, played greedily, refused
-    when it was trained for another observation layout than this world's intruders'), or
-    what ``uavswarm.resolve_intruder_policy`` takes (a policy object, a factory)."""
-    if isinstance(which, str) and which == "pursuer":
-        return Pursuer(cfg)
-    if isinstance(which, (str, os.PathLike)) and str(which).endswith(".pt"):
-        from .checkpoint import policy_from_checkpoint
-        from .policy import PolicySpec
-        return policy_from_checkpoint(which, greedy=True,
-                                      expect_layout=PolicySpec.for_intruder(cfg).layout)
-    if isinstance(which, str) and which != "random_walk":
+def intruder_policy(which: Any, cfg: WorldConfig, *, greedy: bool = True) -> Any:
+    """The intruder policy ``which`` for world ``cfg``: the one reader of intruder policies,
+    for the commands' ``--intruder-policy`` / ``--intruder-checkpoint``, the columns of
+    ``uavswarm matrix`` and Python callers.  ``which`` is
+
+    - a name of ``INTRUDER_POLICIES``: ``"random_walk"`` (the paper's,
+      ``uavswarm.RandomWalk``; None too) or ``"pursuer"`` (:class:`Pursuer`);
+    - the path of an intruder checkpoint (``.pt``: the ``intruders.pt`` of ``uavswarm train
+      --algo pursuit`` or of a ``uavswarm reproduce`` of intruders), played greedily unless
+      ``greedy=False`` (the commands sample, as the intruders were trained).  A collector's
+      checkpoint is refused, and so is one made for another observation layout than this
+      world's intruders';
+    - an import path ``package.module:factory`` of the user's own code, importable from the
+      working folder (searched first, as ``python -m`` does) or the environment:
+      ``factory(cfg)`` returns the policy (``examples/custom_intruder.py``);
+    - what ``uavswarm.resolve_intruder_policy`` takes: a policy object, or a factory of one.
+
+    Everything but the two scripted policies is checked against the intruders' spaces before it
+    plays (:func:`check_fits`).  Every refusal is one ``ConfigError`` line naming ``which``."""
+    label = os.fspath(which) if isinstance(which, os.PathLike) else which
+    if cfg.intruders == 0:
+        raise ConfigError(f"intruder policy {label!r}: the world has no intruders ([world] "
+                          "intruders = 0)")
+    if which is None or (isinstance(which, str) and which in INTRUDER_POLICIES):
+        return resolve_intruder_policy(Pursuer if which == "pursuer" else which, cfg)
+    if isinstance(which, (str, os.PathLike)) and label.endswith(".pt"):
+        policy = _from_checkpoint(label, cfg, greedy)
+    elif isinstance(which, (str, os.PathLike)):
+        policy = resolve_intruder_policy(_imported(label), cfg, name=label)
+    else:
+        policy = resolve_intruder_policy(which, cfg)
+    check_fits(policy, cfg, label)
+    return policy
+
+
+def _from_checkpoint(path: str, cfg: WorldConfig, greedy: bool) -> Any:
+    """The policy of intruder checkpoint ``path`` (torch is imported here, on first use: the
+    scripted policies need none)."""
+    from .checkpoint import CheckpointError, load_checkpoint, policy_from_checkpoint
+    from .policy import PolicySpec
+    try:
+        return policy_from_checkpoint(path, greedy=greedy,
+                                      expect_layout=PolicySpec.for_intruder(cfg))
+    except CheckpointError as e:
+        ck = load_checkpoint(path)  # a missing or corrupt file keeps its own one-line error
+        if ck.spec.layout.startswith("collector/") or ck.meta.get("role") == "collector":
+            raise ConfigError(f"intruder policy {path!r} is a collector's checkpoint "
+                              f"(observation layout {ck.spec.layout!r}), not an intruder "
+                              "policy: give an intruders.pt (e.g. of uavswarm reproduce "
+                              "pursuing_adversary)") from None
+        raise ConfigError(f"intruder policy {path!r} does not fit this world's intruders: "
+                          f"{e}") from None
+
+
+def _imported(spec: str) -> Any:
+    """The factory that import path ``spec`` names, the working folder searched first."""
+    if not IMPORT_PATH.fullmatch(spec):
         raise ConfigError(f"intruder_policy must be one of {', '.join(INTRUDER_POLICIES)}, an "
-                          f"intruder checkpoint's path (.pt), a policy with act(obs, rng) or a "
-                          f"factory of one, got {which!r}")
-    return resolve_intruder_policy(which, cfg)
+                          "intruder checkpoint's path (.pt), an import path "
+                          "package.module:factory, a policy with act(obs, rng) or a factory "
+                          f"of one, got {spec!r}")
+    module, name = spec.split(":")
+    cwd = os.getcwd()
+    added = cwd not in sys.path
+    if added:
+        sys.path.insert(0, cwd)
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as e:
+        raise ConfigError(f"intruder policy {spec!r}: cannot import module {module!r} "
+                          f"({type(e).__name__}: {e})") from None
+    finally:
+        if added:
+            sys.path.remove(cwd)
+    factory = getattr(mod, name, None)
+    if not callable(factory):
+        raise ConfigError(f"intruder policy {spec!r}: module {module!r} has no callable "
+                          f"{name!r}")
+    return factory
 
 
-__all__ = ["Avoider", "BUILTIN_COLLECTORS", "INTRUDER_POLICIES", "NearestGNOracle",
-           "NoTurn", "Pursuer", "RandomCollector", "StraightToGoal", "baseline_collector",
-           "intruder_policy"]
+def check_fits(policy: Any, cfg: WorldConfig, label: Any) -> None:
+    """Refuse ``policy`` (named ``label`` in the error) unless it fits the intruders' spaces of
+    world ``cfg``: a declared ``observation_space`` / ``action_space`` (Gymnasium spaces, e.g.
+    a Stable-Baselines3 model's) must be the intruders' (a ``Box`` of D values, ``Discrete`` of
+    ``intruder_headings``), and ``act`` called once on real intruder observations (a reset of
+    the world, two episodes) must return one integer in ``[0, intruder_headings)`` per row."""
+    D, A = intruder_obs_dim(cfg), cfg.intruder_headings
+    obs_space, act_space = (getattr(policy, a, None) for a in ("observation_space",
+                                                                "action_space"))
+    if obs_space is not None and tuple(getattr(obs_space, "shape", ()) or ()) != (D,):
+        raise ConfigError(f"intruder policy {label!r} declares the observation space "
+                          f"{obs_space}; the intruders observe Box of shape ({D},)")
+    if act_space is not None and getattr(act_space, "n", None) != A:
+        raise ConfigError(f"intruder policy {label!r} declares the action space {act_space}; "
+                          f"the intruders act in Discrete({A})")
+    core = Core(cfg, 2)
+    obs = core.reset(TaskSampler(cfg).sample(1, seed=0)[0], seed=0).intruder_obs.reshape(-1, D)
+    try:
+        got = np.asarray(policy.act(obs, np.random.default_rng(0)))
+    except Exception as e:  # the user's code: its failure, in one line
+        raise ConfigError(f"intruder policy {label!r}: act(obs [{len(obs)}, {D}], rng) failed: "
+                          f"{type(e).__name__}: {e}") from None
+    whole = got.dtype.kind in "iu" or (got.dtype.kind == "f" and np.all(got == np.round(got)))
+    if got.shape != (len(obs),) or not whole or (got.size and (got.min() < 0
+                                                                or got.max() >= A)):
+        values = (f" values in [{got.min()}, {got.max()}]" if got.size and got.dtype.kind
+                  in "iuf" else "")
+        raise ConfigError(f"intruder policy {label!r}: act(obs [{len(obs)}, {D}], rng) returned "
+                          f"shape {list(got.shape)} dtype {got.dtype}{values}; the intruders "
+                          f"need [{len(obs)}] integers in [0, {A})")
+
+
+__all__ = ["Avoider", "BUILTIN_COLLECTORS", "IMPORT_PATH", "INTRUDER_POLICIES",
+           "NearestGNOracle", "NoTurn", "Pursuer", "RandomCollector", "StraightToGoal",
+           "baseline_collector", "check_fits", "intruder_policy"]

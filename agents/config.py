@@ -83,12 +83,14 @@ class LossConfig(Settings):
     (``agents.critic``; centralised training, decentralised execution: the critic exists in
     training only, and adaptation and evaluation never read it or the state); both need
     ``reward_to_go`` and exclude ``baseline``. 'none': the paper's (no state-dependent
-    baseline)."""
+    baseline).  The critic is whoever sets the batch's ``Rollout.values``: the collectors'
+    centralised critic (``agents.critic``) or the intruder team's
+    (``agents.learners.adversary``)."""
     gae_lambda: float = setting(1.0, ge=0, le=1)
-    """λ of generalised advantage estimation on the linear V: the weight of slot t is
+    """λ of generalised advantage estimation on V (linear or critic): the weight of slot t is
     Σ_l (γλ)^l δ_{t+l}, δ_t = r_t + γV(s_{t+1}) − V(s_t) (V = 0 after the last slot: every
-    ending is a termination). 1: the reward-to-go minus V; below 1 needs
-    ``value_baseline = "linear"``."""
+    ending is a termination). 1: the reward-to-go minus V; below 1 needs a
+    ``value_baseline``."""
     collision_coef: float = setting(0.0, ge=0, le=FLOAT32_MAX, why=WHY_FLOAT32)
     """Weight of the collision head's supervised term, ``collision_coef ×`` the binary
     cross-entropy of the taken action's collision logit against "this slot ended the episode
@@ -115,7 +117,7 @@ class LossConfig(Settings):
                               f"baseline: set baseline = false")
         if self.gae_lambda < 1 and self.value_baseline == "none":
             raise ConfigError(f"gae_lambda = {self.gae_lambda!r} needs a value estimate: set "
-                              f"value_baseline = \"linear\"")
+                              f"value_baseline = \"linear\" (or \"critic\")")
 
 
 @dataclass(frozen=True)

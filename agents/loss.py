@@ -20,7 +20,8 @@ regression on (s, s², t/T, (t/T)², (t/T)³, 1) (:func:`linear_value`), and ``g
 weights each slot by the generalised advantage on that V (:func:`gae`, Schulman et al. 2016):
 the credit of a collision then falls on the slots just before it rather than on the whole
 episode.  ``value_baseline="critic"`` subtracts instead the V that a centralised critic fed by
-the global state gave every slot (``agents.critic``, training only; :func:`critic_values`).
+the global state gave every slot (``Rollout.values``: the collectors' ``agents.critic``, the
+intruders' in ``agents.learners.adversary``; training only; :func:`critic_values`).
 With a collision head in ``params`` (``agents.policy``) the head's supervised term
 :func:`collision_loss` is added to each task's loss (``collision_coef``).
 The options are ``agents.config.LossConfig`` (re-exported here).
@@ -105,14 +106,19 @@ def gae(rewards: torch.Tensor, values: torch.Tensor, mask: torch.Tensor, gamma: 
 
 def critic_values(batch: Rollout) -> torch.Tensor:
     """The centralised critic's V ``[K, M, T]`` that a training learner put on ``batch``
-    (``value_baseline = "critic"``, ``agents.critic``); a ``ConfigError`` when there are none:
-    only training has a critic, adaptation and evaluation are decentralised."""
+    (``value_baseline = "critic"``: ``Rollout.values``), detached and 0 on padding; a
+    ``ConfigError`` when there are none (only training has a critic, adaptation and evaluation
+    are decentralised) or when their shape is not the batch's slots'."""
     if batch.values is None:
-        raise ConfigError("value_baseline = 'critic' needs a centralised critic's values, and "
+        raise ConfigError("value_baseline = 'critic' needs a centralised critic's values "
+                          "(Rollout.values), and "
                           "only a training learner has a critic: adaptation and evaluation "
                           "read their own rows only (adapt with value_baseline 'none' or "
                           "'linear')")
-    return batch.values.to(batch.rewards.dtype)
+    if tuple(batch.values.shape) != tuple(batch.mask.shape):
+        raise ConfigError(f"Rollout.values has shape {tuple(batch.values.shape)}, the batch's "
+                          f"slots {tuple(batch.mask.shape)}")
+    return batch.values.detach().to(batch.rewards.dtype) * batch.mask
 
 
 def weights(batch: Rollout, cfg: LossConfig) -> torch.Tensor:

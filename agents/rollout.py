@@ -83,7 +83,8 @@ class Rollout:
             the env's ``state()``) in the slot each agent-episode acted in, for a centralised
             critic in training (``rollout(..., record_state=True)``); None otherwise.
         values: [K, M, T] float32, a centralised critic's V of every slot
-            (``agents.critic``), set by a learner before its loss reads them; None otherwise.
+            (``agents.critic``, ``agents.learners.adversary``), set by a learner before its loss
+            reads them (``agents.loss`` ``value_baseline = "critic"``); None otherwise.
     """
 
     obs: torch.Tensor

@@ -15,13 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from agents.checkpoint import (
-    CheckpointError,
-    load_checkpoint,
-    policy_from_checkpoint,
-)
+from agents.checkpoint import load_checkpoint
 from agents.policy import PolicySpec, n_copies, select
-from agents.protocol import Policy
 from uavswarm.config import ConfigError, WorldConfig
 from uavswarm.tasks import Task, TaskSampler
 
@@ -163,20 +158,6 @@ def choose_tasks(scn: Scenario, n: int | None = None, task_seed: int | None = No
         return TaskSampler(world or scn.world).sample(n or 1, task_seed)
     tasks = scn.task_set(task_set, n if task_set != "figure" else None, world=world)
     return tasks[:n] if n is not None else tasks
-
-
-def intruder_policy(path: str | Path, world: WorldConfig) -> Policy:
-    """The learned intruder policy of checkpoint ``path`` (``--intruder-checkpoint``: a
-    ``--algo pursuit`` run's ``intruders.pt``, a meta-learned one of
-    ``scenarios.reproduce_intruder_meta``), sampling its actions; a missing or corrupt file
-    keeps its own error, one for another observation layout than ``world``'s intruders' is
-    refused."""
-    load_checkpoint(path)
-    try:
-        return policy_from_checkpoint(path, greedy=False,
-                                      expect_layout=PolicySpec.for_intruder(world))
-    except CheckpointError as e:
-        raise ConfigError(f"{path} is not an intruder policy for this world: {e}") from None
 
 
 def collision_mask(scn: Scenario, play: Any) -> float | None:

@@ -1,4 +1,4 @@
-"""The ``uavswarm`` command: train, adapt, evaluate, reproduce, study, render, sweep.
+"""The ``uavswarm`` command: train, adapt, evaluate, reproduce, study, matrix, render, sweep.
 
 Every subcommand takes a scenario (a packaged name such as ``paper`` or a ``.toml`` path; for
 the commands that take a checkpoint, ``--scenario`` defaults to the scenario the checkpoint
@@ -20,8 +20,8 @@ to pay for the copies, so there is no device option.
 
 This module is the command line's face only: it parses, sets torch's threads, hands the parsed
 options to the command's module (``scenarios.train``, ``evaluate``, ``adapt``, ``render``,
-``reproduce``, ``study``, ``sweep``: each one's ``run(args)``) and turns what it raises into
-the one-line error and the exit code.
+``reproduce``, ``study``, ``matrix``, ``sweep``: each one's ``run(args)``) and turns what it
+raises into the one-line error and the exit code.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ import torch
 from agents.config import requested_threads
 from uavswarm.config import ConfigError
 
-from . import adapt, evaluate, render, reproduce, study, sweep, train
+from . import adapt, evaluate, matrix, render, reproduce, study, sweep, train
 from .runfolder import os_error
 from .scenario import TRAIN_ALGOS as ALGO_CHOICES  # the one list
 from .scenario import packaged_scenarios
@@ -54,6 +54,7 @@ examples:
   uavswarm reproduce paper --preset quick --out /tmp/q
   uavswarm study dense_traffic --checkpoint runs/paper/fomaml/checkpoint.pt
   uavswarm train pursuing_intruders --algo pursuit
+  uavswarm study pursuing_intruders --intruder-policy examples.custom_intruder:make
   uavswarm study pursuing_intruders \\
       --intruder-checkpoint runs/pursuing_intruders/pursuit/intruders.pt
   uavswarm render runs/paper/fomaml/checkpoint.pt --task II --updates 20 --gif
@@ -63,6 +64,16 @@ examples:
 scenarios: a path to a .toml file (scenarios/paper.toml comments every key) or a packaged name:
 {names}
 """
+
+
+def _fraction(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}") from None
+    if not 0 <= v <= 1:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}")
+    return v
 
 
 def _nonneg_int(text: str) -> int:
@@ -90,6 +101,21 @@ def _nonneg_float(text: str) -> float:
     if not v >= 0 or v == float("inf"):
         raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text}")
     return v
+
+
+def intruder_options(q: argparse.ArgumentParser, what: str) -> None:
+    """``--intruder-policy SPEC`` and its older spelling for a checkpoint,
+    ``--intruder-checkpoint PATH``: one of them (both are ``args.intruder_policy``), read by
+    ``agents.baselines.intruder_policy``."""
+    g = q.add_mutually_exclusive_group()
+    g.add_argument("--intruder-policy", dest="intruder_policy", default=None, metavar="SPEC",
+                   help=f"the intruder policy for {what}: a scripted name (random_walk, "
+                        "pursuer), an intruder checkpoint (.pt, sampled) or an import path "
+                        "package.module:factory of your own code")
+    g.add_argument("--intruder-checkpoint", dest="intruder_policy", default=None,
+                   metavar="PATH", help="a learned intruder policy (e.g. a pursuit or "
+                                        "pursuing_adversary run's intruders.pt): the same "
+                                        "as --intruder-policy PATH")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -146,6 +172,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "vanilla)")
     t.add_argument("--resume", action="store_true",
                    help="continue the run in OUT from OUT/checkpoint.pt")
+    t.add_argument("--intruder-policy", default=None, metavar="SPEC",
+                   help="the intruders the learner trains among (robust training): a scripted "
+                        "name (random_walk, pursuer), an intruder checkpoint (.pt) or an import "
+                        "path package.module:factory (agents.baselines.intruder_policy)")
+    t.add_argument("--intruder-mix", type=_fraction, default=None, metavar="P",
+                   help="with --intruder-policy: the fraction of training episodes whose "
+                        "intruders play it, the random walk in the others (default 1)")
     t.set_defaults(func=train.run)
 
     def checkpoint_args(q):
@@ -183,9 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="measured episodes per task (default [eval] eval_episodes)")
     e.add_argument("--sample", action="store_true",
                    help="sample actions in the measured episodes instead of greedy")
-    e.add_argument("--intruder-checkpoint", default=None,
-                   help="a learned intruder policy (e.g. a pursuit or pursuing_intruders_meta "
-                        "run's intruders.pt) for every intruder instead of the random walk")
+    intruder_options(e, "every intruder, instead of the random walk")
 
     r = add("reproduce", "train every method and write Figs. 2-4 and Table II",
             "Train meta-DRL, joint learning, joint learning knowing the cluster centre and "
@@ -208,9 +239,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="collector checkpoint (default: the built-in [study] collector)")
     s.add_argument("--collector", choices=COLLECTORS, default=None,
                    help="built-in collector without --checkpoint (default [study] collector)")
-    s.add_argument("--intruder-checkpoint", default=None,
-                   help="a learned intruder policy for intruder_policy = 'learned'")
+    intruder_options(s, "intruder_policy = 'learned'")
     s.set_defaults(func=study.run)
+
+    x = add("matrix", "collision study matrix: collectors x intruder policies x a factor",
+            "Play every collector of the scenario's [matrix] table (rows; several learner "
+            "seeds each) against every intruder policy (columns: scripted names, checkpoints, "
+            "import paths) at every value of one world factor, on the same tasks; mean and "
+            "95% CI, paired differences against the baseline column. Writes OUT/matrix.csv, "
+            "OUT/matrix.md and OUT/matrix.png.")
+    x.add_argument("scenario", help="scenario name or .toml path with a [matrix] table")
+    x.set_defaults(func=matrix.run)
 
     d = add("render", "a checkpoint's trajectory as PNG or animated GIF",
             "Play one greedy episode of a checkpoint on a task (Task I or II, or one drawn "

@@ -19,19 +19,13 @@ from typing import Any
 import numpy as np
 
 from agents.adapt import evaluate
+from agents.baselines import intruder_policy
 from agents.calibration import head_calibration
 from agents.rollout import rollout
 from uavswarm.tasks import Task
 
 from . import plots
-from .checkpoints import (
-    Loaded,
-    checkpoint_scenario,
-    choose_tasks,
-    collision_mask,
-    intruder_policy,
-    load_for,
-)
+from .checkpoints import Loaded, checkpoint_scenario, choose_tasks, collision_mask, load_for
 from .report import fmt_row, text_table, write_csv, write_json
 from .runfolder import check_outputs, hold
 from .scenario import Scenario
@@ -53,12 +47,14 @@ def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: 
                         log=print) -> dict:
     """The Table II protocol for one checkpoint (``uavswarm evaluate``); writes
     ``evaluate.json``, ``evaluate.csv`` (the summary row) and ``evaluate_tasks.csv`` (per
-    task), after checking them (``runfolder.check_outputs``).  ``intruder_checkpoint``: a
-    learned intruder policy (``scenarios.checkpoints.intruder_policy``) plays every intruder,
-    in the adaptation and the measured episodes, instead of the random walk."""
+    task), after checking them (``runfolder.check_outputs``).  ``intruder_checkpoint``: an
+    intruder policy (``--intruder-policy``: a scripted name, an intruder checkpoint, sampled, or
+    an import path; ``agents.baselines.intruder_policy``) plays every intruder, in the
+    adaptation and the measured episodes, instead of the random walk."""
     check_outputs(out, EVALUATE_FILES + CALIBRATION_FILES, inputs=[path, intruder_checkpoint])
     ld = load_for(path, scn)
-    intruders = intruder_policy(intruder_checkpoint, ld.cfg) if intruder_checkpoint else None
+    intruders = (intruder_policy(intruder_checkpoint, ld.cfg, greedy=False)
+                 if intruder_checkpoint else None)
     ev = scn.eval
     settings = {"updates": ev.updates if updates is None else updates,
                 "episodes": ev.episodes if episodes is None else episodes,
@@ -155,5 +151,5 @@ def run(args: argparse.Namespace) -> int:
                             lr=args.lr, episodes=args.episodes, seed=args.seed,
                             task_seed=args.task_seed, eval_episodes=args.eval_episodes,
                             greedy=False if args.sample else None,
-                            intruder_checkpoint=args.intruder_checkpoint)
+                            intruder_checkpoint=args.intruder_policy)
     return 0

@@ -19,7 +19,8 @@ with the date: every other file the command writes is the same bytes in identica
 With several collectors (``[world] collectors`` > 1: ``two_collectors``, ``four_collectors``)
 ``reproduce`` writes the comparison of ``scenarios.reproduce_collectors`` instead; with ``[agents]
 opponents`` (``pursuing_intruders_meta``) the meta-learning intruders' study table of
-``scenarios.reproduce_intruder_meta``.
+``scenarios.reproduce_intruder_meta``, and with an ``[adversary]`` table (``pursuing_adversary``)
+the adversarial intruders' of ``scenarios.reproduce_adversary``.
 
 Decision (docs/model.md §5): every Table II row without "no update" adapts with the Table II
 protocol, vanilla DRL included (the paper does not say; its Figs. 3–4 adapt it too).
@@ -49,6 +50,7 @@ from uavswarm.tasks import Task
 from . import plots
 from .checkpoints import collision_mask, load_for
 from .report import fmt_row, markdown_table, text_table, write_csv, write_json
+from .reproduce_adversary import reproduce_adversary
 from .reproduce_collectors import reproduce_collectors
 from .reproduce_intruder_meta import reproduce_intruder_meta
 from .runfolder import ensure_folder, hold, write_text
@@ -92,9 +94,12 @@ def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bo
     """The paper's §V on ``scn`` (module docstring); with several collectors the comparison of
     ``scenarios.reproduce_collectors`` (per-agent, shared and joint learning against one
     collector); with ``[agents] opponents`` the meta-learning intruders of
-    ``scenarios.reproduce_intruder_meta``.  ``threads``: the torch thread count asked for,
-    given to every training (``scenarios.train.train``: a resumed one continues on its
-    checkpoint's count)."""
+    ``scenarios.reproduce_intruder_meta``, and with an ``[adversary]`` table too the
+    adversarial intruders of ``scenarios.reproduce_adversary``.  ``threads``: the torch thread
+    count asked for, given to every training (``scenarios.train.train``: a resumed one
+    continues on its checkpoint's count)."""
+    if scn.adversary:  # adversarial intruders against a pool of collectors
+        return reproduce_adversary(scn, out, seed=seed, progress=progress, argv=argv, log=log)
     if scn.agents.get("opponents"):  # intruders meta-learning against collector policies
         return reproduce_intruder_meta(scn, out, seed=seed, progress=progress, argv=argv,
                                        log=log)

@@ -21,6 +21,12 @@ top level              ``name`` (letters, digits, ``_.-``: it names the run fold
                        ``intruder_<i>``, ``datacollectors``, ``intruders`` (a learner each) and
                        ``share`` (lists of agents sharing one φ); see
                        :func:`scenarios.sections.parse_agents`
+``[adversary]``        adversarial intruder training beside ``[agents] opponents``: the shaped
+                       pursuit reward, the centralised critic, the speed curriculum and the
+                       league (``agents.adversary_config.AdversaryConfig``;
+                       ``scenarios.reproduce_adversary``)
+``[matrix]``           the collision study matrix of ``uavswarm matrix``: collectors ×
+                       intruder policies × one factor (``scenarios.matrix``)
 ``[reproduce.NAME]``   a preset: tables of overrides that ``--preset NAME`` applies
 =====================  =========================================================================
 
@@ -48,6 +54,7 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from agents.adversary_config import AdversaryConfig
 from agents.config import ALGOS, LossConfig, TrainConfig, check_training_world
 from uavswarm.config import ConfigError, WorldConfig, check_keys, plain, read_toml
 from uavswarm.tasks import Task, TaskSampler
@@ -59,6 +66,7 @@ from .sections import (
     StudyConfig,
     TasksConfig,
     parse_agents,
+    parse_matrix,
 )
 
 if sys.version_info >= (3, 11):
@@ -74,7 +82,8 @@ __all__ = ["PACKAGE_DIR", "TABLES", "TASK_SETS", "TRAIN_ALGOS", "EvalConfig", "R
 PACKAGE_DIR = Path(__file__).resolve().parent
 """Where the packaged scenario files are (package data beside this module; not read through
 ``importlib.resources``, which fails for a namespace-mapped editable install)."""
-TABLES = ("world", "tasks", "train", "eval", "study", "agents", "reproduce")
+TABLES = ("world", "tasks", "train", "eval", "study", "agents", "adversary", "matrix",
+          "reproduce")
 TOP_KEYS = ("name", "description", "extends")
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,99}")
 """What a scenario ``name`` may be: it becomes a folder of ``runs/`` (the default ``--out``), so
@@ -109,6 +118,9 @@ class Scenario:
         presets: ``[reproduce.NAME]`` override tables, by name.
         preset: the preset applied, or ``None``.
         agents: the ``[agents]`` table as written (checked; ``agent_groups()`` reads it).
+        adversary: the ``[adversary]`` table as written (checked; ``adversary_config()``
+            reads it; empty: the scenario has none).
+        matrix: the ``[matrix]`` table as written (checked, ``scenarios.sections.parse_matrix``).
     """
 
     name: str
@@ -123,6 +135,8 @@ class Scenario:
     presets: Mapping[str, Any]
     preset: str | None = None
     agents: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    adversary: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    matrix: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     @classmethod
     def from_dict(cls, raw: Mapping[str, Any], source: str = "<dict>",
@@ -132,19 +146,24 @@ class Scenario:
         world = _in_table("world", lambda: WorldConfig.from_dict(raw.get("world", {})))
         tasks = _in_table("tasks", lambda: TasksConfig.from_dict(raw.get("tasks", {})))
         train, run = _in_table("train", lambda: _split_train(raw.get("train", {})))
-        _in_table("train", lambda: _train_config(train, "fomaml").check_world(world))
         ev = _in_table("eval", lambda: EvalConfig.from_dict(raw.get("eval", {})))
-        _in_table("train", lambda: _check_training(world, train, ev))
+        _in_table("train", lambda: _check_training(world, train, ev, "adversary" in raw))
         study = _in_table("study", lambda: StudyConfig.from_dict(raw.get("study", {})))
         agents = dict(raw.get("agents", {}))
         _in_table("agents", lambda: parse_agents(agents, world.collectors, world.intruders))
+        adversary = dict(raw.get("adversary", {}))
+        _in_table("adversary", lambda: _adversary_table(adversary, agents))
+        matrix = dict(raw.get("matrix", {}))
+        if matrix:
+            _in_table("matrix", lambda: parse_matrix(matrix))
         presets = dict(raw.get("reproduce", {}))
         for pname, ptable in presets.items():
             _check_preset(pname, ptable)
         return cls(name=raw.get("name", _name_of(source)),
                    description=str(raw.get("description", "")), source=source, world=world,
                    tasks=tasks, train=train, run=run, eval=ev, study=study,
-                   presets=presets, preset=preset, agents=agents)
+                   presets=presets, preset=preset, agents=agents, adversary=adversary,
+                   matrix=matrix)
 
     def train_config(self, algo: str, seed: int | None = None, **changes: Any) -> TrainConfig:
         """The ``agents.config.TrainConfig`` of one run of ``algo``."""
@@ -176,6 +195,10 @@ class Scenario:
         """The groups of per-agent learners that ``[agents]`` gives (``()`` without one)."""
         return parse_agents(self.agents, self.world.collectors, self.world.intruders)
 
+    def adversary_config(self) -> AdversaryConfig:
+        """The ``[adversary]`` settings (``AdversaryConfig()`` without the table)."""
+        return AdversaryConfig.from_dict(self.adversary)
+
     def replace(self, **changes: Any) -> Scenario:
         return dataclasses.replace(self, **changes)
 
@@ -188,6 +211,10 @@ class Scenario:
                "study": self.study.to_dict()}
         if self.agents:
             doc["agents"] = plain(self.agents)
+        if self.adversary:
+            doc["adversary"] = plain(self.adversary)
+        if self.matrix:
+            doc["matrix"] = plain(self.matrix)
         return doc
 
     def task_sets(self, world: WorldConfig | None = None) -> dict[str, list[Task]]:
@@ -214,6 +241,17 @@ class Scenario:
         second = next((t for t in cands[1:] if t.n_gns != first.n_gns and np.linalg.norm(
             t.cluster_center - first.cluster_center) >= L / 3), cands[1])
         return [first, second]
+
+
+def _adversary_table(table: Mapping[str, Any], agents: Mapping[str, Any]) -> AdversaryConfig:
+    """``[adversary]`` checked: its keys and values, and the ``[agents] opponents`` it trains
+    against."""
+    adv = AdversaryConfig.from_dict(table)
+    if table and not agents.get("opponents"):
+        raise ConfigError("[adversary] trains intruders against a pool of collectors: give "
+                          "[agents] opponents and test_opponents (e.g. the "
+                          "pursuing_adversary scenario)")
+    return adv
 
 
 def _check_top_level(raw: Mapping[str, Any]) -> None:
@@ -267,14 +305,17 @@ def _split_train(table: Mapping[str, Any]) -> tuple[dict[str, Any], RunConfig]:
     return train, run
 
 
-def _check_training(world: WorldConfig, train: Mapping[str, Any], ev: EvalConfig) -> None:
+def _check_training(world: WorldConfig, train: Mapping[str, Any], ev: EvalConfig,
+                    adversary: bool = False) -> None:
     """The rules between ``[train]`` and the other tables: the training world is a valid world
     (``agents.config.check_training_world``: e.g. no team reward with one collector), and the
-    centralised critic stays out of adaptation (``[eval] adapt_loss = "train"`` would adapt
-    with it, and adaptation is decentralised)."""
+    collectors' centralised critic stays out of adaptation (``[eval] adapt_loss = "train"``
+    would adapt with it, and a collector adapts from its own rows).  With an ``[adversary]``
+    table ``[train]`` trains the intruders, whose meta-test adaptation to a collector is the
+    adversary's own learning and keeps its critic (``agents.learners.adversary``)."""
     tc = _train_config(train, "fomaml")
     check_training_world(world, tc)
-    if tc.loss.value_baseline == "critic" and ev.adapt_loss == "train":
+    if tc.loss.value_baseline == "critic" and ev.adapt_loss == "train" and not adversary:
         raise ConfigError("loss.value_baseline = 'critic' is a centralised critic for training "
                           "only, and [eval] adapt_loss = 'train' would adapt with it: set "
                           "adapt_loss = \"paper\" (each agent adapts from its own rows)")

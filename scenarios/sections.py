@@ -1,8 +1,9 @@
 """The tables of a scenario file that are neither the world nor the learner: ``[tasks]``, the
 run's keys of ``[train]``, ``[eval]`` and ``[study]``, as frozen dataclasses validated field by
 field (``uavswarm.config.setting``) on construction; and :func:`check_options`, which holds the
-command-line options that stand for one of their keys to that key's rules; and
-:func:`parse_agents`, the ``[agents]`` table (which learner drives which agent)."""
+command-line options that stand for one of their keys to that key's rules;
+:func:`parse_agents`, the ``[agents]`` table (which learner drives which agent); and
+:func:`parse_matrix`, the ``[matrix]`` table of ``uavswarm matrix``."""
 
 from __future__ import annotations
 
@@ -24,6 +25,8 @@ from uavswarm.config import (
     WHY_MEMORY,
     ConfigError,
     Settings,
+    WorldConfig,
+    check_keys,
     check_value,
     setting,
 )
@@ -337,3 +340,80 @@ def _shared_groups(share: Any, algo: Mapping[str, str]) -> list[list[str]]:
             raise ConfigError(f"share {s!r}: agents sharing parameters need one role and one "
                               f"learner, got {sorted(kinds)}")
     return share
+
+
+# ------------------------------------------------------------------------------ [matrix]
+MATRIX_FACTORS = ("sensing_range", "intruders", "intruder_step")
+MATRIX_KEYS = ("factor", "values", "tasks", "episodes", "seeds", "baseline", "collectors",
+        "intruders")
+MATRIX_METRICS = {"collision_rate": "cause_collision", "data_collected": "data_collected",
+           "success_rate": "success_rate"}
+
+
+@dataclass(frozen=True)
+class Matrix:
+    """The ``[matrix]`` table of ``uavswarm matrix``, checked (``scenarios.matrix`` describes
+    every key)."""
+
+    factor: str
+    values: tuple
+    tasks: int
+    episodes: int
+    seeds: tuple[int, ...]
+    baseline: str
+    collectors: dict[str, tuple[str, ...]]
+    intruders: dict[str, tuple[str, ...]]
+
+
+def _matrix_members(table: Any, key: str) -> dict[str, tuple[str, ...]]:
+    if not isinstance(table, Mapping) or not table:
+        raise ConfigError(f"[matrix.{key}] must be a table of label = [entries], e.g. "
+                          f'"avoider" = ["avoider"]')
+    out = {}
+    for label, v in table.items():
+        if isinstance(v, str):
+            v = [v]
+        if not isinstance(v, list) or not v or not all(isinstance(e, str) for e in v):
+            raise ConfigError(f"[matrix.{key}] {label!r} = {v!r}: a list of entries")
+        out[str(label)] = tuple(v)
+    return out
+
+
+def _matrix_int(raw: Mapping, key: str, default: int) -> int:
+    v = raw.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+        raise ConfigError(f"[matrix] {key} must be a positive integer, got {v!r}")
+    return v
+
+
+def parse_matrix(raw: Mapping[str, Any]) -> Matrix:
+    """``[matrix]`` checked; every error names the key and the value."""
+    if not raw:
+        raise ConfigError("the scenario has no [matrix] table (see scenarios.matrix, e.g. the "
+                          "adversary_matrix scenario)")
+    check_keys(raw, MATRIX_KEYS, "[matrix]")
+    factor = raw.get("factor")
+    if factor not in MATRIX_FACTORS:
+        raise ConfigError(f"[matrix] factor must be one of {', '.join(MATRIX_FACTORS)}, got "
+                          f"{factor!r}")
+    values = raw.get("values")
+    if not isinstance(values, list) or not values:
+        raise ConfigError(f"[matrix] values must be a list of {factor} values, got {values!r}")
+    seeds = raw.get("seeds", [0])
+    if not isinstance(seeds, list) or not seeds or not all(
+            isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds):
+        raise ConfigError(f"[matrix] seeds must be a list of seeds >= 0, got {seeds!r}")
+    m = Matrix(factor, tuple(values), _matrix_int(raw, "tasks", 50),
+               _matrix_int(raw, "episodes", 10), tuple(seeds),
+               str(raw.get("baseline", "random walk")),
+               _matrix_members(raw.get("collectors"), "collectors"),
+               _matrix_members(raw.get("intruders"), "intruders"))
+    for v in m.values:  # each a valid value of the factor (the world's own checks)
+        try:
+            WorldConfig().replace(**{factor: v})
+        except ConfigError as e:
+            raise ConfigError(f"[matrix] values: {factor} = {v!r}: {e}") from None
+    if m.baseline not in m.intruders:
+        raise ConfigError(f"[matrix] baseline = {m.baseline!r} is not a column of "
+                          f"[matrix.intruders] ({', '.join(m.intruders)})")
+    return m

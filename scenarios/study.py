@@ -3,7 +3,8 @@
 One factor at a time is swept around the scenario's world — the number of intruders, their
 step, the sensing range (0 m: blind), the collision check (``swept``/``endpoint``) and the
 intruders' policy (the paper's random walk, the scripted :class:`~agents.baselines.Pursuer`, or
-a learned policy from ``--intruder-checkpoint``) — and every cell is played over every seed:
+``learned``: any policy of ``--intruder-policy``, a checkpoint's sampled or the user's own code,
+read by ``agents.baselines.intruder_policy``) — and every cell is played over every seed:
 ``tasks`` tasks drawn from the seed, ``episodes`` episodes each, greedy collector.
 
 The collector is a checkpoint's φ played directly, without adaptation (``--checkpoint``), or a
@@ -42,7 +43,7 @@ import numpy as np
 from tqdm import tqdm
 
 from agents.adapt import unsensed_collisions
-from agents.baselines import Pursuer, baseline_collector
+from agents.baselines import Pursuer, baseline_collector, intruder_policy
 from agents.policy import TorchPolicy
 from agents.protocol import Policy
 from agents.rollout import rollout
@@ -51,7 +52,7 @@ from uavswarm.core import Core
 from uavswarm.tasks import TaskSampler
 
 from . import plots
-from .checkpoints import collision_mask, intruder_policy, load_for
+from .checkpoints import collision_mask, load_for
 from .report import markdown_table, mean_ci, plus_minus, text_table, write_csv
 from .runfolder import check_outputs, hold, write_text
 from .scenario import Scenario, StudyConfig, dump_toml, load_scenario
@@ -103,10 +104,12 @@ def run_study(scn: Scenario, out: Path, *, checkpoint: str | None = None,
     t0 = time.perf_counter()
     st = scn.study
     seeds = list(st.seeds) if seeds is None else seeds
-    players = _players(scn, checkpoint, intruder_checkpoint or st.intruder_checkpoint or None)
-    notes = []
+    icp = intruder_checkpoint or st.intruder_checkpoint or None
+    players = _players(scn, checkpoint, icp)
+    notes = [f"intruder_policy 'learned': {icp}"] if icp and "learned" in st.intruder_policy \
+        else []
     if "learned" in st.intruder_policy and players.learned is None:
-        notes.append("intruder_policy 'learned' skipped: no --intruder-checkpoint given")
+        notes.append("intruder_policy 'learned' skipped: no --intruder-policy given")
     rows = _sweep(st, players, seeds, progress)
     out.mkdir(parents=True, exist_ok=True)
     write_csv(out / "study.csv", rows, COLUMNS)
@@ -126,8 +129,8 @@ def run_study(scn: Scenario, out: Path, *, checkpoint: str | None = None,
 
 def _players(scn: Scenario, checkpoint: str | None, icp: str | None) -> Players:
     """The collector (a checkpoint's φ played greedily, or the built-in one), the built-in
-    baselines, and the learned intruder policy of ``icp`` (sampled), refused unless it fits
-    the world."""
+    baselines, and the ``learned`` intruder policy of ``icp`` (a checkpoint's sampled), refused
+    unless it fits the world."""
     if checkpoint:
         ld = load_for(checkpoint, scn)
         if ld.agents is not None:  # the study plays one policy for every collector
@@ -146,7 +149,7 @@ def _players(scn: Scenario, checkpoint: str | None, icp: str | None) -> Players:
         players.collectors.setdefault(name, partial(baseline_collector, name))
         players.who.setdefault(name, BASELINE_TEXT[name])
     if icp:
-        players.learned = intruder_policy(icp, players.world)
+        players.learned = intruder_policy(icp, players.world, greedy=False)
     return players
 
 
@@ -259,6 +262,6 @@ def run(args: argparse.Namespace) -> int:
         scn = scn.replace(study=dataclasses.replace(scn.study, collector=args.collector))
     with hold(args.out or Path("runs", scn.name, "study")) as out:
         run_study(scn, out, checkpoint=args.checkpoint,
-                  intruder_checkpoint=args.intruder_checkpoint,
+                  intruder_checkpoint=args.intruder_policy,
                   seeds=None if args.seed is None else [args.seed], progress=not args.quiet)
     return 0

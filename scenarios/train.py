@@ -69,10 +69,12 @@ from tqdm import tqdm
 
 from agents import learners
 from agents.adapt import evaluate
+from agents.baselines import intruder_policy
 from agents.checkpoint import load_checkpoint, non_finite, save_checkpoint
 from agents.config import PPO_ALGOS, requested_threads, torch_threads
 from agents.learners.base import starting_phi
 from agents.learners.ppo import require_torchrl
+from agents.mixture import EpisodeMixture
 from agents.policy import PolicySpec
 from uavswarm.config import ConfigError
 from uavswarm.tasks import Task, load_tasks, save_tasks
@@ -315,7 +317,8 @@ def checkpoint_meta(scn: Scenario, algo: str, learner, iterations: int, extra: d
 def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None = None,
           seed: int | None = None, resume: bool = False, progress: bool = True,
           log: Callable[[str], None] = print, make_learner=None,
-          threads: int | tuple[str, int] | None = None) -> TrainResult:
+          threads: int | tuple[str, int] | None = None, intruder_policy: str | None = None,
+          intruder_mix: float | None = None) -> TrainResult:
     """Train ``algo`` on ``scn`` into ``out`` (see the module docstring), holding ``out``
     (``scenarios.runfolder.hold``) from the checks to the last write.
 
@@ -330,6 +333,11 @@ def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None =
             one on the count its checkpoint records.  A resume asked for on another count than
             the recorded one is a ``ConfigError``: it would continue a different run.  The
             count is set for the run and torch's previous one restored after.
+        intruder_policy: the intruders the learner trains among (``--intruder-policy``: what
+            ``agents.baselines.intruder_policy`` reads, a checkpoint's sampled; default the
+            world's random walk), in a fraction ``intruder_mix`` of the training episodes
+            (``agents.mixture``; default 1: all); validation keeps the random walk.  Both are
+            kept in the checkpoint's meta, and a run resumes only with the same.
 
     Raises ``TrainingInterrupted`` after saving a checkpoint on Ctrl-C or SIGTERM, and
     ``TrainingDiverged`` when an iteration produces non-finite parameters.
@@ -337,7 +345,8 @@ def train(scn: Scenario, algo: str, out: str | Path, *, iterations: int | None =
     out = Path(out)
     total = _check_request(scn, algo, out, iterations, resume)
     with hold(out, log=log):
-        run = _start(scn, algo, out, total, seed, resume, log, make_learner, threads)
+        run = _start(scn, algo, out, total, seed, resume, log, make_learner, threads,
+                     (intruder_policy, intruder_mix))
         with torch_threads(run.threads), _stop_on_signals(log) as stop:
             run.loop(stop, progress)
     learner = run.learner
@@ -402,8 +411,19 @@ def _scenario_text(scn: Scenario, out: Path) -> str | None:
     return text
 
 
+def _training_intruders(scn: Scenario, spec: str | None, mix: float | None):
+    """The ``intruders`` a learner is built with for ``--intruder-policy spec`` (in a fraction
+    ``mix`` of the episodes), and the meta entries that record them."""
+    if spec is None:
+        return None, {}
+    policy = intruder_policy(spec, scn.world, greedy=False)
+    if mix is not None and mix < 1:
+        policy = EpisodeMixture(scn.world, policy, mix)
+    return policy, {"intruder_policy": spec, "intruder_mix": 1.0 if mix is None else mix}
+
+
 def _start(scn: Scenario, algo: str, out: Path, total: int, seed: int | None, resume: bool,
-           log: Callable[[str], None], make_learner, threads) -> _Run:
+           log: Callable[[str], None], make_learner, threads, intruders=(None, None)) -> _Run:
     """Inside the held folder: the checks that read it, then the learner (resumed if asked),
     the task sets, ``scenario.toml`` and the metrics (the rows up to the checkpoint kept)."""
     make_learner = make_learner or learners.make_learner
@@ -414,11 +434,14 @@ def _start(scn: Scenario, algo: str, out: Path, total: int, seed: int | None, re
     tc = scn.train_config(algo, seed=seed)
     sets = prepare_tasks(scn, out, check_existing=resume)
     groups = {"groups": scn.agent_groups()} if algo == "agents" else {}
+    policy, imeta = _training_intruders(scn, *intruders)
+    if policy is not None:
+        groups["intruders"] = policy
     learner = make_learner(scn.world, sets[learners.LEARNERS[algo].task_set], tc, **groups)
     prior_seconds, stored_threads = 0.0, None
     timings = Timings(out)
     if resume:
-        prior_seconds, stored_threads = _resume(learner, out / CHECKPOINT, scn, algo)
+        prior_seconds, stored_threads = _resume(learner, out / CHECKPOINT, scn, algo, imeta)
         timings = Timings(out, upto=learner.iteration, log=log)
         prior_seconds = prior_seconds if timings.seconds is None else timings.seconds
     n_threads = _run_threads(out / CHECKPOINT, stored_threads, threads)
@@ -430,7 +453,7 @@ def _start(scn: Scenario, algo: str, out: Path, total: int, seed: int | None, re
     metrics = MetricsLog(out, [r for r in rows if r.get("iteration", 0) <= learner.iteration])
     return _Run(scn, algo, out, total, learner, sets["validation"], prior_seconds, metrics,
                 saved_at=learner.iteration if resume else None, threads=n_threads,
-                timings=timings)
+                timings=timings, meta=imeta)
 
 
 def _run_threads(ckpt_path: Path, stored: int | None, threads) -> int:
@@ -459,7 +482,8 @@ def _with_defaults(kind, table):
         return table
 
 
-def _resume(learner, ckpt_path: Path, scn: Scenario, algo: str) -> tuple[float, int | None]:
+def _resume(learner, ckpt_path: Path, scn: Scenario, algo: str, imeta: dict
+            ) -> tuple[float, int | None]:
     """Restore ``learner`` from the checkpoint of the run being resumed, after checking that it
     is a run of the same algo, [train] configuration, [world] and [tasks]; returns the training
     seconds that a checkpoint of an older version recorded (0 otherwise: ``timings.json``
@@ -468,6 +492,11 @@ def _resume(learner, ckpt_path: Path, scn: Scenario, algo: str) -> tuple[float, 
     meta = ck.meta or {}
     if meta.get("algo") != algo:
         raise ConfigError(f"{ckpt_path} is a run of --algo {meta.get('algo')}, not {algo}")
+    for key in ("intruder_policy", "intruder_mix"):
+        if meta.get(key) != imeta.get(key):
+            raise ConfigError(f"{ckpt_path} was trained with {key} {meta.get(key)!r}, this "
+                              f"run has {imeta.get(key)!r}; resume with the same "
+                              "--intruder-policy and --intruder-mix")
     if _with_defaults(type(learner.tc), meta.get("train_config")) != learner.tc.to_dict():
         raise ConfigError(f"{ckpt_path} was trained with another [train] configuration; "
                           "resume with the scenario and --seed the run was started with")
@@ -544,11 +573,12 @@ class _Run:
     def __init__(self, scn: Scenario, algo: str, out: Path, total: int, learner,
                  val_tasks: Sequence[Task], prior_seconds: float, metrics: MetricsLog,
                  saved_at: int | None = None, threads: int = 1,
-                 timings: Timings | None = None) -> None:
+                 timings: Timings | None = None, meta: dict | None = None) -> None:
         self.scn, self.algo, self.out, self.total, self.learner = scn, algo, out, total, learner
         self.threads, self.timings = threads, timings or Timings(out)
         self.val_tasks, self.prior_seconds, self.metrics = val_tasks, prior_seconds, metrics
         self.ckpt_path, self.saved_at = out / CHECKPOINT, saved_at
+        self.meta = dict(meta or {})  # what the run trains among (--intruder-policy)
         self.validation = [{k: r[k] for k in ("iteration", *VAL_KEYS) if k in r}
                            for r in metrics.rows if "val_reward" in r]
         self.last_val = self.validation[-1]["val_reward"] if self.validation else float("nan")
@@ -563,7 +593,8 @@ class _Run:
         mark of a complete save), shielded from signals."""
         learner, scenario = self.learner, self.scn.to_dict()
         meta = checkpoint_meta(self.scn, self.algo, learner, self.total,
-                               {"validation": self.validation, "threads": self.threads})
+                               {**self.meta, "validation": self.validation,
+                                "threads": self.threads})
         with stop.shield():
             for name, (spec, params, extra) in learner.extra_policies().items():
                 save_checkpoint(self.out / name, spec=spec, cfg=learner.cfg, params=params,
@@ -655,11 +686,14 @@ def run(args: argparse.Namespace) -> int:
     line."""
     scn = load_scenario(args.scenario, args.overrides, args.preset)
     out = args.out or Path("runs", scn.name, args.algo)
+    if args.intruder_mix is not None and args.intruder_policy is None:
+        raise ConfigError("--intruder-mix needs --intruder-policy")
     check_learner_settings(scn, args.algo)  # before the folder exists: a refusal writes nothing
     with hold(out):
         res = train(scn, args.algo, out, iterations=args.iterations, seed=args.seed,
                     resume=args.resume, progress=not args.quiet, log=print,
-                    threads=requested_threads(args.threads))
+                    threads=requested_threads(args.threads),
+                    intruder_policy=args.intruder_policy, intruder_mix=args.intruder_mix)
         try:
             plots.training_figure(read_metrics(out / "metrics.jsonl"), out / "training.png",
                                   title=f"{args.algo} on {scn.name}")

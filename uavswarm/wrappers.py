@@ -71,28 +71,37 @@ class FlyStraight:
         return "FlyStraight()"
 
 
-def resolve_intruder_policy(which: Any, cfg: WorldConfig) -> Any:
+def resolve_intruder_policy(which: Any, cfg: WorldConfig, *, name: str | None = None) -> Any:
     """An intruder policy for world ``cfg`` from ``which``: ``"random_walk"`` or None (the
     paper's, :class:`RandomWalk`), any object with ``act(obs, rng)`` (returned as it is), or a
     factory called with ``cfg`` that returns one (a class such as ``agents.baselines.Pursuer``).
+    A factory that raises, or returns no policy, is one ``ConfigError`` line naming it
+    (``name``, e.g. the import path it was read from; default its ``repr``), the factory's own
+    exception chained.
 
-    The world does not import the learners (``agents``): scripted policies by name and
-    checkpoints' paths are read by ``agents.baselines.intruder_policy``, which gives a policy
-    to pass here."""
+    The world does not import the learners (``agents``): scripted policies by name, checkpoints'
+    paths and import paths are read by ``agents.baselines.intruder_policy``, which gives a
+    policy to pass here."""
     if which is None or (isinstance(which, str) and which == "random_walk"):
         return RandomWalk(cfg)
     if callable(getattr(which, "act", None)) and not isinstance(which, type):
         return which
     if callable(which):
-        policy = which(cfg)
+        label = repr(which if name is None else name)
+        factory = getattr(which, "__name__", type(which).__name__)
+        try:
+            policy = which(cfg)
+        except Exception as e:  # the caller's code: its failure, in one line
+            raise ConfigError(f"intruder_policy {label}: {factory}(cfg) failed: "
+                              f"{type(e).__name__}: {e}") from e
         if not callable(getattr(policy, "act", None)):
-            raise ConfigError(f"intruder_policy {which!r} returned {policy!r}, which has no "
-                              "act(obs, rng)")
+            raise ConfigError(f"intruder_policy {label}: {factory}(cfg) returned "
+                              f"{type(policy).__name__}, which has no act(obs, rng)")
         return policy
     raise ConfigError(f"intruder_policy must be 'random_walk', a policy with act(obs, rng) or a "
                       f"factory called with the world (e.g. agents.baselines.Pursuer), got "
-                      f"{which!r}; a scripted name or a checkpoint's path is read by "
-                      "agents.baselines.intruder_policy(name_or_path, cfg)")
+                      f"{which!r}; a scripted name, a checkpoint's path or an import path is "
+                      "read by agents.baselines.intruder_policy(which, cfg)")
 
 
 class ScriptedAgents(BaseParallelWrapper):

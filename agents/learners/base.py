@@ -229,7 +229,7 @@ class Learner(LearnerBase):
 
     def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc: TrainConfig,
                  intruders: IntruderPolicies = None, *, spec: PolicySpec | None = None,
-                 init_seed: int | None = None) -> None:
+                 init_seed: int | None = None, critic: bool = True) -> None:
         super().__init__(cfg, train_tasks, tc, intruders)
         self.spec = spec or PolicySpec.for_collector(self.cfg, tc.hidden, tc.collision_hidden,
                                                      tc.collision_beta)
@@ -239,7 +239,7 @@ class Learner(LearnerBase):
             self.phi = starting_phi(tc.init_checkpoint, self.spec)
         self._cores: dict[int, Core] = {}
         self.optimiser = self._setup()
-        self.critic = None if tc.loss.value_baseline != "critic" else Critic(
+        self.critic = None if not critic or tc.loss.value_baseline != "critic" else Critic(
             self.cfg, self.spec.obs_dim, tc.critic_hidden, tc.critic_lr, tc.critic_steps,
             seed=np.random.SeedSequence([tc.seed if init_seed is None else init_seed,
                                          CRITIC_STREAM]).generate_state(1)[0])

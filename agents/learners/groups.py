@@ -118,7 +118,8 @@ def check_groups(groups: Sequence[Group], cfg: WorldConfig, tc: TrainConfig,
         raise ConfigError(f"collectors {missing} are in no group: every collector needs a "
                           "learner (a scenario whose [agents] table names opponents is run by "
                           "`uavswarm reproduce`, agents.learners.intruders)")
-    if tc.loss.value_baseline == "critic" and any(g.role == "intruder" for g in groups):
+    if collectors_learn and tc.loss.value_baseline == "critic" and \
+            any(g.role == "intruder" for g in groups):
         raise ConfigError("value_baseline = 'critic': the centralised critic learns from the "
                           "collectors' rows (their global state); intruder groups have none")
     algos = {g.algo for g in groups if g.role == "collector"}
@@ -203,8 +204,11 @@ class GroupLearners(LearnerBase):
                                              tc.collision_beta) if g.role == "collector"
                     else PolicySpec.for_intruder(self.cfg, tc.hidden))
             own = tc if g.role == "collector" else tc.replace(init_checkpoint="")
+            # the centralised critic (agents.critic) learns from collectors' rows: an intruder
+            # group's values, if any, are its learner's (agents.learners.adversary)
             self.members[g.name] = MEMBERS[g.algo](world, self.tasks, own, intruders,
-                                                   spec=spec, init_seed=group_seed(tc.seed, j))
+                                                   spec=spec, init_seed=group_seed(tc.seed, j),
+                                                   critic=g.role == "collector")
         self.lead = next((g.name for g in self.groups if g.role == "collector"),
                          self.groups[0].name)
         self._cores: dict[int, Core] = {}
