@@ -1,4 +1,4 @@
-"""The learners' compiled helpers (numba), each one pass over its rows in place of several
+"""The learners' compiled kernels (numba), each one pass over its rows in place of several
 small torch or numpy calls, with the same values bit for bit.
 
 - The rollout's action choice from logits: ``argmax(lg − u)`` per row (``sample_actions``'

@@ -55,7 +55,7 @@ class PolicySpec:
     made for another layout is refused with a clear error instead of silently misreading inputs.
     ``collision_hidden``: the collision head's hidden units (0: no head, the paper's net);
     ``collision_beta``: its β in the action logits ``h − β·softplus(c)`` (module docstring).
-    A spec without the head writes the same dict as before the head existed.
+    A spec without the head writes the paper's net's dict (no collision keys).
     """
 
     obs_dim: int
@@ -79,7 +79,7 @@ class PolicySpec:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["hidden"] = list(self.hidden)
-        if not self.collision_hidden:  # the paper's net: the dict of checkpoints before the head
+        if not self.collision_hidden:  # the paper's net: a dict without the head's keys
             del d["collision_hidden"], d["collision_beta"]
         return d
 
@@ -152,7 +152,7 @@ def logits(params: Params, obs: torch.Tensor,
     autograd (the rollout's :class:`Actor`); the values are the same.
     With a collision head (``c1`` in ``params``) the logits are ``h − β·softplus(c)``, c
     detached (module docstring); without one they are the paper's net's, the same operations
-    as before the head existed."""
+    as a net that has no head."""
     h1, h2, lg = out if out is not None else (None, None, None)
     h = torch.baddbmm(params["b1"], obs, params["w1"], out=h1).relu_()
     h = torch.baddbmm(params["b2"], h, params["w2"], out=h2).relu_()

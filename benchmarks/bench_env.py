@@ -274,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def ratios(rate: dict, batches: list[int]) -> list[str]:
-    """The ratios the issue's targets name: our PettingZoo loop over MPE2's, and the core
+    """The ratios the targets name: our PettingZoo loop over MPE2's, and the core
     over VMAS at each batch size; of the wall-time rates (median chunks) and, in brackets, of
     the CPU-time rates."""
     def both(a: str, b: str) -> str:

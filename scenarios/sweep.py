@@ -34,7 +34,7 @@ which Tune retries.  The other cells go on either way.
 
 Here: the command (its checks, the run, the report of its cells).  Its parts: what a sweep is
 (seeds, grid, cells: :mod:`scenarios.sweep_spec`), one cell run (:mod:`scenarios.sweep_cells`),
-Ray's environment and session (:mod:`scenarios.sweep_ray`), the Tuner and the progress line
+Ray's environment and its Ray session (:mod:`scenarios.sweep_ray`), the Tuner and the progress line
 (:mod:`scenarios.sweep_tune`, the one that imports Ray at its top), the tables across seeds
 (:mod:`scenarios.sweep_results`).  Its options are parsed by ``scenarios.cli``, which also gives
 it the command line that cells run (``scenarios.cli.main``) and the parser that checks them.

@@ -3,7 +3,7 @@ starting it, and one sweep's Ray session from its start to its end.
 
 Ray is an optional dependency (the ``ray`` extra), imported only inside :func:`import_ray`, once
 :func:`ray_environment` has set ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0`` (Ray reads it when it is
-imported).  How a local session ends is Ray's own business:
+imported).  How a local Ray session ends is Ray's own business:
 
 - normally, or stopped by Ctrl-C or SIGTERM: ``ray.shutdown(wait_for_processes=True)`` stops every
   process that ``ray.init`` started (raylet, GCS, dashboard and runtime-env agents, workers) and
@@ -13,7 +13,7 @@ imported).  How a local session ends is Ray's own business:
   the dashboard and runtime-env agents that the raylet started within about a minute (they
   notice that the raylet is gone; measured: 30 to 60 s).
 
-What this module does itself is its own files: a fresh temp folder per local session (Ray's
+What this module does itself is its own files: a fresh temp folder per local Ray session (Ray's
 ``RAY_TMPDIR`` and its token), recorded in ``OUT/.ray-session.json`` and removed at the end, or by
 the next sweep into the same ``OUT`` when a killed one left it; and an exclusive lock on
 ``OUT/.sweep.lock``, one sweep at a time.
@@ -48,7 +48,7 @@ INSTALL_HINT = ('uavswarm sweep needs Ray Tune, an optional dependency: pip inst
 SESSION = ".ray-session.json"
 """In OUT while a local sweep runs: its Ray temp folder (what a killed sweep leaves behind)."""
 SESSION_PREFIX = "uavswarm-ray-"
-"""The name of every local session's temp folder begins so (directly in the temp directory)."""
+"""The name of every local Ray session's temp folder begins so (directly in the temp directory)."""
 
 
 def is_loopback(address: str) -> bool:
@@ -162,8 +162,8 @@ def is_session_folder(path: str) -> bool:
 
 
 def remove_folder(tmp: str, tries: int = 20) -> None:
-    """Remove a session's temp folder, again while processes that are ending (a killed
-    session's, which end with its driver) still write their last lines into it."""
+    """Remove a Ray session's temp folder, again while processes that are ending (a
+    killed Ray session's, which end with its driver) still write their last lines into it."""
     for _ in range(tries):
         shutil.rmtree(tmp, ignore_errors=True)
         if not os.path.exists(tmp):

@@ -1,4 +1,4 @@
-"""Learned avoidance (issue 9): the training-world curriculum option and a tiny, seeded
+"""Learned avoidance: the training-world curriculum option and a tiny, seeded
 training in which a collector learns to leave the diagonal where an intruder hovers."""
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""``sensed_frame = "ego_cpa"`` (issue 9, docs/model.md §4): each sensed slot holds (present,
+"""``sensed_frame = "ego_cpa"`` (docs/model.md §4): each sensed slot holds (present,
 Δf/r_A, Δl/r_A, t*/H, μ/r_A), the heading-frame offset and the closest approach of the relative
 straight-line motion, on hand-built situations; bounds, PettingZoo API, the scripted policies
 and the scenario."""

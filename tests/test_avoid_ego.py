@@ -1,4 +1,4 @@
-"""Levers for learned avoidance (issue 9): ``sensed_frame = "ego"`` (sensed offsets ÷ r_A and
+"""Levers for learned avoidance: ``sensed_frame = "ego"`` (sensed offsets ÷ r_A and
 velocities in the observer's heading frame, docs/model.md §4) and the training-only
 ``proximity_penalty`` (docs/model.md §5), on hand-built situations."""
 

@@ -530,7 +530,7 @@ def test_partial_reset_via_rows():
         core.reset(rows=[True, False])
     with pytest.raises(ConfigError, match="not both"):
         core.reset(core.tasks, rows=[True, False, True])
-    # integer indices were read as a mask (index 0 -> False: row 0 not reset): now refused
+    # integer indices are refused: read as a mask, index 0 would be False (row 0 not reset)
     with pytest.raises(ConfigError, match=r"rows must have shape \[3\] and dtype bool.*int"):
         core.reset(rows=[0, 1, 2])
     assert core.t.tolist() == [3, 0, 3]  # the refused reset changed nothing
@@ -781,7 +781,7 @@ def test_check_seed_is_the_one_seed_check():
 # ------------------------------------------------------------------ the border (docs/model.md §7)
 def test_a_collector_back_on_the_border_is_not_lost():
     # from (0, 0) at π/4, turns +30°, −60°, −30°, −60° fly 75°, 15°, −15°, −75°: exact
-    # arithmetic ends on y = 0, float32 at about −2e−6 m (lost before the rule): inside the
+    # arithmetic ends on y = 0, float32 at about −2e−6 m (outside by a rounding error): inside the
     # area (the border belongs to it), and put on the border
     core = core_at([(0.0, 0.0)], [PI / 4])
     for a in (3, 0, 1, 0):

@@ -1,4 +1,4 @@
-"""Runs and files under faults (GitHub issue #13): two writers of one folder, SIGTERM, SIGKILL at
+"""Runs and files under faults: two writers of one folder, SIGTERM, SIGKILL at
 the worst moments, torn metrics, an output that is a file or the command's own input, and
 non-finite parameters.  Signals and concurrency are tested against real processes: a child
 ``python -m scenarios.cli`` (or one whose ``os.replace``/``open`` sends itself a signal just as

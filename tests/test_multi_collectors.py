@@ -94,7 +94,7 @@ def test_evaluate_splits_the_collisions_per_collector():
     # 0.5 m apart (< 2 r_u) and flying the same first move: every collector hits the other
     assert s["cause_collision_collector"] == s["cause_collision"] == 24
     one = evaluate(cfg.replace(collectors=1), tasks, phi, updates=0, eval_episodes=2)
-    assert "cause_collision_collector" not in one.per_task  # one collector: as before
+    assert "cause_collision_collector" not in one.per_task  # one collector: no such key
 
 
 TINY = ["tasks.n_train=4", "tasks.n_validation=2", "tasks.n_eval=3", "train.meta_batch=2",

@@ -160,7 +160,7 @@ def test_a_policy_of_one_frame_is_refused_in_the_other(tmp_path):
     from agents.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
     from agents.policy import PolicySpec, init_params
     rel, ab = WorldConfig(sensed_frame="relative"), WorldConfig()
-    assert PolicySpec.for_collector(ab, (8, 6)).layout.endswith("center=0")  # as before
+    assert PolicySpec.for_collector(ab, (8, 6)).layout.endswith("center=0")  # absolute frame
     spec = PolicySpec.for_collector(rel, (8, 6))
     assert spec.layout.endswith(",frame=relative")
     assert PolicySpec.for_intruder(rel, (8, 6)).layout.endswith(",frame=relative")

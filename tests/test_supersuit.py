@@ -4,7 +4,7 @@
 episode (it asserts ``agents == possible_agents`` after each step).  That holds here whenever
 all agents end together: with one collector, or several collectors that collide at once (they
 all start at (0, 0)).  Otherwise wrap with ``black_death_v3`` (which, in SuperSuit 3.11,
-reports an agent's end one step late: upstream issue #254).
+reports an agent's end one step late: https://github.com/Farama-Foundation/SuperSuit/issues/254).
 """
 
 import warnings

@@ -402,7 +402,7 @@ def _alive(proc: Path) -> bool:
 
 
 SESSIONS: list[str] = []
-"""Every Ray temp folder these tests saw (local sweeps' sessions, the test cluster's head)."""
+"""Every Ray temp folder these tests saw (local sweeps' Ray sessions, the test cluster's head)."""
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -442,7 +442,7 @@ def finish(proc: subprocess.Popen, seconds: float) -> str:
 
 
 def session_tmp(out: Path, seconds: float = 600.0) -> str:
-    """The local Ray temp folder of the sweep running into ``out`` (its session record)."""
+    """The local Ray temp folder of the sweep running into ``out`` (its Ray session record)."""
     t_end = time.monotonic() + timeout(seconds)
     while time.monotonic() < t_end:
         try:
@@ -451,7 +451,7 @@ def session_tmp(out: Path, seconds: float = 600.0) -> str:
             return tmp
         except (OSError, ValueError):
             time.sleep(0.1)
-    raise AssertionError("the sweep wrote no session record")
+    raise AssertionError("the sweep wrote no Ray session record")
 
 
 @pytest.fixture(scope="module")
