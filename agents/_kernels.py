@@ -146,8 +146,13 @@ def record(t, obs, actions, rewards, mask, o_buf, a_buf, r_buf, m_buf):
 
 @njit(**_opts)
 def gather_rows(src, idx, out):
-    """``out[k, j] = src[k, idx[k, j]]`` for ``src`` [K, L, D], ``idx`` [K, N]: rows copied."""
+    """``out[k, j] = src[k, idx[k, j]]`` for ``src`` [K, L, D], ``idx`` [K, N]: rows copied,
+    element by element (a row assigned as an array would compile numba's shape check and its
+    error message, seconds of the first call's compilation)."""
     K, N = idx.shape
+    D = src.shape[2]
     for k in range(K):
         for j in range(N):
-            out[k, j] = src[k, idx[k, j]]
+            i = idx[k, j]
+            for d in range(D):
+                out[k, j, d] = src[k, i, d]
