@@ -11,7 +11,8 @@
    (lr 0 and lr α) and vanilla DRL (lr α), and each one's greedy trajectory after adaptation.
 4. Table II (``table2.csv``, ``report.json``, ``report.md``) on the ``n_eval`` unseen tasks,
    beside the paper's numbers, plus the row the paper lacks: a randomly initialised policy
-   adapted with the same updates ("from scratch").
+   adapted with the same updates ("from scratch"); the command ends with the table read in one
+   sentence (:func:`reading`), which ``report.md`` repeats under the table.
 
 The clock readings (seconds per phase) go to ``timings.json``, and ``report.md`` shows them
 with the date: every other file the command writes is the same bytes in identical runs.
@@ -215,7 +216,58 @@ def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bo
                    ["method", "data collected", "success (%)", "reward"]))
     log(f"\nwall time {wall:.1f} s; wrote {out / 'report.md'}, {out / 'table2.csv'}, "
         f"fig2_validation.png, fig3_task1.png, fig4_task2.png")
+    log(reading(table))
     return doc
+
+
+READING_NAMES = {"meta-DRL": "meta-DRL", "joint (no update)": "joint learning",
+                 "joint (adapt)": "joint learning",
+                 "joint knows centre (no update)": "joint learning knowing the centre",
+                 "vanilla": "vanilla DRL", "scratch": "from scratch"}
+"""The words :func:`reading` names each Table II row by (its ``key``); a row of another key is
+named by its ``method``."""
+
+
+def reading(table: list[dict]) -> str:
+    """Table II in one sentence, computed from ``table`` alone (its rows' ``key``,
+    ``data_collected``, ``success_rate`` and, when present, ``updates``): every row's data
+    collected per episode and success rate (in %, as the tables write it), in the table's
+    order, then which method collects the most.  A row is "adapted" when it adapts
+    (``updates`` > 0, else a key without "no update"), "without update" otherwise; a method
+    named twice in a row is named once.  When every trained row (all but "from scratch")
+    has the same numbers, the sentence says so instead: the methods fly one policy."""
+    if not table:
+        return "Table II: no rows"
+    parts, last = [], None
+    for r in table:
+        name, mode = _named(r)
+        who = mode if name == last else f"{name} {mode}".rstrip()
+        parts.append(f"{who} {r['data_collected']:.2f} ({100 * r['success_rate']:.1f} %)")
+        last = name
+    text = "Table II (data collected per episode, success): " + ", ".join(parts)
+    trained = [r for r in table if r["key"] != "scratch"]
+    same = {(r["data_collected"], r["success_rate"], r.get("reward")) for r in trained}
+    if len(trained) > 1 and len(same) == 1:
+        return f"{text}; all {len(trained)} trained rows are identical: the methods fly one policy"
+    best = max(r["data_collected"] for r in table)
+    top = [r for r in table if r["data_collected"] == best]
+    names = [" ".join(_named(r)).rstrip() for r in top]
+    names = " and ".join([", ".join(names[:-1]), names[-1]] if len(names) > 1 else names)
+    text += f"; {names} collect{'s' if len(top) == 1 else ''} the most"
+    meta = next((r for r in table if r["key"] == "meta-DRL"), None)
+    if meta is not None and meta not in top:
+        text += f", meta-DRL {best - meta['data_collected']:.2f} less"
+    return text
+
+
+def _named(r: dict) -> tuple[str, str]:
+    """A Table II row's method and mode in :func:`reading`: "adapted" when the row adapts
+    (``updates`` > 0; without that key, a key without "no update"), "without update" when it
+    does not, nothing for "from scratch"."""
+    name = READING_NAMES.get(r["key"], r.get("method", r["key"]))
+    updates = r.get("updates")
+    adapted = updates > 0 if updates is not None else "no update" not in r["key"]
+    return name, "" if r["key"] == "scratch" else "adapted" if adapted else "without update"
 
 
 def claims(table: list[dict]) -> list[tuple[str, str, str]]:
@@ -298,7 +350,7 @@ def report_markdown(scn: Scenario, table: list[dict], fig2: dict, timings: dict,
                    "success % (paper)": f"{100 * p[1]:.2f}" if p else "—",
                    "reward (ours)": pm["reward"],
                    "reward (paper)": f"{p[2]:.2f}" if p else "—"})
-    lines += [markdown_table(md, list(md[0])), ""]
+    lines += [markdown_table(md, list(md[0])), "", reading(table) + ".", ""]
     lines += ["Endings of the evaluation episodes (all tasks):", "",
               markdown_table([{"method": r["method"], **{c: r[f"cause_{c}"] for c in
                                                          ("goal", "collision", "lost",

@@ -299,7 +299,11 @@ def test_reproduce_tiny(tiny, tmp_path, capsys):
                  "--quiet", *sets]) == 0
     capsys.readouterr()
     assert main(["reproduce", str(tiny), "--out", str(out), "--quiet", *sets]) == 0
-    assert "resuming fomaml from iteration 2 of 2" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "resuming fomaml from iteration 2 of 2" in printed
+    # the command ends with Table II read in one line, which the report repeats
+    last = printed.rstrip().splitlines()[-1]
+    assert last.startswith("Table II (data collected per episode, success): meta-DRL adapted ")
     for name in ("fig2_validation.png", "fig3_task1.png", "fig4_task2.png", "report.md",
                  "table2.csv", "report.json"):
         assert (out / name).is_file(), name
@@ -320,6 +324,7 @@ def test_reproduce_tiny(tiny, tmp_path, capsys):
     report = (out / "report.md").read_text()
     assert "173.36" in report and "83.60" in report  # the paper's numbers beside ours
     assert "wall time" in report and "torch" in report and "from scratch" in report
+    assert f"\n{last}.\n" in report
 
 
 # ------------------------------------------------------------------------------ errors
