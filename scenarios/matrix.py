@@ -187,30 +187,33 @@ def _markdown(scn: Scenario, m: Matrix, rows: list[dict], seconds: float) -> str
 
 
 def matrix_figure(rows: list[dict], m: Matrix, path: Path, title: str = "") -> Path:
-    """Per collector (columns of panels): the collision rate (top) and the data collected
-    (bottom) against the factor, one line per intruder policy, mean ± 95 % CI."""
+    """Per collector (columns of panels): the collision rate in % (top) and the data collected
+    (bottom) against the factor, one line per intruder policy (its own colour, line style and
+    marker: ``plots.styles``), mean ± 95 % CI; one legend below the panels."""
     names = list(m.collectors)
-    fig, axes = plots.figure(3.2 * len(names), 5.6, 2, len(names), sharey="row")
+    fig, axes = plots.figure(3.2 * len(names), 6.1, 2, len(names), sharey="row")
     x = np.arange(len(m.values), dtype=float)
+    st = plots.styles([str(c) for c in m.intruders])
     for j, r in enumerate(names):
         for k, c in enumerate(m.intruders):
+            s = st[str(c)]
             for ax, metric, scale in ((axes[0, j], "collision_rate", 100),
                                       (axes[1, j], "data_collected", 1)):
                 sub = [next(q for q in rows if q["collector"] == r and q["intruders"] == c
                             and q["value"] == v and q["metric"] == metric) for v in m.values]
                 y = np.array([q["mean"] for q in sub]) * scale
                 e = np.nan_to_num(np.array([q["ci"] for q in sub])) * scale
-                ax.errorbar(x + 0.08 * (k - (len(m.intruders) - 1) / 2), y, yerr=e, fmt="o-",
-                            color=f"C{k}", capsize=3, label=c)
+                ax.errorbar(x + 0.08 * (k - (len(m.intruders) - 1) / 2), y, yerr=e,
+                            color=s["color"], ls=s["ls"], marker=s["marker"], mfc="none",
+                            capsize=3, label=str(c))
         axes[0, j].set_title(r, fontsize=9)
-        for ax in axes[:, j]:
+        for ax, ylabel in zip(axes[:, j], ("collision rate (%)", "data collected per episode")):
             ax.set_xticks(x, [str(v) for v in m.values], fontsize=8)
             ax.grid(alpha=0.3)
-        axes[1, j].set_xlabel(m.factor)
-    axes[0, 0].set_ylabel("collision rate (%)")
-    axes[1, 0].set_ylabel("data collected")
+            ax.set_xlabel(m.factor, fontsize=8)
+            ax.set_ylabel(ylabel, fontsize=8)
     axes[0, 0].set_ylim(bottom=0)
-    axes[0, 0].legend(fontsize=7)
+    plots.shared_legend(fig, axes.ravel(), title="intruder policy", title_fontsize=7)
     if title:
         fig.suptitle(title, fontsize=10)
     return plots.save(fig, path)

@@ -159,7 +159,7 @@ def reproduce(scn: Scenario, out: Path, *, seed: int | None = None, progress: bo
             cause = CAUSES[int(p.cause[0, 0])]
             caption = (f"{cause}, data {p.data_collected[0, 0]:.2f}, "
                        f"reward {p.episode_return[0, 0]:.0f}")
-            trajs[label] = (rec.positions[0, 0], rec.present[0, 0], caption)
+            trajs[label] = (rec.positions[0, 0], rec.present[0, 0], caption, [cause])
             doc[label] = {"curve": res.curve[:, 0].tolist(), "after": caption}
         plots.adaptation_figure(
             ck["fomaml"].cfg, task, curves, trajs, out / fname,

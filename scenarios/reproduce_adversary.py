@@ -414,23 +414,29 @@ def summary_markdown(scn: Scenario, runs: dict[int, dict], rows: list[dict], goa
 
 
 def seeds_figure(rows: list[dict], path: Path, title: str = "") -> Path:
-    """Per held-out collector (panels): the collision rate under each intruder kind, the mean
-    over the seeds as a bar and every seed as a dot with its CI over tasks."""
+    """Per held-out collector (panels): the collision rate (%) under each intruder kind (the
+    x axis, one colour each), the mean over the seeds as a bar and every seed as a dot with its
+    95 % CI over tasks; one legend below the panels (in black: the colours are the kinds')."""
     held = list(dict.fromkeys(r["collector"] for r in rows))
-    fig, axes = plots.figure(2.8 * len(held), 3.6, 1, len(held), sharey=True)
+    fig, axes = plots.figure(2.8 * len(held), 4.2, 1, len(held), sharey=True)
+    st = plots.styles(list(KINDS))
     for ax, c in zip(axes[0], held):
         for i, k in enumerate(KINDS):
             mine = [r for r in rows if r["collector"] == c and r["intruders"] == k]
             y = np.array([r["collision_rate"] for r in mine]) * 100
             e = np.nan_to_num(np.array([r["collision_rate_ci"] for r in mine])) * 100
-            ax.bar(i, y.mean(), color=f"C{i}", alpha=0.45)
-            ax.errorbar(i + np.linspace(-0.2, 0.2, len(y)), y, yerr=e, fmt="o", color=f"C{i}",
-                        ms=3, capsize=2)
+            s = st[k]
+            ax.bar(i, y.mean(), color=s["color"], alpha=0.45, label="mean over the seeds")
+            ax.errorbar(i + np.linspace(-0.2, 0.2, len(y)), y, yerr=e, fmt="o",
+                        color=s["color"], ms=3, capsize=2,
+                        label="one seed, 95 % CI over its tasks")
         ax.set_xticks(range(len(KINDS)), [k.split(" (")[0] for k in KINDS], rotation=30,
                       fontsize=7)
         ax.set_title(c, fontsize=8)
         ax.grid(alpha=0.3, axis="y")
-    axes[0, 0].set_ylabel("collision rate (%)")
+        ax.set_xlabel("intruders", fontsize=8)
+        ax.set_ylabel("collision rate (%)", fontsize=8)
+    plots.shared_legend(fig, axes[0])
     if title:
         fig.suptitle(title, fontsize=9)
     return plots.save(fig, path)
@@ -438,8 +444,9 @@ def seeds_figure(rows: list[dict], path: Path, title: str = "") -> Path:
 
 def training_figure(metrics: list[dict], opponents: list[str], path: Path,
                     title: str = "") -> Path:
-    """The collectors' collision rate in every iteration's last rollout (a running mean over
-    25 iterations): all tasks, and each pool member's tasks."""
+    """The collectors' collision rate (%) in every iteration's last rollout (a running mean
+    over 25 iterations): all tasks (the widest line, at the bottom), and each pool member's
+    tasks (one colour and line style each)."""
     fig, axes = plots.figure(6.4, 3.8)
     ax = axes[0, 0]
     it = np.array([r["iteration"] for r in metrics], float)
@@ -453,17 +460,22 @@ def training_figure(metrics: list[dict], opponents: list[str], path: Path,
         den = np.convolve(ok.astype(float), window, "same")
         return np.where(den > 0, num / np.maximum(den, 1), np.nan)
 
+    drawn = {}
     for name in opponents:
         key = f"collision_vs_{name}"
         v = [np.nan if r.get(key) is None else r[key] for r in metrics]
         if np.isfinite(np.asarray(v, float)).any():
-            ax.plot(it, 100 * smooth(v), lw=0.8, alpha=0.7, label=name)
-    ax.plot(it, 100 * smooth([r["cause_collision"] for r in metrics]), color="black", lw=1.8,
-            label="all tasks")
+            drawn[name] = v
+    st = plots.styles(["all tasks", *drawn])
+    ax.plot(it, 100 * smooth([r["cause_collision"] for r in metrics]), lw=2.4, zorder=2,
+            color=st["all tasks"]["color"], ls=st["all tasks"]["ls"], label="all tasks")
+    for i, (name, v) in enumerate(drawn.items()):
+        ax.plot(it, 100 * smooth(v), color=st[name]["color"], ls=st[name]["ls"], lw=1.0,
+                alpha=0.8, label=name, zorder=3 + i)
     ax.set_xlabel("iteration")
     ax.set_ylabel("collision rate in training (%)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=6, ncol=2)
+    plots.legend(ax, fontsize=6, ncol=2)
     if title:
         ax.set_title(title, fontsize=9)
     return plots.save(fig, path)

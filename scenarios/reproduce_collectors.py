@@ -194,7 +194,8 @@ def trajectory_figure(scn: Scenario, loaded: dict, task, path: Path) -> dict[str
         pos, pres = rec.positions[0, 0], rec.present[0, 0]
         if ld.cfg.collectors < scn.world.collectors:  # the single collector: pad the others
             pos, pres = _pad_collectors(pos, pres, ld.cfg.collectors, scn.world.collectors)
-        trajs[METHODS[key]] = (pos, pres, captions[key])
+        causes = [CAUSES[int(p.cause[0, c])] for c in range(ld.cfg.collectors)]
+        trajs[METHODS[key]] = (pos, pres, captions[key], causes)
     plots.adaptation_figure(
         scn.world, task, curves, trajs, path, collector_colors=plots.AGENT_COLORS,
         title=f"{scn.name}: Task II ({task.n_gns} GNs around ({task.cluster_center[0]:.0f}, "

@@ -53,6 +53,9 @@ from .runfolder import write_text
 METRICS = ("data_collected", "success_rate", "reward")
 LABELS = {"data_collected": "data collected", "success_rate": "success (%)", "reward": "reward",
           "collision_rate": "collision (%)"}
+YLABELS = {"data_collected": "data collected per episode", "success_rate": "success (%)",
+           "reward": "mean episode reward"}
+"""The y axis of each metric's panel in :func:`table2_figure`."""
 SCALE = {"data_collected": (1.0, 2), "success_rate": (100.0, 1), "reward": (1.0, 1)}
 """How each metric is printed: factor (a fraction as %) and decimals."""
 STUDY_SHOWN = ("collision_rate", "success_rate", "data_collected", "reward")
@@ -349,36 +352,41 @@ def _claims_md(rows: Sequence[Mapping]) -> list[str]:
 
 
 def table2_figure(done: Sequence[CellResult], table: Sequence[Mapping], path: Path) -> Path:
-    """Three panels (data, success %, reward): per method, each grid point's seeds as points
-    and their mean with its 95 % interval across seeds."""
+    """Three panels (data collected per episode, success %, reward): per method (the x axis,
+    each in its colour: ``plots.styles``; each grid point in its colour when there are
+    several), each grid point's seeds as points and their mean with its 95 % interval across
+    seeds as a diamond; one legend below the panels."""
     keys = list(dict.fromkeys(r["key"] for r in table))
     grids = list(dict.fromkeys(r["grid"] for r in table))
     width = 0.8 / len(grids)
-    fig, axes = plots.figure(4.2 * len(METRICS), 3.8, 1, len(METRICS))
+    by_method = plots.styles(keys)
+    by_grid = plots.styles(grids) if len(grids) > 1 else {}
+    fig, axes = plots.figure(4.2 * len(METRICS), 4.3, 1, len(METRICS))
     for ax, m in zip(axes[0], METRICS):
         scale = SCALE[m][0]
         for g, grid in enumerate(grids):
             x0 = np.arange(len(keys)) - 0.4 + width * (g + 0.5)
-            color = f"C{g}" if len(grids) > 1 else None
+            prefix = f"{grid}: " if by_grid else ""
             for i, key in enumerate(keys):
                 vals = [row[m] for r in done if r.grid == grid for row in r.rows
                         if row["key"] == key]
                 stat = next((r for r in table if r["grid"] == grid and r["key"] == key), None)
                 if stat is None:
                     continue
-                c = color or plots.method_color(key) or "C0"
+                c = (by_grid.get(grid) or by_method[key])["color"]
                 ax.scatter(np.full(len(vals), x0[i]), np.asarray(vals) * scale, s=12,
-                           alpha=0.45, color=c, linewidths=0)
+                           alpha=0.45, color=c, linewidths=0, label=f"{prefix}one seed")
                 ci = stat[m + "_ci"] * scale if math.isfinite(stat[m + "_ci"]) else 0.0
                 ax.errorbar(x0[i] + width * 0.25, stat[m] * scale, yerr=ci, fmt="D", ms=5,
-                            color=c, capsize=3, label=grid if i == 0 and color else None)
+                            color=c, capsize=3,
+                            label=f"{prefix}mean ± 95 % CI across seeds")
         ax.set_xticks(np.arange(len(keys)), keys, rotation=30, ha="right", fontsize=8)
         ax.set_title(LABELS[m])
+        ax.set_xlabel("method", fontsize=8)
+        ax.set_ylabel(YLABELS[m], fontsize=8)
         ax.grid(alpha=0.3, axis="y")
-    if len(grids) > 1:
-        axes[0][0].legend(fontsize=7, title="grid point", title_fontsize=7)
-    fig.suptitle(f"across {max(r['n_seeds'] for r in table)} seeds: points per seed, "
-                 "diamond mean ± 95 % CI")
+    plots.shared_legend(fig, axes[0])
+    fig.suptitle(f"across {max(r['n_seeds'] for r in table)} seeds")
     return plots.save(fig, path)
 
 

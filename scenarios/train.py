@@ -71,7 +71,7 @@ from agents import learners
 from agents.adapt import evaluate
 from agents.baselines import intruder_policy
 from agents.checkpoint import load_checkpoint, non_finite, save_checkpoint
-from agents.config import PPO_ALGOS, requested_threads, torch_threads
+from agents.config import META_ALGOS, PPO_ALGOS, requested_threads, torch_threads
 from agents.learners.base import starting_phi
 from agents.learners.ppo import require_torchrl
 from agents.mixture import EpisodeMixture
@@ -696,7 +696,9 @@ def run(args: argparse.Namespace) -> int:
                     intruder_policy=args.intruder_policy, intruder_mix=args.intruder_mix)
         try:
             plots.training_figure(read_metrics(out / "metrics.jsonl"), out / "training.png",
-                                  title=f"{args.algo} on {scn.name}")
+                                  title=f"{args.algo} on {scn.name}",
+                                  xlabel="meta-iteration" if args.algo in META_ALGOS
+                                  else "iteration")
         except OSError as e:
             raise ConfigError(f"{os_error(e)}; the training itself is complete "
                               f"({out / 'checkpoint.pt'}, {out / 'metrics.jsonl'}): rerun "

@@ -31,9 +31,9 @@ COLLECTOR_COLOR, INTRUDER_COLOR, GN_COLOR, FINAL_AREA_COLOR = (
 _COLLECTOR, _INTRUDER, _GN, _FA = COLLECTOR_COLOR, INTRUDER_COLOR, GN_COLOR, FINAL_AREA_COLOR
 
 
-def draw_area(ax, cfg: WorldConfig, pad: float = 0.06) -> None:
+def draw_area(ax, cfg: WorldConfig, pad: float = 0.06) -> tuple:
     """The serving area and the final area on a matplotlib ``ax``: equal axes, a margin of
-    ``pad``·L (shared by the env's frames and the CLI's figures)."""
+    ``pad``·L (shared by the env's frames and the CLI's figures); returns the two patches."""
     from matplotlib.patches import Rectangle
 
     L, f = cfg.area_size, cfg.final_area_size
@@ -41,8 +41,10 @@ def draw_area(ax, cfg: WorldConfig, pad: float = 0.06) -> None:
     ax.set_ylim(-pad * L, L + pad * L)
     ax.set_aspect("equal")
     ax.tick_params(labelsize=7)
-    ax.add_patch(Rectangle((0, 0), L, L, facecolor="#f7f7f7", edgecolor="black", lw=1))
-    ax.add_patch(Rectangle((L - f, L - f), f, f, facecolor=_FA, alpha=0.25, edgecolor=_FA))
+    area = ax.add_patch(Rectangle((0, 0), L, L, facecolor="#f7f7f7", edgecolor="black", lw=1))
+    final = ax.add_patch(Rectangle((L - f, L - f), f, f, facecolor=_FA, alpha=0.25,
+                                   edgecolor=_FA))
+    return area, final
 
 
 @dataclass(frozen=True)
