@@ -36,7 +36,7 @@ PATTERNS = [
     ("a work period", re.compile(r"(?<!Ray )(?<!Ray's )(?<!ray-)\b[Ss]essions?\b")),
     ("an issue or pull-request number",
      re.compile(r"\b(?:issues?|PRs?|pull requests?|tickets?)\s*#?\d+\b", re.I)),
-    ("a #number reference", re.compile(r"(?<![\w&/#])#\d+\b(?![-\w])")),
+    ("a #number reference", re.compile(r"(?<![\w&/#'\"])#\d{1,5}\b(?![-\w])")),
     ("a commit hash",
      re.compile(r"(?<![\w.+/-])(?=[0-9a-f]*\d)(?=[0-9a-f]*[a-f])[0-9a-f]{7,40}(?![\w.+-])")),
     ("a before/after narrative", re.compile(

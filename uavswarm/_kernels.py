@@ -3,19 +3,19 @@
 ``Core.step`` is four calls here (five with an autoreset: ``restart``) with three numpy calls
 between them: the transcendental
 functions (``cos``, ``sin`` of the new headings, and eqs. (3)–(4) through
-``uavswarm.channel.rate_at``) stay numpy's, on the same contiguous ``[C, B]`` arrays as
-before, because numba's ``sinf``/``powf``/``log2f`` round differently from numpy's SIMD loops
-in the last bit; every other operation is IEEE ``+ − × ÷ √ min max`` in the same order and dtype
-as the numpy expressions it replaced, so trajectories, observations and rewards stayed the same
-bit for bit (tests/test_core_equivalence.py replays recorded golden trajectories).
+``uavswarm.channel.rate_at``) stay numpy's, on contiguous ``[C, B]`` arrays, because numba's
+``sinf``/``powf``/``log2f`` round differently from numpy's SIMD loops in the last bit; every
+other operation is IEEE ``+ − × ÷ √ min max`` in a fixed order and dtype, so trajectories,
+observations and rewards are the recorded ones bit for bit (tests/test_core_equivalence.py
+replays recorded golden trajectories).
 
 State arrays are the core's batch-last ``[U, B]``, ``[C, B]``, ``[G, B]`` arrays, changed in
 place; ``k`` holds the world's constants in the state's dtype (indices ``K_*``), ``k64`` the
 float64 ones of the reward.  Each kernel calls one function per phase, which loops over the
-rows (every row is independent); the phases are documented in ``uavswarm.core``.  Helpers are
-called once per phase, not once per row: a compiled call that takes arrays costs ~80 ns
-(reference counts), as much as a row's whole phase (measured again: one loop over the rows
-calling every phase per row, inlined or not, made the step 3× slower at B = 400 and 8192).
+rows (every row is independent); the phases are documented in ``uavswarm.core``.  Phase
+functions are called once per phase, not once per row: a compiled call that takes arrays costs
+~80 ns (reference counts), as much as a row's whole phase (one loop over the rows calling every
+phase per row, inlined or not, made the step 3× slower at B = 400 and 8192).
 Inside a phase, the loops run over the rows innermost on 1-D row views (``xc = x[c]``, then
 ``xc[b]``): measured 2–3× faster than indexing the 2-D arrays as ``x[c, b]`` (collisions,
 restart).  The kernels are single-threaded: on the project's 2-core machine, which always has

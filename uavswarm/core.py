@@ -14,7 +14,8 @@ compiled kernels of ``uavswarm._kernels`` (``turn``: 1a; ``move``: 1–3 and the
 moves; ``settle``: 4–6 and the closing of done rows; ``restart``: autoreset; ``observe``), named
 after the phases below;
 they are the only implementation of the dynamics, and leave the transcendental functions to
-numpy so that trajectories are bit-identical to the numpy core they replaced:
+numpy so that trajectories are bit-identical to the recorded reference
+(tests/test_core_equivalence.py):
 
 1. *move* (``_fly``, ``_walk``): every live collector turns by its
    action's angle (``cfg.turn_angles``) and flies ``collector_step`` metres; every intruder
