@@ -152,8 +152,7 @@ def test_sigkill_between_checkpoints_resumes_from_the_checkpoint(scn, reference,
     out = tmp_path / "D"
     proc = child(train_argv(scn, out, "--iterations", "100000"))
     try:
-        wait_until(lambda: metric_rows(out) >= 6, "iteration 5's row", proc=proc)
-        proc.send_signal(signal.SIGKILL)
+        _kill_between_checkpoints(proc, out)
         proc.communicate(timeout=timeout(600))
     finally:
         proc.kill()
@@ -162,6 +161,33 @@ def test_sigkill_between_checkpoints_resumes_from_the_checkpoint(scn, reference,
     assert main(train_argv(scn, out, "--iterations", str(ITERATIONS), "--resume")) == 0
     assert [r["iteration"] for r in metrics_rows(out)] == list(range(ITERATIONS + 1))
     assert_same_run(out, reference())
+
+
+def _complete_rows(path: Path) -> list[int]:
+    """The iterations of ``path``'s complete rows (a stopped writer may leave a torn last one)."""
+    its = []
+    for line in path.read_text().splitlines():
+        try:
+            its.append(json.loads(line)["iteration"])
+        except json.JSONDecodeError:
+            break
+    return its
+
+
+def _kill_between_checkpoints(proc: subprocess.Popen, out: Path) -> None:
+    """SIGKILL ``proc`` once its metrics run past its checkpoint, from iteration 5 on: it is
+    stopped (SIGSTOP) to read both, and let go on (SIGCONT) to the next row when a loaded
+    machine let it reach a checkpoint's iteration first."""
+    rows = 6
+    while True:
+        wait_until(lambda n=rows: metric_rows(out) >= n, f"iteration {rows - 1}'s row", proc=proc)
+        proc.send_signal(signal.SIGSTOP)
+        done = _complete_rows(out / "metrics.jsonl")
+        if load_checkpoint(out / "checkpoint.pt").meta["iteration"] < max(done):
+            proc.send_signal(signal.SIGKILL)
+            return
+        rows = len(done) + 1
+        proc.send_signal(signal.SIGCONT)
 
 
 # ------------------------------------------------------------------------------ property

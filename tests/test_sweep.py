@@ -32,7 +32,7 @@ from scenarios import sweep, sweep_cells, sweep_ray, sweep_spec
 from scenarios.cli import build_parser, main
 from scenarios.sweep_results import CellResult, claims_across, study_across, table_across
 from scenarios.sweep_spec import SweepError
-from tests._harness import timeout
+from tests._harness import timeout, wait_until
 from tests._tiny import tiny_scenario
 
 REPO = Path(__file__).resolve().parent.parent
@@ -384,6 +384,13 @@ def ray_processes(tmp: str) -> list[int]:
     return pids
 
 
+def ray_is_gone(tmp: str) -> None:
+    """No process of the Ray session under ``tmp`` and no ``tmp`` left, once Ray's own shutdown
+    has let its processes exit (they exit after the driver, later on a loaded machine)."""
+    wait_until(lambda: not ray_processes(tmp) and not Path(tmp).exists(),
+               f"the Ray session's processes and {tmp} to be gone", 120)
+
+
 def ended(tmp: str, within: float) -> bool:
     """Whether every process of the Ray session of ``tmp`` has ended, or does within
     ``within`` seconds.  A killed driver's Ray processes end with it, but for its dashboard and
@@ -488,7 +495,7 @@ def test_local_sweep_finishes_on_loopback_and_equals_the_direct_command(swept, t
     assert all(a.rsplit(":", 1)[0] in ("127.0.0.1", "[::ffff:127.0.0.1]")
                for a in swept["listen"]), swept["listen"]
     # nothing left: no process of that Ray session, no temp folder
-    assert not ray_processes(swept["tmp"]) and not Path(swept["tmp"]).exists()
+    ray_is_gone(swept["tmp"])
     # the results across seeds
     with open(out / "sweep.csv") as fh:
         rows = list(csv.DictReader(fh))
@@ -542,7 +549,7 @@ def test_killed_sweep_continues_without_recomputing_finished_cells(swept, tmp_pa
     log = finish(proc, timeout(1200))
     assert proc.returncode == 143, log
     assert "run the same command again to continue" in log
-    assert not ray_processes(tmp) and not Path(tmp).exists()
+    ray_is_gone(tmp)
     first, t0 = done(), time.time()
     proc, tmp = start(lambda: any(p.stat().st_mtime > t0 for p in cells.glob("*/*/checkpoint.pt")
                                   if p.parent.parent.name not in first))
@@ -588,7 +595,7 @@ def test_failing_cells_are_reported_and_the_others_finish(tmp_path):
     md = (out / "sweep.md").read_text()
     assert "| s0_world.intruders=1 | 0 | world.intruders=1 | done |" in md
     assert "| s0_world.intruders=-1 | 0 | world.intruders=-1 | failed |" in md
-    assert not ray_processes(tmp) and not Path(tmp).exists()
+    ray_is_gone(tmp)
 
 
 def _open_files(pid: int) -> bytes:
@@ -639,7 +646,7 @@ def test_two_process_cluster_on_loopback(tmp_path):
                    == "done" for s in (0, 1))
     finally:
         _stop_head(str(head))
-    assert not ray_processes(str(head))
+    wait_until(lambda: not ray_processes(str(head)), "the Ray head's processes to end", 120)
 
 
 def _stop_head(head: str) -> None:
