@@ -1,11 +1,12 @@
-"""The README's code map, generated from the modules themselves: one table row per module of
+"""The code map of docs/architecture.md, generated from the modules themselves: one table row per module of
 ``uavswarm/``, ``agents/`` and ``scenarios/``, per script of ``benchmarks/`` and ``examples/`` and
 for ``bootstrap.py``, each with the first sentence of its docstring.
 
     python tests/_codemap.py           # print the section
-    python tests/_codemap.py --write   # replace README.md's section with it
+    python tests/_codemap.py --write   # replace docs/architecture.md's section with it
 
-The section lies between the lines ``<!-- codemap -->`` and ``<!-- /codemap -->`` of README.md;
+The section lies between the lines ``<!-- codemap -->`` and ``<!-- /codemap -->`` of
+docs/architecture.md (the README links it);
 ``tests/test_codemap.py`` fails when it differs from what this module generates, so the map
 changes with the code.  The docstrings are read with ``ast`` (nothing is imported).  Choice: a
 module's first sentence (its first paragraph up to a full stop followed by a capital letter)
@@ -21,7 +22,8 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-README = REPO / "README.md"
+README = REPO / "docs" / "architecture.md"
+"""The document that holds the map."""
 BEGIN, END = "<!-- codemap -->", "<!-- /codemap -->"
 PACKAGES = ("uavswarm", "agents", "scenarios")
 SCRIPTS = ("benchmarks", "examples")
@@ -64,14 +66,14 @@ def codemap() -> str:
 
 
 def readme_section(text: str) -> str:
-    """What README.md holds between the markers (an error naming them when missing)."""
+    """What the document holds between the markers (an error naming them when missing)."""
     if text.count(BEGIN) != 1 or text.count(END) != 1 or text.index(BEGIN) > text.index(END):
-        raise ValueError(f"README.md must hold one {BEGIN} line and one {END} line after it")
+        raise ValueError(f"{README.name} must hold one {BEGIN} line and one {END} line after it")
     return text.split(BEGIN, 1)[1].split(END, 1)[0].strip("\n")
 
 
 def write() -> Path:
-    """Replace README.md's section with :func:`codemap`."""
+    """Replace the document's section with :func:`codemap`."""
     text = README.read_text()
     readme_section(text)  # the markers are there
     head, rest = text.split(BEGIN, 1)

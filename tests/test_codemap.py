@@ -1,6 +1,6 @@
-"""README.md's code map is the one ``tests/_codemap.py`` generates from the modules' docstrings:
+"""docs/architecture.md's code map is the one ``tests/_codemap.py`` generates from the modules' docstrings:
 every module is listed, with its docstring's first sentence, and a module without a docstring
-or a README without the section's markers is refused by name."""
+or a document without the section's markers is refused by name."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from tests import _codemap
 def test_readme_code_map_is_generated_from_the_modules():
     section = _codemap.readme_section(_codemap.README.read_text())
     assert section == _codemap.codemap(), (
-        "README.md's code map is stale: run `python tests/_codemap.py --write`")
+        "docs/architecture.md's code map is stale: run `python tests/_codemap.py --write`")
 
 
 def test_every_module_is_in_the_map():

@@ -1,5 +1,5 @@
 """The one observation layout: its fields, the core's observations read through it, the env's
-bounds set by it, and the README and env docstring tables rendered from it."""
+bounds set by it, and docs/model.md's and the env docstring's tables rendered from it."""
 
 import copy
 import inspect
@@ -15,7 +15,7 @@ from uavswarm import Core, TaskSampler, UAVSwarmEnv, WorldConfig, observation_la
 from uavswarm.layout import SENSED_FIELDS, SENSED_WIDTH
 from uavswarm.swarm_env import observation_bounds
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+MODEL = Path(__file__).resolve().parents[1] / "docs" / "model.md"
 CONFIGS = [WorldConfig(knows_center=kc, max_sensed=k, id_bits=m, gn_max=4, collectors=c,
                        intruders=n)
            for kc, k, m, c, n in itertools.product([False, True], [0, 1, 3], [2, 4], [1, 2],
@@ -110,14 +110,14 @@ def _tables() -> list[str]:
             observation_layout(WorldConfig(), "intruder").markdown()]
 
 
-def test_readme_tables_are_the_layout():
-    """README's Observations section shows exactly the layout's tables (regenerate them with
+def test_model_doc_tables_are_the_layout():
+    """docs/model.md's §4 shows exactly the layout's tables (regenerate them with
     ``observation_layout(cfg, kind).markdown()`` when the layout changes)."""
-    text = README.read_text(encoding="utf-8")
-    section = text[text.index("### Observations"):text.index("## Using the environment")]
+    text = MODEL.read_text(encoding="utf-8")
+    section = text[text.index("## 4. "):text.index("## 5. ")]
     for table in _tables():
-        assert table in section, f"README's Observations section should contain\n{table}"
-    assert section.count("| index |") == 2
+        assert table in section, f"docs/model.md's §4 should contain\n{table}"
+    assert section.count("| index | field |") == 2
 
 
 def test_env_docstring_tables_are_the_layout():
