@@ -3,12 +3,13 @@ data collection, intruders, sensing, the observation layout, resets and bad inpu
 
 import copy
 import math
+import pickle
 import re
 
 import numpy as np
 import pytest
 
-from uavswarm import CAUSES, ConfigError, Core, Task, TaskSampler, WorldConfig, channel
+from uavswarm import CAUSES, ConfigError, Core, Task, TaskSampler, WorldConfig, _kernels, channel
 from uavswarm.core import collector_obs_dim, intruder_obs_dim
 
 PI = math.pi
@@ -462,6 +463,26 @@ def test_declared_dims_and_ids_of_eight_gns():
     assert res.collector_obs.shape == (2, 2, 24) and res.intruder_obs.shape == (2, 2, 19)
     assert core.connected[0].tolist() == [7, 7]
     assert res.collector_obs[0, 0, 6:9].tolist() == [1, 1, 1]
+
+
+def test_a_copy_steps_on_the_shared_world_record():
+    """Every core of a state dtype, and every copy of one (pickle, deepcopy), holds its
+    constants in a record of the one dtype object ``_kernels.world_dtype`` keeps for that dtype
+    (numba dispatches a new, equal one on its slow path), and a copy steps as the original."""
+    cfg = WorldConfig(intruders=2)
+    core = Core(cfg, batch_size=3)
+    core.reset(TaskSampler(cfg).sample(3, seed=0), seed=0)
+    assert core._world.dtype is Core(cfg, batch_size=1)._world.dtype
+    assert core._world.dtype is _kernels.world_dtype(np.dtype(core.dtype))
+    twins = [pickle.loads(pickle.dumps(core)), copy.deepcopy(core)]
+    a = np.random.default_rng(0).integers(0, cfg.n_actions, (4, 3, 1))
+    for twin in twins:
+        assert twin._world.dtype is core._world.dtype and twin._world == core._world
+    results = [[c.step(a[i], autoreset=True) for i in range(4)] for c in [core, *twins]]
+    for got in results[1:]:
+        for r, g in zip(results[0], got):
+            np.testing.assert_array_equal(r.collector_obs, g.collector_obs)
+            np.testing.assert_array_equal(r.collector_reward, g.collector_reward)
 
 
 # ---------------------------------------------------------------- resets

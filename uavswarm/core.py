@@ -11,10 +11,12 @@ largest task of the batch).
 
 One slot of the world (docs/model.md §2–3), in this order.  ``Core.step`` runs the phases as
 compiled kernels of ``uavswarm._kernels`` (``turn``: 1a; ``move``: 1–3 and the commit of the
-moves; ``settle``: 4–6 and the closing of done rows; ``restart``: autoreset; ``observe``), named
-after the phases below;
-they are the only implementation of the dynamics, and leave the transcendental functions to
-numpy so that trajectories are bit-identical to the numpy core they replaced:
+moves; ``settle``: 4–6 and the closing of done rows; ``finish``: the autoreset and the
+observations), each calling a function per phase named below, and reading and writing named
+structures (the world's constants, ``Agents``, ``Episodes``, ``GNs``, ``Slot``, ``StepOut``);
+they are the only implementation of the dynamics, and leave the transcendental functions
+(``cos``, ``sin`` of the headings, eq. (4)) to numpy so that trajectories are bit-identical to
+the numpy core they replaced:
 
 1. *move* (``_fly``, ``_walk``): every live collector turns by its
    action's angle (``cfg.turn_angles``) and flies ``collector_step`` metres; every intruder
@@ -28,7 +30,7 @@ numpy so that trajectories are bit-identical to the numpy core they replaced:
    present in the slot (closest approach of the two straight-line moves, or the end points only
    with ``collision_check="endpoint"``) collides (P_col).  Intruder–intruder encounters are not
    checked: they do not end anything.  With several collectors, ``collided_with_collector``
-   records whether another collector was among the partners (``_kernels.collector_partner``);
+   records whether another collector was among the partners (``_kernels._partner``);
    the cause stays 'collision' either way;
 4. *collect* (``_collect``, then ``_reconnect``): collectors that neither collided nor got lost
    collect ``c = min(Rate(d at the new point), remaining data of the connected GN)`` (eqs. 3–4
@@ -39,15 +41,15 @@ numpy so that trajectories are bit-identical to the numpy core they replaced:
    R_goal = ε·Σc (its episode's data); *deadline*: a collector that has used T slots outside the
    final area ends with P_time;
 6. *reward* (``_reward``, eq. 5) ``r = ε·c + P_col + P_lost + P_time + R_goal − step_cost``;
-   then the endings and the intruders' rewards (``_end``, ``settle``); with
+   then the endings and the intruders' rewards (``_end``, ``_settle``); with
    ``proximity_penalty > 0`` (a training shaping, off by default) a collector still flying
    loses ``proximity_penalty·(1 − d/proximity_margin)`` when the nearest other UAV is
-   d < ``proximity_margin`` metres away (``_kernels.proximity_penalty``); with
+   d < ``proximity_margin`` metres away (``_kernels._proximity``); with
    ``team_reward`` w > 0 (a training shaping too) every collector also gets w·ε times the
    other collectors' data of the slot, and w·ε times their data so far when it reaches the
    goal (``_team_share``).
 
-When every collector of a row has ended, the row is *done* (``settle``): its
+When every collector of a row has ended, the row is *done* (``_settle``): its
 intruders are terminated and the row is frozen (later steps leave it unchanged) until it is
 reset.
 
@@ -57,10 +59,10 @@ asked, ``step(..., intruder_obs=False)`` skips them), field by field through
 collector sees 19 values, an intruder 14).  Sensing: the ``max_sensed`` nearest other UAVs
 present in the slot within ``sensing_range`` (``≤``), every UAV alike; with
 ``sensed_frame = "relative"`` their positions are given minus the observer's
-(``_kernels.relative_sensed``, after ``observe``); with ``"ego"`` their offsets ÷ r_A and
-velocities in the observer's heading frame (``_kernels.ego_sensed``); with ``"ego_cpa"`` the
+(``_kernels._relative_sensed``, after the absolute ones); with ``"ego"`` their offsets ÷ r_A and
+velocities in the observer's heading frame (``_kernels._ego_sensed``); with ``"ego_cpa"`` the
 same offsets and, instead of the velocity, the time and signed distance of the closest approach
-if both fly straight on (``_kernels.cpa_sensed``).
+if both fly straight on (``_kernels._cpa_sensed``).
 """
 
 from __future__ import annotations
@@ -152,20 +154,6 @@ class _Starts(NamedTuple):
     intruder_actions: np.ndarray | None  # [B, N], None: random headings
 
 
-class _Scratch(NamedTuple):
-    """The step's scratch arrays, [C, B] (``ihit`` [N, B]), made once per core."""
-
-    hc: np.ndarray  # new collector headings
-    cos: np.ndarray
-    sin: np.ndarray
-    d2g: np.ndarray  # squared distance to the connected GN, m²
-    live: np.ndarray
-    lost: np.ndarray
-    ok: np.ndarray  # live, neither collided nor lost
-    collided: np.ndarray
-    ihit: np.ndarray  # intruders a collector hit
-
-
 class Core:
     """B episodes of the world, stepped together.
 
@@ -200,7 +188,6 @@ class Core:
         ref = np.arctan2(np.array([1, -1])[None, None, :] * np.sin(hk)[:, None, None],
                          np.array([1, -1])[None, :, None] * np.cos(hk)[:, None, None])
         self._reflected_hd = _wrap_as(ref, f).ravel()  # index 4·k + 2·fx + fy
-        self._start_hd = _wrap_as(cfg.start_heading, f)
         # what each entry of an observation means: ``observe`` writes by these
         self.collector_obs_layout = observation_layout(cfg, "collector")
         self.intruder_obs_layout = observation_layout(cfg, "intruder")
@@ -209,7 +196,6 @@ class Core:
         g = np.arange(2 ** cfg.id_bits)
         self._id_tab = np.zeros((cfg.id_bits, 2 ** cfg.id_bits + 1), np.float32)
         self._id_tab[:, 1:] = (g[None] >> np.arange(cfg.id_bits - 1, -1, -1)[:, None]) & 1
-        self._consts(cfg)
         self.tasks: list[Task] = []
         self.G = 0
         U, C = self.U, self.C
@@ -228,42 +214,79 @@ class Core:
         self._ret = np.zeros((C, B), np.float64)
         self._conn = np.full((C, B), -1, np.int64)
         self._reset_called = False
+        self._consts(cfg)
 
     def _consts(self, cfg: WorldConfig) -> None:
-        """The kernels' constants (``uavswarm._kernels``: ``K_*`` in the state's dtype, ``K64_*``
-        float64, ``KO_*`` float32 for the observations), the observation offsets and the
-        step's scratch arrays, made once."""
+        """What the kernels read besides the state (``uavswarm._kernels``): the world's
+        constants as one record (``_kernels.world_dtype``) and the step's scratch
+        (``_kernels.Slot``), made once; ``_bind`` hands them to the kernels with the state."""
         f = self.dtype
         L, tol = f(cfg.area_size), f(BORDER_TOLERANCE)
-        self._k = np.array([cfg.collector_step, L, tol, 2 * np.pi, np.pi,
-                            (2 * cfg.uav_radius) ** 2, L - f(cfg.final_area_size),
-                            cfg.data_reward, cfg.step_cost, 1e-30, _BIG, 0, 1], f)
-        sign = 0.0 if cfg.intruder_reward == "none" else \
-            (1.0 if cfg.intruder_reward == "avoid" else -1.0)
-        self._k64 = np.array([cfg.collision_penalty, cfg.lost_penalty, cfg.time_penalty,
-                              sign * cfg.collision_penalty])
-        fx, fy = cfg.final_area_center
-        self._ko = np.array([cfg.area_size, 1 / cfg.area_size, fx, fy,
-                             cfg.collector_step * cfg.horizon, cfg.sensing_range ** 2],
-                            np.float32)
         lc, li = self.collector_obs_layout, self.intruder_obs_layout
-        self._lay_c = np.array([lc.position.start, lc.time.start, lc.heading.start,
-                                lc.goal_distance.start, lc.gn_data.start, lc.gn_id.start,
-                                lc.center.start if cfg.knows_center else -1, lc.sensed.start])
-        self._lay_i = np.array([li.position.start, li.time.start, li.heading.start,
-                                li.sensed.start])
-        self._n_slots = max(min(cfg.max_sensed, self.U - 1), 0)
-        self._relative = cfg.sensed_frame == "relative"
-        self._ego = (np.float32(cfg.area_size / cfg.sensing_range if cfg.sensing_range > 0
-                                else 0.0) if cfg.sensed_frame in ("ego", "ego_cpa") else None)
-        self._cpa = cfg.sensed_frame == "ego_cpa"  # + the closest approach (_kernels.cpa_sensed)
+        fx, fy = cfg.final_area_center
+        hit = {"none": 0.0, "avoid": 1.0}.get(cfg.intruder_reward, -1.0) * cfg.collision_penalty
+        w = np.zeros(1, _kernels.world_dtype(f))
+        for name, value in (
+                ("step", cfg.collector_step), ("L", L), ("tol", tol), ("two_pi", 2 * np.pi),
+                ("pi", np.pi), ("col2", (2 * cfg.uav_radius) ** 2),
+                ("fa", L - f(cfg.final_area_size)), ("data_reward", cfg.data_reward),
+                ("step_cost", cfg.step_cost), ("tiny", 1e-30), ("big", _BIG), ("zero", 0),
+                ("one", 1), ("start_hd", _wrap_as(cfg.start_heading, f)),
+                ("col_penalty", cfg.collision_penalty), ("lost_penalty", cfg.lost_penalty),
+                ("time_penalty", cfg.time_penalty), ("hit_reward", hit),
+                ("prox_penalty", cfg.proximity_penalty), ("prox_margin", cfg.proximity_margin),
+                ("cpa_horizon", CPA_HORIZON),
+                ("obs_L", cfg.area_size), ("inv_L", 1 / cfg.area_size), ("goal_x", fx),
+                ("goal_y", fy), ("goal_norm", cfg.collector_step * cfg.horizon),
+                ("sense2", cfg.sensing_range ** 2),
+                ("ego_scale", cfg.area_size / cfg.sensing_range if cfg.sensing_range > 0
+                 else 0.0),
+                ("cpa_q", cfg.collector_step / cfg.sensing_range if cfg.sensing_range > 0
+                 else 0.0),
+                ("intruder_speed", cfg.intruder_step / cfg.collector_step),
+                ("horizon", cfg.horizon), ("n_slots", max(min(cfg.max_sensed, self.U - 1), 0)),
+                ("frame", _kernels.FRAMES.index(cfg.sensed_frame)),
+                ("c_position", lc.position.start), ("c_time", lc.time.start),
+                ("c_heading", lc.heading.start), ("c_goal_distance", lc.goal_distance.start),
+                ("c_gn_data", lc.gn_data.start), ("c_gn_id", lc.gn_id.start),
+                ("c_center", lc.center.start if cfg.knows_center else -1),
+                ("c_sensed", lc.sensed.start), ("i_position", li.position.start),
+                ("i_time", li.time.start), ("i_heading", li.heading.start),
+                ("i_sensed", li.sensed.start),
+                ("swept", cfg.collision_check == "swept"),
+                ("intruder_reward", cfg.intruder_reward != "none")):
+            w[name] = value
+        self._world = w
         self._per_task = cfg.intruder_paths == "per_task"
         self._proximity = cfg.proximity_penalty > 0  # a training shaping (docs/model.md §3)
         self._team = cfg.team_reward > 0  # a training shaping (docs/model.md §3)
         C, N, B = self.C, self.N, self.B
         # the step's scratch (not state: overwritten by every step before it is read)
-        self._tmp = _Scratch(*(np.empty((C, B), f) for _ in range(4)),
-                             *(np.empty((C, B), bool) for _ in range(4)), np.zeros((N, B), bool))
+        self._tmp = _kernels.Slot(*(np.empty((C, B), f) for _ in range(4)),
+                                  *(np.empty((C, B), bool) for _ in range(4)),
+                                  np.zeros((N, B), bool))
+        self._state = None  # the kernels' State, made by set_tasks (``_bind``)
+        # ``finish`` without an autoreset: no rows start anew
+        self._no_starts = np.zeros((0, N, 2)), np.zeros((0, N), f)
+        self._no_rows = np.zeros(B, bool)
+
+    def __getstate__(self) -> dict:
+        """A copy (pickle, ``copy.deepcopy``; SuperSuit's vector envs pickle the env) takes the
+        arrays, not the kernels' ``State`` (a numba object), which ``__setstate__`` makes
+        again for the copy's arrays."""
+        state = self.__dict__.copy()
+        state.pop("_state", None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        """The copy's world record goes back onto the one dtype object of
+        ``_kernels.world_dtype`` (a pickled record comes back with an equal, new one), and
+        its ``State`` is made (once it has tasks)."""
+        self.__dict__.update(state)
+        self._world = self._world.view(_kernels.world_dtype(self.dtype))
+        self._state = None
+        if self.tasks:
+            self._bind()
 
     # ------------------------------------------------------------------ [B, ...] views
     pos = property(lambda s: np.stack([s._x.T, s._y.T], -1),
@@ -329,7 +352,7 @@ class Core:
         self._grem = gi.copy()
         # the GN each collector connects to at its start point: what an autoreset needs
         sx = np.broadcast_to(self._start_x[:, None], (self.C, self.B))
-        self._conn_start = _nearest_gn(sx, np.zeros((self.C, self.B), f), gx, gy, gi)
+        self._conn_start = self._nearest_gn(sx, np.zeros((self.C, self.B), f), gx, gy, gi)
         self._center = np.array([t.cluster_center for t in tasks], f).T  # [2, B]
         P = np.array([t.tx_power for t in tasks])
         s2 = np.array([t.noise_power for t in tasks])
@@ -337,6 +360,25 @@ class Core:
         H = np.array([t.altitude for t in tasks])
         # eqs. (3)–(4) as Rate = log2(1 + k·(d² + h2)^e), one (k, h2, e) per row
         self._rk, self._h2, self._e = (v.astype(f) for v in channel.snr_terms(P, s2, gam, H))
+        if self._state is None:
+            self._bind()
+        else:  # the rest of the kernels' State is the same arrays
+            _kernels.set_gns(self._state, gx, gy, self._grem, gi, self._center,
+                             self._conn_start)
+
+    def _bind(self) -> None:
+        """The kernels' :class:`uavswarm._kernels.State` of this core's arrays, made by the
+        first ``set_tasks`` (which later gives it only its new GNs) and by a copy."""
+        self._state = _kernels.State(
+            self._world,
+            _kernels.Tables(self._turn, self._step_dx, self._step_dy, self._reflected_hd,
+                            self._start_x, self._id_tab),
+            _kernels.Agents(self._x, self._y, self._hd, self._vx, self._vy, self._present),
+            _kernels.Episodes(self._t, self._ended, self._success, self._cause, self._ccol,
+                              self._data, self._ret, self._conn),
+            _kernels.GNs(self._gx, self._gy, self._grem, self._ginit, self._center,
+                         self._conn_start),
+            self._tmp)
 
     def _set_paths(self, tasks: list[Task], uniq: dict[int, int]) -> None:
         """``intruder_paths = "per_task"``: every row's fixed intruder starts ([B, N, 2],
@@ -469,9 +511,9 @@ class Core:
         self._start_rows(cols, cp[..., 0].T, cp[..., 1].T,
                          _wrap_as(starts.collector_headings[cols].T, self.dtype),
                          ip[cols, :, 0].T, ip[cols, :, 1].T, self._intruder_hd[ih[cols].T])
-        self._conn[:, cols] = _nearest_gn(self._x[:C, cols], self._y[:C, cols],
-                                          self._gx[:, cols], self._gy[:, cols],
-                                          self._grem[:, cols])
+        self._conn[:, cols] = self._nearest_gn(self._x[:C, cols], self._y[:C, cols],
+                                               self._gx[:, cols], self._gy[:, cols],
+                                               self._grem[:, cols])
         self._reset_called = True
 
     def _start_rows(self, cols, cx, cy, chd, ix, iy, ihd) -> None:
@@ -547,41 +589,23 @@ class Core:
             ia = self.intruder_walk()
         a, ia = (np.ascontiguousarray(v, dtype=np.int64) for v in (a, ia))
         B, C, N, tmp = self.B, self.C, self.N, self._tmp
-        live = tmp.live
-        _kernels.turn(self._hd, self._ended, a, self._turn, self._k, tmp.hc, live)  # phase 1a
+        _kernels.turn(self._state, a)  # phase 1a
         np.cos(tmp.hc, out=tmp.cos)  # numpy's transcendental functions: see _kernels
         np.sin(tmp.hc, out=tmp.sin)
-        if C > 1:  # the collectors' points before the move, for the collision partner
-            x0, y0 = self._x[:C].copy(), self._y[:C].copy()
-        _kernels.move(self._x, self._y, self._hd, self._vx, self._vy, self._present, live,
-                      tmp.cos, tmp.sin, ia, self._k, self._step_dx, self._step_dy,
-                      self._reflected_hd, self.cfg.collision_check == "swept", self._conn,
-                      self._gx, self._gy, tmp.collided, tmp.lost, tmp.ok, tmp.ihit,
-                      tmp.d2g)  # phases 1-3, the moves committed
-        if C > 1 and tmp.collided.any():
-            _kernels.collector_partner(x0, y0, self._x, self._y, self._present, tmp.collided,
-                                       self._k, self.cfg.collision_check == "swept",
-                                       self._ccol)
+        out = _kernels.StepOut(np.empty((B, C)), np.empty((B, C)), np.empty((B, C), bool),
+                               np.empty((B, N)), np.empty((B, C), bool), np.empty(B, bool))
+        _kernels.move(self._state, ia)  # phases 1-3, the moves committed
         rate = channel.rate_at(tmp.d2g, self._rk, self._h2, self._e)  # eq. (4), [C, B]
-        got, r = np.empty((B, C)), np.empty((B, C))
-        term, ir, done = np.empty((B, C), bool), np.empty((B, N)), np.empty(B, bool)
-        active = np.empty((B, C), bool)
-        n_done = _kernels.settle(rate, tmp.ok, live, tmp.collided, tmp.lost, tmp.ihit,
-                                 self._conn, self._grem, self._gx, self._gy, self._data,
-                                 self._ret, self._t, self._x, self._y, self._ended,
-                                 self._success, self._cause, self._present, self._k, self._k64,
-                                 self.cfg.horizon, self.cfg.intruder_reward != "none", got, r,
-                                 term, ir, active, done)  # phases 4-6, the done rows closed
-        if self._proximity:
-            _kernels.proximity_penalty(self._x, self._y, self._present, active, term,
-                                       self.cfg.proximity_penalty, self.cfg.proximity_margin,
-                                       r, self._ret)
+        n_done = _kernels.settle(self._state, rate, tuple(out))  # phases 4-6, done rows closed
         if self._team:
-            self._team_share(got, active, term, r)
-        if autoreset and n_done:
-            self._restart(done, n_done)
-        co, io = self.observe(intruders=bool(intruder_obs))
-        return StepResult(co, io, r, ir, got, term, active, done)
+            self._team_share(out.collected, out.active, out.terminated, out.reward)
+        ip, ihd = self._restart_starts(out.done, n_done if autoreset else 0)
+        co, io = self._observations(bool(intruder_obs))
+        _kernels.finish(self._state, out.done, ip, ihd, co, io)  # the autoreset, observations
+        if not intruder_obs:
+            io = None
+        return StepResult(co, io, out.reward, out.intruder_reward, out.collected,
+                          out.terminated, out.active, out.done)
 
     def _team_share(self, got: np.ndarray, active: np.ndarray, term: np.ndarray,
                     r: np.ndarray) -> None:
@@ -599,60 +623,45 @@ class Core:
         r += extra
         self._ret += extra.T
 
-    def _restart(self, done: np.ndarray, n: int) -> None:
-        """Autoreset of the ``n`` rows ``done`` [B] (same tasks; fresh intruders from the core's
-        generator, drawn as ``_draw_start`` draws them, or, ``per_task``, the task's own), with
-        the start GN of each row precomputed by ``set_tasks`` (``uavswarm._kernels.restart``)."""
+    def _restart_starts(self, done: np.ndarray, n: int):
+        """The intruders' starts ``([n, N, 2] metres, [n, N] headings)`` of the autoreset of
+        the ``n`` rows ``done`` [B] (same tasks; fresh intruders from the core's generator,
+        drawn as ``_draw_start`` draws them, or, ``per_task``, the task's own); the start GN of
+        each row was precomputed by ``set_tasks`` (``uavswarm._kernels.finish``)."""
+        if n == 0:
+            return self._no_starts
         if self._per_task:  # each row's task's own start
             rows = np.flatnonzero(done)
             ip, ih = self._path_ip[rows], self._path_ih[rows]
         else:
             ip, ih = self._draw_start(self.rng, n)
-        _kernels.restart(done, ip[..., 0], ip[..., 1], self._intruder_hd[ih], self._start_x,
-                         self._start_hd, self._conn_start, self._x, self._y, self._hd, self._vx,
-                         self._vy, self._data, self._ret, self._cause, self._t, self._present,
-                         self._ended, self._success, self._grem, self._ginit, self._conn)
-        self._ccol[:, done] = False  # the new episode has had no collision yet
+        return ip, self._intruder_hd[ih]
 
     # ------------------------------------------------------------------ observations
     def observe(self, intruders: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Every agent's sensing-limited observation: ``([B, C, D_c], [B, N, D_i])`` float32,
         written field by field at the offsets of ``collector_obs_layout`` /
-        ``intruder_obs_layout`` (``uavswarm._kernels.observe``); ``intruders=False``: the
+        ``intruder_obs_layout`` (``uavswarm._kernels.finish``); ``intruders=False``: the
         collectors' only, and ``None`` for the intruders'."""
-        co = np.empty((self.B, self.C, self.collector_obs_layout.dim), np.float32)
-        io = np.empty((self.B, self.N if intruders else 0, self.intruder_obs_layout.dim),
-                      np.float32)
-        _kernels.observe(self._x, self._y, self._hd, self._vx, self._vy, self._present,
-                         self._t, self._conn, self._grem, self._ginit, self._center,
-                         self._id_tab, self._k, self._ko, self.cfg.horizon, self._n_slots,
-                         self._lay_c, self._lay_i, co, io)
-        if self._relative:  # sensed positions relative to the observer (docs/model.md §4)
-            _kernels.relative_sensed(self._x, self._y, self._ko, self._n_slots,
-                                     int(self._lay_c[-1]), co, 0)
-            _kernels.relative_sensed(self._x, self._y, self._ko, self._n_slots,
-                                     int(self._lay_i[-1]), io, self.C)
-        elif self._cpa:  # heading frame + closest approach under straight flight (§4)
-            self._observe_cpa(co, io)
-        elif self._ego is not None:  # offsets ÷ r_A in the observer's heading frame (§4)
-            for out, lay, first in ((co, self._lay_c, 0), (io, self._lay_i, self.C)):
-                _kernels.ego_sensed(self._x, self._y, self._hd, self._ko, self._ego,
-                                    self._n_slots, int(lay[-1]), out, first)
+        co, io = self._observations(intruders)
+        ip, ihd = self._no_starts
+        _kernels.finish(self._state, self._no_rows, ip, ihd, co, io)
         return co, (io if intruders else None)
 
-    def _observe_cpa(self, co: np.ndarray, io: np.ndarray) -> None:
-        """``sensed_frame = "ego_cpa"``: the sensed slots of ``co`` and ``io`` rewritten by
-        ``_kernels.cpa_sensed``; the observer flies straight on at its own step (a collector
-        1, an intruder intruder_step/collector_step collector steps a slot), the horizon is
-        ``uavswarm.layout.CPA_HORIZON`` slots."""
-        cfg = self.cfg
-        q = np.float32(cfg.collector_step / cfg.sensing_range if cfg.sensing_range > 0 else 0.0)
-        for out, lay, first, speed in ((co, self._lay_c, 0, 1.0),
-                                       (io, self._lay_i, self.C,
-                                        cfg.intruder_step / cfg.collector_step)):
-            _kernels.cpa_sensed(self._x, self._y, self._hd, self._ko, self._ego, q,
-                                np.float32(speed), CPA_HORIZON, self._n_slots, int(lay[-1]),
-                                out, first)
+    def _observations(self, intruders: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Fresh observation arrays ``[B, C, D_c]``, ``[B, N or 0, D_i]`` float32."""
+        return (np.empty((self.B, self.C, self.collector_obs_layout.dim), np.float32),
+                np.empty((self.B, self.N if intruders else 0, self.intruder_obs_layout.dim),
+                         np.float32))
+
+    def _nearest_gn(self, px, py, gx, gy, rem) -> np.ndarray:
+        """[C, n] index of the GN nearest to the collectors at ``px, py`` [C, n] among those
+        with ``rem`` [G, n] > 0 (the lowest index on a tie), −1 where none has data
+        (``uavswarm._kernels.nearest_gn``, the one used when a GN is emptied)."""
+        out = np.empty(px.shape, np.int64)
+        _kernels.connect(self._world, *(np.ascontiguousarray(v) for v in (px, py, gx, gy, rem)),
+                         out)
+        return out
 
     # ------------------------------------------------------------------ views
     def row_info(self, b: int) -> dict:
@@ -670,16 +679,6 @@ class Core:
             "cause": [CAUSES[c] for c in self._cause[:, b]],
             "gn_remaining": self._grem[:n, b].astype(float).tolist(),
         }
-
-
-def _nearest_gn(px, py, gx, gy, rem) -> np.ndarray:
-    """[C, n] index of the GN nearest to the collectors at ``px, py`` [C, n] among those with
-    ``rem`` [G, n] > 0 (the lowest index on a tie), −1 where none has data
-    (``uavswarm._kernels.nearest_gn``, the one used when a GN is emptied)."""
-    out = np.empty(px.shape, np.int64)
-    _kernels.connect(*(np.ascontiguousarray(v) for v in (px, py, gx, gy, rem)),
-                     gx.dtype.type(_BIG), out)
-    return out
 
 
 def _wrap(angle):
