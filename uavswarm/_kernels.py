@@ -7,9 +7,9 @@ autoreset's random starts (numpy's generator), ``finish`` (the autoreset and the
 observations).  The transcendental functions stay numpy's because numba's (libm's
 ``sinf``/``powf``/``log2f``) round differently from numpy's SIMD loops in the last bit where
 numpy has SIMD loops of its own (it dispatches by the CPU's features); every other operation is
-IEEE ``+ − × ÷ √ min max`` in the same order and dtype as the numpy expressions it replaced, so
-trajectories, observations and rewards stayed the same bit for bit
-(tests/test_core_equivalence.py replays recorded golden trajectories).
+IEEE ``+ − × ÷ √ min max`` in a fixed order and dtype, so trajectories, observations and
+rewards are the recorded ones bit for bit (tests/test_core_equivalence.py replays recorded
+golden trajectories).
 
 What a kernel reads and writes are named structures:
 
@@ -23,7 +23,7 @@ What a kernel reads and writes are named structures:
 - :class:`Slot`: a step's scratch, ``[C, B]``; :class:`StepOut`: a step's ``[B, ·]`` results.
 
 The core hands them over as one :class:`State` (a numba structref holding the world's
-record and the NamedTuples of its arrays, made by the core whenever its arrays are new), and
+record and the NamedTuples of its arrays, made by the core with its first tasks), and
 each kernel at the boundary reads its parts from it (``ag = state.agents``); the phases below it
 take the parts they read and write by name.  A structref is unboxed at a fixed cost, not per
 array as the same arrays are given one by one or in plain tuples, and a NamedTuple given to a
@@ -31,10 +31,10 @@ compiled function from Python costs more again (benchmarks/README.md).
 
 State arrays are the core's batch-last ``[U, B]``, ``[C, B]``, ``[G, B]`` arrays, changed in
 place.  Each kernel calls one function per phase, which loops over the
-rows (every row is independent); the phases are documented in ``uavswarm.core``.  Helpers are
-called once per phase, not once per row: a compiled call that takes arrays costs ~80 ns
-(reference counts), as much as a row's whole phase (measured again: one loop over the rows
-calling every phase per row, inlined or not, made the step 3× slower at B = 400 and 8192).
+rows (every row is independent); the phases are documented in ``uavswarm.core``.  Phase
+functions are called once per phase, not once per row: a compiled call that takes arrays costs
+~80 ns (reference counts), as much as a row's whole phase (one loop over the rows calling every
+phase per row, inlined or not, made the step 3× slower at B = 400 and 8192).
 Inside a phase, the loops run over the rows innermost on 1-D row views (``xc = x[c]``, then
 ``xc[b]``): measured 2–3× faster than indexing the 2-D arrays as ``x[c, b]`` (collisions,
 restart).  The constants a loop uses are read from the record into locals before it (a load
@@ -493,7 +493,7 @@ def _reconnect(big, ok, conn, rem, x, y, gx, gy):
 
 @njit(**_opts)
 def _reward(w, got, data, live, collided, lost, goal, deadline):
-    """Eq. (5) in the dtypes of the numpy expression it replaced (the data terms in the
+    """Eq. (5) in the dtypes of the numpy expression it replaces (the data terms in the
     state's dtype, the penalties and the sum in float64)."""
     r = np.float64(w.data_reward * got - w.step_cost) + w.col_penalty * (1.0 if collided
                                                                           else 0.0)

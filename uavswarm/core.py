@@ -16,7 +16,7 @@ observations), each calling a function per phase named below, and reading and wr
 structures (the world's constants, ``Agents``, ``Episodes``, ``GNs``, ``Slot``, ``StepOut``);
 they are the only implementation of the dynamics, and leave the transcendental functions
 (``cos``, ``sin`` of the headings, eq. (4)) to numpy so that trajectories are bit-identical to
-the numpy core they replaced:
+the recorded reference (tests/test_core_equivalence.py):
 
 1. *move* (``_fly``, ``_walk``): every live collector turns by its
    action's angle (``cfg.turn_angles``) and flies ``collector_step`` metres; every intruder
