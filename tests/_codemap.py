@@ -1,6 +1,6 @@
-"""The code map of docs/architecture.md, generated from the modules themselves: one table row per module of
-``uavswarm/``, ``agents/`` and ``scenarios/``, per script of ``benchmarks/`` and ``examples/`` and
-for ``bootstrap.py``, each with the first sentence of its docstring.
+"""The code map of docs/architecture.md, generated from the modules themselves: one table row per
+module of ``uavswarm/``, ``agents/`` and ``scenarios/``, per script of ``benchmarks/`` and
+``examples/`` and for ``bootstrap.py``, each with the first sentence of its docstring.
 
     python tests/_codemap.py           # print the section
     python tests/_codemap.py --write   # replace docs/architecture.md's section with it

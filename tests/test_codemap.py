@@ -1,6 +1,6 @@
-"""docs/architecture.md's code map is the one ``tests/_codemap.py`` generates from the modules' docstrings:
-every module is listed, with its docstring's first sentence, and a module without a docstring
-or a document without the section's markers is refused by name."""
+"""docs/architecture.md's code map is the one ``tests/_codemap.py`` generates from the modules'
+docstrings: every module is listed, with its docstring's first sentence, and a module without a
+docstring or a document without the section's markers is refused by name."""
 
 from __future__ import annotations
 
