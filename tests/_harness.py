@@ -127,7 +127,7 @@ def train_argv(scn: Path, out: Path, *extra: str, threads: int = TEST_THREADS) -
 
 def child(argv: list[str], hook: tuple[int, str] | None = None, **kw) -> subprocess.Popen:
     """``uavswarm argv`` in a child process (``hook``: the signal and file of ``HOOKED``)."""
-    cmd = [sys.executable, "-m", "scenarios.cli", *argv] if hook is None else \
+    cmd = [sys.executable, "-m", "scenarios", *argv] if hook is None else \
         [sys.executable, "-c", HOOKED, str(int(hook[0])), hook[1], *argv]
     return subprocess.Popen(cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, **kw)
