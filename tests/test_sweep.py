@@ -384,11 +384,12 @@ def ray_processes(tmp: str) -> list[int]:
     return pids
 
 
-def ray_is_gone(tmp: str) -> None:
+def ray_is_gone(tmp: str, seconds: float = 120) -> None:
     """No process of the Ray session under ``tmp`` and no ``tmp`` left, once Ray's own shutdown
-    has let its processes exit (they exit after the driver, later on a loaded machine)."""
+    has let its processes exit (they exit after the driver, later on a loaded machine; a killed
+    driver's agents notice within about a minute) and the last of them removed the folder."""
     wait_until(lambda: not ray_processes(tmp) and not Path(tmp).exists(),
-               f"the Ray session's processes and {tmp} to be gone", 120)
+               f"the Ray session's processes and {tmp} to be gone", seconds)
 
 
 def ended(tmp: str, within: float) -> bool:
@@ -419,7 +420,8 @@ def no_ray_process_left():
     yield
     left = {tmp: ray_processes(tmp) for tmp in SESSIONS if not ended(tmp, timeout(300))}
     assert not any(left.values()), f"Ray processes left behind: {left}"
-    assert not [tmp for tmp in SESSIONS if Path(tmp).exists()]
+    wait_until(lambda: not [tmp for tmp in SESSIONS if Path(tmp).exists()],
+               "the Ray sessions' temp folders to be removed", 120)
 
 
 def listeners(pids: set[int]) -> list[str]:
@@ -562,7 +564,7 @@ def test_killed_sweep_continues_without_recomputing_finished_cells(swept, tmp_pa
     assert res.returncode == 0, res.stdout + res.stderr
     progress = [ln for ln in res.stdout.splitlines() if re.match(r"sweep \d+:\d\d: ", ln)]
     assert f"4/4 done ({len(marks)} from before)" in progress[-1]
-    assert ended(tmp, timeout(300)) and not Path(tmp).exists()  # the killed run's
+    ray_is_gone(tmp, 300)  # the killed run's
     for c in CELLS:
         if c in marks:  # finished before the last run: not run again
             assert (cells / c / "cell.json").read_bytes() == marks[c]
