@@ -59,7 +59,14 @@ from uavswarm.config import ConfigError, plain
 from . import plots
 from .checkpoints import load_for
 from .report import markdown_table, mean_ci, plus_minus, write_csv
-from .reproduce_intruder_meta import KINDS, METRICS, measure, opponent_path, opponents
+from .reproduce_intruder_meta import (
+    KINDS,
+    METRICS,
+    measure,
+    opponent_path,
+    opponents,
+    study_rows,
+)
 from .runfolder import check_outputs, ensure_folder, replacing, write_text
 from .scenario import Scenario, dump_toml
 from .sections import parse_opponents
@@ -278,12 +285,7 @@ def study_table(scn: Scenario, learner, log) -> tuple[list[dict], list[dict], li
         played = {KINDS[0]: {}, KINDS[1]: {"intruders": Pursuer(scn.world)},
                   KINDS[2]: {"intruder_params": phi}, KINDS[3]: {"intruder_params": theta}}
         per = {k: measure(scn, tasks, make, seed=ev.seed, **kw) for k, kw in played.items()}
-        for k, res in per.items():
-            row = {"collector": name, "intruders": k, "n_tasks": len(tasks),
-                   "episodes": ev.eval_episodes, "updates": ev.updates if k == KINDS[3] else 0}
-            for m, key in (*METRICS.items(), ("collisions_per_encounter",) * 2):
-                row[m], row[m + "_ci"] = mean_ci(list(res[key]))
-            rows.append(row)
+        rows += study_rows(name, per, len(tasks), ev)
         hit = {k: per[k]["cause_collision"] for k in KINDS}
         for label, (a, b, f) in DIFFS.items():
             mean, ci = mean_ci(list(hit[a] - f * hit[b]))

@@ -157,6 +157,19 @@ def measure(scn: Scenario, tasks: list, make, *, seed: int, intruders=None,
     return res
 
 
+def study_rows(name: str, per: dict[str, dict], n_tasks: int, ev) -> list[dict]:
+    """The study table's rows of collector ``name``: one per intruder kind of ``per`` (its
+    ``measure`` results), each metric's mean and 95 % interval over the tasks."""
+    rows = []
+    for k, res in per.items():
+        row = {"collector": name, "intruders": k, "n_tasks": n_tasks,
+               "episodes": ev.eval_episodes, "updates": ev.updates if k == KINDS[3] else 0}
+        for m, key in (*METRICS.items(), ("collisions_per_encounter",) * 2):
+            row[m], row[m + "_ci"] = mean_ci(list(res[key]))
+        rows.append(row)
+    return rows
+
+
 def study_table(scn: Scenario, learner, log) -> tuple[list[dict], list[dict], dict]:
     """Step 2 of the module docstring: the table's rows, the adaptation curves' rows and
     ``{collector: {"adapted − φ": (mean, ci), "φ − random walk": (mean, ci)}}``, the paired
@@ -175,12 +188,7 @@ def study_table(scn: Scenario, learner, log) -> tuple[list[dict], list[dict], di
                   KINDS[2]: {"intruder_params": phi},
                   KINDS[3]: {"intruder_params": theta}}
         per = {k: measure(scn, tasks, make, seed=ev.seed, **kw) for k, kw in played.items()}
-        for k, res in per.items():
-            row = {"collector": name, "intruders": k, "n_tasks": len(tasks),
-                   "episodes": ev.eval_episodes, "updates": ev.updates if k == KINDS[3] else 0}
-            for m, key in (*METRICS.items(), ("collisions_per_encounter",) * 2):
-                row[m], row[m + "_ci"] = mean_ci(list(res[key]))
-            rows.append(row)
+        rows += study_rows(name, per, len(tasks), ev)
         hit = {k: per[k]["cause_collision"] for k in KINDS}
         gain[name] = {"adapted − φ": mean_ci(list(hit[KINDS[3]] - hit[KINDS[2]])),
                       "φ − random walk": mean_ci(list(hit[KINDS[2]] - hit[KINDS[0]]))}
