@@ -46,12 +46,12 @@ from uavswarm.tasks import Task
 
 from ..adversary_config import AdversaryConfig
 from ..loss import LossConfig, returns
-from ..policy import Params, PolicySpec, leaf, logits, repeat_params, sample_actions
+from ..policy import Params, PolicySpec, leaf, logits, sample_actions
 from ..protocol import Policy
 from ..rollout import IntruderPolicies, Rollout, rollout
 from .base import descend, free_intruders
-from .groups import ROLES, Group, agent_rows
-from .intruders import IntruderMeta, MakeCollector, Opponents
+from .groups import ROLES, Group
+from .intruders import IntruderMeta, MakeCollector, Opponents, adapt_intruders
 
 EXPLOITER = "exploiter"
 """The pool name of the learning exploiter; its snapshots are ``league1``, ``league2``, ..."""
@@ -517,29 +517,11 @@ def adapt_adversaries(cfg: WorldConfig, tasks: Sequence[Task], phi: Mapping[int,
     collectors' collision fraction during each update's episodes."""
     if (loss_cfg.value_baseline == "critic") != (critic is not None):
         raise ConfigError("value_baseline = 'critic' and a critic go together")
-    K, n = len(tasks), cfg.intruders
-    groups: dict[int, tuple[Params, list[int]]] = {}
-    for i, p in sorted(phi.items()):
-        groups.setdefault(id(p), (leaf(repeat_params(p, K)), []))[1].append(int(i))
-    opts = [torch.optim.Adam(list(theta.values()), lr=lr) for theta, _ in groups.values()]
-    play = {i: theta for theta, idx in groups.values() for i in idx}
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    core = Core(cfg, K * episodes)
-    collector = opponent(cfg, core)
     signal = Signal(adversary, critic)
-    curve = []
-    for _ in range(updates):
-        rec = StateRecorder()
-        batch = rollout(cfg, tasks, collector, episodes, rng, intruder_params=play,
-                        record_intruders=True, core=core, recorder=rec)
-        signal.apply(batch, rec, cfg, K, episodes)
-        for (theta, idx), opt in zip(groups.values(), opts):
-            descend(opt, theta, agent_rows(batch.intruders, n, idx), loss_cfg)
-        curve.append(batch.per_task()["cause_collision"])
-    adapted = {id(theta): {k: v.detach().clone() for k, v in theta.items()}
-               for theta, _ in groups.values()}
-    return ({i: adapted[id(theta)] for i, theta in play.items()},
-            np.asarray(curve, np.float64).reshape(updates, K))
+    K = len(tasks)
+    return adapt_intruders(cfg, tasks, phi, opponent, updates=updates, episodes=episodes, lr=lr,
+                           seed=seed, loss_cfg=loss_cfg, recorder=StateRecorder,
+                           shape=lambda batch, rec: signal.apply(batch, rec, cfg, K, episodes))
 
 
 __all__ = ["Adversaries", "CentralCritic", "EXPLOITER", "EXPLOITER_LOSS", "Exploiter",

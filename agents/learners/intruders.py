@@ -145,13 +145,18 @@ class IntruderMeta(GroupLearners):
 
 def adapt_intruders(cfg: WorldConfig, tasks: Sequence[Task], phi: Mapping[int, Params],
                     opponent: MakeCollector, *, updates: int, episodes: int, lr: float,
-                    seed: int | np.random.Generator, loss_cfg: LossConfig
+                    seed: int | np.random.Generator, loss_cfg: LossConfig,
+                    recorder: Callable[[], Any] | None = None,
+                    shape: Callable[[Rollout, Any], None] | None = None
                     ) -> tuple[dict[int, Params], np.ndarray]:
     """The meta-test's inner loop, decentralised: ``phi`` is ``{intruder index: its group's
     φ}`` (intruders given the same object are one group; the others walk randomly); every
     group starts θ_k = φ on every task and takes ``updates`` Adam(``lr``) steps of its own,
     each on ``episodes`` fresh episodes of every task against ``opponent`` (one batched
-    rollout of K×E for all groups), from its own intruders' rows alone.
+    rollout of K×E for all groups), from its own intruders' rows alone.  ``recorder``: a new
+    ``rollout(..., recorder=)`` per update; ``shape(batch, recorder)``: changes each update's
+    batch in place before the steps (the adversaries' training signal,
+    ``agents.learners.adversary.adapt_adversaries``).
 
     Returns ``{intruder index: its group's adapted K copies}`` (detached) and ``[updates, K]``
     the collectors' collision fraction during each update's episodes."""
@@ -166,8 +171,11 @@ def adapt_intruders(cfg: WorldConfig, tasks: Sequence[Task], phi: Mapping[int, P
     collector = opponent(cfg, core)
     curve = []
     for _ in range(updates):
+        rec = recorder() if recorder is not None else None
         batch: Rollout = rollout(cfg, tasks, collector, episodes, rng, intruder_params=play,
-                                 record_intruders=True, core=core)
+                                 record_intruders=True, core=core, recorder=rec)
+        if shape is not None:
+            shape(batch, rec)
         for (theta, idx), opt in zip(groups.values(), opts):
             descend(opt, theta, agent_rows(batch.intruders, n, idx), loss_cfg)
         curve.append(batch.per_task()["cause_collision"])
