@@ -8,8 +8,11 @@ the learners would show, which a single run's interval over tasks does not conta
 ==========================  ======================================================================
 ``sweep.csv``               per grid point and method (Table II's rows for ``reproduce``, with
                             several collectors the team and per-collector rows of its
-                            ``table.csv``; the algo for ``train``): n_seeds, seeds, then data
-                            collected, success rate (a fraction) and reward, each with ``_ci``
+                            ``table.csv``; the algo for ``train``, with several collectors its
+                            team and per-collector rows): n_seeds, seeds, then data
+                            collected, success rate (a fraction) and reward, each with ``_ci``;
+                            with several collectors also the lost, hit-collector and
+                            hit-intruder shares of the collector-episodes (``ENDING_RATES``)
 ``sweep_seeds.csv``         the same numbers per seed (one row per cell and method)
 ``sweep_claims.csv``        ``reproduce`` of one collector: per grid point, each claim of the
                             report (:func:`scenarios.reproduce.claims`, tested in each seed on its
@@ -47,12 +50,19 @@ from agents.adapt import ci95
 from . import plots
 from .report import fmt_row, markdown_table, write_csv
 from .reproduce import PAPER_TABLE2, claims
-from .reproduce_collectors import METHOD_KEYS
+from .reproduce_collectors import ENDINGS, METHOD_KEYS, summarise
 from .runfolder import write_text
 
 METRICS = ("data_collected", "success_rate", "reward")
+ENDING_RATES = {"lost_rate": "cause_lost", "collector_collision_rate": "cause_collision_collector",
+                "intruder_collision_rate": "cause_collision_intruder"}
+"""With several collectors, each row also gives these endings as a share of its
+collector-episodes (the count of the ending over the count of every ending: each
+collector-episode ends exactly one way, ``reproduce_collectors.ENDINGS``)."""
 LABELS = {"data_collected": "data collected", "success_rate": "success (%)", "reward": "reward",
-          "collision_rate": "collision (%)"}
+          "collision_rate": "collision (%)", "lost_rate": "lost (%)",
+          "collector_collision_rate": "hit collector (%)",
+          "intruder_collision_rate": "hit intruder (%)"}
 YLABELS = {"data_collected": "data collected per episode", "success_rate": "success (%)",
            "reward": "mean episode reward"}
 """The y axis of each metric's panel in :func:`table2_figure`."""
@@ -106,10 +116,39 @@ def is_table2(rows: Sequence[Mapping[str, Any]]) -> bool:
     return not any("agent" in r for r in rows)
 
 
-def _evaluate_row(out: Path, algo: str | None) -> dict[str, Any]:
+def ending_rates(row: Mapping[str, Any]) -> dict[str, float]:
+    """:data:`ENDING_RATES` of a several-collector row (its ``cause_<ending>`` counts); ``{}``
+    for a row without them (one collector's Table II)."""
+    if not all(f"cause_{e}" in row for e in ENDINGS):
+        return {}
+    n = sum(float(row[f"cause_{e}"]) for e in ENDINGS)
+    return {r: float(row[c]) / n if n else math.nan for r, c in ENDING_RATES.items()}
+
+
+def evaluate_rows(out: Path, algo: str | None) -> list[dict[str, Any]]:
+    """The rows of a train cell (its ``evaluate/evaluate.json``): one row, keyed by the algo;
+    with several collectors a team row and a row per collector, keyed ``<algo>/<agent>``,
+    summed and shared out as in the several-collector reproduction's table
+    (``reproduce_collectors.summarise``: team data and reward summed over the collectors per
+    task, success over collector-episodes), with :data:`ENDING_RATES`."""
     doc = json.loads((out / "evaluate" / "evaluate.json").read_text())
-    return {"key": algo or doc.get("method", "checkpoint"), "method": doc.get("method", algo),
-            **{m: doc["summary"][m] for m in METRICS}}
+    key, method = algo or doc.get("method", "checkpoint"), doc.get("method", algo)
+    if len(doc.get("per_agent") or {}) < 2:
+        return [{"key": key, "method": method, **{m: doc["summary"][m] for m in METRICS}}]
+    arrays = {name: {k: np.asarray(v, np.float64) for k, v in rows.items()}
+              for name, rows in {"": doc["per_task"], **doc["per_agent"]}.items()}
+    per_task = arrays.pop("")
+    res = _Evaluated(per_task, arrays)
+    return [{"key": f"{key}/{r['agent']}", "method": f"{method}: {r['agent']}",
+             **{m: r[m] for m in METRICS}, **ending_rates(r)}
+            for r in summarise(method, res, 0)]
+
+
+@dataclass
+class _Evaluated:
+    """What :func:`reproduce_collectors.summarise` reads of an ``EvalResult``, from its JSON."""
+    per_task: dict[str, np.ndarray]
+    per_agent: dict[str, dict[str, np.ndarray]]
 
 
 def _study_rows(out: Path) -> list[dict[str, Any]]:
@@ -130,7 +169,7 @@ def headline(command: str, out: Path) -> dict[str, float]:
     ``<method>/<metric>`` for reproduce and train, the study cells' count for study."""
     if command == "study":
         return {"study_cells": float(len(_study_rows(out)))}
-    rows = table2_rows(out) if command == "reproduce" else [_evaluate_row(out, None)]
+    rows = table2_rows(out) if command == "reproduce" else evaluate_rows(out, None)
     return {f"{r['key']}/{m}": float(r[m]) for r in rows for m in METRICS}
 
 
@@ -138,12 +177,12 @@ def load_cell(command: str, res: CellResult) -> CellResult:
     """Fill a done cell's numbers from its files."""
     if command == "reproduce":
         table = table2_rows(res.out)
-        res.rows = [{"key": r["key"], "method": r["method"], **{m: r[m] for m in METRICS}}
-                    for r in table]
+        res.rows = [{"key": r["key"], "method": r["method"], **{m: r[m] for m in METRICS},
+                     **ending_rates(r)} for r in table]
         res.table2 = is_table2(table)
         res.claims = claims(table) if res.table2 else []
     elif command == "train":
-        res.rows = [_evaluate_row(res.out, res.algo)]
+        res.rows = evaluate_rows(res.out, res.algo)
     else:
         res.study = _study_rows(res.out)
     return res
@@ -175,7 +214,15 @@ def table_across(results: Sequence[CellResult]) -> list[dict[str, Any]]:
     """One row per grid point and method: its Table II numbers across seeds."""
     groups = _grouped(results, lambda r: r.rows, lambda row: (row["key"],))
     return [{"grid": grid, "key": key, "method": members[0][1]["method"],
-             **_summary(members, METRICS)} for (grid, key), members in groups.items()]
+             **_summary(members, row_metrics([row for _, row in members])[0])}
+            for (grid, key), members in groups.items()]
+
+
+def row_metrics(rows: Sequence[Mapping]) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """``(metrics, endings)``: :data:`METRICS` and the :data:`ENDING_RATES` that every one of
+    ``rows`` has (all of them with several collectors, none for Table II) after them."""
+    endings = tuple(r for r in ENDING_RATES if rows and all(r in row for row in rows))
+    return METRICS + endings, endings
 
 
 def claims_across(results: Sequence[CellResult]) -> list[dict[str, Any]]:
@@ -301,17 +348,19 @@ def _write_table(out: Path, command: str, done: Sequence[CellResult],
                  table: Sequence[Mapping], paper: bool = False) -> list[str]:
     """``sweep_seeds.csv``, ``sweep.csv`` and their section of ``sweep.md`` (none for Table
     II, ``paper``: it is the first section)."""
+    metrics, _ = row_metrics(table)
     write_csv(out / "sweep_seeds.csv", [{"grid": r.grid, "seed": r.seed, "cell": r.id, **row}
                                         for r in done for row in r.rows],
-              ["grid", "seed", "cell", "key", "method", *METRICS])
+              ["grid", "seed", "cell", "key", "method", *metrics])
     write_csv(out / "sweep.csv", table, ["grid", "key", "method", "n_seeds", "seeds",
-                                         *[m + s for m in METRICS for s in ("", "_ci")]])
+                                         *[m + s for m in metrics for s in ("", "_ci")]])
     if paper:  # its table is the first section (_table2_section)
         return []
     title = ("Several collectors across seeds (team and per-collector rows)"
-             if command == "reproduce" else "uavswarm evaluate across seeds")
-    return _stats_md(title, "Mean over seeds of each seed's mean over the unseen tasks",
-                     table, ["method", "n_seeds"], METRICS)
+             if len(metrics) > len(METRICS) else "uavswarm evaluate across seeds")
+    what = "Mean over seeds of each seed's mean over the unseen tasks" + (
+        " (an ending's share: of each seed's collector-episodes)" if len(metrics) > 3 else "")
+    return _stats_md(title, what, table, ["method", "n_seeds"], metrics)
 
 
 def _write_study(out: Path, study: Sequence[Mapping]) -> list[str]:

@@ -73,3 +73,43 @@ def test_a_sweep_that_cannot_gather_is_refused_naming_the_scenario(tmp_path):
     (tmp_path / "report.json").write_text(json.dumps({"scenario": "x"}))
     with pytest.raises(KeyError, match="neither Table II"):
         table2_rows(tmp_path)
+
+
+def test_a_two_collector_train_sweep_gives_team_and_collector_rows_with_endings(tmp_path,
+                                                                                monkeypatch):
+    import torch
+    monkeypatch.setattr(torch, "set_num_threads", lambda n: None)
+    spec = _spec(tmp_path, "two_collectors", "--seeds", "0-1", "--preset", "quick",
+                 "--command", "train", "--algo", "agents", *TINY)
+    sweep.check_spec(spec, parse_cell)
+    for c in spec.cells():
+        assert execute_cell(cell_config(spec, c, 1), main)["status"] == "done"
+    assert sweep.finish(spec, spec.cells(), {}, 1.0, None, [], lambda s: None) == 0
+    rows = list(csv.DictReader(open(tmp_path / "sweep.csv")))
+    assert [r["key"] for r in rows] == ["agents/team", "agents/datacollector_0",
+                                        "agents/datacollector_1"]
+    seeds = list(csv.DictReader(open(tmp_path / "sweep_seeds.csv")))
+    for c in spec.cells():
+        doc = json.loads((tmp_path / "cells" / c.id / "evaluate" / "evaluate.json").read_text())
+        per = doc["per_agent"]
+        mine = {r["key"]: r for r in seeds if r["cell"] == c.id}
+        # team data: the collectors' data summed per task, then the mean over tasks
+        team = np.add(per["datacollector_0"]["data_collected"],
+                      per["datacollector_1"]["data_collected"]).mean()
+        assert float(mine["agents/team"]["data_collected"]) == pytest.approx(team)
+        assert float(mine["agents/team"]["success_rate"]) == pytest.approx(
+            doc["summary"]["success_rate"])
+        counts = {e: sum(np.sum(per[a][f"cause_{e}"]) for a in per)
+                  for e in ("goal", "collision_collector", "collision_intruder", "lost",
+                            "deadline")}
+        n = sum(counts.values())
+        assert n == 3 * 2 * 2  # every collector-episode ends one way: 3 tasks x 2 x 2 episodes
+        assert float(mine["agents/team"]["lost_rate"]) == pytest.approx(counts["lost"] / n)
+        assert float(mine["agents/team"]["collector_collision_rate"]) == pytest.approx(
+            counts["collision_collector"] / n)
+        one = per["datacollector_1"]
+        n1 = sum(np.sum(one[f"cause_{e}"]) for e in counts)
+        assert float(mine["agents/datacollector_1"]["intruder_collision_rate"]) == \
+            pytest.approx(np.sum(one["cause_collision_intruder"]) / n1)
+    md = (tmp_path / "sweep.md").read_text()
+    assert "Several collectors across seeds" in md and "lost (%)" in md
