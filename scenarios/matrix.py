@@ -15,7 +15,7 @@ The table::
     "FOMAML" = ["runs/a/s0/checkpoint.pt", "runs/a/s1/checkpoint.pt", "runs/a/s2/checkpoint.pt"]
     "avoider" = ["avoider"]           # a built-in collector
 
-    [matrix.intruders]                # a column: label = its members (intruder policies: scripted
+    [matrix.intruder_policies]        # a column: label = its members (intruder policies: scripted
     "random walk" = ["random_walk"]   # names, checkpoints, import paths; several: adversary seeds)
     "adversary" = ["runs/adv/s0/intruders.pt", "runs/adv/s1/intruders.pt"]
 
@@ -115,16 +115,16 @@ def run_matrix(scn: Scenario, out: Path, *, progress: bool = False, log=print) -
     rows_worlds = {label: [_collector(e, scn) for e in entries]
                    for label, entries in m.collectors.items()}
     samples: dict[tuple, dict[str, np.ndarray]] = {}
-    cells = [(r, c, v) for v in m.values for r in m.collectors for c in m.intruders]
+    cells = [(r, c, v) for v in m.values for r in m.collectors for c in m.intruder_policies]
     for r, c, v in tqdm(cells, desc="matrix", unit="cell", disable=not progress):
         for i, (world, make) in enumerate(rows_worlds[r]):
             w = _world(world, m.factor, v)
-            for j, spec in enumerate(m.intruders[c]):
+            for j, spec in enumerate(m.intruder_policies[c]):
                 pol = _intruders(spec, w)
                 samples[(r, c, v, i, j)] = _play(w, make, pol, m)
     rows = []
     for r, c, v in cells:
-        n_i, n_j = len(m.collectors[r]), len(m.intruders[c])
+        n_i, n_j = len(m.collectors[r]), len(m.intruder_policies[c])
         for metric in METRICS:
             x = np.concatenate([samples[(r, c, v, i, j)][metric] for i in range(n_i)
                                 for j in range(n_j)])
@@ -169,7 +169,7 @@ def _markdown(scn: Scenario, m: Matrix, rows: list[dict], seconds: float) -> str
              *[f"- row `{r}`: {', '.join(f'`{e}`' for e in es)}" for r, es in
                m.collectors.items()],
              *[f"- column `{c}`: {', '.join(f'`{e}`' for e in es)}" for c, es in
-               m.intruders.items()], ""]
+               m.intruder_policies.items()], ""]
     for metric, title, pct in (("collision_rate", "Collision rate (%)", True),
                                ("data_collected", "Data collected", False),
                                ("success_rate", "Success (%)", True)):
@@ -180,7 +180,7 @@ def _markdown(scn: Scenario, m: Matrix, rows: list[dict], seconds: float) -> str
                 cells = {x["intruders"]: _cell_text(x, pct) for x in rows
                          if x["collector"] == r and x["value"] == v and x["metric"] == metric}
                 table.append({"collector": r, m.factor: v, **cells})
-        lines += [markdown_table(table, ["collector", m.factor, *m.intruders]), ""]
+        lines += [markdown_table(table, ["collector", m.factor, *m.intruder_policies]), ""]
     lines += ["![matrix](matrix.png)", "", f"Wall time: {seconds:.1f} s.", "", "Scenario:", "",
               "```toml", dump_toml(scn.to_dict()).rstrip(), "```", ""]
     return "\n".join(lines)
@@ -193,9 +193,9 @@ def matrix_figure(rows: list[dict], m: Matrix, path: Path, title: str = "") -> P
     names = list(m.collectors)
     fig, axes = plots.figure(3.2 * len(names), 6.1, 2, len(names), sharey="row")
     x = np.arange(len(m.values), dtype=float)
-    st = plots.styles([str(c) for c in m.intruders])
+    st = plots.styles([str(c) for c in m.intruder_policies])
     for j, r in enumerate(names):
-        for k, c in enumerate(m.intruders):
+        for k, c in enumerate(m.intruder_policies):
             s = st[str(c)]
             for ax, metric, scale in ((axes[0, j], "collision_rate", 100),
                                       (axes[1, j], "data_collected", 1)):
@@ -203,7 +203,7 @@ def matrix_figure(rows: list[dict], m: Matrix, path: Path, title: str = "") -> P
                             and q["value"] == v and q["metric"] == metric) for v in m.values]
                 y = np.array([q["mean"] for q in sub]) * scale
                 e = np.nan_to_num(np.array([q["ci"] for q in sub])) * scale
-                ax.errorbar(x + 0.08 * (k - (len(m.intruders) - 1) / 2), y, yerr=e,
+                ax.errorbar(x + 0.08 * (k - (len(m.intruder_policies) - 1) / 2), y, yerr=e,
                             color=s["color"], ls=s["ls"], marker=s["marker"], mfc="none",
                             capsize=3, label=str(c))
         axes[0, j].set_title(r, fontsize=9)

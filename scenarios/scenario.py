@@ -60,6 +60,7 @@ from uavswarm.config import ConfigError, WorldConfig, check_keys, plain, read_to
 from uavswarm.tasks import Task, TaskSampler
 
 from .sections import (
+    MATRIX_RENAMED,
     TASK_SETS,
     EvalConfig,
     RunConfig,
@@ -471,11 +472,14 @@ def _preset_table(raw: Mapping[str, Any], preset: str, label: str) -> Mapping[st
 def upgrade_stored(raw: Mapping[str, Any]) -> dict[str, Any]:
     """A scenario's tables as a run stored them (``Scenario.to_dict()`` in a checkpoint), with
     the keys that have a new name (``RENAMED`` of ``[world]``, ``[train]``, ``[study]``'s
-    settings) under it; loading a file or ``--set`` refuses the old names instead."""
+    settings, ``MATRIX_RENAMED`` of ``[matrix]``) under it; loading a file or ``--set`` refuses
+    the old names instead."""
     out = copy.deepcopy(dict(raw))
     for table, kind in (("world", WorldConfig), ("train", TrainConfig), ("study", StudyConfig)):
         if isinstance(out.get(table), Mapping):
             out[table] = kind.upgraded(out[table])
+    if isinstance(out.get("matrix"), Mapping):
+        out["matrix"] = {MATRIX_RENAMED.get(k, k): v for k, v in out["matrix"].items()}
     return out
 
 

@@ -345,7 +345,10 @@ def _shared_groups(share: Any, algo: Mapping[str, str]) -> list[list[str]]:
 # ------------------------------------------------------------------------------ [matrix]
 MATRIX_FACTORS = ("sensing_range", "intruders", "intruder_step")
 MATRIX_KEYS = ("factor", "values", "tasks", "episodes", "seeds", "baseline", "collectors",
-        "intruders")
+               "intruder_policies")
+MATRIX_RENAMED = {"intruders": "intruder_policies"}
+"""``[matrix]`` keys with a new name (``{old: new}``): refused in a scenario file, read under
+the new name from a stored scenario (``scenarios.scenario.upgrade_stored``)."""
 MATRIX_METRICS = {"collision_rate": "cause_collision", "data_collected": "data_collected",
            "success_rate": "success_rate"}
 
@@ -362,7 +365,7 @@ class Matrix:
     seeds: tuple[int, ...]
     baseline: str
     collectors: dict[str, tuple[str, ...]]
-    intruders: dict[str, tuple[str, ...]]
+    intruder_policies: dict[str, tuple[str, ...]]
 
 
 def _matrix_members(table: Any, key: str) -> dict[str, tuple[str, ...]]:
@@ -391,7 +394,7 @@ def parse_matrix(raw: Mapping[str, Any]) -> Matrix:
     if not raw:
         raise ConfigError("the scenario has no [matrix] table (see scenarios.matrix, e.g. the "
                           "adversary_matrix scenario)")
-    check_keys(raw, MATRIX_KEYS, "[matrix]")
+    check_keys(raw, MATRIX_KEYS, "[matrix]", MATRIX_RENAMED)
     factor = raw.get("factor")
     if factor not in MATRIX_FACTORS:
         raise ConfigError(f"[matrix] factor must be one of {', '.join(MATRIX_FACTORS)}, got "
@@ -407,13 +410,13 @@ def parse_matrix(raw: Mapping[str, Any]) -> Matrix:
                _matrix_int(raw, "episodes", 10), tuple(seeds),
                str(raw.get("baseline", "random walk")),
                _matrix_members(raw.get("collectors"), "collectors"),
-               _matrix_members(raw.get("intruders"), "intruders"))
+               _matrix_members(raw.get("intruder_policies"), "intruder_policies"))
     for v in m.values:  # each a valid value of the factor (the world's own checks)
         try:
             WorldConfig().replace(**{factor: v})
         except ConfigError as e:
             raise ConfigError(f"[matrix] values: {factor} = {v!r}: {e}") from None
-    if m.baseline not in m.intruders:
+    if m.baseline not in m.intruder_policies:
         raise ConfigError(f"[matrix] baseline = {m.baseline!r} is not a column of "
-                          f"[matrix.intruders] ({', '.join(m.intruders)})")
+                          f"[matrix.intruder_policies] ({', '.join(m.intruder_policies)})")
     return m

@@ -36,7 +36,7 @@ seeds = [0, 1]
 [matrix.collectors]
 "learned" = ["{FOMAML}", "{JOINT}"]
 "straight" = ["straight"]
-[matrix.intruders]
+[matrix.intruder_policies]
 "random walk" = ["random_walk"]
 "pursuer" = ["pursuer"]
 "learned" = ["{intruder_ckpt}", "{intruder_ckpt}"]
@@ -75,11 +75,11 @@ def test_matrix_plays_every_cell_pairs_against_the_baseline_and_draws(tmp_path):
     ({}, "has no \\[matrix\\] table"),
     ({"factor": "speed", "values": [1]}, "factor must be one of"),
     ({"factor": "intruders", "values": [-1], "collectors": {"a": ["straight"]},
-      "intruders": {"random walk": ["random_walk"]}}, "intruders = -1"),
+      "intruder_policies": {"random walk": ["random_walk"]}}, "intruders = -1"),
     ({"factor": "intruders", "values": [2], "collectors": {"a": []},
-      "intruders": {"random walk": ["random_walk"]}}, "a list of entries"),
+      "intruder_policies": {"random walk": ["random_walk"]}}, "a list of entries"),
     ({"factor": "intruders", "values": [2], "collectors": {"a": ["straight"]},
-      "intruders": {"walk": ["random_walk"]}}, "baseline = 'random walk' is not a column"),
+      "intruder_policies": {"walk": ["random_walk"]}}, "baseline = 'random walk' is not a column"),
     ({"factor": "intruders", "values": [2], "tasks": 0}, "tasks must be a positive integer"),
     ({"factor": "intruders", "values": [2], "colour": 1}, "unknown key"),
 ])
@@ -94,3 +94,36 @@ def test_a_misfit_member_is_one_line(tmp_path, capsys):
     assert "is a collector's checkpoint" in capsys.readouterr().err
     with pytest.raises(ScenarioError, match=r"\[matrix\] unknown key"):
         load_scenario(write(tmp_path, "x.pt", "colour = 1"))
+
+
+def test_the_old_table_name_is_refused_naming_the_new_one(tmp_path, capsys):
+    """``[matrix.intruders]`` (the intruder policies' table under the count's word) is refused
+    in a scenario file with one line naming ``[matrix.intruder_policies]``."""
+    path = tmp_path / "m.toml"
+    path.write_text(open(write(tmp_path, "x.pt")).read().replace(
+        "[matrix.intruder_policies]", "[matrix.intruders]"))
+    assert main(["matrix", str(path), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err
+    assert "[matrix.intruders] is now called [matrix.intruder_policies]" in err
+    with pytest.raises(ScenarioError, match=r"now called \[matrix\.intruder_policies\]"):
+        load_scenario(str(path))
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_stored_scenario_with_the_old_table_name_still_loads(tmp_path):
+    """A checkpoint's stored scenario keeps the table name it was written with: it reads under
+    ``intruder_policies`` (``scenarios.scenario.upgrade_stored``)."""
+    from scenarios.checkpoints import checkpoint_scenario
+    scn = load_scenario(write(tmp_path, intruder_checkpoint(tmp_path)))
+    stored = scn.to_dict()
+    stored["matrix"]["intruders"] = stored["matrix"].pop("intruder_policies")
+    cfg = WorldConfig(horizon=12)
+    spec = PolicySpec.for_collector(cfg)
+    path = tmp_path / "old.pt"
+    save_checkpoint(path, spec=spec, cfg=cfg, params=init_params(spec, 1, seed=0),
+                    scenario=stored)
+    back = checkpoint_scenario(path, None, [], None)
+    assert parse_matrix(back.matrix).intruder_policies == parse_matrix(scn.matrix).intruder_policies
+    assert list(parse_matrix(back.matrix).intruder_policies) == ["random walk", "pursuer",
+                                                                 "learned"]

@@ -246,9 +246,9 @@ def test_adversary_figures(drawn):
 def test_matrix_figure(drawn):
     m = Matrix(factor="intruder_step", values=(5.0, 10.0), tasks=1, episodes=1, seeds=(0,),
                baseline="random", collectors={"plain": ("p",), "robust": ("r",)},
-               intruders={"random": ("random_walk",), "pursuer": ("pursuer",)})
+               intruder_policies={"random": ("random_walk",), "pursuer": ("pursuer",)})
     rows = [{"collector": c, "intruders": i, "value": v, "metric": metric, "mean": 0.2,
-             "ci": 0.05} for c in m.collectors for i in m.intruders for v in m.values
+             "ci": 0.05} for c in m.collectors for i in m.intruder_policies for v in m.values
             for metric in ("collision_rate", "data_collected")]
     matrix_figure(rows, m, Path("matrix.png"), title="matrix")
     fig = drawn[-1]

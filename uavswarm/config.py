@@ -298,14 +298,19 @@ def read_toml(path: str | Path, what: str = "", error: type[ConfigError] = Confi
 def check_keys(given: Any, known: tuple[str, ...] | list[str], where: str,
                renamed: Mapping[str, str] | None = None) -> None:
     """``given`` must be a mapping whose keys are all in ``known``; the error lists them.  A
-    key of ``renamed`` (``{old name: new name}``) is refused naming its new name."""
+    key of ``renamed`` (``{old name: new name}``) is refused naming its new name (a sub-table
+    of a ``[table]`` as ``[table.new]``)."""
     if not isinstance(given, Mapping):
         raise ConfigError(f"{where} must be a table, got {given!r}")
     old = sorted(set(given) & set(renamed or ()))
     if old:
-        raise ConfigError(f"{old[0]} in {where} is now called {renamed[old[0]]} (the same "
-                          f"setting under its own name): write {renamed[old[0]]} = "
-                          f"{given[old[0]]!r}")
+        key, new = old[0], renamed[old[0]]
+        if isinstance(given[key], Mapping) and where.startswith("[") and where.endswith("]"):
+            table = where[1:-1]
+            raise ConfigError(f"[{table}.{key}] is now called [{table}.{new}] (the same table "
+                              f"under its own name): write [{table}.{new}] as its header")
+        raise ConfigError(f"{key} in {where} is now called {new} (the same "
+                          f"setting under its own name): write {new} = {given[key]!r}")
     unknown = sorted(set(given) - set(known))
     if unknown:
         raise ConfigError(f"unknown key(s) {unknown} in {where}; known keys: "
