@@ -77,7 +77,7 @@ def _check_count(name: str, v, lo: int) -> int:
 
 def adapt(cfg: WorldConfig, tasks: Sequence[Task], phi: AgentParams, updates: int = 20,
           episodes: int = 20, lr: float = 0.02, seed: int | np.random.Generator = 0,
-          loss_cfg: LossConfig | None = None, intruders: IntruderPolicies = None, *,
+          loss_cfg: LossConfig | None = None, intruder_policies: IntruderPolicies = None, *,
           final_rollout: bool = True) -> AdaptResult:
     """Adapt φ (one copy, or K copies: one per task) to every task at once with Adam(lr).
 
@@ -106,14 +106,16 @@ def adapt(cfg: WorldConfig, tasks: Sequence[Task], phi: AgentParams, updates: in
                      entropy.detach().numpy()))
 
     for _ in range(updates):
-        batch = rollout(cfg, tasks, play, episodes, rng, intruders=intruders, core=core)
+        batch = rollout(cfg, tasks, play, episodes, rng, intruder_policies=intruder_policies,
+                        core=core)
         loss, entropy = _group_losses(groups, batch, cfg.collectors, loss_cfg)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
         record(batch, entropy)
     if final_rollout:
-        batch = rollout(cfg, tasks, play, episodes, rng, intruders=intruders, core=core)
+        batch = rollout(cfg, tasks, play, episodes, rng, intruder_policies=intruder_policies,
+                        core=core)
         with torch.no_grad():
             _, entropy = _group_losses(groups, batch, cfg.collectors, loss_cfg)
         record(batch, entropy)
@@ -233,7 +235,7 @@ def protocol_streams(seed: int) -> tuple[np.random.Generator, np.random.Generato
 
 def evaluate(cfg: WorldConfig, tasks: Sequence[Task], phi: AgentParams, updates: int = 20,
              episodes: int = 20, lr: float = 0.02, eval_episodes: int = 20, seed: int = 0,
-             greedy: bool = True, intruders: IntruderPolicies = None,
+             greedy: bool = True, intruder_policies: IntruderPolicies = None,
              loss_cfg: LossConfig | None = None,
              collision_mask: float | None = None,
              adapt_intruder_paths: str | None = None) -> EvalResult:
@@ -254,10 +256,11 @@ def evaluate(cfg: WorldConfig, tasks: Sequence[Task], phi: AgentParams, updates:
         acfg = cfg if adapt_intruder_paths is None else cfg.replace(
             intruder_paths=adapt_intruder_paths)
         adapted = adapt(acfg, tasks, phi, updates, episodes, lr, adapt_rng,
-                        loss_cfg, intruders, final_rollout=False)
+                        loss_cfg, intruder_policies, final_rollout=False)
         params = adapted.params
     ev = rollout(cfg, tasks, params, eval_episodes, measure_rng,
-                 greedy=greedy, intruders=intruders, collision_mask=collision_mask)
+                 greedy=greedy, intruder_policies=intruder_policies,
+                 collision_mask=collision_mask)
     C = cfg.collectors
     per_agent = {f"datacollector_{c}": _table_ii(ev.subset(rows=slice(c, None, C)), True)
                  for c in range(C)} if C > 1 else {}

@@ -161,7 +161,7 @@ def policy_from_checkpoint(path: str | Path, greedy: bool = True,
                            expect_layout: str | PolicySpec | None = None, copy: int = 0
                            ) -> TorchPolicy:
     """A ``Policy`` playing the checkpoint's parameters (copy ``copy`` of a stacked set), e.g.
-    a learned intruder for ``rollout(..., intruders=...)``."""
+    a learned intruder for ``rollout(..., intruder_policies=...)``."""
     ck = load_checkpoint(path, expect_layout)
     k = n_copies(ck.params)
     if not 0 <= copy < k:

@@ -29,10 +29,11 @@ and a ``mask`` of the slots in which the collector was flying, plus per-episode 
 the slots in which the agent flew while its observation showed another UAV (a sensing slot's
 ``present`` flag set; :func:`count_encounters`), so that collisions can be counted per
 encounter.  With ``record_intruders=True``
-the intruders' experience comes back too, as a second ``Rollout`` ``[K, E·N, T, ...]``
-(episode-major, intruder-minor): an intruder is active in a slot while its row is not done, its
-reward is the core's intruder reward (``cfg.intruder_reward``).  A :class:`Trajectories`
-recorder keeps every UAV's position in every slot and render snapshots (the figures).
+the intruders' experience comes back too, as a second ``Rollout``, ``Rollout.intruder_rows``
+``[K, E·N, T, ...]`` (episode-major, intruder-minor): an intruder is active in a slot while its
+row is not done, its reward is the core's intruder reward (``cfg.intruder_reward``).
+A :class:`Trajectories` recorder keeps every UAV's position in every slot and render
+snapshots (the figures).
 """
 
 from __future__ import annotations
@@ -76,7 +77,8 @@ class Rollout:
         collector_collision: [K, M] bool, the episode ended in a collision with another
             collector among its partners (``Core.collided_with_collector``; a collision with
             cause 'collision' and this False was with intruders only); None when not built.
-        intruders: the intruders' experience ``[K, E·N, T, ...]`` when recorded, else None.
+        intruder_rows: the intruders' recorded experience ``[K, E·N, T, ...]``
+            (``rollout(..., record_intruders=True)``), else None.
         sensed: [K, M, T] bool, the encounter slots (:func:`encounter_slots`; the collision
             head's ``collision_slots = "encounter"``); None when not built (intruders).
         state: [K, M, T, D_s] float32, the world's global state (``uavswarm.global_state``,
@@ -97,7 +99,7 @@ class Rollout:
     episode_return: np.ndarray
     length: np.ndarray
     encounters: np.ndarray | None = None
-    intruders: Rollout | None = None
+    intruder_rows: Rollout | None = None
     collector_collision: np.ndarray | None = None
     sensed: torch.Tensor | None = None
     state: torch.Tensor | None = None
@@ -139,7 +141,7 @@ class Rollout:
 
     def subset(self, tasks=None, rows=None) -> Rollout:
         """The experience of some tasks (index/slice on K) and/or rows (on M), e.g.
-        ``batch.intruders.subset(rows=slice(i, None, N))`` is intruder i's."""
+        ``batch.intruder_rows.subset(rows=slice(i, None, N))`` is intruder i's."""
         t = slice(None) if tasks is None else tasks
         r = slice(None) if rows is None else rows
         if isinstance(t, (int, np.integer)):
@@ -152,7 +154,7 @@ class Rollout:
         for n in ("encounters", "collector_collision", "sensed", "state", "values"):
             if getattr(self, n) is not None:
                 arr[n] = getattr(self, n)[t][:, r]
-        return Rollout(**ten, **arr, intruders=None)
+        return Rollout(**ten, **arr, intruder_rows=None)
 
 
 @dataclass
@@ -207,7 +209,7 @@ CollectorActions = Callable[..., np.ndarray]
 
 def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes: int,
             seed: int | np.random.Generator, *, greedy: bool = False,
-            intruders: IntruderPolicies = None, intruder_params: IntruderParams = None,
+            intruder_policies: IntruderPolicies = None, intruder_params: IntruderParams = None,
             record_intruders: bool = False, core: Core | None = None,
             recorder: Trajectories | None = None, collision_mask: float | None = None,
             record_state: bool = False) -> Rollout:
@@ -226,12 +228,12 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
             drawn from (so successive rollouts on one generator differ).
         greedy: every policy given as parameters here takes its most probable action
             (evaluation, §III.E) instead of sampling (a ``Policy`` object acts as it acts).
-        intruders: ``None`` for the paper's random walk, one ``Policy`` for every intruder,
-            or ``{intruder index: Policy}`` (missing indices walk randomly).
+        intruder_policies: ``None`` for the paper's random walk, one ``Policy`` for every
+            intruder, or ``{intruder index: Policy}`` (missing indices walk randomly).
         intruder_params: learned intruder policies as stacked parameters (1 or K copies, copy
             k plays on task k): one set shared by every intruder, or ``{index: params}``.
-            Indices named here must not be named in ``intruders`` too.
-        record_intruders: also return the intruders' experience as ``result.intruders``.
+            Indices named here must not be named in ``intruder_policies`` too.
+        record_intruders: also return the intruders' experience as ``result.intruder_rows``.
         core: a ``Core`` of this world with B = K·E rows to play on (reused across rollouts:
             saves building it and, for the same tasks, setting them); results are the same.
         recorder: a :class:`Trajectories` to fill with every slot's positions (and
@@ -251,7 +253,7 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
     noise = GumbelNoise(gen, ahead=0 if greedy else _NOISE_SLOTS * _draws_per_slot(
         params, B, C, cfg, learned_idx))
     act = _collector_actions(params, K, C, noise, greedy, collision_mask)
-    groups, learned = _intruder_players(intruders, intruder_params, N, K, noise, greedy)
+    groups, learned = _intruder_players(intruder_policies, intruder_params, N, K, noise, greedy)
     own_actions = bool(groups or learned or record_intruders) and N > 0
     core, res = _reset(cfg, core, tasks, E, rng)
     if recorder is not None:
@@ -285,7 +287,7 @@ def rollout(cfg: WorldConfig, tasks: Sequence[Task], params: Collector, episodes
     if states is not None:
         out.state = states.tensor(K, C)
     if record_intruders:
-        out.intruders = _intruder_rollout(islots, K, E, N, cfg, out.obs.shape[2])
+        out.intruder_rows = _intruder_rollout(islots, K, E, N, cfg, out.obs.shape[2])
     return out
 
 
@@ -477,11 +479,11 @@ def _grouped_actions(K: int, groups: list[tuple[Actor, list[int]]], obs: np.ndar
     return a
 
 
-def _intruder_players(intruders: IntruderPolicies, intruder_params: IntruderParams, N: int,
-                      K: int, noise: GumbelNoise, greedy: bool) -> tuple[list, list]:
+def _intruder_players(intruder_policies: IntruderPolicies, intruder_params: IntruderParams,
+                      N: int, K: int, noise: GumbelNoise, greedy: bool) -> tuple[list, list]:
     """The intruders' ``Policy`` groups and learned groups (as ``Actor``s sampling with
     ``noise``), refusing an index in both."""
-    groups = intruder_groups(intruders, N)
+    groups = intruder_groups(intruder_policies, N)
     learned = _learned_groups(intruder_params, N, K)
     taken = [i for _, idx in groups for i in idx]
     clash = sorted({i for _, idx in learned for i in idx} & set(taken))
@@ -570,18 +572,19 @@ def _check_indices(idx, n: int, what: str = "intruder") -> None:
         raise ConfigError(f"{what} indices {bad} out of range [0, {n})")
 
 
-def intruder_groups(intruders: IntruderPolicies, n: int) -> list[tuple[Policy, list[int]]]:
+def intruder_groups(intruder_policies: IntruderPolicies, n: int
+                    ) -> list[tuple[Policy, list[int]]]:
     """Group intruder indices by policy object, so one policy plays all of its intruders in
     one batched call."""
-    if intruders is None or n == 0:
+    if intruder_policies is None or n == 0:
         return []
-    if isinstance(intruders, Mapping):
-        _check_indices(list(intruders), n)
+    if isinstance(intruder_policies, Mapping):
+        _check_indices(list(intruder_policies), n)
         groups: dict[int, tuple[Policy, list[int]]] = {}
-        for i, pol in intruders.items():
+        for i, pol in intruder_policies.items():
             groups.setdefault(id(pol), (pol, []))[1].append(int(i))
         return list(groups.values())
-    return [(intruders, list(range(n)))]
+    return [(intruder_policies, list(range(n)))]
 
 
 def intruder_actions(groups, obs: np.ndarray, rng: np.random.Generator, cfg: WorldConfig,

@@ -93,8 +93,9 @@ def main(argv: list[str] | None = None) -> dict:
     tasks = uavswarm.TaskSampler(cfg).sample(4, seed=123)
     collector = StraightToGoal(cfg)
     summary = {}
-    for name, intruders in (("random walk", None), ("SB3 PPO", SB3Policy(model))):
-        ro = rollout(cfg, tasks, collector, episodes=5, seed=1, intruders=intruders)
+    for name, intruder_policies in (("random walk", None), ("SB3 PPO", SB3Policy(model))):
+        ro = rollout(cfg, tasks, collector, episodes=5, seed=1,
+                     intruder_policies=intruder_policies)
         summary[name] = {k: round(float(v), 3) for k, v in ro.summary().items()
                          if k in ("success_rate", "cause_collision", "reward")}
         print(f"collector vs {name} intruders: {summary[name]}")

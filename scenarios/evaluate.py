@@ -53,8 +53,8 @@ def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: 
     adaptation and the measured episodes, instead of the random walk."""
     check_outputs(out, EVALUATE_FILES + CALIBRATION_FILES, inputs=[path, intruder_checkpoint])
     ld = load_for(path, scn)
-    intruders = (intruder_policy(intruder_checkpoint, ld.cfg, greedy=False)
-                 if intruder_checkpoint else None)
+    intruder_policies = (intruder_policy(intruder_checkpoint, ld.cfg, greedy=False)
+                         if intruder_checkpoint else None)
     ev = scn.eval
     settings = {"updates": ev.updates if updates is None else updates,
                 "episodes": ev.episodes if episodes is None else episodes,
@@ -65,7 +65,7 @@ def evaluate_checkpoint(path: str | Path, scn: Scenario, out: Path, *, updates: 
     tasks = choose_tasks(scn, n_tasks if n_tasks is not None else scn.tasks.n_eval, task_seed,
                          world=ld.cfg)
     res = evaluate(ld.cfg, tasks, ld.play, **settings, loss_cfg=scn.loss_config(),
-                   intruders=intruders, collision_mask=collision_mask(scn, ld.play),
+                   intruder_policies=intruder_policies, collision_mask=collision_mask(scn, ld.play),
                    adapt_intruder_paths=scn.adapt_paths())
     summary = res.summary()
     method = (f"{ld.meta.get('algo', 'checkpoint')} "

@@ -82,10 +82,10 @@ def _collector(entry: str, scn: Scenario):
     return ld.cfg, lambda cfg, core: pol
 
 
-def _intruders(spec: str, world: WorldConfig):
-    """The intruders of column member ``spec`` (``agents.baselines.intruder_policy``, a
+def _intruder_policy(spec: str, world: WorldConfig):
+    """The intruder policy of column member ``spec`` (``agents.baselines.intruder_policy``, a
     checkpoint's sampled); ``random_walk`` is the core's own walk (``rollout``'s
-    ``intruders=None``), the walk of the study's random-walk cells."""
+    ``intruder_policies=None``), the walk of the study's random-walk cells."""
     return None if spec == "random_walk" else intruder_policy(spec, world, greedy=False)
 
 
@@ -93,7 +93,7 @@ def _world(base: WorldConfig, factor: str, value: Any) -> WorldConfig:
     return base.replace(**{factor: value})
 
 
-def _play(world: WorldConfig, make, intruders, m: Matrix) -> dict[str, np.ndarray]:
+def _play(world: WorldConfig, make, intruder_policies, m: Matrix) -> dict[str, np.ndarray]:
     """Every seed's tasks of one (collector member, intruder member) in ``world``: ``{metric:
     [tasks × seeds]}`` per-task means."""
     out: dict[str, list] = {k: [] for k in METRICS}
@@ -101,7 +101,7 @@ def _play(world: WorldConfig, make, intruders, m: Matrix) -> dict[str, np.ndarra
         tasks = TaskSampler(world).sample(m.tasks, seed=s)
         core = Core(world, len(tasks) * m.episodes)
         res = rollout(world, tasks, make(world, core), m.episodes, np.random.default_rng([s, 1]),
-                      intruders=intruders, core=core).per_task()
+                      intruder_policies=intruder_policies, core=core).per_task()
         for k, key in METRICS.items():
             out[k] += list(res[key])
     return {k: np.asarray(v, np.float64) for k, v in out.items()}
@@ -120,7 +120,7 @@ def run_matrix(scn: Scenario, out: Path, *, progress: bool = False, log=print) -
         for i, (world, make) in enumerate(rows_worlds[r]):
             w = _world(world, m.factor, v)
             for j, spec in enumerate(m.intruder_policies[c]):
-                pol = _intruders(spec, w)
+                pol = _intruder_policy(spec, w)
                 samples[(r, c, v, i, j)] = _play(w, make, pol, m)
     rows = []
     for r, c, v in cells:

@@ -282,7 +282,7 @@ def study_table(scn: Scenario, learner, log) -> tuple[list[dict], list[dict], li
                                      critic=learner.critic)
         curve += [{"collector": name, "update": u, "collision_rate": float(c[u].mean()),
                    "collision_rate_ci": mean_ci(list(c[u]))[1]} for u in range(len(c))]
-        played = {KINDS[0]: {}, KINDS[1]: {"intruders": Pursuer(scn.world)},
+        played = {KINDS[0]: {}, KINDS[1]: {"intruder_policies": Pursuer(scn.world)},
                   KINDS[2]: {"intruder_params": phi}, KINDS[3]: {"intruder_params": theta}}
         per = {k: measure(scn, tasks, make, seed=ev.seed, **kw) for k, kw in played.items()}
         rows += study_rows(name, per, len(tasks), ev)

@@ -144,15 +144,16 @@ def train_meta_intruders(scn: Scenario, out: Path, seed: int | None, progress: b
     return learner, rows, time.perf_counter() - t0
 
 
-def measure(scn: Scenario, tasks: list, make, *, seed: int, intruders=None,
+def measure(scn: Scenario, tasks: list, make, *, seed: int, intruder_policies=None,
             intruder_params=None) -> dict[str, np.ndarray]:
     """``[eval] eval_episodes`` episodes per task of the collector ``make`` against the given
-    intruders (the random walk by default): ``Rollout.per_task`` metrics, and
+    intruder policies or parameters (the random walk by default): ``Rollout.per_task`` metrics, and
     ``collisions_per_encounter``."""
     E = scn.eval.eval_episodes
     core = Core(scn.world, len(tasks) * E)
     res = rollout(scn.world, tasks, make(scn.world, core), E, np.random.default_rng([seed, 1]),
-                  intruders=intruders, intruder_params=intruder_params, core=core).per_task()
+                  intruder_policies=intruder_policies, intruder_params=intruder_params,
+                  core=core).per_task()
     res["collisions_per_encounter"] = per_encounter(res)
     return res
 
@@ -184,7 +185,7 @@ def study_table(scn: Scenario, learner, log) -> tuple[list[dict], list[dict], di
                                    loss_cfg=scn.loss_config())
         curve += [{"collector": name, "update": u, "collision_rate": float(c[u].mean()),
                    "collision_rate_ci": mean_ci(list(c[u]))[1]} for u in range(len(c))]
-        played = {KINDS[0]: {}, KINDS[1]: {"intruders": Pursuer(scn.world)},
+        played = {KINDS[0]: {}, KINDS[1]: {"intruder_policies": Pursuer(scn.world)},
                   KINDS[2]: {"intruder_params": phi},
                   KINDS[3]: {"intruder_params": theta}}
         per = {k: measure(scn, tasks, make, seed=ev.seed, **kw) for k, kw in played.items()}

@@ -178,13 +178,14 @@ def _cell(cfg: WorldConfig, st: StudyConfig, make: MakeCollector, policy: str,
     """Every seed's ``st.tasks`` tasks × ``st.episodes`` episodes in world ``cfg`` with the
     collector of ``make`` and the intruders' ``policy``; the mean and 95 % CI of each metric
     over the per-task means."""
-    intruders = {"random_walk": None, "pursuer": Pursuer(cfg), "learned": learned}[policy]
+    intruder_policies = {"random_walk": None, "pursuer": Pursuer(cfg), "learned": learned}[policy]
     per_task: dict[str, list[float]] = {m: [] for m in METRICS}
     for s in seeds:
         tasks = TaskSampler(cfg).sample(st.tasks, seed=s)
         core = Core(cfg, len(tasks) * st.episodes)
         played = rollout(cfg, tasks, make(cfg, core), st.episodes,
-                         np.random.default_rng([s, 1]), intruders=intruders, core=core)
+                         np.random.default_rng([s, 1]), intruder_policies=intruder_policies,
+                         core=core)
         res = played.per_task()
         for m, key in PER_TASK.items():
             per_task[m] += list(res[key])

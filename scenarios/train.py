@@ -411,9 +411,9 @@ def _scenario_text(scn: Scenario, out: Path) -> str | None:
     return text
 
 
-def _training_intruders(scn: Scenario, spec: str | None, mix: float | None):
-    """The ``intruders`` a learner is built with for ``--intruder-policy spec`` (in a fraction
-    ``mix`` of the episodes), and the meta entries that record them."""
+def _training_intruder_policy(scn: Scenario, spec: str | None, mix: float | None):
+    """The ``intruder_policies`` a learner is built with for ``--intruder-policy spec`` (in a
+    fraction ``mix`` of the episodes), and the meta entries that record them."""
     if spec is None:
         return None, {}
     policy = intruder_policy(spec, scn.world, greedy=False)
@@ -423,7 +423,8 @@ def _training_intruders(scn: Scenario, spec: str | None, mix: float | None):
 
 
 def _start(scn: Scenario, algo: str, out: Path, total: int, seed: int | None, resume: bool,
-           log: Callable[[str], None], make_learner, threads, intruders=(None, None)) -> _Run:
+           log: Callable[[str], None], make_learner, threads,
+           intruder_policy=(None, None)) -> _Run:
     """Inside the held folder: the checks that read it, then the learner (resumed if asked),
     the task sets, ``scenario.toml`` and the metrics (the rows up to the checkpoint kept)."""
     make_learner = make_learner or learners.make_learner
@@ -434,9 +435,9 @@ def _start(scn: Scenario, algo: str, out: Path, total: int, seed: int | None, re
     tc = scn.train_config(algo, seed=seed)
     sets = prepare_tasks(scn, out, check_existing=resume)
     groups = {"groups": scn.agent_groups()} if algo == "agents" else {}
-    policy, imeta = _training_intruders(scn, *intruders)
+    policy, imeta = _training_intruder_policy(scn, *intruder_policy)
     if policy is not None:
-        groups["intruders"] = policy
+        groups["intruder_policies"] = policy
     learner = make_learner(scn.world, sets[learners.LEARNERS[algo].task_set], tc, **groups)
     prior_seconds, stored_threads = 0.0, None
     timings = Timings(out)

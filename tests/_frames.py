@@ -32,5 +32,5 @@ def avoider_runs(frames: tuple[str, ...]) -> dict:
     runs = {}
     for frame in frames:
         cfg = WorldConfig(sensed_frame=frame, intruders=6, sensing_range=20.0)
-        runs[frame] = rollout(cfg, tasks, Avoider(cfg), 5, 7, intruders=Pursuer(cfg))
+        runs[frame] = rollout(cfg, tasks, Avoider(cfg), 5, 7, intruder_policies=Pursuer(cfg))
     return runs

@@ -133,7 +133,7 @@ def test_recorded_state_is_the_global_state_of_every_slot():
 def test_critic_values_are_the_losss_baseline():
     L = adversaries()
     L.step()
-    batch = L._last.intruders
+    batch = L._last.intruder_rows
     assert batch.values is not None and batch.values.shape == batch.mask.shape
     assert (batch.values[~batch.mask] == 0).all()
     cfg = LossConfig(reward_to_go=True, value_baseline="critic", gamma=0.9)

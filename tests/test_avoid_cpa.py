@@ -160,8 +160,8 @@ def test_the_scripted_policies_play_the_cpa_world():
     tasks = TaskSampler(WorldConfig()).sample(8, 2)
     cfg = WorldConfig(sensed_frame="ego_cpa", intruders=6, sensing_range=20.0)
     col = uavswarm.CAUSES.index("collision")
-    avoid = rollout(cfg, tasks, Avoider(cfg), 10, 7, intruders=Pursuer(cfg))
-    straight = rollout(cfg, tasks, StraightToGoal(cfg), 10, 7, intruders=Pursuer(cfg))
+    avoid = rollout(cfg, tasks, Avoider(cfg), 10, 7, intruder_policies=Pursuer(cfg))
+    straight = rollout(cfg, tasks, StraightToGoal(cfg), 10, 7, intruder_policies=Pursuer(cfg))
     assert avoid.encounters.sum() > 0
     assert (avoid.cause == col).mean() < (straight.cause == col).mean()
 

@@ -63,9 +63,9 @@ def players(name: str):
 
 @pytest.mark.parametrize("name", sorted(PLAYED))
 def test_the_policy_path_plays_the_episodes_of_the_former_play_loop(name):
-    collector, intruders = players(name)
+    collector, intruder_policies = players(name)
     rec = Trajectories(snapshot_rows=[0, 5])
-    r = rollout(CFG, TASKS, collector, 4, 11, intruders=intruders, recorder=rec)
+    r = rollout(CFG, TASKS, collector, 4, 11, intruder_policies=intruder_policies, recorder=rec)
     want = PLAYED[name]
     np.testing.assert_array_equal(r.cause, want["cause"])
     np.testing.assert_array_equal(r.length, want["length"])
@@ -82,11 +82,32 @@ def test_the_policy_path_plays_the_episodes_of_the_former_play_loop(name):
                                       rec.positions[k, e, int(r.length[k, e])])
 
 
+def test_rollout_plays_the_intruder_policies_given():
+    """``rollout(..., intruder_policies=Pursuer(cfg))``: every slot in which an intruder senses
+    a UAV, it takes the pursuer's heading for the observation it acted on; the keyword of the
+    count (``intruders=``) is not taken for the policies."""
+    cfg = WorldConfig(intruders=6, sensing_range=20.0, horizon=20)
+    tasks = TaskSampler(cfg).sample(3, 0)
+    pursuer = Pursuer(cfg)
+    r = rollout(cfg, tasks, StraightToGoal(cfg), 4, 7, intruder_policies=pursuer,
+                record_intruders=True)
+    it = r.intruder_rows
+    obs, acts = it.obs[it.mask].numpy(), it.actions[it.mask].numpy()
+    sensed = obs[:, observation_layout(cfg, "intruder").slot(0).present] > 0.5
+    assert sensed.sum() > 10
+    np.testing.assert_array_equal(acts[sensed],
+                                  pursuer.act(obs[sensed], np.random.default_rng(0)))
+    walk = rollout(cfg, tasks, StraightToGoal(cfg), 4, 7, record_intruders=True).intruder_rows
+    assert not walk.actions.equal(it.actions)
+    with pytest.raises(TypeError, match="intruders"):
+        rollout(cfg, tasks, StraightToGoal(cfg), 1, 0, intruders=pursuer)
+
+
 def test_a_greedy_torch_policy_plays_like_its_parameters():
     p = init_params(SPEC, 1, seed=3)
     for intr in (None, Pursuer(CFG)):
-        a = rollout(CFG, TASKS, p, 4, 11, greedy=True, intruders=intr)
-        b = rollout(CFG, TASKS, TorchPolicy(p, SPEC), 4, 11, intruders=intr)
+        a = rollout(CFG, TASKS, p, 4, 11, greedy=True, intruder_policies=intr)
+        b = rollout(CFG, TASKS, TorchPolicy(p, SPEC), 4, 11, intruder_policies=intr)
         for name in ("episode_return", "cause", "length", "data_collected"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
         assert a.obs.equal(b.obs) and a.actions.equal(b.actions) and a.mask.equal(b.mask)
@@ -272,7 +293,7 @@ def test_the_rollout_counts_encounters():
     np.testing.assert_array_equal(r.per_task()["encounters"], r.encounters.mean(1))
     assert 0 < r.encounters.sum() and np.all(r.encounters <= r.length)
     np.testing.assert_array_equal(r.subset(tasks=1).encounters, r.encounters[1:2])
-    assert r.intruders.encounters.shape == r.intruders.length.shape
+    assert r.intruder_rows.encounters.shape == r.intruder_rows.length.shape
     # sensing the whole area: every slot flown is an encounter; blind: none is
     everywhere = rollout(cfg.replace(sensing_range=200.0), tasks, StraightToGoal(cfg), 4, 2)
     np.testing.assert_array_equal(everywhere.encounters, everywhere.length)

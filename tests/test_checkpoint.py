@@ -139,6 +139,6 @@ def test_learned_intruder_from_checkpoint(tmp_path):
     save_checkpoint(tmp_path / "intruder.pt", spec=ispec, cfg=CFG, params=p)
     pol = policy_from_checkpoint(tmp_path / "intruder.pt", expect_layout=ispec)
     r = rollout(CFG, TaskSampler(CFG).sample(2, 0), init_params(SPEC, 1), 3, seed=0,
-                intruders=pol, record_intruders=True)
-    it = r.intruders
+                intruder_policies=pol, record_intruders=True)
+    it = r.intruder_rows
     assert (it.actions[it.mask] == 2).all()

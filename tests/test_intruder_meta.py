@@ -83,7 +83,7 @@ def test_no_gradient_reaches_a_learned_collector():
     theta = leaf(init_params(ispec, 1, seed=5))
     batch = rollout(CFG, TASKS[:3], TorchPolicy(col, spec, greedy=False), 4, 0,
                     intruder_params=theta, record_intruders=True)
-    loss, _ = reinforce_loss(theta, agent_rows(batch.intruders, CFG.intruders, [0, 1, 2]),
+    loss, _ = reinforce_loss(theta, agent_rows(batch.intruder_rows, CFG.intruders, [0, 1, 2]),
                              TrainConfig().loss)
     grads = torch.autograd.grad(loss.sum(), [*theta.values(), *col.values()],
                                 allow_unused=True)
@@ -102,7 +102,7 @@ def test_inner_loop_is_sent_its_own_intruders_rows_only():
     for m in L.members.values():
         m.record = True
     out = L.step()
-    last = L._last.intruders  # the round of FOMAML's D′ and of Reptile's last update
+    last = L._last.intruder_rows  # the round of FOMAML's D′ and of Reptile's last update
     E, N, D = TINY["episodes"], CFG.intruders, intruder_obs_dim(CFG)
     got = L.members["first"].last["batch"]
     assert got.obs.shape[1:] == (E, last.obs.shape[2], D)

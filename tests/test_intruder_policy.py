@@ -108,8 +108,8 @@ def test_a_collectors_checkpoint_is_refused_as_an_intruder_policy(tmp_path):
 def test_the_users_import_path_policy_is_loaded_checked_and_played(user_module):
     policy = intruder_policy(f"{user_module}:make", CFG)
     res = rollout(CFG, TASKS, baseline_collector("straight", CFG), 2, 0,
-                  intruders=policy, record_intruders=True)
-    acted = res.intruders.actions[res.intruders.mask]
+                  intruder_policies=policy, record_intruders=True)
+    acted = res.intruder_rows.actions[res.intruder_rows.mask]
     assert acted.numel() and (acted == 3).all()
 
 
@@ -183,8 +183,8 @@ class Count:
 def test_episode_mixture_keeps_each_episode_on_one_side():
     mix = EpisodeMixture(CFG, Count(), 0.5)
     res = rollout(CFG, TaskSampler(CFG).sample(8, seed=1), baseline_collector("straight", CFG),
-                  4, 0, intruders=mix, record_intruders=True)
-    acts, mask = res.intruders.actions, res.intruders.mask  # [K, E·N, T]
+                  4, 0, intruder_policies=mix, record_intruders=True)
+    acts, mask = res.intruder_rows.actions, res.intruder_rows.mask  # [K, E·N, T]
     K, M, T = acts.shape
     per_episode = acts.view(K, M // CFG.intruders, CFG.intruders, T)
     m = mask.view(K, M // CFG.intruders, CFG.intruders, T)
@@ -194,7 +194,7 @@ def test_episode_mixture_keeps_each_episode_on_one_side():
     assert mix.adversarial.sum() == adv.sum()
     never = Count()
     rollout(CFG, TASKS, baseline_collector("straight", CFG), 2, 0,
-            intruders=EpisodeMixture(CFG, never, 0.0))
+            intruder_policies=EpisodeMixture(CFG, never, 0.0))
     assert never.calls == 0
     with pytest.raises(ConfigError, match="fraction must be in"):
         EpisodeMixture(CFG, never, 1.5)

@@ -398,15 +398,15 @@ def test_decentralised_fixed_intruder_policy_plays_only_the_free_intruders():
     group learning intruder 0 beside a Pursuer for the rest trains, instead of the rollout
     refusing intruder 0 as named twice."""
     from agents.baselines import Pursuer
-    from agents.learners.base import free_intruders
+    from agents.learners.base import free_intruder_policies
     from agents.learners.decentralised import AgentGroup, DecentralisedLearners
     cfg = WorldConfig(intruder_reward="pursue")
     tasks = TaskSampler(cfg).sample(4, seed=0)
     groups = [AgentGroup("collector"), AgentGroup("hunter", "intruder", (0,))]
     pursuer = Pursuer(cfg)
     ma = DecentralisedLearners(cfg, tasks, groups, TrainConfig(meta_batch=2, episodes=2),
-                               intruders=pursuer)
+                               intruder_policies=pursuer)
     assert "hunter_reward" in ma.step()
-    assert free_intruders(pursuer, {0: None}, 3) == {1: pursuer, 2: pursuer}
-    assert free_intruders(pursuer, {0: None, 1: None, 2: None}, 3) is None
-    assert free_intruders(pursuer, {}, 3) is pursuer
+    assert free_intruder_policies(pursuer, {0: None}, 3) == {1: pursuer, 2: pursuer}
+    assert free_intruder_policies(pursuer, {0: None, 1: None, 2: None}, 3) is None
+    assert free_intruder_policies(pursuer, {}, 3) is pursuer

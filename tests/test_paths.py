@@ -190,7 +190,7 @@ def test_rollout_episodes_of_a_task_meet_the_same_intruders(record):
     assert not np.allclose(pos[0, 0, 0], pos[1, 0, 0])
     if record:  # the intruders' recorded actions are the tasks' walks
         walk = task_paths(tasks[0], cfg).walk
-        acts = out.intruders.actions[0].numpy()  # [E·N, T], episode-major
+        acts = out.intruder_rows.actions[0].numpy()  # [E·N, T], episode-major
         np.testing.assert_array_equal(acts[:3, :2].T, walk[:2])
 
 

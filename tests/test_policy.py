@@ -278,7 +278,7 @@ def test_record_intruders_and_learned_intruders():
     east = biased(ISPEC, 0)  # heading 0: east
     r = rollout(cfg, TASKS, init_params(CSPEC, 1), 4, seed=1, intruder_params={1: east},
                 record_intruders=True)
-    it = r.intruders
+    it = r.intruder_rows
     assert it.obs.shape == (3, 4 * N, r.obs.shape[2], intruder_obs_dim(cfg))
     assert it.actions.shape == it.rewards.shape == it.mask.shape == (3, 4 * N, r.obs.shape[2])
     # intruder 1 (rows 1, 1+N, ...) always flies east; the random walkers do not
@@ -296,7 +296,7 @@ def test_record_intruders_and_learned_intruders():
     assert sub.obs.shape[1] == 4 and torch.equal(sub.actions, it.actions[:, 1::N])
     # a world without intruders records none: their metrics are NaN, not an error
     none = rollout(cfg.replace(intruders=0), TASKS, init_params(CSPEC, 1), 2, seed=1,
-                   record_intruders=True).intruders
+                   record_intruders=True).intruder_rows
     assert none.obs.shape[1] == 0 and all(np.isnan(v) for v in none.summary().values())
     assert all(v.shape == (3,) and np.isnan(v).all() for v in none.per_task().values())
 
@@ -306,7 +306,8 @@ def test_intruders_policy_and_params_may_not_overlap():
 
     with pytest.raises(ConfigError, match="both"):
         rollout(CFG, TASKS, init_params(CSPEC, 1), 1, seed=0,
-                intruders={0: RandomWalkPolicy(CFG)}, intruder_params={0: biased(ISPEC, 0)})
+                intruder_policies={0: RandomWalkPolicy(CFG)},
+                intruder_params={0: biased(ISPEC, 0)})
     with pytest.raises(ConfigError, match="out of range"):
         rollout(CFG, TASKS, init_params(CSPEC, 1), 1, seed=0, intruder_params={5: biased(ISPEC, 0)})
     with pytest.raises(ConfigError, match="copies"):

@@ -64,7 +64,7 @@ LEARNERS: dict[str, type[LearnerBase]] = {
 
 
 def make_learner(cfg: WorldConfig, train_tasks: list[Task] | Sequence[Task], tc: TrainConfig,
-                 intruders: IntruderPolicies = None, *,
+                 intruder_policies: IntruderPolicies = None, *,
                  groups: Sequence[Group | Mapping[str, Any]] | None = None) -> LearnerBase:
     """The learner of ``tc.algo`` on ``cfg``'s world and ``train_tasks`` (of which it keeps
     what its class says: vanilla DRL the first, Task I); 'agents' needs ``groups`` (the
@@ -74,10 +74,10 @@ def make_learner(cfg: WorldConfig, train_tasks: list[Task] | Sequence[Task], tc:
         if not groups:
             raise ConfigError("--algo agents needs the agent groups: give the scenario an "
                               "[agents] table (e.g. datacollector_0 = \"fomaml\")")
-        return GroupLearners(cfg, train_tasks, tc, intruders, groups=groups)
+        return GroupLearners(cfg, train_tasks, tc, intruder_policies, groups=groups)
     if groups:
         raise ConfigError(f"agent groups are for --algo agents, not {tc.algo!r}")
-    return LEARNERS[tc.algo](cfg, train_tasks, tc, intruders)
+    return LEARNERS[tc.algo](cfg, train_tasks, tc, intruder_policies)
 
 
 __all__ = ["ALGOS", "FOMAML", "Group", "GroupLearners", "IntruderMeta", "LEARNERS", "Joint",

@@ -49,7 +49,7 @@ from ..loss import LossConfig, returns
 from ..policy import Params, PolicySpec, leaf, logits, sample_actions
 from ..protocol import Policy
 from ..rollout import IntruderPolicies, Rollout, rollout
-from .base import descend, free_intruders
+from .base import descend, free_intruder_policies
 from .groups import ROLES, Group
 from .intruders import IntruderMeta, MakeCollector, Opponents, adapt_intruders
 
@@ -256,9 +256,9 @@ class Signal:
 
     def apply(self, batch: Rollout, rec: StateRecorder, cfg: WorldConfig, K: int, E: int,
               fit: torch.Generator | None = None) -> dict[str, float]:
-        """Shape ``batch.intruders``' rewards and give it its values (in place); ``fit``: then
+        """Shape ``batch.intruder_rows``' rewards and give it its values (in place); ``fit``: then
         fit the critic on it (drawing minibatches from ``fit``).  Returns metrics."""
-        intr, out = batch.intruders, {}
+        intr, out = batch.intruder_rows, {}
         mask = intr.mask
         N, T = cfg.intruders, intr.rewards.shape[-1]
         if self.adv.shaped:
@@ -332,8 +332,8 @@ class Adversaries(IntruderMeta):
     (module docstring).
 
     Args:
-        cfg, train_tasks, tc, intruders, groups, opponents: as ``IntruderMeta``'s (the pool
-            ``{name: MakeCollector}``).
+        cfg, train_tasks, tc, intruder_policies, groups, opponents: as ``IntruderMeta``'s
+            (the pool ``{name: MakeCollector}``).
         adversary: the ``[adversary]`` settings.
         exploiter: ``(params, spec)`` the league's exploiter starts from (with a league).
 
@@ -341,8 +341,9 @@ class Adversaries(IntruderMeta):
     None), ``league`` (``{name: frozen params}`` of the snapshots in the pool).
     """
 
-    def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc, intruders:
-                 IntruderPolicies = None, *, groups: Sequence[Group | Mapping[str, Any]] = (),
+    def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc,
+                 intruder_policies: IntruderPolicies = None, *,
+                 groups: Sequence[Group | Mapping[str, Any]] = (),
                  opponents: Mapping[str, MakeCollector],
                  adversary: AdversaryConfig = NO_ADVERSARY,
                  exploiter: tuple[Params, PolicySpec] | None = None) -> None:
@@ -357,7 +358,8 @@ class Adversaries(IntruderMeta):
         if bool(adversary.league_every) != (exploiter is not None):
             raise ConfigError("a league (league_every > 0) needs the exploiter's start "
                               "policy, and only a league takes one")
-        super().__init__(cfg, train_tasks, tc, intruders, groups=groups, opponents=opponents)
+        super().__init__(cfg, train_tasks, tc, intruder_policies, groups=groups,
+                         opponents=opponents)
         self.fixed = list(self.opponents)
         self.adv = adversary
         self.critic = None
@@ -425,7 +427,8 @@ class Adversaries(IntruderMeta):
         core = self._cores_by[key]
         rec = StateRecorder()
         self._last = rollout(cfg, tasks, self.collectors_play({}, core), E, rng,
-                             intruders=free_intruders(self.intruders, intr, cfg.intruders),
+                             intruder_policies=free_intruder_policies(
+                                 self.intruder_policies, intr, cfg.intruders),
                              intruder_params=intr, record_intruders=True, core=core,
                              recorder=rec)
         gen = torch.Generator().manual_seed(int(rng.integers(2 ** 62)))

@@ -82,16 +82,16 @@ def training_world(cfg: WorldConfig, tc: TrainConfig) -> WorldConfig:
     return check_training_world(cfg, tc)
 
 
-def free_intruders(intruders: IntruderPolicies, learned: Mapping[int, Any],
-                   n: int) -> IntruderPolicies:
+def free_intruder_policies(intruder_policies: IntruderPolicies,
+                           learned: Mapping[int, Any], n: int) -> IntruderPolicies:
     """The given intruder policies (one ``Policy`` for every intruder, or ``{index: Policy}``)
     restricted to the ``n`` intruders that no group learns (``learned``'s indices), so that
     a learner's groups and its fixed intruder policies never name one intruder twice."""
-    if intruders is None or not learned:
-        return intruders
-    if not isinstance(intruders, Mapping):
-        intruders = {i: intruders for i in range(n)}
-    return {i: p for i, p in intruders.items() if i not in learned} or None
+    if intruder_policies is None or not learned:
+        return intruder_policies
+    if not isinstance(intruder_policies, Mapping):
+        intruder_policies = {i: intruder_policies for i in range(n)}
+    return {i: p for i, p in intruder_policies.items() if i not in learned} or None
 
 
 def task_gradients(theta: Params, batch: Rollout, loss_cfg: LossConfig
@@ -151,6 +151,8 @@ class LearnerBase:
         cfg: the world it plays.
         tc: its ``TrainConfig``; ``loss_cfg`` its eq. (6) options.
         tasks: the training tasks kept.
+        intruder_policies: the intruders' fixed policies (``rollout``'s ``intruder_policies``;
+            ``None``: the random walk).
         iteration: completed steps.
         record: keep the last step's intermediate results in ``self.last`` (tests, debugging).
     """
@@ -159,9 +161,9 @@ class LearnerBase:
     n_tasks: int | None = None
 
     def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc: TrainConfig,
-                 intruders: IntruderPolicies = None) -> None:
+                 intruder_policies: IntruderPolicies = None) -> None:
         cfg = training_world(cfg, tc)
-        self.cfg, self.tc, self.intruders = cfg, tc, intruders
+        self.cfg, self.tc, self.intruder_policies = cfg, tc, intruder_policies
         self.tasks = list(train_tasks)[:self.n_tasks]
         if not self.tasks:
             raise ConfigError("a learner needs at least one training task")
@@ -228,9 +230,10 @@ class Learner(LearnerBase):
     """
 
     def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc: TrainConfig,
-                 intruders: IntruderPolicies = None, *, spec: PolicySpec | None = None,
-                 init_seed: int | None = None, critic: bool = True) -> None:
-        super().__init__(cfg, train_tasks, tc, intruders)
+                 intruder_policies: IntruderPolicies = None, *,
+                 spec: PolicySpec | None = None, init_seed: int | None = None,
+                 critic: bool = True) -> None:
+        super().__init__(cfg, train_tasks, tc, intruder_policies)
         self.spec = spec or PolicySpec.for_collector(self.cfg, tc.hidden, tc.collision_hidden,
                                                      tc.collision_beta)
         self.phi: Params = init_params(self.spec, 1,
@@ -288,7 +291,8 @@ class Learner(LearnerBase):
         if B not in self._cores:  # one core per batch size, reused (same results, less work)
             self._cores[B] = Core(self.cfg, B)
         return self.with_values(rollout(self.cfg, tasks, params, self.tc.episodes, rng,
-                                        intruders=self.intruders, core=self._cores[B],
+                                        intruder_policies=self.intruder_policies,
+                                        core=self._cores[B],
                                         record_state=self.critic is not None))
 
     # ---------------------------------------------------------------- state

@@ -5,7 +5,7 @@ learner (an ``AgentGroup``) owns one policy (K = 1 parameters, shared by the age
 and one Adam; it sees only its agents' own observations and rewards.  One ``step()``:
 
     draw K tasks; one batched rollout of K×E episodes where every group plays its policy
-    (intruders in no group walk randomly, or play the ``intruders`` policies given);
+    (intruders in no group walk randomly, or play the ``intruder_policies`` given);
     for every learning group: one REINFORCE (eq. 6) Adam step on its own agents' experience
 
 E.g. a collector learning to collect and reach the final area while intruders with the
@@ -38,7 +38,14 @@ from uavswarm.tasks import Task
 
 from ..policy import Params, PolicySpec, check_params, init_params
 from ..rollout import IntruderPolicies, Rollout, rollout
-from .base import STATE_FORMAT, LearnerBase, TrainConfig, batch_metrics, descend, free_intruders
+from .base import (
+    STATE_FORMAT,
+    LearnerBase,
+    TrainConfig,
+    batch_metrics,
+    descend,
+    free_intruder_policies,
+)
 
 ROLES = ("collector", "intruder")
 INTRUDER_CHECKPOINT = "intruders.pt"
@@ -94,7 +101,7 @@ class DecentralisedLearners(LearnerBase):
         groups: the learners; names unique, no intruder in two groups, exactly one collector
             group (give it ``learn=False`` for a fixed collector policy).
         tc: episodes, loss options, seed and K (``meta_batch``) are read from it.
-        intruders: policies for the intruders in no group (default: the random walk).
+        intruder_policies: policies for the intruders in no group (default: the random walk).
         initial: ``{group name: K = 1 params}`` to start from instead of a fresh init.
 
     Attributes: ``cfg``, ``specs``/``params`` (by group name), ``spec``/``phi`` (the collector's),
@@ -103,10 +110,10 @@ class DecentralisedLearners(LearnerBase):
 
     def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task],
                  groups: Sequence[AgentGroup], tc: TrainConfig | None = None,
-                 intruders: IntruderPolicies = None,
+                 intruder_policies: IntruderPolicies = None,
                  initial: Mapping[str, Params] | None = None) -> None:
         tc = tc or TrainConfig()
-        super().__init__(cfg, train_tasks, tc, intruders)
+        super().__init__(cfg, train_tasks, tc, intruder_policies)
         self.groups = list(groups)
         self.collector_name, self._intruder_idx = _check_groups(self.groups, cfg.intruders)
         names = [g.name for g in self.groups]
@@ -142,16 +149,17 @@ class DecentralisedLearners(LearnerBase):
         if name == self.collector_name:
             return batch
         N, idx = self.cfg.intruders, self._intruder_idx[name]
-        E = batch.intruders.obs.shape[1] // N
+        E = batch.intruder_rows.obs.shape[1] // N
         rows = [e * N + i for e in range(E) for i in idx]
-        return batch.intruders.subset(rows=rows)
+        return batch.intruder_rows.subset(rows=rows)
 
     def _step(self, rng: np.random.Generator) -> dict[str, float]:
         tasks = self.sample_tasks(rng)
         learned = {i: self.params[name] for name, idx in self._intruder_idx.items()
                    for i in idx}
         batch = rollout(self.cfg, tasks, self.phi, self.tc.episodes, rng,
-                        intruders=free_intruders(self.intruders, learned, self.cfg.intruders),
+                        intruder_policies=free_intruder_policies(
+                            self.intruder_policies, learned, self.cfg.intruders),
                         intruder_params=learned or None,
                         record_intruders=bool(self._intruder_idx))
         out: dict[str, float] = {}
@@ -233,14 +241,15 @@ class Pursuit(DecentralisedLearners):
     and a preset other than 'none'."""
 
     def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc: TrainConfig,
-                 intruders: IntruderPolicies = None) -> None:
+                 intruder_policies: IntruderPolicies = None) -> None:
         if cfg.intruders == 0:
             raise ConfigError("--algo pursuit needs intruders ([world] intruders = 0)")
         if cfg.intruder_reward == "none":
             raise ConfigError("--algo pursuit needs an intruder reward: set [world] "
                               "intruder_reward to 'pursue' or 'avoid' (e.g. the "
                               "pursuing_intruders scenario)")
-        super().__init__(cfg, train_tasks, pursuit_groups(cfg, lr=tc.vanilla_lr), tc, intruders)
+        super().__init__(cfg, train_tasks, pursuit_groups(cfg, lr=tc.vanilla_lr), tc,
+                         intruder_policies)
 
     def extra_policies(self) -> dict[str, tuple[PolicySpec, Params, dict]]:
         """The learned intruder policy, to ``INTRUDER_CHECKPOINT``."""

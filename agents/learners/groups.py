@@ -15,7 +15,7 @@ passes between groups and no critic is shared.  One ``step()``:
     I) plays its updated φ, without learning, in the remaining rounds
 
 so N groups cost N policy passes per slot, not N rollouts.  Intruders in no group walk
-randomly (or play the ``intruders`` policies given).  With one group holding every collector
+randomly (or play the ``intruder_policies`` given).  With one group holding every collector
 the step is the single learner's own iteration: the same φ after any number of iterations for
 the same seed (tested).
 
@@ -56,7 +56,15 @@ from uavswarm.tasks import Task
 from ..config import GROUP_ALGOS
 from ..policy import Params, PolicySpec
 from ..rollout import IntruderPolicies, Rollout, rollout
-from .base import STATE_FORMAT, Learner, LearnerBase, Request, TrainConfig, drive, free_intruders
+from .base import (
+    STATE_FORMAT,
+    Learner,
+    LearnerBase,
+    Request,
+    TrainConfig,
+    drive,
+    free_intruder_policies,
+)
 from .fomaml import FOMAML
 from .joint import Joint, JointCenter
 from .maml import MAML
@@ -174,7 +182,7 @@ class GroupLearners(LearnerBase):
     """One learner per ``Group``, trained side by side in shared rollouts (module docstring).
 
     Args:
-        cfg, train_tasks, tc, intruders: as every learner's (``tc.algo`` is 'agents'; every
+        cfg, train_tasks, tc, intruder_policies: as every learner's (``tc.algo`` is 'agents'; every
             group reads its hyperparameters from ``tc``).
         groups: the layout (``Group`` or its dict), checked by ``check_groups``.
 
@@ -187,14 +195,14 @@ class GroupLearners(LearnerBase):
     """Every collector is in a group (False: a subclass plays them, ``collectors_play``)."""
 
     def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc: TrainConfig,
-                 intruders: IntruderPolicies = None, *,
+                 intruder_policies: IntruderPolicies = None, *,
                  groups: Sequence[Group | Mapping[str, Any]] = ()) -> None:
         self.groups = [Group.of(g) for g in groups]
         check_groups(self.groups, cfg, tc, self.collectors_learn)
         if any(g.algo == "joint-center" for g in self.groups):
             cfg = cfg.replace(knows_center=True)
         world = cfg  # the members apply tc's training-world changes themselves, once
-        super().__init__(cfg, train_tasks, tc, intruders)
+        super().__init__(cfg, train_tasks, tc, intruder_policies)
         self._draws = any(g.algo != "vanilla" for g in self.groups)
         if not self._draws:
             self.tasks = self.tasks[:1]
@@ -206,7 +214,7 @@ class GroupLearners(LearnerBase):
             own = tc if g.role == "collector" else tc.replace(init_checkpoint="")
             # the centralised critic (agents.critic) learns from collectors' rows: an intruder
             # group's values, if any, are its learner's (agents.learners.adversary)
-            self.members[g.name] = MEMBERS[g.algo](world, self.tasks, own, intruders,
+            self.members[g.name] = MEMBERS[g.algo](world, self.tasks, own, intruder_policies,
                                                    spec=spec, init_seed=group_seed(tc.seed, j),
                                                    critic=g.role == "collector")
         self.lead = next((g.name for g in self.groups if g.role == "collector"),
@@ -272,9 +280,9 @@ class GroupLearners(LearnerBase):
         B = len(tasks) * self.tc.episodes
         if B not in self._cores:
             self._cores[B] = Core(self.cfg, B)
-        free = free_intruders(self.intruders, intr, self.cfg.intruders)
+        free = free_intruder_policies(self.intruder_policies, intr, self.cfg.intruders)
         self._last = rollout(self.cfg, tasks, self.collectors_play(col, self._cores[B]),
-                             self.tc.episodes, rng, intruders=free,
+                             self.tc.episodes, rng, intruder_policies=free,
                              intruder_params=intr or None, record_intruders=bool(intr),
                              core=self._cores[B], record_state=self._critics)
         C = self.cfg.collectors
@@ -294,7 +302,7 @@ class GroupLearners(LearnerBase):
     def experience(self, batch: Rollout, g: Group) -> Rollout:
         """Group ``g``'s agents' rows of ``batch`` (``[K, E·|g|, T, ...]``, episode-major)."""
         n = self.cfg.collectors if g.role == "collector" else self.cfg.intruders
-        return agent_rows(batch if g.role == "collector" else batch.intruders, n, g.indices)
+        return agent_rows(batch if g.role == "collector" else batch.intruder_rows, n, g.indices)
 
     # ---------------------------------------------------------------- saving
     def extra_policies(self) -> dict[str, tuple[PolicySpec, Params, dict]]:

@@ -82,7 +82,7 @@ class IntruderMeta(GroupLearners):
     docstring); the ``GroupLearners`` of intruder groups only.
 
     Args:
-        cfg, train_tasks, tc, intruders: as ``GroupLearners``' (``tc.algo`` is 'agents').
+        cfg, train_tasks, tc, intruder_policies: as ``GroupLearners``' (``tc.algo`` is 'agents').
         groups: intruder groups only, each learning with one of ``META_ALGOS``.
         opponents: the training pool, ``{name: MakeCollector}`` (at least one).
 
@@ -93,7 +93,7 @@ class IntruderMeta(GroupLearners):
     collectors_learn = False
 
     def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc: TrainConfig,
-                 intruders: IntruderPolicies = None, *,
+                 intruder_policies: IntruderPolicies = None, *,
                  groups: Sequence[Group | Mapping[str, Any]] = (),
                  opponents: Mapping[str, MakeCollector]) -> None:
         for g in map(Group.of, groups):
@@ -104,7 +104,7 @@ class IntruderMeta(GroupLearners):
         if not opponents:
             raise ConfigError("intruders meta-learning need at least one opponent (a "
                               "collector policy of the training pool)")
-        super().__init__(cfg, train_tasks, tc, intruders, groups=groups)
+        super().__init__(cfg, train_tasks, tc, intruder_policies, groups=groups)
         self._make = dict(opponents)
         self.opponents = list(self._make)
         self.chosen = np.zeros(0, np.int64)
@@ -177,7 +177,7 @@ def adapt_intruders(cfg: WorldConfig, tasks: Sequence[Task], phi: Mapping[int, P
         if shape is not None:
             shape(batch, rec)
         for (theta, idx), opt in zip(groups.values(), opts):
-            descend(opt, theta, agent_rows(batch.intruders, n, idx), loss_cfg)
+            descend(opt, theta, agent_rows(batch.intruder_rows, n, idx), loss_cfg)
         curve.append(batch.per_task()["cause_collision"])
     adapted = {id(theta): {k: v.detach().clone() for k, v in theta.items()}
                for theta, _ in groups.values()}

@@ -62,5 +62,6 @@ class JointCenter(Joint):
     centre (``knows_center``), the paper's "joint learning knowing the cluster centre"."""
 
     def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc: TrainConfig,
-                 intruders: IntruderPolicies = None, **group: Any) -> None:
-        super().__init__(cfg.replace(knows_center=True), train_tasks, tc, intruders, **group)
+                 intruder_policies: IntruderPolicies = None, **group: Any) -> None:
+        super().__init__(cfg.replace(knows_center=True), train_tasks, tc, intruder_policies,
+                         **group)

@@ -80,14 +80,14 @@ class MultiAgentPPO(LearnerBase):
     parameters in ``agents.policy``'s layout), ``iteration``, ``env_steps``."""
 
     def __init__(self, cfg: WorldConfig, train_tasks: Sequence[Task], tc: TrainConfig,
-                 intruders: IntruderPolicies = None) -> None:
+                 intruder_policies: IntruderPolicies = None) -> None:
         require_torchrl()
         from tensordict.nn import TensorDictModule
         from torchrl.modules import MultiAgentMLP, ProbabilisticActor
         from torchrl.objectives.multiagent import IPPOLoss, MAPPOLoss
 
-        super().__init__(cfg, train_tasks, tc, intruders)
-        if intruders is not None:
+        super().__init__(cfg, train_tasks, tc, intruder_policies)
+        if intruder_policies is not None:
             raise ConfigError(f"--algo {tc.algo} trains among random-walk intruders only")
         C = self.cfg.collectors
         self.spec = PolicySpec.for_collector(self.cfg, tc.hidden)
