@@ -50,7 +50,7 @@ from ..policy import Params, PolicySpec, leaf, logits, sample_actions
 from ..protocol import Policy
 from ..rollout import IntruderPolicies, Rollout, rollout
 from .base import descend, free_intruder_policies
-from .groups import ROLES, Group
+from .groups import Group
 from .intruders import IntruderMeta, MakeCollector, Opponents, adapt_intruders
 
 EXPLOITER = "exploiter"
@@ -411,14 +411,7 @@ class Adversaries(IntruderMeta):
         """One batched rollout of every group's request in the iteration's world, with the
         state recorded; the intruders' rewards shaped and their values set (the critic fitted
         on it); each group's own rows."""
-        chosen: dict[str, dict[int, Params]] = {r: {} for r in ROLES}
-        for g, req in zip(self.groups, reqs):
-            if req is not None and req[0] is not tasks:
-                raise ConfigError(f"group {g.name!r} asked to play other tasks than the "
-                                  "iteration's")
-            p = self.members[g.name].phi if req is None else req[1]
-            chosen[g.role].update({i: p for i in g.indices})
-        intr = chosen["intruder"]
+        intr = self.chosen_params(tasks, reqs)["intruder"]
         cfg = self.world_at(self.iteration)
         K, E = len(tasks), self.tc.episodes
         key = (cfg.intruder_step, K * E)

@@ -269,13 +269,7 @@ class GroupLearners(LearnerBase):
               rng: np.random.Generator) -> list[Rollout]:
         """One batched rollout of every group's request (a finished group plays its φ);
         each group's own experience."""
-        chosen: dict[str, dict[int, Params]] = {r: {} for r in ROLES}
-        for g, req in zip(self.groups, reqs):
-            if req is not None and req[0] is not tasks:
-                raise ConfigError(f"group {g.name!r} asked to play other tasks than the "
-                                  "iteration's")
-            p = self.members[g.name].phi if req is None else req[1]
-            chosen[g.role].update({i: p for i in g.indices})
+        chosen = self.chosen_params(tasks, reqs)
         col, intr = chosen["collector"], chosen["intruder"]
         B = len(tasks) * self.tc.episodes
         if B not in self._cores:
@@ -292,6 +286,19 @@ class GroupLearners(LearnerBase):
             out = [b if req is None else self.members[g.name].with_values(b, g.indices)
                    for g, req, b in zip(self.groups, reqs, out)]
         return out
+
+    def chosen_params(self, tasks: list[Task], reqs: list[Request | None]
+                      ) -> dict[str, dict[int, Params]]:
+        """``{role: {agent index: θ}}`` of one round: each group's request (its tasks must be
+        the round's ``tasks``), or its φ for a group that has finished (``None``)."""
+        chosen: dict[str, dict[int, Params]] = {r: {} for r in ROLES}
+        for g, req in zip(self.groups, reqs):
+            if req is not None and req[0] is not tasks:
+                raise ConfigError(f"group {g.name!r} asked to play other tasks than the "
+                                  "iteration's")
+            p = self.members[g.name].phi if req is None else req[1]
+            chosen[g.role].update({i: p for i in g.indices})
+        return chosen
 
     def collectors_play(self, chosen: Mapping[int, Params], core: Core) -> Any:
         """What the collectors play in a rollout on ``core``, from ``{collector index: the θ
