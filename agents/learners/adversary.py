@@ -41,7 +41,7 @@ import torch
 
 from uavswarm.config import ConfigError, WorldConfig
 from uavswarm.core import Core
-from uavswarm.swarm_env import STATE_GN, STATE_UAV, state_dim
+from uavswarm.swarm_env import STATE_UAV, global_state, gn_state, state_dim
 from uavswarm.tasks import Task
 
 from ..adversary_config import AdversaryConfig
@@ -66,47 +66,20 @@ class StateRecorder:
     """A ``rollout(..., recorder=)`` that keeps the global state of every row in every slot:
     after the rollout, ``states`` is ``[B, T+1, D_s]`` float32, row b's
     ``uavswarm.swarm_env.global_state`` at the reset (slot 0) and after each of the T slots
-    played (the same layout and values, tested; built here without the per-row loop, from the
-    GN fields of the row's task taken once per rollout)."""
+    played (the GN fields of the rows' tasks laid out once per rollout, ``gn_state``)."""
 
     states: np.ndarray | None = None
 
     def start(self, core: Core) -> None:
-        cfg, B = core.cfg, core.B
-        G = 2 ** cfg.id_bits
-        self._gn = np.zeros((B, G, len(STATE_GN)), np.float64)
-        self._init = np.zeros((B, G), np.float64)
-        done: dict[int, int] = {}
-        for b, task in enumerate(core.tasks):
-            if id(task) in done:  # rows of one task (K tasks x E episodes): copy its fields
-                j = done[id(task)]
-                self._gn[b], self._init[b] = self._gn[j], self._init[j]
-                continue
-            done[id(task)] = b
-            n = task.n_gns
-            self._gn[b, :n, 0] = 1
-            self._gn[b, :n, 1:3] = np.clip(task.gn_positions / cfg.area_size, 0, 1)
-            self._init[b, :n] = task.gn_data
-        self._rows = [self._state(core)]
+        self._gns = gn_state(core.tasks, core.cfg)
+        self._rows = [global_state(core, self._gns)]
 
     def step(self, core: Core) -> None:
-        self._rows.append(self._state(core))
+        self._rows.append(global_state(core, self._gns))
 
     def finish(self, K: int, E: int) -> None:
         self.states = np.stack(self._rows, 1)
         del self._rows
-
-    def _state(self, core: Core) -> np.ndarray:
-        cfg, B = core.cfg, core.B
-        uav = np.concatenate([core.pos / cfg.area_size, core.heading[..., None] / np.pi,
-                              core.vel, core.present[..., None]], -1)
-        gn = self._gn.copy()
-        n = core.G
-        init = self._init[:, :n]
-        gn[:, :n, 3] = np.divide(core.gn_remaining[:, :n], init, out=np.zeros_like(init),
-                                 where=init > 0)
-        t = (core.t / cfg.horizon)[:, None]
-        return np.concatenate([uav.reshape(B, -1), gn.reshape(B, -1), t], -1).astype(np.float32)
 
 
 def _uav_fields(states: np.ndarray, cfg: WorldConfig) -> tuple[np.ndarray, ...]:
