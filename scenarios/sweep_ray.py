@@ -43,6 +43,8 @@ from .sweep_spec import SweepError
 LOOPBACK_VAR = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 """Set to 0, Ray takes 127.0.0.1 as this node's address: every process it starts binds and
 connects there only (``ray._private.services.get_node_ip_address``)."""
+NICENESS_VAR = "RAY_worker_niceness"
+"""What Ray adds to its workers' niceness (read by the raylet a local ``ray.init`` starts)."""
 INSTALL_HINT = ('uavswarm sweep needs Ray Tune, an optional dependency: pip install -e ".[ray]" '
                 '(or pip install "ray[tune]>=2.50")')
 SESSION = ".ray-session.json"
@@ -70,7 +72,10 @@ def ray_environment(address: str | None, tmp: str | None) -> Iterator[None]:
     statistics sent (``RAY_USAGE_STATS_ENABLED=0`` unless set), Tune's own output off (the
     progress line replaces it).  Local: Ray's temporary files in ``tmp`` (``RAY_TMPDIR``), and
     its token authentication kept on with a fresh token in ``tmp`` instead of
-    ``~/.ray/auth_token`` (unless a token or mode is set)."""
+    ``~/.ray/auth_token`` (unless a token or mode is set), and the cells (Ray's workers) at
+    the command's own niceness (``RAY_worker_niceness=0`` unless set: Ray's default, 15, makes
+    every cell yield to any other process on the machine, so that a sweep beside other work
+    barely runs; ``nice -n 10 uavswarm sweep ...`` lowers the whole sweep)."""
     saved = dict(os.environ)
     try:
         if address is None or is_loopback(address):
@@ -79,6 +84,7 @@ def ray_environment(address: str | None, tmp: str | None) -> Iterator[None]:
         os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")  # verbose=0 then prints nothing
         if tmp is not None:
             os.environ["RAY_TMPDIR"] = tmp
+            os.environ.setdefault(NICENESS_VAR, "0")
             if not {"RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH", "RAY_AUTH_MODE"} & set(os.environ):
                 token = Path(tmp, "auth_token")
                 token.write_text(secrets.token_hex(32))

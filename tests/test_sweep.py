@@ -163,6 +163,21 @@ def test_loopback_addresses():
         assert not sweep_ray.is_loopback(a), a
 
 
+def test_a_local_rays_cells_run_at_the_commands_niceness(monkeypatch, tmp_path):
+    """Ray adds 15 to its workers' niceness unless told otherwise: a local sweep's Ray is told
+    0 (its cells run at the command's own niceness), a niceness the user set is kept, and the
+    environment is restored afterwards; a cluster's Ray is not ours to set."""
+    monkeypatch.delenv(sweep_ray.NICENESS_VAR, raising=False)
+    with sweep_ray.ray_environment(None, str(tmp_path)):
+        assert os.environ[sweep_ray.NICENESS_VAR] == "0"
+    assert sweep_ray.NICENESS_VAR not in os.environ
+    with sweep_ray.ray_environment("10.0.0.5:6379", None):
+        assert sweep_ray.NICENESS_VAR not in os.environ
+    monkeypatch.setenv(sweep_ray.NICENESS_VAR, "5")
+    with sweep_ray.ray_environment(None, str(tmp_path)):
+        assert os.environ[sweep_ray.NICENESS_VAR] == "5"
+
+
 def test_without_ray_one_line_says_how_to_install(monkeypatch, capsys, tmp_path):
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
     monkeypatch.setitem(sys.modules, "ray.tune", None)
@@ -627,7 +642,10 @@ def test_two_process_cluster_on_loopback(tmp_path):
     SESSIONS.append(str(head))
     token = head / "auth_token"
     token.write_text(secrets.token_hex(32))
-    env = {**ray_env(), "RAY_TMPDIR": str(head), "RAY_AUTH_TOKEN_PATH": str(token)}
+    # its workers at the test's niceness, as a local sweep's (Ray's default of +15 lets any
+    # other work on a loaded machine starve the cells)
+    env = {**ray_env(), "RAY_TMPDIR": str(head), "RAY_AUTH_TOKEN_PATH": str(token),
+           sweep_ray.NICENESS_VAR: "0"}
     port = free_port()
     try:
         subprocess.run([sys.executable, "-m", "ray.scripts.scripts", "start", "--head",
