@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import re
 import resource
 import signal
 import subprocess
@@ -212,11 +213,31 @@ def _interrupt(proc: subprocess.Popen, out: Path, rng: random.Random) -> int | N
     return sig
 
 
+CPYTHON_START_UP = re.compile(r"^Fatal Python error: init_\w+: ", re.MULTILINE)
+"""How CPython ends when a KeyboardInterrupt interrupts one of its own start-up phases
+(seen: ``init_import_site``, importing ``site``; ``init_sys_streams``, making sys.stdin/out/err)."""
+
+
 def _in_python_start_up(sig, proc: subprocess.Popen, err: str) -> bool:
     """A SIGINT that lands while CPython itself starts (before any of the package runs) ends
-    the interpreter with status 1 and "Fatal Python error: init_import_site"; nothing was
+    the interpreter with status 1 and "Fatal Python error: init_<phase>: ..."; nothing was
     written, so the next attempt starts afresh."""
-    return sig == signal.SIGINT and proc.returncode == 1 and "init_import_site" in err
+    return sig == signal.SIGINT and proc.returncode == 1 and bool(CPYTHON_START_UP.search(err))
+
+
+def test_only_cpythons_own_start_up_failures_pass_for_a_sigint():
+    """The two start-up endings seen under load pass; our own traceback, another signal or
+    another status does not."""
+    ended = type("Ended", (), {"returncode": 1})()
+    for phase in ("init_import_site: Failed to import the site module",
+                  "init_sys_streams: can't initialize sys standard streams"):
+        err = f"Fatal Python error: {phase}\nPython runtime state: core initialized\n" \
+              "Traceback (most recent call last):\nKeyboardInterrupt\n"
+        assert _in_python_start_up(signal.SIGINT, ended, err)
+        assert not _in_python_start_up(signal.SIGTERM, ended, err)
+        assert not _in_python_start_up(signal.SIGINT, type("E", (), {"returncode": 2})(), err)
+    ours = 'Traceback (most recent call last):\n  File "scenarios/train.py"\nKeyboardInterrupt\n'
+    assert not _in_python_start_up(signal.SIGINT, ended, ours)
 
 
 @pytest.mark.parametrize("trial", range(TRIALS))
