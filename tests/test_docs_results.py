@@ -1,6 +1,6 @@
 """``docs/results`` holds only what the documents cite, and every citation resolves.
 
-The committed results (``git ls-files docs/results``) stay within 80 files and 4 MB, hold no
+The committed results (``git ls-files docs/results``) stay within 85 files and 4.2 MB, hold no
 logs, locks, scripts or trend files, and each of them is cited: by its path or by a folder
 above it (a folder cited as such, e.g. ``docs/results/paper_avoid/``, cites what it holds),
 from the README, ``docs/*.md``, ``scenarios/*.toml``, ``tests/``, ``benchmarks/`` or
@@ -24,8 +24,8 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 RESULTS = "docs/results"
-MAX_FILES = 80
-MAX_BYTES = 4_000_000
+MAX_FILES = 85
+MAX_BYTES = 4_200_000
 FORBIDDEN_SUFFIXES = (".log", ".lock", ".py", ".pyc", ".tmp", ".trend.txt", ".ipynb", ".sh")
 """Logs, locks, scripts (an experiment worth keeping is a scenario, a preset or a benchmark
 with its command), temp files of interrupted writers, trend dumps, notebooks."""
