@@ -10,7 +10,8 @@
   the collector acts, three intruders random-walk inside the env); an env step is one slot of
   one episode.
 - **SB3 PPO**: env steps per second of ``PPO.learn`` (rollouts and updates, the same
-  hyperparameters) on ``uavswarm.sb3.CollectorSB3VecEnv`` (N sub-envs on one core) and on SB3's
+  hyperparameters), and of its rollouts alone (SB3's rollout callbacks' clock), on
+  ``uavswarm.sb3.CollectorSB3VecEnv`` (N sub-envs on one core) and on SB3's
   ``make_vec_env("uavswarm/Collector-v0", n_envs=N)`` (N Python envs in a ``DummyVecEnv``).
 
 Each row prints both rates and their ratio; the timings are one run each, at
@@ -73,25 +74,46 @@ def torchrl_row(args) -> tuple[float, float]:
     return batched, single
 
 
-def sb3_row(args) -> tuple[float, float]:
+def sb3_row(args) -> tuple[tuple[float, float], tuple[float, float]]:
+    """``((adapter, python envs) learn rates, (adapter, python envs) rollout rates)``: env steps
+    per second of the whole ``PPO.learn``, and of its rollouts alone (the time between SB3's
+    ``on_rollout_start`` and ``on_rollout_end`` callbacks: the policy's forward passes, the
+    buffer and the env, without PPO's updates, which cost the same on both sides)."""
     from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
 
     from uavswarm.sb3 import CollectorSB3VecEnv
 
-    def rate(venv, total: int) -> float:
+    class RolloutClock(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.seconds, self._t0 = 0.0, 0.0
+
+        def _on_rollout_start(self) -> None:
+            self._t0 = time.perf_counter()
+
+        def _on_rollout_end(self) -> None:
+            self.seconds += time.perf_counter() - self._t0
+
+        def _on_step(self) -> bool:
+            return True
+
+    def rates(venv, total: int) -> tuple[float, float]:
         model = PPO("MlpPolicy", venv, n_steps=args.sb3_steps, batch_size=256, n_epochs=2,
                     seed=0, verbose=0)
+        clock = RolloutClock()
         t0 = time.perf_counter()
-        model.learn(total)
-        return model.num_timesteps / (time.perf_counter() - t0)
+        model.learn(total, callback=clock)
+        return (model.num_timesteps / (time.perf_counter() - t0),
+                model.num_timesteps / clock.seconds)
 
     n = args.sb3_envs
     total = n * args.sb3_steps * args.sb3_iterations
-    adapter = rate(CollectorSB3VecEnv(n, intruders=3), total)
-    python_envs = rate(make_vec_env("uavswarm/Collector-v0", n_envs=n, seed=0,
-                                    env_kwargs={"intruders": 3}), total)
-    return adapter, python_envs
+    adapter = rates(CollectorSB3VecEnv(n, intruders=3), total)
+    python_envs = rates(make_vec_env("uavswarm/Collector-v0", n_envs=n, seed=0,
+                                     env_kwargs={"intruders": 3}), total)
+    return (adapter[0], python_envs[0]), (adapter[1], python_envs[1])
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -112,10 +134,10 @@ def main(argv: list[str] | None = None) -> None:
         print(f"TorchRL MAPPO collection: SwarmTorchEnv(B={args.batch}) {fast:,.0f} env-steps/s, "
               f"PettingZooWrapper {slow:,.0f} env-steps/s, ratio {fast / slow:.1f}x")
     if args.only in (None, "sb3"):
-        fast, slow = sb3_row(args)
-        print(f"SB3 PPO learn: CollectorSB3VecEnv(N={args.sb3_envs}) {fast:,.0f} env-steps/s, "
-              f"make_vec_env(n_envs={args.sb3_envs}) {slow:,.0f} env-steps/s, "
-              f"ratio {fast / slow:.1f}x")
+        for what, (fast, slow) in zip(("learn", "rollouts of learn"), sb3_row(args)):
+            print(f"SB3 PPO {what}: CollectorSB3VecEnv(N={args.sb3_envs}) {fast:,.0f} "
+                  f"env-steps/s, make_vec_env(n_envs={args.sb3_envs}) {slow:,.0f} env-steps/s, "
+                  f"ratio {fast / slow:.1f}x")
 
 
 if __name__ == "__main__":
