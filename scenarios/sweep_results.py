@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.adapt import ci95
+from agents.adapt import EvalResult, ci95
 
 from . import plots
 from .report import fmt_row, markdown_table, write_csv
@@ -135,20 +135,16 @@ def evaluate_rows(out: Path, algo: str | None) -> list[dict[str, Any]]:
     key, method = algo or doc.get("method", "checkpoint"), doc.get("method", algo)
     if len(doc.get("per_agent") or {}) < 2:
         return [{"key": key, "method": method, **{m: doc["summary"][m] for m in METRICS}}]
-    arrays = {name: {k: np.asarray(v, np.float64) for k, v in rows.items()}
-              for name, rows in {"": doc["per_task"], **doc["per_agent"]}.items()}
-    per_task = arrays.pop("")
-    res = _Evaluated(per_task, arrays)
+    res = EvalResult(_arrays(doc["per_task"]),
+                     per_agent={a: _arrays(rows) for a, rows in doc["per_agent"].items()})
+    # episodes=0: the rows' episode count is not read here (the endings' counts give the shares)
     return [{"key": f"{key}/{r['agent']}", "method": f"{method}: {r['agent']}",
              **{m: r[m] for m in METRICS}, **ending_rates(r)}
             for r in summarise(method, res, 0)]
 
 
-@dataclass
-class _Evaluated:
-    """What :func:`reproduce_collectors.summarise` reads of an ``EvalResult``, from its JSON."""
-    per_task: dict[str, np.ndarray]
-    per_agent: dict[str, dict[str, np.ndarray]]
+def _arrays(rows: Mapping[str, Sequence[float]]) -> dict[str, np.ndarray]:
+    return {k: np.asarray(v, np.float64) for k, v in rows.items()}
 
 
 def _study_rows(out: Path) -> list[dict[str, Any]]:
@@ -214,15 +210,14 @@ def table_across(results: Sequence[CellResult]) -> list[dict[str, Any]]:
     """One row per grid point and method: its Table II numbers across seeds."""
     groups = _grouped(results, lambda r: r.rows, lambda row: (row["key"],))
     return [{"grid": grid, "key": key, "method": members[0][1]["method"],
-             **_summary(members, row_metrics([row for _, row in members])[0])}
+             **_summary(members, row_metrics([row for _, row in members]))}
             for (grid, key), members in groups.items()]
 
 
-def row_metrics(rows: Sequence[Mapping]) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """``(metrics, endings)``: :data:`METRICS` and the :data:`ENDING_RATES` that every one of
-    ``rows`` has (all of them with several collectors, none for Table II) after them."""
-    endings = tuple(r for r in ENDING_RATES if rows and all(r in row for row in rows))
-    return METRICS + endings, endings
+def row_metrics(rows: Sequence[Mapping]) -> tuple[str, ...]:
+    """:data:`METRICS`, then the :data:`ENDING_RATES` that every one of ``rows`` has (all of
+    them with several collectors, none for Table II)."""
+    return METRICS + tuple(r for r in ENDING_RATES if rows and all(r in row for row in rows))
 
 
 def claims_across(results: Sequence[CellResult]) -> list[dict[str, Any]]:
@@ -348,7 +343,8 @@ def _write_table(out: Path, command: str, done: Sequence[CellResult],
                  table: Sequence[Mapping], paper: bool = False) -> list[str]:
     """``sweep_seeds.csv``, ``sweep.csv`` and their section of ``sweep.md`` (none for Table
     II, ``paper``: it is the first section)."""
-    metrics, _ = row_metrics(table)
+    metrics = row_metrics(table)
+    several = len(metrics) > len(METRICS)  # the ending shares: several collectors
     write_csv(out / "sweep_seeds.csv", [{"grid": r.grid, "seed": r.seed, "cell": r.id, **row}
                                         for r in done for row in r.rows],
               ["grid", "seed", "cell", "key", "method", *metrics])
@@ -357,9 +353,9 @@ def _write_table(out: Path, command: str, done: Sequence[CellResult],
     if paper:  # its table is the first section (_table2_section)
         return []
     title = ("Several collectors across seeds (team and per-collector rows)"
-             if len(metrics) > len(METRICS) else "uavswarm evaluate across seeds")
+             if several else "uavswarm evaluate across seeds")
     what = "Mean over seeds of each seed's mean over the unseen tasks" + (
-        " (an ending's share: of each seed's collector-episodes)" if len(metrics) > 3 else "")
+        " (an ending's share: of each seed's collector-episodes)" if several else "")
     return _stats_md(title, what, table, ["method", "n_seeds"], metrics)
 
 
